@@ -1,0 +1,282 @@
+"""Configuration: a TOML file per task, validated on load (host only).
+
+Every section and key of ``configs/yashima2004.toml`` is required; unknown keys are errors, so a
+typo never silently falls back to a default. Errors are :class:`~jaxmanip.errors.ConfigError`
+naming the file and the dotted key. Paths (``hand.urdf``) are relative to the config file.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+from typing import Any
+
+from .errors import ConfigError
+
+
+def _configs_dir() -> Path:
+    """configs/: the repository's when run from a checkout, else the copy shipped in the wheel."""
+    here = Path(__file__).resolve().parent
+    for d in (here.parent / "configs", here / "configs"):
+        if (d / "yashima2004.toml").is_file():
+            return d
+    return here.parent / "configs"
+
+
+CONFIGS_DIR = _configs_dir()
+DEFAULT_CONFIG = CONFIGS_DIR / "yashima2004.toml"
+
+
+def _field(kind: str, *, n: int | None = None, lo: float | None = None, lo_open: bool = False,
+           hi: float | None = None, doc: str = "") -> Any:
+    return dataclasses.field(metadata={"kind": kind, "n": n, "lo": lo, "lo_open": lo_open, "hi": hi, "doc": doc})
+
+
+def _pos(kind="float", **kw):
+    return _field(kind, lo=0.0, lo_open=True, **kw)
+
+
+def _nonneg(kind="float", **kw):
+    return _field(kind, lo=0.0, **kw)
+
+
+@dataclasses.dataclass(frozen=True)
+class HandSection:
+    urdf: str = _field("path")
+
+
+@dataclasses.dataclass(frozen=True)
+class ObjectSection:
+    radii: tuple = _pos("floats", n=3)
+    mass: float = _pos()
+
+
+@dataclasses.dataclass(frozen=True)
+class ContactSection:
+    friction: float = _pos()
+    f_min: float = _pos()
+    f_max: float = _pos()
+    slip_tol: float = _pos()
+    gap_tol: float = _pos()
+    plate_margin: float = _nonneg()
+    clearance: float = _nonneg()
+    rank_tol: float = _pos()
+
+
+@dataclasses.dataclass(frozen=True)
+class WorldSection:
+    gravity: tuple = _field("floats", n=3)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSection:
+    init_position: tuple = _field("floats", n=3)
+    init_quaternion: tuple = _field("floats", n=4)
+    goal_axis: tuple = _field("floats", n=3)
+    goal_angle_deg: float = _field("float", lo=-360.0, hi=360.0)
+    goal_translation: tuple = _field("floats", n=3)
+
+
+@dataclasses.dataclass(frozen=True)
+class GraspSection:
+    azimuth_deg: tuple = _field("floats")
+    elevation_deg: tuple = _field("floats", lo=-90.0, hi=90.0)
+    q_guess_deg: tuple = _field("floats")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrajectorySection:
+    dT: float = _pos()
+    random_dT: bool = _field("bool")
+    dT_range: tuple = _pos("floats", n=2)
+    steps: int = _field("int", lo=21)
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerSection:
+    w_r: float = _field("float", lo=1.0)
+    w_p: float = _nonneg()
+    w_phi: float = _nonneg()
+    angle_range_deg: float = _field("float", lo=0.0, hi=180.0)
+    max_iterations: int = _field("int", lo=0)
+    capacity: int = _field("int", lo=2)
+    recentre_gain: float = _nonneg()
+
+
+@dataclasses.dataclass(frozen=True)
+class SolverSection:
+    outer_iterations: int = _field("int", lo=1)
+    inner_iterations: int = _field("int", lo=1)
+    eps: float = _pos()
+    rho: float = _pos()
+    tol_residual: float = _pos()
+    tol_step: float = _pos()
+
+
+@dataclasses.dataclass(frozen=True)
+class CostSection:
+    torque_weights: tuple = _nonneg("floats")
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """A validated task configuration. ``path`` is the file it came from (absolute)."""
+
+    hand: HandSection
+    object: ObjectSection
+    contact: ContactSection
+    world: WorldSection
+    task: TaskSection
+    grasp: GraspSection
+    trajectory: TrajectorySection
+    planner: PlannerSection
+    solver: SolverSection
+    cost: CostSection
+    path: str = ""
+
+    def to_dict(self) -> dict:
+        """The resolved configuration as plain mappings (for plan-file ``meta``)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            if f.name == "path":
+                continue
+            sec = getattr(self, f.name)
+            out[f.name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(sec).items()}
+        return out
+
+    @property
+    def urdf_path(self) -> Path:
+        return Path(self.hand.urdf)
+
+
+_SECTIONS = {f.name: f.type for f in dataclasses.fields(Config) if f.name != "path"}
+_SECTION_TYPES = {
+    "hand": HandSection, "object": ObjectSection, "contact": ContactSection, "world": WorldSection,
+    "task": TaskSection, "grasp": GraspSection, "trajectory": TrajectorySection,
+    "planner": PlannerSection, "solver": SolverSection, "cost": CostSection,
+}
+
+
+def _check_number(file, key, v, meta, want_int=False):
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ConfigError(file, key, f"expected {'an integer' if want_int else 'a number'}, got {type(v).__name__} {v!r}")
+    if want_int and not isinstance(v, int):
+        raise ConfigError(file, key, f"expected an integer, got {v!r}")
+    if not math.isfinite(v):
+        raise ConfigError(file, key, f"must be finite, got {v!r}")
+    lo, hi = meta["lo"], meta["hi"]
+    if lo is not None and (v <= lo if meta["lo_open"] else v < lo):
+        raise ConfigError(file, key, f"must be {'>' if meta['lo_open'] else '>='} {lo:g}, got {v!r}")
+    if hi is not None and v > hi:
+        raise ConfigError(file, key, f"must be <= {hi:g}, got {v!r}")
+    return int(v) if want_int else float(v)
+
+
+def _convert(file: str, key: str, v: Any, meta: dict, base: Path) -> Any:
+    kind = meta["kind"]
+    if kind == "float":
+        return _check_number(file, key, v, meta)
+    if kind == "int":
+        return _check_number(file, key, v, meta, want_int=True)
+    if kind == "bool":
+        if not isinstance(v, bool):
+            raise ConfigError(file, key, f"expected true or false, got {v!r}")
+        return v
+    if kind == "path":
+        if not isinstance(v, str) or not v:
+            raise ConfigError(file, key, f"expected a file path string, got {v!r}")
+        p = Path(v)
+        return str((p if p.is_absolute() else base / p).resolve())
+    if kind == "floats":
+        if not isinstance(v, list):
+            raise ConfigError(file, key, f"expected a list of numbers, got {type(v).__name__} {v!r}")
+        if meta["n"] is not None and len(v) != meta["n"]:
+            raise ConfigError(file, key, f"expected {meta['n']} numbers, got {len(v)}")
+        return tuple(_check_number(file, f"{key}[{i}]", x, meta) for i, x in enumerate(v))
+    raise AssertionError(kind)
+
+
+def parse_config(data: dict, file: str = "<config>", base: Path | None = None) -> Config:
+    """Validate a mapping (as read from TOML) into a :class:`Config`."""
+    base = Path(file).resolve().parent if base is None else base
+    if not isinstance(data, dict):
+        raise ConfigError(file, "", "top level must be a table")
+    for name in data:
+        if name not in _SECTION_TYPES:
+            raise ConfigError(file, name, f"unknown section (expected one of {', '.join(_SECTION_TYPES)})")
+    sections = {}
+    for name, cls in _SECTION_TYPES.items():
+        if name not in data:
+            raise ConfigError(file, name, "missing section")
+        table = data[name]
+        if not isinstance(table, dict):
+            raise ConfigError(file, name, "must be a table")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for k in table:
+            if k not in fields:
+                raise ConfigError(file, f"{name}.{k}", f"unknown key (expected one of {', '.join(fields)})")
+        vals = {}
+        for k, f in fields.items():
+            if k not in table:
+                raise ConfigError(file, f"{name}.{k}", "missing key")
+            vals[k] = _convert(file, f"{name}.{k}", table[k], f.metadata, base)
+        sections[name] = cls(**vals)
+    cfg = Config(**sections, path=str(Path(file).resolve()) if not file.startswith("<") else file)
+    _cross_checks(cfg, file)
+    return cfg
+
+
+def _cross_checks(cfg: Config, file: str) -> None:
+    t = cfg.task
+    if math.sqrt(sum(x * x for x in t.goal_axis)) < 1e-9:
+        raise ConfigError(file, "task.goal_axis", "must be a non-zero vector")
+    if math.sqrt(sum(x * x for x in t.init_quaternion)) < 1e-9:
+        raise ConfigError(file, "task.init_quaternion", "must be a non-zero quaternion")
+    c = cfg.contact
+    if c.f_max <= c.f_min:
+        raise ConfigError(file, "contact.f_max", f"must be > contact.f_min = {c.f_min:g}, got {c.f_max:g}")
+    lo, hi = cfg.trajectory.dT_range
+    if hi < lo:
+        raise ConfigError(file, "trajectory.dT_range", f"lower bound {lo:g} exceeds upper {hi:g}")
+    g = cfg.grasp
+    if len(g.azimuth_deg) != len(g.elevation_deg):
+        raise ConfigError(file, "grasp.elevation_deg", f"needs one angle per finger ({len(g.azimuth_deg)}), got {len(g.elevation_deg)}")
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Read and validate a TOML config (default: the paper's task)."""
+    path = Path(path) if path is not None else DEFAULT_CONFIG
+    file = str(path)
+    if not path.is_file():
+        raise ConfigError(file, "", "config file not found")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(file, "", f"malformed TOML: {e}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ConfigError(file, "", f"cannot read: {e}") from None
+    return parse_config(data, file)
+
+
+def check_against_model(cfg: Config, model) -> None:
+    """Checks that need the hand: per-finger and per-joint list lengths."""
+    file = cfg.path
+    F, J = model.n_fingers, model.n_joints
+    for key, vals, n in (("grasp.azimuth_deg", cfg.grasp.azimuth_deg, F), ("grasp.elevation_deg", cfg.grasp.elevation_deg, F),
+                         ("grasp.q_guess_deg", cfg.grasp.q_guess_deg, J), ("cost.torque_weights", cfg.cost.torque_weights, J)):
+        if len(vals) != n:
+            raise ConfigError(file, key, f"needs {n} values for this hand ({F} fingers, {J} joints), got {len(vals)}")
+
+
+def load_model(cfg: Config):
+    """The hand of a config, loaded and cross-checked (ConfigError names the key on failure)."""
+    from .hand import load_hand
+
+    try:
+        model = load_hand(cfg.hand.urdf)
+    except ConfigError as e:
+        raise ConfigError(cfg.path, "hand.urdf", str(e)) from None
+    check_against_model(cfg, model)
+    return model

@@ -1,0 +1,138 @@
+"""Contact kinematics: contact frames, G_A and J_A per mode (eqs. 1-5), modes by rule (19), ranks.
+
+A flat plate on a smooth convex object: the contact point is the ellipsoid point whose outward
+normal is opposite to the plate's face normal (DESIGN section 2). Contact frame i: z_i is the
+plate's face normal, pointing INTO the object (the direction the finger pushes); x_i, y_i are the
+plate's own x and y axes (tangent). All vectors are in the palm frame {U}.
+
+Velocities: V_O = (v, omega) (6,), the object's mass-centre velocity and angular velocity in {U}.
+Relative velocity at contact i, in the contact frame: v_i = G_i^T V_O - J_i q_dot (eq. 1), the
+object's material point minus the finger's. A mode is an (F,) int array, 0 rolling, 1 sliding.
+Kernels take the full (3F)-row G and J and a row mask; the active rows of a mode are the
+x, y, z rows of a rolling contact and the z row of a sliding one (eqs. 3-5).
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import ellipsoid
+from ._pytree import pytree_dataclass
+from .hand import HandModel, forward_kinematics, plate_frames, point_jacobian_from_frames
+
+ROLLING, SLIDING = 0, 1
+
+
+@pytree_dataclass
+class ContactState:
+    """Contacts at one instant, F fingers, {U} components.
+
+    Attributes (shape):
+      point  (F, 3)     contact point on the object's surface
+      frame  (F, 3, 3)  columns x_i, y_i, z_i; z_i into the object
+      gap    (F,)       signed plate-to-object distance (0 touching, < 0 penetrating)
+      uv     (F, 2)     contact point in the plate face, from the face centre along x_i, y_i
+      link_R (J, 3, 3)  link frames of the hand at this q (for Jacobians and clearance)
+      link_p (J, 3)
+    """
+
+    point: jnp.ndarray
+    frame: jnp.ndarray
+    gap: jnp.ndarray
+    uv: jnp.ndarray
+    link_R: jnp.ndarray
+    link_p: jnp.ndarray
+
+
+def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
+    """Contacts of every plate with the ellipsoid posed at (x_O (3,), R_O (3,3)); q (J,)."""
+    R, p = forward_kinematics(model, q)
+    frame, face = plate_frames(model, R, p)
+    radii = jnp.asarray(radii, q.dtype)
+    n = frame[:, :, 2]
+    point = _contact_points(radii, x_O, R_O, n)
+    gap = jnp.stack([ellipsoid.distance_to_plane(radii, x_O, R_O, face[i], n[i]) for i in range(model.n_fingers)])
+    d = point - face
+    uv = jnp.stack([jnp.sum(d * frame[:, :, 0], -1), jnp.sum(d * frame[:, :, 1], -1)], -1)
+    return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
+
+
+def _contact_points(radii, x_O, R_O, normals):
+    """Object contact points (F, 3) for plate normals (F, 3)."""
+    return jnp.stack([ellipsoid.contact_point_world(radii, x_O, R_O, normals[i]) for i in range(normals.shape[0])])
+
+
+def grasp_map(point: jnp.ndarray, frame: jnp.ndarray, x_O: jnp.ndarray) -> jnp.ndarray:
+    """G (6, 3F): wrench on the object about its mass centre of unit contact-frame forces.
+
+    Column 3i+k is [e; (c_i - x_O) x e] with e = frame[i][:, k]; G^T V_O is then the object's
+    material-point velocity at each contact in the contact frames (eqs. 1, 10).
+    """
+    r = point - x_O  # (F, 3)
+    e = jnp.swapaxes(frame, 1, 2)  # (F, 3 axes, 3 comps)
+    m = jnp.cross(r[:, None, :], e)  # (F, 3, 3)
+    F = point.shape[0]
+    return jnp.concatenate([e.reshape(3 * F, 3), m.reshape(3 * F, 3)], axis=1).T
+
+
+def hand_jacobian(model: HandModel, cs: ContactState) -> jnp.ndarray:
+    """J (3F, J): finger material-point velocity at each contact, in the contact frames (eq. 1)."""
+    rows = []
+    for i, leaf in enumerate(model.leaf):
+        Jp = point_jacobian_from_frames(model, cs.link_R, cs.link_p, leaf, cs.point[i])  # (3, J)
+        rows.append(cs.frame[i].T @ Jp)
+    return jnp.concatenate(rows, axis=0)
+
+
+def admissible_modes(n_fingers: int, n_theta: int) -> np.ndarray:
+    """All mode combinations with 6 <= 3 n_R + n_S <= n_theta (eq. 19), (N, F) int, host-side.
+
+    Order: by the binary number with finger 1 most significant (R = 0, S = 1), which for the
+    paper's hand gives Table I's order RRR, RRS, RSR, SRR.
+    """
+    modes = []
+    for combo in itertools.product((ROLLING, SLIDING), repeat=n_fingers):
+        n_s = sum(combo)
+        n_r = n_fingers - n_s
+        if 6 <= 3 * n_r + n_s <= n_theta:
+            modes.append(combo)
+    return np.array(modes, dtype=np.int32).reshape(-1, n_fingers)
+
+
+def mode_name(mode) -> str:
+    """(F,) mode -> e.g. 'RSR'."""
+    return "".join("S" if int(m) == SLIDING else "R" for m in np.asarray(mode))
+
+
+def mode_from_name(name: str) -> np.ndarray:
+    return np.array([SLIDING if ch == "S" else ROLLING for ch in name.upper()], dtype=np.int32)
+
+
+def row_mask(mode: jnp.ndarray) -> jnp.ndarray:
+    """(F,) mode -> (3F,) bool: active rows of G_A^T and J_A (x, y only for rolling contacts)."""
+    rolling = mode == ROLLING
+    return jnp.stack([rolling, rolling, jnp.ones_like(rolling)], axis=-1).reshape(-1)
+
+
+def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
+    """Smallest relevant singular values for eqs. (8) and (9).
+
+    Returns (sigma_G, sigma_J): the 6th singular value of G_A (6, m) (rank 6: kinematically
+    determinate) and the m-th of J_A (m, n_theta) (full row rank: manipulable), m = active rows.
+    Inactive rows/columns are zeroed, which leaves the active singular values unchanged.
+    """
+    maskf = mask.astype(G.dtype)
+    sG = jnp.linalg.svd(G * maskf[None, :], compute_uv=False)
+    sJ = jnp.linalg.svd(J * maskf[:, None], compute_uv=False)
+    m = jnp.sum(mask.astype(jnp.int32))
+    sigma_G = sG[5]
+    sigma_J = jnp.where(m <= sJ.shape[0], sJ[jnp.clip(m - 1, 0, sJ.shape[0] - 1)], 0.0)
+    return sigma_G, sigma_J
+
+
+def relative_velocity(G: jnp.ndarray, J: jnp.ndarray, V_O: jnp.ndarray, qd: jnp.ndarray) -> jnp.ndarray:
+    """(3F,) v = G^T V_O - J q_dot: object minus finger material-point velocity, contact frames (eq. 1)."""
+    return G.T @ V_O - J @ qd

@@ -1,0 +1,24 @@
+"""Errors raised on the host for bad input. Traced code never raises: it returns codes."""
+
+from __future__ import annotations
+
+
+class JaxmanipError(Exception):
+    """Base class: the CLI prints ``str(err)`` on one line and exits non-zero."""
+
+
+class ConfigError(JaxmanipError):
+    """A config or model file is malformed, incomplete or out of range.
+
+    ``str(err)`` names the file and the offending key, e.g.
+    ``configs/x.toml: object.mass: must be > 0, got -1.0``.
+    """
+
+    def __init__(self, file: str, key: str, message: str):
+        self.file, self.key, self.message = str(file), key, message
+        where = f"{self.file}: {key}: " if key else f"{self.file}: "
+        super().__init__(where + message)
+
+
+class PlanFileError(JaxmanipError):
+    """A plan file is unreadable, corrupt or of the wrong format."""

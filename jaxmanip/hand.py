@@ -1,0 +1,347 @@
+"""The hand: URDF -> static model (host), and its kinematics (pure, jittable).
+
+A hand is a tree of revolute joints rooted at the palm frame {U} (the URDF's root link). Each
+movable joint ``j`` moves exactly one child link, also indexed ``j``; joint order is the URDF's
+file order, and so is the order of ``q``. A finger is the chain ending at a leaf link that carries
+exactly one collision ``<box>``: the plate, whose +z face (in the collision frame) is the contact
+face. Fingers are ordered as their leaf links appear in the file.
+
+Kinematics follow the paper's section II: link poses in {U}, and point Jacobians mapping joint
+velocities to the velocity of a material point of a link (the ``J_ij`` of eq. 1).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import pytree_dataclass, static
+from .errors import ConfigError
+
+
+@pytree_dataclass
+class HandModel:
+    """Static hand model. ``J`` movable joints (= moving links), ``F`` fingers.
+
+    Attributes (shape):
+      origin_R     (J, 3, 3)  joint origin rotation in the parent link frame
+      origin_p     (J, 3)     joint origin position in the parent link frame
+      axis         (J, 3)     unit joint axis in the joint frame
+      lower, upper (J,)       position limits [rad]
+      effort       (J,)       torque limits [N m]
+      velocity     (J,)       speed limits [rad/s]
+      mass         (J,)       link masses [kg]
+      com          (J, 3)     link centre of mass in the link frame
+      inertia      (J, 3, 3)  link inertia about its com, link frame axes
+      plate_R      (F, 3, 3)  plate (collision box) frame in its leaf link frame
+      plate_p      (F, 3)
+      plate_size   (F, 3)     full box extents; contact face is +z at plate_size[2] / 2
+    Static:
+      parent       (J,)  parent joint index of each joint (-1: palm), parents come first in ``order``
+      order        (J,)  a topological order of the joints
+      finger_joints (F, n) joint indices of each finger, root to leaf
+      leaf         (F,)  leaf link (joint) index of each finger
+      joint_names, link_names, root_name, urdf_path
+    """
+
+    origin_R: np.ndarray
+    origin_p: np.ndarray
+    axis: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    effort: np.ndarray
+    velocity: np.ndarray
+    mass: np.ndarray
+    com: np.ndarray
+    inertia: np.ndarray
+    plate_R: np.ndarray
+    plate_p: np.ndarray
+    plate_size: np.ndarray
+    parent: tuple = static()
+    order: tuple = static()
+    finger_joints: tuple = static()
+    leaf: tuple = static()
+    joint_names: tuple = static()
+    link_names: tuple = static()
+    root_name: str = static()
+    urdf_path: str = static()
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.parent)
+
+    @property
+    def n_fingers(self) -> int:
+        return len(self.leaf)
+
+    def ancestors(self) -> np.ndarray:
+        """(J, J) bool: ``anc[l, j]`` is True when joint ``j`` moves link ``l``."""
+        n = self.n_joints
+        anc = np.zeros((n, n), bool)
+        for l in range(n):
+            j = l
+            while j >= 0:
+                anc[l, j] = True
+                j = self.parent[j]
+        return anc
+
+
+# ----------------------------------------------------------------------------- URDF (host)
+
+
+def rpy_matrix(rpy) -> np.ndarray:
+    """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def _floats(file, key, text, n):
+    try:
+        vals = [float(v) for v in (text or "").split()]
+    except ValueError:
+        raise ConfigError(file, key, f"expected {n} numbers, got {text!r}") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise ConfigError(file, key, f"expected {n} finite numbers, got {text!r}")
+    return vals
+
+
+def _origin(file, key, elem):
+    o = elem.find("origin") if elem is not None else None
+    if o is None:
+        return np.eye(3), np.zeros(3)
+    xyz = _floats(file, key + ".origin.xyz", o.get("xyz", "0 0 0"), 3)
+    rpy = _floats(file, key + ".origin.rpy", o.get("rpy", "0 0 0"), 3)
+    return rpy_matrix(rpy), np.array(xyz)
+
+
+def load_hand(path: str | Path) -> HandModel:
+    """Parse a URDF into a :class:`HandModel`; raises :class:`ConfigError` naming file and element."""
+    path = Path(path)
+    file = str(path)
+    if not path.is_file():
+        raise ConfigError(file, "", "hand model (URDF) file not found")
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as e:
+        raise ConfigError(file, "", f"malformed URDF XML: {e}") from None
+    if root.tag != "robot":
+        raise ConfigError(file, "", f"root element must be <robot>, got <{root.tag}>")
+
+    links = {}
+    link_order = []
+    for el in root.findall("link"):
+        name = el.get("name")
+        if not name:
+            raise ConfigError(file, "link", "a <link> has no name")
+        links[name] = el
+        link_order.append(name)
+    joints = []
+    for el in root.findall("joint"):
+        name = el.get("name") or "?"
+        jtype = el.get("type")
+        key = f"joint[{name}]"
+        if jtype not in ("revolute", "continuous"):
+            raise ConfigError(file, key, f"unsupported joint type {jtype!r} (revolute or continuous only)")
+        par, chi = el.find("parent"), el.find("child")
+        if par is None or chi is None or par.get("link") not in links or chi.get("link") not in links:
+            raise ConfigError(file, key, "parent and child must name links of this file")
+        joints.append((name, jtype, par.get("link"), chi.get("link"), el))
+    if not joints:
+        raise ConfigError(file, "joint", "no movable joints")
+
+    child_of = {c: i for i, (_, _, _, c, _) in enumerate(joints)}
+    if len(child_of) != len(joints):
+        raise ConfigError(file, "joint", "a link is the child of two joints")
+    roots = [n for n in link_order if n not in child_of]
+    if len(roots) != 1:
+        raise ConfigError(file, "link", f"expected one root link (the palm), found {roots}")
+    root_name = roots[0]
+
+    n = len(joints)
+    parent = []
+    for name, _, par, _, _ in joints:
+        parent.append(child_of.get(par, -1))
+    # topological order (parents first); detect cycles
+    order, done = [], set()
+    for _ in range(n):
+        for j in range(n):
+            if j not in done and (parent[j] < 0 or parent[j] in done):
+                done.add(j)
+                order.append(j)
+    if len(order) != n:
+        raise ConfigError(file, "joint", "the joints do not form a tree")
+
+    origin_R = np.zeros((n, 3, 3))
+    origin_p = np.zeros((n, 3))
+    axis = np.zeros((n, 3))
+    lower, upper, effort, velocity = (np.zeros(n) for _ in range(4))
+    mass = np.zeros(n)
+    com = np.zeros((n, 3))
+    inertia = np.zeros((n, 3, 3))
+    for j, (name, jtype, _, child, el) in enumerate(joints):
+        key = f"joint[{name}]"
+        origin_R[j], origin_p[j] = _origin(file, key, el)
+        ax_el = el.find("axis")
+        ax = np.array(_floats(file, key + ".axis.xyz", ax_el.get("xyz"), 3) if ax_el is not None else [1.0, 0, 0])
+        if np.linalg.norm(ax) < 1e-12:
+            raise ConfigError(file, key + ".axis.xyz", "axis must be non-zero")
+        axis[j] = ax / np.linalg.norm(ax)
+        lim = el.find("limit")
+        if lim is None:
+            raise ConfigError(file, key + ".limit", "missing <limit> (position and effort limits are required)")
+        for attr, arr, default in (("lower", lower, None), ("upper", upper, None), ("effort", effort, None), ("velocity", velocity, "inf")):
+            txt = lim.get(attr, default)
+            if txt is None and jtype == "continuous" and attr in ("lower", "upper"):
+                txt = "-inf" if attr == "lower" else "inf"
+            if txt is None:
+                raise ConfigError(file, f"{key}.limit.{attr}", "missing")
+            try:
+                arr[j] = float(txt)
+            except ValueError:
+                raise ConfigError(file, f"{key}.limit.{attr}", f"not a number: {txt!r}") from None
+        if not lower[j] <= upper[j]:
+            raise ConfigError(file, f"{key}.limit", f"lower {lower[j]} > upper {upper[j]}")
+        if not effort[j] > 0:
+            raise ConfigError(file, f"{key}.limit.effort", f"must be > 0, got {effort[j]}")
+        lel = links[child]
+        inel = lel.find("inertial")
+        lkey = f"link[{child}].inertial"
+        if inel is None:
+            raise ConfigError(file, lkey, "missing (every moving link needs mass and inertia)")
+        Rc, pc = _origin(file, lkey, inel)
+        m_el, I_el = inel.find("mass"), inel.find("inertia")
+        if m_el is None or I_el is None:
+            raise ConfigError(file, lkey, "needs <mass> and <inertia>")
+        try:
+            mass[j] = float(m_el.get("value"))
+            I = {k: float(I_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+        except (TypeError, ValueError):
+            raise ConfigError(file, lkey, "mass and inertia must be numbers") from None
+        if not mass[j] > 0:
+            raise ConfigError(file, lkey + ".mass", f"must be > 0, got {mass[j]}")
+        Ic = np.array([[I["ixx"], I["ixy"], I["ixz"]], [I["ixy"], I["iyy"], I["iyz"]], [I["ixz"], I["iyz"], I["izz"]]])
+        com[j] = pc
+        inertia[j] = Rc @ Ic @ Rc.T
+
+    has_child = {parent[j] for j in range(n) if parent[j] >= 0}
+    leaves = [j for j in range(n) if j not in has_child]
+    leaves.sort(key=lambda j: link_order.index(joints[j][3]))
+    plate_R, plate_p, plate_size, finger_joints = [], [], [], []
+    for j in leaves:
+        lname = joints[j][3]
+        boxes = [c for c in links[lname].findall("collision") if c.find("geometry/box") is not None]
+        if len(boxes) != 1:
+            raise ConfigError(file, f"link[{lname}].collision",
+                              f"a finger's last link must carry exactly one collision <box> (the plate), found {len(boxes)}")
+        Rb, pb = _origin(file, f"link[{lname}].collision", boxes[0])
+        size = np.array(_floats(file, f"link[{lname}].collision.box.size", boxes[0].find("geometry/box").get("size"), 3))
+        if not np.all(size > 0):
+            raise ConfigError(file, f"link[{lname}].collision.box.size", f"must be > 0, got {size.tolist()}")
+        plate_R.append(Rb)
+        plate_p.append(pb)
+        plate_size.append(size)
+        chain = []
+        k = j
+        while k >= 0:
+            chain.append(k)
+            k = parent[k]
+        finger_joints.append(tuple(reversed(chain)))
+
+    return HandModel(
+        origin_R=origin_R, origin_p=origin_p, axis=axis, lower=lower, upper=upper, effort=effort,
+        velocity=velocity, mass=mass, com=com, inertia=inertia,
+        plate_R=np.stack(plate_R), plate_p=np.stack(plate_p), plate_size=np.stack(plate_size),
+        parent=tuple(parent), order=tuple(order), finger_joints=tuple(finger_joints), leaf=tuple(leaves),
+        joint_names=tuple(j[0] for j in joints), link_names=tuple(j[3] for j in joints),
+        root_name=root_name, urdf_path=str(path.resolve()),
+    )
+
+
+# ----------------------------------------------------------------------------- kinematics
+
+
+def axis_angle_matrix(axis: jnp.ndarray, angle: jnp.ndarray) -> jnp.ndarray:
+    """Rodrigues: rotation by ``angle`` about unit ``axis`` (3,) -> (3, 3)."""
+    x, y, z = axis[0], axis[1], axis[2]
+    K = jnp.array([[0 * x, -z, y], [z, 0 * x, -x], [-y, x, 0 * x]])
+    s, c = jnp.sin(angle), jnp.cos(angle)
+    return jnp.eye(3, dtype=K.dtype) + s * K + (1 - c) * (K @ K)
+
+
+def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
+    """Link frames in {U}. q (J,) -> R (J, 3, 3), p (J, 3): link ``j``'s frame (origin at joint j)."""
+    dt = q.dtype
+    oR = jnp.asarray(model.origin_R, dt)
+    op = jnp.asarray(model.origin_p, dt)
+    ax = jnp.asarray(model.axis, dt)
+    Rs = [None] * model.n_joints
+    ps = [None] * model.n_joints
+    for j in model.order:
+        par = model.parent[j]
+        Rj = oR[j] @ axis_angle_matrix(ax[j], q[j])
+        if par < 0:
+            Rs[j], ps[j] = Rj, op[j]
+        else:
+            Rs[j], ps[j] = Rs[par] @ Rj, Rs[par] @ op[j] + ps[par]
+    return jnp.stack(Rs), jnp.stack(ps)
+
+
+def joint_axes_world(model: HandModel, R: jnp.ndarray) -> jnp.ndarray:
+    """Joint axes in {U} from link rotations: (J, 3, 3) -> (J, 3)."""
+    return jnp.einsum("jab,jb->ja", R, jnp.asarray(model.axis, R.dtype))
+
+
+def point_jacobian(model: HandModel, q: jnp.ndarray, link, point: jnp.ndarray) -> jnp.ndarray:
+    """Linear-velocity Jacobian (3, J) of the material point of ``link`` at ``point`` ({U}, (3,)).
+
+    d/dt point = J @ q_dot, with columns of joints not moving ``link`` zero. ``link`` may be traced.
+    """
+    R, p = forward_kinematics(model, q)
+    return point_jacobian_from_frames(model, R, p, link, point)
+
+
+def point_jacobian_from_frames(model, R, p, link, point):
+    """As :func:`point_jacobian` with the link frames (R (J,3,3), p (J,3)) already computed."""
+    a = joint_axes_world(model, R)  # (J, 3)
+    cols = jnp.cross(a, point[None, :] - p)  # (J, 3)
+    anc = jnp.asarray(model.ancestors())[link]  # (J,)
+    return jnp.where(anc[:, None], cols, 0).T
+
+
+def angular_jacobian_from_frames(model, R, link):
+    """Angular-velocity Jacobian (3, J) of ``link``."""
+    a = joint_axes_world(model, R)
+    anc = jnp.asarray(model.ancestors())[link]
+    return jnp.where(anc[:, None], a, 0).T
+
+
+def plate_frames(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
+    """Plate (collision box) frames in {U}: (F, 3, 3) rotations and (F, 3) contact-face centres.
+
+    The face centre is the box centre moved by half the thickness along the box +z axis; the
+    face normal (column 2 of the rotation) points out of the plate toward the object.
+    """
+    dt = R.dtype
+    leaf = np.asarray(model.leaf)
+    Rl, pl = R[leaf], p[leaf]
+    Rb = jnp.einsum("fab,fbc->fac", Rl, jnp.asarray(model.plate_R, dt))
+    centre = pl + jnp.einsum("fab,fb->fa", Rl, jnp.asarray(model.plate_p, dt))
+    half = jnp.asarray(model.plate_size, dt) / 2
+    face = centre + Rb[:, :, 2] * half[:, 2:3]
+    return Rb, face
+
+
+def com_positions(model: HandModel, R: jnp.ndarray, p: jnp.ndarray) -> jnp.ndarray:
+    """Link centres of mass in {U}: (J, 3)."""
+    return p + jnp.einsum("jab,jb->ja", R, jnp.asarray(model.com, R.dtype))
