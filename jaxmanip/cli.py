@@ -31,12 +31,204 @@ def cmd_grasp(args) -> int:
     return 0 if g.feasible else 1
 
 
+def _load(args):
+    from .config import load_config, load_model
+
+    cfg = load_config(args.config)
+    return cfg, load_model(cfg)
+
+
+def _check_writable(path: str, what: str) -> None:
+    from pathlib import Path
+
+    p = Path(path)
+    parent = p.parent if str(p.parent) else Path(".")
+    if not parent.is_dir():
+        raise JaxmanipError(f"{what} {path}: folder {parent} does not exist")
+    if p.is_dir():
+        raise JaxmanipError(f"{what} {path}: is a folder")
+    import os
+
+    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
+        raise JaxmanipError(f"{what} {path}: not writable")
+
+
+def cmd_plan(args) -> int:
+    if args.seed < 0:
+        raise JaxmanipError(f"--seed must be >= 0, got {args.seed}")
+    if args.out:
+        _check_writable(args.out, "--out")
+    if args.rerun:
+        _check_writable(args.rerun, "--rerun")
+    _x64()
+    cfg, model = _load(args)
+    from .report import table
+    from .tree import Planner
+
+    print(f"compiling the local planner for {cfg.path} ...", file=sys.stderr, flush=True)
+    planner = Planner(cfg, model, batch=1)
+    print(
+        f"compiled in {planner.compile_s:.1f} s; planning seed {args.seed}",
+        file=sys.stderr,
+        flush=True,
+    )
+    progress = _Progress(1, label="iterations")
+    (res,) = planner.run([args.seed], on_step=lambda live, queued: progress.tick())
+    progress.close()
+    print(table([res.counts()]))
+    if not res.success:
+        print(
+            f"no plan found within planner.max_iterations = {cfg.planner.max_iterations} candidates",
+            file=sys.stderr,
+        )
+        return 1
+    print("mode sequence: " + " -> ".join(res.mode_sequence))
+    if args.out:
+        from .planfile import plan_arrays, write_plan
+
+        write_plan(args.out, plan_arrays(res, cfg, model))
+        print(f"plan written to {args.out}")
+    if args.rerun:
+        from .viz import record_plan
+
+        record_plan(args.out, args.rerun, result=res, cfg=cfg, model=model)
+        print(f"rerun recording written to {args.rerun}")
+    return 0
+
+
+class _Progress:
+    """A one-line progress display on stderr (seeds done, successes, ETA)."""
+
+    def __init__(self, total: int, label: str = "seeds"):
+        import time
+
+        self.total, self.label, self.done, self.ok, self.ticks = total, label, 0, 0, 0
+        self.t0 = time.perf_counter()
+        self.tty = sys.stderr.isatty()
+
+    def tick(self):
+        self.ticks += 1
+        if self.tty and self.label == "iterations":
+            print(f"\r  {self.ticks} batched REACHABLE calls", end="", file=sys.stderr, flush=True)
+
+    def seed_done(self, success: bool):
+        import time
+
+        self.done += 1
+        self.ok += bool(success)
+        el = time.perf_counter() - self.t0
+        eta = el / self.done * (self.total - self.done)
+        msg = f"seeds {self.done}/{self.total}  successes {self.ok}  elapsed {el:.0f} s  ETA {eta:.0f} s"
+        width = 30
+        bar = "#" * int(width * self.done / max(self.total, 1))
+        print(
+            ("\r" if self.tty else "") + f"[{bar:<{width}}] {msg}",
+            end="" if self.tty else "\n",
+            file=sys.stderr,
+            flush=True,
+        )
+
+    def close(self):
+        if self.tty:
+            print(file=sys.stderr)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """'0:64' (start:stop), '7', or '1,2,5' -> a list of non-negative seeds."""
+    try:
+        if ":" in text:
+            a, b = text.split(":")
+            seeds = list(range(int(a), int(b)))
+        else:
+            seeds = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise JaxmanipError(f"--seeds: expected START:STOP, N or N,M,..., got {text!r}") from None
+    if not seeds:
+        raise JaxmanipError(f"--seeds: {text!r} is empty")
+    if min(seeds) < 0:
+        raise JaxmanipError(f"--seeds: seeds must be >= 0, got {text!r}")
+    if len(set(seeds)) != len(seeds):
+        raise JaxmanipError(f"--seeds: {text!r} repeats a seed")
+    return seeds
+
+
+def cmd_sweep(args) -> int:
+    import json
+    from pathlib import Path
+
+    seeds = parse_seeds(args.seeds)
+    if args.batch is not None and args.batch < 1:
+        raise JaxmanipError(f"--batch must be >= 1, got {args.batch}")
+    out = Path(args.out)
+    _check_writable(args.out, "--out")
+    done: dict[int, dict] = {}
+    if out.exists() and out.stat().st_size > 0:
+        if not args.resume:
+            raise JaxmanipError(
+                f"--out {out} exists; pass --resume to continue it or choose another file"
+            )
+        from .sweep import read_results
+
+        done = read_results(out)
+    _x64()
+    cfg, model = _load(args)
+    from .report import table
+    from .sweep import append_result
+    from .tree import Planner
+
+    todo = [s for s in seeds if s not in done]
+    if done:
+        print(
+            f"resuming: {len(seeds) - len(todo)} of {len(seeds)} seeds already in {out}",
+            file=sys.stderr,
+        )
+    if todo:
+        batch = min(args.batch or 16, len(todo))
+        print(f"compiling the local planner (batch {batch}) ...", file=sys.stderr, flush=True)
+        planner = Planner(cfg, model, batch=batch)
+        print(f"compiled in {planner.compile_s:.1f} s", file=sys.stderr, flush=True)
+        progress = _Progress(len(todo))
+
+        def on_done(res):
+            c = res.counts()
+            append_result(out, c, config=cfg.path)
+            done[res.seed] = c
+            progress.seed_done(res.success)
+
+        planner.run(todo, on_done=on_done)
+        progress.close()
+    print(table([done[s] for s in seeds if s in done]))
+    print(json.dumps({"seeds": len(seeds), "successes": sum(done[s]["success"] for s in seeds)}))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxmanip", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     g = sub.add_parser("grasp", help="solve and print the initial grasp and its statics")
     g.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
     g.set_defaults(func=cmd_grasp)
+    p_plan = sub.add_parser(
+        "plan", help="plan one seed on a task (default: the paper's) and print its Table II row"
+    )
+    p_plan.add_argument(
+        "--config", default=None, help="task config TOML (default: the paper's task)"
+    )
+    p_plan.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p_plan.add_argument("--out", default=None, help="write the plan file (.npz) here")
+    p_plan.add_argument("--rerun", default=None, help="write a rerun recording (.rrd) here")
+    p_plan.set_defaults(func=cmd_plan)
+    sw = sub.add_parser("sweep", help="plan many seeds in lockstep batches; one JSON line per seed")
+    sw.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
+    sw.add_argument("--seeds", required=True, help="START:STOP, N, or N,M,...")
+    sw.add_argument(
+        "--batch", type=int, default=None, help="trees grown in lockstep (default min(16, seeds))"
+    )
+    sw.add_argument(
+        "--out", required=True, help="results file (.jsonl), appended as each seed finishes"
+    )
+    sw.add_argument("--resume", action="store_true", help="skip the seeds already in --out")
+    sw.set_defaults(func=cmd_sweep)
     return p
 
 

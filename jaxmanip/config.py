@@ -29,9 +29,18 @@ CONFIGS_DIR = _configs_dir()
 DEFAULT_CONFIG = CONFIGS_DIR / "yashima2004.toml"
 
 
-def _field(kind: str, *, n: int | None = None, lo: float | None = None, lo_open: bool = False,
-           hi: float | None = None, doc: str = "") -> Any:
-    return dataclasses.field(metadata={"kind": kind, "n": n, "lo": lo, "lo_open": lo_open, "hi": hi, "doc": doc})
+def _field(
+    kind: str,
+    *,
+    n: int | None = None,
+    lo: float | None = None,
+    lo_open: bool = False,
+    hi: float | None = None,
+    doc: str = "",
+) -> Any:
+    return dataclasses.field(
+        metadata={"kind": kind, "n": n, "lo": lo, "lo_open": lo_open, "hi": hi, "doc": doc}
+    )
 
 
 def _pos(kind="float", **kw):
@@ -143,7 +152,10 @@ class Config:
             if f.name == "path":
                 continue
             sec = getattr(self, f.name)
-            out[f.name] = {k: (list(v) if isinstance(v, tuple) else v) for k, v in dataclasses.asdict(sec).items()}
+            out[f.name] = {
+                k: (list(v) if isinstance(v, tuple) else v)
+                for k, v in dataclasses.asdict(sec).items()
+            }
         return out
 
     @property
@@ -153,22 +165,35 @@ class Config:
 
 _SECTIONS = {f.name: f.type for f in dataclasses.fields(Config) if f.name != "path"}
 _SECTION_TYPES = {
-    "hand": HandSection, "object": ObjectSection, "contact": ContactSection, "world": WorldSection,
-    "task": TaskSection, "grasp": GraspSection, "trajectory": TrajectorySection,
-    "planner": PlannerSection, "solver": SolverSection, "cost": CostSection,
+    "hand": HandSection,
+    "object": ObjectSection,
+    "contact": ContactSection,
+    "world": WorldSection,
+    "task": TaskSection,
+    "grasp": GraspSection,
+    "trajectory": TrajectorySection,
+    "planner": PlannerSection,
+    "solver": SolverSection,
+    "cost": CostSection,
 }
 
 
 def _check_number(file, key, v, meta, want_int=False):
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ConfigError(file, key, f"expected {'an integer' if want_int else 'a number'}, got {type(v).__name__} {v!r}")
+        raise ConfigError(
+            file,
+            key,
+            f"expected {'an integer' if want_int else 'a number'}, got {type(v).__name__} {v!r}",
+        )
     if want_int and not isinstance(v, int):
         raise ConfigError(file, key, f"expected an integer, got {v!r}")
     if not math.isfinite(v):
         raise ConfigError(file, key, f"must be finite, got {v!r}")
     lo, hi = meta["lo"], meta["hi"]
     if lo is not None and (v <= lo if meta["lo_open"] else v < lo):
-        raise ConfigError(file, key, f"must be {'>' if meta['lo_open'] else '>='} {lo:g}, got {v!r}")
+        raise ConfigError(
+            file, key, f"must be {'>' if meta['lo_open'] else '>='} {lo:g}, got {v!r}"
+        )
     if hi is not None and v > hi:
         raise ConfigError(file, key, f"must be <= {hi:g}, got {v!r}")
     return int(v) if want_int else float(v)
@@ -191,7 +216,9 @@ def _convert(file: str, key: str, v: Any, meta: dict, base: Path) -> Any:
         return str((p if p.is_absolute() else base / p).resolve())
     if kind == "floats":
         if not isinstance(v, list):
-            raise ConfigError(file, key, f"expected a list of numbers, got {type(v).__name__} {v!r}")
+            raise ConfigError(
+                file, key, f"expected a list of numbers, got {type(v).__name__} {v!r}"
+            )
         if meta["n"] is not None and len(v) != meta["n"]:
             raise ConfigError(file, key, f"expected {meta['n']} numbers, got {len(v)}")
         return tuple(_check_number(file, f"{key}[{i}]", x, meta) for i, x in enumerate(v))
@@ -205,7 +232,9 @@ def parse_config(data: dict, file: str = "<config>", base: Path | None = None) -
         raise ConfigError(file, "", "top level must be a table")
     for name in data:
         if name not in _SECTION_TYPES:
-            raise ConfigError(file, name, f"unknown section (expected one of {', '.join(_SECTION_TYPES)})")
+            raise ConfigError(
+                file, name, f"unknown section (expected one of {', '.join(_SECTION_TYPES)})"
+            )
     sections = {}
     for name, cls in _SECTION_TYPES.items():
         if name not in data:
@@ -216,7 +245,9 @@ def parse_config(data: dict, file: str = "<config>", base: Path | None = None) -
         fields = {f.name: f for f in dataclasses.fields(cls)}
         for k in table:
             if k not in fields:
-                raise ConfigError(file, f"{name}.{k}", f"unknown key (expected one of {', '.join(fields)})")
+                raise ConfigError(
+                    file, f"{name}.{k}", f"unknown key (expected one of {', '.join(fields)})"
+                )
         vals = {}
         for k, f in fields.items():
             if k not in table:
@@ -236,13 +267,19 @@ def _cross_checks(cfg: Config, file: str) -> None:
         raise ConfigError(file, "task.init_quaternion", "must be a non-zero quaternion")
     c = cfg.contact
     if c.f_max <= c.f_min:
-        raise ConfigError(file, "contact.f_max", f"must be > contact.f_min = {c.f_min:g}, got {c.f_max:g}")
+        raise ConfigError(
+            file, "contact.f_max", f"must be > contact.f_min = {c.f_min:g}, got {c.f_max:g}"
+        )
     lo, hi = cfg.trajectory.dT_range
     if hi < lo:
         raise ConfigError(file, "trajectory.dT_range", f"lower bound {lo:g} exceeds upper {hi:g}")
     g = cfg.grasp
     if len(g.azimuth_deg) != len(g.elevation_deg):
-        raise ConfigError(file, "grasp.elevation_deg", f"needs one angle per finger ({len(g.azimuth_deg)}), got {len(g.elevation_deg)}")
+        raise ConfigError(
+            file,
+            "grasp.elevation_deg",
+            f"needs one angle per finger ({len(g.azimuth_deg)}), got {len(g.elevation_deg)}",
+        )
 
 
 def load_config(path: str | Path | None = None) -> Config:
@@ -264,10 +301,18 @@ def check_against_model(cfg: Config, model) -> None:
     """Checks that need the hand: per-finger and per-joint list lengths."""
     file = cfg.path
     F, J = model.n_fingers, model.n_joints
-    for key, vals, n in (("grasp.azimuth_deg", cfg.grasp.azimuth_deg, F), ("grasp.elevation_deg", cfg.grasp.elevation_deg, F),
-                         ("grasp.q_guess_deg", cfg.grasp.q_guess_deg, J), ("cost.torque_weights", cfg.cost.torque_weights, J)):
+    for key, vals, n in (
+        ("grasp.azimuth_deg", cfg.grasp.azimuth_deg, F),
+        ("grasp.elevation_deg", cfg.grasp.elevation_deg, F),
+        ("grasp.q_guess_deg", cfg.grasp.q_guess_deg, J),
+        ("cost.torque_weights", cfg.cost.torque_weights, J),
+    ):
         if len(vals) != n:
-            raise ConfigError(file, key, f"needs {n} values for this hand ({F} fingers, {J} joints), got {len(vals)}")
+            raise ConfigError(
+                file,
+                key,
+                f"needs {n} values for this hand ({F} fingers, {J} joints), got {len(vals)}",
+            )
 
 
 def load_model(cfg: Config):

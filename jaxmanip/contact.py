@@ -54,7 +54,12 @@ def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
     radii = jnp.asarray(radii, q.dtype)
     n = frame[:, :, 2]
     point = _contact_points(radii, x_O, R_O, n)
-    gap = jnp.stack([ellipsoid.distance_to_plane(radii, x_O, R_O, face[i], n[i]) for i in range(model.n_fingers)])
+    gap = jnp.stack(
+        [
+            ellipsoid.distance_to_plane(radii, x_O, R_O, face[i], n[i])
+            for i in range(model.n_fingers)
+        ]
+    )
     d = point - face
     uv = jnp.stack([jnp.sum(d * frame[:, :, 0], -1), jnp.sum(d * frame[:, :, 1], -1)], -1)
     return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
@@ -62,7 +67,12 @@ def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
 
 def _contact_points(radii, x_O, R_O, normals):
     """Object contact points (F, 3) for plate normals (F, 3)."""
-    return jnp.stack([ellipsoid.contact_point_world(radii, x_O, R_O, normals[i]) for i in range(normals.shape[0])])
+    return jnp.stack(
+        [
+            ellipsoid.contact_point_world(radii, x_O, R_O, normals[i])
+            for i in range(normals.shape[0])
+        ]
+    )
 
 
 def grasp_map(point: jnp.ndarray, frame: jnp.ndarray, x_O: jnp.ndarray) -> jnp.ndarray:
@@ -133,6 +143,8 @@ def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     return sigma_G, sigma_J
 
 
-def relative_velocity(G: jnp.ndarray, J: jnp.ndarray, V_O: jnp.ndarray, qd: jnp.ndarray) -> jnp.ndarray:
+def relative_velocity(
+    G: jnp.ndarray, J: jnp.ndarray, V_O: jnp.ndarray, qd: jnp.ndarray
+) -> jnp.ndarray:
     """(3F,) v = G^T V_O - J q_dot: object minus finger material-point velocity, contact frames (eq. 1)."""
     return G.T @ V_O - J @ qd

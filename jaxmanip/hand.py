@@ -96,7 +96,14 @@ class HandModel:
 def rpy_matrix(rpy) -> np.ndarray:
     """URDF fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
     r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(r),
+        math.sin(r),
+        math.cos(p),
+        math.sin(p),
+        math.cos(y),
+        math.sin(y),
+    )
     return np.array(
         [
             [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
@@ -152,9 +159,16 @@ def load_hand(path: str | Path) -> HandModel:
         jtype = el.get("type")
         key = f"joint[{name}]"
         if jtype not in ("revolute", "continuous"):
-            raise ConfigError(file, key, f"unsupported joint type {jtype!r} (revolute or continuous only)")
+            raise ConfigError(
+                file, key, f"unsupported joint type {jtype!r} (revolute or continuous only)"
+            )
         par, chi = el.find("parent"), el.find("child")
-        if par is None or chi is None or par.get("link") not in links or chi.get("link") not in links:
+        if (
+            par is None
+            or chi is None
+            or par.get("link") not in links
+            or chi.get("link") not in links
+        ):
             raise ConfigError(file, key, "parent and child must name links of this file")
         joints.append((name, jtype, par.get("link"), chi.get("link"), el))
     if not joints:
@@ -170,7 +184,7 @@ def load_hand(path: str | Path) -> HandModel:
 
     n = len(joints)
     parent = []
-    for name, _, par, _, _ in joints:
+    for _name, _, par, _, _ in joints:
         parent.append(child_of.get(par, -1))
     # topological order (parents first); detect cycles
     order, done = [], set()
@@ -193,14 +207,25 @@ def load_hand(path: str | Path) -> HandModel:
         key = f"joint[{name}]"
         origin_R[j], origin_p[j] = _origin(file, key, el)
         ax_el = el.find("axis")
-        ax = np.array(_floats(file, key + ".axis.xyz", ax_el.get("xyz"), 3) if ax_el is not None else [1.0, 0, 0])
+        ax = np.array(
+            _floats(file, key + ".axis.xyz", ax_el.get("xyz"), 3)
+            if ax_el is not None
+            else [1.0, 0, 0]
+        )
         if np.linalg.norm(ax) < 1e-12:
             raise ConfigError(file, key + ".axis.xyz", "axis must be non-zero")
         axis[j] = ax / np.linalg.norm(ax)
         lim = el.find("limit")
         if lim is None:
-            raise ConfigError(file, key + ".limit", "missing <limit> (position and effort limits are required)")
-        for attr, arr, default in (("lower", lower, None), ("upper", upper, None), ("effort", effort, None), ("velocity", velocity, "inf")):
+            raise ConfigError(
+                file, key + ".limit", "missing <limit> (position and effort limits are required)"
+            )
+        for attr, arr, default in (
+            ("lower", lower, None),
+            ("upper", upper, None),
+            ("effort", effort, None),
+            ("velocity", velocity, "inf"),
+        ):
             txt = lim.get(attr, default)
             if txt is None and jtype == "continuous" and attr in ("lower", "upper"):
                 txt = "-inf" if attr == "lower" else "inf"
@@ -230,7 +255,13 @@ def load_hand(path: str | Path) -> HandModel:
             raise ConfigError(file, lkey, "mass and inertia must be numbers") from None
         if not mass[j] > 0:
             raise ConfigError(file, lkey + ".mass", f"must be > 0, got {mass[j]}")
-        Ic = np.array([[I["ixx"], I["ixy"], I["ixz"]], [I["ixy"], I["iyy"], I["iyz"]], [I["ixz"], I["iyz"], I["izz"]]])
+        Ic = np.array(
+            [
+                [I["ixx"], I["ixy"], I["ixz"]],
+                [I["ixy"], I["iyy"], I["iyz"]],
+                [I["ixz"], I["iyz"], I["izz"]],
+            ]
+        )
         com[j] = pc
         inertia[j] = Rc @ Ic @ Rc.T
 
@@ -242,12 +273,24 @@ def load_hand(path: str | Path) -> HandModel:
         lname = joints[j][3]
         boxes = [c for c in links[lname].findall("collision") if c.find("geometry/box") is not None]
         if len(boxes) != 1:
-            raise ConfigError(file, f"link[{lname}].collision",
-                              f"a finger's last link must carry exactly one collision <box> (the plate), found {len(boxes)}")
+            raise ConfigError(
+                file,
+                f"link[{lname}].collision",
+                f"a finger's last link must carry exactly one collision <box> (the plate), found {len(boxes)}",
+            )
         Rb, pb = _origin(file, f"link[{lname}].collision", boxes[0])
-        size = np.array(_floats(file, f"link[{lname}].collision.box.size", boxes[0].find("geometry/box").get("size"), 3))
+        size = np.array(
+            _floats(
+                file,
+                f"link[{lname}].collision.box.size",
+                boxes[0].find("geometry/box").get("size"),
+                3,
+            )
+        )
         if not np.all(size > 0):
-            raise ConfigError(file, f"link[{lname}].collision.box.size", f"must be > 0, got {size.tolist()}")
+            raise ConfigError(
+                file, f"link[{lname}].collision.box.size", f"must be > 0, got {size.tolist()}"
+            )
         plate_R.append(Rb)
         plate_p.append(pb)
         plate_size.append(size)
@@ -259,12 +302,27 @@ def load_hand(path: str | Path) -> HandModel:
         finger_joints.append(tuple(reversed(chain)))
 
     return HandModel(
-        origin_R=origin_R, origin_p=origin_p, axis=axis, lower=lower, upper=upper, effort=effort,
-        velocity=velocity, mass=mass, com=com, inertia=inertia,
-        plate_R=np.stack(plate_R), plate_p=np.stack(plate_p), plate_size=np.stack(plate_size),
-        parent=tuple(parent), order=tuple(order), finger_joints=tuple(finger_joints), leaf=tuple(leaves),
-        joint_names=tuple(j[0] for j in joints), link_names=tuple(j[3] for j in joints),
-        root_name=root_name, urdf_path=str(path.resolve()),
+        origin_R=origin_R,
+        origin_p=origin_p,
+        axis=axis,
+        lower=lower,
+        upper=upper,
+        effort=effort,
+        velocity=velocity,
+        mass=mass,
+        com=com,
+        inertia=inertia,
+        plate_R=np.stack(plate_R),
+        plate_p=np.stack(plate_p),
+        plate_size=np.stack(plate_size),
+        parent=tuple(parent),
+        order=tuple(order),
+        finger_joints=tuple(finger_joints),
+        leaf=tuple(leaves),
+        joint_names=tuple(j[0] for j in joints),
+        link_names=tuple(j[3] for j in joints),
+        root_name=root_name,
+        urdf_path=str(path.resolve()),
     )
 
 

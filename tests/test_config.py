@@ -60,7 +60,18 @@ def test_default_config_loads():
     assert cfg.task.goal_angle_deg == 30.0 and cfg.trajectory.dT == 1.0
     assert Path(cfg.hand.urdf).is_file()
     d = cfg.to_dict()
-    assert set(d) == {"hand", "object", "contact", "world", "task", "grasp", "trajectory", "planner", "solver", "cost"}
+    assert set(d) == {
+        "hand",
+        "object",
+        "contact",
+        "world",
+        "task",
+        "grasp",
+        "trajectory",
+        "planner",
+        "solver",
+        "cost",
+    }
     # round trip: the resolved mapping validates to the same config
     assert parse_config(d, cfg.path) == cfg
 
@@ -90,7 +101,11 @@ CASES = [
     (lambda d: _set(d, "trajectory.steps", 51.5), "trajectory.steps", "expected an integer"),
     (lambda d: _set(d, "contact.friction", 0.0), "contact.friction", "must be > 0"),
     (lambda d: _set(d, "contact.friction", "high"), "contact.friction", "expected a number"),
-    (lambda d: _set(d, "trajectory.random_dT", 1), "trajectory.random_dT", "expected true or false"),
+    (
+        lambda d: _set(d, "trajectory.random_dT", 1),
+        "trajectory.random_dT",
+        "expected true or false",
+    ),
     (lambda d: _set(d, "contact.f_max", 0.05), "contact.f_max", "must be > contact.f_min"),
     (lambda d: _set(d, "task.goal_axis", [0, 0, 0]), "task.goal_axis", "non-zero"),
     (lambda d: _set(d, "cost.torque_weights", [1.0, 1.0]), "cost.torque_weights", "needs 9 values"),
@@ -136,7 +151,12 @@ def test_urdf_without_plate(tmp_path, capsys):
     data = _set(base_data(), "hand.urdf", str(bad))
     rc, err = run_grasp(tmp_path, dump(data), capsys)
     assert rc == 2
-    assert "hand.urdf" in err and "noplate.urdf" in err and "f2_link3" in err and "collision <box>" in err
+    assert (
+        "hand.urdf" in err
+        and "noplate.urdf" in err
+        and "f2_link3" in err
+        and "collision <box>" in err
+    )
 
 
 def test_malformed_urdf(tmp_path, capsys):
@@ -158,7 +178,16 @@ def test_cli_exit_status_and_no_traceback(tmp_path):
     path = tmp_path / "cfg.toml"
     path.write_text(dump(_set(base_data(), "object.mass", -1.0)))
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    r = subprocess.run([sys.executable, "-m", "jaxmanip", "grasp", "--config", str(path)],
-                       capture_output=True, text=True, env=env, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-m", "jaxmanip", "grasp", "--config", str(path)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert r.returncode == 2
-    assert r.stderr.strip().count("\n") == 0 and "object.mass" in r.stderr and "Traceback" not in r.stderr
+    assert (
+        r.stderr.strip().count("\n") == 0
+        and "object.mass" in r.stderr
+        and "Traceback" not in r.stderr
+    )

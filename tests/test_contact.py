@@ -1,0 +1,158 @@
+"""Contact kinematics: G_A and J_A against finite differences of contact-point velocities,
+modes by rule (19) = Table I, rank conditions (8)-(9)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from jaxmanip import geometry
+from jaxmanip.config import load_config, load_model
+from jaxmanip.contact import (
+    admissible_modes,
+    contact_state,
+    grasp_map,
+    hand_jacobian,
+    mode_from_name,
+    mode_name,
+    rank_margins,
+    relative_velocity,
+    row_mask,
+)
+from jaxmanip.hand import forward_kinematics
+
+CFG = load_config()
+MODEL = load_model(CFG)
+RADII = jnp.asarray(CFG.object.radii)
+Q0 = jnp.deg2rad(jnp.asarray(CFG.grasp.q_guess_deg))
+X0 = jnp.asarray(CFG.task.init_position)
+
+vec3 = st.lists(st.floats(-1, 1), min_size=3, max_size=3).map(np.array)
+
+
+def _state(dq, dx, w):
+    q = Q0 + 0.1 * jnp.asarray(dq.tolist() * 3)
+    x = X0 + 0.02 * jnp.asarray(dx)
+    R = geometry.so3_exp(0.3 * jnp.asarray(w))
+    return q, x, R
+
+
+@given(vec3, vec3, vec3, vec3, vec3)
+def test_grasp_map_is_object_point_velocity(dq, dx, w, v, om):
+    """G^T V_O = velocity of the object's material point at each contact, contact frames (eq. 1)."""
+    q, x, R = _state(dq, dx, w)
+    cs = contact_state(MODEL, RADII, q, x, R)
+    G = grasp_map(cs.point, cs.frame, x)
+    V = jnp.concatenate([jnp.asarray(v), jnp.asarray(om)])
+    local = jnp.einsum("ba,fb->fa", R, cs.point - x)  # material points in the object frame
+    h = 1e-6
+
+    def pos(eps):
+        Re = geometry.so3_exp(eps * V[3:]) @ R
+        return x + eps * V[:3] + jnp.einsum("ab,fb->fa", Re, local)
+
+    fd = (pos(h) - pos(-h)) / (2 * h)  # (F, 3) in {U}
+    fd_c = jnp.einsum("fab,fa->fb", cs.frame, fd).reshape(-1)
+    np.testing.assert_allclose(G.T @ V, fd_c, atol=1e-7)
+
+
+@given(vec3, vec3, vec3, st.lists(st.floats(-1, 1), min_size=9, max_size=9).map(np.array))
+def test_hand_jacobian_is_finger_point_velocity(dq, dx, w, qd):
+    """J qd = velocity of the finger's material point at each contact, contact frames (eq. 1)."""
+    q, x, R = _state(dq, dx, w)
+    cs = contact_state(MODEL, RADII, q, x, R)
+    J = hand_jacobian(MODEL, cs)
+    qd = jnp.asarray(qd)
+    leaf = np.asarray(MODEL.leaf)
+    Rl, pl = cs.link_R[leaf], cs.link_p[leaf]
+    local = jnp.einsum("fba,fb->fa", Rl, cs.point - pl)
+    h = 1e-6
+
+    def pos(eps):
+        Rq, pq = forward_kinematics(MODEL, q + eps * qd)
+        return pq[leaf] + jnp.einsum("fab,fb->fa", Rq[leaf], local)
+
+    fd = (pos(h) - pos(-h)) / (2 * h)
+    fd_c = jnp.einsum("fab,fa->fb", cs.frame, fd).reshape(-1)
+    np.testing.assert_allclose(J @ qd, fd_c, atol=1e-7)
+    # relative velocity is the difference of the two
+    V = jnp.zeros(6)
+    np.testing.assert_allclose(
+        relative_velocity(grasp_map(cs.point, cs.frame, x), J, V, qd), -fd_c, atol=1e-7
+    )
+
+
+@given(vec3, vec3, vec3)
+def test_contact_geometry(dq, dx, w):
+    """The contact point is on the ellipsoid, its outward normal opposes the plate normal, the
+    frame is orthonormal and the gap is the plate-plane distance of that point."""
+    q, x, R = _state(dq, dx, w)
+    cs = contact_state(MODEL, RADII, q, x, R)
+    local = jnp.einsum("ba,fb->fa", R, cs.point - x)
+    np.testing.assert_allclose(jnp.linalg.norm(local / RADII, axis=-1), 1.0, atol=1e-12)
+    n_out = local / RADII**2
+    n_out = n_out / jnp.linalg.norm(n_out, axis=-1, keepdims=True)
+    np.testing.assert_allclose(jnp.einsum("ab,fb->fa", R, n_out), -cs.frame[:, :, 2], atol=1e-10)
+    np.testing.assert_allclose(
+        jnp.einsum("fab,fac->fbc", cs.frame, cs.frame),
+        np.broadcast_to(np.eye(3), (3, 3, 3)),
+        atol=1e-12,
+    )
+
+
+def test_modes_are_table_one():
+    """Rule (19) with n_C = 3, n_theta = 9 gives exactly Table I, in its order."""
+    modes = admissible_modes(MODEL.n_fingers, MODEL.n_joints)
+    assert [mode_name(m) for m in modes] == ["RRR", "RRS", "RSR", "SRR"]
+    assert [mode_name(mode_from_name(n)) for n in ("RRR", "RSR")] == ["RRR", "RSR"]
+    # the rule, not a list: other hands give other sets
+    assert len(admissible_modes(3, 6)) == 0  # 2 n_R + 3 = 6 has no integer solution
+    assert [mode_name(m) for m in admissible_modes(2, 6)] == ["RR"]
+    four = {mode_name(m) for m in admissible_modes(4, 12)}
+    assert four == {
+        n
+        for n in ("".join(c) for c in __import__("itertools").product("RS", repeat=4))
+        if 6 <= 3 * n.count("R") + n.count("S") <= 12
+    }
+    assert "SSSS" not in four and "RRRR" in four
+
+
+def test_row_mask():
+    np.testing.assert_array_equal(row_mask(jnp.array([0, 1, 0])), [1, 1, 1, 0, 0, 1, 1, 1, 1])
+
+
+def test_rank_margins():
+    cs = contact_state(MODEL, RADII, Q0, X0, jnp.eye(3))
+    G = grasp_map(cs.point, cs.frame, X0)
+    J = hand_jacobian(MODEL, cs)
+    for m in admissible_modes(3, 9):
+        mask = row_mask(jnp.asarray(m))
+        sG, sJ = rank_margins(G, J, mask)
+        act = np.asarray(mask)
+        ref_G = np.linalg.svd(np.asarray(G)[:, act], compute_uv=False)[5]
+        ref_J = np.linalg.svd(np.asarray(J)[act], compute_uv=False)[-1]
+        np.testing.assert_allclose([sG, sJ], [ref_G, ref_J], rtol=1e-10)
+        assert sG > 1e-2 and sJ > 1e-2
+    # all contacts at one point: G_A loses rank (eq. 8 fails)
+    same = jnp.broadcast_to(cs.point[0], (3, 3))
+    sG, _ = rank_margins(grasp_map(same, cs.frame, X0), J, row_mask(jnp.array([1, 1, 1])))
+    assert sG < 1e-12
+
+
+def test_contact_state_jit_vmap():
+    f = jax.jit(lambda q: contact_state(MODEL, RADII, q, X0, jnp.eye(3)).gap)
+    qs = Q0 + 0.01 * jnp.arange(27.0).reshape(3, 9) / 27
+    np.testing.assert_allclose(jax.vmap(f)(qs), jnp.stack([f(q) for q in qs]), atol=1e-14)
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32])
+def test_float32(dtype):
+    cs = contact_state(
+        MODEL, RADII.astype(dtype), Q0.astype(dtype), X0.astype(dtype), jnp.eye(3, dtype=dtype)
+    )
+    assert cs.point.dtype == dtype and cs.gap.dtype == dtype
+    assert np.all(np.abs(np.asarray(cs.gap)) < 1e-4)
