@@ -120,6 +120,7 @@ class SolverSection:
     inner_iterations: int = _field("int", lo=1)
     eps: float = _pos()
     rho: float = _pos()
+    relaxation: float = _field("float", lo=0.0, lo_open=True, hi=2.0)
     tol_residual: float = _pos()
     tol_step: float = _pos()
 

@@ -22,6 +22,7 @@ import numpy as np
 from . import ellipsoid
 from ._pytree import pytree_dataclass
 from .hand import HandModel, forward_kinematics, plate_frames, point_jacobian_from_frames
+from .linalg import lambda_min_lower
 
 ROLLING, SLIDING = 0, 1
 
@@ -128,18 +129,21 @@ def row_mask(mode: jnp.ndarray) -> jnp.ndarray:
 
 
 def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
-    """Smallest relevant singular values for eqs. (8) and (9).
+    """Lower bounds on the smallest relevant singular values for eqs. (8) and (9).
 
     Returns (sigma_G, sigma_J): the 6th singular value of G_A (6, m) (rank 6: kinematically
-    determinate) and the m-th of J_A (m, n_theta) (full row rank: manipulable), m = active rows.
-    Inactive rows/columns are zeroed, which leaves the active singular values unchanged.
+    determinate) and the m-th of J_A (m, n_theta) (full row rank: manipulable), m = active rows,
+    each as ``sqrt(lambda_min)`` of the Gram matrix bounded from below within ~4 % (see
+    :func:`jaxmanip.linalg.lambda_min_lower`); 0 when rank-deficient. The inactive rows of J_A
+    get a unit diagonal in its Gram matrix, scaled above the active block so they never decide.
     """
     maskf = mask.astype(G.dtype)
-    sG = jnp.linalg.svd(G * maskf[None, :], compute_uv=False)
-    sJ = jnp.linalg.svd(J * maskf[:, None], compute_uv=False)
-    m = jnp.sum(mask.astype(jnp.int32))
-    sigma_G = sG[5]
-    sigma_J = jnp.where(m <= sJ.shape[0], sJ[jnp.clip(m - 1, 0, sJ.shape[0] - 1)], 0.0)
+    Gm = G * maskf[None, :]
+    sigma_G = jnp.sqrt(lambda_min_lower(Gm @ Gm.T))
+    Jm = J * maskf[:, None]
+    K = Jm @ Jm.T
+    big = 1.0 + jnp.trace(K)
+    sigma_J = jnp.sqrt(lambda_min_lower(K + jnp.diag((1.0 - maskf) * big)))
     return sigma_G, sigma_J
 
 

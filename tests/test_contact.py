@@ -135,7 +135,9 @@ def test_rank_margins():
         act = np.asarray(mask)
         ref_G = np.linalg.svd(np.asarray(G)[:, act], compute_uv=False)[5]
         ref_J = np.linalg.svd(np.asarray(J)[act], compute_uv=False)[-1]
-        np.testing.assert_allclose([sG, sJ], [ref_G, ref_J], rtol=1e-10)
+        # lower bounds within the 4 % of linalg.lambda_min_lower (sqrt of its 7 %)
+        assert ref_G * 0.96 <= sG <= ref_G * (1 + 1e-9)
+        assert ref_J * 0.96 <= sJ <= ref_J * (1 + 1e-9)
         assert sG > 1e-2 and sJ > 1e-2
     # all contacts at one point: G_A loses rank (eq. 8 fails)
     same = jnp.broadcast_to(cs.point[0], (3, 3))

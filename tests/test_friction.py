@@ -1,0 +1,573 @@
+"""Tests of jaxmanip.friction: cone projections and the force-distribution solver.
+
+Oracles: cvxpy + Clarabel (test-only) for the projections and for the solver (eqs. 6, 7, 10,
+11, 20): same verdict on every instance, same optimum on the feasible ones. Instances are
+random grasps of three contacts on the paper's ellipsoid (inward normals, random tangent
+frames), seeded so that the test is deterministic.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import cvxpy as cp
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from jaxmanip.friction import (
+    ForceSolution,
+    SolverSettings,
+    contact_set_projection,
+    soc_projection,
+    solve_forces,
+)
+
+SET = SolverSettings.default()
+MU, F_MIN, F_MAX, EPS = SET.mu, SET.f_min, SET.f_max, SET.eps
+RADII = (0.2, 0.2, 0.16)  # the paper's ellipsoid [m]
+KEYS = ("G", "w", "Jc", "tau0", "W", "sliding", "slip")
+
+_soc = jax.jit(soc_projection)
+_cset = jax.jit(contact_set_projection)
+_solve = jax.jit(solve_forces)
+_solve_batch = jax.jit(jax.vmap(solve_forces, in_axes=(0,) * 7 + (None,)))
+_soc_jacfwd, _soc_jacrev = jax.jit(jax.jacfwd(soc_projection)), jax.jit(jax.jacrev(soc_projection))
+_cset_jacfwd = jax.jit(jax.jacfwd(contact_set_projection))
+_cset_jacrev = jax.jit(jax.jacrev(contact_set_projection))
+
+finite = st.floats(-10.0, 10.0, allow_nan=False, allow_infinity=False)
+vec3 = st.tuples(finite, finite, finite).map(np.array)
+mus = st.floats(0.05, 3.0)
+
+
+# --------------------------------------------------------------------------------------------
+# Projections
+# --------------------------------------------------------------------------------------------
+
+
+def _in_cone(x, mu, tol):
+    return np.linalg.norm(x[:2]) <= mu * x[2] + tol
+
+
+@given(vec3, mus)
+def test_soc_projection_invariants(v, mu):
+    p = np.asarray(_soc(jnp.asarray(v), mu))
+    tol = 1e-12 * (1 + np.linalg.norm(v))
+    assert _in_cone(p, mu, tol)
+    np.testing.assert_allclose(np.asarray(_soc(jnp.asarray(p), mu)), p, atol=tol)  # idempotent
+    # Moreau: v = P_K(v) + P_K°(v), K° = -K_{1/mu}, the two parts orthogonal.
+    q = -np.asarray(_soc(jnp.asarray(-v), 1.0 / mu))
+    assert np.linalg.norm(q[:2]) <= -q[2] / mu + tol  # q in the polar cone
+    np.testing.assert_allclose(p + q, v, atol=1e-10 * (1 + np.linalg.norm(v)))
+    assert abs(np.dot(p, q)) <= 1e-10 * (1 + np.dot(v, v))
+
+
+@given(vec3, mus, st.floats(0.0, 2.0), st.floats(0.0, 20.0))
+def test_truncated_cone_projection_is_the_projection(v, mu, f_min, width):
+    f_max = f_min + width
+    p = np.asarray(_cset(jnp.asarray(v), mu, f_min, f_max, False, jnp.zeros(2)))
+    tol = 1e-12 * (1 + np.linalg.norm(v) + f_max)
+    assert _in_cone(p, mu, tol) and f_min - tol <= p[2] <= f_max + tol
+    again = _cset(jnp.asarray(p), mu, f_min, f_max, False, jnp.zeros(2))
+    np.testing.assert_allclose(np.asarray(again), p, atol=tol)
+    # Variational inequality of a projection: (v - p) . (c - p) <= 0 for every c in the set.
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        cz = rng.uniform(f_min, f_max)
+        ang, r = rng.uniform(0, 2 * np.pi), np.sqrt(rng.uniform()) * mu * cz
+        c = np.array([r * np.cos(ang), r * np.sin(ang), cz])
+        assert np.dot(v - p, c - p) <= 1e-9 * (1 + np.dot(v, v) + f_max**2)
+
+
+@given(vec3, mus, st.floats(0.0, 2.0), st.floats(0.0, 20.0), st.floats(0.0, 2 * np.pi))
+def test_ray_projection(v, mu, f_min, width, ang):
+    f_max = f_min + width
+    d = np.array([np.cos(ang), np.sin(ang)])
+    p = np.asarray(_cset(jnp.asarray(v), mu, f_min, f_max, True, jnp.asarray(3.0 * d)))
+    tol = 1e-12 * (1 + np.linalg.norm(v) + f_max)
+    np.testing.assert_allclose(p[:2], -mu * p[2] * d, atol=tol)  # on the ray, opposite d
+    assert f_min - tol <= p[2] <= f_max + tol
+    u = np.r_[-mu * d, 1.0]
+    s = p[2]
+    # Optimal on the segment: the derivative of |s u - v|^2 points outward at a clipped end.
+    g = np.dot(s * u - v, u)
+    assert (
+        (abs(g) <= 1e-9 * (1 + np.linalg.norm(v)))
+        or (s <= f_min + tol and g > 0)
+        or (s >= f_max - tol and g < 0)
+    )
+
+
+def test_soc_projection_special_cases():
+    cases = [  # (v, mu, expected)
+        ((0.0, 0.0, 0.0), 0.5, (0.0, 0.0, 0.0)),  # apex
+        ((0.0, 0.0, -2.0), 0.5, (0.0, 0.0, 0.0)),  # polar cone
+        ((0.0, 0.0, 2.0), 0.5, (0.0, 0.0, 2.0)),  # axis
+        ((1.0, 0.0, 0.0), 1.0, (0.5, 0.0, 0.5)),  # onto the 45 deg boundary
+        ((1.0, 0.0, 2.0), 0.0, (0.0, 0.0, 2.0)),  # mu = 0: the cone is the ray
+        ((0.0, 0.0, -1.0), 0.0, (0.0, 0.0, 0.0)),
+    ]
+    for v, mu, expected in cases:
+        np.testing.assert_allclose(np.asarray(_soc(jnp.asarray(v), mu)), expected, atol=1e-15)
+
+
+@pytest.mark.parametrize("shape", [(), (1,), (3, 1, 2, 1)])
+def test_soc_projection_batches(shape):
+    rng = np.random.default_rng(1)
+    v = rng.normal(size=shape + (3,)) * 3
+    out = np.asarray(soc_projection(jnp.asarray(v), 0.7))
+    flat = np.stack([np.asarray(_soc(jnp.asarray(x), 0.7)) for x in v.reshape(-1, 3)])
+    np.testing.assert_allclose(out.reshape(-1, 3), flat, rtol=0, atol=1e-15)
+    assert out.shape == v.shape
+
+
+@pytest.mark.parametrize(
+    "v", [(0.0, 0.0, 0.0), (0.0, 0.0, 1.0), (0.0, 0.0, -1.0), (0.3, -0.2, 0.05), (1e-30, 0, 0)]
+)
+def test_projection_jacobians_are_finite(v):
+    v = jnp.asarray(v)
+    for jac in (
+        _soc_jacfwd(v, 0.5),
+        _soc_jacrev(v, 0.5),
+        _cset_jacfwd(v, 0.5, 0.1, 2.0, False, jnp.zeros(2)),
+        _cset_jacrev(v, 0.5, 0.1, 2.0, True, jnp.zeros(2)),
+    ):
+        assert np.all(np.isfinite(np.asarray(jac)))
+
+
+def test_soc_projection_jacobian_matches_finite_differences():
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        v = rng.normal(size=3)
+        J = np.asarray(_soc_jacfwd(jnp.asarray(v), 0.6))
+        h = 1e-6
+        fd = np.stack(
+            [
+                (
+                    np.asarray(_soc(jnp.asarray(v + h * e), 0.6))
+                    - np.asarray(_soc(jnp.asarray(v - h * e), 0.6))
+                )
+                / (2 * h)
+                for e in np.eye(3)
+            ],
+            axis=1,
+        )
+        np.testing.assert_allclose(J, fd, atol=1e-6)
+
+
+def test_projections_match_cvxpy():
+    """All three sets against Clarabel's projections on random points."""
+    rng = np.random.default_rng(3)
+    x = cp.Variable(3)
+    vp, mup, lo, hi = cp.Parameter(3), cp.Parameter(nonneg=True), cp.Parameter(), cp.Parameter()
+    up = cp.Parameter(3)
+    s = cp.Variable()
+    cone = cp.Problem(cp.Minimize(cp.sum_squares(x - vp)), [cp.norm(x[:2]) <= mup * x[2]])
+    trunc = cp.Problem(
+        cp.Minimize(cp.sum_squares(x - vp)),
+        [cp.norm(x[:2]) <= mup * x[2], x[2] >= lo, x[2] <= hi],
+    )
+    ray = cp.Problem(cp.Minimize(cp.sum_squares(s * up - vp)), [s >= lo, s <= hi])
+    worst = 0.0
+    for _ in range(25):
+        v = rng.normal(size=3) * rng.uniform(0.1, 10)
+        mu, f_min = rng.uniform(0.1, 2), rng.uniform(0, 1)
+        f_max = f_min + rng.uniform(0, 5)
+        d = rng.normal(size=2)
+        d /= np.linalg.norm(d)
+        vp.value, mup.value, lo.value, hi.value, up.value = v, mu, f_min, f_max, np.r_[-mu * d, 1]
+        cone.solve(solver=cp.CLARABEL)
+        ref_cone = x.value.copy()
+        trunc.solve(solver=cp.CLARABEL)
+        ref_trunc = x.value.copy()
+        ray.solve(solver=cp.CLARABEL)
+        ref_ray = s.value * up.value
+        v_ = jnp.asarray(v)
+        for got, ref in (
+            (_soc(v_, mu), ref_cone),
+            (_cset(v_, mu, f_min, f_max, False, jnp.asarray(d)), ref_trunc),
+            (_cset(v_, mu, f_min, f_max, True, jnp.asarray(d)), ref_ray),
+        ):
+            err = np.max(np.abs(np.asarray(got) - ref)) / (1 + np.linalg.norm(v))
+            worst = max(worst, err)
+    assert worst < 1e-6, worst
+
+
+# --------------------------------------------------------------------------------------------
+# Random instances and the Clarabel oracle
+# --------------------------------------------------------------------------------------------
+
+
+def _skew(p):
+    return np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+
+
+def _grasp_map(rng, F=3):
+    """G (6, 3F): contacts on the ellipsoid, inward normals, random tangent frames."""
+    A2 = np.diag(RADII) ** 2
+    az0 = rng.uniform(0, 2 * np.pi)
+    blocks = []
+    for i in range(F):
+        az = az0 + 2 * np.pi * i / F + rng.normal(0, 0.2)
+        el = rng.uniform(-1.0, 0.3)
+        n_out = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+        p = A2 @ n_out / np.sqrt(n_out @ A2 @ n_out)  # surface point with outward normal n_out
+        z = -n_out
+        a = rng.normal(size=3)
+        x = a - (a @ z) * z
+        x /= np.linalg.norm(x)
+        R = np.stack([x, np.cross(z, x), z], axis=1)
+        blocks.append(np.vstack([R, _skew(p) @ R]))
+    return np.hstack(blocks)
+
+
+def _instance(rng, slide=None, slipping=True, block=False, nq=9):
+    """A feasible instance: w = G f* for f* strictly inside the contact sets."""
+    G = _grasp_map(rng)
+    F = G.shape[1] // 3
+    Jc = rng.normal(0, 0.15, (3 * F, nq))
+    if block:  # finger i's joints only move contact i, as on the paper's hand
+        Jc = Jc * np.kron(np.eye(F), np.ones((3, nq // F)))
+    sliding = np.zeros(F, bool)
+    slip = np.zeros((F, 2))
+    if slide is not None:
+        sliding[slide] = True
+        if slipping:
+            slip[slide] = rng.normal(size=2) * rng.uniform(0.01, 0.1)
+    fs = []
+    for i in range(F):
+        fz = rng.uniform(0.5, 8.0)
+        if sliding[i] and slipping:
+            d = slip[i] / np.linalg.norm(slip[i])
+            fs.append(np.r_[-MU * d * fz, fz])
+        else:
+            ang, r = rng.uniform(0, 2 * np.pi), rng.uniform(0, 0.9) * MU * fz
+            fs.append(np.r_[r * np.cos(ang), r * np.sin(ang), fz])
+    f_star = np.concatenate(fs)
+    return dict(
+        G=G,
+        w=G @ f_star,
+        Jc=Jc,
+        tau0=rng.normal(0, 0.5, nq),
+        W=rng.uniform(0.5, 2.0, nq),
+        sliding=sliding,
+        slip=slip,
+        f_star=f_star,
+    )
+
+
+def _contact_constraints(f, inst, mu=MU, f_min=F_MIN, f_max=F_MAX):
+    cons = []
+    for i in range(inst["G"].shape[1] // 3):
+        fi = f[3 * i : 3 * i + 3]
+        cons += [cp.norm(fi[:2]) <= mu * fi[2], fi[2] >= f_min, fi[2] <= f_max]
+        speed = np.linalg.norm(inst["slip"][i])
+        if inst["sliding"][i] and speed >= SET.slip_tol:
+            cons.append(fi[:2] == -mu * inst["slip"][i] / speed * fi[2])
+    return cons
+
+
+def _clarabel(inst):
+    """(status, f, objective) of the same problem by cvxpy + Clarabel."""
+    n = inst["G"].shape[1]
+    f = cp.Variable(n)
+    tau = inst["tau0"] + inst["Jc"].T @ f
+    obj = 0.5 * cp.sum_squares(cp.multiply(np.sqrt(inst["W"]), tau)) + 0.5 * EPS * cp.sum_squares(f)
+    prob = cp.Problem(
+        cp.Minimize(obj), [inst["G"] @ f == inst["w"]] + _contact_constraints(f, inst)
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        prob.solve(solver=cp.CLARABEL)
+    return prob.status, f.value, prob.value
+
+
+def _row_scale(G):
+    length = np.sqrt(np.sum(G[3:] ** 2) / np.sum(G[:3] ** 2))
+    return np.r_[1.0, 1.0, 1.0, np.full(3, 1 / length)]
+
+
+def _distance(inst):
+    """min over the contact sets of |S (G f - w)|, relative to |S w| + F f_min."""
+    S = _row_scale(inst["G"])
+    f = cp.Variable(inst["G"].shape[1])
+    prob = cp.Problem(
+        cp.Minimize(cp.norm(cp.multiply(S, inst["G"] @ f - inst["w"]))),
+        _contact_constraints(f, inst),
+    )
+    prob.solve(solver=cp.CLARABEL)
+    return prob.value / (np.linalg.norm(S * inst["w"]) + 3 * F_MIN)
+
+
+def _args(insts, dtype=np.float64):
+    out = []
+    for k in KEYS:
+        a = np.stack([i[k] for i in insts])
+        out.append(jnp.asarray(a if a.dtype == bool else a.astype(dtype)))
+    return out
+
+
+def _one(inst, dtype=np.float64):
+    return [jnp.asarray(inst[k] if k == "sliding" else np.asarray(inst[k], dtype)) for k in KEYS]
+
+
+@pytest.fixture(scope="module")
+def oracle_set():
+    """48 feasible and 25 clearly infeasible instances with Clarabel's answers."""
+    rng = np.random.default_rng(20261201)
+    feasible = []
+    for k in range(48):
+        slide = None if k % 3 == 0 else int(rng.integers(3))
+        feasible.append(_instance(rng, slide=slide, slipping=k % 6 != 1, block=k % 2 == 0))
+    infeasible = []
+    while len(infeasible) < 25:
+        kind = len(infeasible) % 5
+        inst = _instance(rng, slide=None if kind < 2 else int(rng.integers(3)), block=True)
+        if kind == 0:  # more force than f_max allows
+            inst["w"] = inst["w"] * rng.uniform(6, 15)
+        elif kind == 1:  # the fingers would have to pull
+            inst["w"] = -inst["w"]
+        elif kind == 2:  # a tangential load the cones cannot take
+            t = np.zeros(6)
+            t[:3] = rng.normal(size=3)
+            inst["w"] = inst["w"] + 40 * t / np.linalg.norm(t)
+        elif kind == 3:  # a sliding contact's friction pointing the wrong way
+            i = int(np.argmax(inst["sliding"]))
+            f = inst["f_star"].copy()
+            f[3 * i : 3 * i + 2] *= -1
+            inst["w"] = inst["G"] @ f
+        else:  # a small random change of the wrench: a sliding mode leaves a 1-D feasible set
+            delta = rng.normal(size=6)
+            inst["w"] = inst["w"] + 0.05 * np.linalg.norm(inst["w"]) * delta / np.linalg.norm(delta)
+        d = _distance(inst)
+        if d >= 1e-2:  # a clear margin: 100 x the solver's res_tol
+            inst["distance"] = d
+            infeasible.append(inst)
+    insts = feasible + infeasible
+    refs = [_clarabel(i) for i in insts]
+    return insts, refs, _solve_batch(*_args(insts), SET)
+
+
+# --------------------------------------------------------------------------------------------
+# The solver
+# --------------------------------------------------------------------------------------------
+
+
+def test_solver_matches_clarabel(oracle_set):
+    """Same verdict on all 73 instances; same optimum on the 48 feasible ones.
+
+    Worst gaps measured (x86-64 CPU, default settings, 200 steps), float64 / float32:
+    verdict disagreements 0 / 0; relative objective gap 2.9e-9 / 6.4e-7; force difference
+    7.1e-5 / 7.0e-5 N (the cost is flat along directions weighted only by eps); torque
+    difference 3.0e-5 / 3.0e-5 N m; relative wrench residual of a feasible instance
+    7.9e-10 / 2.5e-6 (res_tol 1e-4); least relative residual of an infeasible one 2.0e-2,
+    never below its distance to the reachable wrenches (least distance 1.8e-2). Feasible
+    instances met the tolerances after 60 steps (median), 80 at most. The tolerances below
+    leave a factor of 10 or more over these.
+    """
+    insts, refs, sol = oracle_set
+    ok = np.array([r[0] == cp.OPTIMAL for r in refs])
+    assert ok.sum() == 48 and set(r[0] for r in refs[48:]) == {cp.INFEASIBLE}
+    np.testing.assert_array_equal(np.asarray(sol.feasible), ok)
+
+    f = np.asarray(sol.f)
+    obj = 0.5 * np.asarray(sol.cost) + 0.5 * EPS * np.sum(f**2, axis=1)
+    for k in np.nonzero(ok)[0]:
+        _, f_ref, v_ref = refs[k]
+        tau_ref = insts[k]["tau0"] + insts[k]["Jc"].T @ f_ref
+        assert abs(obj[k] - v_ref) <= 1e-6 * abs(v_ref), (k, obj[k], v_ref)
+        np.testing.assert_allclose(f[k], f_ref, atol=1e-3)
+        np.testing.assert_allclose(np.asarray(sol.tau)[k], tau_ref, atol=1e-3)
+
+    scale = np.array([np.linalg.norm(_row_scale(i["G"]) * i["w"]) + 3 * F_MIN for i in insts])
+    rel = np.asarray(sol.residual) / scale
+    assert np.all(rel[ok] <= SET.res_tol)
+    for k in np.nonzero(~ok)[0]:
+        assert rel[k] >= insts[k]["distance"] * (1 - 1e-6)
+    assert not np.any(np.asarray(sol.converged)[~ok])
+
+
+def test_float32_same_verdict(oracle_set):
+    """float32 in, float32 out, finite, the same verdicts and nearly the same optimum."""
+    insts, refs, _ = oracle_set
+    sol = _solve_batch(*_args(insts, np.float32), SET)
+    for leaf in (sol.f, sol.tau, sol.cost, sol.residual, sol.margin):
+        assert leaf.dtype == jnp.float32
+        assert np.all(np.isfinite(np.asarray(leaf)))
+    ok = np.array([r[0] == cp.OPTIMAL for r in refs])
+    np.testing.assert_array_equal(np.asarray(sol.feasible), ok)
+    f = np.asarray(sol.f, np.float64)
+    obj = 0.5 * np.asarray(sol.cost, np.float64) + 0.5 * EPS * np.sum(f**2, axis=1)
+    for k in np.nonzero(ok)[0]:
+        assert abs(obj[k] - refs[k][2]) <= 1e-5 * abs(refs[k][2])
+        np.testing.assert_allclose(f[k], refs[k][1], atol=1e-3)
+
+
+def test_sliding_force_lies_on_the_ray(oracle_set):
+    """A slipping contact's force: tangential part exactly opposite the slip, |f_t| = mu f_z."""
+    insts, _, sol = oracle_set
+    picked = [
+        k for k, i in enumerate(insts[:48]) if np.any(i["sliding"] & (np.abs(i["slip"]).sum(1) > 0))
+    ]
+    assert len(picked) >= 20
+    for k in picked:
+        inst = insts[k]
+        assert bool(sol.feasible[k])
+        i = int(np.argmax(inst["sliding"]))
+        fi = np.asarray(sol.f)[k, 3 * i : 3 * i + 3]
+        d = inst["slip"][i] / np.linalg.norm(inst["slip"][i])
+        np.testing.assert_allclose(fi[:2], -MU * fi[2] * d, atol=1e-12 * (1 + fi[2]))
+        assert abs(float(sol.margin[k, i])) <= 1e-12 * (1 + fi[2])
+        assert F_MIN <= fi[2] <= F_MAX
+
+
+def test_sliding_without_slip_is_rolling():
+    rng = np.random.default_rng(5)
+    inst = _instance(rng, slide=1, slipping=False)
+    rolling = dict(inst, sliding=np.zeros(3, bool))
+    a, b = _solve(*_one(inst), SET), _solve(*_one(rolling), SET)
+    assert bool(a.feasible)
+    np.testing.assert_array_equal(np.asarray(a.f), np.asarray(b.f))
+    # below slip_tol counts as not slipping too
+    slow = dict(inst, slip=np.full((3, 2), 0.3 * SET.slip_tol))
+    np.testing.assert_array_equal(np.asarray(_solve(*_one(slow), SET).f), np.asarray(b.f))
+
+
+@given(st.integers(0, 2**32 - 1), st.sampled_from([None, 0, 1, 2]), st.booleans())
+def test_solution_invariants(seed, slide, block):
+    """Whatever the verdict: f in the sets, tau and cost consistent, verdict implies tolerances."""
+    rng = np.random.default_rng(seed)
+    inst = _instance(rng, slide=slide, block=block)
+    if rng.uniform() < 0.5:
+        inst["w"] = inst["w"] * rng.uniform(-3, 10)
+    sol = _solve(*_one(inst), SET)
+    f = np.asarray(sol.f).reshape(3, 3)
+    assert np.all(np.asarray(sol.margin) >= -1e-12 * (1 + f[:, 2]))
+    assert np.all((f[:, 2] >= F_MIN - 1e-12) & (f[:, 2] <= F_MAX + 1e-12))
+    tau = inst["tau0"] + inst["Jc"].T @ f.reshape(-1)
+    np.testing.assert_allclose(np.asarray(sol.tau), tau, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(float(sol.cost), tau @ (inst["W"] * tau), rtol=1e-12)
+    S = _row_scale(inst["G"])
+    res = np.linalg.norm(S * (inst["G"] @ f.reshape(-1) - inst["w"]))
+    np.testing.assert_allclose(float(sol.residual), res, rtol=1e-9, atol=1e-12)
+    if bool(sol.feasible):
+        assert res <= SET.res_tol * (np.linalg.norm(S * inst["w"]) + 3 * F_MIN)
+        assert bool(sol.converged)
+    assert 0 < int(sol.iterations) <= SET.outer_iterations * SET.inner_iterations
+
+
+def _paper_grasp():
+    """The DESIGN.md grasp: the 1 kg ellipsoid held from below at ellipse angle -50 deg."""
+    th = np.deg2rad(-50.0)
+    r, h = RADII[0] * np.cos(th), RADII[2] * np.sin(th)  # 0.1286 m out, 0.1226 m down
+    n_out = np.array([np.cos(th) / RADII[0], np.sin(th) / RADII[2]])
+    n_out /= np.linalg.norm(n_out)  # (0.557, -0.830) in the (radial, up) plane
+    blocks = []
+    for az in np.deg2rad([0.0, 120.0, 240.0]):
+        e = np.array([np.cos(az), np.sin(az), 0.0])
+        p = r * e + np.array([0, 0, h])
+        z = -(n_out[0] * e + np.array([0, 0, n_out[1]]))
+        x = np.array([-np.sin(az), np.cos(az), 0.0])
+        R = np.stack([x, np.cross(z, x), z], axis=1)
+        blocks.append(np.vstack([R, _skew(p) @ R]))
+    G = np.hstack(blocks)
+    rng = np.random.default_rng(7)
+    Jc = rng.normal(0, 0.15, (9, 9)) * np.kron(np.eye(3), np.ones((3, 3)))
+    weight = np.array([0, 0, 9.81, 0, 0, 0])  # the contacts must carry m g
+    return dict(
+        G=G,
+        w=weight,
+        Jc=Jc,
+        tau0=np.zeros(9),
+        W=np.ones(9),
+        sliding=np.zeros(3, bool),
+        slip=np.zeros((3, 2)),
+    )
+
+
+def test_paper_scale_grasp_and_f_max():
+    inst = _paper_grasp()
+    sol = _solve(*_one(inst), SET)
+    assert bool(sol.feasible)
+    fz = np.asarray(sol.f).reshape(3, 3)[:, 2]
+    assert np.all((fz > 1.0) & (fz < 10.0)), fz  # a few N per finger
+    # Each finger lifts at most (0.830 + mu 0.557) f_z = 1.11 f_z, so 9.81 N needs f_z >= 2.9 N.
+    assert not bool(_solve(*_one(inst), SolverSettings(f_max=2.0)).feasible)
+    assert bool(_solve(*_one(inst), SolverSettings(f_max=4.0)).feasible)
+    # The fingers below cannot push the object down.
+    assert not bool(_solve(*_one(dict(inst, w=-inst["w"])), SET).feasible)
+
+
+@pytest.mark.parametrize(
+    "where", ["w", "G", "Jc", "tau0", "W", "slip_sliding", "slip_rolling", "mu", "all"]
+)
+def test_nan_inputs_are_infeasible(where):
+    rng = np.random.default_rng(8)
+    inst = _instance(rng, slide=0)
+    settings = SET
+    if where == "slip_sliding":
+        inst["slip"][0, 0] = np.nan
+    elif where == "slip_rolling":
+        inst["slip"][2, 1] = np.nan
+    elif where == "mu":
+        settings = SolverSettings(mu=float("nan"))
+    elif where == "all":
+        inst = {k: (v if k == "sliding" else np.full_like(v, np.nan)) for k, v in inst.items()}
+    else:
+        inst[where] = inst[where].copy()
+        inst[where].flat[3] = np.nan
+    sol = _solve(*_one(inst), settings)
+    assert sol.feasible.dtype == jnp.bool_ and sol.feasible.shape == ()
+    assert not bool(sol.feasible)
+    assert int(sol.iterations) == settings.outer_iterations * settings.inner_iterations
+
+
+def test_vmap_equals_single_calls(oracle_set):
+    insts, _, batch = oracle_set
+    picked = [0, 1, 2, 3, 48, 49, 50]
+    singles = [_solve(*_one(insts[k]), SET) for k in picked]
+    stacked = jax.tree.map(lambda *x: np.stack(x), *singles)
+    rows = jax.tree.map(lambda x: np.asarray(x)[np.asarray(picked)], batch)
+    assert isinstance(batch, ForceSolution)
+    for name in ("feasible", "converged", "iterations"):
+        np.testing.assert_array_equal(getattr(rows, name), getattr(stacked, name))
+    for name in ("f", "tau", "cost", "residual", "margin"):
+        np.testing.assert_allclose(
+            getattr(rows, name), getattr(stacked, name), rtol=1e-9, atol=1e-9
+        )
+
+
+def test_no_recompilation():
+    traces = []
+
+    def counted(*args):
+        traces.append(1)
+        return solve_forces(*args)
+
+    fn = jax.jit(counted)
+    rng = np.random.default_rng(9)
+    a, b = _instance(rng, slide=2), _instance(rng)
+    jax.block_until_ready(fn(*_one(a), SET))
+    size = fn._cache_size()
+    jax.block_until_ready(fn(*_one(b), SET))  # new values, same shapes
+    jax.block_until_ready(fn(*_one(a), SolverSettings(res_tol=1e-3, eps=1e-3, f_max=20.0)))
+    assert fn._cache_size() == size and len(traces) == 1
+    jax.block_until_ready(fn(*_one(a), SolverSettings(inner_iterations=5)))  # static: recompiles
+    assert fn._cache_size() == size + 1 and len(traces) == 2
+    # the batched entry point too
+    batch = jax.jit(jax.vmap(solve_forces, in_axes=(0,) * 7 + (None,)))
+    jax.block_until_ready(batch(*_args([a, b]), SET))
+    jax.block_until_ready(batch(*_args([b, a]), SolverSettings(step_tol=1e-3, mu=0.4)))
+    assert batch._cache_size() == 1
+
+
+def test_settings_are_pytrees_with_static_iteration_counts():
+    leaves, treedef = jax.tree.flatten(SET)
+    assert len(leaves) == 9  # eps, rho, alpha, mu, f_min, f_max, res_tol, step_tol, slip_tol
+    assert jax.tree.unflatten(treedef, leaves) == SET
+    assert jax.tree.structure(SolverSettings(inner_iterations=3)) != treedef
+    assert SolverSettings.default(mu=0.3).mu == 0.3

@@ -1,0 +1,54 @@
+"""The LAPACK-free small linear algebra against numpy."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from hypothesis import given
+from hypothesis import strategies as st
+
+from jaxmanip.linalg import cholesky, lambda_max_bound, lambda_min_lower, spd_solve
+
+
+def _spd(seed, n, cond):
+    rng = np.random.default_rng(seed)
+    Q, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    ev = np.geomspace(1.0, 1.0 / cond, n)
+    return Q @ np.diag(ev) @ Q.T, ev
+
+
+@given(st.integers(0, 10_000), st.integers(1, 9), st.floats(1.0, 1e6))
+def test_cholesky_and_solve(seed, n, cond):
+    A, _ = _spd(seed, n, cond)
+    L = np.asarray(cholesky(jnp.asarray(A)))
+    np.testing.assert_allclose(L, np.linalg.cholesky(A), rtol=1e-6, atol=1e-9)
+    b = np.random.default_rng(seed + 1).normal(size=(n, 2))
+    np.testing.assert_allclose(
+        np.asarray(spd_solve(jnp.asarray(A), jnp.asarray(b))),
+        np.linalg.solve(A, b),
+        rtol=1e-6 * cond,
+        atol=1e-9 * cond,
+    )
+
+
+@given(st.integers(0, 10_000), st.integers(2, 9), st.floats(1.0, 1e4))
+def test_eigenvalue_bounds(seed, n, cond):
+    A, ev = _spd(seed, n, cond)
+    lmax = float(lambda_max_bound(jnp.asarray(A)))
+    assert ev.max() * (1 - 1e-12) <= lmax <= ev.max() * n ** (1 / 32) * (1 + 1e-12)
+    lmin = float(lambda_min_lower(jnp.asarray(A)))
+    assert ev.min() / n ** (1 / 32) * (1 - 1e-9) <= lmin <= ev.min() * (1 + 1e-9)
+
+
+def test_singular_and_nan():
+    A = np.diag([1.0, 1.0, 0.0])
+    assert float(lambda_min_lower(jnp.asarray(A))) == 0.0
+    assert float(lambda_min_lower(jnp.full((3, 3), jnp.nan))) == 0.0
+    assert not np.all(np.isfinite(np.asarray(cholesky(jnp.asarray(-np.eye(2))))))
+
+
+def test_no_custom_calls():
+    """The point of the module: the lowered program has no LAPACK custom call."""
+    A = jnp.eye(6) * 2.0
+    text = jax.jit(lambda a: (spd_solve(a, a[0]), lambda_min_lower(a))).lower(A).as_text()
+    assert "custom_call" not in text
+    assert "custom_call" in jax.jit(jnp.linalg.solve).lower(A, A[0]).as_text()
