@@ -1,0 +1,174 @@
+"""Plan files (``.npz``, DESIGN section 6): write atomically, read with validation.
+
+K samples along the path (edges concatenated, each edge's samples including both its ends), E
+edges, F fingers, J joints; {U} components, SI units, float64. ``meta`` is a JSON string.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .errors import PlanFileError
+
+FORMAT_VERSION = 1
+SAMPLE_KEYS = (
+    "t",
+    "edge",
+    "object_pos",
+    "object_rot",
+    "q",
+    "qd",
+    "tau",
+    "contact_point",
+    "contact_normal",
+    "contact_force",
+)
+KEYS = SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot", "meta")
+
+
+def plan_arrays(result, cfg, model) -> dict:
+    """The plan file's arrays and meta for a successful :class:`~jaxmanip.tree.PlanResult`."""
+    from . import __version__
+    from .reachable import solver_settings
+
+    if not result.success:
+        raise ValueError("plan_arrays needs a successful plan")
+    cols = {k: [] for k in SAMPLE_KEYS}
+    t0 = 0.0
+    for e, edge in enumerate(result.path):
+        T = edge["t"].shape[0]
+        cols["t"].append(t0 + edge["t"])
+        t0 += float(edge["t"][-1])
+        cols["edge"].append(np.full(T, e, dtype=np.int64))
+        for k_out, k_in in (
+            ("object_pos", "object_pos"),
+            ("object_rot", "object_rot"),
+            ("q", "q"),
+            ("qd", "qd"),
+            ("tau", "tau"),
+            ("contact_point", "contact_point"),
+            ("contact_normal", "contact_normal"),
+            ("contact_force", "force"),
+        ):
+            cols[k_out].append(np.asarray(edge[k_in], dtype=np.float64))
+    out = {k: np.concatenate(v) for k, v in cols.items()}
+    out["mode"] = np.stack([np.asarray(e["mode"], dtype=np.int64) for e in result.path])
+    nodes = result.path_nodes
+    out["nodes_pos"] = np.concatenate([result.nodes_pos[nodes], result.goal_pos[None]])
+    out["nodes_rot"] = np.concatenate([result.nodes_rot[nodes], result.goal_rot[None]])
+    s = solver_settings(cfg)
+    meta = {
+        "config": cfg.to_dict(),
+        "model": {
+            "urdf": model.urdf_path,
+            "urdf_xml": Path(model.urdf_path).read_text(),
+            "object_radii": list(cfg.object.radii),
+            "object_mass": cfg.object.mass,
+            "friction": cfg.contact.friction,
+            "gravity": list(cfg.world.gravity),
+        },
+        "seed": result.seed,
+        **{k: v for k, v in result.counts().items() if k != "seed"},
+        "solver": {
+            "outer_iterations": s.outer_iterations,
+            "inner_iterations": s.inner_iterations,
+            "eps": float(s.eps),
+            "rho": float(s.rho),
+            "res_tol": float(s.res_tol),
+            "step_tol": float(s.step_tol),
+            "slip_tol": float(s.slip_tol),
+            "f_min": float(s.f_min),
+            "f_max": float(s.f_max),
+            "gap_tol": cfg.contact.gap_tol,
+            "rank_tol": cfg.contact.rank_tol,
+        },
+        "version": __version__,
+        "format": FORMAT_VERSION,
+    }
+    out["meta"] = np.array(json.dumps(meta))
+    return out
+
+
+def write_plan(path: str | Path, arrays: dict) -> None:
+    """Write atomically: a temporary file in the same folder, then rename, so an existing file is
+    never left half-written."""
+    path = Path(path)
+    d = path.parent if str(path.parent) else Path(".")
+    if not d.is_dir():
+        raise PlanFileError(f"{path}: folder {d} does not exist")
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=d)
+    except OSError as e:
+        raise PlanFileError(f"{path}: cannot write: {e.strerror or e}") from None
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.replace(tmp, path)
+    except OSError as e:
+        Path(tmp).unlink(missing_ok=True)
+        raise PlanFileError(f"{path}: cannot write: {e.strerror or e}") from None
+
+
+def read_plan(path: str | Path) -> dict:
+    """Read and validate a plan file; :class:`PlanFileError` on anything malformed.
+
+    Returns the arrays plus ``meta`` decoded to a dict.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise PlanFileError(f"{path}: plan file not found")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise PlanFileError(
+            f"{path}: not a readable .npz plan file ({type(e).__name__}: {e})"
+        ) from None
+    missing = [k for k in KEYS if k not in data]
+    if missing:
+        raise PlanFileError(f"{path}: not a jaxmanip plan file: missing keys {', '.join(missing)}")
+    try:
+        meta = json.loads(str(data["meta"]))
+    except (ValueError, TypeError) as e:
+        raise PlanFileError(f"{path}: meta is not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise PlanFileError(f"{path}: meta must be a JSON object")
+    for k in ("config", "model", "seed", "mode_sequence", "switches", "edges", "solver"):
+        if k not in meta:
+            raise PlanFileError(f"{path}: meta lacks {k!r}")
+    K = data["t"].shape[0] if data["t"].ndim == 1 else -1
+    if K < 2:
+        raise PlanFileError(f"{path}: t must be a 1-D array of at least 2 samples")
+    J = data["q"].shape[-1] if data["q"].ndim == 2 else -1
+    F = data["contact_point"].shape[1] if data["contact_point"].ndim == 3 else -1
+    E = data["mode"].shape[0] if data["mode"].ndim == 2 else -1
+    want = {
+        "edge": (K,),
+        "object_pos": (K, 3),
+        "object_rot": (K, 3, 3),
+        "q": (K, J),
+        "qd": (K, J),
+        "tau": (K, J),
+        "contact_point": (K, F, 3),
+        "contact_normal": (K, F, 3),
+        "contact_force": (K, F, 3),
+        "mode": (E, F),
+        "nodes_pos": (E + 1, 3),
+        "nodes_rot": (E + 1, 3, 3),
+    }
+    if min(J, F, E) < 1:
+        raise PlanFileError(f"{path}: q, contact_point or mode has the wrong rank")
+    for k, shape in want.items():
+        if data[k].shape != shape:
+            raise PlanFileError(f"{path}: {k} has shape {data[k].shape}, expected {shape}")
+    for k in SAMPLE_KEYS + ("nodes_pos", "nodes_rot"):
+        if k != "edge" and data[k].dtype != np.float64:
+            raise PlanFileError(f"{path}: {k} must be float64, got {data[k].dtype}")
+    data["meta"] = meta
+    return data

@@ -1,0 +1,63 @@
+"""Table II of the paper, and ours beside it (host-side text)."""
+
+from __future__ import annotations
+
+import math
+
+# Yashima (2004), Table II: examples A-D and their average.
+PAPER_TABLE_II = {
+    "A": dict(time_min=201, candidates=208, subgoals=33, ratio=6.3, switches=3),
+    "B": dict(time_min=250, candidates=303, subgoals=31, ratio=9.8, switches=4),
+    "C": dict(time_min=81, candidates=113, subgoals=18, ratio=6.3, switches=2),
+    "D": dict(time_min=85, candidates=90, subgoals=16, ratio=5.6, switches=3),
+    "Ave.": dict(time_min=154, candidates=179, subgoals=25, ratio=7.3, switches=3),
+}
+
+NOTE = (
+    "switches = mode changes between consecutive edges; the paper's 'Switching' appears to count every "
+    "edge boundary of the path (its example B, RRR->RRR->RSR->RRR->RRS, is called four switchings), "
+    "which compares with our edges - 1."
+)
+
+
+def _fmt(v, spec):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, spec)
+
+
+def row(c: dict) -> str:
+    ratio = c.get("ratio")
+    return (
+        f"{str(c['seed']):>6} {('yes' if c['success'] else 'no'):>7} {_fmt(c['time_s'], '9.2f')} "
+        f"{c['candidates']:>7} {c['subgoals']:>5} {_fmt(ratio, '7.2f')} {c['switches']:>8} {c['edges']:>5}  "
+        f"{' -> '.join(c['mode_sequence']) or '-'}"
+    )
+
+
+HEADER = f"{'seed':>6} {'success':>7} {'time [s]':>9} {'X_rand':>7} {'X_i':>5} {'ratio':>7} {'switches':>8} {'edges':>5}  modes"
+
+
+def table(counts: list[dict], paper: bool = True) -> str:
+    lines = [HEADER] + [row(c) for c in counts]
+    ok = [c for c in counts if c["success"]]
+    if counts:
+        mean = lambda k: sum(c[k] for c in ok) / len(ok) if ok else float("nan")  # noqa: E731
+        ratios = [c["ratio"] for c in ok if c.get("ratio") is not None]
+        lines.append(
+            f"{'ave.':>6} {len(ok):>3}/{len(counts):<3} {_fmt(mean('time_s'), '9.2f')} {_fmt(mean('candidates'), '7.1f')} "
+            f"{_fmt(mean('subgoals'), '5.1f')} {_fmt(sum(ratios) / len(ratios) if ratios else None, '7.2f')} "
+            f"{_fmt(mean('switches'), '8.1f')} {_fmt(mean('edges'), '5.1f')}  (averages over successful seeds)"
+        )
+    if paper:
+        lines.append("")
+        lines.append("paper, Table II (MATLAB, Pentium IV 1.4 GHz):")
+        lines.append(
+            f"{'ex.':>6} {'time [min]':>10} {'X_rand':>7} {'X_i':>5} {'ratio':>7} {'Switching':>9}"
+        )
+        for k, v in PAPER_TABLE_II.items():
+            lines.append(
+                f"{k:>6} {v['time_min']:>10} {v['candidates']:>7} {v['subgoals']:>5} {v['ratio']:>7.1f} {v['switches']:>9}"
+            )
+        lines.append(NOTE)
+    return "\n".join(lines)
