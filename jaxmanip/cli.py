@@ -202,6 +202,20 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_check(args) -> int:
+    from .planfile import read_plan
+
+    plan = read_plan(args.plan)
+    from .check import check_plan
+
+    checks = check_plan(plan)
+    for c in checks:
+        print(c.line())
+    failed = [c for c in checks if not c.ok]
+    print(f"{len(checks) - len(failed)} passed, {len(failed)} failed")
+    return 1 if failed else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="jaxmanip", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -229,6 +243,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--resume", action="store_true", help="skip the seeds already in --out")
     sw.set_defaults(func=cmd_sweep)
+    ck = sub.add_parser(
+        "check", help="re-verify a plan file from its samples and the model it names"
+    )
+    ck.add_argument("plan", help="plan file (.npz)")
+    ck.set_defaults(func=cmd_check)
     return p
 
 

@@ -88,11 +88,42 @@ def plan_arrays(result, cfg, model) -> dict:
             "gap_tol": cfg.contact.gap_tol,
             "rank_tol": cfg.contact.rank_tol,
         },
+        "tree": tree_meta(result),
         "version": __version__,
         "format": FORMAT_VERSION,
     }
     out["meta"] = np.array(json.dumps(meta))
     return out
+
+
+def tree_meta(result) -> dict:
+    """The explored tree as JSON-ready lists (for the figures of Figs. 8 and 9): nodes (palm-frame
+    positions, w-x-y-z quaternions, parent, mode of the edge into each node), and every sampled
+    candidate with the node it was tried from and the per-mode reason names."""
+    from .contact import mode_name
+    from .geometry import quat_wxyz_from_matrix
+    from .reachable import reason_name
+
+    quat = lambda R: [float(v) for v in np.asarray(quat_wxyz_from_matrix(np.asarray(R)))]  # noqa: E731
+    return {
+        "nodes_pos": np.asarray(result.nodes_pos).tolist(),
+        "nodes_quat": [quat(R) for R in result.nodes_rot],
+        "parent": [int(p) for p in result.parent],
+        "node_mode": [mode_name(result.modes[m]) if m >= 0 else None for m in result.node_mode],
+        "path_nodes": [int(k) for k in result.path_nodes],
+        "modes": [mode_name(m) for m in result.modes],
+        "candidates": [
+            {
+                "pos": np.asarray(c.pos).tolist(),
+                "quat": quat(c.rot),
+                "near": int(c.near),
+                "reachable": bool(c.reachable),
+                "reasons": [reason_name(r) for r in c.reason],
+                "first_fail": [int(v) for v in c.first_fail],
+            }
+            for c in result.candidate_log
+        ],
+    }
 
 
 def write_plan(path: str | Path, arrays: dict) -> None:

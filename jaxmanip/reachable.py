@@ -260,7 +260,11 @@ def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mod
     mask = row_mask(mode).astype(dt)
     V = jnp.concatenate([X.vel, X.omega])
     normal_rows = jnp.tile(jnp.array([0.0, 0.0, 1.0], dt), F)
-    b = G.T @ V + params.baumgarte * normal_rows * jnp.repeat(cs.gap, 3)
+    _, d_s, _ = smoothstep(t / edge.dT)
+    profile = d_s / 1.5  # the trajectory's speed profile, peak 1 at mid-edge, 0 at the ends
+    # Baumgarte feedback on the normal rows keeps the contacts at the position level; scaled by
+    # the speed profile so the hand is at rest at both ends of the edge, as the object is
+    b = G.T @ V + params.baumgarte * profile * normal_rows * jnp.repeat(cs.gap, 3)
     A = J * mask[:, None]
     eye_n = jnp.eye(n, dtype=dt)
     K = A @ A.T + jnp.diag(1.0 - mask) + 1e-12 * eye_n
@@ -279,8 +283,7 @@ def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mod
 
     J_uv = jax.jacfwd(uv_of)(q, t)  # (2F, J)
     _, duv_dt = jax.jvp(lambda tt: uv_of(q, tt), (t,), (jnp.ones_like(t),))
-    _, d_s, _ = smoothstep(t / edge.dT)
-    gain = params.recentre_gain * d_s / 1.5  # speed profile, peak 1 at mid-edge, 0 at the ends
+    gain = params.recentre_gain * profile
     b2 = s2 * (-gain * cs.uv.reshape(-1) - duv_dt - J_uv @ qd0)
     JN = (J_uv * s2[:, None]) @ P
     K2 = JN @ JN.T + params.recentre_damping * jnp.eye(2 * F, dtype=dt)
