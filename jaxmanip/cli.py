@@ -216,9 +216,17 @@ def cmd_check(args) -> int:
     return 1 if failed else 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line on stderr and exit status 2."""
+
+    def error(self, message):
+        print(f"{self.prog}: error: {message} (see {self.prog.split()[0]} --help)", file=sys.stderr)
+        sys.exit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="jaxmanip", description=__doc__.split("\n")[0])
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    p = _Parser(prog="jaxmanip", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     g = sub.add_parser("grasp", help="solve and print the initial grasp and its statics")
     g.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
     g.set_defaults(func=cmd_grasp)

@@ -4,9 +4,17 @@ import os
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
+import tempfile  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+# One persistent compilation cache for the test session and the CLI subprocesses it starts
+# (they inherit the variable): the planner compiles once per batch size, not once per process.
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(tempfile.gettempdir()) / "jaxmanip-test-jax-cache"))
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
+jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
 
 import pytest  # noqa: E402
 from hypothesis import HealthCheck, settings  # noqa: E402

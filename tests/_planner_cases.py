@@ -1,0 +1,35 @@
+"""Shared set-up of the planner tests: the paper task with rotations sampled within +-45 deg
+(DESIGN section 1: solved in a few candidates), so end-to-end runs take seconds after compiling."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from jaxmanip.config import load_config, load_model
+
+BASE = load_config()
+CFG = dataclasses.replace(BASE, planner=dataclasses.replace(BASE.planner, angle_range_deg=45.0, max_iterations=150))
+MODEL = load_model(CFG)
+
+
+def toml_text(cfg=CFG) -> str:
+    """The config as TOML (absolute URDF path), for the CLI."""
+    out = []
+    for sec, table in cfg.to_dict().items():
+        out.append(f"[{sec}]")
+        for k, v in table.items():
+            if isinstance(v, bool):
+                val = "true" if v else "false"
+            elif isinstance(v, str):
+                val = '"' + v + '"'
+            else:
+                val = repr(list(v)) if isinstance(v, list) else repr(v)
+            out.append(f"{k} = {val}")
+    return "\n".join(out) + "\n"
+
+
+def write_config(dirpath: Path, cfg=CFG) -> Path:
+    p = Path(dirpath) / "task45.toml"
+    p.write_text(toml_text(cfg))
+    return p

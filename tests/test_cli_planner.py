@@ -1,0 +1,148 @@
+"""The command line of the planner: plan, sweep (kill and resume), check, and bad input."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _planner_cases import write_config
+
+from jaxmanip.cli import main, parse_seeds
+from jaxmanip.errors import JaxmanipError
+
+VOLATILE = {"time_s", "compile_s"}
+
+
+def _run(args, timeout=900, **kw):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    return subprocess.run([sys.executable, "-m", "jaxmanip", *args], capture_output=True, text=True, env=env,
+                          timeout=timeout, **kw)
+
+
+def _one_line_error(r):
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in r.stderr, r.stderr
+    return lines[0]
+
+
+# ------------------------------------------------------------------------- bad input (fast)
+
+
+@pytest.mark.parametrize("text", ["5:2", "a:b", "-1", "1,1", "", "3:3"])
+def test_bad_seed_ranges(text):
+    with pytest.raises(JaxmanipError, match="--seeds"):
+        parse_seeds(text)
+
+
+def test_seed_forms():
+    assert parse_seeds("0:4") == [0, 1, 2, 3] and parse_seeds("7") == [7] and parse_seeds("1,5,2") == [1, 5, 2]
+
+
+def test_unknown_option():
+    assert "unrecognized arguments: --bogus" in _one_line_error(_run(["plan", "--bogus"], timeout=60))
+
+
+def test_bad_seeds_cli(tmp_path):
+    line = _one_line_error(_run(["sweep", "--seeds", "9:3", "--out", str(tmp_path / "r.jsonl")], timeout=60))
+    assert "--seeds" in line
+    assert not (tmp_path / "r.jsonl").exists()
+
+
+def test_unwritable_output(tmp_path, capsys):
+    assert main(["sweep", "--seeds", "0:2", "--out", str(tmp_path / "missing" / "r.jsonl")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert main(["plan", "--out", str(tmp_path / "missing" / "p.npz")]) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_existing_results_not_overwritten(tmp_path, capsys):
+    out = tmp_path / "r.jsonl"
+    out.write_text('{"seed": 0, "success": true}\n')
+    assert main(["sweep", "--seeds", "0:2", "--out", str(out)]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert out.read_text() == '{"seed": 0, "success": true}\n'
+
+
+def test_check_bad_files(tmp_path, capsys):
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04 not really a zip")
+    assert main(["check", str(corrupt)]) == 2
+    assert "corrupt.npz" in capsys.readouterr().err
+    wrong = tmp_path / "wrong.npz"
+    np.savez(wrong, a=np.zeros(3))
+    assert main(["check", str(wrong)]) == 2
+    assert "missing keys" in capsys.readouterr().err
+    assert main(["check", str(tmp_path / "nope.npz")]) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------- end to end (slow)
+
+
+def _records(path):
+    out = {}
+    for line in Path(path).read_text().splitlines():
+        rec = json.loads(line)
+        out[rec["seed"]] = {k: v for k, v in rec.items() if k not in VOLATILE}
+    return out
+
+
+@pytest.mark.slow
+def test_plan_then_check(tmp_path):
+    cfg = write_config(tmp_path)
+    r = _run(["plan", "--config", str(cfg), "--seed", "1", "--out", str(tmp_path / "p.npz")])
+    assert r.returncode == 0, r.stderr
+    assert "mode sequence: RRR" in r.stdout and "paper, Table II" in r.stdout
+    c = _run(["check", str(tmp_path / "p.npz")])
+    assert c.returncode == 0, c.stdout
+    assert c.stdout.count("PASS") >= 12 and "0 failed" in c.stdout
+    # a perturbed plan fails, exit 1
+    with np.load(tmp_path / "p.npz") as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["tau"] = arrays["tau"] + 0.3
+    np.savez(tmp_path / "bad.npz", **arrays)
+    c = _run(["check", str(tmp_path / "bad.npz")])
+    assert c.returncode == 1 and "FAIL  hand dynamics" in c.stdout
+
+
+@pytest.mark.slow
+def test_sweep_killed_then_resumed(tmp_path):
+    """A sweep of 3 seeds killed after the first line is written, then resumed, ends with the
+    same 3 results as an uninterrupted sweep."""
+    cfg = write_config(tmp_path)
+    full = tmp_path / "full.jsonl"
+    r = _run(["sweep", "--config", str(cfg), "--seeds", "1:4", "--batch", "1", "--out", str(full)])
+    assert r.returncode == 0, r.stderr
+    assert "paper, Table II" in r.stdout and "ave." in r.stdout
+    want = _records(full)
+    assert sorted(want) == [1, 2, 3]
+
+    part = tmp_path / "part.jsonl"
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    proc = subprocess.Popen([sys.executable, "-m", "jaxmanip", "sweep", "--config", str(cfg), "--seeds", "1:4",
+                             "--batch", "1", "--out", str(part)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    deadline = time.time() + 900
+    while time.time() < deadline and proc.poll() is None:
+        if part.exists() and part.read_text().count("\n") >= 1:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    n_before = part.read_text().count("\n")
+    assert 1 <= n_before < 3, "the sweep was not interrupted after its first seed"
+    before = _records(part)
+    r = _run(["sweep", "--config", str(cfg), "--seeds", "1:4", "--batch", "1", "--out", str(part), "--resume"])
+    assert r.returncode == 0, r.stderr
+    assert "resuming" in r.stderr
+    got = _records(part)
+    assert got == want
+    assert {k: got[k] for k in before} == before  # finished seeds kept as they were
+    assert part.read_text().count("\n") == 3

@@ -1,0 +1,120 @@
+"""EXTEND_RANDOM_TREE end to end (slow: compiles the local planner for batches of 1 and 4)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _planner_cases import CFG, MODEL
+
+from jaxmanip.check import check_plan
+from jaxmanip.planfile import KEYS, plan_arrays, read_plan, write_plan
+from jaxmanip.tree import EDGE_KEYS, Planner
+
+pytestmark = pytest.mark.slow
+SEED = 1
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(CFG, MODEL, batch=1)
+
+
+@pytest.fixture(scope="module")
+def result(planner):
+    (r,) = planner.run([SEED])
+    return r
+
+
+@pytest.fixture(scope="module")
+def plan_file(result, tmp_path_factory):
+    path = tmp_path_factory.mktemp("plan") / "plan.npz"
+    write_plan(path, plan_arrays(result, CFG, MODEL))
+    return path
+
+
+def test_seed_succeeds(result):
+    assert result.success
+    assert result.candidates <= CFG.planner.max_iterations
+    assert result.subgoals == len(result.nodes_pos) - 1 and result.subgoals >= len(result.path) - 1
+    # counts agree with the path
+    seq = result.mode_sequence
+    assert result.edges == len(result.path) == len(seq)
+    assert result.switches == sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True))
+    # the path is connected: each edge starts where the previous ended, from the root to the goal
+    np.testing.assert_allclose(result.path[0]["object_pos"][0], result.nodes_pos[0])
+    for a, b in zip(result.path[:-1], result.path[1:], strict=True):
+        for k in ("q", "object_pos", "object_rot"):
+            np.testing.assert_allclose(a[k][-1], b[k][0], atol=1e-12)
+    np.testing.assert_allclose(result.path[-1]["object_pos"][-1], result.goal_pos, atol=1e-12)
+    np.testing.assert_allclose(result.path[-1]["object_rot"][-1], result.goal_rot, atol=1e-12)
+    # tree invariants: parents precede children; every candidate's verdict is in the log
+    assert all(result.parent[k] < k for k in range(1, len(result.parent)))
+    assert sum(c.reachable for c in result.candidate_log) == result.subgoals
+
+
+def test_same_seed_same_plan(planner, result):
+    (again,) = planner.run([SEED])
+    assert again.counts() | {"time_s": 0} == result.counts() | {"time_s": 0}
+    for a, b in zip(again.path, result.path, strict=True):
+        for k in EDGE_KEYS:
+            np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_seed_independent_of_batch(result):
+    """A seed gives the same plan alone and in a batch of 4 (its draws are its own)."""
+    batch = Planner(CFG, MODEL, batch=4).run([3, SEED, 2, 0])
+    r = batch[1]
+    assert r.seed == SEED and r.success
+    keys = ("candidates", "subgoals", "switches", "edges", "mode_sequence", "iterations")
+    assert {k: r.counts()[k] for k in keys} == {k: result.counts()[k] for k in keys}
+    for a, b in zip(r.path, result.path, strict=True):
+        for k in EDGE_KEYS:
+            np.testing.assert_allclose(a[k], b[k], atol=1e-9)
+    assert len({x.seed for x in batch}) == 4
+
+
+def test_plan_file_format(plan_file, result):
+    plan = read_plan(plan_file)
+    assert set(KEYS) <= set(plan)
+    K = sum(e["t"].shape[0] for e in result.path)
+    E, F, J = len(result.path), MODEL.n_fingers, MODEL.n_joints
+    assert plan["t"].shape == (K,) and plan["q"].shape == (K, J) and plan["contact_force"].shape == (K, F, 3)
+    assert plan["mode"].shape == (E, F) and plan["nodes_pos"].shape == (E + 1, 3) and plan["nodes_rot"].shape == (E + 1, 3, 3)
+    assert np.all(np.diff(plan["t"]) >= 0) and plan["t"][0] == 0.0
+    meta = plan["meta"]
+    for k in ("config", "model", "seed", "time_s", "candidates", "subgoals", "switches", "edges", "mode_sequence", "solver", "version"):
+        assert k in meta, k
+    assert meta["model"]["urdf_xml"].lstrip().startswith("<?xml") and meta["model"]["gravity"] == [0.0, 0.0, -9.81]
+    assert meta["mode_sequence"] == result.mode_sequence and meta["seed"] == SEED
+    # rotations in the file are rotations
+    R = plan["object_rot"]
+    np.testing.assert_allclose(np.einsum("kab,kac->kbc", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+
+
+def test_check_passes(plan_file):
+    checks = check_plan(read_plan(plan_file))
+    assert all(c.ok for c in checks), "\n".join(c.line() for c in checks)
+    assert len(checks) >= 12
+
+
+@pytest.mark.parametrize(
+    "key,change,failing",
+    [
+        ("contact_force", lambda a: a.__setitem__((10, 0, 2), a[10, 0, 2] * 1.2), "object Newton-Euler"),
+        ("tau", lambda a: a.__setitem__((20, 4), a[20, 4] + 0.2), "hand dynamics (eq. 11)"),
+        ("contact_point", lambda a: a.__setitem__((30, 1, 0), a[30, 1, 0] + 1e-3), "contact on object"),
+    ],
+)
+def test_check_fails_perturbed(plan_file, tmp_path, key, change, failing):
+    plan = read_plan(plan_file)
+    import json
+
+    arrays = {k: v for k, v in plan.items() if k != "meta"}
+    arrays["meta"] = np.array(json.dumps(plan["meta"]))
+    arr = arrays[key].copy()
+    change(arr)
+    arrays[key] = arr
+    bad = tmp_path / "bad.npz"
+    write_plan(bad, arrays)
+    checks = {c.name: c for c in check_plan(read_plan(bad))}
+    assert not checks[failing].ok, checks[failing].line()
