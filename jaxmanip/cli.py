@@ -1,4 +1,4 @@
-"""Command line: ``jaxmanip grasp | plan | sweep | check``.
+"""Command line: ``jaxmanip grasp | plan | sweep | check | show | figures``.
 
 Bad input (a config, model or plan file, an option) prints one line ``jaxmanip: error: ...`` on
 stderr and exits with status 2; no traceback. Heavy imports happen inside the commands.
@@ -83,15 +83,17 @@ def cmd_plan(args) -> int:
         )
         return 1
     print("mode sequence: " + " -> ".join(res.mode_sequence))
-    if args.out:
+    if args.out or args.rerun:
         from .planfile import plan_arrays, write_plan
 
-        write_plan(args.out, plan_arrays(res, cfg, model))
+        arrays = plan_arrays(res, cfg, model)
+    if args.out:
+        write_plan(args.out, arrays)
         print(f"plan written to {args.out}")
     if args.rerun:
         from .viz import record_plan
 
-        record_plan(args.out, args.rerun, result=res, cfg=cfg, model=model)
+        record_plan(arrays, args.rerun, cfg=cfg, model=model)
         print(f"rerun recording written to {args.rerun}")
     return 0
 
@@ -224,6 +226,56 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
+def _has_display() -> bool:
+    import os
+
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def cmd_show(args) -> int:
+    from pathlib import Path
+
+    from .planfile import read_plan
+
+    plan = read_plan(args.plan)
+    if args.rerun:
+        _check_writable(args.rerun, "--rerun")
+    _x64()
+    from .viz import ViewerUnavailable, record_plan
+
+    if args.rerun:
+        record_plan(plan, args.rerun)
+        print(f"rerun recording written to {args.rerun}")
+        return 0
+    if _has_display():
+        try:
+            record_plan(plan, None, spawn=True)
+            print("plan sent to the rerun viewer")
+            return 0
+        except ViewerUnavailable as e:
+            print(f"jaxmanip: cannot start the rerun viewer ({e}); saving instead", file=sys.stderr)
+    out = Path(args.plan).with_suffix(".rrd")
+    _check_writable(str(out), "recording")
+    record_plan(plan, out)
+    print(f"rerun recording written to {out}; view it with: rerun {out}")
+    return 0
+
+
+def cmd_figures(args) -> int:
+    from .planfile import read_plan
+    from .viz import parse_size
+
+    size = parse_size(args.size)
+    plan = read_plan(args.plan)
+    _x64()
+    from .viz import write_figures
+
+    paths = write_figures(plan, args.out, size=size)
+    for p in paths.values():
+        print(f"{p}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxmanip", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
@@ -256,6 +308,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ck.add_argument("plan", help="plan file (.npz)")
     ck.set_defaults(func=cmd_check)
+    sh = sub.add_parser(
+        "show",
+        help="the plan's rerun recording: tree, Gauss map, hand and object animated, plots",
+    )
+    sh.add_argument("plan", help="plan file (.npz)")
+    sh.add_argument(
+        "--rerun",
+        default=None,
+        help="write the recording (.rrd) here; without it, open the rerun viewer when a display "
+        "is available, else write PLAN.rrd beside the plan",
+    )
+    sh.set_defaults(func=cmd_show)
+    fg = sub.add_parser(
+        "figures",
+        help="static PNGs: tree.png (Fig. 8), gauss.png (Fig. 9), hand.png (Fig. 10), timeseries.png",
+    )
+    fg.add_argument("plan", help="plan file (.npz)")
+    fg.add_argument("--out", required=True, help="folder for the PNGs (created if missing)")
+    fg.add_argument(
+        "--size",
+        default="1200x900",
+        help="WIDTHxHEIGHT of every figure in pixels (default 1200x900)",
+    )
+    fg.set_defaults(func=cmd_figures)
     return p
 
 
