@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin
 import pytest
+from _oracles import PinOracle, random_tree_urdf
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -36,7 +37,6 @@ from jaxmanip.hand import (
     load_hand,
     plate_frames,
     point_jacobian_from_frames,
-    rpy_matrix,
 )
 
 URDF = Path(__file__).resolve().parents[1] / "configs" / "hands" / "yashima3f.urdf"
@@ -62,84 +62,6 @@ def close(actual, desired, rtol=RTOL):
 
 
 # ----------------------------------------------------------------------------- oracle
-
-
-class PinOracle:
-    """Pinocchio model of the same URDF; our joint order (file order) mapped to its own by name."""
-
-    def __init__(self, hm, urdf_path):
-        self.pm = pin.buildModelFromUrdf(str(urdf_path))
-        pm = self.pm
-        self.jid = [pm.getJointId(name) for name in hm.joint_names]
-        assert pm.njoints - 1 == hm.n_joints and all(0 < j < pm.njoints for j in self.jid)
-        assert all(pm.nqs[j] == 1 and pm.nvs[j] == 1 for j in self.jid)
-        self.iq = np.array([pm.idx_qs[j] for j in self.jid])
-        self.iv = np.array([pm.idx_vs[j] for j in self.jid])
-        assert sorted(self.iv) == list(range(pm.nv)) and sorted(self.iq) == list(range(pm.nq))
-        self.data = pm.createData()
-
-    def q(self, q):
-        out = np.zeros(self.pm.nq)
-        out[self.iq] = q
-        return out
-
-    def v(self, v):
-        out = np.zeros(self.pm.nv)
-        out[self.iv] = v
-        return out
-
-    def ours(self, tau):
-        """Pinocchio v-ordered vector -> our joint order."""
-        return np.asarray(tau)[self.iv]
-
-    def ours2(self, M):
-        return np.asarray(M)[np.ix_(self.iv, self.iv)]
-
-    def set_gravity(self, g):
-        self.pm.gravity = pin.Motion(np.asarray(g, float), np.zeros(3))
-
-    def crba(self, q):
-        M = pin.crba(self.pm, self.data, self.q(q))
-        return self.ours2(np.triu(M) + np.triu(M, 1).T)  # Pinocchio fills the upper triangle
-
-
-def random_tree_urdf(seed: int) -> str:
-    """A random branching revolute tree (4 leaves with plates), links and joints shuffled in the file.
-
-    Tilted joint, inertial and collision origins, oblique axes, full inertia tensors.
-    """
-    rng = np.random.default_rng(seed)
-    parent = {"a1": "palm", "a2": "a1", "a3": "a2", "b3": "a2", "b4": "b3", "c1": "palm"}
-    parent |= {"c2": "c1", "d1": "palm"}
-
-    def vec(x):
-        return " ".join(repr(float(v)) for v in x)
-
-    def origin(scale):
-        return f'<origin xyz="{vec(rng.uniform(-scale, scale, 3))}" rpy="{vec(rng.uniform(-math.pi, math.pi, 3))}"/>'
-
-    elems = ['<link name="palm"/>']
-    for name in parent:
-        d = rng.uniform(0.02, 0.2, 3)
-        m = float(rng.uniform(0.1, 1.0))
-        Q = rpy_matrix(rng.uniform(-math.pi, math.pi, 3))
-        Ib = Q @ np.diag(m / 12 * (d @ d - d * d)) @ Q.T
-        I = dict(ixx=Ib[0, 0], ixy=Ib[0, 1], ixz=Ib[0, 2], iyy=Ib[1, 1], iyz=Ib[1, 2], izz=Ib[2, 2])
-        inertia = " ".join(f'{k}="{float(v)!r}"' for k, v in I.items())
-        body = f'<inertial>{origin(0.1)}<mass value="{m!r}"/><inertia {inertia}/></inertial>'
-        if name not in parent.values():
-            size = vec(rng.uniform(0.01, 0.2, 3))
-            body += f'<collision>{origin(0.1)}<geometry><box size="{size}"/></geometry></collision>'
-        elems.append(f'<link name="{name}">{body}</link>')
-    for name, par in parent.items():
-        ax = rng.normal(size=3)
-        elems.append(
-            f'<joint name="j_{name}" type="revolute"><parent link="{par}"/><child link="{name}"/>'
-            f'{origin(0.15)}<axis xyz="{vec(ax / np.linalg.norm(ax))}"/>'
-            '<limit lower="-3" upper="3" effort="2" velocity="5"/></joint>'
-        )
-    rng.shuffle(elems)
-    return '<?xml version="1.0"?>\n<robot name="tree">\n' + "\n".join(elems) + "\n</robot>\n"
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,103 @@
+"""Test oracles shared by the kinematics and dynamics tests: Pinocchio loaded from the same URDF
+(joints mapped to our file order by name) and a random branching URDF tree."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pinocchio as pin
+
+from jaxmanip.hand import rpy_matrix
+
+
+class PinOracle:
+    """Pinocchio model of the same URDF, with our joint order mapped to Pinocchio's by name."""
+
+    def __init__(self, hm, urdf_path):
+        self.hm = hm
+        self.pm = pin.buildModelFromUrdf(str(urdf_path))
+        pm = self.pm
+        assert pm.njoints - 1 == hm.n_joints  # joint 0 is Pinocchio's "universe"
+        self.jid = [pm.getJointId(name) for name in hm.joint_names]
+        assert all(0 < j < pm.njoints for j in self.jid)
+        assert all(pm.nqs[j] == 1 and pm.nvs[j] == 1 for j in self.jid)  # revolute joints only
+        self.iq = np.array([pm.idx_qs[j] for j in self.jid])
+        self.iv = np.array([pm.idx_vs[j] for j in self.jid])
+        assert sorted(self.iq) == list(range(pm.nq)) and sorted(self.iv) == list(range(pm.nv))
+        self.body = [pm.getFrameId(name, pin.BODY) for name in hm.link_names]
+        self.data = pm.createData()
+
+    def q(self, q):
+        """Our q (J,) -> Pinocchio's configuration vector."""
+        out = np.zeros(self.pm.nq)
+        out[self.iq] = np.asarray(q)
+        return out
+
+    def v(self, v):
+        out = np.zeros(self.pm.nv)
+        out[self.iv] = np.asarray(v)
+        return out
+
+    def cols(self, Jpin):
+        """Pinocchio Jacobian (rows, nv) -> our joint order (rows, J)."""
+        return np.asarray(Jpin)[:, self.iv]
+
+    def kinematics(self, q):
+        pin.computeJointJacobians(self.pm, self.data, self.q(q))  # also runs forward kinematics
+        pin.updateFramePlacements(self.pm, self.data)
+        return self.data
+
+    def ours(self, tau):
+        """Pinocchio v-ordered vector -> our joint order."""
+        return np.asarray(tau)[self.iv]
+
+    def ours2(self, M):
+        return np.asarray(M)[np.ix_(self.iv, self.iv)]
+
+    def set_gravity(self, g):
+        self.pm.gravity = pin.Motion(np.asarray(g, float), np.zeros(3))
+
+    def crba(self, q):
+        M = pin.crba(self.pm, self.data, self.q(q))
+        return self.ours2(np.triu(M) + np.triu(M, 1).T)  # Pinocchio fills the upper triangle
+
+
+def random_tree_urdf(seed: int) -> str:
+    """A random branching revolute tree (4 leaves with plates), links and joints shuffled in the file."""
+    rng = np.random.default_rng(seed)
+    parent = {"a1": "palm", "a2": "a1", "a3": "a2", "b3": "a2", "b4": "b3", "c1": "palm"}
+    parent |= {"c2": "c1", "d1": "palm"}
+    leaves = {"a3", "b4", "c2", "d1"}
+
+    def vec(x):
+        return " ".join(repr(float(v)) for v in x)
+
+    def origin(scale):
+        return f'<origin xyz="{vec(rng.uniform(-scale, scale, 3))}" rpy="{vec(rng.uniform(-math.pi, math.pi, 3))}"/>'
+
+    links = ['<link name="palm"/>']
+    for name in parent:
+        d = rng.uniform(0.02, 0.2, 3)  # a box's inertia, then a random rotation: off-diagonal terms
+        m = float(rng.uniform(0.1, 1.0))
+        Q = rpy_matrix(rng.uniform(-math.pi, math.pi, 3))
+        Ib = Q @ np.diag(m / 12 * (d @ d - d * d)) @ Q.T  # Ixx = m/12 (dy^2+dz^2)
+        I = dict(ixx=Ib[0, 0], ixy=Ib[0, 1], ixz=Ib[0, 2], iyy=Ib[1, 1], iyz=Ib[1, 2], izz=Ib[2, 2])
+        inertia = " ".join(f'{k}="{float(v)!r}"' for k, v in I.items())
+        body = f'<inertial>{origin(0.1)}<mass value="{m!r}"/><inertia {inertia}/></inertial>'
+        if name in leaves:
+            size = vec(rng.uniform(0.01, 0.2, 3))
+            body += f'<collision>{origin(0.1)}<geometry><box size="{size}"/></geometry></collision>'
+        links.append(f'<link name="{name}">{body}</link>')
+    joints = []
+    for name, par in parent.items():
+        ax = rng.normal(size=3)
+        ax /= np.linalg.norm(ax)
+        lim = '<limit lower="-3" upper="3" effort="2" velocity="5"/>'
+        joints.append(
+            f'<joint name="j_{name}" type="revolute"><parent link="{par}"/><child link="{name}"/>'
+            f'{origin(0.15)}<axis xyz="{vec(ax)}"/>{lim}</joint>'
+        )
+    elems = links + joints
+    rng.shuffle(elems)
+    return '<?xml version="1.0"?>\n<robot name="tree">\n' + "\n".join(elems) + "\n</robot>\n"
