@@ -9,7 +9,9 @@ from pathlib import Path
 from jaxmanip.config import load_config, load_model
 
 BASE = load_config()
-CFG = dataclasses.replace(BASE, planner=dataclasses.replace(BASE.planner, angle_range_deg=45.0, max_iterations=150))
+CFG = dataclasses.replace(
+    BASE, planner=dataclasses.replace(BASE.planner, angle_range_deg=45.0, max_iterations=150)
+)
 MODEL = load_model(CFG)
 
 

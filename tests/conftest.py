@@ -9,7 +9,9 @@ from pathlib import Path  # noqa: E402
 
 # One persistent compilation cache for the test session and the CLI subprocesses it starts
 # (they inherit the variable): the planner compiles once per batch size, not once per process.
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", str(Path(tempfile.gettempdir()) / "jaxmanip-test-jax-cache"))
+os.environ.setdefault(
+    "JAX_COMPILATION_CACHE_DIR", str(Path(tempfile.gettempdir()) / "jaxmanip-test-jax-cache")
+)
 
 import jax  # noqa: E402
 

@@ -22,8 +22,14 @@ VOLATILE = {"time_s", "compile_s"}
 
 def _run(args, timeout=900, **kw):
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    return subprocess.run([sys.executable, "-m", "jaxmanip", *args], capture_output=True, text=True, env=env,
-                          timeout=timeout, **kw)
+    return subprocess.run(
+        [sys.executable, "-m", "jaxmanip", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        **kw,
+    )
 
 
 def _one_line_error(r):
@@ -43,15 +49,23 @@ def test_bad_seed_ranges(text):
 
 
 def test_seed_forms():
-    assert parse_seeds("0:4") == [0, 1, 2, 3] and parse_seeds("7") == [7] and parse_seeds("1,5,2") == [1, 5, 2]
+    assert (
+        parse_seeds("0:4") == [0, 1, 2, 3]
+        and parse_seeds("7") == [7]
+        and parse_seeds("1,5,2") == [1, 5, 2]
+    )
 
 
 def test_unknown_option():
-    assert "unrecognized arguments: --bogus" in _one_line_error(_run(["plan", "--bogus"], timeout=60))
+    assert "unrecognized arguments: --bogus" in _one_line_error(
+        _run(["plan", "--bogus"], timeout=60)
+    )
 
 
 def test_bad_seeds_cli(tmp_path):
-    line = _one_line_error(_run(["sweep", "--seeds", "9:3", "--out", str(tmp_path / "r.jsonl")], timeout=60))
+    line = _one_line_error(
+        _run(["sweep", "--seeds", "9:3", "--out", str(tmp_path / "r.jsonl")], timeout=60)
+    )
     assert "--seeds" in line
     assert not (tmp_path / "r.jsonl").exists()
 
@@ -127,8 +141,25 @@ def test_sweep_killed_then_resumed(tmp_path):
 
     part = tmp_path / "part.jsonl"
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    proc = subprocess.Popen([sys.executable, "-m", "jaxmanip", "sweep", "--config", str(cfg), "--seeds", "1:4",
-                             "--batch", "1", "--out", str(part)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "jaxmanip",
+            "sweep",
+            "--config",
+            str(cfg),
+            "--seeds",
+            "1:4",
+            "--batch",
+            "1",
+            "--out",
+            str(part),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=env,
+    )
     deadline = time.time() + 900
     while time.time() < deadline and proc.poll() is None:
         if part.exists() and part.read_text().count("\n") >= 1:
@@ -139,7 +170,20 @@ def test_sweep_killed_then_resumed(tmp_path):
     n_before = part.read_text().count("\n")
     assert 1 <= n_before < 3, "the sweep was not interrupted after its first seed"
     before = _records(part)
-    r = _run(["sweep", "--config", str(cfg), "--seeds", "1:4", "--batch", "1", "--out", str(part), "--resume"])
+    r = _run(
+        [
+            "sweep",
+            "--config",
+            str(cfg),
+            "--seeds",
+            "1:4",
+            "--batch",
+            "1",
+            "--out",
+            str(part),
+            "--resume",
+        ]
+    )
     assert r.returncode == 0, r.stderr
     assert "resuming" in r.stderr
     got = _records(part)

@@ -78,17 +78,43 @@ def test_plan_file_format(plan_file, result):
     assert set(KEYS) <= set(plan)
     K = sum(e["t"].shape[0] for e in result.path)
     E, F, J = len(result.path), MODEL.n_fingers, MODEL.n_joints
-    assert plan["t"].shape == (K,) and plan["q"].shape == (K, J) and plan["contact_force"].shape == (K, F, 3)
-    assert plan["mode"].shape == (E, F) and plan["nodes_pos"].shape == (E + 1, 3) and plan["nodes_rot"].shape == (E + 1, 3, 3)
+    assert (
+        plan["t"].shape == (K,)
+        and plan["q"].shape == (K, J)
+        and plan["contact_force"].shape == (K, F, 3)
+    )
+    assert (
+        plan["mode"].shape == (E, F)
+        and plan["nodes_pos"].shape == (E + 1, 3)
+        and plan["nodes_rot"].shape == (E + 1, 3, 3)
+    )
     assert np.all(np.diff(plan["t"]) >= 0) and plan["t"][0] == 0.0
     meta = plan["meta"]
-    for k in ("config", "model", "seed", "time_s", "candidates", "subgoals", "switches", "edges", "mode_sequence", "solver", "version"):
+    for k in (
+        "config",
+        "model",
+        "seed",
+        "time_s",
+        "candidates",
+        "subgoals",
+        "switches",
+        "edges",
+        "mode_sequence",
+        "solver",
+        "version",
+    ):
         assert k in meta, k
-    assert meta["model"]["urdf_xml"].lstrip().startswith("<?xml") and meta["model"]["gravity"] == [0.0, 0.0, -9.81]
+    assert meta["model"]["urdf_xml"].lstrip().startswith("<?xml") and meta["model"]["gravity"] == [
+        0.0,
+        0.0,
+        -9.81,
+    ]
     assert meta["mode_sequence"] == result.mode_sequence and meta["seed"] == SEED
     # rotations in the file are rotations
     R = plan["object_rot"]
-    np.testing.assert_allclose(np.einsum("kab,kac->kbc", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(
+        np.einsum("kab,kac->kbc", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12
+    )
 
 
 def test_check_passes(plan_file):
@@ -100,9 +126,17 @@ def test_check_passes(plan_file):
 @pytest.mark.parametrize(
     "key,change,failing",
     [
-        ("contact_force", lambda a: a.__setitem__((10, 0, 2), a[10, 0, 2] * 1.2), "object Newton-Euler"),
+        (
+            "contact_force",
+            lambda a: a.__setitem__((10, 0, 2), a[10, 0, 2] * 1.2),
+            "object Newton-Euler",
+        ),
         ("tau", lambda a: a.__setitem__((20, 4), a[20, 4] + 0.2), "hand dynamics (eq. 11)"),
-        ("contact_point", lambda a: a.__setitem__((30, 1, 0), a[30, 1, 0] + 1e-3), "contact on object"),
+        (
+            "contact_point",
+            lambda a: a.__setitem__((30, 1, 0), a[30, 1, 0] + 1e-3),
+            "contact on object",
+        ),
     ],
 )
 def test_check_fails_perturbed(plan_file, tmp_path, key, change, failing):
