@@ -1,0 +1,392 @@
+"""REACHABLE, side by side: one batched call over edges x modes x steps against a Python loop
+over modes and steps of the single-instant kernels (the same computation, checked verdict by
+verdict).
+
+    python bench/bench_reachable.py --quick   # E = 1, 16
+    python bench/bench_reachable.py           # E = 1, 4, 16, 64
+
+Batched: ``reachable.lower(model, params, edges).compile()`` once per E (lowering and compile
+timed apart from the run), then the compiled call, median of a few runs. Memory: the compiled
+program's ``memory_analysis()`` (arguments, outputs, temporaries) and the process's peak RSS.
+
+Loop: two jitted kernels for one instant and one mode, ``joint_velocity`` and (in one jit)
+the forward-mode ``(qd, qdd)`` the batched kernel takes followed by ``_check_instant``, driven
+from Python: for every edge and mode, the explicit midpoint steps of ``_edge_mode``
+(``q + h vel(q + h/2 vel(q, t), t + h/2)``, arithmetic in numpy), then ``(qd, qdd)`` and the
+checks at every step; verdict, first failing step, reason and cost (trapezoid of eq. 20)
+aggregated in numpy as the kernel does. Two variants: all steps of every mode (the work the
+batched kernel does) and early exit (stop a mode at its first failing step, checking each step
+right after integrating to it: what a serial implementation would do).
+
+Edges: X_init (with the initial grasp) -> X_goal, then X_init -> random subgoals drawn as the
+planner draws them (``--angle`` deg, default 45 as in tests/_planner_cases.py; the paper's
+180 makes most edges fail within a few steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+
+import _common as C
+
+jax = C.setup_jax()
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from jaxmanip import geometry  # noqa: E402
+from jaxmanip.config import load_config, load_model  # noqa: E402
+from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose  # noqa: E402
+from jaxmanip.reachable import (  # noqa: E402
+    Edge,
+    _check_instant,
+    joint_velocity,
+    params_from_config,
+    reachable,
+)
+
+
+def make_edges(cfg, model, E: int, seed: int = 0):
+    """E edges from X_init: the first to X_goal, the others to sampled subgoals."""
+    grasp = initial_grasp(cfg, model)
+    x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
+    xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
+    mid, radius = 0.5 * (x0 + xg), cfg.planner.w_r * float(np.linalg.norm(x0 - xg))
+    angle = math.radians(cfg.planner.angle_range_deg)
+    pB, RB = [xg], [Rg]
+    for i in range(1, E):
+        key = jax.random.fold_in(jax.random.PRNGKey(seed), i)
+        p, R = geometry.sample_subgoal(key, jnp.asarray(mid), radius, jnp.asarray(R0), angle)
+        pB.append(np.asarray(p))
+        RB.append(np.asarray(R))
+    rep = lambda a: jnp.asarray(np.broadcast_to(a, (E, *np.shape(a))).copy())  # noqa: E731
+    return Edge(
+        p_A=rep(x0),
+        R_A=rep(R0),
+        p_B=jnp.asarray(np.stack(pB)),
+        R_B=jnp.asarray(np.stack(RB)),
+        q_A=rep(np.asarray(grasp.q)),
+        dT=rep(np.float64(cfg.trajectory.dT)),
+    )
+
+
+def edge_at(edges: Edge, i: int) -> Edge:
+    return jax.tree.map(lambda a: a[i], edges)
+
+
+# ------------------------------------------------------------------ the Python-loop baseline
+
+
+def _vel(model, params, edge, mode, q, t):
+    return joint_velocity(model, params, edge, mode, q, t)
+
+
+def _derivs_check(model, params, edge, mode, q, t):
+    """``(qd, qdd)`` by forward mode as ``_edge_mode`` takes them, then the step's checks."""
+
+    def vel(q_, t_):
+        return joint_velocity(model, params, edge, mode, q_, t_)
+
+    qd, qdd = jax.jvp(vel, (q, t), (vel(q, t), jnp.ones_like(t)))
+    X = geometry.edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT)
+    reason, L, *_ = _check_instant(model, params, edge, mode, q, qd, qdd, X)
+    return reason, L
+
+
+class Loop:
+    """The per-instant kernels, jitted once, driven from Python."""
+
+    def __init__(self, model, params):
+        self.model, self.params = model, params
+        self.vel = jax.jit(_vel)
+        self.check = jax.jit(_derivs_check)
+        self.modes = [jnp.asarray(np.array(m, np.int32)) for m in params.modes]
+        self.calls = 0
+
+    def warm(self, edge):
+        """Compile the two kernels (timed apart)."""
+        m, p, mode = self.model, self.params, self.modes[0]
+        q, t = edge.q_A, jnp.asarray(0.1, edge.q_A.dtype)
+        t0 = time.perf_counter()
+        jax.block_until_ready(self.vel(m, p, edge, mode, q, t))
+        t1 = time.perf_counter()
+        jax.block_until_ready(self.check(m, p, edge, mode, q, t))
+        t2 = time.perf_counter()
+        return dict(vel_s=t1 - t0, derivs_check_s=t2 - t1)
+
+    def edge(self, edge, early_exit: bool):
+        """(feasible (N,), first_fail (N,), reason (N,), cost (N,), q (N, T, J) or None)."""
+        m, p = self.model, self.params
+        T = p.steps
+        t = np.asarray(geometry.edge_times(T, edge.dT, dtype=edge.q_A.dtype))
+        h = t[1] - t[0]
+        out = []
+        for mode in self.modes:
+            V = lambda q, tt: np.asarray(self.vel(m, p, edge, mode, q, tt))  # noqa: B023, E731
+
+            def check(q, k):
+                reason, L = self.check(m, p, edge, mode, q, t[k])  # noqa: B023
+                self.calls += 1
+                return int(reason), float(L)
+
+            q = np.asarray(edge.q_A)
+            qs = [q]
+            reasons, Ls = [], []
+            for k in range(T - 1):
+                if early_exit:
+                    r, L = check(q, k)
+                    reasons.append(r)
+                    Ls.append(L)
+                    if r != 0:
+                        break
+                k1 = V(q, t[k])
+                q = q + h * V(q + 0.5 * h * k1, t[k] + 0.5 * h)
+                self.calls += 2
+                qs.append(q)
+            if not early_exit:
+                for k in range(T):
+                    r, L = check(qs[k], k)
+                    reasons.append(r)
+                    Ls.append(L)
+            elif len(reasons) == T - 1 and reasons[-1] == 0:
+                r, L = check(q, T - 1)
+                reasons.append(r)
+                Ls.append(L)
+            reasons, Ls = np.array(reasons), np.array(Ls)
+            bad = np.nonzero(reasons != 0)[0]
+            feasible = bad.size == 0
+            first = T if feasible else int(bad[0])
+            code = 0 if feasible else int(reasons[first])
+            cost = float(np.sum(0.5 * (Ls[1:] + Ls[:-1]) * np.diff(t))) if feasible else math.inf
+            if not math.isfinite(cost):
+                feasible, cost = False, math.inf
+            out.append((feasible, first, code, cost, np.stack(qs) if not early_exit else None))
+        return out
+
+
+# ------------------------------------------------------------------ the bench
+
+
+def memory(compiled) -> dict:
+    try:
+        ma = compiled.memory_analysis()
+    except Exception as e:  # noqa: BLE001 - not every backend reports it
+        return dict(error=repr(e))
+    if ma is None:
+        return dict(error="None")
+    keys = (
+        "argument_size_in_bytes",
+        "output_size_in_bytes",
+        "temp_size_in_bytes",
+        "alias_size_in_bytes",
+        "generated_code_size_in_bytes",
+    )
+    return {k: int(getattr(ma, k, -1)) for k in keys}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
+    ap.add_argument("--angle", type=float, default=45.0, help="subgoal rotations within +-deg")
+    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
+    args = ap.parse_args(argv)
+    mode = "quick" if args.quick else "full"
+    sizes = (1, 16) if args.quick else (1, 4, 16, 64)
+    loop_edges = 8 if args.quick else 32
+    reps = 3 if args.quick else 5
+    base = load_config()
+    cfg = dataclasses.replace(
+        base, planner=dataclasses.replace(base.planner, angle_range_deg=args.angle)
+    )
+    model = load_model(cfg)
+    params = params_from_config(cfg, model)
+    N, T = len(params.modes), params.steps
+    info = C.machine("float64")
+    print(C.machine_line(info, mode), flush=True)
+
+    edges_all = make_edges(cfg, model, max(sizes))
+    rows, results = [], {}
+    for E in sizes:
+        edges = jax.tree.map(lambda a: a[:E], edges_all)  # noqa: B023
+        t0 = time.perf_counter()
+        lowered = reachable.lower(model, params, edges)
+        lower_s = time.perf_counter() - t0
+        hlo_lines = len(lowered.as_text().splitlines())
+        t0 = time.perf_counter()
+        compiled = lowered.compile()
+        compile_s = time.perf_counter() - t0
+        mem = memory(compiled)
+        t0 = time.perf_counter()
+        res = jax.block_until_ready(compiled(model, params, edges))
+        first_s = time.perf_counter() - t0
+        tm = C.timeit(lambda: jax.block_until_ready(compiled(model, params, edges)), reps, 0, 60)  # noqa: B023
+        results[E] = res
+        row = dict(
+            E=E, lower_s=lower_s, compile_s=compile_s, first_call_s=first_s, call_s=tm["median"],
+            per_edge_s=tm["median"] / E, per_edge_min_s=tm["min"] / E,
+            per_instant_s=tm["median"] / (E * N * T), reps=tm["reps"],
+            reachable=int(np.sum(np.asarray(res.reachable))),
+            feasible_modes=int(np.sum(np.asarray(res.feasible))), memory=mem,
+            maxrss_mib=C.maxrss_mib(), stablehlo_lines=hlo_lines,
+        )  # fmt: skip
+        rows.append(row)
+        print(f"batched E={E}: {C.fmt_time(row['per_edge_s'])}/edge (call {C.fmt_time(row['call_s'])}), "
+              f"lower {lower_s:.2f} s, compile {compile_s:.2f} s, temp "
+              f"{mem.get('temp_size_in_bytes', -1) / 2**20:.1f} MiB", flush=True)  # fmt: skip
+
+    # ---- the loop on the first loop_edges edges of the largest batch; verdicts compared
+    loop = Loop(model, params)
+    warm_s = loop.warm(edge_at(edges_all, 0))
+    ref = results[max(sizes)]
+    nE = min(loop_edges, max(sizes))
+    variants = {}
+    for early in (False, True):
+        loop.calls = 0
+        t0 = time.perf_counter()
+        per = [loop.edge(edge_at(edges_all, i), early_exit=early) for i in range(nE)]
+        dt = time.perf_counter() - t0
+        feas = np.array([[m[0] for m in e] for e in per])
+        first = np.array([[m[1] for m in e] for e in per])
+        code = np.array([[m[2] for m in e] for e in per])
+        cost = np.array([[m[3] for m in e] for e in per])
+        rf, rff = np.asarray(ref.feasible)[:nE], np.asarray(ref.first_fail)[:nE]
+        rc, rcost = np.asarray(ref.reason)[:nE], np.asarray(ref.cost)[:nE]
+        both = feas & rf
+        gap = np.abs(cost[both] - rcost[both]) / np.maximum(np.abs(rcost[both]), 1e-300)
+        qdiff = None
+        if not early:
+            best = np.asarray(ref.best)[:nE]
+            qdiff = max(
+                float(np.max(np.abs(per[i][best[i]][4] - np.asarray(ref.q)[i]))) for i in range(nE)
+            )
+        variants["early_exit" if early else "all_steps"] = dict(
+            edges=nE, total_s=dt, per_edge_s=dt / nE, jit_calls=loop.calls,
+            per_call_s=dt / max(loop.calls, 1),
+            feasible_differ=int(np.sum(feas != rf)), first_fail_differ=int(np.sum(first != rff)),
+            reason_differ=int(np.sum(code != rc)),
+            cost_rel_gap_max=float(np.max(gap)) if gap.size else None, q_max_abs_diff=qdiff,
+        )  # fmt: skip
+        print(f"loop ({'early exit' if early else 'all steps'}): {C.fmt_time(dt / nE)}/edge, "
+              f"{loop.calls} jitted calls; verdicts differ "
+              f"{variants['early_exit' if early else 'all_steps']['feasible_differ']}", flush=True)  # fmt: skip
+
+    for r in rows:
+        r["loop_over_batched"] = variants["all_steps"]["per_edge_s"] / r["per_edge_s"]
+        r["early_exit_loop_over_batched"] = variants["early_exit"]["per_edge_s"] / r["per_edge_s"]
+    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    reasons = np.asarray(ref.reason)
+    out = dict(
+        mode=mode, machine=info, angle_deg=args.angle, N=N, T=T, batched=rows,
+        loop=dict(compile_s=sum(warm_s.values()), compile_parts_s=warm_s, **variants),
+        reason_histogram={int(k): int(v) for k, v in zip(*np.unique(reasons, return_counts=True), strict=True)},
+        maxrss_mib=C.maxrss_mib(),
+    )  # fmt: skip
+    path = C.write_json("bench_reachable", out)
+    md = render(out)
+    print(md)
+    if not args.no_md:
+        C.update_section("bench_reachable", md)
+    print(f"wrote {path}")
+    return out
+
+
+def render(o) -> str:
+    lp = o["loop"]
+    a, e = lp["all_steps"], lp["early_exit"]
+    lines = [
+        "## REACHABLE (`bench/bench_reachable.py`)",
+        "",
+        C.machine_line(o["machine"], o["mode"]),
+        f"N = {o['N']} modes x T = {o['T']} steps per edge; edges from X_init to X_goal and to "
+        f"subgoals sampled within +-{o['angle_deg']:g} deg; compile and run timed apart; the "
+        f"lowered program has {o['batched'][0]['stablehlo_lines']} StableHLO lines.",
+        "",
+        C.md_table(
+            [
+                "E",
+                "reachable",
+                "lower",
+                "compile",
+                "per call",
+                "per edge, median (min)",
+                "per (mode, step)",
+                "loop / batched",
+                "early-exit loop / batched",
+                "temp + args + out",
+                "peak RSS",
+            ],
+            [
+                [
+                    r["E"],
+                    f"{r['reachable']}/{r['E']}",
+                    f"{r['lower_s']:.2f} s",
+                    f"{r['compile_s']:.2f} s",
+                    C.fmt_time(r["call_s"]),
+                    f"{C.fmt_time(r['per_edge_s'])} (min {C.fmt_time(r['per_edge_min_s'])})",
+                    C.fmt_time(r["per_instant_s"]),
+                    f"{r['loop_over_batched']:.1f}x",
+                    f"{r['early_exit_loop_over_batched']:.1f}x",
+                    _mib(r["memory"]),
+                    f"{r['maxrss_mib']:.0f} MiB",
+                ]
+                for r in o["batched"]
+            ],
+        ),  # fmt: skip
+        "",
+        f"Python loop (jitted `joint_velocity`, and `(qd, qdd)` + `_check_instant` in one jit; one "
+        f"instant and one mode per call; compiled apart: {lp['compile_parts_s']['vel_s']:.1f} s "
+        f"`joint_velocity`, {lp['compile_parts_s']['derivs_check_s']:.1f} s the checks), over "
+        f"the first {a['edges']} edges of the largest batch:",
+        "",
+        C.md_table(
+            [
+                "variant",
+                "per edge",
+                "jitted calls",
+                "per call",
+                "verdicts differ",
+                "first fail differ",
+                "reasons differ",
+                "cost gap max",
+                "q max diff",
+            ],
+            [
+                [
+                    name,
+                    C.fmt_time(v["per_edge_s"]),
+                    v["jit_calls"],
+                    C.fmt_time(v["per_call_s"]),
+                    v["feasible_differ"],
+                    v["first_fail_differ"],
+                    v["reason_differ"],
+                    _g(v["cost_rel_gap_max"]),
+                    _g(v["q_max_abs_diff"]),
+                ]
+                for name, v in (("all steps", a), ("early exit", e))
+            ],
+        ),  # fmt: skip
+        "",
+        "Reasons (per edge and mode, largest batch; 0 = ok, see `reachable.Reason`): "
+        + ", ".join(f"{k}: {v}" for k, v in o["reason_histogram"].items())
+        + ".",
+    ]
+    return "\n".join(lines)
+
+
+def _mib(mem):
+    if "error" in mem:
+        return "n/a"
+    tot = mem["temp_size_in_bytes"] + mem["argument_size_in_bytes"] + mem["output_size_in_bytes"]
+    return f"{tot / 2**20:.1f} MiB"
+
+
+def _g(x):
+    return "-" if x is None else f"{x:.1e}"
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
