@@ -182,6 +182,18 @@ def machine_line(m: dict, mode: str) -> str:
     )
 
 
+def publish(name: str, out: dict, render, write_md: bool = True) -> Path:
+    """Write ``out`` as ``results/<name>.json``, print its markdown (``render(out)``) and, if
+    ``write_md``, put it in RESULTS.md's section ``name``."""
+    path = write_json(name, out)
+    md = render(out)
+    print(md)
+    if write_md:
+        update_section(name, md)
+    print(f"wrote {path}")
+    return path
+
+
 def update_section(name: str, body: str) -> None:
     """Replace the text between ``<!-- name -->`` and ``<!-- /name -->`` in RESULTS.md (append
     the section if it is missing), keeping every other section as it is."""

@@ -129,12 +129,7 @@ def main(argv=None):
     out = dict(
         mode=mode, machine=info, task=label, seeds=seeds, sweeps=sweeps, paper=PAPER_TABLE_II
     )
-    path = C.write_json("bench_planner", out)
-    md = render(out)
-    print(md)
-    if not args.no_md:
-        C.update_section("bench_planner", md)
-    print(f"wrote {path}")
+    C.publish("bench_planner", out, render, write_md=not args.no_md)
     return out
 
 

@@ -9,14 +9,15 @@ Batched: ``reachable.lower(model, params, edges).compile()`` once per E (lowerin
 timed apart from the run), then the compiled call, median of a few runs. Memory: the compiled
 program's ``memory_analysis()`` (arguments, outputs, temporaries) and the process's peak RSS.
 
-Loop: two jitted kernels for one instant and one mode, ``joint_velocity`` and (in one jit)
-the forward-mode ``(qd, qdd)`` the batched kernel takes followed by ``_check_instant``, driven
-from Python: for every edge and mode, the explicit midpoint steps of ``_edge_mode``
-(``q + h vel(q + h/2 vel(q, t), t + h/2)``, arithmetic in numpy), then ``(qd, qdd)`` and the
-checks at every step; verdict, first failing step, reason and cost (trapezoid of eq. 20)
-aggregated in numpy as the kernel does. Two variants: all steps of every mode (the work the
-batched kernel does) and early exit (stop a mode at its first failing step, checking each step
-right after integrating to it: what a serial implementation would do).
+Loop: the jitted kernels for one instant and one mode that the batched kernel is made of,
+``_velocity`` (qd and the contact kinematics) and ``_check_instant`` (with qdd from the
+differences of qd samples, as the kernel takes it), driven from Python: for every edge and
+mode, the explicit midpoint steps (``q + h vel(q + h/2 qd, t + h/2)``, arithmetic in numpy)
+and the checks of every step; verdict, first failing step, reason and cost (trapezoid of eq.
+20) aggregated in numpy as the kernel does. Two variants: all steps of every mode and early
+exit (stop a mode at its first failing step, checking each step as soon as the next qd is
+known: what a serial implementation would do; the batched kernel stops a batch only after a
+chunk in which every (edge, mode) has failed).
 
 Edges: X_init (with the initial grasp) -> X_goal, then X_init -> random subgoals drawn as the
 planner draws them (``--angle`` deg, default 45 as in tests/_planner_cases.py; the paper's
@@ -44,7 +45,7 @@ from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose  # noqa: E402
 from jaxmanip.reachable import (  # noqa: E402
     Edge,
     _check_instant,
-    joint_velocity,
+    _velocity,
     params_from_config,
     reachable,
 )
@@ -82,18 +83,17 @@ def edge_at(edges: Edge, i: int) -> Edge:
 
 
 def _vel(model, params, edge, mode, q, t):
-    return joint_velocity(model, params, edge, mode, q, t)
+    """qd and the kinematics the checks reuse, at one instant (``reachable._velocity``)."""
+    return _velocity(model, params, edge, mode, q, t)
 
 
-def _derivs_check(model, params, edge, mode, q, t):
-    """``(qd, qdd)`` by forward mode as ``_edge_mode`` takes them, then the step's checks."""
+def _vel_only(model, params, edge, mode, q, t):
+    return _velocity(model, params, edge, mode, q, t)[0]
 
-    def vel(q_, t_):
-        return joint_velocity(model, params, edge, mode, q_, t_)
 
-    qd, qdd = jax.jvp(vel, (q, t), (vel(q, t), jnp.ones_like(t)))
-    X = geometry.edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT)
-    reason, L, *_ = _check_instant(model, params, edge, mode, q, qd, qdd, X)
+def _check(model, params, mode, q, qd, qdd, inst):
+    """The step's checks from the velocity field's kinematics (``reachable._check_instant``)."""
+    reason, L, *_ = _check_instant(model, params, mode, q, qd, qdd, inst)
     return reason, L
 
 
@@ -103,69 +103,78 @@ class Loop:
     def __init__(self, model, params):
         self.model, self.params = model, params
         self.vel = jax.jit(_vel)
-        self.check = jax.jit(_derivs_check)
+        self.vel_only = jax.jit(_vel_only)
+        self.check = jax.jit(_check)
         self.modes = [jnp.asarray(np.array(m, np.int32)) for m in params.modes]
         self.calls = 0
 
     def warm(self, edge):
-        """Compile the two kernels (timed apart)."""
+        """Compile the kernels (timed apart)."""
         m, p, mode = self.model, self.params, self.modes[0]
         q, t = edge.q_A, jnp.asarray(0.1, edge.q_A.dtype)
         t0 = time.perf_counter()
-        jax.block_until_ready(self.vel(m, p, edge, mode, q, t))
+        qd, inst = jax.block_until_ready(self.vel(m, p, edge, mode, q, t))
+        jax.block_until_ready(self.vel_only(m, p, edge, mode, q, t))
         t1 = time.perf_counter()
-        jax.block_until_ready(self.check(m, p, edge, mode, q, t))
+        jax.block_until_ready(self.check(m, p, mode, q, qd, qd, inst))
         t2 = time.perf_counter()
-        return dict(vel_s=t1 - t0, derivs_check_s=t2 - t1)
+        return dict(vel_s=t1 - t0, check_s=t2 - t1)
 
     def edge(self, edge, early_exit: bool):
-        """(feasible (N,), first_fail (N,), reason (N,), cost (N,), q (N, T, J) or None)."""
+        """(feasible, first_fail, reason, cost, q (T, J) or None) for every mode, in order."""
+        return [self._mode(edge, mode, early_exit) for mode in self.modes]
+
+    def _mode(self, edge, mode, early_exit: bool):
+        """One mode: explicit midpoint steps ``q + h vel(q + h/2 qd, t + h/2)`` with ``qd, inst
+        = vel(q, t)`` kept at every sample; sample k is checked once qd[k + 1] is known (its
+        qdd is a central difference). ``early_exit``: stop at the first failing sample."""
         m, p = self.model, self.params
         T = p.steps
         t = np.asarray(geometry.edge_times(T, edge.dT, dtype=edge.q_A.dtype))
         h = t[1] - t[0]
-        out = []
-        for mode in self.modes:
-            V = lambda q, tt: np.asarray(self.vel(m, p, edge, mode, q, tt))  # noqa: B023, E731
+        q = np.asarray(edge.q_A)
+        qs, qds, insts, reasons, Ls = [], [], [], [], []
 
-            def check(q, k):
-                reason, L = self.check(m, p, edge, mode, q, t[k])  # noqa: B023
+        def check(k):
+            if k == 0:
+                qdd = (-3 * qds[0] + 4 * qds[1] - qds[2]) / (2 * h)
+            elif k == T - 1:
+                qdd = (3 * qds[k] - 4 * qds[k - 1] + qds[k - 2]) / (2 * h)
+            else:
+                qdd = (qds[k + 1] - qds[k - 1]) / (2 * h)
+            r, L = self.check(m, p, mode, qs[k], qds[k], qdd, insts[k])
+            self.calls += 1
+            reasons.append(int(r))
+            Ls.append(float(L))
+            return int(r) != 0
+
+        failed = False
+        for k in range(T):
+            qd, inst = self.vel(m, p, edge, mode, q, t[k])
+            self.calls += 1
+            qs.append(q)
+            qds.append(np.asarray(qd))
+            insts.append(inst)
+            if early_exit:  # check each sample as soon as qd[j + 1] (for j = 0: qd[2]) is known
+                while not failed and len(reasons) <= k - 1 and (reasons or k >= 2):
+                    failed = check(len(reasons))
+                if failed:
+                    break
+            if k < T - 1:
+                k2 = self.vel_only(m, p, edge, mode, q + 0.5 * h * qds[-1], t[k] + 0.5 * h)
                 self.calls += 1
-                return int(reason), float(L)
-
-            q = np.asarray(edge.q_A)
-            qs = [q]
-            reasons, Ls = [], []
-            for k in range(T - 1):
-                if early_exit:
-                    r, L = check(q, k)
-                    reasons.append(r)
-                    Ls.append(L)
-                    if r != 0:
-                        break
-                k1 = V(q, t[k])
-                q = q + h * V(q + 0.5 * h * k1, t[k] + 0.5 * h)
-                self.calls += 2
-                qs.append(q)
-            if not early_exit:
-                for k in range(T):
-                    r, L = check(qs[k], k)
-                    reasons.append(r)
-                    Ls.append(L)
-            elif len(reasons) == T - 1 and reasons[-1] == 0:
-                r, L = check(q, T - 1)
-                reasons.append(r)
-                Ls.append(L)
-            reasons, Ls = np.array(reasons), np.array(Ls)
-            bad = np.nonzero(reasons != 0)[0]
-            feasible = bad.size == 0
-            first = T if feasible else int(bad[0])
-            code = 0 if feasible else int(reasons[first])
-            cost = float(np.sum(0.5 * (Ls[1:] + Ls[:-1]) * np.diff(t))) if feasible else math.inf
-            if not math.isfinite(cost):
-                feasible, cost = False, math.inf
-            out.append((feasible, first, code, cost, np.stack(qs) if not early_exit else None))
-        return out
+                q = q + h * np.asarray(k2)
+        while not failed and len(reasons) < T:
+            failed = check(len(reasons)) and early_exit
+        reasons, Ls = np.array(reasons), np.array(Ls)
+        bad = np.nonzero(reasons != 0)[0]
+        feasible = bad.size == 0
+        first = T if feasible else int(bad[0])
+        code = 0 if feasible else int(reasons[first])
+        cost = float(np.sum(0.5 * (Ls[1:] + Ls[:-1]) * np.diff(t))) if feasible else math.inf
+        if not math.isfinite(cost):
+            feasible, cost = False, math.inf
+        return feasible, first, code, cost, (np.stack(qs) if not early_exit else None)
 
 
 # ------------------------------------------------------------------ the bench
@@ -260,8 +269,14 @@ def main(argv=None):
         qdiff = None
         if not early:
             best = np.asarray(ref.best)[:nE]
+            reach = np.asarray(ref.reachable)[:nE]  # unreachable edges: q only to the failure
             qdiff = max(
-                float(np.max(np.abs(per[i][best[i]][4] - np.asarray(ref.q)[i]))) for i in range(nE)
+                (
+                    float(np.max(np.abs(per[i][best[i]][4] - np.asarray(ref.q)[i])))
+                    for i in range(nE)
+                    if reach[i]
+                ),
+                default=None,
             )
         variants["early_exit" if early else "all_steps"] = dict(
             edges=nE, total_s=dt, per_edge_s=dt / nE, jit_calls=loop.calls,
@@ -285,12 +300,7 @@ def main(argv=None):
         reason_histogram={int(k): int(v) for k, v in zip(*np.unique(reasons, return_counts=True), strict=True)},
         maxrss_mib=C.maxrss_mib(),
     )  # fmt: skip
-    path = C.write_json("bench_reachable", out)
-    md = render(out)
-    print(md)
-    if not args.no_md:
-        C.update_section("bench_reachable", md)
-    print(f"wrote {path}")
+    C.publish("bench_reachable", out, render, write_md=not args.no_md)
     return out
 
 
@@ -337,10 +347,10 @@ def render(o) -> str:
             ],
         ),  # fmt: skip
         "",
-        f"Python loop (jitted `joint_velocity`, and `(qd, qdd)` + `_check_instant` in one jit; one "
-        f"instant and one mode per call; compiled apart: {lp['compile_parts_s']['vel_s']:.1f} s "
-        f"`joint_velocity`, {lp['compile_parts_s']['derivs_check_s']:.1f} s the checks), over "
-        f"the first {a['edges']} edges of the largest batch:",
+        f"Python loop (jitted `_velocity` and `_check_instant`, one instant and one mode per "
+        f"call; compiled apart: {lp['compile_parts_s']['vel_s']:.1f} s the velocity kernels, "
+        f"{lp['compile_parts_s']['check_s']:.1f} s the checks), over the first {a['edges']} "
+        f"edges of the largest batch (q compared on the reachable ones):",
         "",
         C.md_table(
             [

@@ -423,12 +423,7 @@ def main(argv=None):
         agreement=agreement,
     )  # fmt: skip
     name = "bench_solver" + (f"_devices{args.devices}" if args.devices > 1 else "")
-    path = C.write_json(name, out)
-    md = render(out)
-    print(md)
-    if not args.no_md:
-        C.update_section(name, md)
-    print(f"wrote {path}")
+    C.publish(name, out, render, write_md=not args.no_md)
     return out
 
 

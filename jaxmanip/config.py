@@ -123,6 +123,7 @@ class SolverSection:
     relaxation: float = _field("float", lo=0.0, lo_open=True, hi=2.0)
     tol_residual: float = _pos()
     tol_step: float = _pos()
+    early_exit: bool = _field("bool")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -193,8 +193,13 @@ class SolverSettings:
       outer_iterations  blocks of ADMM steps; after each block the penalty is rebalanced and
                         the verdict's tolerances are evaluated (``ForceSolution.iterations``
                         reports the first block end where they held)
-      inner_iterations  ADMM steps per block, ``>= 1``; ``outer * inner`` steps in all, no
-                        early exit
+      inner_iterations  ADMM steps per block, ``>= 1``; ``outer * inner`` steps at most
+      early_exit        stop after the first block at whose end the verdict is decided: the
+                        tolerances hold (feasible), or :func:`solve_forces`'s separating
+                        hyperplane proves that they never can (infeasible), or the iterates
+                        are not finite. Under vmap the batch runs until every instance is
+                        decided and a decided instance keeps its state. ``False``: all
+                        ``outer * inner`` steps, the verdict taken at the end
     Traced (a change never recompiles; Python floats or arrays of any float dtype, cast to the
     inputs' dtype):
       eps       weight of ``0.5 |f|^2`` in the cost [units of ``W`` times m^2]
@@ -223,6 +228,7 @@ class SolverSettings:
 
     outer_iterations: int = static(default=10)
     inner_iterations: int = static(default=20)
+    early_exit: bool = static(default=True)
     eps: float = 1e-4
     rho: float = 10.0
     alpha: float = 1.8
@@ -253,8 +259,11 @@ class ForceSolution:
       margin     (F,)  friction margin ``mu f_z - |f_t|`` [N] (>= 0 up to rounding; 0 on a ray)
       feasible   ()    bool verdict (see :func:`solve_forces`)
       converged  ()    bool, the last ADMM step moved the iterates by at most ``step_tol``
-      iterations ()    int32: for a feasible verdict, the ADMM steps after which its
-                       tolerances first held at a block end; ``outer * inner`` otherwise
+      iterations ()    int32: ADMM steps run (``inner`` per block; with ``early_exit`` the
+                       solve stops at the first block end where the verdict is decided)
+      certified_infeasible () bool, a separating hyperplane proves that no force in the
+                       contact sets meets the wrench within ``res_tol`` (so ``feasible`` is
+                       ``False`` at any step count)
     """
 
     f: jax.Array
@@ -265,6 +274,7 @@ class ForceSolution:
     feasible: jax.Array
     converged: jax.Array
     iterations: jax.Array
+    certified_infeasible: jax.Array
 
 
 # --------------------------------------------------------------------------------------------
@@ -328,10 +338,11 @@ def solve_forces(
     sliding: jax.Array,
     slip: jax.Array,
     settings: SolverSettings,
+    active: jax.Array | bool = True,
 ) -> ForceSolution:
     """Least-torque contact forces for one instant and one mode (eqs. 6, 7, 10, 11, 20).
 
-    Solves the problem of the module docstring by ADMM with a fixed number of steps (OSQP's
+    Solves the problem of the module docstring by ADMM with at most a fixed number of steps (OSQP's
     splitting, Stellato et al. 2020): ``x`` carries ``G f = w`` exactly, ``z`` the contact
     sets, ``u`` the scaled multiplier of ``x = z``::
 
@@ -391,6 +402,25 @@ def solve_forces(
       (|f| + F f_min)`` (default ``1e-4``), so ``f`` is near the optimum and not merely
       feasible (without it, 1 instance in 3000 reached the residual with its cost still
       4e-3 off). For an infeasible wrench ``x - z`` does not vanish and this is ``False``.
+    - ``active``: false skips the solve (no steps, verdict ``False``): for instants whose
+      verdict cannot matter.
+
+    Early exit (``settings.early_exit``, default): after each block the verdict may be
+    decided. Feasible: both tolerances hold (the verdict above, at that block). Infeasible:
+    with ``lam = (Gs Gs^T)^-1 (ws - Gs f)`` (for an infeasible wrench the ADMM gap ``x - z``
+    tends to the least distance between the affine set and the contact sets, normal to both,
+    which is ``Gs^T lam`` up to scale), the support function of the compact sets, summed in
+    closed form over the contacts, gives ``lam . Gs f' <= sum_i max(f_min a_i, f_max a_i)``,
+    ``a_i = d_iz + mu |d_it|``, ``d = Gs^T lam``, for every ``f'`` in the sets; if that bound
+    is below ``lam . ws - res_tol (|S w| + F f_min) |lam|``, every ``f'`` has a residual above
+    the tolerance (Cauchy-Schwarz): no step count could give ``True``, and the solve stops
+    (``certified_infeasible``). So the early exit never changes an infeasible verdict, and a
+    feasible verdict is still a certificate. Measured on the test instances: every infeasible
+    one certified within 60 steps, feasible ones decided after 40 (median) to 80 steps, the
+    cost then within 6.3e-5 of Clarabel's optimum (2.9e-9 after all 200 steps) and the
+    forces within 3.1e-3 N (the cost is flat along directions weighted only by ``eps``). A
+    tighter ``step_tol`` (1e-5) gave 3e-6, but slow sliding instances then failed to settle
+    within 400 steps and were called infeasible (tests/test_reachable.py).
 
     Args:
       G:       (6, n) grasp map (force rows, then moment rows about the object's reference
@@ -450,7 +480,8 @@ def solve_forces(
     # orthonormal basis of the null space of Gy, built once; then the x-step for any rho is
     # x = x_p + N (N^T H N + rho I)^-1 N^T (rho v - g - H x_p), a (n - 6)-square inverse.
     eye = jnp.eye(n, dtype=dt)
-    Gp = Gy.T @ _spd_inverse(Gy @ Gy.T)  # (n, 6) pseudo-inverse
+    GGinv = _spd_inverse(Gy @ Gy.T)
+    Gp = Gy.T @ GGinv  # (n, 6) pseudo-inverse
     x_p = Gp @ ws
     N = _null_basis(eye - Gp @ Gy, n - 6)
     # One step of iterative refinement each: the normal equations square the condition number
@@ -493,8 +524,22 @@ def solve_forces(
         settled = dz + du <= step_tol * (_safe_norm(f) + F * f_min)
         return f, residual, met, settled
 
-    def block(k, carry):
-        z, u, rho, _, _, first = carry
+    def certified_infeasible(z):
+        """A separating hyperplane: with ``lam = (Gy Gy^T)^-1 (ws - Gy z)`` (for an
+        infeasible wrench ``x - z`` tends to the gap between the affine set and the contact
+        sets, which is ``Gy^T lam``: normal to both), every y in the sets has
+        ``lam . Gy y <= support`` (closed form, the sets are compact); if that is below
+        ``lam . ws - res_tol w_scale |lam|``, no y meets the wrench within the tolerance, ever,
+        so the verdict of any step count is ``False``."""
+        lam = GGinv @ (ws - Gy @ z)
+        d = (Gy.T @ lam).reshape(F, 3)
+        a = d[:, 2] + mu_y * _safe_norm(d[:, :2])
+        support = jnp.sum(jnp.maximum(f_min * a, f_max * a))
+        bound = jnp.dot(lam, ws) - res_tol * w_scale * _safe_norm(lam)
+        return support < bound
+
+    def block(carry):
+        k, z, u, rho = carry[:4]
         M, c = affine_map(rho)
         # inner - 1 steps with the smallest carry (loop-carried extras cost copies), then the
         # last step in the open, whose x, dz and du the checks and the penalty update need.
@@ -505,7 +550,7 @@ def solve_forces(
         z, u, x, xr = admm_step(M, c, z, u)
         dz, du = _safe_norm(z - z_prev), _safe_norm(xr - z)
         _, _, met, settled = check(z, dz, du)
-        first = jnp.where(met & settled & (first < 0), (k + 1) * s.inner_iterations, first)
+        infeasible = certified_infeasible(z)
         # Adaptive penalty (OSQP's rule, applied after every block since the refactorisation
         # is paid anyway): balance the relative primal residual |x - z| / max(|x|, |z|) and
         # the relative dual residual |dz| / |u|; kept within [1e-3, 1e3] of the first one.
@@ -515,11 +560,22 @@ def solve_forces(
         ratio = jnp.where(jnp.isfinite(ratio) & (ratio > 0), ratio, jnp.ones_like(ratio))
         rho_new = jnp.clip(rho * ratio, rho0 * 1e-3, rho0 * 1e3)
         u = u * (rho / rho_new)
-        return z, u, rho_new, dz, du, first
+        done = (met & settled) | infeasible | ~jnp.all(jnp.isfinite(z))
+        return k + 1, z, u, rho_new, dz, du, done, infeasible
+
+    def running(carry):
+        k, done = carry[0], carry[6]
+        return (k < s.outer_iterations) & ~done
 
     z0 = project(jnp.zeros((n,), dt))
-    init = (z0, jnp.zeros((n,), dt), rho0, zero, zero, jnp.asarray(-1, jnp.int32))
-    z, u, _, dz, du, first = lax.fori_loop(0, s.outer_iterations, block, init)
+    active = jnp.asarray(active, bool)
+    init = (jnp.int32(0), z0, jnp.zeros((n,), dt), rho0, zero, zero, ~active, jnp.bool_(False))
+    if s.early_exit:
+        k, z, u, _, dz, du, _, infeasible = lax.while_loop(running, block, init)
+    else:
+        k, z, u, _, dz, du, _, infeasible = lax.fori_loop(
+            0, s.outer_iterations, lambda _, c: block(c), init
+        )
 
     f, residual, met, converged = check(z, dz, du)
     tau = tau0 + Jc.T @ f
@@ -530,8 +586,7 @@ def solve_forces(
     inputs = (G, w, Jc, tau0, W, slip, eps, rho_rel, alpha, mu, f_min, f_max, res_tol, step_tol)
     finite_in = jnp.stack([jnp.all(jnp.isfinite(a)) for a in inputs]).all()
     finite_out = jnp.all(jnp.isfinite(f)) & jnp.all(jnp.isfinite(tau)) & jnp.isfinite(u).all()
-    feasible = finite_in & finite_out & met & converged
-    total = s.outer_iterations * s.inner_iterations
+    feasible = finite_in & finite_out & met & converged & active & ~infeasible
     return ForceSolution(
         f=f,
         tau=tau,
@@ -540,5 +595,6 @@ def solve_forces(
         margin=margin,
         feasible=feasible,
         converged=converged & finite_out,
-        iterations=jnp.where((first < 0) | ~feasible, jnp.asarray(total, jnp.int32), first),
+        iterations=k * s.inner_iterations,
+        certified_infeasible=infeasible & finite_in & finite_out,
     )

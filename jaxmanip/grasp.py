@@ -98,10 +98,13 @@ class Grasp:
 
 
 def statics_settings(cfg: Config) -> friction.SolverSettings:
-    """Solver settings from the config's ``contact`` and ``solver`` sections."""
+    """Solver settings from the config's ``contact`` and ``solver`` sections, all steps run
+    (one solve: the grasp's forces are the start of every plan, so take them converged rather
+    than at the first step where the verdict is decided)."""
+    from ._pytree import replace
     from .reachable import solver_settings
 
-    return solver_settings(cfg)
+    return replace(solver_settings(cfg), early_exit=False)
 
 
 def initial_grasp(cfg: Config, model: HandModel) -> Grasp:

@@ -8,7 +8,12 @@ plate, joint limits, contact kept, no link in the object and no two fingers too 
 force distribution (eqs. 6, 7, 10, 11), torque limits. A mode reaches X_B only if every step
 passes; OPTIMAL_CM picks the feasible mode of least cost J (eq. 20).
 
-The axes, in one place (:func:`reachable`): edges (E) -> modes (N) -> steps (T).
+The axes, in one place (:func:`reachable`): every (edge, mode) pair of E edges and N modes is
+one instance of a flat batch B = E N; the T steps of all instances advance together, chunk by
+chunk (C steps: integrate, then check), and the loop ends after the first chunk in which every
+instance has met a failing step. The velocity field's kinematics at each sample (contacts,
+grasp map, hand Jacobian) serve the checks too, and the force solves run only where the
+geometric checks passed and stop once their verdict is decided (friction.solve_forces).
 
 Joint velocities (one instant, one mode; DESIGN section 2): the active rows of eq. (5),
 ``J_A qd = G_A^T V_O`` with Baumgarte feedback ``+ k_b gap`` on every normal row, solved for the
@@ -16,7 +21,8 @@ minimum-norm ``qd``; a sliding finger's remaining freedom (null space of the act
 the object tangentially and moves its contact toward the plate centre,
 ``J_t qd ~ G_t^T V_O + k(t) uv`` (damped least squares, gain ``k(t)`` scaled with the
 trajectory's speed profile d'(t) so that it vanishes at both ends). Integration: explicit
-midpoint (second order); accelerations by forward-mode differentiation of the velocity field.
+midpoint (second order); accelerations by differences of the sampled velocities (central,
+second-order one-sided at both ends of the edge; see :func:`sample_accelerations`).
 """
 
 from __future__ import annotations
@@ -72,7 +78,8 @@ class LocalPlannerParams:
       solver: friction.SolverSettings
       body_points (P, 3): sample points on the links, in their link frames
     Static:
-      steps: samples per edge T; modes: (N, F) admissible modes (eq. 19)
+      steps: samples per edge T; chunk: samples checked per chunk C (>= 3; REACHABLE stops
+      after the first chunk in which every (edge, mode) of the batch has failed); modes: (N, F) admissible modes (eq. 19)
       body_link (P,): link of each body point; object_pairs: indices of points checked against
       the object; finger_pairs (K, 2): point pairs on different fingers checked for clearance
     """
@@ -92,6 +99,7 @@ class LocalPlannerParams:
     solver: friction.SolverSettings
     body_points: jnp.ndarray
     steps: int = static()
+    chunk: int = static()
     modes: tuple = static()
     body_link: tuple = static()
     object_points: tuple = static()
@@ -139,8 +147,17 @@ def body_points(model: HandModel, per_segment: int = 5):
     return (np.array(links), np.array(local), np.array(finger), np.array(on_obj), np.array(between))
 
 
-def params_from_config(cfg, model: HandModel, dtype=jnp.float64) -> LocalPlannerParams:
-    """The local planner's parameters from a validated config and its hand."""
+DEFAULT_CHUNKS = 6  # chunks per edge: the early exit's granularity (bench/RESULTS.md)
+
+
+def params_from_config(
+    cfg, model: HandModel, dtype=jnp.float64, chunks: int = DEFAULT_CHUNKS
+) -> LocalPlannerParams:
+    """The local planner's parameters from a validated config and its hand; ``chunks``: the T
+    samples of an edge are integrated and checked in this many chunks of
+    ``C = ceil((T + 1) / chunks) >= 3`` samples (the last one padded)."""
+    T = cfg.trajectory.steps
+    chunk = max(3, -(-(T + 1) // max(1, int(chunks))))
     c = cfg.contact
     links, local, finger, on_obj, between = body_points(model)
     pairs = [
@@ -167,7 +184,8 @@ def params_from_config(cfg, model: HandModel, dtype=jnp.float64) -> LocalPlanner
         recentre_damping=f(1e-3),
         solver=solver_settings(cfg, dtype),
         body_points=f(local),
-        steps=cfg.trajectory.steps,
+        steps=T,
+        chunk=chunk,
         modes=tuple(tuple(int(x) for x in m) for m in modes),
         body_link=tuple(int(x) for x in links),
         object_points=tuple(int(i) for i in np.nonzero(on_obj)[0]),
@@ -181,6 +199,7 @@ def solver_settings(cfg, dtype=jnp.float64) -> friction.SolverSettings:
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     return friction.SolverSettings(
         outer_iterations=s.outer_iterations,
+        early_exit=s.early_exit,
         inner_iterations=s.inner_iterations,
         eps=f(s.eps),
         rho=f(s.rho),
@@ -243,17 +262,25 @@ class ReachResult:
 # ----------------------------------------------------------------------------- one instant
 
 
-def _instant_kinematics(model, params, mode, q, X: ObjectState):
+@pytree_dataclass
+class Instant:
+    """What the velocity field computes at one (q, t) and the step's checks reuse.
+
+    cs: ContactState; G (6, 3F) grasp map; J (3F, J) hand Jacobian; X: ObjectState at t.
+    """
+
+    cs: object
+    G: jnp.ndarray
+    J: jnp.ndarray
+    X: ObjectState
+
+
+def _velocity(model, params, edge: Edge, mode, q, t):
+    """(qd (J,), Instant) at time t of the edge, one mode (eqs. 3-5, Baumgarte, re-centring)."""
+    X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT)
     cs = contact_state(model, params.radii, q, X.pos, X.rot)
     G = grasp_map(cs.point, cs.frame, X.pos)
     J = hand_jacobian(model, cs)
-    return cs, G, J
-
-
-def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t):
-    """qd (J,) at time t of the edge, one mode (eqs. 3-5 with Baumgarte and re-centring)."""
-    X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT)
-    cs, G, J = _instant_kinematics(model, params, mode, q, X)
     dt = q.dtype
     n = G.shape[1]
     F = n // 3
@@ -287,15 +314,20 @@ def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mod
     b2 = s2 * (-gain * cs.uv.reshape(-1) - duv_dt - J_uv @ qd0)
     JN = (J_uv * s2[:, None]) @ P
     K2 = JN @ JN.T + params.recentre_damping * jnp.eye(2 * F, dtype=dt)
-    return qd0 + JN.T @ spd_solve(K2, b2)
+    qd = qd0 + JN.T @ spd_solve(K2, b2)
+    return qd, Instant(cs=cs, G=G, J=J, X=X)
 
 
-def _check_instant(model, params, edge, mode, q, qd, qdd, X: ObjectState):
-    """One step, one mode: (reason code (), cost integrand (), f contact-frame (F,3), tau (J,),
-    contact point (F,3), normal (F,3), force in {U} (F,3))."""
+def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t):
+    """qd (J,) at time t of the edge, one mode (eqs. 3-5 with Baumgarte and re-centring)."""
+    return _velocity(model, params, edge, mode, q, t)[0]
+
+
+def _geometric_checks(model, params, mode, q, inst: Instant):
+    """The checks that need no forces, in Reason order: (rank, on plate, joint limits,
+    touching, clearance) booleans ()."""
     dt = q.dtype
-    cs, G, J = _instant_kinematics(model, params, mode, q, X)
-    F = cs.point.shape[0]
+    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
     mask = row_mask(mode)
     sigma_G, sigma_J = rank_margins(G, J, mask)
     rank_ok = (sigma_G > params.rank_tol) & (sigma_J > params.rank_tol)
@@ -313,6 +345,21 @@ def _check_instant(model, params, edge, mode, q, qd, qdd, X: ObjectState):
     pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
     dist = jnp.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=-1)
     clear_fingers = jnp.all(dist >= params.clearance)
+    return rank_ok, on_plate, in_limits, touching, clear_obj & clear_fingers
+
+
+def _check_instant(model, params, mode, q, qd, qdd, inst: Instant, active=True, geometric=None):
+    """One step, one mode, from the velocity field's kinematics ``inst`` at (q, t): (reason
+    code (), cost integrand (), tau (J,), contact point (F,3), normal (F,3), force in {U}
+    (F,3)). The force solve runs only where ``active`` and the geometric checks pass (its
+    verdict matters nowhere else: the reason is the first failing check). ``geometric``: the
+    result of :func:`_geometric_checks` at this instant, when the caller has it."""
+    dt = q.dtype
+    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
+    F = cs.point.shape[0]
+    if geometric is None:
+        geometric = _geometric_checks(model, params, mode, q, inst)
+    needed = jnp.asarray(active, bool) & jnp.all(jnp.stack(geometric))
     # forces (eqs. 6, 7, 10, 11)
     V = jnp.concatenate([X.vel, X.omega])
     v_rel = (G.T @ V - J @ qd).reshape(F, 3)
@@ -322,7 +369,9 @@ def _check_instant(model, params, edge, mode, q, qd, qdd, X: ObjectState):
     )
     tau0 = dynamics.inverse_dynamics(model, q, qd, qdd, params.gravity)
     # a sliding contact's rows: only z is constrained, so its tangential force follows eq. (7)
-    sol = friction.solve_forces(G, w, J, tau0, params.W, sliding, v_rel[:, :2], params.solver)
+    sol = friction.solve_forces(
+        G, w, J, tau0, params.W, sliding, v_rel[:, :2], params.solver, active=needed
+    )
     torque_ok = jnp.all(jnp.abs(sol.tau) <= jnp.asarray(model.effort, dt))
     f = sol.f.reshape(F, 3)
     f_world = jnp.einsum("fab,fb->fa", cs.frame, f)
@@ -333,98 +382,190 @@ def _check_instant(model, params, edge, mode, q, qd, qdd, X: ObjectState):
         & jnp.all(jnp.isfinite(sol.tau))
         & jnp.all(jnp.isfinite(f))
     )
-    checks = [
-        finite,
-        rank_ok,
-        on_plate,
-        in_limits,
-        touching,
-        clear_obj & clear_fingers,
-        sol.feasible,
-        torque_ok,
-    ]
+    checks = [finite, *geometric, sol.feasible, torque_ok]
     reason = jnp.int32(0)
     for code, ok in reversed(list(enumerate(checks, start=1))):
         reason = jnp.where(ok, reason, jnp.int32(code))
     return reason, sol.cost, sol.tau, cs.point, cs.frame[:, :, 2], f_world
 
 
-# ----------------------------------------------------------------------------- one edge, one mode
+def sample_accelerations(qd_window, h, first, last):
+    """qdd at C consecutive samples s0 .. s0 + C - 1 from qd at samples s0 - 2 .. s0 + C + 1:
+    central differences ``(qd[s+1] - qd[s-1]) / 2h``, second-order one-sided at the edge's
+    first and last samples (where ``first`` / ``last`` (C,) are true; at ``first`` the window
+    must hold qd[s+2], at ``last`` qd[s-2]).
+
+    qd_window (C + 4, J) (the last row is read only by the one-sided formula at ``first``);
+    h: the step; -> (C, J).
+    """
+    W = qd_window
+    C = W.shape[0] - 4
+    prev2, prev, cur = W[:C], W[1 : C + 1], W[2 : C + 2]
+    nxt, nxt2 = W[3 : C + 3], W[4 : C + 4]
+    central = (nxt - prev) / (2 * h)
+    forward = (-3 * cur + 4 * nxt - nxt2) / (2 * h)
+    backward = (3 * cur - 4 * prev + prev2) / (2 * h)
+    out = jnp.where(last[:, None], backward, central)
+    return jnp.where(first[:, None], forward, out)
 
 
-def _edge_mode(model, params, edge: Edge, mode):
+# ----------------------------------------------------------------------------- the batch
+
+
+def _chunks(params):
+    """(C, K, Tp): samples per chunk, chunks, padded length (K C >= T + 1)."""
+    T, C = params.steps, params.chunk
+    K = -(-(T + 1) // C)
+    return C, K, K * C
+
+
+def _instances(model, params, edges: Edge):
+    """Flatten (E edges) x (N modes) into B = E N instances: (edge (B,), mode (B, F))."""
+    modes = jnp.asarray(np.array(params.modes, dtype=np.int32))
+    N = modes.shape[0]
+    E = edges.q_A.shape[0]
+    rep = lambda a: jnp.repeat(a, N, axis=0)  # noqa: E731
+    return jax.tree.map(rep, edges), jnp.tile(modes, (E, 1))
+
+
+def _integrate_and_check(model, params, edge: Edge, mode):
+    """Every (edge, mode) instance at once (leading axis B), chunk by chunk.
+
+    Chunk k (C samples, ``i0 = k C``) integrates explicit midpoint steps from sample i0 to
+    i0 + C, keeping qd and the velocity field's kinematics at every sample, and checks the
+    samples ``s = i0 - 1 .. i0 + C - 2`` (one behind, so that qd[s + 1] is known for the
+    central difference of qdd). An instance stops at the first chunk with a failing sample
+    (its state is then kept as it was); the loop ends when every instance has stopped or all
+    K chunks (K C >= T + 1 samples) are done. Buffers hold sample s at index s + 1.
+    """
     T = params.steps
-    t = edge_times(T, edge.dT, dtype=edge.q_A.dtype)
-    h = t[1] - t[0]
+    C, K, Tp = _chunks(params)
+    B, J_n = edge.q_A.shape
+    dt = edge.q_A.dtype
+    F = len(params.modes[0])
+    denom = jnp.asarray(T - 1, dt)
+    h = edge.dT * (1 / denom)  # (B,) = t[1] - t[0] of edge_times
 
-    def vel(q, tt):
-        return joint_velocity(model, params, edge, mode, q, tt)
+    def velocity(e, m, q, t):
+        return _velocity(model, params, e, m, q, t)
 
-    def step(q, tt):
-        k1 = vel(q, tt)
-        q_next = q + h * vel(q + 0.5 * h * k1, tt + 0.5 * h)
-        return q_next, q
+    vel = jax.vmap(velocity)
+    check_flat = jax.vmap(
+        lambda m, q, qd, qdd, inst, act, geo: _check_instant(
+            model, params, m, q, qd, qdd, inst, act, geo
+        )
+    )
+    geometric_flat = jax.vmap(lambda m, q, inst: _geometric_checks(model, params, m, q, inst))
 
-    q_last, qs = jax.lax.scan(step, edge.q_A, t[:-1])
-    qs = jnp.concatenate([qs, q_last[None]], axis=0)  # (T, J)
+    def flat(x):  # (B, C, ...) -> (B C, ...)
+        return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), x)
 
-    def derivs(q, tt):
-        qd, qdd = jax.jvp(vel, (q, tt), (vel(q, tt), jnp.ones_like(tt)))
-        return qd, qdd
+    def unflat(x, Cn):
+        return jax.tree.map(lambda a: a.reshape(-1, Cn, *a.shape[1:]), x)
 
-    qd, qdd = jax.vmap(derivs)(qs, t)
-    X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT)
-    reason, L, tau, point, normal, force = jax.vmap(
-        lambda q_, qd_, qdd_, X_: _check_instant(model, params, edge, mode, q_, qd_, qdd_, X_)
-    )(qs, qd, qdd, X)
-    ok = reason == 0
-    feasible = jnp.all(ok)
-    first_fail = jnp.where(feasible, T, jnp.argmax(~ok))
-    code = jnp.where(feasible, 0, reason[jnp.clip(first_fail, 0, T - 1)])
-    cost = jnp.sum(0.5 * (L[1:] + L[:-1]) * (t[1:] - t[:-1]))  # trapezoid of eq. (20)
-    cost = jnp.where(feasible & jnp.isfinite(cost), cost, jnp.inf)
-    feasible = feasible & jnp.isfinite(cost)
-    return dict(
-        feasible=feasible,
-        first_fail=first_fail,
-        reason=code,
-        cost=cost,
-        t=t,
-        q=qs,
-        qd=qd,
-        tau=tau,
-        force=force,
-        contact_point=point,
-        contact_normal=normal,
-        object_pos=X.pos,
-        object_rot=X.rot,
+    def time_of(i):  # i () int -> (B,)
+        return edge.dT * (i.astype(dt) / denom)
+
+    def integrate(q, i):
+        t = time_of(i)
+        k1, inst = vel(edge, mode, q, t)
+        k2, _ = vel(edge, mode, q + 0.5 * h[:, None] * k1, t + 0.5 * h)
+        return q + h[:, None] * k2, (q, k1, inst)
+
+    inst_shape = jax.eval_shape(
+        velocity, jax.tree.map(lambda a: a[0], edge), mode[0], edge.q_A[0], edge.dT[0]
+    )[1]
+    zeros = lambda *s: jnp.zeros((B, *s), dt)  # noqa: E731
+    init = dict(
+        k=jnp.int32(0),
+        alive=jnp.ones(B, bool),
+        first_fail=jnp.full(B, T, jnp.int32),
+        reason=jnp.zeros(B, jnp.int32),
+        q=edge.q_A,  # q at sample i0
+        q_prev=edge.q_A,  # q at sample i0 - 1
+        qd_prev=zeros(3, J_n),  # qd at samples i0 - 3 .. i0 - 1
+        inst_prev=jax.tree.map(lambda a: jnp.zeros((B, *a.shape), a.dtype), inst_shape),
+        buf=dict(
+            q=zeros(Tp, J_n),
+            qd=zeros(Tp, J_n),
+            tau=zeros(Tp, J_n),
+            L=zeros(Tp),
+            force=zeros(Tp, F, 3),
+            contact_point=zeros(Tp, F, 3),
+            contact_normal=zeros(Tp, F, 3),
+        ),
     )
 
+    def cond(s):
+        return jnp.any(s["alive"]) & (s["k"] < K)
 
-def _edge(model, params, edge: Edge):
-    modes = jnp.asarray(np.array(params.modes, dtype=np.int32))
-    per = jax.vmap(lambda m: _edge_mode(model, params, edge, m))(modes)  # axis 0: modes
-    reachable_ = jnp.any(per["feasible"])
-    best = jnp.argmin(per["cost"])
-    best = jnp.where(reachable_, best, 0)
-    pick = lambda x: x[best]  # noqa: E731
-    return ReachResult(
-        feasible=per["feasible"],
-        first_fail=per["first_fail"],
-        reason=per["reason"],
-        cost=per["cost"],
-        reachable=reachable_,
-        best=best,
-        t=pick(per["t"]),
-        q=pick(per["q"]),
-        qd=pick(per["qd"]),
-        tau=pick(per["tau"]),
-        force=pick(per["force"]),
-        contact_point=pick(per["contact_point"]),
-        contact_normal=pick(per["contact_normal"]),
-        object_pos=pick(per["object_pos"]),
-        object_rot=pick(per["object_rot"]),
-        q_B=pick(per["q"])[-1],
+    def body(s):
+        i0 = s["k"] * C
+        q_end, (qs, qds, insts) = jax.lax.scan(
+            integrate, s["q"], i0 + jnp.arange(C, dtype=jnp.int32)
+        )
+        # scan outputs are (C, B, ...): samples i0 .. i0 + C - 1; to (B, C, ...)
+        qs, qds = jnp.swapaxes(qs, 0, 1), jnp.swapaxes(qds, 0, 1)
+        insts = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), insts)
+        cat = lambda a, b: jnp.concatenate([a[:, None], b[:, :-1]], axis=1)  # noqa: E731
+        q_c = cat(s["q_prev"], qs)  # samples s = i0 - 1 .. i0 + C - 2
+        inst_c = jax.tree.map(cat, s["inst_prev"], insts)
+        qd_w = jnp.concatenate([s["qd_prev"], qds, jnp.zeros_like(qds[:, :1])], axis=1)
+        idx = i0 - 1 + jnp.arange(C, dtype=jnp.int32)
+        qdd_c = jax.vmap(sample_accelerations, in_axes=(0, 0, None, None))(
+            qd_w, h, idx == 0, idx == T - 1
+        )
+        qd_c = qd_w[:, 2 : C + 2]
+        # the force solves a chunk needs: live instances, up to the first sample that fails a
+        # geometric check (later samples cannot be the first failure)
+        valid = (idx >= 0) & (idx < T)
+        # the samples (B, C) as one flat batch of B C (one vmap level: the force solver's while
+        # loop then batches once)
+        m_c = jnp.repeat(mode, C, axis=0)
+        q_f, qd_f, qdd_f, inst_f = flat((q_c, qd_c, qdd_c, inst_c))
+        geo = geometric_flat(m_c, q_f, inst_f)
+        geo_ok = unflat(jnp.all(jnp.stack(geo), axis=0), C) | ~valid[None]
+        # the force solves a chunk needs: live instances, up to the first sample that fails a
+        # geometric check (later samples cannot be the first failure)
+        needed = s["alive"][:, None] & (jnp.cumsum(~geo_ok, axis=1) == 0)
+        out = check_flat(m_c, q_f, qd_f, qdd_f, inst_f, needed.reshape(-1), geo)
+        reason, L, tau, point, normal, force = unflat(out, C)
+        reason = jnp.where(valid[None], reason, 0)  # (B, C)
+        bad = reason != 0
+        fails = jnp.any(bad, axis=1)
+        j = jnp.argmax(bad, axis=1).astype(jnp.int32)
+        live = s["alive"]
+        new = dict(q=q_c, qd=qd_c, tau=tau, L=L, force=force)
+        new.update(contact_point=point, contact_normal=normal)
+
+        def write(buf, x):
+            upd = jax.lax.dynamic_update_slice_in_dim(buf, x, i0, axis=1)
+            return jnp.where(live.reshape(-1, *([1] * (buf.ndim - 1))), upd, buf)
+
+        keep = lambda a, b: jnp.where(live.reshape(-1, *([1] * (a.ndim - 1))), a, b)  # noqa: E731
+        return dict(
+            k=s["k"] + 1,
+            alive=live & ~fails,
+            first_fail=jnp.where(live & fails, idx[j], s["first_fail"]),
+            reason=jnp.where(
+                live & fails, jnp.take_along_axis(reason, j[:, None], 1)[:, 0], s["reason"]
+            ),
+            q=keep(q_end, s["q"]),
+            q_prev=keep(qs[:, -1], s["q_prev"]),
+            qd_prev=keep(qds[:, -3:], s["qd_prev"]),
+            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -1], b), insts, s["inst_prev"]),
+            buf={key: write(s["buf"][key], new[key]) for key in s["buf"]},
+        )
+
+    s = jax.lax.while_loop(cond, body, init)
+    buf = {key: v[:, 1 : T + 1] for key, v in s["buf"].items()}
+    t = jax.vmap(lambda dT: edge_times(T, dT, dtype=dt))(edge.dT)  # (B, T)
+    L = buf.pop("L")
+    cost = jnp.sum(0.5 * (L[:, 1:] + L[:, :-1]) * (t[:, 1:] - t[:, :-1]), axis=1)  # eq. (20)
+    feasible = s["alive"] & jnp.isfinite(cost)
+    cost = jnp.where(feasible, cost, jnp.inf)
+    return dict(
+        feasible=feasible, first_fail=s["first_fail"], reason=s["reason"], cost=cost, t=t, **buf
     )
 
 
@@ -432,11 +573,41 @@ def _edge(model, params, edge: Edge):
 def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> ReachResult:
     """REACHABLE + OPTIMAL_CM for a batch of edges (paper Fig. 5).
 
-    Axes: ``edges`` has a leading axis E; inside, modes N (all admissible, eq. 19) are vmapped,
-    and within a mode the T steps are integrated by ``lax.scan`` then checked by vmap. Returns a
+    Axes: ``edges`` has a leading axis E; every (edge, mode) pair, modes N all admissible ones
+    (eq. 19), is one instance of a batch of E N; the T steps are integrated and checked chunk
+    by chunk for all instances at once, and the loop stops after the first chunk in which every
+    instance has met a failing step (see :func:`_integrate_and_check`). Returns a
     :class:`ReachResult` with leading axis E. Compiles once per (E, T, N) and model structure.
     """
-    return jax.vmap(lambda e: _edge(model, params, e))(edges)
+    E = edges.q_A.shape[0]
+    N = len(params.modes)
+    edge_b, mode_b = _instances(model, params, edges)
+    per = _integrate_and_check(model, params, edge_b, mode_b)
+    per = jax.tree.map(lambda a: a.reshape(E, N, *a.shape[1:]), per)
+    reachable_ = jnp.any(per["feasible"], axis=1)
+    best = jnp.where(reachable_, jnp.argmin(per["cost"], axis=1), 0)
+    pick = lambda x: jax.vmap(lambda a, b: a[b])(x, best)  # noqa: E731
+    t = pick(per["t"])
+    X = jax.vmap(edge_trajectory)(edges.p_A, edges.R_A, edges.p_B, edges.R_B, t, edges.dT)
+    q = pick(per["q"])
+    return ReachResult(
+        feasible=per["feasible"],
+        first_fail=per["first_fail"],
+        reason=per["reason"],
+        cost=per["cost"],
+        reachable=reachable_,
+        best=best,
+        t=t,
+        q=q,
+        qd=pick(per["qd"]),
+        tau=pick(per["tau"]),
+        force=pick(per["force"]),
+        contact_point=pick(per["contact_point"]),
+        contact_normal=pick(per["contact_normal"]),
+        object_pos=X.pos,
+        object_rot=X.rot,
+        q_B=q[:, -1],
+    )
 
 
 def reason_name(code: int) -> str:

@@ -360,14 +360,14 @@ def oracle_set():
 def test_solver_matches_clarabel(oracle_set):
     """Same verdict on all 73 instances; same optimum on the 48 feasible ones.
 
-    Worst gaps measured (x86-64 CPU, default settings, 200 steps), float64 / float32:
-    verdict disagreements 0 / 0; relative objective gap 2.9e-9 / 6.4e-7; force difference
-    7.1e-5 / 7.0e-5 N (the cost is flat along directions weighted only by eps); torque
-    difference 3.0e-5 / 3.0e-5 N m; relative wrench residual of a feasible instance
-    7.9e-10 / 2.5e-6 (res_tol 1e-4); least relative residual of an infeasible one 2.0e-2,
-    never below its distance to the reachable wrenches (least distance 1.8e-2). Feasible
-    instances met the tolerances after 60 steps (median), 80 at most. The tolerances below
-    leave a factor of 10 or more over these.
+    Worst gaps measured (x86-64 CPU, default settings: early exit, at most 200 steps),
+    float64: verdict disagreements 0; relative objective gap 6.3e-5 (2.9e-9 when all 200
+    steps run, see test_early_exit_keeps_verdicts); force difference 3.1e-3 N (the cost is
+    flat along directions weighted only by eps; 7.1e-5 N after 200 steps); torque difference
+    6.2e-4 N m; least relative residual of an infeasible one 2.0e-2, never below its
+    distance to the reachable wrenches (least distance 1.8e-2). Feasible instances met the
+    tolerances after 40 steps (median), 80 at most. The tolerances below leave a factor of
+    about 3 or more.
     """
     insts, refs, sol = oracle_set
     ok = np.array([r[0] == cp.OPTIMAL for r in refs])
@@ -379,9 +379,9 @@ def test_solver_matches_clarabel(oracle_set):
     for k in np.nonzero(ok)[0]:
         _, f_ref, v_ref = refs[k]
         tau_ref = insts[k]["tau0"] + insts[k]["Jc"].T @ f_ref
-        assert abs(obj[k] - v_ref) <= 1e-6 * abs(v_ref), (k, obj[k], v_ref)
-        np.testing.assert_allclose(f[k], f_ref, atol=1e-3)
-        np.testing.assert_allclose(np.asarray(sol.tau)[k], tau_ref, atol=1e-3)
+        assert abs(obj[k] - v_ref) <= 2e-4 * abs(v_ref), (k, obj[k], v_ref)
+        np.testing.assert_allclose(f[k], f_ref, atol=1e-2)
+        np.testing.assert_allclose(np.asarray(sol.tau)[k], tau_ref, atol=2e-3)
 
     scale = np.array([np.linalg.norm(_row_scale(i["G"]) * i["w"]) + 3 * F_MIN for i in insts])
     rel = np.asarray(sol.residual) / scale
@@ -403,8 +403,8 @@ def test_float32_same_verdict(oracle_set):
     f = np.asarray(sol.f, np.float64)
     obj = 0.5 * np.asarray(sol.cost, np.float64) + 0.5 * EPS * np.sum(f**2, axis=1)
     for k in np.nonzero(ok)[0]:
-        assert abs(obj[k] - refs[k][2]) <= 1e-5 * abs(refs[k][2])
-        np.testing.assert_allclose(f[k], refs[k][1], atol=1e-3)
+        assert abs(obj[k] - refs[k][2]) <= 2e-4 * abs(refs[k][2])  # early exit, as float64
+        np.testing.assert_allclose(f[k], refs[k][1], atol=1e-2)
 
 
 def test_sliding_force_lies_on_the_ray(oracle_set):
@@ -523,7 +523,48 @@ def test_nan_inputs_are_infeasible(where):
     sol = _solve(*_one(inst), settings)
     assert sol.feasible.dtype == jnp.bool_ and sol.feasible.shape == ()
     assert not bool(sol.feasible)
-    assert int(sol.iterations) == settings.outer_iterations * settings.inner_iterations
+    assert 0 < int(sol.iterations) <= settings.outer_iterations * settings.inner_iterations
+
+
+def test_early_exit_keeps_verdicts(oracle_set):
+    """The early exit changes no verdict on the 73 instances: every infeasible one is proved
+    so by the separating hyperplane (and no feasible one), in fewer steps; the cost stays
+    within 2e-4 of the one after all steps (measured 6.3e-5)."""
+    insts, refs, early = oracle_set
+    full = _solve_batch(*_args(insts), SolverSettings.default(early_exit=False))
+    ok = np.array([r[0] == cp.OPTIMAL for r in refs])
+    np.testing.assert_array_equal(np.asarray(early.feasible), np.asarray(full.feasible))
+    np.testing.assert_array_equal(np.asarray(early.certified_infeasible), ~ok)
+    total = SET.outer_iterations * SET.inner_iterations
+    assert np.all(np.asarray(full.iterations) == total)
+    it = np.asarray(early.iterations)
+    assert np.all(it % SET.inner_iterations == 0) and it.max() < total
+    assert np.all(it[~ok] < it[ok].max())  # proofs of infeasibility come early
+    c_e, c_f = np.asarray(early.cost)[ok], np.asarray(full.cost)[ok]
+    assert np.all(np.abs(c_e - c_f) <= 2e-4 * np.abs(c_f))
+
+
+@given(st.integers(0, 2**32 - 1), st.sampled_from([None, 0, 1]), st.floats(-2.0, 12.0))
+def test_infeasibility_certificate_is_sound(seed, slide, scale):
+    """Whenever the solver claims a proof of infeasibility, no force in the contact sets
+    meets the wrench within res_tol (cvxpy + Clarabel: the least residual exceeds it)."""
+    rng = np.random.default_rng(seed)
+    inst = _instance(rng, slide=slide)
+    inst["w"] = inst["w"] * scale
+    sol = _solve(*_one(inst), SET)
+    if bool(sol.certified_infeasible):
+        assert not bool(sol.feasible)
+        assert _distance(inst) > SET.res_tol
+
+
+def test_inactive_solve_is_skipped():
+    """active=False: no steps, verdict False, forces still in the sets."""
+    inst = _instance(np.random.default_rng(3), slide=None)
+    sol = _solve(*_one(inst), SET, False)
+    assert int(sol.iterations) == 0 and not bool(sol.feasible)
+    f = np.asarray(sol.f).reshape(3, 3)
+    assert np.all((f[:, 2] >= F_MIN - 1e-12) & (f[:, 2] <= F_MAX + 1e-12))
+    assert bool(_solve(*_one(inst), SET, True).feasible)
 
 
 def test_vmap_equals_single_calls(oracle_set):

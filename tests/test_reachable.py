@@ -298,19 +298,30 @@ def run(S, edges, params=None, model=None):
     return out
 
 
-QDD_STEP = 1e-5  # s: central-difference step of the planner's qdd along its flow
+QDD_STEP = 1e-5  # s: central-difference step of the velocity field's derivative along its flow
 
 
 def planner_rates(S, edge, mode, q, t):
-    """The planner's qd (T, J) at samples (q (T, J), t (T,)) and qdd = d/dt of its velocity
-    field along the flow, (vel(q + d qd, t + d) - vel(q - d qd, t - d)) / 2d, as the planner
-    differentiates it (by jvp) to O(d^2)."""
+    """The planner's qd (T, J) at samples (q (T, J), t (T,)) and qdd_flow = d/dt of its
+    velocity field along the flow, (vel(q + d qd, t + d) - vel(q - d qd, t - d)) / 2d: the
+    acceleration that the planner's sample differences approximate."""
     qd = S["vel"](edge, mode, q, t)
     d = QDD_STEP
     qdd = (S["vel"](edge, mode, q + d * qd, t + d) - S["vel"](edge, mode, q - d * qd, t - d)) / (
         2 * d
     )
     return qd, qdd
+
+
+def planner_qdd(qd, h):
+    """The planner's qdd (T, J) from its qd samples (T, J): central differences inside,
+    second-order one-sided at both ends (written here independently of
+    ``reachable.sample_accelerations``)."""
+    out = np.empty_like(qd)
+    out[1:-1] = (qd[2:] - qd[:-2]) / (2 * h)
+    out[0] = (-3 * qd[0] + 4 * qd[1] - qd[2]) / (2 * h)
+    out[-1] = (3 * qd[-1] - 4 * qd[-2] + qd[-3]) / (2 * h)
+    return out
 
 
 def planner_vel(S, edge, mode, q, t):
@@ -425,8 +436,10 @@ TOL_NE_F = 1e-2  # N: sum f + m g - m a [1.0e-6]; the solver accepts
 TOL_NE_M = 2e-3  # N m: moments about the centre [1.4e-7]; that bound's moment rows x l ~ 0.16 m
 TOL_TAU_FD = 1.5e-3  # N m: tau vs rnea(q, qd, FD(qd)) + sum J^T f [1.1e-4] (FD error of qdd,
 # up to 0.011 rad/s^2 against the planner's own qdd, times M_H)
-TOL_TAU = 1e-8  # N m: the same with the planner's own qdd (central differences of its
-# velocity field along the flow, step 1e-5 s) [7.0e-11]
+TOL_TAU = 1e-8  # N m: the same with the planner's own qdd (differences of its qd samples,
+# central inside, second-order one-sided at both ends) [7.0e-11]
+TOL_QDD = 2e-2  # relative to max |qdd|: the planner's qdd (differences over h = dT / 50) vs
+# the time derivative of its velocity field along the flow (step 1e-5 s): O(h^2) [5e-3]
 SLIP_CHECK = 2e-3  # m/s: FD slip speed above which a sliding contact certainly slips
 
 
@@ -538,11 +551,14 @@ def check_physics(S, r, edge, mode):
         err = max(err, np.abs(ref - r.tau[k]).max())
     rep["tau_fd"] = err
     assert err < TOL_TAU_FD, rep
-    # ... then with the planner's own qdd, at every sample: exact up to that qdd's O(d^2)
-    qd_p, qdd_p = planner_rates(S, edge, mode, r.q, t)
+    # ... then with the planner's own qdd, at every sample: exact
+    qd_p, qdd_flow = planner_rates(S, edge, mode, r.q, t)
+    qdd_p = planner_qdd(r.qd, h)
     rep["qd_planner"] = np.abs(qd_p - r.qd).max()
     rep["qdd_fd_vs_planner"] = np.abs(qdd - qdd_p[2:-2]).max()
+    rep["qdd_rel"] = np.abs(qdd_p - qdd_flow).max() / np.abs(qdd_flow).max()
     assert rep["qd_planner"] < 1e-12, rep
+    assert rep["qdd_rel"] < TOL_QDD, rep
     err = 0.0
     for k in range(T):
         ref = P.rnea(r.q[k], r.qd[k], qdd_p[k])

@@ -1,0 +1,228 @@
+"""What each speed lever of REACHABLE buys, side by side in one run on the same edges.
+
+    python bench/bench_ablation.py --quick   # E = 1, 12 edges
+    python bench/bench_ablation.py           # E = 1 and 16, 48 edges
+
+Variants of the current kernel (same config otherwise), each compiled once per E and timed on
+the same edges (X_init to X_goal and to subgoals drawn as the planner draws them, the paper's
++-180 deg by default):
+
+- ``default``: chunked integrate-and-check with the early exit over steps, and the force
+  solver's early exit (``solver.early_exit``);
+- ``no solver exit``: every force solve runs all its steps;
+- ``no step exit``: one chunk covering the whole edge (all steps always integrated and checked);
+- ``neither``;
+- ``baseline <rev>``: the package and config of git revision ``--baseline`` (default
+  6af4fc8, the last commit before these levers: forward-mode qdd, a per-step vmap that
+  recomputes the kinematics, nested vmaps over edges and modes, 400 solver steps always),
+  imported from a temporary copy under another package name.
+
+Each row reports compile (lower + compile), the median time per edge over two passes (after a
+warm-up pass) and how its verdicts compare with ``default`` (feasible / first failing step /
+reason differ, of E x N).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import _common as C
+
+jax = C.setup_jax()
+
+import numpy as np  # noqa: E402
+from bench_reachable import make_edges  # noqa: E402
+
+from jaxmanip._pytree import replace  # noqa: E402
+from jaxmanip.config import load_config, load_model  # noqa: E402
+from jaxmanip.reachable import params_from_config, reachable  # noqa: E402
+
+
+def baseline_package(rev: str, where: Path):
+    """Import jaxmanip (and its config) as of ``rev`` as the package ``jaxmanip_base``."""
+    pkg = where / "jaxmanip_base"
+    pkg.mkdir()
+    files = subprocess.run(
+        ["git", "-C", str(C.ROOT), "ls-tree", "-r", "--name-only", rev, "jaxmanip", "configs"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    for f in files:
+        text = subprocess.run(
+            ["git", "-C", str(C.ROOT), "show", f"{rev}:{f}"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout
+        dest = pkg / Path(f).relative_to("jaxmanip") if f.startswith("jaxmanip/") else where / f
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        dest.write_text(text)
+    sys.path.insert(0, str(where))
+    mods = {m: importlib.import_module(f"jaxmanip_base.{m}") for m in ("config", "reachable")}
+    cfg = mods["config"].load_config(str(where / "configs" / "yashima2004.toml"))
+    return mods, cfg
+
+
+def run_variant(fn, model, params, batches, reps=2):
+    """Compile on the first batch, warm up, then the median over ``reps`` passes of the total
+    time of all batches, and the results of the last pass."""
+    t0 = time.perf_counter()
+    compiled = fn.lower(model, params, batches[0]).compile()
+    compile_s = time.perf_counter() - t0
+    outs = [jax.block_until_ready(compiled(model, params, b)) for b in batches]
+    passes = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        outs = [jax.block_until_ready(compiled(model, params, b)) for b in batches]
+        passes.append(time.perf_counter() - t0)
+    cat = {
+        k: np.concatenate([np.asarray(getattr(o, k)) for o in outs])
+        for k in ("feasible", "first_fail", "reason", "cost")
+    }
+    return compile_s, float(np.median(passes)), cat
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
+    ap.add_argument("--angle", type=float, default=180.0, help="subgoal rotations within +-deg")
+    ap.add_argument("--baseline", default="6af4fc8", help="git revision ('' for none)")
+    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
+    args = ap.parse_args(argv)
+    mode = "quick" if args.quick else "full"
+    sizes = (1,) if args.quick else (1, 16)
+    n_edges = 12 if args.quick else 48
+    base = load_config()
+    cfg = dataclasses.replace(
+        base, planner=dataclasses.replace(base.planner, angle_range_deg=args.angle)
+    )
+    model = load_model(cfg)
+    params = params_from_config(cfg, model)
+    N = len(params.modes)
+    info = C.machine("float64")
+    print(C.machine_line(info, mode), flush=True)
+    edges = make_edges(cfg, model, n_edges)
+
+    no_solver = replace(params, solver=replace(params.solver, early_exit=False))
+    variants = [
+        ("default", reachable, model, params),
+        ("no solver exit", reachable, model, no_solver),
+        ("no step exit", reachable, model, params_from_config(cfg, model, chunks=1)),
+        ("neither", reachable, model, params_from_config(cfg, model, chunks=1)),
+    ]
+    variants[3] = ("neither", reachable, model, replace(variants[2][3], solver=no_solver.solver))
+    tmp = None
+    if args.baseline:
+        tmp = Path(tempfile.mkdtemp(prefix="jaxmanip_base_"))
+        mods, bcfg = baseline_package(args.baseline, tmp)
+        bcfg = dataclasses.replace(
+            bcfg, planner=dataclasses.replace(bcfg.planner, angle_range_deg=args.angle)
+        )
+        bmodel = mods["config"].load_model(bcfg)
+        variants.append(
+            (
+                f"baseline {args.baseline}",
+                mods["reachable"].reachable,
+                bmodel,
+                mods["reachable"].params_from_config(bcfg, bmodel),
+            )
+        )
+
+    rows = []
+    for E in sizes:
+        batches = []
+        for s in range(0, n_edges, E):
+            b = jax.tree.map(lambda a: a[s : s + E], edges)  # noqa: B023
+            batches.append(b)
+        ref = None
+        for name, fn, m, p in variants:
+            if name.startswith("baseline"):
+                fields = [f.name for f in dataclasses.fields(batches[0])]
+                bt = [mods["reachable"].Edge(**{k: getattr(b, k) for k in fields}) for b in batches]
+            else:
+                bt = batches
+            compile_s, total_s, cat = run_variant(fn, m, p, bt)
+            if ref is None:
+                ref = cat
+            row = dict(
+                E=E,
+                variant=name,
+                compile_s=compile_s,
+                per_edge_s=total_s / n_edges,
+                feasible_differ=int(np.sum(cat["feasible"] != ref["feasible"])),
+                first_fail_differ=int(np.sum(cat["first_fail"] != ref["first_fail"])),
+                reason_differ=int(np.sum(cat["reason"] != ref["reason"])),
+                instances=int(cat["feasible"].size),
+                feasible=int(np.sum(cat["feasible"])),
+            )
+            rows.append(row)
+            print(
+                f"E={E} {name}: {C.fmt_time(row['per_edge_s'])}/edge, compile "
+                f"{compile_s:.1f} s, verdicts differ {row['feasible_differ']}, first fail "
+                f"{row['first_fail_differ']}",
+                flush=True,
+            )
+    for r in rows:
+        d = next(x for x in rows if x["E"] == r["E"] and x["variant"] == "default")
+        r["over_default"] = r["per_edge_s"] / d["per_edge_s"]
+    if tmp is not None:
+        shutil.rmtree(tmp, ignore_errors=True)
+    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    out = dict(mode=mode, machine=info, angle_deg=args.angle, N=N, edges=n_edges, rows=rows)
+    C.publish("bench_ablation", out, render, write_md=not args.no_md)
+    return out
+
+
+def render(o) -> str:
+    return "\n".join(
+        [
+            "## REACHABLE, lever by lever (`bench/bench_ablation.py`)",
+            "",
+            C.machine_line(o["machine"], o["mode"]),
+            f"{o['edges']} edges (X_init to X_goal and to subgoals within +-{o['angle_deg']:g} "
+            f"deg), N = {o['N']} modes; each variant compiled once per E, time per edge the "
+            "median of two passes after a warm-up; verdicts compared with `default` "
+            "(of E x N instances).",
+            "",
+            C.md_table(
+                [
+                    "E",
+                    "variant",
+                    "per edge",
+                    "/ default",
+                    "compile",
+                    "feasible",
+                    "verdicts differ",
+                    "first fail differ",
+                    "reason differ",
+                ],
+                [
+                    [
+                        r["E"],
+                        r["variant"],
+                        C.fmt_time(r["per_edge_s"]),
+                        f"{r['over_default']:.2f}x",
+                        f"{r['compile_s']:.1f} s",
+                        f"{r['feasible']}/{r['instances']}",
+                        r["feasible_differ"],
+                        r["first_fail_differ"],
+                        r["reason_differ"],
+                    ]
+                    for r in o["rows"]
+                ],
+            ),
+        ]
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(0 if main() else 1)
