@@ -108,6 +108,12 @@ class _Progress:
         self.t0 = time.perf_counter()
         self.tty = sys.stderr.isatty()
 
+    def restart(self):
+        """Start the clock of the ETA now (after compiling)."""
+        import time
+
+        self.t0 = time.perf_counter()
+
     def tick(self):
         self.ticks += 1
         if self.tty and self.label == "iterations":
@@ -161,6 +167,8 @@ def cmd_sweep(args) -> int:
     seeds = parse_seeds(args.seeds)
     if args.batch is not None and args.batch < 1:
         raise JaxmanipError(f"--batch must be >= 1, got {args.batch}")
+    if args.workers < 1:
+        raise JaxmanipError(f"--workers must be >= 1, got {args.workers}")
     out = Path(args.out)
     _check_writable(args.out, "--out")
     done: dict[int, dict] = {}
@@ -185,19 +193,39 @@ def cmd_sweep(args) -> int:
             file=sys.stderr,
         )
     if todo:
-        batch = min(args.batch or 16, len(todo))
-        print(f"compiling the local planner (batch {batch}) ...", file=sys.stderr, flush=True)
-        planner = Planner(cfg, model, batch=batch)
-        print(f"compiled in {planner.compile_s:.1f} s", file=sys.stderr, flush=True)
+        import jax
+
+        # lockstep batches pay on a GPU; on the CPU one tree at a time was fastest (bench/)
+        default_batch = 1 if jax.default_backend() == "cpu" else 16
+        batch = min(args.batch or default_batch, len(todo))
+        workers = min(args.workers, len(todo))
         progress = _Progress(len(todo))
 
-        def on_done(res):
-            c = res.counts()
+        def on_result(c):
             append_result(out, c, config=cfg.path)
-            done[res.seed] = c
-            progress.seed_done(res.success)
+            done[c["seed"]] = c
+            progress.seed_done(c["success"])
 
-        planner.run(todo, on_done=on_done)
+        print(
+            f"compiling the local planner (batch {batch}"
+            + (f", in each of {workers} processes" if workers > 1 else "")
+            + ") ...",
+            file=sys.stderr,
+            flush=True,
+        )
+        if workers == 1:
+            planner = Planner(cfg, model, batch=batch)
+            print(f"compiled in {planner.compile_s:.1f} s", file=sys.stderr, flush=True)
+            progress.restart()
+            planner.run(todo, on_done=lambda res: on_result(res.counts()))
+        else:
+            from .sweep import run_workers
+
+            def on_compiled(s):
+                print(f"a worker compiled in {s:.1f} s", file=sys.stderr, flush=True)
+                progress.restart()
+
+            run_workers(cfg.path, todo, batch, workers, on_result, on_compiled)
         progress.close()
     print(table([done[s] for s in seeds if s in done]))
     print(json.dumps({"seeds": len(seeds), "successes": sum(done[s]["success"] for s in seeds)}))
@@ -296,7 +324,16 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
     sw.add_argument("--seeds", required=True, help="START:STOP, N, or N,M,...")
     sw.add_argument(
-        "--batch", type=int, default=None, help="trees grown in lockstep (default min(16, seeds))"
+        "--batch",
+        type=int,
+        default=None,
+        help="trees grown in lockstep per process (default 1 on a CPU, 16 on a GPU)",
+    )
+    sw.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes, each with its own compiled planner; seeds dealt round-robin (default 1)",
     )
     sw.add_argument(
         "--out", required=True, help="results file (.jsonl), appended as each seed finishes"

@@ -56,6 +56,14 @@ def test_seed_forms():
     )
 
 
+def test_bad_workers(tmp_path, capsys):
+    assert (
+        main(["sweep", "--seeds", "0:2", "--workers", "0", "--out", str(tmp_path / "r.jsonl")]) == 2
+    )
+    assert "--workers must be >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "r.jsonl").exists()
+
+
 def test_unknown_option():
     assert "unrecognized arguments: --bogus" in _one_line_error(
         _run(["plan", "--bogus"], timeout=60)
@@ -190,3 +198,10 @@ def test_sweep_killed_then_resumed(tmp_path):
     assert got == want
     assert {k: got[k] for k in before} == before  # finished seeds kept as they were
     assert part.read_text().count("\n") == 3
+
+    # two worker processes (seeds dealt round-robin) give the same records
+    par = tmp_path / "workers.jsonl"
+    r = _run(["sweep", "--config", str(cfg), "--seeds", "1:4", "--workers", "2", "--out", str(par)])
+    assert r.returncode == 0, r.stderr
+    assert "in each of 2 processes" in r.stderr
+    assert _records(par) == want
