@@ -34,9 +34,8 @@ def host_devices(n: int) -> None:
 
 
 def setup_jax():
-    """Import jax on the CPU with float64 on; no persistent compilation cache (compile times
-    measured here are cold ones)."""
-    os.environ.setdefault("JAX_PLATFORMS", "cpu")
+    """Import jax (on the default backend: a GPU where there is one) with float64 on; no
+    persistent compilation cache (compile times measured here are cold ones)."""
     os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
     import jax
 
@@ -45,13 +44,16 @@ def setup_jax():
 
 
 def cpu_model() -> str:
+    """The CPU's model name, with its clock from ``cpu MHz`` where the name gives none."""
     try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
-        pass
-    return platform.processor() or "unknown"
+        return platform.processor() or "unknown"
+    name = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("model name")), "")
+    mhz = next((ln.split(":", 1)[1].strip() for ln in lines if ln.startswith("cpu MHz")), "")
+    if mhz and "Hz" not in name:
+        name = f"{name} ({float(mhz) / 1000:.2f} GHz)"
+    return name or platform.processor() or "unknown"
 
 
 def load_average() -> tuple[float, float, float]:
@@ -59,6 +61,27 @@ def load_average() -> tuple[float, float, float]:
         return os.getloadavg()
     except OSError:
         return (float("nan"),) * 3
+
+
+def busy_cores(seconds: float = 1.0) -> float | None:
+    """Cores kept busy by other work: the non-idle share of all CPUs over a ``seconds`` sample
+    (``/proc/stat``) taken while this process sleeps, times the core count. Unlike the load
+    average it does not remember the benchmark that ran just before."""
+
+    def sample():
+        with open("/proc/stat") as f:
+            vals = [int(v) for v in f.readline().split()[1:]]
+        return sum(vals), vals[3] + (vals[4] if len(vals) > 4 else 0)  # total, idle + iowait
+
+    try:
+        t0, i0 = sample()
+        time.sleep(seconds)
+        t1, i1 = sample()
+    except (OSError, ValueError, IndexError):
+        return None
+    if t1 <= t0:
+        return None
+    return round((1 - (i1 - i0) / (t1 - t0)) * (os.cpu_count() or 1), 2)
 
 
 def machine(dtype: str) -> dict:
@@ -75,6 +98,7 @@ def machine(dtype: str) -> dict:
         python=platform.python_version(),
         date=_dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
         load_before=[round(x, 2) for x in load_average()],
+        busy_before=busy_cores(),
         commit=git_commit(),
     )
 
@@ -166,19 +190,22 @@ def _json_default(x):
 def machine_line(m: dict, mode: str) -> str:
     load = m.get("load_before")
     after = m.get("load_after")
-    loaded = (load and load[0] > 0.5 * (m.get("cores") or 1)) or (
-        after and after[0] > 0.5 * (m.get("cores") or 1)
-    )
+    # Other work: cores busy in a sample just before the run (older results: the 1-minute
+    # load average before, which also remembers a benchmark that ran just before this one).
+    busy = m.get("busy_before")
+    half = 0.5 * (m.get("cores") or 1)
+    loaded = busy > half if busy is not None else bool(load and load[0] > half)
     note = (
-        " **Taken under load** (other sessions were running tests on the same cores)."
+        " **Taken under load** (other work was running on the same cores when it started)."
         if loaded
         else ""
     )
+    busy_text = f"{busy} cores busy with other work just before; " if busy is not None else ""
     return (
         f"Mode `{mode}`; {m['cpu']}, {m['cores']} cores, {m['devices']} jax device(s) "
         f"({m['backend']}), jax {m['jax']}, {m['dtype']}, {m['date']}, commit "
-        f"{m.get('commit', '?')}; load average "
-        f"{load} before, {after} after.{note}"
+        f"{m.get('commit', '?')}; {busy_text}load average "
+        f"{load} before, {after} after (this run's own included).{note}"
     )
 
 

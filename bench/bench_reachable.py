@@ -3,7 +3,7 @@ over modes and steps of the single-instant kernels (the same computation, checke
 verdict).
 
     python bench/bench_reachable.py --quick   # E = 1, 16
-    python bench/bench_reachable.py           # E = 1, 4, 16, 64
+    python bench/bench_reachable.py           # E = 1, 16, 64, 256
 
 Batched: ``reachable.lower(model, params, edges).compile()`` once per E (lowering and compile
 timed apart from the run), then the compiled call, median of a few runs. Memory: the compiled
@@ -204,7 +204,7 @@ def main(argv=None):
     ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
-    sizes = (1, 16) if args.quick else (1, 4, 16, 64)
+    sizes = (1, 16) if args.quick else (1, 16, 64, 256)
     loop_edges = 8 if args.quick else 32
     reps = 3 if args.quick else 5
     base = load_config()

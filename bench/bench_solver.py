@@ -37,6 +37,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
+from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.friction import solve_forces  # noqa: E402
 from jaxmanip.reachable import params_from_config, solver_settings  # noqa: E402
@@ -295,8 +296,12 @@ def main(argv=None):
     for E in sizes:
         insts = make_instances(E)
         B = len(insts)
-        for dtype, settings in (("float64", SET64), ("float32", SET32)):
-            args_ = stack(insts, np.float64 if dtype == "float64" else np.float32)
+        for dtype, settings in (
+            ("float64", SET64),
+            ("float64, all steps", replace(SET64, early_exit=False)),
+            ("float32", SET32),
+        ):
+            args_ = stack(insts, np.float64 if dtype.startswith("float64") else np.float32)
             t0 = time.perf_counter()
             comp = batched.lower(*args_, settings).compile()
             compile_s = time.perf_counter() - t0
@@ -395,6 +400,12 @@ def main(argv=None):
             median=float(np.median(it32[feas32])), p90=C.percentile(it32[feas32], 90),
             max=int(it32[feas32].max()),
         ),
+        infeasible_f64=dict(
+            median=float(np.median(it64[~feas64])) if (~feas64).any() else None,
+            max=int(it64[~feas64].max()) if (~feas64).any() else None,
+            certified=int(np.sum(np.asarray(sol64.certified_infeasible))),
+            count=int(np.sum(~feas64)),
+        ),
         clarabel_median=float(np.median([r[2] for r in cl_res])),
         clarabel_max=int(max(r[2] for r in cl_res)),
         instances=B, clarabel_feasible=int(ref_feas.sum()),
@@ -437,8 +448,9 @@ def render(o) -> str:
         "",
         C.machine_line(m, o["mode"]),
         f"Instances: N = {o['shape']['N']} modes x T = {o['shape']['T']} steps per edge, "
-        f"3 contacts (n = 9), 9 joints; {o['settings']['outer']} x {o['settings']['inner']} "
-        "ADMM steps (no early exit); a quarter made infeasible.",
+        f"3 contacts (n = 9), 9 joints; at most {o['settings']['outer']} x "
+        f"{o['settings']['inner']} ADMM steps, early exit at the first block end where the "
+        "verdict is decided ('all steps': without it); a quarter made infeasible.",
         "",
         "Batched: one jitted `vmap(solve_forces)` call over E x N x T instances "
         "(time per solve = call / B; compile apart).",
@@ -510,10 +522,13 @@ def render(o) -> str:
     it = o["iterations"]
     lines += [
         "",
-        f"Iterations (`ForceSolution.iterations`, feasible verdicts; {it['total_steps']} steps "
-        f"run): float64 median {it['feasible_f64']['median']:.0f}, p90 {it['feasible_f64']['p90']:.0f}, "
+        f"Iterations (`ForceSolution.iterations`, steps run, at most {it['total_steps']}), "
+        f"feasible verdicts: float64 median {it['feasible_f64']['median']:.0f}, p90 {it['feasible_f64']['p90']:.0f}, "
         f"p99 {it['feasible_f64']['p99']:.0f}, max {it['feasible_f64']['max']}; float32 median "
-        f"{it['feasible_f32']['median']:.0f}, max {it['feasible_f32']['max']}. Clarabel "
+        f"{it['feasible_f32']['median']:.0f}, max {it['feasible_f32']['max']}; infeasible "
+        f"(float64): median {_g(it['infeasible_f64']['median'])}, max "
+        f"{it['infeasible_f64']['max']}, {it['infeasible_f64']['certified']} of "
+        f"{it['infeasible_f64']['count']} proved infeasible by the separating hyperplane. Clarabel "
         f"interior-point iterations: median {it['clarabel_median']:.0f}, max {it['clarabel_max']}. "
         f"{it['clarabel_feasible']} of {it['instances']} feasible by Clarabel. Python loop "
         f"verdicts equal the batched ones: {o['agreement'][0].get('loop_equals_batched')}.",

@@ -49,25 +49,24 @@ def main():
                 status(alone["median_time_s"] <= 2),
             ]
         )
-        edges_per_plan = sum(r["iterations"] for r in alone["rows"]) / len(alone["rows"])
-        full = min(pl["sweeps"], key=lambda s: s["per_call_s"] / s["batch"])
-        est_plan = edges_per_plan * full["per_call_s"] / full["batch"]
-        rows.append(
-            [
-                "time per plan in a sweep <= 1 s",
-                f"{best['per_plan_s']:.2f} s measured (sweep wall / seeds, best batch "
-                f"{best['batch']}); ~{est_plan:.1f} s with every slot live (batch "
-                f"{full['batch']}: {edges_per_plan:.0f} edges per plan x "
-                f"{C.fmt_time(full['per_call_s'] / full['batch'])} per edge)",
-                src,
-                status(min(best["per_plan_s"], est_plan) <= 1),
-            ]
+        par = min(pl.get("parallel", []), key=lambda p: 60 / p["plans_per_min"], default=None)
+        par_plan = 60 / par["plans_per_min"] if par else None
+        per_plan = min(best["per_plan_s"], par_plan or float("inf"))
+        msg = (
+            f"{best['per_plan_s']:.2f} s (one process: sweep wall / seeds, best batch "
+            f"{best['batch']})"
         )
-        est = 1000 * min(best["per_plan_s"], est_plan) / 60
+        if par:
+            msg += (
+                f"; {par_plan:.2f} s with {par['workers']} processes (`--workers`, from the "
+                "last compile on)"
+            )
+        rows.append(["time per plan in a sweep <= 1 s", msg, src, status(per_plan <= 1)])
+        est = 1000 * per_plan / 60
         rows.append(
             [
                 "1000-seed sweep <= 10 min",
-                f"~{est:.0f} min (extrapolated: 1000 x {min(best['per_plan_s'], est_plan):.1f} s)",
+                f"~{est:.0f} min (extrapolated: 1000 x {per_plan:.2f} s)",
                 src,
                 status(est <= 10),
             ]
