@@ -78,9 +78,13 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
     ap.add_argument("--seeds", type=int, default=None, help="seeds 0..n-1")
     ap.add_argument("--batches", type=str, default=None, help="comma-separated batch sizes")
+    ap.add_argument(
+        "--workers", type=str, default=None, help="comma-separated process counts (batch 1 each)"
+    )
     ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
+    worker_counts = [int(w) for w in (args.workers or ("" if args.quick else "2")).split(",") if w]
     n_seeds = args.seeds or (4 if args.quick else 8)
     batches = [int(b) for b in (args.batches or ("1,4" if args.quick else "1,8")).split(",")]
     cfg, label = task(args.quick)
@@ -125,12 +129,48 @@ def main(argv=None):
                   f"{'-'.join(r['mode_sequence'])}", flush=True)  # fmt: skip
         del planner
 
+    parallel = [run_parallel(cfg, seeds, W, pin) for W in worker_counts for pin in (False, True)]
     info["load_after"] = [round(x, 2) for x in C.load_average()]
     out = dict(
-        mode=mode, machine=info, task=label, seeds=seeds, sweeps=sweeps, paper=PAPER_TABLE_II
-    )
+        mode=mode, machine=info, task=label, seeds=seeds, sweeps=sweeps, paper=PAPER_TABLE_II,
+        parallel=parallel,
+    )  # fmt: skip
     C.publish("bench_planner", out, render, write_md=not args.no_md)
     return out
+
+
+def run_parallel(cfg, seeds, workers, pin=True) -> dict:
+    """``jaxmanip sweep --workers W`` (jaxmanip.sweep.run_workers, batch 1 per process, each
+    pinned to one core once compiled, or not): wall time from the start of the processes, and
+    from the moment the last one had compiled (the sweep proper; workers that compiled earlier
+    had already started planning)."""
+    from jaxmanip.sweep import run_workers
+
+    if load_config(cfg.path) != cfg:  # the processes read the task from its file
+        raise SystemExit("bench_planner: --workers needs the task as its config file has it")
+    t0 = time.perf_counter()
+    compiled, rows = [], []
+    run_workers(
+        cfg.path,
+        seeds,
+        1,
+        workers,
+        on_result=rows.append,
+        on_compiled=lambda s: compiled.append((time.perf_counter(), s)),
+        pin=pin,
+    )
+    end = time.perf_counter()
+    last = max(t for t, _ in compiled)
+    res = dict(
+        workers=workers, pinned=pin, seeds=len(seeds), total_s=end - t0, sweep_s=end - last,
+        compile_s=[s for _, s in compiled], plans_per_min=60 * len(seeds) / (end - last),
+        successes=sum(r["success"] for r in rows),
+        candidates=sorted((r["seed"], r["candidates"]) for r in rows),
+    )  # fmt: skip
+    print(f"{workers} workers{' pinned' if pin else ''}: {res['sweep_s']:.1f} s after the last compile "
+          f"({res['total_s']:.1f} s in all) = {res['plans_per_min']:.2f} plans/min; compile "
+          f"{', '.join(f'{c:.1f}' for c in res['compile_s'])} s", flush=True)  # fmt: skip
+    return res
 
 
 def _mean(xs):
@@ -198,6 +238,38 @@ def render(o) -> str:
         ),  # fmt: skip
         "",
     ]
+    if o.get("parallel"):
+        lines += [
+            "Processes (`jaxmanip sweep --workers W`, batch 1 each, seeds dealt round-robin; "
+            "'pinned': each process plans on one core once compiled, as the CLI does; "
+            "throughput from the moment the last process had compiled; compiling in parallel "
+            "on the shared cores takes longer than alone):",
+            "",
+            C.md_table(
+                [
+                    "workers",
+                    "pinned",
+                    "compile (each)",
+                    "sweep wall",
+                    "in all",
+                    "plans / min",
+                    "success",
+                ],
+                [
+                    [
+                        p["workers"],
+                        "yes" if p.get("pinned") else "no",
+                        ", ".join(f"{c:.1f} s" for c in p["compile_s"]),
+                        f"{p['sweep_s']:.1f} s",
+                        f"{p['total_s']:.1f} s",
+                        f"{p['plans_per_min']:.2f}",
+                        f"{p['successes']}/{p['seeds']}",
+                    ]
+                    for p in o["parallel"]
+                ],
+            ),
+            "",
+        ]
     alone = o["sweeps"][0]
     lines += [
         f"Per seed (batch {alone['batch']}; time_s excludes compile), beside the paper's Table II "

@@ -160,6 +160,20 @@ def parse_seeds(text: str) -> list[int]:
     return seeds
 
 
+def _use_compilation_cache(folder: str) -> None:
+    """Persistent XLA compilation cache in ``folder`` (created), for this process and the
+    worker processes it starts (they inherit the variable); before anything compiles."""
+    import os
+
+    import jax
+
+    from .errors import writable_folder
+
+    path = writable_folder(folder, "--cache")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path.resolve())
+    jax.config.update("jax_compilation_cache_dir", str(path.resolve()))
+
+
 def cmd_sweep(args) -> int:
     import json
     from pathlib import Path
@@ -181,6 +195,8 @@ def cmd_sweep(args) -> int:
 
         done = read_results(out)
     _x64()
+    if args.cache is not None:
+        _use_compilation_cache(args.cache)
     cfg, model = _load(args)
     from .report import table
     from .sweep import append_result
@@ -339,6 +355,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--out", required=True, help="results file (.jsonl), appended as each seed finishes"
     )
     sw.add_argument("--resume", action="store_true", help="skip the seeds already in --out")
+    sw.add_argument(
+        "--cache",
+        default=None,
+        metavar="DIR",
+        help="persistent compilation cache: a later sweep of the same task loads the compiled "
+        "planner from DIR; with --workers the first process compiles, the others load it",
+    )
     sw.set_defaults(func=cmd_sweep)
     ck = sub.add_parser(
         "check", help="re-verify a plan file from its samples and the model it names"

@@ -22,3 +22,19 @@ class ConfigError(JaxmanipError):
 
 class PlanFileError(JaxmanipError):
     """A plan file is unreadable, corrupt or of the wrong format."""
+
+
+def writable_folder(folder, what: str):
+    """``Path(folder)``, created with its parents, or a JaxmanipError naming ``what`` (the
+    option or role, e.g. ``--cache``) when it cannot be created or written."""
+    import os
+    from pathlib import Path
+
+    path = Path(folder)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise JaxmanipError(f"{what} {folder}: cannot create it ({e.strerror or e})") from None
+    if not os.access(path, os.W_OK):
+        raise JaxmanipError(f"{what} {folder}: not writable")
+    return path

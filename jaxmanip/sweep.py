@@ -47,8 +47,28 @@ def read_results(path: str | Path) -> dict[int, dict]:
     return out
 
 
-def _worker(config_path, seeds, batch, queue):
-    """One sweep process: compile a Planner, plan ``seeds``, send each seed's counts."""
+def _pin_to_core(core: int) -> None:
+    """Run every thread of this process on one core (Linux; elsewhere a no-op). Each thread
+    is set apart (an affinity belongs to a thread; XLA's pool threads exist already), and
+    threads started later inherit it from the thread that starts them."""
+    import os
+
+    if not hasattr(os, "sched_setaffinity"):
+        return
+    try:
+        tids = [int(t) for t in os.listdir("/proc/self/task")]
+    except OSError:
+        tids = [0]
+    for tid in tids:
+        try:
+            os.sched_setaffinity(tid, {core})
+        except OSError:  # a thread that has ended meanwhile
+            pass
+
+
+def _worker(config_path, seeds, batch, queue, core=None):
+    """One sweep process: compile a Planner, plan ``seeds``, send each seed's counts. With
+    ``core``, plan on that core only once compiled (compiling uses every core)."""
     try:
         import jax
 
@@ -59,6 +79,8 @@ def _worker(config_path, seeds, batch, queue):
         cfg = load_config(config_path)
         planner = Planner(cfg, load_model(cfg), batch=min(batch, len(seeds)))
         queue.put(("compiled", planner.compile_s))
+        if core is not None:
+            _pin_to_core(core)
         planner.run(seeds, on_done=lambda r: queue.put(("result", r.counts())))
         queue.put(("finished", None))
     except KeyboardInterrupt:  # the parent stops the sweep
@@ -67,23 +89,40 @@ def _worker(config_path, seeds, batch, queue):
         queue.put(("error", f"{type(e).__name__}: {e}"))
 
 
-def run_workers(config_path, seeds, batch, workers, on_result, on_compiled=None):
+def run_workers(config_path, seeds, batch, workers, on_result, on_compiled=None, pin=True):
     """Plan ``seeds`` in ``workers`` processes (spawned; seeds dealt round-robin, each process
     with its own compiled planner of ``batch`` trees). ``on_result(counts)`` runs here, in the
     parent, as each seed finishes. A worker's error stops the sweep (JaxmanipError); so does
-    KeyboardInterrupt, after the workers are stopped (the results already passed on stay)."""
+    KeyboardInterrupt, after the workers are stopped (the results already passed on stay).
+
+    With a persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``, which the processes
+    inherit) the first process compiles alone and the others start once it has, to load its
+    executable from the cache instead of compiling it again beside it on the same cores.
+
+    With ``pin`` (and more than one process) each process, once compiled, plans on one core of
+    those this process may use, dealt round-robin: one XLA CPU client per core instead of
+    several whose threads contend for all of them (measured in bench/bench_planner.py)."""
     import multiprocessing as mp
+    import os
     import queue as queue_mod
 
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
-    parts = [seeds[w::workers] for w in range(workers)]
+    parts = [part for part in (seeds[w::workers] for w in range(workers)) if part]
+    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    pin = pin and len(parts) > 1 and len(cores) > 1
     procs = [
-        ctx.Process(target=_worker, args=(config_path, part, batch, q), daemon=True)
-        for part in parts
-        if part
+        ctx.Process(
+            target=_worker,
+            args=(config_path, part, batch, q, cores[w % len(cores)] if pin else None),
+            daemon=True,
+        )
+        for w, part in enumerate(parts)
     ]
-    for p in procs:
+    staggered = bool(os.environ.get("JAX_COMPILATION_CACHE_DIR"))
+    waiting = procs[1:] if staggered else []
+    started = [p for p in procs if p not in waiting]
+    for p in started:
         p.start()
     finished = 0
     try:
@@ -99,15 +138,20 @@ def run_workers(config_path, seeds, batch, workers, on_result, on_compiled=None)
                 continue
             if kind == "result":
                 on_result(value)
-            elif kind == "compiled" and on_compiled is not None:
-                on_compiled(value)
+            elif kind == "compiled":
+                for p in waiting:  # the executable is in the cache now
+                    p.start()
+                    started.append(p)
+                waiting = []
+                if on_compiled is not None:
+                    on_compiled(value)
             elif kind == "finished":
                 finished += 1
             elif kind == "error":
                 raise JaxmanipError(f"a sweep worker failed: {value}")
     finally:
-        for p in procs:
+        for p in started:
             if p.is_alive():
                 p.terminate()
-        for p in procs:
+        for p in started:
             p.join(timeout=10)

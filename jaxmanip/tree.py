@@ -303,7 +303,7 @@ class Planner:
                     if ok[i] and tr.n < cap:
                         k = tr.n
                         tr.pos[k], tr.rot[k] = pos, rot
-                        tr.q[k] = np.asarray(res.q_B[i])
+                        tr.q[k] = np.asarray(res.q_B)[i]
                         tr.parent[k], tr.mode[k], tr.dT[k] = near, best[i], edT
                         tr.edge_traj[k] = self._edge_dict(res, i, best[i], edT)
                         tr.n += 1
@@ -324,7 +324,9 @@ class Planner:
         return [results[s] for s in order]
 
     def _edge_dict(self, res, i, best, dT):
-        d = {k: np.asarray(getattr(res, k)[i]) for k in EDGE_KEYS}
+        # index on the host (indexing the device array compiles eager slices); a copy, not a
+        # view that would keep the whole batch alive
+        d = {k: np.asarray(getattr(res, k))[i].copy() for k in EDGE_KEYS}
         d["mode"] = self.modes[int(best)].copy()
         d["dT"] = float(dT)
         return d

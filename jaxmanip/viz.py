@@ -65,7 +65,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import JaxmanipError, PlanFileError
+from .errors import JaxmanipError, PlanFileError, writable_folder
 
 DEFAULT_SIZE = (1200, 900)  # figure size in pixels (width, height)
 DEFAULT_DPI = 100
@@ -1396,13 +1396,7 @@ def write_figures(
     w, h = (int(v) for v in size)
     if w < 1 or h < 1:
         raise JaxmanipError(f"figure size must be positive, got {w}x{h}")
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise JaxmanipError(f"{out}: cannot create the folder: {e.strerror or e}") from None
-    if not os.access(out, os.W_OK):
-        raise JaxmanipError(f"{out}: not writable")
+    out = writable_folder(out_dir, "figures folder")
     cfg, model = _model_and_cfg(plan, model, cfg)
     tv = tree_view(plan)
     ht = hand_track(model, plan["q"], plan["meta"].get("model", {}).get("urdf_xml"))

@@ -64,6 +64,15 @@ def test_bad_workers(tmp_path, capsys):
     assert not (tmp_path / "r.jsonl").exists()
 
 
+def test_bad_cache_folder(tmp_path, capsys):
+    (tmp_path / "a-file").write_text("")
+    bad = tmp_path / "a-file" / "xla"
+    out = tmp_path / "r.jsonl"
+    assert main(["sweep", "--seeds", "0:2", "--cache", str(bad), "--out", str(out)]) == 2
+    assert f"--cache {bad}: cannot create it" in capsys.readouterr().err
+    assert not out.exists()
+
+
 def test_unknown_option():
     assert "unrecognized arguments: --bogus" in _one_line_error(
         _run(["plan", "--bogus"], timeout=60)
@@ -199,9 +208,41 @@ def test_sweep_killed_then_resumed(tmp_path):
     assert {k: got[k] for k in before} == before  # finished seeds kept as they were
     assert part.read_text().count("\n") == 3
 
-    # two worker processes (seeds dealt round-robin) give the same records
-    par = tmp_path / "workers.jsonl"
-    r = _run(["sweep", "--config", str(cfg), "--seeds", "1:4", "--workers", "2", "--out", str(par)])
+    # two worker processes (seeds dealt round-robin) give the same records; with a fresh
+    # compilation cache the first compiles it, the second starts after and loads it
+    par, cache = tmp_path / "workers.jsonl", tmp_path / "xla"
+    r = _run(
+        ["sweep", "--config", str(cfg), "--seeds", "1:4", "--workers", "2", "--out", str(par),
+         "--cache", str(cache)]
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert "in each of 2 processes" in r.stderr
+    assert "in each of 2 processes" in r.stderr and r.stderr.count("a worker compiled") == 2
     assert _records(par) == want
+    assert any(cache.iterdir()), "nothing was written to the compilation cache"
+
+
+@pytest.mark.skipif(
+    not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+    reason="needs Linux and two cores",
+)
+def test_pin_to_core_pins_every_thread():
+    """sweep workers pin themselves once compiled: every thread of the process, those that
+    exist already (XLA's pool) and those started later."""
+    script = (
+        "import os, threading, time\n"
+        "from jaxmanip.sweep import _pin_to_core\n"
+        "ev = threading.Event()\n"
+        "t = threading.Thread(target=ev.wait); t.start()\n"
+        "core = sorted(os.sched_getaffinity(0))[-1]\n"
+        "_pin_to_core(core)\n"
+        "later = []\n"
+        "t2 = threading.Thread(target=lambda: later.append(os.sched_getaffinity(0))); t2.start()\n"
+        "t2.join()\n"
+        "tids = [int(x) for x in os.listdir('/proc/self/task')]\n"
+        "ok = all(os.sched_getaffinity(x) == {core} for x in tids) and later == [{core}]\n"
+        "ev.set(); t.join()\n"
+        "print('pinned' if ok and len(tids) >= 2 else 'not pinned')\n"
+    )
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "pinned"
