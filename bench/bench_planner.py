@@ -129,7 +129,7 @@ def main(argv=None):
                   f"{'-'.join(r['mode_sequence'])}", flush=True)  # fmt: skip
         del planner
 
-    parallel = [run_parallel(cfg, seeds, W, pin) for W in worker_counts for pin in (False, True)]
+    parallel = [run_parallel(cfg, seeds, W) for W in worker_counts]
     info["load_after"] = [round(x, 2) for x in C.load_average()]
     out = dict(
         mode=mode, machine=info, task=label, seeds=seeds, sweeps=sweeps, paper=PAPER_TABLE_II,
@@ -139,11 +139,10 @@ def main(argv=None):
     return out
 
 
-def run_parallel(cfg, seeds, workers, pin=True) -> dict:
-    """``jaxmanip sweep --workers W`` (jaxmanip.sweep.run_workers, batch 1 per process, each
-    pinned to one core once compiled, or not): wall time from the start of the processes, and
-    from the moment the last one had compiled (the sweep proper; workers that compiled earlier
-    had already started planning)."""
+def run_parallel(cfg, seeds, workers) -> dict:
+    """``jaxmanip sweep --workers W`` (jaxmanip.sweep.run_workers, batch 1 per process): wall
+    time from the start of the processes, and from the moment the last one had compiled (the
+    sweep proper; workers that compiled earlier had already started planning)."""
     from jaxmanip.sweep import run_workers
 
     if load_config(cfg.path) != cfg:  # the processes read the task from its file
@@ -157,17 +156,16 @@ def run_parallel(cfg, seeds, workers, pin=True) -> dict:
         workers,
         on_result=rows.append,
         on_compiled=lambda s: compiled.append((time.perf_counter(), s)),
-        pin=pin,
     )
     end = time.perf_counter()
     last = max(t for t, _ in compiled)
     res = dict(
-        workers=workers, pinned=pin, seeds=len(seeds), total_s=end - t0, sweep_s=end - last,
+        workers=workers, seeds=len(seeds), total_s=end - t0, sweep_s=end - last,
         compile_s=[s for _, s in compiled], plans_per_min=60 * len(seeds) / (end - last),
         successes=sum(r["success"] for r in rows),
         candidates=sorted((r["seed"], r["candidates"]) for r in rows),
     )  # fmt: skip
-    print(f"{workers} workers{' pinned' if pin else ''}: {res['sweep_s']:.1f} s after the last compile "
+    print(f"{workers} workers: {res['sweep_s']:.1f} s after the last compile "
           f"({res['total_s']:.1f} s in all) = {res['plans_per_min']:.2f} plans/min; compile "
           f"{', '.join(f'{c:.1f}' for c in res['compile_s'])} s", flush=True)  # fmt: skip
     return res
@@ -240,25 +238,15 @@ def render(o) -> str:
     ]
     if o.get("parallel"):
         lines += [
-            "Processes (`jaxmanip sweep --workers W`, batch 1 each, seeds dealt round-robin; "
-            "'pinned': each process plans on one core once compiled, as the CLI does; "
+            "Processes (`jaxmanip sweep --workers W`, batch 1 each, seeds from a shared queue; "
             "throughput from the moment the last process had compiled; compiling in parallel "
             "on the shared cores takes longer than alone):",
             "",
             C.md_table(
-                [
-                    "workers",
-                    "pinned",
-                    "compile (each)",
-                    "sweep wall",
-                    "in all",
-                    "plans / min",
-                    "success",
-                ],
+                ["workers", "compile (each)", "sweep wall", "in all", "plans / min", "success"],
                 [
                     [
                         p["workers"],
-                        "yes" if p.get("pinned") else "no",
                         ", ".join(f"{c:.1f} s" for c in p["compile_s"]),
                         f"{p['sweep_s']:.1f} s",
                         f"{p['total_s']:.1f} s",

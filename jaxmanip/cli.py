@@ -349,7 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers",
         type=int,
         default=1,
-        help="processes, each with its own compiled planner; seeds dealt round-robin (default 1)",
+        help="processes, each with its own compiled planner, taking seeds from a shared queue "
+        "(default 1)",
     )
     sw.add_argument(
         "--out", required=True, help="results file (.jsonl), appended as each seed finishes"

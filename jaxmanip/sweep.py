@@ -47,28 +47,27 @@ def read_results(path: str | Path) -> dict[int, dict]:
     return out
 
 
-def _pin_to_core(core: int) -> None:
-    """Run every thread of this process on one core (Linux; elsewhere a no-op). Each thread
-    is set apart (an affinity belongs to a thread; XLA's pool threads exist already), and
-    threads started later inherit it from the thread that starts them."""
-    import os
+def _next_group(tasks, batch: int) -> tuple[list[int], bool]:
+    """Up to ``batch`` seeds from the shared task queue: the first waits, the rest only if
+    they are there now. ``(seeds, last)``: ``last`` once this worker's stop mark (None) came."""
+    import queue as queue_mod
 
-    if not hasattr(os, "sched_setaffinity"):
-        return
-    try:
-        tids = [int(t) for t in os.listdir("/proc/self/task")]
-    except OSError:
-        tids = [0]
-    for tid in tids:
+    group: list[int] = []
+    while len(group) < batch:
         try:
-            os.sched_setaffinity(tid, {core})
-        except OSError:  # a thread that has ended meanwhile
-            pass
+            seed = tasks.get() if not group else tasks.get_nowait()
+        except queue_mod.Empty:
+            break
+        if seed is None:
+            return group, True
+        group.append(seed)
+    return group, False
 
 
-def _worker(config_path, seeds, batch, queue, core=None):
-    """One sweep process: compile a Planner, plan ``seeds``, send each seed's counts. With
-    ``core``, plan on that core only once compiled (compiling uses every core)."""
+def _worker(config_path, tasks, batch, queue):
+    """One sweep process: compile a Planner of ``batch`` trees, then plan the seeds it takes
+    from the shared ``tasks`` queue (up to ``batch`` at a time) until its stop mark; send
+    each seed's counts."""
     try:
         import jax
 
@@ -77,11 +76,13 @@ def _worker(config_path, seeds, batch, queue, core=None):
         from .tree import Planner
 
         cfg = load_config(config_path)
-        planner = Planner(cfg, load_model(cfg), batch=min(batch, len(seeds)))
+        planner = Planner(cfg, load_model(cfg), batch=batch)
         queue.put(("compiled", planner.compile_s))
-        if core is not None:
-            _pin_to_core(core)
-        planner.run(seeds, on_done=lambda r: queue.put(("result", r.counts())))
+        last = False
+        while not last:
+            group, last = _next_group(tasks, batch)
+            if group:
+                planner.run(group, on_done=lambda r: queue.put(("result", r.counts())))
         queue.put(("finished", None))
     except KeyboardInterrupt:  # the parent stops the sweep
         pass
@@ -89,35 +90,32 @@ def _worker(config_path, seeds, batch, queue, core=None):
         queue.put(("error", f"{type(e).__name__}: {e}"))
 
 
-def run_workers(config_path, seeds, batch, workers, on_result, on_compiled=None, pin=True):
-    """Plan ``seeds`` in ``workers`` processes (spawned; seeds dealt round-robin, each process
-    with its own compiled planner of ``batch`` trees). ``on_result(counts)`` runs here, in the
-    parent, as each seed finishes. A worker's error stops the sweep (JaxmanipError); so does
+def run_workers(config_path, seeds, batch, workers, on_result, on_compiled=None):
+    """Plan ``seeds`` in ``workers`` processes (spawned, each with its own compiled planner of
+    ``batch`` trees; each takes the next seeds from a shared queue whenever it is free, so a
+    long seed does not hold back the others' share). ``on_result(counts)`` runs here, in the
+    parent, as each seed finishes; a plan depends on its seed only, not on the process or the
+    batch that planned it. A worker's error stops the sweep (JaxmanipError); so does
     KeyboardInterrupt, after the workers are stopped (the results already passed on stay).
 
     With a persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``, which the processes
     inherit) the first process compiles alone and the others start once it has, to load its
-    executable from the cache instead of compiling it again beside it on the same cores.
-
-    With ``pin`` (and more than one process) each process, once compiled, plans on one core of
-    those this process may use, dealt round-robin: one XLA CPU client per core instead of
-    several whose threads contend for all of them (measured in bench/bench_planner.py)."""
+    executable from the cache instead of compiling it again beside it on the same cores."""
     import multiprocessing as mp
     import os
     import queue as queue_mod
 
     ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    parts = [part for part in (seeds[w::workers] for w in range(workers)) if part]
-    cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
-    pin = pin and len(parts) > 1 and len(cores) > 1
+    q, tasks = ctx.Queue(), ctx.Queue()
+    workers = max(1, min(workers, len(seeds)))
+    batch = max(1, min(batch, -(-len(seeds) // workers)))
+    for seed in seeds:
+        tasks.put(int(seed))
+    for _ in range(workers):  # one stop mark each, behind every seed (the queue is FIFO)
+        tasks.put(None)
     procs = [
-        ctx.Process(
-            target=_worker,
-            args=(config_path, part, batch, q, cores[w % len(cores)] if pin else None),
-            daemon=True,
-        )
-        for w, part in enumerate(parts)
+        ctx.Process(target=_worker, args=(config_path, tasks, batch, q), daemon=True)
+        for _ in range(workers)
     ]
     staggered = bool(os.environ.get("JAX_COMPILATION_CACHE_DIR"))
     waiting = procs[1:] if staggered else []

@@ -245,7 +245,7 @@ class Planner:
                 seeds_arr[i] = slots[i].seed
                 idx_arr[i] = slots[i].candidates
             spos, srot, sdT = (
-                np.asarray(a) for a in self._sampler_c(jnp.asarray(seeds_arr), jnp.asarray(idx_arr))
+                np.asarray(a) for a in self._sampler_c(*jax.device_put((seeds_arr, idx_arr)))
             )
             pA = np.broadcast_to(self.x0, (B, 3)).copy()
             RA = np.broadcast_to(self.R0, (B, 3, 3)).copy()
@@ -266,14 +266,10 @@ class Planner:
                     tr.candidates += 1
                     pA[i], RA[i], qA[i] = tr.pos[near], tr.rot[near], tr.q[near]
                     pB[i], RB[i], dT[i] = spos[i], srot[i], sdT[i]
-            edges = Edge(
-                p_A=jnp.asarray(pA),
-                R_A=jnp.asarray(RA),
-                p_B=jnp.asarray(pB),
-                R_B=jnp.asarray(RB),
-                q_A=jnp.asarray(qA),
-                dT=jnp.asarray(dT),
-            )
+            # device_put, not jnp.asarray: that stages each array through an eagerly
+            # compiled identity, one compilation per shape in the first call
+            dev = jax.device_put(dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT))
+            edges = Edge(**dev)
             res = self._reach(self.model, self.params, edges)
             ok = np.asarray(res.reachable)
             best = np.asarray(res.best)

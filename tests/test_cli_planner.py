@@ -208,7 +208,7 @@ def test_sweep_killed_then_resumed(tmp_path):
     assert {k: got[k] for k in before} == before  # finished seeds kept as they were
     assert part.read_text().count("\n") == 3
 
-    # two worker processes (seeds dealt round-robin) give the same records; with a fresh
+    # two worker processes (seeds from a shared queue) give the same records; with a fresh
     # compilation cache the first compiles it, the second starts after and loads it
     par, cache = tmp_path / "workers.jsonl", tmp_path / "xla"
     r = _run(
@@ -221,28 +221,17 @@ def test_sweep_killed_then_resumed(tmp_path):
     assert any(cache.iterdir()), "nothing was written to the compilation cache"
 
 
-@pytest.mark.skipif(
-    not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
-    reason="needs Linux and two cores",
-)
-def test_pin_to_core_pins_every_thread():
-    """sweep workers pin themselves once compiled: every thread of the process, those that
-    exist already (XLA's pool) and those started later."""
-    script = (
-        "import os, threading, time\n"
-        "from jaxmanip.sweep import _pin_to_core\n"
-        "ev = threading.Event()\n"
-        "t = threading.Thread(target=ev.wait); t.start()\n"
-        "core = sorted(os.sched_getaffinity(0))[-1]\n"
-        "_pin_to_core(core)\n"
-        "later = []\n"
-        "t2 = threading.Thread(target=lambda: later.append(os.sched_getaffinity(0))); t2.start()\n"
-        "t2.join()\n"
-        "tids = [int(x) for x in os.listdir('/proc/self/task')]\n"
-        "ok = all(os.sched_getaffinity(x) == {core} for x in tids) and later == [{core}]\n"
-        "ev.set(); t.join()\n"
-        "print('pinned' if ok and len(tids) >= 2 else 'not pinned')\n"
-    )
-    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    assert r.stdout.strip() == "pinned"
+def test_worker_groups_from_the_shared_queue():
+    """A sweep worker takes up to `batch` seeds at a time and stops at its own mark, leaving
+    the rest of the queue (another worker's seeds and mark) alone."""
+    import queue
+
+    from jaxmanip.sweep import _next_group
+
+    q = queue.Queue()
+    for item in (4, 7, 9, None, None):
+        q.put(item)
+    assert _next_group(q, 2) == ([4, 7], False)
+    assert _next_group(q, 2) == ([9], True)
+    assert _next_group(q, 2) == ([], True)
+    assert q.empty()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL
@@ -19,10 +20,36 @@ def planner():
     return Planner(CFG, MODEL, batch=1)
 
 
+LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"  # every new lowering, cached or not
+
+
 @pytest.fixture(scope="module")
-def result(planner):
-    (r,) = planner.run([SEED])
-    return r
+def first_run(planner):
+    """The planner's first run, and the programs lowered (so compiled) while it ran."""
+    lowered, active = [], [True]
+
+    def on_event(event, duration, **kw):
+        if active[0] and event == LOWERING:
+            lowered.append(kw.get("fun_name", "?"))
+
+    jax.monitoring.register_event_duration_secs_listener(on_event)
+    try:
+        (r,) = planner.run([SEED])
+    finally:
+        active[0] = False
+    return r, lowered
+
+
+@pytest.fixture(scope="module")
+def result(first_run):
+    return first_run[0]
+
+
+def test_no_compilation_while_planning(first_run):
+    """Everything the planner runs is compiled when it is built: its first run lowers nothing
+    (no eager host-side helpers either, e.g. ``jnp.asarray``'s staging or device-array
+    indexing)."""
+    assert first_run[1] == []
 
 
 @pytest.fixture(scope="module")
