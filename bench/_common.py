@@ -37,6 +37,9 @@ def setup_jax():
     """Import jax (on the default backend: a GPU where there is one) with float64 on; no
     persistent compilation cache (compile times measured here are cold ones)."""
     os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
+    from jaxmanip.xla_flags import apply_cpu_defaults
+
+    apply_cpu_defaults()  # the XLA flags the command line runs with
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -99,6 +102,7 @@ def machine(dtype: str) -> dict:
         date=_dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
         load_before=[round(x, 2) for x in load_average()],
         busy_before=busy_cores(),
+        xla_flags=os.environ.get("XLA_FLAGS", ""),
         commit=git_commit(),
     )
 
@@ -205,7 +209,9 @@ def machine_line(m: dict, mode: str) -> str:
         f"Mode `{mode}`; {m['cpu']}, {m['cores']} cores, {m['devices']} jax device(s) "
         f"({m['backend']}), jax {m['jax']}, {m['dtype']}, {m['date']}, commit "
         f"{m.get('commit', '?')}; {busy_text}load average "
-        f"{load} before, {after} after (this run's own included).{note}"
+        f"{load} before, {after} after (this run's own included)"
+        + (f"; XLA_FLAGS `{m['xla_flags']}`" if m.get("xla_flags") else "")
+        + f".{note}"
     )
 
 

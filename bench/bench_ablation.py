@@ -12,6 +12,8 @@ the same edges (X_init to X_goal and to subgoals drawn as the planner draws them
 - ``no solver exit``: every force solve runs all its steps;
 - ``no step exit``: one chunk covering the whole edge (all steps always integrated and checked);
 - ``neither``;
+- ``YNNPACK fusions on``: ``default`` in a child process without the XLA flag that
+  jaxmanip/xla_flags.py adds (XLA's own default, YNNPACK fusions on), when the flag applies;
 - ``baseline <rev>``: the package and config of git revision ``--baseline`` (default
   6af4fc8, the last commit before these levers: forward-mode qdd, a per-step vmap that
   recomputes the kinematics, nested vmaps over edges and modes, 400 solver steps always),
@@ -27,6 +29,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import importlib
+import os
+import pickle
 import shutil
 import subprocess
 import sys
@@ -44,6 +48,7 @@ from bench_reachable import make_edges  # noqa: E402
 from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.reachable import params_from_config, reachable  # noqa: E402
+from jaxmanip.xla_flags import YNN_OFF  # noqa: E402
 
 
 def baseline_package(rev: str, where: Path):
@@ -91,12 +96,45 @@ def run_variant(fn, model, params, batches, reps=2):
     return compile_s, float(np.median(passes)), cat
 
 
+YNN_ROW = "YNNPACK fusions on"
+
+
+def row_of(E, name, compile_s, total_s, cat, ref, n_edges) -> dict:
+    return dict(
+        E=E,
+        variant=name,
+        compile_s=compile_s,
+        per_edge_s=total_s / n_edges,
+        feasible_differ=int(np.sum(cat["feasible"] != ref["feasible"])),
+        first_fail_differ=int(np.sum(cat["first_fail"] != ref["first_fail"])),
+        reason_differ=int(np.sum(cat["reason"] != ref["reason"])),
+        instances=int(cat["feasible"].size),
+        feasible=int(np.sum(cat["feasible"])),
+        raw=(compile_s, total_s, cat),
+    )
+
+
+def ynn_on_child(args) -> dict:
+    """The default variant in a child process with XLA's own default for YNNPACK fusions (the
+    flag of jaxmanip/xla_flags.py left out): {E: (compile_s, total_s, verdicts)}."""
+    flags = " ".join(f for f in os.environ.get("XLA_FLAGS", "").split() if f != YNN_OFF)
+    env = {**os.environ, "XLA_FLAGS": flags, "JAXMANIP_XLA_DEFAULTS": "0"}
+    with tempfile.TemporaryDirectory() as d:
+        out = Path(d) / "ynn.pkl"
+        cmd = [sys.executable, __file__, "--no-md", "--angle", str(args.angle)]
+        cmd += ["--quick"] if args.quick else []
+        subprocess.run([*cmd, "--default-only", str(out)], check=True, env=env)
+        with open(out, "rb") as f:
+            return pickle.load(f)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
     ap.add_argument("--angle", type=float, default=180.0, help="subgoal rotations within +-deg")
     ap.add_argument("--baseline", default="6af4fc8", help="git revision ('' for none)")
     ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
+    ap.add_argument("--default-only", default=None, help=argparse.SUPPRESS)  # the child run
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
     sizes = (1,) if args.quick else (1, 16)
@@ -120,6 +158,11 @@ def main(argv=None):
         ("neither", reachable, model, params_from_config(cfg, model, chunks=1)),
     ]
     variants[3] = ("neither", reachable, model, replace(variants[2][3], solver=no_solver.solver))
+    if args.default_only:  # child: the default variant only, under this process's XLA flags
+        variants, args.baseline = variants[:1], ""
+    ynn = None
+    if not args.default_only and YNN_OFF in os.environ.get("XLA_FLAGS", ""):
+        ynn = ynn_on_child(args)
     tmp = None
     if args.baseline:
         tmp = Path(tempfile.mkdtemp(prefix="jaxmanip_base_"))
@@ -153,17 +196,7 @@ def main(argv=None):
             compile_s, total_s, cat = run_variant(fn, m, p, bt)
             if ref is None:
                 ref = cat
-            row = dict(
-                E=E,
-                variant=name,
-                compile_s=compile_s,
-                per_edge_s=total_s / n_edges,
-                feasible_differ=int(np.sum(cat["feasible"] != ref["feasible"])),
-                first_fail_differ=int(np.sum(cat["first_fail"] != ref["first_fail"])),
-                reason_differ=int(np.sum(cat["reason"] != ref["reason"])),
-                instances=int(cat["feasible"].size),
-                feasible=int(np.sum(cat["feasible"])),
-            )
+            row = row_of(E, name, compile_s, total_s, cat, ref, n_edges)
             rows.append(row)
             print(
                 f"E={E} {name}: {C.fmt_time(row['per_edge_s'])}/edge, compile "
@@ -171,6 +204,16 @@ def main(argv=None):
                 f"{row['first_fail_differ']}",
                 flush=True,
             )
+        if ynn is not None:
+            compile_s, total_s, cat = ynn[E]
+            rows.append(row_of(E, YNN_ROW, compile_s, total_s, cat, ref, n_edges))
+            print(f"E={E} {YNN_ROW}: {C.fmt_time(total_s / n_edges)}/edge", flush=True)
+    if args.default_only:
+        with open(args.default_only, "wb") as f:
+            pickle.dump({r["E"]: r["raw"] for r in rows}, f)
+        return rows
+    for r in rows:
+        r.pop("raw", None)
     for r in rows:
         d = next(x for x in rows if x["E"] == r["E"] and x["variant"] == "default")
         r["over_default"] = r["per_edge_s"] / d["per_edge_s"]

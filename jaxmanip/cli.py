@@ -399,6 +399,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from .xla_flags import apply_cpu_defaults
+
+    apply_cpu_defaults()  # before any JAX computation: XLA reads its flags once
     try:
         return args.func(args)
     except JaxmanipError as e:

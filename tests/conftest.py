@@ -13,6 +13,12 @@ os.environ.setdefault(
     "JAX_COMPILATION_CACHE_DIR", str(Path(tempfile.gettempdir()) / "jaxmanip-test-jax-cache")
 )
 
+# The XLA:CPU flags the command line runs with (jaxmanip/xla_flags.py), here too and in the CLI
+# subprocesses the tests start, before the backend starts.
+from jaxmanip.xla_flags import apply_cpu_defaults  # noqa: E402
+
+apply_cpu_defaults()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)

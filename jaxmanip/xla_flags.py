@@ -1,0 +1,66 @@
+"""XLA:CPU settings the command line applies before JAX starts its backend.
+
+``--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INVALID`` turns off XLA:CPU's
+YNNPACK fusions. The local planner's kernels are many small batched ops (3 x 3 rotations, 9 x 9
+solves, reductions over axes of size 3), for which XLA's own loop fusions run faster:
+REACHABLE at E = 1 on the paper's task measured about 1.25x faster per edge without them, with
+the same verdicts (bench/bench_ablation.py, 'YNNPACK fusions on').
+
+XLA reads ``XLA_FLAGS`` once, when the backend starts, and aborts on a flag it does not know,
+so the flag is added only for the jaxlib releases it was measured with, only while no backend
+has started, and never over a setting of the same flag already in ``XLA_FLAGS``. Opt out with
+``JAXMANIP_XLA_DEFAULTS=0``. In your own process, set ``XLA_FLAGS`` before the first JAX
+computation, or call :func:`apply_cpu_defaults` first.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INVALID"
+MEASURED_JAXLIB = ("0.10.",)  # jaxlib releases with the flag, where the gain was measured
+
+
+def _backend_started() -> bool:
+    if "jax" not in sys.modules:
+        return False
+    try:
+        from jax._src import xla_bridge
+
+        return bool(xla_bridge.backends_are_initialized())
+    except Exception:  # noqa: BLE001 - a jax without this helper: assume the worst
+        return True
+
+
+def _jaxlib_version() -> str | None:
+    from importlib import metadata
+
+    try:
+        return metadata.version("jaxlib")
+    except metadata.PackageNotFoundError:
+        return None
+
+
+def cpu_flags(xla_flags: str, jaxlib_version: str | None, opt_out: str | None) -> str:
+    """``XLA_FLAGS`` with this module's defaults added where they apply (pure; see the module
+    docstring for when)."""
+    if opt_out == "0" or jaxlib_version is None:
+        return xla_flags
+    if not jaxlib_version.startswith(MEASURED_JAXLIB):
+        return xla_flags
+    if "xla_cpu_experimental_ynn_fusion_type" in xla_flags:  # the user's own setting stands
+        return xla_flags
+    return f"{xla_flags} {YNN_OFF}".strip()
+
+
+def apply_cpu_defaults() -> bool:
+    """Add the defaults to ``os.environ['XLA_FLAGS']`` (inherited by worker processes) unless
+    a JAX backend has started already; True if ``XLA_FLAGS`` changed."""
+    if _backend_started():
+        return False
+    old = os.environ.get("XLA_FLAGS", "")
+    new = cpu_flags(old, _jaxlib_version(), os.environ.get("JAXMANIP_XLA_DEFAULTS"))
+    if new != old:
+        os.environ["XLA_FLAGS"] = new
+    return new != old
