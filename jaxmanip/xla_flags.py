@@ -1,8 +1,10 @@
 """XLA:CPU settings the command line applies before JAX starts its backend.
 
-``--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INVALID`` turns off XLA:CPU's
-YNNPACK fusions. The local planner's kernels are many small batched ops (3 x 3 rotations, 9 x 9
-solves, reductions over axes of size 3), for which XLA's own loop fusions run faster:
+``--xla_cpu_experimental_ynn_fusion_type=`` (an empty list of fusion types) turns off XLA:CPU's
+YNNPACK fusions; ``LIBRARY_FUSION_TYPE_INVALID`` compiles REACHABLE to the same program but logs
+an error line for every fusion it turns down. The local planner's kernels are many small
+batched ops (3 x 3 rotations, 9 x 9 solves, reductions over axes of size 3), for which XLA's
+own loop fusions run faster:
 REACHABLE at E = 1 on the paper's task measured about 1.25x faster per edge without them, with
 the same verdicts (bench/bench_ablation.py, 'YNNPACK fusions on').
 
@@ -18,7 +20,7 @@ from __future__ import annotations
 import os
 import sys
 
-YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type=LIBRARY_FUSION_TYPE_INVALID"
+YNN_OFF = "--xla_cpu_experimental_ynn_fusion_type="
 MEASURED_JAXLIB = ("0.10.",)  # jaxlib releases with the flag, where the gain was measured
 
 

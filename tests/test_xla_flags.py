@@ -46,13 +46,16 @@ def test_keeps_the_users_flags(flags):
 
 def test_cli_process_starts_with_the_flag_and_runs():
     """A fresh process applies it before its backend starts; XLA accepts it (an unknown flag
-    would abort the process), and a computation runs."""
+    would abort the process) without complaint, and a computation with a dot and reductions
+    runs."""
     script = (
         "import os\n"
         "from jaxmanip.xla_flags import apply_cpu_defaults\n"
         "changed = apply_cpu_defaults()\n"
         "import jax, jax.numpy as jnp\n"
-        "x = float(jax.jit(lambda a: jnp.sum(a * a))(jnp.arange(3.0)))\n"
+        "a = jnp.arange(12.0).reshape(4, 3)\n"
+        "f = lambda a: jnp.sum(jnp.sqrt(jnp.sum((a @ a.T)[:, :, None] * a[None], axis=-1)))\n"
+        "x = float(jax.jit(f)(a)) > 0\n"
         "print(changed, os.environ.get('XLA_FLAGS', ''), x)\n"
     )
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAXMANIP_XLA_DEFAULTS")}
@@ -61,7 +64,9 @@ def test_cli_process_starts_with_the_flag_and_runs():
     )
     assert r.returncode == 0, r.stderr
     changed, *flags, x = r.stdout.split()
-    assert float(x) == 5.0
+    assert x == "True"
+    # no log line per fusion (the flag's value LIBRARY_FUSION_TYPE_INVALID logged one each)
+    assert "Unsupported fusion" not in r.stderr
     from importlib import metadata
 
     if metadata.version("jaxlib").startswith("0.10."):
