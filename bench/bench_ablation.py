@@ -110,7 +110,6 @@ def row_of(E, name, compile_s, total_s, cat, ref, n_edges) -> dict:
         reason_differ=int(np.sum(cat["reason"] != ref["reason"])),
         instances=int(cat["feasible"].size),
         feasible=int(np.sum(cat["feasible"])),
-        raw=(compile_s, total_s, cat),
     )
 
 
@@ -180,7 +179,7 @@ def main(argv=None):
             )
         )
 
-    rows = []
+    rows, raws = [], {}
     for E in sizes:
         batches = []
         for s in range(0, n_edges, E):
@@ -196,6 +195,8 @@ def main(argv=None):
             compile_s, total_s, cat = run_variant(fn, m, p, bt)
             if ref is None:
                 ref = cat
+            if args.default_only:  # the child hands its measurement back as it is
+                raws[E] = (compile_s, total_s, cat)
             row = row_of(E, name, compile_s, total_s, cat, ref, n_edges)
             rows.append(row)
             print(
@@ -210,10 +211,8 @@ def main(argv=None):
             print(f"E={E} {YNN_ROW}: {C.fmt_time(total_s / n_edges)}/edge", flush=True)
     if args.default_only:
         with open(args.default_only, "wb") as f:
-            pickle.dump({r["E"]: r["raw"] for r in rows}, f)
+            pickle.dump(raws, f)
         return rows
-    for r in rows:
-        r.pop("raw", None)
     for r in rows:
         d = next(x for x in rows if x["E"] == r["E"] and x["variant"] == "default")
         r["over_default"] = r["per_edge_s"] / d["per_edge_s"]

@@ -49,7 +49,7 @@ def main():
                 status(alone["median_time_s"] <= 2),
             ]
         )
-        par = min(pl.get("parallel", []), key=lambda p: 60 / p["plans_per_min"], default=None)
+        par = max(pl.get("parallel", []), key=lambda p: p["plans_per_min"], default=None)
         par_plan = 60 / par["plans_per_min"] if par else None
         per_plan = min(best["per_plan_s"], par_plan or float("inf"))
         msg = (

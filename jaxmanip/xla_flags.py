@@ -4,9 +4,9 @@
 YNNPACK fusions; ``LIBRARY_FUSION_TYPE_INVALID`` compiles REACHABLE to the same program but logs
 an error line for every fusion it turns down. The local planner's kernels are many small
 batched ops (3 x 3 rotations, 9 x 9 solves, reductions over axes of size 3), for which XLA's
-own loop fusions run faster:
-REACHABLE at E = 1 on the paper's task measured about 1.25x faster per edge without them, with
-the same verdicts (bench/bench_ablation.py, 'YNNPACK fusions on').
+own loop fusions run faster: REACHABLE on the paper's task measured 1.05-1.3x faster per edge
+without them (two full runs of bench/bench_ablation.py, row 'YNNPACK fusions on', and a probe
+of 12 edges at E = 1), with the same verdicts.
 
 XLA reads ``XLA_FLAGS`` once, when the backend starts, and aborts on a flag it does not know,
 so the flag is added only for the jaxlib releases it was measured with, only while no backend
