@@ -1,7 +1,9 @@
 """Configuration: a TOML file per task, validated on load (host only).
 
-Every section and key of ``configs/yashima2004.toml`` is required; unknown keys are errors, so a
-typo never silently falls back to a default. Errors are :class:`~jaxmanip.errors.ConfigError`
+Every section and key of ``configs/yashima2004.toml`` is required, except the few beyond the paper
+whose field says ``default=`` (the search options, whose defaults are the paper's algorithm, and
+``task.init_position``, which the grasp solve finds when it is left out); unknown keys are errors,
+so a typo never silently falls back to a default. Errors are :class:`~jaxmanip.errors.ConfigError`
 naming the file and the dotted key. Paths (``hand.urdf``) are relative to the config file.
 """
 
@@ -36,11 +38,13 @@ def _field(
     lo: float | None = None,
     lo_open: bool = False,
     hi: float | None = None,
+    choices: tuple = (),
+    default: Any = dataclasses.MISSING,
     doc: str = "",
 ) -> Any:
-    return dataclasses.field(
-        metadata={"kind": kind, "n": n, "lo": lo, "lo_open": lo_open, "hi": hi, "doc": doc}
-    )
+    meta = {"kind": kind, "n": n, "lo": lo, "lo_open": lo_open, "hi": hi, "doc": doc}
+    meta.update(choices=choices, optional=default is not dataclasses.MISSING)
+    return dataclasses.field(default=default, metadata=meta)
 
 
 def _pos(kind="float", **kw):
@@ -51,18 +55,18 @@ def _nonneg(kind="float", **kw):
     return _field(kind, lo=0.0, **kw)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class HandSection:
     urdf: str = _field("path")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class ObjectSection:
     radii: tuple = _pos("floats", n=3)
     mass: float = _pos()
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class ContactSection:
     friction: float = _pos()
     f_min: float = _pos()
@@ -74,28 +78,29 @@ class ContactSection:
     rank_tol: float = _pos()
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class WorldSection:
     gravity: tuple = _field("floats", n=3)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class TaskSection:
-    init_position: tuple = _field("floats", n=3)
+    # None (key left out): the object rests where the grasp solve puts it (grasp.resolve_task)
+    init_position: tuple | None = _field("floats", n=3, default=None)
     init_quaternion: tuple = _field("floats", n=4)
     goal_axis: tuple = _field("floats", n=3)
     goal_angle_deg: float = _field("float", lo=-360.0, hi=360.0)
     goal_translation: tuple = _field("floats", n=3)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class GraspSection:
     azimuth_deg: tuple = _field("floats")
     elevation_deg: tuple = _field("floats", lo=-90.0, hi=90.0)
     q_guess_deg: tuple = _field("floats")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class TrajectorySection:
     dT: float = _pos()
     random_dT: bool = _field("bool")
@@ -103,7 +108,7 @@ class TrajectorySection:
     steps: int = _field("int", lo=21)
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class PlannerSection:
     w_r: float = _field("float", lo=1.0)
     w_p: float = _nonneg()
@@ -112,9 +117,13 @@ class PlannerSection:
     max_iterations: int = _field("int", lo=0)
     capacity: int = _field("int", lo=2)
     recentre_gain: float = _nonneg()
+    # the search beyond the paper (defaults: the paper's algorithm; bench/bench_goals.py)
+    steer_step: float = _nonneg(default=0.0)  # extend toward X_rand by at most this rho; 0: off
+    goal_bias: float = _field("float", lo=0.0, hi=1.0, default=0.0)  # P(X_rand = X_goal)
+    sampling: str = _field("choice", choices=("paper", "geodesic"), default="paper")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class SolverSection:
     outer_iterations: int = _field("int", lo=1)
     inner_iterations: int = _field("int", lo=1)
@@ -126,12 +135,12 @@ class SolverSection:
     early_exit: bool = _field("bool")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class CostSection:
     torque_weights: tuple = _nonneg("floats")
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class Config:
     """A validated task configuration. ``path`` is the file it came from (absolute)."""
 
@@ -157,6 +166,7 @@ class Config:
             out[f.name] = {
                 k: (list(v) if isinstance(v, tuple) else v)
                 for k, v in dataclasses.asdict(sec).items()
+                if v is not None  # an optional key left out (TOML has no null)
             }
         return out
 
@@ -224,6 +234,12 @@ def _convert(file: str, key: str, v: Any, meta: dict, base: Path) -> Any:
         if meta["n"] is not None and len(v) != meta["n"]:
             raise ConfigError(file, key, f"expected {meta['n']} numbers, got {len(v)}")
         return tuple(_check_number(file, f"{key}[{i}]", x, meta) for i, x in enumerate(v))
+    if kind == "choice":
+        if v not in meta["choices"]:
+            raise ConfigError(
+                file, key, f"expected one of {', '.join(map(repr, meta['choices']))}, got {v!r}"
+            )
+        return v
     raise AssertionError(kind)
 
 
@@ -253,6 +269,8 @@ def parse_config(data: dict, file: str = "<config>", base: Path | None = None) -
         vals = {}
         for k, f in fields.items():
             if k not in table:
+                if f.metadata["optional"]:
+                    continue  # the field's default
                 raise ConfigError(file, f"{name}.{k}", "missing key")
             vals[k] = _convert(file, f"{name}.{k}", table[k], f.metadata, base)
         sections[name] = cls(**vals)
