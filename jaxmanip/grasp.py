@@ -4,6 +4,9 @@ Each finger's plate is placed so that its face centre touches the configured sur
 (``grasp.azimuth_deg``, ``grasp.elevation_deg``) with its face normal along the inward surface
 normal there (Gauss-Newton / Levenberg-Marquardt on all joints at once). The object is then held
 against gravity by forces the friction-cone solver finds (minimum torque, eq. 20's integrand).
+
+Where ``task.init_position`` is left out, :func:`resolve_task` finds it first: the same
+placement solved jointly over the joints and the object's centre.
 """
 
 from __future__ import annotations
@@ -18,11 +21,18 @@ import numpy as np
 from . import dynamics, ellipsoid, friction, geometry
 from .config import Config
 from .contact import ContactState, contact_state, grasp_map, hand_jacobian
+from .errors import ConfigError, JaxmanipError
 from .hand import HandModel, forward_kinematics, plate_frames
 
 
 def initial_pose(cfg: Config, dtype=jnp.float64):
-    """(x_init (3,), R_init (3,3)) of the object, from ``task``."""
+    """(x_init (3,), R_init (3,3)) of the object, from ``task``; ``cfg`` must be resolved
+    (:func:`resolve_task`) when it leaves ``task.init_position`` out."""
+    if cfg.task.init_position is None:
+        raise JaxmanipError(
+            f"{cfg.path}: task.init_position is not set: call jaxmanip.grasp.resolve_task(cfg, "
+            "model) first, which takes it from the grasp solve"
+        )
     qw = jnp.asarray(cfg.task.init_quaternion, dtype)
     return jnp.asarray(cfg.task.init_position, dtype), geometry.matrix_from_quat_wxyz(
         qw / jnp.linalg.norm(qw)
@@ -80,6 +90,228 @@ def solve_ik(model: HandModel, q0, targets, normals, radii, x_O, R_O):
     return _ik(model, q0, targets, normals, radii, x_O, R_O)
 
 
+# Acceptance of the joint (q, x_O) solve of :func:`resolve_task` (stated tolerances): every
+# plate touches (|gap| [m]); the least-squares misfit, RMS over the fingers, of the plates' face
+# centres to the target points [m] and of their normals to the inward surface normals (unit
+# vectors) is small; the solve has converged (the Gauss-Newton step it leaves, rad and m).
+RESOLVE_GAP_TOL = 1e-6
+RESOLVE_POINT_TOL = 0.03
+RESOLVE_NORMAL_TOL = 0.05
+RESOLVE_STEP_TOL = 1e-7
+# weight of (q - q_guess) [rad] against metres: picks the solution near the guess
+RESOLVE_REG = 1e-3
+RESOLVE_ITERATIONS = 200  # per phase (_resolve)
+RESOLVE_IK_TOL = 1e-4  # [rad]: initial_grasp's IK from q_guess finds the same hand state
+
+
+@jax.jit
+def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg):
+    """Levenberg-Marquardt over z = (q, x_O) on the placement residual of :func:`_ik` (targets
+    and normals posed at x_O) plus ``reg (q - q_guess)``, from q_guess and the x_O that puts the
+    target points' centroid on the plates' centroid. quat: the object's orientation (w, x, y, z);
+    azimuth, elevation (F,): the grasp angles [rad]. Returns a mapping: q, x (the solution),
+    R_O, gap (F,), point and normal misfits (F,), step (the largest component of the
+    Gauss-Newton step left), the contacts there (ContactState), and the targets and normals in
+    {U} (for :func:`_ik`).
+
+    Two phases: the touch first weighted as the rest (the start is centimetres off the object,
+    and the exact touch's weight makes a narrow curved valley that a damped step crawls along),
+    then weighted 1e3 as in :func:`_ik`, from near the solution."""
+    J = q_guess.shape[0]
+    R_O = geometry.matrix_from_quat_wxyz(quat / jnp.linalg.norm(quat))
+    eye3 = jnp.eye(3, dtype=radii.dtype)
+    p_obj, n_obj = grasp_targets(radii, jnp.zeros(3, radii.dtype), eye3, azimuth, elevation)
+    normals = n_obj @ R_O.T
+
+    def parts(z):
+        q, x = z[:J], z[J:]
+        R, p = forward_kinematics(model, q)
+        frame, face = plate_frames(model, R, p)
+        gap = ellipsoid.distance_to_plane(radii, x, R_O, face, frame[:, :, 2])
+        return gap, face - (x + p_obj @ R_O.T), frame[:, :, 2] - normals
+
+    def residual(z, w_gap):
+        gap, dp, dn = parts(z)
+        return jnp.concatenate(
+            [w_gap * gap, dp.reshape(-1), dn.reshape(-1), reg * (z[:J] - q_guess)]
+        )
+
+    def linearize(z, w_gap):
+        r = residual(z, w_gap)
+        return r, r
+
+    def step(i, state):
+        z, lam = state
+        w_gap = jnp.where(i < RESOLVE_ITERATIONS, 1.0, 1e3)  # the phase
+        lam = jnp.where(i == RESOLVE_ITERATIONS, 1e-3, lam)
+        Jr, r = jax.jacfwd(linearize, has_aux=True)(z, w_gap)
+        H = Jr.T @ Jr
+        damp = lam * jnp.trace(H) / H.shape[0] + 1e-12
+        z_new = z - jnp.linalg.solve(H + damp * jnp.eye(H.shape[0], dtype=H.dtype), Jr.T @ r)
+        r_new = residual(z_new, w_gap)
+        better = r_new @ r_new < r @ r
+        # a step that lowers the residual is taken and the damping relaxed; else damp more
+        lam = jnp.where(better, jnp.maximum(lam / 3, 1e-12), lam * 4)
+        return jnp.where(better, z_new, z), lam
+
+    R, p = forward_kinematics(model, q_guess)
+    _, face = plate_frames(model, R, p)
+    z = jnp.concatenate([q_guess, jnp.mean(face, 0) - R_O @ jnp.mean(p_obj, 0)])
+    lam = jnp.asarray(1e-3, z.dtype)
+    z, _ = jax.lax.fori_loop(0, 2 * RESOLVE_ITERATIONS, step, (z, lam))
+    gap, dp, dn = parts(z)
+    # the Gauss-Newton step left: ~0 at a least-squares minimum (a stall leaves it large)
+    Jr, r = jax.jacfwd(linearize, has_aux=True)(z, 1e3)
+    H = Jr.T @ Jr
+    eye = jnp.eye(H.shape[0], dtype=H.dtype)
+    dz = jnp.linalg.solve(H + 1e-12 * jnp.trace(H) / H.shape[0] * eye, Jr.T @ r)
+    q, x = z[:J], z[J:]
+    return dict(
+        q=q,
+        x=x,
+        R_O=R_O,
+        gap=gap,
+        point_misfit=jnp.linalg.norm(dp, axis=-1),
+        normal_misfit=jnp.linalg.norm(dn, axis=-1),
+        step=jnp.max(jnp.abs(dz)),
+        contacts=contact_state(model, radii, q, x, R_O),
+        targets=x + p_obj @ R_O.T,
+        normals=normals,
+    )
+
+
+def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> list[str]:
+    """The clearance checks of REACHABLE (links vs the object, points of different fingers) at
+    one hand state (host arrays)."""
+    from .reachable import body_points
+
+    links, local, finger, on_obj, between = body_points(model)
+    pts = cs.link_p[links] + np.einsum("pab,pb->pa", cs.link_R[links], local)
+    c = cfg.contact.clearance
+    out = []
+    lvl = np.linalg.norm((pts[on_obj] - x_O) @ R_O / radii, axis=-1)
+    if np.any(lvl < 1.0 + c / float(np.max(radii))):
+        out.append("a link is inside the object or closer to it than contact.clearance")
+    idx = np.flatnonzero(between)
+    a, b = np.triu_indices(idx.size, 1)
+    a, b = idx[a], idx[b]
+    keep = finger[a] != finger[b]
+    d = np.linalg.norm(pts[a[keep]] - pts[b[keep]], axis=-1)
+    if d.size and d.min() < c:
+        out.append(f"two fingers come {d.min():.4f} m apart (contact.clearance {c:g} m)")
+    return out
+
+
+def resolve_task(cfg: Config, model: HandModel) -> Config:
+    """``cfg`` with ``task.init_position`` set where it is left out (None): the object centre
+    x_O (orientation ``task.init_quaternion``) at which every plate touches the ellipsoid with
+    its face centre at the configured surface point (``grasp.azimuth_deg``,
+    ``grasp.elevation_deg``, object frame) and its face normal along the inward surface normal
+    there. A config that gives init_position is returned unchanged.
+
+    Solved jointly over (q, x_O) by Levenberg-Marquardt (:func:`_resolve`), from
+    q = ``grasp.q_guess_deg`` and the x_O that puts the target points' centroid on the plates'
+    centroid, regularised toward q_guess (weight RESOLVE_REG). The touch is exact (weighted as in
+    :func:`_ik`); the place and the normal are matched in least squares: a finger's plate normal
+    stays in the finger's plane through the palm's z axis, so on an object that is not a body of
+    revolution about that axis the plates cannot meet every target exactly (the paper's
+    symmetric grasp does, and its (0, 0, 0.3546) is found again).
+
+    ConfigError naming ``task.init_position`` (give it explicitly) when the solve has not
+    converged (Gauss-Newton step left above RESOLVE_STEP_TOL), leaves a plate off the object
+    (|gap| above RESOLVE_GAP_TOL), misses the targets (RMS above RESOLVE_POINT_TOL m or
+    RESOLVE_NORMAL_TOL), puts a contact off its plate, a joint outside its limits or a link
+    within ``contact.clearance`` of the object or another finger, or when the grasp inverse
+    kinematics from q_guess at the position found (what :func:`initial_grasp` runs) reaches
+    another hand state."""
+    if cfg.task.init_position is not None:
+        return cfg
+    f64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731
+    radii, q_guess = f64(cfg.object.radii), np.deg2rad(cfg.grasp.q_guess_deg)
+    out = _resolve(
+        model,
+        f64(q_guess),
+        radii,
+        f64(cfg.task.init_quaternion),
+        f64(np.deg2rad(cfg.grasp.azimuth_deg)),
+        f64(np.deg2rad(cfg.grasp.elevation_deg)),
+        f64(RESOLVE_REG),
+    )
+    out = jax.tree.map(np.asarray, out)
+    q, x, gap, step, cs = out["q"], out["x"], out["gap"], out["step"], out["contacts"]
+    dp, dn = out["point_misfit"], out["normal_misfit"]
+
+    problems = []
+    if not (np.all(np.isfinite(q)) and np.all(np.isfinite(x))):
+        problems.append("the solve diverged")
+    else:
+        if step > RESOLVE_STEP_TOL:
+            problems.append(
+                f"the solve did not converge (Gauss-Newton step left {step:.1e} > "
+                f"{RESOLVE_STEP_TOL:g})"
+            )
+        rms_p, rms_n = float(np.sqrt(np.mean(dp**2))), float(np.sqrt(np.mean(dn**2)))
+        if rms_p > RESOLVE_POINT_TOL:
+            problems.append(
+                f"the plates' centres miss the grasp points by {rms_p:.3f} m RMS "
+                f"(> {RESOLVE_POINT_TOL:g} m)"
+            )
+        if rms_n > RESOLVE_NORMAL_TOL:
+            problems.append(
+                f"the plates' normals miss the surface normals by {rms_n:.3f} RMS "
+                f"(> {RESOLVE_NORMAL_TOL:g})"
+            )
+        if np.max(np.abs(gap)) > RESOLVE_GAP_TOL:
+            problems.append(
+                f"a plate does not touch the object (|gap| {np.max(np.abs(gap)):.1e} m "
+                f"> {RESOLVE_GAP_TOL:g} m)"
+            )
+        half = np.asarray(model.plate_size)[:, :2] / 2 - cfg.contact.plate_margin
+        off = np.flatnonzero(np.any(np.abs(cs.uv) > half, axis=-1))
+        if off.size:
+            problems.append(
+                "the contact lies off the plate of finger " + ", ".join(str(i + 1) for i in off)
+            )
+        lo, hi = np.asarray(model.lower), np.asarray(model.upper)
+        out_of_limits = np.flatnonzero((q < lo) | (q > hi))
+        if out_of_limits.size:
+            names = [
+                f"{model.joint_names[j]} = {np.rad2deg(q[j]):.1f} deg not in "
+                f"[{np.rad2deg(lo[j]):.0f}, {np.rad2deg(hi[j]):.0f}]"
+                for j in out_of_limits[:3]
+            ]
+            more = out_of_limits.size - len(names)
+            problems.append(
+                "joints outside their limits: "
+                + ", ".join(names)
+                + (f" and {more} more" if more else "")
+            )
+        problems += _clearance_problems(cfg, model, np.asarray(radii), cs, x, out["R_O"])
+        if not problems:  # initial_grasp's IK (one compiled program for both) finds this hand
+            ik_args = (out["targets"], out["normals"], radii, out["x"], out["R_O"])
+            q_ik, _ = solve_ik(model, f64(q_guess), *map(f64, ik_args))
+            dq_ik = float(np.max(np.abs(np.asarray(q_ik) - q)))
+            if dq_ik > RESOLVE_IK_TOL:
+                problems.append(
+                    f"the grasp IK from grasp.q_guess_deg reaches another hand state ({dq_ik:.1e} "
+                    "rad away); set grasp.q_guess_deg to ["
+                    + ", ".join(f"{v:.2f}" for v in np.rad2deg(q))
+                    + "]"
+                )
+    if problems:
+        radii_s = ", ".join(f"{r:g}" for r in cfg.object.radii)
+        raise ConfigError(
+            cfg.path,
+            "task.init_position",
+            f"left out, and the grasp solve finds no initial object position for radii "
+            f"({radii_s}): " + "; ".join(problems) + ". Give task.init_position explicitly "
+            "(or change grasp.q_guess_deg or the grasp angles)",
+        )
+    return dataclasses.replace(
+        cfg, task=dataclasses.replace(cfg.task, init_position=tuple(float(v) for v in x))
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class Grasp:
     """The initial grasp and its statics (host-side arrays, float64)."""
@@ -108,6 +340,8 @@ def statics_settings(cfg: Config) -> friction.SolverSettings:
 
 
 def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
+    """The initial grasp of ``cfg`` (resolved first: :func:`resolve_task`)."""
+    cfg = resolve_task(cfg, model)
     dt = jnp.float64
     radii = jnp.asarray(cfg.object.radii, dt)
     x0, R0 = initial_pose(cfg, dt)
@@ -154,9 +388,17 @@ def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
 
 def format_grasp(g: Grasp, model: HandModel, cfg: Config) -> str:
     deg = np.rad2deg(g.q)
+    given = cfg.task.init_position is not None
+    x0 = resolve_task(cfg, model).task.init_position
     lines = [
         f"initial grasp  ({cfg.path})",
         f"hand: {model.urdf_path}",
+        f"object centre [m]: ({', '.join(f'{v:+.5f}' for v in x0)})  "
+        + (
+            "(task.init_position)"
+            if given
+            else "(from the grasp solve: task.init_position left out)"
+        ),
         f"IK residual (RMS): {g.ik_residual:.2e}",
         "",
     ]
