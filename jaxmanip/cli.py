@@ -1,4 +1,4 @@
-"""Command line: ``jaxmanip grasp | plan | sweep | check | show | figures``.
+"""Command line: ``jaxmanip grasp | goal | plan | sweep | check | show | figures``.
 
 Bad input (a config, model or plan file, an option) prints one line ``jaxmanip: error: ...`` on
 stderr and exits with status 2; no traceback. Heavy imports happen inside the commands.
@@ -29,6 +29,17 @@ def cmd_grasp(args) -> int:
     g = initial_grasp(cfg, model)
     print(format_grasp(g, model, cfg))
     return 0 if g.feasible else 1
+
+
+def cmd_goal(args) -> int:
+    _x64()
+    cfg, model = _load(args)
+    from .goal import format_goal, goal_grasp, summary
+
+    s = summary(goal_grasp(cfg, model), model)
+    print(f"static grasp at the goal  ({cfg.path})")
+    print(format_goal(s, cfg))
+    return 0 if s["feasible"] else 1
 
 
 def _load(args):
@@ -77,10 +88,9 @@ def cmd_plan(args) -> int:
     progress.close()
     print(table([res.counts()]))
     if not res.success:
-        print(
-            f"no plan found within planner.max_iterations = {cfg.planner.max_iterations} candidates",
-            file=sys.stderr,
-        )
+        from .report import format_diagnosis
+
+        print(format_diagnosis(res.diagnosis(), cfg), file=sys.stderr)
         return 1
     print("mode sequence: " + " -> ".join(res.mode_sequence))
     if args.out or args.rerun:
@@ -233,7 +243,7 @@ def cmd_sweep(args) -> int:
             planner = Planner(cfg, model, batch=batch)
             print(f"compiled in {planner.compile_s:.1f} s", file=sys.stderr, flush=True)
             progress.restart()
-            planner.run(todo, on_done=lambda res: on_result(res.counts()))
+            planner.run(todo, on_done=lambda res: on_result(res.record()))
         else:
             from .sweep import run_workers
 
@@ -326,6 +336,13 @@ def build_parser() -> argparse.ArgumentParser:
     g = sub.add_parser("grasp", help="solve and print the initial grasp and its statics")
     g.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
     g.set_defaults(func=cmd_grasp)
+    gl = sub.add_parser(
+        "goal",
+        help="whether the goal pose admits a static grasp (exit 1 when none of the postures "
+        "tried holds it)",
+    )
+    gl.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
+    gl.set_defaults(func=cmd_goal)
     p_plan = sub.add_parser(
         "plan", help="plan one seed on a task (default: the paper's) and print its Table II row"
     )

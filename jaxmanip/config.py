@@ -121,6 +121,8 @@ class PlannerSection:
     steer_step: float = _nonneg(default=0.0)  # extend toward X_rand by at most this rho; 0: off
     goal_bias: float = _field("float", lo=0.0, hi=1.0, default=0.0)  # P(X_rand = X_goal)
     sampling: str = _field("choice", choices=("paper", "geodesic"), default="paper")
+    # try X_new -> X_goal only from subgoals within this rho of the goal; 0: from every one
+    connect_radius: float = _nonneg(default=0.0)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -61,3 +61,30 @@ def table(counts: list[dict], paper: bool = True) -> str:
             )
         lines.append(NOTE)
     return "\n".join(lines)
+
+
+def format_diagnosis(d: dict, cfg) -> str:
+    """Why a run found no plan (:meth:`jaxmanip.tree.PlanResult.diagnosis`), as text."""
+    from .goal import format_goal
+    from .tree import STOP_REASONS
+
+    p = cfg.planner
+    stop = {
+        "max_iterations": f"planner.max_iterations = {p.max_iterations} candidates were tried",
+        "capacity": f"the tree is full: planner.capacity = {p.capacity} nodes",
+    }.get(d["stop"], STOP_REASONS.get(d["stop"], d["stop"]))
+    c = d["closest"]
+    lines = [
+        f"no plan found: {stop}",
+        f"closest node to the goal: node {c['node']}, rho {c['rho']:.4f} "
+        f"({1e3 * c['distance_m']:.1f} mm, {c['angle_deg']:.1f} deg)",
+    ]
+    for stage, modes in d["rejections"].items():
+        total = max((sum(h.values()) for h in modes.values()), default=0)
+        lines.append(f"edges {stage} ({total}), per mode, by first failing check:")
+        for m, h in modes.items():
+            parts = sorted(h.items(), key=lambda kv: -kv[1])
+            lines.append(f"  {m}: " + (", ".join(f"{k} {v}" for k, v in parts) or "-"))
+    if "goal_grasp" in d:
+        lines.append(format_goal(d["goal_grasp"], cfg))
+    return "\n".join(lines)

@@ -82,7 +82,7 @@ def _worker(config_path, tasks, batch, queue):
         while not last:
             group, last = _next_group(tasks, batch)
             if group:
-                planner.run(group, on_done=lambda r: queue.put(("result", r.counts())))
+                planner.run(group, on_done=lambda r: queue.put(("result", r.record())))
         queue.put(("finished", None))
     except KeyboardInterrupt:  # the parent stops the sweep
         pass

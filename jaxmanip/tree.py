@@ -11,6 +11,15 @@ candidate_index)``, so a seed's plan does not depend on which seeds share its ba
 Trees live in fixed-capacity arrays (``planner.capacity`` nodes); the nearest neighbour is a
 vectorised reduction of rho (eq. 12) over them. The hand state reached at a subgoal is stored
 with it, so the next edge starts from it and modes can switch at subgoals.
+
+Beyond the paper, each an option of ``[planner]`` whose default is the paper's algorithm:
+``steer_step`` (RRT-style: the edge goes from X_near toward X_rand by at most that rho, and the
+pose reached becomes the subgoal), ``goal_bias`` (a candidate is X_goal itself with that
+probability), ``sampling = "geodesic"`` (orientations about a random point of the init -> goal
+geodesic rather than about R_init) and ``connect_radius`` (X_new -> X_goal is tried only from
+subgoals within that rho of the goal). Every run also says why it stopped and, when it failed,
+why (:meth:`PlanResult.diagnosis`): the rejection reasons per stage and mode, and how close the
+tree came to the goal.
 """
 
 from __future__ import annotations
@@ -25,11 +34,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import geometry
+from ._pytree import pytree_dataclass
 from .config import Config
 from .contact import mode_name
-from .grasp import goal_pose, initial_grasp, initial_pose
+from .errors import JaxmanipError
+from .grasp import goal_pose, initial_grasp, initial_pose, resolve_task
 from .hand import HandModel
-from .reachable import Edge, params_from_config, reachable
+from .reachable import REASON_NAMES, Edge, params_from_config, reachable
 
 EDGE_KEYS = (
     "t",
@@ -44,9 +55,18 @@ EDGE_KEYS = (
 )
 
 
+STOP_REASONS = {
+    "goal": "the goal was reached",
+    "max_iterations": "planner.max_iterations candidates were tried",
+    "capacity": "the tree is full (planner.capacity nodes)",
+}
+STAGES = ("near -> rand", "-> goal")  # candidate edges; edges to X_goal (Fig. 4 lines 1, 6)
+
+
 @dataclasses.dataclass
 class Candidate:
-    """A sampled X_rand and what REACHABLE said about the edge X_near -> X_rand."""
+    """A sampled X_rand and what REACHABLE said about the edge X_near -> X_rand (with
+    ``planner.steer_step``, the pose tried is the steered one, ``pos``/``rot``)."""
 
     pos: np.ndarray  # (3,)
     rot: np.ndarray  # (3, 3)
@@ -54,6 +74,17 @@ class Candidate:
     reachable: bool
     reason: np.ndarray  # (N,) per-mode Reason codes
     first_fail: np.ndarray  # (N,) first failing step per mode (T when none)
+    to_goal: bool = False  # the candidate was X_goal itself (goal_bias), reached in this edge
+
+
+@dataclasses.dataclass
+class GoalTry:
+    """An edge tried to X_goal (from X_init, a new subgoal, or a goal-biased candidate)."""
+
+    node: int
+    reachable: bool
+    reason: np.ndarray  # (N,)
+    first_fail: np.ndarray  # (N,)
 
 
 @dataclasses.dataclass
@@ -85,6 +116,10 @@ class PlanResult:
     path_nodes: list
     goal_pos: np.ndarray
     goal_rot: np.ndarray
+    stop: str = "goal"  # a key of STOP_REASONS
+    goal_log: list = dataclasses.field(default_factory=list)  # GoalTry, in order
+    closest: dict = dataclasses.field(default_factory=dict)  # the node nearest to X_goal
+    goal_grasp: dict | None = None  # jaxmanip.goal's static check, attached on failure
 
     @property
     def mode_sequence(self) -> list[str]:
@@ -117,13 +152,48 @@ class PlanResult:
             edges=self.edges,
             iterations=self.iterations,
             mode_sequence=self.mode_sequence,
+            stop=self.stop,
         )
+
+    def rejections(self) -> dict:
+        """Per stage (:data:`STAGES`) and mode name, how many edges ended with each reason
+        (``{"near -> rand": {"RRR": {"ok": 3, "joint limit": 12, ...}, ...}, "-> goal": ...}``);
+        every mode of every edge tried is counted once, at its first failing step."""
+        out = {st: {mode_name(m): {} for m in self.modes} for st in STAGES}
+        for stage, log in ((STAGES[0], self.candidate_log), (STAGES[1], self.goal_log)):
+            for c in log:
+                stage_c = STAGES[1] if getattr(c, "to_goal", False) else stage
+                for m, r in zip(self.modes, c.reason, strict=True):
+                    h = out[stage_c][mode_name(m)]
+                    name = REASON_NAMES.get(int(r), str(int(r)))
+                    h[name] = h.get(name, 0) + 1
+        return out
+
+    def diagnosis(self) -> dict:
+        """Why the run stopped and what stood in its way, as plain values: ``stop`` (a key of
+        :data:`STOP_REASONS`), ``rejections`` (:meth:`rejections`), ``closest`` (the tree node
+        nearest to X_goal by rho, eq. 12: ``node``, ``rho``, ``distance_m``, ``angle_deg``),
+        ``goal_edges`` (edges tried to the goal) and, on failure, ``goal_grasp`` (whether X_goal
+        admits a static grasp, :func:`jaxmanip.goal.goal_grasp`)."""
+        d = dict(
+            stop=self.stop,
+            rejections=self.rejections(),
+            closest=dict(self.closest),
+            goal_edges=len(self.goal_log) + sum(c.to_goal for c in self.candidate_log),
+        )
+        if self.goal_grasp is not None:
+            d["goal_grasp"] = self.goal_grasp
+        return d
+
+    def record(self) -> dict:
+        """A sweep's JSON record: the counts, and the diagnosis."""
+        return {**self.counts(), "diagnosis": self.diagnosis()}
 
 
 class _Tree:
     """Per-seed state of the host loop."""
 
-    def __init__(self, seed, capacity, x0, R0, q0, J):
+    def __init__(self, seed, capacity, x0, R0, q0, J, parts0):
         self.seed = int(seed)
         self.pos = np.zeros((capacity, 3))
         self.rot = np.zeros((capacity, 3, 3))
@@ -132,6 +202,10 @@ class _Tree:
         self.mode = -np.ones(capacity, dtype=np.int64)
         self.dT = np.zeros(capacity)
         self.pos[0], self.rot[0], self.q[0] = x0, R0, q0
+        self.goal_parts = np.zeros((capacity, 2))  # each node's distance [m], angle [rad] to X_goal
+        self.goal_parts[0] = parts0
+        self.goal_blocked = np.zeros(capacity, bool)  # nodes already extended toward X_goal
+        self.current_goal_biased = False
         self.n = 1
         self.edge_traj: dict[int, dict] = {}  # node -> trajectories of the edge into it
         self.candidates = 0
@@ -140,60 +214,203 @@ class _Tree:
         self.goal_edge: dict | None = None
         self.goal_from: int | None = None
         self.log: list[Candidate] = []
+        self.goal_log: list[GoalTry] = []
         self.started = time.perf_counter()
         self.current = (
             None  # what this slot's edge is: ("goal", node) or ("cand", near, pos, rot, dT)
         )
 
 
-def _dT(cfg: Config, key) -> float:
-    if not cfg.trajectory.random_dT:
-        return cfg.trajectory.dT
-    lo, hi = cfg.trajectory.dT_range
-    return float(jax.random.uniform(jax.random.fold_in(key, 7), (), minval=lo, maxval=hi))
+@pytree_dataclass
+class SearchTask:
+    """The numbers the search draws from and steers with (all traced: a new goal, ball or
+    option value recompiles nothing).
+
+    x0, xg (3,), R0, Rg (3, 3): init and goal poses; mid (3,), radius (): the sampling ball;
+    angle_range () [rad]; goal_bias () probability; geodesic () bool (``sampling``);
+    dT, dT_lo, dT_hi () [s], random_dT () bool; w_p, w_phi (): rho's weights (eq. 12);
+    steer_step () (0: off).
+    """
+
+    x0: jnp.ndarray
+    R0: jnp.ndarray
+    xg: jnp.ndarray
+    Rg: jnp.ndarray
+    mid: jnp.ndarray
+    radius: jnp.ndarray
+    angle_range: jnp.ndarray
+    goal_bias: jnp.ndarray
+    geodesic: jnp.ndarray
+    dT: jnp.ndarray
+    dT_lo: jnp.ndarray
+    dT_hi: jnp.ndarray
+    random_dT: jnp.ndarray
+    w_p: jnp.ndarray
+    w_phi: jnp.ndarray
+    steer_step: jnp.ndarray
+
+
+def search_task(cfg: Config) -> SearchTask:
+    """Host: the :class:`SearchTask` of a resolved config (float64)."""
+    x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
+    xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
+    p, tr = cfg.planner, cfg.trajectory
+    f = np.float64
+    return SearchTask(
+        x0=x0,
+        R0=R0,
+        xg=xg,
+        Rg=Rg,
+        mid=0.5 * (x0 + xg),
+        radius=f(p.w_r * float(np.linalg.norm(x0 - xg))),
+        angle_range=f(math.radians(p.angle_range_deg)),
+        goal_bias=f(p.goal_bias),
+        geodesic=np.bool_(p.sampling == "geodesic"),
+        dT=f(tr.dT),
+        dT_lo=f(tr.dT_range[0]),
+        dT_hi=f(tr.dT_range[1]),
+        random_dT=np.bool_(tr.random_dT),
+        w_p=f(p.w_p),
+        w_phi=f(p.w_phi),
+        steer_step=f(p.steer_step),
+    )
+
+
+def sample_candidate(seed, index, task: SearchTask):
+    """X_rand for candidate ``index`` of a seed, its dT, and whether it is to be X_goal
+    itself (goal bias; :func:`nearest_and_steer` puts the goal in its place).
+
+    Keys: ``key = fold_in(PRNGKey(seed), index)``; the pose from ``key`` (paper sampling,
+    :func:`geometry.sample_subgoal`), dT from ``fold_in(key, 7)``, the goal-bias draw from
+    ``fold_in(key, 13)``, the geodesic point from ``fold_in(key, 11)``: with the default
+    options the draws are the paper's alone. Shapes: ``seed, index () int -> (pos (3,),
+    rot (3, 3), dT (), to_goal () bool)``.
+    """
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), index)
+    dt = task.x0.dtype
+    s = jax.random.uniform(jax.random.fold_in(key, 11), (), dtype=dt)
+    R_geo = task.R0 @ geometry.so3_exp(s * geometry.so3_log(task.R0.T @ task.Rg))
+    R_c = jnp.where(task.geodesic, R_geo, task.R0)
+    pos, rot = geometry.sample_subgoal(key, task.mid, task.radius, R_c, task.angle_range)
+    dT = jax.random.uniform(
+        jax.random.fold_in(key, 7), (), minval=task.dT_lo, maxval=task.dT_hi, dtype=dt
+    )
+    to_goal = jax.random.uniform(jax.random.fold_in(key, 13), (), dtype=dt) < task.goal_bias
+    return pos, rot, jnp.where(task.random_dT, dT, task.dT), to_goal
+
+
+def nearest_and_steer(
+    nodes_pos, nodes_rot, n, pos, rot, task: SearchTask, to_goal=False, blocked=None
+):
+    """X_near and the pose the edge goes to, for the candidate X_rand = (pos, rot).
+
+    ``to_goal`` (goal bias): X_rand is X_goal instead, and X_near the node nearest to it
+    among those not ``blocked`` (P,) bool (already extended toward the goal); when every node
+    is blocked the candidate stays the random one. X_near is the node of least rho to X_rand
+    (eq. 12) among the first ``n``. The edge goes to X_rand or, with ``steer_step > 0`` and
+    X_rand farther than that, to the point of the X_near -> X_rand edge (straight line,
+    geodesic rotation: the trajectory of eqs. 13-14) at rho = steer_step from X_near.
+
+    Shapes: ``nodes_pos (P, 3), nodes_rot (P, 3, 3), n () int, pos (3,), rot (3, 3) ->
+    (near () int, pos (3,), rot (3, 3), goal () bool: the candidate is X_goal, reached ()
+    bool: the target is the candidate itself, to_goal (2,): the target's distance [m] and
+    angle [rad] to X_goal)``.
+    """
+    n = jnp.asarray(n)
+    live = jnp.arange(nodes_pos.shape[0], dtype=n.dtype) < n
+    if blocked is not None:
+        goal = to_goal & jnp.any(live & ~blocked)
+        live = live & ~(blocked & goal)
+    else:
+        goal = jnp.asarray(to_goal, bool)
+    pos, rot = jnp.where(goal, task.xg, pos), jnp.where(goal, task.Rg, rot)
+    r = geometry.rho(nodes_pos, nodes_rot, pos, rot, task.w_p, task.w_phi)
+    r = jnp.where(live, r, jnp.inf)
+    near = jnp.argmin(r)
+    d = r[near]
+    reached = (task.steer_step <= 0) | (d <= task.steer_step)
+    frac = jnp.where(reached, 1.0, task.steer_step / jnp.where(reached, 1.0, d))
+    pA, RA = nodes_pos[near], nodes_rot[near]
+    p_new = jnp.where(reached, pos, pA + frac * (pos - pA))
+    R_new = jnp.where(reached, rot, RA @ geometry.so3_exp(frac * geometry.so3_log(RA.T @ rot)))
+    to_goal = jnp.stack([jnp.linalg.norm(p_new - task.xg), geometry.rotation_angle(R_new, task.Rg)])
+    return near.astype(jnp.int32), p_new, R_new, goal, reached, to_goal
+
+
+def _rho_parts(task: SearchTask, dist, angle) -> dict:
+    return dict(
+        rho=float(task.w_p * dist + task.w_phi * angle),
+        distance_m=float(dist),
+        angle_deg=math.degrees(float(angle)),
+    )
 
 
 class Planner:
-    """EXTEND_RANDOM_TREE for one config: compiled once, reused for every seed and batch."""
+    """EXTEND_RANDOM_TREE for one config: compiled once, reused for every seed and batch, and
+    for every task that differs only in traced numbers (:meth:`set_task`)."""
 
     def __init__(self, cfg: Config, model: HandModel, batch: int = 1):
-        self.cfg, self.model, self.batch = cfg, model, int(batch)
-        self.params = params_from_config(cfg, model)
-        self.grasp = initial_grasp(cfg, model)
-        if not self.grasp.feasible:
-            from .errors import JaxmanipError
-
-            raise JaxmanipError(
-                f"{cfg.path}: the initial grasp cannot hold the object (see `jaxmanip grasp`)"
-            )
-        self.x0, self.R0 = (np.asarray(a) for a in initial_pose(cfg))
-        self.xg, self.Rg = (np.asarray(a) for a in goal_pose(cfg))
-        self.modes = np.array(self.params.modes)
-        self.radius = cfg.planner.w_r * float(np.linalg.norm(self.x0 - self.xg))
-        self.mid = 0.5 * (self.x0 + self.xg)
-        self._sampler = jax.jit(jax.vmap(self._sample_one, in_axes=(0, 0)))
+        self.model, self.batch = model, int(batch)
+        self._goal_grasp = None
+        self._set(cfg)
+        self._sampler = jax.jit(jax.vmap(sample_candidate, in_axes=(0, 0, None)))
+        self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, 0, 0, 0, None, 0, 0)))
         t0 = time.perf_counter()
         dummy = self._dummy_edges()
         self._reach = reachable.lower(model, self.params, dummy).compile()
-        self._sampler_c = self._sampler.lower(
-            jnp.zeros(self.batch, jnp.int32), jnp.zeros(self.batch, jnp.int32)
-        ).compile()
+        B, cap = self.batch, self.cfg.planner.capacity
+        i32 = jnp.zeros(B, jnp.int32)
+        self._sampler_c = self._sampler.lower(i32, i32, self.task).compile()
+        self._select_c = self._select.lower(
+            jnp.zeros((B, cap, 3)), jnp.zeros((B, cap, 3, 3)), i32, jnp.zeros((B, 3)),
+            jnp.zeros((B, 3, 3)), self.task, jnp.zeros(B, bool), jnp.zeros((B, cap), bool),
+        ).compile()  # fmt: skip
         self.compile_s = time.perf_counter() - t0
 
-    def _sample_one(self, seed, index):
-        key = jax.random.fold_in(jax.random.PRNGKey(seed), index)
-        pos, rot = geometry.sample_subgoal(
-            key,
-            jnp.asarray(self.mid),
-            self.radius,
-            jnp.asarray(self.R0),
-            math.radians(self.cfg.planner.angle_range_deg),
-        )
-        lo, hi = self.cfg.trajectory.dT_range
-        dT = jax.random.uniform(
-            jax.random.fold_in(key, 7), (), minval=lo, maxval=hi, dtype=pos.dtype
-        )
-        return pos, rot, jnp.where(self.cfg.trajectory.random_dT, dT, self.cfg.trajectory.dT)
+    def _set(self, cfg: Config) -> None:
+        cfg = resolve_task(cfg, self.model)
+        params = params_from_config(cfg, self.model)
+        grasp = initial_grasp(cfg, self.model)
+        if not grasp.feasible:
+            raise JaxmanipError(
+                f"{cfg.path}: the initial grasp cannot hold the object (see `jaxmanip grasp`)"
+            )
+        self.cfg, self.params, self.grasp = cfg, params, grasp
+        self.task = search_task(cfg)
+        self.modes = np.array(params.modes)
+        self.x0, self.R0, self.xg, self.Rg = self.task.x0, self.task.R0, self.task.xg, self.task.Rg
+        self._goal_grasp = None
+        ang = float(geometry.rotation_angle(self.R0, self.Rg))  # eager, once per task
+        self._init_parts = np.array([np.linalg.norm(self.x0 - self.xg), ang])
+
+    def set_task(self, cfg: Config) -> None:
+        """Plan another task with the programs already compiled: ``cfg`` may differ from the
+        planner's in every number (goal, init, object, friction, tolerances, search options)
+        but not in what decides the compiled shapes (trajectory.steps, planner.capacity, the
+        hand). Raises JaxmanipError naming what differs."""
+        old = self.cfg
+        for key, a, b in (
+            ("trajectory.steps", old.trajectory.steps, cfg.trajectory.steps),
+            ("planner.capacity", old.planner.capacity, cfg.planner.capacity),
+            ("hand.urdf", old.hand.urdf, cfg.hand.urdf),
+        ):
+            if a != b:
+                raise JaxmanipError(
+                    f"{cfg.path}: {key} = {b} differs from the compiled planner's {a}; "
+                    "build a new Planner"
+                )
+        params = params_from_config(cfg, self.model)
+        if jax.tree.structure(params) != jax.tree.structure(self.params):
+            raise JaxmanipError(f"{cfg.path}: changes the compiled planner; build a new Planner")
+        self._set(cfg)
+
+    def goal_grasp(self) -> dict:
+        """Whether X_goal admits a static grasp (:func:`jaxmanip.goal.goal_grasp`), cached."""
+        if self._goal_grasp is None:
+            from .goal import goal_grasp, summary
+
+            self._goal_grasp = summary(goal_grasp(self.cfg, self.model, self.params), self.model)
+        return self._goal_grasp
 
     def _dummy_edges(self):
         B = self.batch
@@ -207,22 +424,16 @@ class Planner:
             dT=rep(np.float64(self.cfg.trajectory.dT)),
         )
 
-    def _nearest(self, tree: _Tree, pos, rot) -> int:
-        n = tree.n
-        dp = np.linalg.norm(tree.pos[:n] - pos, axis=1)
-        cos = (np.einsum("nab,ab->n", tree.rot[:n], rot) - 1.0) / 2.0
-        ang = np.arccos(np.clip(cos, -1.0, 1.0))
-        rho = self.cfg.planner.w_p * dp + self.cfg.planner.w_phi * ang  # eq. (12)
-        return int(np.argmin(rho))
-
     def run(
         self,
         seeds: Iterable[int],
         on_done: Callable[[PlanResult], None] | None = None,
         on_step: Callable[[int, int], None] | None = None,
+        explain: bool = True,
     ) -> list[PlanResult]:
         """Plan every seed; ``on_done(result)`` is called as each seed finishes (in finishing
-        order); ``on_step(live, queued)`` after every batched call. Returns results in seed order."""
+        order); ``on_step(live, queued)`` after every batched call. Returns results in seed
+        order. ``explain``: attach the goal's static-grasp check to failed runs."""
         cfg, B = self.cfg, self.batch
         queue = [int(s) for s in seeds]
         order = list(queue)
@@ -231,21 +442,50 @@ class Planner:
         results: dict[int, PlanResult] = {}
         J = self.model.n_joints
         cap = cfg.planner.capacity
+        radius = cfg.planner.connect_radius
+        task_dev = jax.device_put(self.task)
         while True:
             for i in range(B):
                 if slots[i] is None and queue:
-                    slots[i] = _Tree(queue.pop(), cap, self.x0, self.R0, self.grasp.q, J)
+                    slots[i] = _Tree(
+                        queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts
+                    )
             live = [i for i in range(B) if slots[i] is not None]
             if not live:
                 break
             # sample candidates for the slots that need one (one vectorised call)
             seeds_arr = np.zeros(B, np.int32)
             idx_arr = np.zeros(B, np.int32)
+            n_arr = np.ones(B, np.int32)
             for i in live:
                 seeds_arr[i] = slots[i].seed
                 idx_arr[i] = slots[i].candidates
-            spos, srot, sdT = (
-                np.asarray(a) for a in self._sampler_c(*jax.device_put((seeds_arr, idx_arr)))
+                n_arr[i] = slots[i].n
+            spos, srot, sdT, sbias = self._sampler_c(
+                *jax.device_put((seeds_arr, idx_arr)), task_dev
+            )
+            tree_pos = np.stack(
+                [slots[i].pos if slots[i] else np.zeros((cap, 3)) for i in range(B)]
+            )
+            tree_rot = np.stack(
+                [slots[i].rot if slots[i] else np.zeros((cap, 3, 3)) for i in range(B)]
+            )
+            sdT = np.asarray(sdT)
+            # a goal-biased candidate extends the nearest node toward X_goal not extended so
+            # before: from the same node, the same edge would give the same verdict again
+            blocked = np.zeros((B, cap), bool)
+            for i in live:
+                blocked[i] = slots[i].goal_blocked
+            near_a, tpos, trot, sgoal, treached, tgoal = (
+                np.asarray(a)
+                for a in self._select_c(
+                    *jax.device_put((tree_pos, tree_rot, n_arr)),
+                    spos,
+                    srot,
+                    task_dev,
+                    sbias,
+                    jax.device_put(blocked),
+                )
             )
             pA = np.broadcast_to(self.x0, (B, 3)).copy()
             RA = np.broadcast_to(self.R0, (B, 3, 3)).copy()
@@ -261,11 +501,13 @@ class Planner:
                     pB[i], RB[i] = self.xg, self.Rg
                     dT[i] = cfg.trajectory.dT if k == 0 or not cfg.trajectory.random_dT else sdT[i]
                 else:
-                    near = self._nearest(tr, spos[i], srot[i])
-                    tr.current = ("cand", near, spos[i], srot[i], float(sdT[i]))
+                    near = int(near_a[i])
+                    to_goal = bool(sgoal[i] and treached[i])
+                    tr.current = ("cand", near, tpos[i], trot[i], float(sdT[i]), to_goal, tgoal[i])
+                    tr.current_goal_biased = bool(sgoal[i])
                     tr.candidates += 1
                     pA[i], RA[i], qA[i] = tr.pos[near], tr.rot[near], tr.q[near]
-                    pB[i], RB[i], dT[i] = spos[i], srot[i], sdT[i]
+                    pB[i], RB[i], dT[i] = tpos[i], trot[i], sdT[i]
             # device_put, not jnp.asarray: that stages each array through an eagerly
             # compiled identity, one compilation per shape in the first call
             dev = jax.device_put(dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT))
@@ -281,29 +523,43 @@ class Planner:
                 if kind == "goal":
                     k = tr.current[1]
                     tr.pending_goal = None
+                    step = cfg.planner.steer_step
+                    if step <= 0 or _rho_parts(self.task, *tr.goal_parts[k])["rho"] <= step:
+                        tr.goal_blocked[k] = True  # a goal-biased extension is this edge
+                    tr.goal_log.append(
+                        GoalTry(k, bool(ok[i]), reason[i].copy(), first_fail[i].copy())
+                    )
                     if ok[i]:
                         tr.goal_edge = self._edge_dict(res, i, best[i], dT[i])
                         tr.goal_from = k
                 else:
-                    _, near, pos, rot, edT = tr.current
+                    _, near, pos, rot, edT, to_goal, parts = tr.current
+                    if tr.current_goal_biased:
+                        tr.goal_blocked[near] = True
                     tr.log.append(
                         Candidate(
-                            pos=pos,
-                            rot=rot,
+                            pos=pos.copy(),
+                            rot=rot.copy(),
                             near=near,
                             reachable=bool(ok[i]),
                             reason=reason[i].copy(),
                             first_fail=first_fail[i].copy(),
+                            to_goal=to_goal,
                         )
                     )
-                    if ok[i] and tr.n < cap:
+                    if ok[i] and to_goal:  # the edge went to X_goal itself
+                        tr.goal_edge = self._edge_dict(res, i, best[i], edT)
+                        tr.goal_from = near
+                    elif ok[i] and tr.n < cap:
                         k = tr.n
                         tr.pos[k], tr.rot[k] = pos, rot
                         tr.q[k] = np.asarray(res.q_B)[i]
                         tr.parent[k], tr.mode[k], tr.dT[k] = near, best[i], edT
                         tr.edge_traj[k] = self._edge_dict(res, i, best[i], edT)
+                        tr.goal_parts[k] = parts
                         tr.n += 1
-                        tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
+                        if radius <= 0 or _rho_parts(self.task, *parts)["rho"] <= radius:
+                            tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
                 done = (
                     tr.goal_edge is not None
                     or (tr.pending_goal is None and tr.candidates >= cfg.planner.max_iterations)
@@ -311,6 +567,8 @@ class Planner:
                 )
                 if done:
                     r = self._result(tr)
+                    if not r.success and explain:
+                        r.goal_grasp = self.goal_grasp()
                     results[tr.seed] = r
                     slots[i] = None
                     if on_done is not None:
@@ -326,6 +584,13 @@ class Planner:
         d["mode"] = self.modes[int(best)].copy()
         d["dT"] = float(dT)
         return d
+
+    def _closest(self, tr: _Tree) -> dict:
+        """The tree node nearest to X_goal by rho (eq. 12), with rho's parts."""
+        parts = tr.goal_parts[: tr.n]
+        rho = self.task.w_p * parts[:, 0] + self.task.w_phi * parts[:, 1]
+        k = int(np.argmin(rho))
+        return dict(node=k, **_rho_parts(self.task, *parts[k]))
 
     def _result(self, tr: _Tree) -> PlanResult:
         path, nodes = [], []
@@ -358,6 +623,13 @@ class Planner:
             path_nodes=nodes,
             goal_pos=self.xg,
             goal_rot=self.Rg,
+            stop=(
+                "goal"
+                if success
+                else ("capacity" if tr.n >= self.cfg.planner.capacity else "max_iterations")
+            ),
+            goal_log=tr.goal_log,
+            closest=self._closest(tr),
         )
 
 

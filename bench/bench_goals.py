@@ -1,0 +1,308 @@
+"""The search on goals other than the paper's: success and time per search option.
+
+    python bench/bench_goals.py --quick            # 8 goals, 2 variants
+    python bench/bench_goals.py                    # 32 goals, every variant
+    python bench/bench_goals.py --goals 64 --variants paper,steer+bias --workers 2
+
+A suite of random goals (:func:`jaxmanip.tasks.random_goals`, suite seed 0: axis uniform on the
+sphere, angle 10-60 deg, each translation component within +-3 cm; everything else the paper's
+config) is planned once per variant, a variant being a set of ``[planner]`` / ``[trajectory]``
+overrides (:data:`VARIANTS`); planner seed = goal index. Each process compiles one planner and
+moves it from task to task with ``Planner.set_task`` (nothing recompiles). Every plan found is
+written and checked by ``jaxmanip.check.check_plan``; every failure keeps its diagnosis (why
+the run stopped, the closest node, the static grasp at the goal). Records go to
+``bench/results/goals.jsonl`` as they finish (``--resume`` skips those already there); the
+summary goes to RESULTS.md. The paper task (8 seeds) runs beside, for the time ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import multiprocessing as mp
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import _common as C
+
+# Each variant: config overrides on top of the paper's config. The paper's algorithm first.
+VARIANTS = {
+    "paper": {},
+    "random dT": {"trajectory.random_dT": True},
+    "steer 0.02": {"planner.steer_step": 0.02},
+    "steer 0.04": {"planner.steer_step": 0.04},
+    "steer 0.02 + bias 0.2": {"planner.steer_step": 0.02, "planner.goal_bias": 0.2},
+    "steer 0.04 + bias 0.2": {"planner.steer_step": 0.04, "planner.goal_bias": 0.2},
+    "steer 0.02 + bias 0.2 + connect 0.06": {
+        "planner.steer_step": 0.02,
+        "planner.goal_bias": 0.2,
+        "planner.connect_radius": 0.06,
+    },
+    "steer 0.02 + bias 0.2 + geodesic 45": {
+        "planner.steer_step": 0.02,
+        "planner.goal_bias": 0.2,
+        "planner.sampling": "geodesic",
+        "planner.angle_range_deg": 45.0,
+    },
+}
+QUICK_VARIANTS = ("paper", "steer 0.02 + bias 0.2")
+OUT = C.RESULTS_DIR / "goals.jsonl"
+
+
+def _worker(tasks, results, max_iterations):
+    C.setup_jax()
+    from jaxmanip.check import check_plan
+    from jaxmanip.config import load_config, load_model
+    from jaxmanip.planfile import plan_arrays, read_plan, write_plan
+    from jaxmanip.tasks import goal_task, with_overrides
+    from jaxmanip.tree import Planner
+
+    base = load_config()
+    if max_iterations:
+        base = with_overrides(base, {"planner.max_iterations": max_iterations})
+    model = load_model(base)
+    planner = Planner(base, model, batch=1)
+    results.put(("compiled", planner.compile_s))
+    tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
+    while True:
+        item = tasks.get()
+        if item is None:
+            break
+        variant, index, goal = item
+        if goal is None:  # the paper's own task, seed = index
+            cfg = with_overrides(base, VARIANTS[variant])
+        else:
+            cfg = goal_task(with_overrides(base, VARIANTS[variant]), goal)
+        planner.set_task(cfg)
+        (r,) = planner.run([index])
+        rec = dict(variant=variant, goal_index=index, goal=goal, **r.record())
+        if r.success:
+            path = tmp / "plan.npz"
+            write_plan(path, plan_arrays(r, planner.cfg, model))
+            checks = check_plan(read_plan(path))
+            rec["check_failed"] = [c.name for c in checks if not c.ok]
+        results.put(("result", rec))
+    results.put(("finished", None))
+
+
+def _read_done(path: Path) -> dict:
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[(r["variant"], r["goal_index"], r["goal"] is None)] = r
+    return done
+
+
+def summarise(records: list[dict], variants, n_goals: int) -> list[dict]:
+    rows = []
+    paper_times = [
+        r["time_s"]
+        for r in records
+        if r["goal"] is None and r["variant"] == "paper" and r["success"]
+    ]
+    paper_median = statistics.median(paper_times) if paper_times else float("nan")
+    for v in variants:
+        rs = [r for r in records if r["variant"] == v and r["goal"] is not None]
+        ok = [r for r in rs if r["success"]]
+        fails = [r for r in rs if not r["success"]]
+        times = [r["time_s"] for r in rs]
+        ptask = [r for r in records if r["variant"] == v and r["goal"] is None]
+        no_grasp = sum(
+            1 for r in fails if not r["diagnosis"].get("goal_grasp", {}).get("feasible", True)
+        )
+        stops: dict[str, int] = {}
+        for r in fails:
+            stops[r["stop"]] = stops.get(r["stop"], 0) + 1
+        rows.append(
+            dict(
+                variant=v,
+                goals=len(rs),
+                success=len(ok),
+                checked=sum(1 for r in ok if not r.get("check_failed")),
+                median_time_s=statistics.median(times) if times else float("nan"),
+                median_time_ok_s=statistics.median([r["time_s"] for r in ok])
+                if ok
+                else float("nan"),
+                total_time_s=sum(times),
+                median_candidates_ok=statistics.median([r["candidates"] for r in ok])
+                if ok
+                else None,
+                direct=sum(1 for r in ok if r["edges"] == 1),
+                failures_no_static_grasp=no_grasp,
+                failure_stops=stops,
+                paper_task=f"{sum(r['success'] for r in ptask)}/{len(ptask)}",
+                paper_task_median_s=(
+                    statistics.median([r["time_s"] for r in ptask]) if ptask else float("nan")
+                ),
+                paper_median_s=paper_median,
+            )
+        )
+    return rows
+
+
+def render(out: dict) -> str:
+    m = out["machine"]
+    lines = [
+        "## Random goals: success and time per search option",
+        "",
+        C.machine_line(m, out["mode"]),
+        "",
+        f"Suite: {out['goals']} random goals (`jaxmanip.tasks.random_goals`, suite seed "
+        f"{out['suite_seed']}: axis uniform on the sphere, angle 10-60 deg, each translation "
+        "component within +-3 cm), the paper's config otherwise, default limits "
+        f"(planner.max_iterations = {out['max_iterations']}), planner seed = goal index, "
+        f"{out['workers']} processes. `time` is `PlanResult.time_s` (compile excluded); "
+        "`checked`: plans passing every `jaxmanip check`; `no static grasp`: failures whose goal "
+        "admits no static grasp (`jaxmanip goal`); `paper task`: the paper's goal, seeds 0-7, "
+        "with the same options.",
+        "",
+    ]
+    rows = []
+    for r in out["rows"]:
+        rows.append(
+            [
+                r["variant"],
+                f"{r['success']}/{r['goals']}",
+                r["checked"],
+                r["direct"],
+                C.fmt_time(r["median_time_s"]),
+                C.fmt_time(r["median_time_ok_s"]),
+                f"{r['total_time_s'] / 60:.1f} min",
+                r["median_candidates_ok"] if r["median_candidates_ok"] is not None else "-",
+                f"{r['failures_no_static_grasp']}",
+                ", ".join(f"{k} {v}" for k, v in r["failure_stops"].items()) or "-",
+                r["paper_task"],
+                C.fmt_time(r["paper_task_median_s"]),
+            ]
+        )
+    lines.append(
+        C.md_table(
+            [
+                "variant",
+                "planned",
+                "checked",
+                "direct edge",
+                "median time",
+                "median time (planned)",
+                "total",
+                "median candidates (planned)",
+                "no static grasp",
+                "failures stopped by",
+                "paper task",
+                "paper task median",
+            ],
+            rows,
+        )
+    )
+    lines.append("")
+    lines.append(
+        "Overrides per variant: "
+        + "; ".join(
+            f"`{v}`: " + (", ".join(f"{k} = {x}" for k, x in VARIANTS[v].items()) or "none")
+            for v in out["variants"]
+        )
+    )
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--goals", type=int, default=None)
+    ap.add_argument("--suite-seed", type=int, default=0)
+    ap.add_argument("--variants", default=None, help="comma-separated names of VARIANTS")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--paper-seeds", type=int, default=8)
+    ap.add_argument("--max-iterations", type=int, default=None, help="override (exploration only)")
+    ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--no-md", action="store_true", help="do not write RESULTS.md")
+    args = ap.parse_args()
+    n_goals = args.goals or (8 if args.quick else 32)
+    variants = (
+        args.variants.split(",")
+        if args.variants
+        else list(QUICK_VARIANTS if args.quick else VARIANTS)
+    )
+    for v in variants:
+        if v not in VARIANTS:
+            sys.exit(f"bench_goals: unknown variant {v!r} (one of {', '.join(VARIANTS)})")
+    C.setup_jax()
+    machine = C.machine("float64")
+    from jaxmanip.tasks import random_goals
+
+    goals = random_goals(n_goals, args.suite_seed)
+    out_path = Path(args.out)
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    if out_path.exists() and not args.resume:
+        out_path.unlink()
+    done = _read_done(out_path)
+    items = []
+    for v in variants:
+        items += [(v, i, g) for i, g in enumerate(goals)]
+        items += [(v, s, None) for s in range(args.paper_seeds)]
+    todo = [it for it in items if (it[0], it[1], it[2] is None) not in done]
+    print(f"{len(todo)} runs to do ({len(items) - len(todo)} already in {out_path})", flush=True)
+    ctx = mp.get_context("spawn")
+    tasks, results = ctx.Queue(), ctx.Queue()
+    for it in todo:
+        tasks.put(it)
+    workers = max(1, min(args.workers, len(todo)))
+    for _ in range(workers):
+        tasks.put(None)
+    procs = [
+        ctx.Process(target=_worker, args=(tasks, results, args.max_iterations), daemon=True)
+        for _ in range(workers)
+    ]
+    for p in procs:
+        p.start()
+    t0 = time.perf_counter()
+    finished, n = 0, 0
+    try:
+        while finished < workers and todo:
+            kind, val = results.get()
+            if kind == "result":
+                n += 1
+                with open(out_path, "a") as f:
+                    f.write(json.dumps(val, default=C._json_default) + "\n")
+                done[(val["variant"], val["goal_index"], val["goal"] is None)] = val
+                tag = "paper task" if val["goal"] is None else "goal"
+                print(
+                    f"[{n}/{len(todo)} {time.perf_counter() - t0:.0f} s] {val['variant']}: {tag} "
+                    f"{val['goal_index']} {'planned' if val['success'] else 'FAILED (' + val['stop'] + ')'} "
+                    f"in {val['time_s']:.1f} s, {val['candidates']} candidates",
+                    flush=True,
+                )
+            elif kind == "finished":
+                finished += 1
+            elif kind == "compiled":
+                print(f"a worker compiled in {val:.1f} s", flush=True)
+    finally:
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+            p.join(timeout=10)
+    records = [r for r in done.values() if r["variant"] in variants]
+    machine["load_after"] = [round(x, 2) for x in C.load_average()]
+    out = dict(
+        mode="quick" if args.quick else "full",
+        machine=machine,
+        goals=n_goals,
+        suite_seed=args.suite_seed,
+        workers=workers,
+        max_iterations=args.max_iterations or 1000,
+        variants=variants,
+        wall_s=time.perf_counter() - t0,
+        rows=summarise(records, variants, n_goals),
+    )
+    C.publish("bench_goals", out, render, write_md=not args.no_md)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,117 @@
+"""The static grasp at the goal (goal.py, `jaxmanip goal`): a held posture satisfies Newton-Euler
+of the object at rest, the cones, the plates and the limits, with torques equal to Pinocchio's
+static torques + J^T f; the initial pose as goal is held; an unreachable goal is not."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from jaxmanip.cli import main
+from jaxmanip.config import load_config, load_model
+from jaxmanip.contact import contact_state
+from jaxmanip.goal import goal_grasp, summary
+from jaxmanip.grasp import goal_pose, initial_grasp
+from jaxmanip.reachable import Reason
+
+CFG = load_config()
+MODEL = load_model(CFG)
+
+
+def _goal(angle, translation, axis=None):
+    task = dataclasses.replace(
+        CFG.task,
+        goal_angle_deg=angle,
+        goal_translation=tuple(translation),
+        goal_axis=CFG.task.goal_axis if axis is None else tuple(axis),
+    )
+    return dataclasses.replace(CFG, task=task)
+
+
+@pytest.fixture(scope="module")
+def paper_goal():
+    return goal_grasp(CFG, MODEL)
+
+
+def _pin_static_torques(q, points, forces, gravity):
+    pm = pin.buildModelFromUrdf(MODEL.urdf_path)
+    pm.gravity.linear = np.asarray(gravity)
+    data = pm.createData()
+    idx = [pm.joints[pm.getJointId(n)].idx_q for n in MODEL.joint_names]
+    qp = np.zeros(pm.nq)
+    qp[idx] = q
+    tau = pin.computeGeneralizedGravity(pm, data, qp).copy()
+    pin.computeJointJacobians(pm, data, qp)
+    for i, leaf in enumerate(MODEL.leaf):
+        jid = pm.getJointId(MODEL.joint_names[leaf])
+        Jw = pin.getJointJacobian(pm, data, jid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+        r = points[i] - data.oMi[jid].translation
+        tau += (Jw[:3] - np.cross(r, Jw[3:].T).T).T @ forces[i]
+    return tau[idx]
+
+
+def test_held_postures_hold(paper_goal):
+    """Every posture said to hold satisfies the statics independently of the solver."""
+    g = paper_goal
+    xg, Rg = (np.asarray(a) for a in goal_pose(CFG))
+    held = np.nonzero(g.reason == Reason.OK)[0]
+    assert g.feasible and len(held) >= 1 and g.best in held
+    mu, m = CFG.contact.friction, CFG.object.mass
+    weight = m * np.asarray(CFG.world.gravity)
+    for k in held:
+        cs = contact_state(MODEL, np.asarray(CFG.object.radii), g.q[k], xg, Rg)
+        np.testing.assert_allclose(cs.gap, 0.0, atol=CFG.contact.gap_tol)
+        assert np.all(np.abs(cs.uv) <= np.asarray(MODEL.plate_size)[:, :2] / 2)
+        assert np.all((g.q[k] >= MODEL.lower) & (g.q[k] <= MODEL.upper))
+        f, c = g.force[k], g.point[k]
+        tol = 1e-3 * (1 + np.abs(f).max())
+        np.testing.assert_allclose(f.sum(0) + weight, 0.0, atol=tol)
+        np.testing.assert_allclose(np.cross(c - xg, f).sum(0), 0.0, atol=tol)
+        n = np.asarray(cs.frame)[:, :, 2]  # into the object
+        f_n = np.sum(f * n, axis=1)
+        f_t = np.linalg.norm(f - f_n[:, None] * n, axis=1)
+        assert np.all(f_n >= CFG.contact.f_min - 1e-6)
+        assert np.all(f_t <= mu * f_n + 1e-3 * (1 + f_n))
+        np.testing.assert_allclose(g.margin[k], mu * f_n - f_t, atol=1e-9)
+        tau = _pin_static_torques(g.q[k], c, f, CFG.world.gravity)
+        np.testing.assert_allclose(g.tau[k], tau, atol=1e-8)
+        assert np.all(np.abs(g.tau[k]) <= MODEL.effort)
+
+
+def test_initial_pose_as_goal_is_held():
+    """The goal X_init: from the unperturbed start posture the IK lands next to the initial
+    grasp (whose contacts are within 1 mm of the plate centres the IK aims at), and holds."""
+    g = goal_grasp(_goal(0.0, (0.0, 0.0, 0.0)), MODEL)
+    k = g.names.index("initial posture, joints 1/2/3 +0/+0/+0 deg")
+    assert g.reason[k] == Reason.OK
+    np.testing.assert_allclose(g.q[k], initial_grasp(CFG, MODEL).q, atol=2e-3)
+
+
+def test_unreachable_goal_is_not_held():
+    """30 cm above the hand no plate reaches the object: every posture fails, by a geometric
+    check, before any force is solved."""
+    g = goal_grasp(_goal(0.0, (0.0, 0.0, 0.3)), MODEL)
+    assert not g.feasible and g.best == -1
+    assert set(int(r) for r in g.reason) <= {Reason.OFF_PLATE, Reason.CONTACT_LOST}
+    s = summary(g, MODEL)
+    assert s["feasible"] is False and s["held"] == 0 and "best" not in s
+    assert sum(s["reasons"].values()) == s["starts"] == len(g.names)
+
+
+def test_goal_cli(tmp_path, capsys):
+    assert main(["goal"]) == 0
+    out = capsys.readouterr().out
+    assert "admits a static grasp" in out and "least-torque" in out
+    text = (
+        open(CFG.path)
+        .read()
+        .replace("goal_translation = [0.02, 0.02, 0.02]", "goal_translation = [0.0, 0.0, 0.3]")
+    )
+    text = text.replace('urdf = "hands/', f'urdf = "{CFG.hand.urdf.rsplit("/hands/", 1)[0]}/hands/')
+    p = tmp_path / "far.toml"
+    p.write_text(text)
+    assert main(["goal", "--config", str(p)]) == 1
+    assert "admits NO static grasp" in capsys.readouterr().out

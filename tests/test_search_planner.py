@@ -1,0 +1,138 @@
+"""The planner beyond the paper (slow: compiles a planner): failures explained (why the run
+stopped, the rejection histograms, the closest node), tasks changed without recompiling, and
+RRT-style steering with goal bias producing plans that pass `jaxmanip check`."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+from _planner_cases import CFG, MODEL, write_config
+
+from jaxmanip import geometry
+from jaxmanip.check import check_plan
+from jaxmanip.cli import main
+from jaxmanip.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.tasks import random_goals, with_overrides
+from jaxmanip.tree import STAGES, Planner
+
+pytestmark = pytest.mark.slow
+LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(CFG, MODEL, batch=1)
+
+
+def _lowerings(fn):
+    lowered, active = [], [True]
+
+    def on_event(event, duration, **kw):
+        if active[0] and event == LOWERING:
+            lowered.append(kw.get("fun_name", "?"))
+
+    jax.monitoring.register_event_duration_secs_listener(on_event)
+    try:
+        out = fn()
+    finally:
+        active[0] = False
+    return out, lowered
+
+
+def test_failure_explained(planner):
+    """A run cut short after 4 candidates: it says it stopped at the iteration limit; the
+    histograms count every mode of every edge once; the closest node is rho's argmin over the
+    tree; the goal's static grasp is attached."""
+    cfg = with_overrides(CFG, {"planner.max_iterations": 4, "planner.angle_range_deg": 180.0})
+    planner.set_task(cfg)
+    (r,) = planner.run([0])
+    assert not r.success and r.stop == "max_iterations" and r.candidates == 4
+    d = r.diagnosis()
+    rej = d["rejections"]
+    assert set(rej) == set(STAGES)
+    for mode_hist in rej[STAGES[0]].values():
+        assert sum(mode_hist.values()) == r.candidates
+    for mode_hist in rej[STAGES[1]].values():
+        assert sum(mode_hist.values()) == d["goal_edges"] == 1 + r.subgoals
+    # what was reachable shows as 'ok' in the mode that reached it
+    oks = sum(h.get("ok", 0) > 0 for h in rej[STAGES[0]].values())
+    assert (oks > 0) == (r.subgoals > 0)
+    rho = geometry.rho(r.nodes_pos, r.nodes_rot, r.goal_pos, r.goal_rot, 1.0, 0.1)
+    c = d["closest"]
+    assert c["node"] == int(np.argmin(rho))
+    assert abs(c["rho"] - float(np.min(rho))) < 1e-9
+    assert abs(c["rho"] - (c["distance_m"] + 0.1 * np.radians(c["angle_deg"]))) < 1e-9
+    assert d["goal_grasp"]["feasible"] in (True, False) and d["goal_grasp"]["starts"] >= 1
+    rec = r.record()
+    assert rec["stop"] == "max_iterations" and rec["diagnosis"]["rejections"] == rej
+
+
+def test_full_tree_says_so():
+    """A tree of 2 nodes on the paper's task (whose direct edge fails): the first subgoal fills
+    it, its goal edge fails, and the run says the tree is full."""
+    cfg = with_overrides(CFG, {"planner.angle_range_deg": 180.0})
+    small = dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, capacity=2))
+    (r,) = Planner(small, MODEL, batch=1).run([0], explain=False)
+    assert not r.success and r.stop == "capacity" and r.subgoals == 1
+    assert r.candidates < cfg.planner.max_iterations and "goal_grasp" not in r.diagnosis()
+
+
+def test_set_task_compiles_nothing_and_matches_a_new_planner(planner):
+    """Another goal through set_task: nothing is lowered, and the plan is the one a planner
+    built for that task finds."""
+    goal = random_goals(1, seed=3)[0]
+    cfg = with_overrides(CFG, {f"task.{k}": v for k, v in goal.items()})
+    cfg = with_overrides(cfg, {"planner.steer_step": 0.04, "planner.goal_bias": 0.2})
+    planner.set_task(cfg)
+    (r,), lowered = _lowerings(lambda: planner.run([1], explain=False))
+    assert lowered == []
+    (fresh,) = Planner(cfg, MODEL, batch=1).run([1], explain=False)
+    keys = ("success", "candidates", "subgoals", "edges", "mode_sequence", "stop")
+    assert {k: r.counts()[k] for k in keys} == {k: fresh.counts()[k] for k in keys}
+    np.testing.assert_array_equal(r.nodes_pos, fresh.nodes_pos)
+
+
+def test_set_task_refuses_new_shapes(planner):
+    bad = dataclasses.replace(CFG, trajectory=dataclasses.replace(CFG.trajectory, steps=41))
+    with pytest.raises(Exception, match="trajectory.steps"):
+        planner.set_task(bad)
+
+
+def test_steered_plan_passes_check(planner, tmp_path):
+    """Steering with goal bias: every edge into a subgoal is at most one step of rho long, the
+    plan reaches the goal and passes every check of `jaxmanip check`."""
+    step = 0.03
+    cfg = with_overrides(CFG, {"planner.steer_step": step, "planner.goal_bias": 0.3})
+    planner.set_task(cfg)
+    (r,) = planner.run([2])
+    assert r.success, r.diagnosis()
+    w_p, w_phi = cfg.planner.w_p, cfg.planner.w_phi
+    for a, b in zip(r.path_nodes[:-1], r.path_nodes[1:], strict=True):
+        d = float(
+            geometry.rho(r.nodes_pos[a], r.nodes_rot[a], r.nodes_pos[b], r.nodes_rot[b], w_p, w_phi)
+        )
+        assert d <= step + 1e-9
+    path = tmp_path / "steered.npz"
+    write_plan(path, plan_arrays(r, planner.cfg, MODEL))
+    plan = read_plan(path)
+    assert plan["meta"]["config"]["planner"]["steer_step"] == step
+    failed = [c.line() for c in check_plan(plan) if not c.ok]
+    assert failed == []
+
+
+def test_plan_cli_explains_failure(tmp_path, capsys):
+    cfg = with_overrides(CFG, {"planner.max_iterations": 2, "planner.angle_range_deg": 180.0})
+    path = write_config(tmp_path, cfg)
+    assert main(["plan", "--config", str(path), "--seed", "0"]) == 1
+    err = capsys.readouterr().err
+    for fragment in (
+        "no plan found: planner.max_iterations = 2 candidates were tried",
+        "closest node to the goal",
+        "edges near -> rand (2), per mode",
+        "edges -> goal",
+        "static grasp",
+    ):
+        assert fragment in err
