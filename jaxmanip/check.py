@@ -4,7 +4,8 @@ Independent of the planner's integrator: velocities and accelerations of the obj
 hand are finite differences of the sampled poses and joint velocities inside each edge, and the
 physics is re-evaluated from them (contact on both surfaces and inside the plate, cones, no slip
 for rolling, slip-opposing friction for sliding, Newton-Euler of the object, eq. 11 for the
-hand, limits, continuity at subgoals, counts). One line per check; any failure -> exit 1.
+hand, clearance between fingers and of the links from the object, limits, continuity at
+subgoals, counts). One line per check; any failure -> exit 1.
 """
 
 from __future__ import annotations
@@ -289,6 +290,35 @@ def check_plan(plan: dict) -> list[Check]:
         "hand dynamics (eq. 11)",
         err <= TOL["hand_dynamics"],
         f"max |tau - (M qdd + C qd + g_H + J^T f)| = {err:.2e} N m",
+    )
+    # clearance (DESIGN section 4): plates of different fingers (exact face distances), the
+    # point samples of the links between fingers and against the object, as the planner checks
+    from .reachable import body_points, plate_distances
+
+    clr = cfg.contact.clearance
+    d_plates = np.asarray(
+        jax.jit(jax.vmap(lambda a, b: plate_distances(model, a, b)))(
+            jnp.asarray(Rl), jnp.asarray(pl)
+        )
+    ).reshape(K, -1)
+    links, pts_local, finger, on_obj, between = body_points(model)
+    pts = np.einsum("kpab,pb->kpa", Rl[:, links], pts_local) + pl[:, links]
+    ia, ib = np.nonzero(
+        between[:, None]
+        & between[None]
+        & (finger[:, None] != finger[None])
+        & np.triu(np.ones((len(links),) * 2, dtype=bool), 1)
+    )
+    d_pts = np.linalg.norm(pts[:, ia] - pts[:, ib], axis=-1)
+    d_fingers = min(np.min(d_plates, initial=np.inf), np.min(d_pts, initial=np.inf))
+    obj_local = np.einsum("kba,kpb->kpa", R, pts[:, on_obj] - x[:, None, :])
+    lvl_links = np.asarray(ellipsoid.level(jnp.asarray(radii), jnp.asarray(obj_local)))
+    lvl_min = np.min(lvl_links, initial=np.inf)
+    add(
+        "clearance",
+        d_fingers >= clr - 1e-9 and lvl_min >= 1.0 + clr / np.max(radii) - 1e-9,
+        f"min finger-finger distance {d_fingers * 1000:.1f} mm (plates {np.min(d_plates, initial=np.inf) * 1000:.1f} mm), "
+        f"links vs object: min level {lvl_min:.4f} (clearance {clr * 1000:g} mm)",
     )
     # limits
     lo, hi, eff = (np.asarray(a) for a in (model.lower, model.upper, model.effort))

@@ -323,6 +323,104 @@ def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mod
     return _velocity(model, params, edge, mode, q, t)[0]
 
 
+def segment_distance(p1, q1, p2, q2):
+    """Distance between the segments [p1, q1] and [p2, q2] (..., 3) -> (...): the closest points
+    with both parameters clamped to [0, 1] (Ericson, Real-Time Collision Detection 5.1.9)."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = jnp.sum(d1 * d1, -1)
+    e = jnp.sum(d2 * d2, -1)
+    b = jnp.sum(d1 * d2, -1)
+    c = jnp.sum(d1 * r, -1)
+    f = jnp.sum(d2 * r, -1)
+    tiny = jnp.finfo(r.dtype).tiny
+    denom = a * e - b * b
+    parallel = denom <= 1e-12 * a * e
+    s = jnp.where(parallel, 0.0, jnp.clip((b * f - c * e) / jnp.where(parallel, 1.0, denom), 0, 1))
+    t = (b * s + f) / jnp.maximum(e, tiny)
+    s = jnp.where(t < 0, jnp.clip(-c / jnp.maximum(a, tiny), 0, 1), s)
+    s = jnp.where(t > 1, jnp.clip((b - c) / jnp.maximum(a, tiny), 0, 1), s)
+    t = jnp.clip(t, 0, 1)
+    d = (p1 + s[..., None] * d1) - (p2 + t[..., None] * d2)
+    return jnp.sqrt(jnp.sum(d * d, -1))
+
+
+def _point_rect_distance(p, c, axes, half):
+    """Distance from points p (..., 3) to the rectangle centred at c (3,) with in-plane axes
+    axes[0], axes[1] and normal axes[2] (rows of (3, 3)), half extents half (2,)."""
+    local = jnp.einsum("ka,...a->...k", axes, p - c)
+    out = jnp.maximum(jnp.abs(local[..., :2]) - half, 0.0)
+    return jnp.sqrt(jnp.sum(out * out, -1) + local[..., 2] ** 2)
+
+
+def _segment_crosses_rect(p, q, c, axes, half):
+    """Whether the segments [p, q] (..., 3) pass through the rectangle (as in
+    :func:`_point_rect_distance`) across its plane."""
+    wp = jnp.einsum("a,...a->...", axes[2], p - c)
+    wq = jnp.einsum("a,...a->...", axes[2], q - c)
+    across = (wp * wq <= 0) & (wp != wq)
+    s = wp / jnp.where(across, wp - wq, 1.0)
+    x = p + s[..., None] * (q - p)
+    uv = jnp.einsum("ka,...a->...k", axes[:2], x - c)
+    return across & jnp.all(jnp.abs(uv) <= half, -1)
+
+
+def rect_distance(ca, axes_a, half_a, cb, axes_b, half_b):
+    """Exact distance between two rectangles in space (0 where they intersect): centre (3,),
+    rows of axes (3, 3) the two in-plane axes and the normal, half extents (2,). The closest
+    points of two convex polygons are a vertex and a face or two edges, and intersecting ones
+    have an edge of one crossing the other."""
+
+    def corners(c, axes, half):
+        sgn = jnp.asarray([[1, 1], [-1, 1], [-1, -1], [1, -1]], c.dtype)
+        return c + (sgn * half) @ axes[:2]
+
+    va, vb = corners(ca, axes_a, half_a), corners(cb, axes_b, half_b)
+    ea, eb = jnp.roll(va, -1, axis=0), jnp.roll(vb, -1, axis=0)
+    d_edges = segment_distance(va[:, None], ea[:, None], vb[None], eb[None])  # (4, 4)
+    d_vert = jnp.minimum(
+        jnp.min(_point_rect_distance(va, cb, axes_b, half_b)),
+        jnp.min(_point_rect_distance(vb, ca, axes_a, half_a)),
+    )
+    crossing = jnp.any(_segment_crosses_rect(va, ea, cb, axes_b, half_b)) | jnp.any(
+        _segment_crosses_rect(vb, eb, ca, axes_a, half_a)
+    )
+    return jnp.where(crossing, 0.0, jnp.minimum(jnp.min(d_edges), d_vert))
+
+
+def plate_pairs(model: HandModel) -> tuple:
+    """Index pairs (a, b), a < b, of the plates of different fingers."""
+    F = model.n_fingers
+    return tuple((a, b) for a in range(F) for b in range(a + 1, F))
+
+
+def plate_distances(model: HandModel, link_R, link_p):
+    """Distances (len(plate_pairs),) between the plates of every two fingers at link frames
+    ``link_R`` (J, 3, 3), ``link_p`` (J, 3): exact, between each plate's two large faces (the
+    contact face and the one behind it, each a rectangle), the least of the four face pairs.
+    The point samples of :func:`body_points` alone missed plates of neighbouring fingers
+    coming within a millimetre of each other between the samples."""
+    pairs = plate_pairs(model)
+    if not pairs:
+        return jnp.zeros((0,), link_p.dtype)
+    leaf = np.asarray(model.leaf)
+    dt = link_p.dtype
+    Rb = jnp.einsum("fab,fbc->fac", link_R[leaf], jnp.asarray(model.plate_R, dt))  # (F, 3, 3)
+    pb = link_p[leaf] + jnp.einsum("fab,fb->fa", link_R[leaf], jnp.asarray(model.plate_p, dt))
+    size = jnp.asarray(model.plate_size, dt)
+    axes = jnp.swapaxes(Rb, -1, -2)  # rows: plate x, y, z (face normal) in {U}
+    half = size[:, :2] / 2
+    hz = size[:, 2] / 2
+    centres = jnp.stack([pb + hz[:, None] * axes[:, 2], pb - hz[:, None] * axes[:, 2]], 1)
+    ia = np.asarray([a for a, _ in pairs for _ in range(4)])
+    ib = np.asarray([b for _, b in pairs for _ in range(4)])
+    sa = np.asarray([0, 0, 1, 1] * len(pairs))
+    sb = np.asarray([0, 1, 0, 1] * len(pairs))
+    d = jax.vmap(rect_distance)(
+        centres[ia, sa], axes[ia], half[ia], centres[ib, sb], axes[ib], half[ib]
+    )
+    return jnp.min(d.reshape(len(pairs), 4), axis=1)
+
+
 def _geometric_checks(model, params, mode, q, inst: Instant):
     """The checks that need no forces, in Reason order: (rank, on plate, joint limits,
     touching, clearance) booleans ()."""
@@ -344,7 +442,9 @@ def _geometric_checks(model, params, mode, q, inst: Instant):
     clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii))
     pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
     dist = jnp.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=-1)
-    clear_fingers = jnp.all(dist >= params.clearance)
+    clear_fingers = jnp.all(dist >= params.clearance) & jnp.all(
+        plate_distances(model, cs.link_R, cs.link_p) >= params.clearance
+    )
     return rank_ok, on_plate, in_limits, touching, clear_obj & clear_fingers
 
 

@@ -86,7 +86,26 @@ REASON_COLORS = {
     "force": "#1f77b4",
     "torque": "#2ca02c",
 }
-_TREE_MODE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#e377c2", "#17becf")
+# Node colours by the mode of the edge into the node: distinct for up to 16 modes (a four-finger
+# hand admits 15 by eq. 19; the paper's, 4), then repeating.
+_TREE_MODE_COLORS = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+    "#aec7e8",
+    "#ffbb78",
+    "#98df8a",
+    "#c5b0d5",
+    "#c49c94",
+    "#f7b6d2",
+    "#9edae5",
+    "#dbdb8d",
+)
 
 
 # ----------------------------------------------------------------------------- plan data (host)

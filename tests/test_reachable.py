@@ -29,13 +29,15 @@ Reason = R.Reason
 # Edges from the initial grasp, object poses relative to the initial pose: (rotation vector
 # [rad] in the object frame, translation [m]). "small" (5 deg about the goal axis, +1 cm on each
 # axis) is reachable in every mode, RRR the cheapest. "slide" came from a random search over
-# 5-30 deg / 2 cm edges: RRR fails the clearance check late (step 49) and SRR is the only
+# 5-30 deg / 2 cm edges: RRR fails the clearance check late (step 43) and SRR is the only
 # mode reported feasible (RRS and RSR: FORCE, see test_force_verdicts_agree_with_clarabel), so
-# reachable() returns a sliding trajectory. "small_b" is another small edge; "direct" is the
-# paper task's init -> goal.
+# reachable() returns a sliding trajectory. (The edge used before, found when the plates'
+# clearance was checked at 9 points per plate only, had plates 1 and 2 pass through each other
+# under SRR; the exact plate distance now rejects it.) "small_b" is another small edge;
+# "direct" is the paper task's init -> goal.
 SLIDE = (
-    np.array([-0.044624565957102874, -0.25886593963243587, 0.2349687573095484]),
-    np.array([0.019048942658417115, -0.002566608821495238, -0.012828065066933339]),
+    np.array([-0.1699610180276345, -0.07847169308820443, 0.3756959711477625]),
+    np.array([0.019592566325898366, -0.013079598816818772, -0.01097805275712691]),
 )
 SMALL_B = (np.deg2rad(4.0) * np.array([1.0, 0.0, 0.0]), np.array([-0.01, 0.0, 0.005]))
 MAIN = ("small", "slide", "small_b", "direct")  # rows of the main batch
