@@ -32,23 +32,16 @@ import _common as C
 VARIANTS = {
     "paper": {},
     "random dT": {"trajectory.random_dT": True},
-    "steer 0.02": {"planner.steer_step": 0.02},
-    "steer 0.04": {"planner.steer_step": 0.04},
-    "steer 0.02 + bias 0.2": {"planner.steer_step": 0.02, "planner.goal_bias": 0.2},
+    "bias 0.2": {"planner.goal_bias": 0.2},
     "steer 0.04 + bias 0.2": {"planner.steer_step": 0.04, "planner.goal_bias": 0.2},
-    "steer 0.02 + bias 0.2 + connect 0.06": {
-        "planner.steer_step": 0.02,
-        "planner.goal_bias": 0.2,
-        "planner.connect_radius": 0.06,
-    },
-    "steer 0.02 + bias 0.2 + geodesic 45": {
-        "planner.steer_step": 0.02,
+    "steer 0.04 + bias 0.2 + geodesic 45": {
+        "planner.steer_step": 0.04,
         "planner.goal_bias": 0.2,
         "planner.sampling": "geodesic",
         "planner.angle_range_deg": 45.0,
     },
 }
-QUICK_VARIANTS = ("paper", "steer 0.02 + bias 0.2")
+QUICK_VARIANTS = ("paper", "bias 0.2")
 OUT = C.RESULTS_DIR / "goals.jsonl"
 
 
@@ -242,10 +235,9 @@ def main() -> int:
     if out_path.exists() and not args.resume:
         out_path.unlink()
     done = _read_done(out_path)
-    items = []
-    for v in variants:
-        items += [(v, i, g) for i, g in enumerate(goals)]
-        items += [(v, s, None) for s in range(args.paper_seeds)]
+    # goal-major order: a run cut short has every variant on the same first goals
+    items = [(v, i, g) for i, g in enumerate(goals) for v in variants]
+    items += [(v, s, None) for s in range(args.paper_seeds) for v in variants]
     todo = [it for it in items if (it[0], it[1], it[2] is None) not in done]
     print(f"{len(todo)} runs to do ({len(items) - len(todo)} already in {out_path})", flush=True)
     ctx = mp.get_context("spawn")

@@ -120,6 +120,7 @@ def tree_meta(result) -> dict:
                 "reachable": bool(c.reachable),
                 "reasons": [reason_name(r) for r in c.reason],
                 "first_fail": [int(v) for v in c.first_fail],
+                "to_goal": bool(getattr(c, "to_goal", False)),
             }
             for c in result.candidate_log
         ],
