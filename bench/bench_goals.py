@@ -138,6 +138,41 @@ def summarise(records: list[dict], variants, n_goals: int) -> list[dict]:
     return rows
 
 
+def _top(hist_by_mode: dict, k: int = 3) -> str:
+    total: dict[str, int] = {}
+    for h in hist_by_mode.values():
+        for name, n in h.items():
+            if name != "ok":
+                total[name] = total.get(name, 0) + n
+    return ", ".join(f"{a} {b}" for a, b in sorted(total.items(), key=lambda kv: -kv[1])[:k])
+
+
+def per_goal(records: list[dict], variants, goals) -> list[list]:
+    by = {(r["variant"], r["goal_index"]): r for r in records if r["goal"] is not None}
+    rows = []
+    for i, g in enumerate(goals):
+        marks = "".join(
+            "?" if (v, i) not in by else ("Y" if by[(v, i)]["success"] else "-") for v in variants
+        )
+        p = by.get(("paper", i))
+        row = [i, f"{g['goal_angle_deg']:.1f} deg",
+               f"{1e3 * sum(x * x for x in g['goal_translation']) ** 0.5:.0f} mm", marks]  # fmt: skip
+        if p is not None and not p["success"]:
+            d = p["diagnosis"]
+            gg = d.get("goal_grasp", {})
+            c = d["closest"]
+            row += [
+                (f"{gg['held']}/{gg['starts']}" if gg else "-"),
+                f"{1e3 * c['distance_m']:.0f} mm, {c['angle_deg']:.0f} deg",
+                _top(d["rejections"]["-> goal"]),
+                _top(d["rejections"]["near -> rand"]),
+            ]
+        else:
+            row += ["", "", "", ""]
+        rows.append(row)
+    return rows
+
+
 def render(out: dict) -> str:
     m = out["machine"]
     lines = [
@@ -192,6 +227,20 @@ def render(out: dict) -> str:
             rows,
         )
     )
+    lines.append("")
+    lines.append(
+        "Per goal: planned (Y) or not (-) per variant in the order above; for the goals the "
+        "paper's algorithm does not plan, whether the goal admits a static grasp (start "
+        "postures that hold it, of those tried), how close its tree came, and the first failing "
+        "checks most often met, over every mode, on the edges to the goal and on the candidate "
+        "edges."
+    )
+    lines.append("")
+    lines.append(C.md_table(
+        ["goal", "angle", "translation", "planned", "static grasp", "closest (paper)",
+         "edges -> goal (paper)", "candidate edges (paper)"],
+        out["per_goal"],
+    ))  # fmt: skip
     lines.append("")
     lines.append(
         "Overrides per variant: "
@@ -291,6 +340,7 @@ def main() -> int:
         variants=variants,
         wall_s=time.perf_counter() - t0,
         rows=summarise(records, variants, n_goals),
+        per_goal=per_goal(records, variants, goals),
     )
     C.publish("bench_goals", out, render, write_md=not args.no_md)
     return 0

@@ -155,6 +155,10 @@ def test_sweep_killed_then_resumed(tmp_path):
     assert "paper, Table II" in r.stdout and "ave." in r.stdout
     want = _records(full)
     assert sorted(want) == [1, 2, 3]
+    for rec in want.values():  # every record says why its run stopped, and what it met
+        assert (rec["stop"] == "goal") == rec["success"]
+        rej = rec["diagnosis"]["rejections"]
+        assert sum(rej["near -> rand"]["RRR"].values()) == rec["candidates"]
 
     part = tmp_path / "part.jsonl"
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
