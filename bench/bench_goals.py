@@ -264,6 +264,9 @@ def main() -> int:
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-md", action="store_true", help="do not write RESULTS.md")
+    ap.add_argument(
+        "--report", action="store_true", help="plan nothing: summarise the records in --out"
+    )
     args = ap.parse_args()
     n_goals = args.goals or (8 if args.quick else 32)
     variants = (
@@ -281,13 +284,13 @@ def main() -> int:
     goals = random_goals(n_goals, args.suite_seed)
     out_path = Path(args.out)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    if out_path.exists() and not args.resume:
+    if out_path.exists() and not (args.resume or args.report):
         out_path.unlink()
     done = _read_done(out_path)
     # goal-major order: a run cut short has every variant on the same first goals
     items = [(v, i, g) for i, g in enumerate(goals) for v in variants]
     items += [(v, s, None) for s in range(args.paper_seeds) for v in variants]
-    todo = [it for it in items if (it[0], it[1], it[2] is None) not in done]
+    todo = [] if args.report else [it for it in items if (it[0], it[1], it[2] is None) not in done]
     print(f"{len(todo)} runs to do ({len(items) - len(todo)} already in {out_path})", flush=True)
     ctx = mp.get_context("spawn")
     tasks, results = ctx.Queue(), ctx.Queue()

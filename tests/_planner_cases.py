@@ -6,6 +6,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import jax
+
 from jaxmanip.config import load_config, load_model
 
 BASE = load_config()
@@ -35,3 +37,22 @@ def write_config(dirpath: Path, cfg=CFG) -> Path:
     p = Path(dirpath) / "task45.toml"
     p.write_text(toml_text(cfg))
     return p
+
+
+LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"  # every new lowering, cached or not
+
+
+def lowered_during(fn):
+    """``(fn(), names of the programs lowered, so compiled, while it ran)``."""
+    lowered, active = [], [True]
+
+    def on_event(event, duration, **kw):
+        if active[0] and event == LOWERING:
+            lowered.append(kw.get("fun_name", "?"))
+
+    jax.monitoring.register_event_duration_secs_listener(on_event)
+    try:
+        out = fn()
+    finally:
+        active[0] = False
+    return out, lowered

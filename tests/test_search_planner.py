@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import dataclasses
 
-import jax
 import numpy as np
 import pytest
-from _planner_cases import CFG, MODEL, write_config
+from _planner_cases import CFG, MODEL, lowered_during, write_config
 
 from jaxmanip import geometry
 from jaxmanip.check import check_plan
@@ -19,27 +18,11 @@ from jaxmanip.tasks import random_goals, with_overrides
 from jaxmanip.tree import STAGES, Planner
 
 pytestmark = pytest.mark.slow
-LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"
 
 
 @pytest.fixture(scope="module")
 def planner():
     return Planner(CFG, MODEL, batch=1)
-
-
-def _lowerings(fn):
-    lowered, active = [], [True]
-
-    def on_event(event, duration, **kw):
-        if active[0] and event == LOWERING:
-            lowered.append(kw.get("fun_name", "?"))
-
-    jax.monitoring.register_event_duration_secs_listener(on_event)
-    try:
-        out = fn()
-    finally:
-        active[0] = False
-    return out, lowered
 
 
 def test_failure_explained(planner):
@@ -87,7 +70,7 @@ def test_set_task_compiles_nothing_and_matches_a_new_planner(planner):
     cfg = with_overrides(CFG, {f"task.{k}": v for k, v in goal.items()})
     cfg = with_overrides(cfg, {"planner.steer_step": 0.04, "planner.goal_bias": 0.2})
     planner.set_task(cfg)
-    (r,), lowered = _lowerings(lambda: planner.run([1], explain=False))
+    (r,), lowered = lowered_during(lambda: planner.run([1], explain=False))
     assert lowered == []
     (fresh,) = Planner(cfg, MODEL, batch=1).run([1], explain=False)
     keys = ("success", "candidates", "subgoals", "edges", "mode_sequence", "stop")

@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import jax
 import numpy as np
 import pytest
-from _planner_cases import CFG, MODEL
+from _planner_cases import CFG, MODEL, lowered_during
 
 from jaxmanip.check import check_plan
 from jaxmanip.planfile import KEYS, plan_arrays, read_plan, write_plan
@@ -20,23 +19,10 @@ def planner():
     return Planner(CFG, MODEL, batch=1)
 
 
-LOWERING = "/jax/core/compile/jaxpr_to_mlir_module_duration"  # every new lowering, cached or not
-
-
 @pytest.fixture(scope="module")
 def first_run(planner):
     """The planner's first run, and the programs lowered (so compiled) while it ran."""
-    lowered, active = [], [True]
-
-    def on_event(event, duration, **kw):
-        if active[0] and event == LOWERING:
-            lowered.append(kw.get("fun_name", "?"))
-
-    jax.monitoring.register_event_duration_secs_listener(on_event)
-    try:
-        (r,) = planner.run([SEED])
-    finally:
-        active[0] = False
+    (r,), lowered = lowered_during(lambda: planner.run([SEED]))
     return r, lowered
 
 
