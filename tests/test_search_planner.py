@@ -106,6 +106,19 @@ def test_steered_plan_passes_check(planner, tmp_path):
     assert failed == []
 
 
+def test_goal_bias_alone_is_the_papers_search(planner):
+    """Without steering (and with every subgoal tried toward the goal when it is added, the
+    paper's rule), a goal-biased candidate would repeat an edge already tried from every node:
+    it falls back to the random candidate, and the search is the paper's, draw for draw."""
+    planner.set_task(CFG)
+    (paper,) = planner.run([1], explain=False)
+    planner.set_task(with_overrides(CFG, {"planner.goal_bias": 0.5}))
+    (biased,) = planner.run([1], explain=False)
+    assert paper.counts() | {"time_s": 0} == biased.counts() | {"time_s": 0}
+    np.testing.assert_array_equal(paper.nodes_pos, biased.nodes_pos)
+    assert sum(c.to_goal for c in biased.candidate_log) == 0
+
+
 def test_plan_cli_explains_failure(tmp_path, capsys):
     cfg = with_overrides(CFG, {"planner.max_iterations": 2, "planner.angle_range_deg": 180.0})
     path = write_config(tmp_path, cfg)
