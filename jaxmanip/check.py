@@ -11,12 +11,12 @@ subgoals, counts). One line per check; any failure -> exit 1.
 from __future__ import annotations
 
 import dataclasses
-import tempfile
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from .planfile import plan_model
 
 # Tolerances (SI). Finite differences over a 51-sample edge of 1 s have errors ~1e-4 of the
 # quantities here; the bounds leave a factor of ~10 above what correct plans show.
@@ -45,27 +45,6 @@ class Check:
         return f"{'PASS' if self.ok else 'FAIL'}  {self.name}: {self.detail}"
 
 
-def _model_of(plan):
-    from .config import parse_config
-    from .hand import load_hand
-
-    meta = plan["meta"]
-    cfg = parse_config(meta["config"], "<plan meta>", base=Path("."))
-    urdf = meta["model"].get("urdf")
-    if (
-        urdf
-        and Path(urdf).is_file()
-        and Path(urdf).read_text() == meta["model"].get("urdf_xml", Path(urdf).read_text())
-    ):
-        model = load_hand(urdf)
-    else:
-        d = tempfile.mkdtemp(prefix="jaxmanip-check-")
-        p = Path(d) / "hand.urdf"
-        p.write_text(meta["model"]["urdf_xml"])
-        model = load_hand(p)
-    return cfg, model
-
-
 def _fd(x, t, edge):
     """Central differences of x (K, ...) in t within each edge (one-sided at the edge ends)."""
     out = np.zeros_like(x)
@@ -90,7 +69,7 @@ def check_plan(plan: dict) -> list[Check]:
     from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
 
     jax.config.update("jax_enable_x64", True)
-    cfg, model = _model_of(plan)
+    cfg, model = plan_model(plan)
     meta = plan["meta"]
     t, edge = plan["t"], plan["edge"]
     x, R = plan["object_pos"], plan["object_rot"]
@@ -100,6 +79,7 @@ def check_plan(plan: dict) -> list[Check]:
     K, F = c.shape[:2]
     radii = np.asarray(cfg.object.radii)
     mu, f_min = cfg.contact.friction, cfg.contact.f_min
+    mu_cone = mu * (1.0 - cfg.contact.friction_margin)  # rolling cones with the plan's margin
     g = np.asarray(cfg.world.gravity)
     m = cfg.object.mass
     out: list[Check] = []
@@ -193,10 +173,18 @@ def check_plan(plan: dict) -> list[Check]:
     ft = f - fn[..., None] * n
     ftn = np.linalg.norm(ft, axis=-1)
     slack = np.min(mu * fn - ftn)
+    rolling_kf = mode[edge] == 0  # (K, F)
+    roll_slack = np.min((mu_cone * fn - ftn)[rolling_kf]) if rolling_kf.any() else 0.0
     add(
         "friction cones",
-        slack >= -TOL["cone"] and np.min(fn) >= f_min - TOL["cone"],
-        f"min mu f_n - |f_t| = {slack:.2e} N, min f_n = {np.min(fn):.3f} N (f_min {f_min:g})",
+        slack >= -TOL["cone"] and roll_slack >= -TOL["cone"] and np.min(fn) >= f_min - TOL["cone"],
+        f"min mu f_n - |f_t| = {slack:.2e} N"
+        + (
+            f", rolling: min mu (1 - m) f_n - |f_t| = {roll_slack:.2e} N (m = {cfg.contact.friction_margin:g})"
+            if cfg.contact.friction_margin > 0
+            else ""
+        )
+        + f", min f_n = {np.min(fn):.3f} N (f_min {f_min:g})",
     )
     # contact velocities (finite differences of poses; finger via the model's Jacobians)
     v_obj = _fd(x, t, edge)

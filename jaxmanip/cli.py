@@ -1,4 +1,4 @@
-"""Command line: ``jaxmanip grasp | goal | plan | sweep | check | show | figures``.
+"""Command line: ``jaxmanip grasp | goal | plan | sweep | check | replay | show | figures``.
 
 Bad input (a config, model or plan file, an option) prints one line ``jaxmanip: error: ...`` on
 stderr and exits with status 2; no traceback. Heavy imports happen inside the commands.
@@ -193,6 +193,10 @@ def cmd_sweep(args) -> int:
         raise JaxmanipError(f"--batch must be >= 1, got {args.batch}")
     if args.workers < 1:
         raise JaxmanipError(f"--workers must be >= 1, got {args.workers}")
+    if args.replay:
+        from .replay import _mujoco
+
+        _mujoco()  # a missing MuJoCo is an error now, not after the first plan
     out = Path(args.out)
     _check_writable(args.out, "--out")
     done: dict[int, dict] = {}
@@ -243,7 +247,9 @@ def cmd_sweep(args) -> int:
             planner = Planner(cfg, model, batch=batch)
             print(f"compiled in {planner.compile_s:.1f} s", file=sys.stderr, flush=True)
             progress.restart()
-            planner.run(todo, on_done=lambda res: on_result(res.record()))
+            from .sweep import record
+
+            planner.run(todo, on_done=lambda res: on_result(record(res, cfg, model, args.replay)))
         else:
             from .sweep import run_workers
 
@@ -251,7 +257,7 @@ def cmd_sweep(args) -> int:
                 print(f"a worker compiled in {s:.1f} s", file=sys.stderr, flush=True)
                 progress.restart()
 
-            run_workers(cfg.path, todo, batch, workers, on_result, on_compiled)
+            run_workers(cfg.path, todo, batch, workers, on_result, on_compiled, args.replay)
         progress.close()
     print(table([done[s] for s in seeds if s in done]))
     print(json.dumps({"seeds": len(seeds), "successes": sum(done[s]["success"] for s in seeds)}))
@@ -270,6 +276,98 @@ def cmd_check(args) -> int:
     failed = [c for c in checks if not c.ok]
     print(f"{len(checks) - len(failed)} passed, {len(failed)} failed")
     return 1 if failed else 0
+
+
+def cmd_replay(args) -> int:
+    from .planfile import plan_model, read_plan
+    from .replay import (
+        Perturbation,
+        format_edges,
+        format_report,
+        format_robustness,
+        parse_perturbation,
+        replay,
+        robustness,
+    )
+
+    plan = read_plan(args.plan)
+    if args.config:
+        from .config import load_config
+
+        settings = load_config(args.config).replay
+    else:
+        settings = plan_model(plan)[0].replay
+    pert = parse_perturbation(args.perturb) if args.perturb else Perturbation()
+    if args.robustness is not None:
+        if args.robustness < 1:
+            raise JaxmanipError(f"--robustness must be >= 1, got {args.robustness}")
+        if args.perturb:
+            raise JaxmanipError(
+                "--perturb and --robustness exclude each other (--robustness draws its own)"
+            )
+        if args.rerun:
+            raise JaxmanipError("--rerun records one replay: leave out --robustness")
+    if args.seed < 0:
+        raise JaxmanipError(f"--seed must be >= 0, got {args.seed}")
+    for path, what in ((args.json, "--json"), (args.rerun, "--rerun")):
+        if path:
+            _check_writable(path, what)
+    if args.robustness is not None:
+
+        def on_run(r, row):
+            print(
+                f"  run {r + 1}/{args.robustness}: {'ok  ' if row['within_robust'] else 'FAIL'} "
+                f"{row['pos_err_final'] * 1e3:.2f} mm / {row['rot_err_final_deg']:.2f} deg"
+                f"{' DROPPED' if row['dropped'] else ''}  ("
+                + ",".join(f"{k}={v:.3g}" for k, v in row["perturbation"].items())
+                + ")",
+                file=sys.stderr,
+                flush=True,
+            )
+
+        rob = robustness(plan, settings, args.robustness, args.seed, on_run=on_run)
+        print(format_robustness(rob))
+        if args.json:
+            _write_json(args.json, {"plan": str(args.plan), "robustness": rob})
+        return 0 if rob["fraction"] >= settings.robust_fraction else 1
+    rep, trace = replay(plan, settings, pert, seed=args.seed)
+    print(format_edges(rep))
+    if not pert.is_nominal():
+        print(f"perturbation: {pert.spec()}")
+    print(format_report(rep))
+    if args.json:
+        _write_json(args.json, {"plan": str(args.plan), **rep})
+    if args.rerun:
+        from .viz import record_replay
+
+        record_replay(plan, trace, rep, args.rerun)
+        print(f"recording written to {args.rerun}", file=sys.stderr)
+    return 0 if rep["within"] else 1
+
+
+def _write_json(path: str, obj) -> None:
+    """Write ``obj`` as JSON atomically (NaN written as null)."""
+    import json
+    import math
+    import os
+    import tempfile
+    from pathlib import Path
+
+    def clean(x):
+        if isinstance(x, float) and not math.isfinite(x):
+            return None
+        if isinstance(x, dict):
+            return {k: clean(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [clean(v) for v in x]
+        return x
+
+    p = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=p.parent if str(p.parent) else ".", suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(clean(obj), f, indent=1)
+    os.chmod(tmp, 0o644)
+    os.replace(tmp, p)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -325,6 +423,25 @@ def cmd_figures(args) -> int:
     from .viz import write_figures
 
     paths = write_figures(plan, args.out, size=size)
+    if args.replay:
+        import json
+        from pathlib import Path
+
+        try:
+            report = json.loads(Path(args.replay).read_text())
+        except (OSError, ValueError) as e:
+            raise JaxmanipError(
+                f"--replay {args.replay}: not a readable replay JSON ({e})"
+            ) from None
+        if not isinstance(report, dict) or "series" not in report:
+            raise JaxmanipError(
+                f"--replay {args.replay}: not a replay report (write one with jaxmanip replay "
+                "PLAN --json FILE)"
+            )
+        from .viz import replay_figure
+
+        paths["replay"] = Path(args.out) / "replay.png"
+        replay_figure(plan, report, paths["replay"], size=size)
     for p in paths.values():
         print(f"{p}")
     return 0
@@ -374,6 +491,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--resume", action="store_true", help="skip the seeds already in --out")
     sw.add_argument(
+        "--replay",
+        action="store_true",
+        help="replay each successful plan in MuJoCo (jaxmanip replay) and add its figures to "
+        "the seed's record and a replay column to the table",
+    )
+    sw.add_argument(
         "--cache",
         default=None,
         metavar="DIR",
@@ -398,12 +521,52 @@ def build_parser() -> argparse.ArgumentParser:
         "is available, else write PLAN.rrd beside the plan",
     )
     sh.set_defaults(func=cmd_show)
+    rp = sub.add_parser(
+        "replay",
+        help="execute a plan in MuJoCo (an independent physics engine) and report how it tracks; "
+        "exit 1 outside the [replay] tolerances",
+    )
+    rp.add_argument("plan", help="plan file (.npz)")
+    rp.add_argument(
+        "--config",
+        default=None,
+        help="take the [replay] section from this config (default: the plan's own)",
+    )
+    rp.add_argument("--json", default=None, help="write the figures (per edge, at the goal) here")
+    rp.add_argument(
+        "--rerun", default=None, help="write a recording of the replay over the plan (.rrd) here"
+    )
+    rp.add_argument(
+        "--perturb",
+        default=None,
+        metavar="SPEC",
+        help="model error in the simulator, e.g. friction=0.8,mass=1.1,radii=1.02,"
+        "torque_noise=0.05,pose=0.002 (factors, a noise level, an offset in m)",
+    )
+    rp.add_argument(
+        "--robustness",
+        type=int,
+        default=None,
+        metavar="N",
+        help="N replays under perturbations drawn from the [replay] ranges; exit 0 when at "
+        "least replay.robust_fraction of them are within the robust tolerances",
+    )
+    rp.add_argument(
+        "--seed", type=int, default=0, help="seed of the noise and of --robustness (default 0)"
+    )
+    rp.set_defaults(func=cmd_replay)
     fg = sub.add_parser(
         "figures",
         help="static PNGs: tree.png (Fig. 8), gauss.png (Fig. 9), hand.png (Fig. 10), timeseries.png",
     )
     fg.add_argument("plan", help="plan file (.npz)")
     fg.add_argument("--out", required=True, help="folder for the PNGs (created if missing)")
+    fg.add_argument(
+        "--replay",
+        default=None,
+        metavar="JSON",
+        help="also replay.png from a replay report of this plan (jaxmanip replay PLAN --json JSON)",
+    )
     fg.add_argument(
         "--size",
         default="1200x900",

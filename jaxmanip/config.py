@@ -76,6 +76,9 @@ class ContactSection:
     plate_margin: float = _nonneg()
     clearance: float = _nonneg()
     rank_tol: float = _pos()
+    # Rolling contacts are planned inside the cone mu (1 - friction_margin), sliding ones with mu
+    # (kinetic friction is the physics', not a choice): a margin against model error.
+    friction_margin: float = _field("float", lo=0.0, hi=0.9, default=0.0)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -143,6 +146,39 @@ class CostSection:
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
+class ReplaySection:
+    """``jaxmanip replay`` (replay.py): the MuJoCo model, the tracking controller, tolerances
+    and the ranges ``--robustness`` draws perturbations from. Every key may be left out."""
+
+    timestep: float = _pos(default=0.0005)  # [s]
+    kp: float = _pos(default=200.0)  # joint stiffness [N m/rad]; kd = 2 sqrt(kp M_ii)
+    impratio: float = _field("float", lo=1.0, default=10.0)
+    solver_tolerance: float = _pos(default=1e-10)
+    solver_iterations: int = _field("int", lo=1, default=200)
+    ccd_tolerance: float = _pos(default=1e-10)  # MuJoCo's default 1e-6 tilts contact normals
+    solref_timeconst: float = _pos(default=0.002)  # [s], >= 2 timesteps
+    solimp_dmin: float = _field("float", lo=0.0, hi=1.0, default=0.99)
+    solimp_dmax: float = _field("float", lo=0.0, hi=1.0, default=0.999)
+    solimp_width: float = _pos(default=0.001)  # [m]
+    slip_regularisation: float = _pos(default=0.002)  # v_eps of sliding friction [m/s]
+    drop_distance: float = _pos(default=0.02)  # object this far from the plan: dropped [m]
+    # within tolerance (nominal replay, and each --perturb replay)
+    pos_tol: float = _pos(default=0.001)  # final object position error [m]
+    rot_tol_deg: float = _pos(default=0.5)  # final object orientation error [deg]
+    force_tol: float = _pos(default=0.02)  # median relative normal-force error
+    effort_tol: float = _pos(default=1.0)  # max requested torque / URDF effort
+    # --robustness: factors (friction, mass, radii) and magnitudes drawn uniformly in [lo, hi]
+    robust_pos_tol: float = _pos(default=0.003)  # [m]
+    robust_rot_tol_deg: float = _pos(default=1.5)  # [deg]
+    robust_fraction: float = _field("float", lo=0.0, hi=1.0, default=0.95)  # exit 0 at or above
+    robust_friction: tuple = _pos("floats", n=2, default=(0.8, 1.0))
+    robust_mass: tuple = _pos("floats", n=2, default=(1.0, 1.1))
+    robust_radii: tuple = _pos("floats", n=2, default=(1.0, 1.0))
+    robust_torque_noise: tuple = _nonneg("floats", n=2, default=(0.0, 0.05))
+    robust_pose: tuple = _nonneg("floats", n=2, default=(0.0, 0.0))  # [m]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class Config:
     """A validated task configuration. ``path`` is the file it came from (absolute)."""
 
@@ -156,6 +192,7 @@ class Config:
     planner: PlannerSection
     solver: SolverSection
     cost: CostSection
+    replay: ReplaySection = dataclasses.field(default_factory=ReplaySection)
     path: str = ""
 
     def to_dict(self) -> dict:
@@ -189,7 +226,10 @@ _SECTION_TYPES = {
     "planner": PlannerSection,
     "solver": SolverSection,
     "cost": CostSection,
+    "replay": ReplaySection,
 }
+# sections that may be left out (every key has a default)
+_OPTIONAL_SECTIONS = ("replay",)
 
 
 def _check_number(file, key, v, meta, want_int=False):
@@ -257,9 +297,9 @@ def parse_config(data: dict, file: str = "<config>", base: Path | None = None) -
             )
     sections = {}
     for name, cls in _SECTION_TYPES.items():
-        if name not in data:
+        if name not in data and name not in _OPTIONAL_SECTIONS:
             raise ConfigError(file, name, "missing section")
-        table = data[name]
+        table = data.get(name, {})
         if not isinstance(table, dict):
             raise ConfigError(file, name, "must be a table")
         fields = {f.name: f for f in dataclasses.fields(cls)}
@@ -295,6 +335,19 @@ def _cross_checks(cfg: Config, file: str) -> None:
     lo, hi = cfg.trajectory.dT_range
     if hi < lo:
         raise ConfigError(file, "trajectory.dT_range", f"lower bound {lo:g} exceeds upper {hi:g}")
+    for f in dataclasses.fields(ReplaySection):
+        v = getattr(cfg.replay, f.name)
+        if f.name.startswith("robust_") and isinstance(v, tuple) and v[1] < v[0]:
+            raise ConfigError(
+                file, f"replay.{f.name}", f"lower bound {v[0]:g} exceeds upper {v[1]:g}"
+            )
+    if cfg.replay.solref_timeconst < 2 * cfg.replay.timestep:
+        raise ConfigError(
+            file,
+            "replay.solref_timeconst",
+            f"must be >= 2 replay.timestep = {2 * cfg.replay.timestep:g} (MuJoCo's stability "
+            f"rule), got {cfg.replay.solref_timeconst:g}",
+        )
     g = cfg.grasp
     if len(g.azimuth_deg) != len(g.elevation_deg):
         raise ConfigError(

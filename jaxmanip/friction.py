@@ -206,7 +206,11 @@ class SolverSettings:
       rho       initial ADMM penalty, relative: ``rho * trace(H) / n`` (so unit-free), ``H``
                 the Hessian of the cost in ``f``; adapted after every block
       alpha     over-relaxation of ADMM, in (0, 2)
-      mu        friction coefficient (eq. 6)
+      mu        friction coefficient (eqs. 6, 7)
+      friction_margin  m in [0, 1): rolling (and non-slipping) contacts stay inside the
+                narrower cone ``|f_t| <= mu (1 - m) f_z``, a margin against model error; a
+                slipping contact's ray keeps ``mu`` (kinetic friction is what the physics
+                gives, not a choice)
       f_min     least normal force [N] (the finger keeps touching)
       f_max     a finger's normal-force capability [N]
       res_tol   wrench tolerance, relative: ``|S (G f - w)| <= res_tol * (|S w| + F f_min)``
@@ -233,6 +237,7 @@ class SolverSettings:
     rho: float = 10.0
     alpha: float = 1.8
     mu: float = 0.5
+    friction_margin: float = 0.0
     f_min: float = 0.1
     f_max: float = 30.0
     res_tol: float = 1e-4
@@ -256,7 +261,8 @@ class ForceSolution:
       cost       ()    ``tau^T diag(W) tau``, the integrand ``L`` of eq. 20
       residual   ()    ``|S (G f - w)|`` [N]: force rows as they are, moment rows divided by
                        the grasp's characteristic length ``l`` (see :func:`solve_forces`)
-      margin     (F,)  friction margin ``mu f_z - |f_t|`` [N] (>= 0 up to rounding; 0 on a ray)
+      margin     (F,)  friction margin ``mu (1 - m) f_z - |f_t|`` [N] (``m`` the settings'
+                       friction_margin; >= 0 up to rounding; ``-m mu f_z`` on a ray)
       feasible   ()    bool verdict (see :func:`solve_forces`)
       converged  ()    bool, the last ADMM step moved the iterates by at most ``step_tol``
       iterations ()    int32: ADMM steps run (``inner`` per block; with ``early_exit`` the
@@ -443,12 +449,14 @@ def solve_forces(
     n = G.shape[1]
     F = n // 3
     s = settings
-    eps, rho_rel, alpha, mu, f_min, f_max, res_tol, step_tol, slip_tol = (
+    eps, rho_rel, alpha, mu, f_min, f_max, res_tol, step_tol, slip_tol, fmargin = (
         jnp.asarray(a, dt)
         for a in (
-            s.eps, s.rho, s.alpha, s.mu, s.f_min, s.f_max, s.res_tol, s.step_tol, s.slip_tol
+            s.eps, s.rho, s.alpha, s.mu, s.f_min, s.f_max, s.res_tol, s.step_tol, s.slip_tol,
+            s.friction_margin,
         )
     )  # fmt: skip
+    mu_cone = mu * (1 - fmargin)  # rolling and non-slipping contacts
     sliding = jnp.asarray(sliding, bool)
 
     # Moment rows in N: divide by the characteristic length l.
@@ -499,7 +507,7 @@ def solve_forces(
 
     # In y the set of a slipping contact is {(0, 0, s): f_min <= s <= f_max}: the truncated
     # cone with mu = 0, so one projection serves all contacts (no select in the loop).
-    mu_y = jnp.where(slipping, jnp.zeros_like(mu), mu)
+    mu_y = jnp.where(slipping, jnp.zeros_like(mu), mu_cone)
 
     def project(y):
         y3 = y.reshape(F, 3)
@@ -581,9 +589,24 @@ def solve_forces(
     tau = tau0 + Jc.T @ f
     cost = jnp.dot(tau, W * tau)
     f3 = f.reshape(F, 3)
-    margin = mu * f3[:, 2] - _safe_norm(f3[:, :2])
+    margin = mu_cone * f3[:, 2] - _safe_norm(f3[:, :2])
 
-    inputs = (G, w, Jc, tau0, W, slip, eps, rho_rel, alpha, mu, f_min, f_max, res_tol, step_tol)
+    inputs = (
+        G,
+        w,
+        Jc,
+        tau0,
+        W,
+        slip,
+        eps,
+        rho_rel,
+        alpha,
+        mu_cone,
+        f_min,
+        f_max,
+        res_tol,
+        step_tol,
+    )
     finite_in = jnp.stack([jnp.all(jnp.isfinite(a)) for a in inputs]).all()
     finite_out = jnp.all(jnp.isfinite(f)) & jnp.all(jnp.isfinite(tau)) & jnp.isfinite(u).all()
     feasible = finite_in & finite_out & met & converged & active & ~infeasible

@@ -150,6 +150,27 @@ def write_plan(path: str | Path, arrays: dict) -> None:
         raise PlanFileError(f"{path}: cannot write: {e.strerror or e}") from None
 
 
+def plan_model(plan: dict):
+    """(config, hand model) a read plan was made with, from its meta alone.
+
+    The hand is the file ``meta.model.urdf`` when it still holds the text the plan recorded,
+    else ``meta.model.urdf_xml`` parsed through a temporary file that is removed again (the
+    model's ``urdf_path`` then names that removed file).
+    """
+    from .config import parse_config
+    from .hand import load_hand
+
+    meta = plan["meta"]
+    cfg = parse_config(meta["config"], "<plan meta>", base=Path("."))
+    urdf, xml = meta["model"].get("urdf"), meta["model"].get("urdf_xml")
+    if urdf and Path(urdf).is_file() and (xml is None or Path(urdf).read_text() == xml):
+        return cfg, load_hand(urdf)
+    with tempfile.TemporaryDirectory(prefix="jaxmanip-plan-") as d:
+        p = Path(d) / "hand.urdf"
+        p.write_text(xml)
+        return cfg, load_hand(p)
+
+
 def read_plan(path: str | Path) -> dict:
     """Read and validate a plan file; :class:`PlanFileError` on anything malformed.
 

@@ -205,6 +205,7 @@ def solver_settings(cfg, dtype=jnp.float64) -> friction.SolverSettings:
         rho=f(s.rho),
         alpha=f(s.relaxation),
         mu=f(c.friction),
+        friction_margin=f(c.friction_margin),
         f_min=f(c.f_min),
         f_max=f(c.f_max),
         res_tol=f(s.tol_residual),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import statistics
 
 # Yashima (2004), Table II: examples A-D and their average.
 PAPER_TABLE_II = {
@@ -26,12 +27,23 @@ def _fmt(v, spec):
     return format(v, spec)
 
 
-def row(c: dict) -> str:
+def _replay_cell(c: dict) -> str:
+    r = c.get("replay")
+    if not r:
+        return f"{'-':>16}"
+    if r["dropped"]:
+        return f"{'drop':>16}"
+    cell = f"{'ok' if r['within'] else 'out'} {r['pos_err_final'] * 1e3:.2f}mm/{r['rot_err_final_deg']:.2f}d"
+    return f"{cell:>16}"
+
+
+def row(c: dict, replay: bool = False) -> str:
     ratio = c.get("ratio")
     return (
         f"{str(c['seed']):>6} {('yes' if c['success'] else 'no'):>7} {_fmt(c['time_s'], '9.2f')} "
         f"{c['candidates']:>7} {c['subgoals']:>5} {_fmt(ratio, '7.2f')} {c['switches']:>8} {c['edges']:>5}  "
-        f"{' -> '.join(c['mode_sequence']) or '-'}"
+        + (_replay_cell(c) + "  " if replay else "")
+        + f"{' -> '.join(c['mode_sequence']) or '-'}"
     )
 
 
@@ -39,7 +51,11 @@ HEADER = f"{'seed':>6} {'success':>7} {'time [s]':>9} {'X_rand':>7} {'X_i':>5} {
 
 
 def table(counts: list[dict], paper: bool = True) -> str:
-    lines = [HEADER] + [row(c) for c in counts]
+    """The sweep's table; a replay column (``jaxmanip sweep --replay``: within tolerance or not,
+    final position / orientation error) when any record carries a replay."""
+    replay = any("replay" in c for c in counts)
+    head = HEADER.replace("  modes", f"  {'replay':>16}  modes") if replay else HEADER
+    lines = [head] + [row(c, replay) for c in counts]
     ok = [c for c in counts if c["success"]]
     if counts:
         mean = lambda k: sum(c[k] for c in ok) / len(ok) if ok else float("nan")  # noqa: E731
@@ -49,6 +65,20 @@ def table(counts: list[dict], paper: bool = True) -> str:
             f"{_fmt(mean('subgoals'), '5.1f')} {_fmt(sum(ratios) / len(ratios) if ratios else None, '7.2f')} "
             f"{_fmt(mean('switches'), '8.1f')} {_fmt(mean('edges'), '5.1f')}  (averages over successful seeds)"
         )
+    if replay:
+        reps = [c["replay"] for c in counts if c.get("replay")]
+        if reps:
+            errs = sorted(r["pos_err_final"] for r in reps if not r["dropped"])
+            rots = sorted(r["rot_err_final_deg"] for r in reps if not r["dropped"])
+            lines.append(
+                f"replay: {sum(r['within'] for r in reps)}/{len(reps)} plans within tolerance"
+                + (
+                    f", median final error {statistics.median(errs) * 1e3:.3f} mm / {statistics.median(rots):.3f} deg"
+                    if errs
+                    else ""
+                )
+                + f", {sum(r['dropped'] for r in reps)} dropped"
+            )
     if paper:
         lines.append("")
         lines.append("paper, Table II (MATLAB, Pentium IV 1.4 GHz):")

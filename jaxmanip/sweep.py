@@ -47,6 +47,27 @@ def read_results(path: str | Path) -> dict[int, dict]:
     return out
 
 
+def replay_summary(result, cfg, model) -> dict:
+    """A successful plan replayed in MuJoCo (``[replay]`` of ``cfg``, nominal model): the
+    figures a sweep record carries under ``replay``."""
+    from .planfile import plan_arrays
+    from .replay import replay, summary
+
+    arrays = plan_arrays(result, cfg, model)
+    plan = {**arrays, "meta": json.loads(str(arrays["meta"]))}
+    rep, _ = replay(plan, cfg.replay)
+    return summary(rep)
+
+
+def record(result, cfg, model, replay: bool) -> dict:
+    """A seed's sweep record; with ``replay``, a successful plan's replay figures under
+    ``replay``."""
+    rec = result.record()
+    if replay and result.success:
+        rec["replay"] = replay_summary(result, cfg, model)
+    return rec
+
+
 def _next_group(tasks, batch: int) -> tuple[list[int], bool]:
     """Up to ``batch`` seeds from the shared task queue: the first waits, the rest only if
     they are there now. ``(seeds, last)``: ``last`` once this worker's stop mark (None) came."""
@@ -64,7 +85,7 @@ def _next_group(tasks, batch: int) -> tuple[list[int], bool]:
     return group, False
 
 
-def _worker(config_path, tasks, batch, queue):
+def _worker(config_path, tasks, batch, queue, replay=False):
     """One sweep process: compile a Planner of ``batch`` trees, then plan the seeds it takes
     from the shared ``tasks`` queue (up to ``batch`` at a time) until its stop mark; send
     each seed's counts."""
@@ -76,13 +97,16 @@ def _worker(config_path, tasks, batch, queue):
         from .tree import Planner
 
         cfg = load_config(config_path)
-        planner = Planner(cfg, load_model(cfg), batch=batch)
+        model = load_model(cfg)
+        planner = Planner(cfg, model, batch=batch)
         queue.put(("compiled", planner.compile_s))
         last = False
         while not last:
             group, last = _next_group(tasks, batch)
             if group:
-                planner.run(group, on_done=lambda r: queue.put(("result", r.record())))
+                planner.run(
+                    group, on_done=lambda r: queue.put(("result", record(r, cfg, model, replay)))
+                )
         queue.put(("finished", None))
     except KeyboardInterrupt:  # the parent stops the sweep
         pass
@@ -90,7 +114,9 @@ def _worker(config_path, tasks, batch, queue):
         queue.put(("error", f"{type(e).__name__}: {e}"))
 
 
-def run_workers(config_path, seeds, batch, workers, on_result, on_compiled=None):
+def run_workers(
+    config_path, seeds, batch, workers, on_result, on_compiled=None, replay: bool = False
+):
     """Plan ``seeds`` in ``workers`` processes (spawned, each with its own compiled planner of
     ``batch`` trees; each takes the next seeds from a shared queue whenever it is free, so a
     long seed does not hold back the others' share). ``on_result(counts)`` runs here, in the
@@ -114,7 +140,7 @@ def run_workers(config_path, seeds, batch, workers, on_result, on_compiled=None)
     for _ in range(workers):  # one stop mark each, behind every seed (the queue is FIFO)
         tasks.put(None)
     procs = [
-        ctx.Process(target=_worker, args=(config_path, tasks, batch, q), daemon=True)
+        ctx.Process(target=_worker, args=(config_path, tasks, batch, q, replay), daemon=True)
         for _ in range(workers)
     ]
     staggered = bool(os.environ.get("JAX_COMPILATION_CACHE_DIR"))

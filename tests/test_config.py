@@ -71,6 +71,7 @@ def test_default_config_loads():
         "planner",
         "solver",
         "cost",
+        "replay",
     }
     # round trip: the resolved mapping validates to the same config
     assert parse_config(d, cfg.path) == cfg

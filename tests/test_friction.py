@@ -608,7 +608,35 @@ def test_no_recompilation():
 
 def test_settings_are_pytrees_with_static_iteration_counts():
     leaves, treedef = jax.tree.flatten(SET)
-    assert len(leaves) == 9  # eps, rho, alpha, mu, f_min, f_max, res_tol, step_tol, slip_tol
+    assert (
+        len(leaves) == 10
+    )  # eps, rho, alpha, mu, friction_margin, f_min, f_max, res_tol, step_tol, slip_tol
     assert jax.tree.unflatten(treedef, leaves) == SET
     assert jax.tree.structure(SolverSettings(inner_iterations=3)) != treedef
     assert SolverSettings.default(mu=0.3).mu == 0.3
+
+
+@given(st.integers(0, 2**32 - 1), st.sampled_from([None, 0, 2]), st.floats(0.05, 0.5))
+def test_friction_margin_narrows_the_cones_not_the_rays(seed, slide, m):
+    """A second formulation: margin m on mu is the solve with rolling cones of mu (1 - m) and
+    the slipping rays of mu, i.e. the solve with mu' = mu (1 - m) whose slipping instance's ray
+    was built for mu (a slipping contact's force is then the same)."""
+    rng = np.random.default_rng(seed)
+    inst = _instance(rng, slide=slide)
+    a = _solve(*_one(inst), SolverSettings(friction_margin=m))
+    fa = np.asarray(a.f).reshape(-1, 3)
+    rolling = ~inst["sliding"]
+    tol = 1e-6 * (1 + np.abs(fa[:, 2]))
+    # inside the narrower cones where rolling, on the mu ray where slipping
+    assert np.all((np.linalg.norm(fa[:, :2], axis=1) <= MU * (1 - m) * fa[:, 2] + tol)[rolling])
+    if slide is not None:
+        d = inst["slip"][slide] / np.linalg.norm(inst["slip"][slide])
+        np.testing.assert_allclose(fa[slide, :2], -MU * d * fa[slide, 2], atol=1e-9)
+    if slide is None:  # all rolling: exactly the solve with mu (1 - m)
+        b = _solve(*_one(inst), SolverSettings(mu=MU * (1 - m)))
+        assert bool(a.feasible) == bool(b.feasible)
+        np.testing.assert_allclose(np.asarray(a.f), np.asarray(b.f), atol=1e-12)
+    # a narrower set never lowers the optimum
+    c = _solve(*_one(inst), SET)
+    if bool(a.feasible) and bool(c.feasible):
+        assert float(a.cost) >= float(c.cost) - 1e-6 * (1 + abs(float(c.cost)))

@@ -350,9 +350,9 @@ def test_recording_time_series(recording, plan_file):
 def test_record_from_arrays_and_without_tree(tmp_path, plan_file):
     arrays = synthetic_arrays()  # meta as the JSON string plan_arrays makes (the `plan` path)
     plan = read_plan(plan_file)
-    from jaxmanip.check import _model_of
+    from jaxmanip.planfile import plan_model
 
-    cfg, model = _model_of(plan)
+    cfg, model = plan_model(plan)
     counts = record_plan(arrays, tmp_path / "a.rrd", cfg=cfg, model=model)
     assert (counts["nodes"], counts["tree_edges"], counts["frames"]) == (4, 3, K)
     meta = json.loads(str(arrays["meta"]))

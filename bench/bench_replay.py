@@ -1,0 +1,235 @@
+"""Plans executed in MuJoCo: tracking on the nominal model and under model error, per friction
+margin, and the wall time of a replay beside that of planning.
+
+    python bench/bench_replay.py --quick      # 4 seeds, margins 0 and 0.2, 2 robustness draws
+    python bench/bench_replay.py              # 16 seeds, margins 0, 0.1, 0.2, 8 draws each
+
+The paper task (paper sampling), planner seed = 0..N-1, once per ``contact.friction_margin``
+(one compiled planner, moved between margins by ``Planner.set_task``: the margin is a traced
+number). Each plan is checked (``check_plan``) and replayed (``jaxmanip.replay``, the config's
+``[replay]``): on the nominal model; under the issue's fixed model error (friction -20 %, object
+mass +10 %, torque noise 5 %); and under ``--draws`` perturbations drawn from the ``[replay]``
+robustness ranges. Records go to ``bench/results/replay.jsonl`` as each plan finishes
+(``--resume`` skips those there); the summary goes to RESULTS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import _common as C
+
+OUT = C.RESULTS_DIR / "replay.jsonl"
+FIXED = "friction=0.8,mass=1.1,torque_noise=0.05"
+KEYS = ("within", "pos_err_final", "rot_err_final_deg", "force_err_median", "dropped", "wall_s")
+
+
+def _row(rep: dict) -> dict:
+    return {k: rep[k] for k in KEYS} | {"within_robust": rep["within_robust"]}
+
+
+def run(seeds, margins, draws, resume: bool) -> list[dict]:
+    C.setup_jax()
+    from jaxmanip import replay as rp
+    from jaxmanip.check import check_plan
+    from jaxmanip.config import load_config, load_model
+    from jaxmanip.planfile import plan_arrays
+    from jaxmanip.tasks import with_overrides
+    from jaxmanip.tree import Planner
+
+    done = {}
+    if resume and OUT.exists():
+        for line in OUT.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                done[(r["margin"], r["seed"])] = r
+    elif OUT.exists():
+        OUT.unlink()
+    base = load_config()
+    model = load_model(base)
+    planner = None
+    fixed = rp.parse_perturbation(FIXED)
+    for margin in margins:
+        cfg = with_overrides(base, {"contact.friction_margin": margin})
+        todo = [s for s in seeds if (margin, s) not in done]
+        if not todo:
+            continue
+        if planner is None:
+            planner = Planner(cfg, model)
+            print(f"compiled in {planner.compile_s:.1f} s", flush=True)
+        planner.set_task(cfg)
+        for seed in todo:
+            (res,) = planner.run([seed])
+            rec = {"margin": margin, "seed": seed, "success": res.success, "plan_s": res.time_s}
+            if res.success:
+                arrays = plan_arrays(res, cfg, model)
+                plan = {**arrays, "meta": json.loads(str(arrays["meta"]))}
+                rec["check"] = all(c.ok for c in check_plan(plan))
+                rec["edges"] = len(res.path)
+                rec["duration_s"] = float(plan["t"][-1])
+                rec["nominal"] = _row(rp.replay(plan, cfg.replay)[0])
+                rec["fixed"] = _row(rp.replay(plan, cfg.replay, fixed, seed=seed)[0])
+                rob = rp.robustness(plan, cfg.replay, draws, seed=seed)
+                rec["robust"] = [
+                    {"within_robust": r["within_robust"], **{k: r[k] for k in KEYS[1:]}}
+                    | {"perturbation": r["perturbation"]}
+                    for r in rob["runs"]
+                ]
+            done[(margin, seed)] = rec
+            with open(OUT, "a") as f:
+                f.write(json.dumps(rec) + "\n")
+            n = rec.get("nominal", {})
+            print(
+                f"margin {margin:g} seed {seed}: "
+                + (
+                    f"planned in {res.time_s:.1f} s, replay {n['pos_err_final'] * 1e3:.3f} mm / "
+                    f"{n['rot_err_final_deg']:.3f} deg ({n['wall_s']:.2f} s wall); fixed error "
+                    f"{rec['fixed']['pos_err_final'] * 1e3:.2f} mm / "
+                    f"{rec['fixed']['rot_err_final_deg']:.2f} deg"
+                    if res.success
+                    else f"no plan ({res.time_s:.1f} s)"
+                ),
+                flush=True,
+            )
+    return [done[(m, s)] for m in margins for s in seeds if (m, s) in done]
+
+
+def summarise(records, margins, tol) -> list[dict]:
+    rows = []
+    for m in margins:
+        rs = [r for r in records if r["margin"] == m]
+        ok = [r for r in rs if r["success"]]
+        med = lambda v: statistics.median(v) if v else float("nan")  # noqa: E731
+        nom = [r["nominal"] for r in ok]
+        fix = [r["fixed"] for r in ok]
+        rob = [x for r in ok for x in r["robust"]]
+        rows.append(
+            {
+                "margin": m,
+                "planned": len(ok),
+                "seeds": len(rs),
+                "checked": sum(r["check"] for r in ok),
+                "plan_s_median": med([r["plan_s"] for r in rs]),
+                "nominal_within": sum(x["within"] for x in nom),
+                "nominal_pos_median": med([x["pos_err_final"] for x in nom]),
+                "nominal_pos_max": max((x["pos_err_final"] for x in nom), default=float("nan")),
+                "nominal_rot_max": max((x["rot_err_final_deg"] for x in nom), default=float("nan")),
+                "nominal_force_median": med([x["force_err_median"] for x in nom]),
+                "fixed_within": sum(x["within_robust"] for x in fix),
+                "fixed_pos_median": med([x["pos_err_final"] for x in fix]),
+                "fixed_pos_max": max((x["pos_err_final"] for x in fix), default=float("nan")),
+                "fixed_rot_max": max((x["rot_err_final_deg"] for x in fix), default=float("nan")),
+                "robust_within": sum(x["within_robust"] for x in rob),
+                "robust_n": len(rob),
+                "replay_wall_median": med([x["wall_s"] for x in nom]),
+                "duration_median": med([r["duration_s"] for r in ok]),
+                "wall_per_plan_s": med(
+                    [x["wall_s"] / r["plan_s"] for r, x in zip(ok, nom, strict=True)]
+                ),
+            }
+        )
+    return rows
+
+
+def render(out: dict) -> str:
+    t = out["tolerance"]
+    lines = [
+        "## Replay in MuJoCo (bench_replay.py)",
+        "",
+        C.machine_line(out["machine"], out["mode"]),
+        "",
+        f"The paper task, seeds 0-{out['seeds'] - 1}, paper sampling, per `contact.friction_margin`. "
+        f"Nominal: the plan's own model; tolerance {t['pos'] * 1e3:g} mm / {t['rot']:g} deg at the goal, "
+        f"normal forces {100 * t['force']:g} % (worst finger's median). Fixed error: `{FIXED}` "
+        f"(the issue's target case); robust: draws from the `[replay]` ranges {out['ranges']}; "
+        f"both judged at {t['robust_pos'] * 1e3:g} mm / {t['robust_rot']:g} deg. kp = {out['kp']:g} N m/rad.",
+        "",
+    ]
+    rows = []
+    for r in out["rows"]:
+        f = lambda x, s=1e3, p=3: "-" if x != x else f"{x * s:.{p}f}"  # noqa: E731
+        rows.append(
+            [
+                f"{r['margin']:g}",
+                f"{r['planned']}/{r['seeds']} ({r['checked']} check)",
+                f"{r['plan_s_median']:.2f} s",
+                f"{r['nominal_within']}/{r['planned']}",
+                f"{f(r['nominal_pos_median'])} / {f(r['nominal_pos_max'])} mm, {f(r['nominal_rot_max'], 1, 3)} deg",
+                f"{f(r['nominal_force_median'], 100, 2)} %",
+                f"{r['fixed_within']}/{r['planned']}",
+                f"{f(r['fixed_pos_median'], 1e3, 2)} / {f(r['fixed_pos_max'], 1e3, 2)} mm, {f(r['fixed_rot_max'], 1, 2)} deg",
+                f"{r['robust_within']}/{r['robust_n']}",
+                f"{r['replay_wall_median']:.2f} s for {r['duration_median']:.1f} s ({f(r['wall_per_plan_s'], 1, 2)}x planning)",
+            ]
+        )
+    lines.append(
+        C.md_table(
+            [
+                "margin",
+                "planned",
+                "plan time (median)",
+                "nominal within",
+                "nominal goal error (median / max)",
+                "force error (median)",
+                "fixed error within",
+                "fixed error goal (median / max)",
+                "robust within",
+                "replay wall (median)",
+            ],
+            rows,
+        )
+    )
+    return "\n".join(lines)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seeds", type=int, default=None)
+    ap.add_argument("--draws", type=int, default=None)
+    ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--no-md", action="store_true")
+    a = ap.parse_args()
+    n = a.seeds or (4 if a.quick else 16)
+    draws = a.draws or (2 if a.quick else 8)
+    margins = (0.0, 0.2) if a.quick else (0.0, 0.1, 0.2)
+    mach = C.machine("float64")
+    t0 = time.perf_counter()
+    records = run(list(range(n)), margins, draws, a.resume)
+    from jaxmanip.config import load_config
+
+    s = load_config().replay
+    tol = {
+        "pos": s.pos_tol,
+        "rot": s.rot_tol_deg,
+        "force": s.force_tol,
+        "robust_pos": s.robust_pos_tol,
+        "robust_rot": s.robust_rot_tol_deg,
+    }
+    out = {
+        "mode": "quick" if a.quick else "full",
+        "machine": mach,
+        "seeds": n,
+        "draws": draws,
+        "kp": s.kp,
+        "tolerance": tol,
+        "ranges": {
+            "friction": s.robust_friction,
+            "mass": s.robust_mass,
+            "radii": s.robust_radii,
+            "torque_noise": s.robust_torque_noise,
+            "pose": s.robust_pose,
+        },
+        "rows": summarise(records, margins, tol),
+        "total_s": time.perf_counter() - t0,
+    }
+    mach["load_after"] = C.load_average()
+    C.publish("bench_replay", out, render, write_md=not a.no_md)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,450 @@
+"""MuJoCo replay (jaxmanip/replay.py): an independent engine executes plans.
+
+Oracles: MuJoCo's own kinematics against jaxmanip's (a third implementation beside Pinocchio),
+the initial grasp's statics held in MuJoCo, plans tracked to sub-millimetre, and plans that are
+physically wrong (tampered) failing. The end-to-end cases plan once per session (the +-45 deg
+task of _planner_cases, seconds after compiling).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from _planner_cases import CFG, MODEL, write_config
+from hypothesis import given
+from hypothesis import strategies as st
+
+mujoco = pytest.importorskip("mujoco")
+
+from jaxmanip import replay as rp  # noqa: E402
+from jaxmanip.errors import ConfigError, JaxmanipError  # noqa: E402
+from jaxmanip.hand import forward_kinematics, plate_frames  # noqa: E402
+from jaxmanip.planfile import read_plan, write_plan  # noqa: E402
+
+SETTINGS = CFG.replay
+
+
+def _meta(cfg=CFG, model=MODEL) -> dict:
+    return {
+        "config": cfg.to_dict(),
+        "model": {
+            "urdf": model.urdf_path,
+            "urdf_xml": Path(model.urdf_path).read_text(),
+            "object_radii": list(cfg.object.radii),
+            "object_mass": cfg.object.mass,
+            "friction": cfg.contact.friction,
+            "gravity": list(cfg.world.gravity),
+        },
+        "solver": {"f_min": cfg.contact.f_min},
+    }
+
+
+def _grasp_plan(duration: float = 2.0) -> dict:
+    """A plan that holds the initial grasp still for ``duration`` (three samples, one RRR edge)."""
+    from jaxmanip.grasp import initial_grasp, initial_pose
+
+    g = initial_grasp(CFG, MODEL)
+    assert g.feasible
+    x, R = (np.asarray(a) for a in initial_pose(CFG))
+    F, J = MODEL.n_fingers, MODEL.n_joints
+    two = lambda a: np.stack([np.asarray(a, float)] * 3)  # noqa: E731
+    return {
+        "t": np.array([0.0, duration / 2, duration]),
+        "edge": np.zeros(3, int),
+        "object_pos": two(x),
+        "object_rot": two(R),
+        "q": two(g.q),
+        "qd": np.zeros((3, J)),
+        "tau": two(g.tau),
+        "contact_point": two(g.contacts.point),
+        "contact_normal": two(np.asarray(g.contacts.frame)[:, :, 2]),
+        "contact_force": two(g.force_world),
+        "mode": np.zeros((1, F), int),
+        "nodes_pos": two(x)[:2],
+        "nodes_rot": two(R)[:2],
+        "meta": _meta(),
+    }
+
+
+# --------------------------------------------------------------------------------------------
+# The model MuJoCo builds
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def sim():
+    return rp.build_model(_grasp_plan(), SETTINGS)
+
+
+@given(st.lists(st.floats(-1.0, 1.0), min_size=9, max_size=9))
+def test_mujoco_plate_frames_equal_jaxmanip_fk(sim, u):
+    """MuJoCo's forward kinematics of the URDF puts every plate where jaxmanip's FK does."""
+    lo, hi = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
+    q = lo + (np.asarray(u) + 1) / 2 * (hi - lo)
+    d = mujoco.MjData(sim.m)
+    d.qpos[sim.hand_qpos] = q
+    mujoco.mj_kinematics(sim.m, d)
+    R, p = forward_kinematics(MODEL, jnp.asarray(q))
+    Rb, face = (np.asarray(a) for a in plate_frames(MODEL, R, p))
+    for i, g in enumerate(sim.plate_geom):
+        Rg = d.geom_xmat[g].reshape(3, 3)
+        centre = d.geom_xpos[g] + Rg[:, 2] * sim.m.geom_size[g][2]
+        np.testing.assert_allclose(Rg, Rb[i], atol=1e-12)
+        np.testing.assert_allclose(centre, face[i], atol=1e-12)
+        np.testing.assert_allclose(sim.m.geom_size[g] * 2, MODEL.plate_size[i], atol=1e-12)
+
+
+def test_object_inertia_is_the_solid_ellipsoids(sim):
+    a, b, c = CFG.object.radii
+    m = CFG.object.mass
+    np.testing.assert_allclose(sim.m.body_mass[sim.object_body], m)
+    np.testing.assert_allclose(
+        sim.m.body_inertia[sim.object_body],
+        [m / 5 * (b * b + c * c), m / 5 * (a * a + c * c), m / 5 * (a * a + b * b)],
+    )
+    np.testing.assert_allclose(sim.m.geom_size[sim.object_geom], CFG.object.radii)
+
+
+def test_plates_collide_with_the_object_only(sim):
+    m = sim.m
+    g = list(sim.plate_geom)
+    for i in g:
+        for j in g:
+            assert not (m.geom_contype[i] & m.geom_conaffinity[j])
+        o = sim.object_geom
+        assert m.geom_contype[i] & m.geom_conaffinity[o]
+
+
+@pytest.mark.parametrize("radii", [0.97, 1.0, 1.03])
+def test_seated_object_touches_every_plate(radii):
+    """Re-seating (radii and pose perturbations) leaves every plate face tangent to the object."""
+    plan = _grasp_plan()
+    pert = rp.Perturbation(radii=radii, pose=0.002)
+    sim = rp.build_model(plan, SETTINGS, pert)
+    qpos, _ = rp.initial_state(sim, plan, pert, np.random.default_rng(3))
+    d = mujoco.MjData(sim.m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(sim.m, d)
+    fromto = np.zeros(6)
+    for g in sim.plate_geom:
+        dist = mujoco.mj_geomDistance(sim.m, d, int(g), sim.object_geom, 0.05, fromto)
+        assert abs(dist) < 2e-6, dist
+
+
+# --------------------------------------------------------------------------------------------
+# Statics and tracking
+# --------------------------------------------------------------------------------------------
+
+
+def test_initial_grasp_holds_the_object_for_two_seconds():
+    """The grasp's minimum-torque statics hold the object in MuJoCo: within 1 mm for 2 s, every
+    finger touching, MuJoCo's normal forces those of the cone solve."""
+    plan = _grasp_plan(2.0)
+    sim = rp.build_model(plan, SETTINGS)
+    tr = rp.simulate(sim, plan, SETTINGS)
+    assert tr.dropped_at is None
+    drift = np.linalg.norm(tr.object_pos - plan["object_pos"][0], axis=1)
+    assert drift.max() < 1e-3, drift.max()
+    assert tr.touching[10:].all()
+    fn_plan = np.einsum("fa,fa->f", plan["contact_force"][0], plan["contact_normal"][0])
+    np.testing.assert_allclose(np.median(tr.normal_force[200:], axis=0), fn_plan, rtol=0.02)
+    # the net contact force carries the weight
+    np.testing.assert_allclose(
+        tr.force[-1].sum(axis=0), -CFG.object.mass * np.asarray(CFG.world.gravity), atol=0.02
+    )
+
+
+def test_without_feedforward_torques_the_grasp_is_lost():
+    plan = _grasp_plan(2.0)
+    plan["tau"] = np.zeros_like(plan["tau"])
+    rep, _ = rp.replay(plan, SETTINGS)
+    assert not rep["within"]
+
+
+def test_reference_interpolates_the_plan():
+    """q* is the cubic Hermite interpolant: exact at the samples, qd* its derivative."""
+    rng = np.random.default_rng(0)
+    t = np.concatenate([np.linspace(0, 1, 6), np.linspace(1, 2, 6)])
+    edge = np.repeat([0, 1], 6)
+    q, qd, tau = rng.normal(size=(3, 12, 4))
+    plan = {"t": t, "edge": edge, "q": q, "qd": qd, "tau": tau}
+    # at the samples (the second copy of a boundary node: the next edge's)
+    ks = [0, 1, 2, 3, 4, 6, 7, 8, 9, 10]
+    q_ref, qd_ref, tau_ref, e = rp.reference(plan, t[ks])
+    np.testing.assert_allclose(q_ref, q[ks], atol=1e-12)
+    np.testing.assert_allclose(qd_ref, qd[ks], atol=1e-12)
+    np.testing.assert_allclose(tau_ref, tau[ks], atol=1e-12)
+    np.testing.assert_array_equal(e, edge[ks])
+    # qd* = d q*/dt between the samples
+    s = np.linspace(0.01, 1.99, 57)
+    h = 1e-6
+    qp, _, _, _ = rp.reference(plan, s + h)
+    qm, _, _, _ = rp.reference(plan, s - h)
+    _, qd_mid, _, _ = rp.reference(plan, s)
+    inner = np.abs(s - 1.0) > 2e-6
+    np.testing.assert_allclose(((qp - qm) / (2 * h))[inner], qd_mid[inner], atol=1e-6)
+    # held after the end
+    q_end, qd_end, _, _ = rp.reference(plan, np.array([5.0]))
+    np.testing.assert_allclose(q_end[0], q[-1])
+
+
+# --------------------------------------------------------------------------------------------
+# Perturbation specs
+# --------------------------------------------------------------------------------------------
+
+
+@given(
+    st.floats(0.1, 3.0),
+    st.floats(0.1, 3.0),
+    st.floats(0.5, 1.5),
+    st.floats(0.0, 0.5),
+    st.floats(0.0, 0.01),
+)
+def test_perturbation_spec_round_trips(friction, mass, radii, noise, pose):
+    p = rp.Perturbation(friction, mass, radii, noise, pose)
+    back = rp.parse_perturbation(",".join(f"{k}={v!r}" for k, v in dataclasses.asdict(p).items()))
+    assert back == p
+
+
+@pytest.mark.parametrize(
+    "spec, needle",
+    [
+        ("frict=0.8", "unknown key 'frict'"),
+        ("friction", "expected KEY=VALUE"),
+        ("mass=heavy", "mass: expected a number"),
+        ("radii=0", "radii: a factor must be > 0"),
+        ("torque_noise=-0.1", "torque_noise: must be >= 0"),
+        ("pose=nan", "pose: must be finite"),
+        ("mass=1.1,mass=1.2", "mass given twice"),
+    ],
+)
+def test_bad_perturbation_specs_are_named(spec, needle):
+    with pytest.raises(JaxmanipError, match=needle):
+        rp.parse_perturbation(spec)
+
+
+def test_replay_section_is_validated(tmp_path):
+    from jaxmanip.config import parse_config
+
+    data = CFG.to_dict()
+    data["replay"] = {"kp": -1.0}
+    with pytest.raises(ConfigError, match="replay.kp: must be > 0"):
+        parse_config(data, str(tmp_path / "x.toml"))
+    data["replay"] = {"robust_mass": [1.2, 1.0]}
+    with pytest.raises(ConfigError, match="replay.robust_mass: lower bound"):
+        parse_config(data, str(tmp_path / "x.toml"))
+    data["replay"] = {"solref_timeconst": 0.0005}
+    with pytest.raises(ConfigError, match="replay.solref_timeconst"):
+        parse_config(data, str(tmp_path / "x.toml"))
+    data["replay"] = {"gain": 1.0}
+    with pytest.raises(ConfigError, match="replay.gain: unknown key"):
+        parse_config(data, str(tmp_path / "x.toml"))
+    del data["replay"]  # the section may be left out: its defaults
+    assert parse_config(data, str(tmp_path / "x.toml")).replay == CFG.replay
+
+
+# --------------------------------------------------------------------------------------------
+# End to end: a real plan
+# --------------------------------------------------------------------------------------------
+
+
+def _plan_file(tmp_path_factory, cfg, name):
+    from jaxmanip.planfile import plan_arrays
+    from jaxmanip.tree import Planner
+
+    res, planner = None, Planner(cfg, MODEL)
+    for seed in range(4):  # the first seed whose plan has a sliding edge
+        (res,) = planner.run([seed])
+        if res.success and any(1 in np.asarray(e["mode"]) for e in res.path):
+            break
+    assert res is not None and res.success
+    path = tmp_path_factory.mktemp("replay") / name
+    write_plan(path, plan_arrays(res, cfg, MODEL))
+    return path
+
+
+@pytest.fixture(scope="module")
+def plan_path(tmp_path_factory):
+    return _plan_file(tmp_path_factory, CFG, "plan.npz")
+
+
+@pytest.fixture(scope="module")
+def nominal(plan_path):
+    plan = read_plan(plan_path)
+    return plan, rp.replay(plan, SETTINGS)
+
+
+@pytest.mark.slow
+def test_a_plan_replays_within_tolerance(nominal):
+    plan, (rep, tr) = nominal
+    assert rep["within"], rep["failures"]
+    assert (
+        rep["pos_err_final"] < SETTINGS.pos_tol and rep["rot_err_final_deg"] < SETTINGS.rot_tol_deg
+    )
+    assert rep["force_err_median"] < SETTINGS.force_tol
+    assert not rep["dropped"]
+    # rolling contacts do not slip (far less than the distance the contact travels)...
+    assert rep["slip_rolling_max"] < 1e-3
+    # ... and sliding ones slide as far as planned
+    for ed in rep["edges"]:
+        for sim_d, plan_d in zip(ed["slip_sliding"], ed["slip_sliding_plan"], strict=True):
+            if sim_d is not None and plan_d > 1e-3:
+                assert abs(sim_d - plan_d) < 0.1 * plan_d, (sim_d, plan_d)
+    json.dumps(rep)  # JSON-ready
+    assert len(rep["series"]["t"]) == plan["t"].shape[0]
+
+
+@pytest.mark.slow
+def test_replay_is_deterministic(nominal):
+    plan, _ = nominal
+    pert = rp.Perturbation(torque_noise=0.05, pose=0.001)
+    a, ta = rp.replay(plan, SETTINGS, pert, seed=7)
+    b, tb = rp.replay(plan, SETTINGS, pert, seed=7)
+    np.testing.assert_array_equal(ta.object_pos, tb.object_pos)
+    np.testing.assert_array_equal(ta.torque, tb.torque)
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}  # noqa: E731
+    assert json.dumps(strip(a)) == json.dumps(strip(b))
+    c, tc = rp.replay(plan, SETTINGS, pert, seed=8)
+    assert not np.array_equal(ta.torque, tc.torque)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("tamper", ["torques_zeroed", "finger_forces_reversed", "mass_doubled"])
+def test_a_tampered_plan_fails_replay(nominal, tamper):
+    plan, _ = nominal
+    bad = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in plan.items()}
+    bad["meta"] = json.loads(json.dumps(plan["meta"]))
+    if tamper == "torques_zeroed":
+        bad["tau"][:] = 0.0
+    elif tamper == "finger_forces_reversed":
+        bad["contact_force"][:, 1] *= -1.0
+    else:
+        bad["meta"]["model"]["object_mass"] *= 2.0
+    rep, _ = rp.replay(bad, SETTINGS)
+    assert not rep["within"], rep
+
+
+@pytest.mark.slow
+def test_robustness_draws_from_the_ranges(nominal):
+    plan, _ = nominal
+    s = dataclasses.replace(SETTINGS, robust_friction=(0.9, 0.95), robust_mass=(1.02, 1.05))
+    rob = rp.robustness(plan, s, 3, seed=1)
+    assert rob["n"] == 3 and len(rob["runs"]) == 3
+    for r in rob["runs"]:
+        assert 0.9 <= r["perturbation"]["friction"] <= 0.95
+        assert 1.02 <= r["perturbation"]["mass"] <= 1.05
+    assert rob["worst"] in rob["runs"]
+    assert rob["fraction"] == np.mean([r["within_robust"] for r in rob["runs"]])
+    again = rp.robustness(plan, s, 3, seed=1)
+    assert [r["perturbation"] for r in again["runs"]] == [r["perturbation"] for r in rob["runs"]]
+
+
+@pytest.mark.slow
+def test_friction_margin_plans_inside_the_narrower_cones(tmp_path_factory):
+    """contact.friction_margin m: every rolling contact's force within mu (1 - m) f_n (sliding
+    ones keep mu: kinetic friction), the plan checks and replays."""
+    from jaxmanip.check import check_plan
+
+    m = 0.2
+    cfg = dataclasses.replace(CFG, contact=dataclasses.replace(CFG.contact, friction_margin=m))
+    plan = read_plan(_plan_file(tmp_path_factory, cfg, "margin.npz"))
+    f, n = plan["contact_force"], plan["contact_normal"]
+    fn = np.einsum("kfa,kfa->kf", f, n)
+    ft = np.linalg.norm(f - fn[..., None] * n, axis=-1)
+    rolling = plan["mode"][plan["edge"]] == 0
+    mu = CFG.contact.friction
+    assert np.all((ft <= mu * (1 - m) * fn + 1e-6)[rolling])
+    assert np.all(ft <= mu * fn + 1e-6)
+    sliding_slack = (mu * fn - ft)[~rolling]
+    assert sliding_slack.size == 0 or np.median(sliding_slack) < 1e-3  # on the mu ray
+    assert all(c.ok for c in check_plan(plan)), [c.line() for c in check_plan(plan) if not c.ok]
+    rep, _ = rp.replay(plan)
+    assert rep["within"], rep["failures"]
+
+
+# --------------------------------------------------------------------------------------------
+# The command line
+# --------------------------------------------------------------------------------------------
+
+
+def _cli(*args, timeout=600):
+    return subprocess.run(
+        [sys.executable, "-m", "jaxmanip", *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+def _one_line_error(r, needle):
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert needle in lines[0], lines[0]
+
+
+def test_cli_bad_inputs(tmp_path):
+    _one_line_error(_cli("replay", tmp_path / "none.npz"), "plan file not found")
+    junk = tmp_path / "junk.npz"
+    junk.write_bytes(b"not a zip")
+    _one_line_error(_cli("replay", junk), "not a readable .npz plan file")
+    good = tmp_path / "grasp.npz"
+    arr = _grasp_plan(0.2)
+    arr["meta"] = np.array(json.dumps({**arr["meta"], **_counts()}))
+    write_plan(good, arr)
+    _one_line_error(_cli("replay", good, "--perturb", "mass=x"), "--perturb: mass")
+    _one_line_error(_cli("replay", good, "--robustness", "0"), "--robustness must be >= 1")
+    _one_line_error(
+        _cli("replay", good, "--robustness", "2", "--perturb", "mass=1.1"), "exclude each other"
+    )
+    _one_line_error(_cli("replay", good, "--json", tmp_path / "no" / "r.json"), "does not exist")
+    cfg = write_config(
+        tmp_path, dataclasses.replace(CFG, replay=dataclasses.replace(SETTINGS, kp=0.0))
+    )
+    _one_line_error(_cli("replay", good, "--config", cfg), "replay.kp: must be > 0")
+
+
+def _counts() -> dict:
+    return {"seed": 0, "mode_sequence": ["RRR"], "switches": 0, "edges": 1}
+
+
+def test_cli_replays_and_writes_json(tmp_path):
+    """A held grasp replays within tolerance: exit 0, the summary line, the JSON figures."""
+    path = tmp_path / "grasp.npz"
+    arr = _grasp_plan(0.5)
+    arr["meta"] = np.array(json.dumps({**arr["meta"], **_counts()}))
+    write_plan(path, arr)
+    out = tmp_path / "r.json"
+    r = _cli("replay", path, "--json", out)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "replay: within tolerance" in r.stdout
+    rep = json.loads(out.read_text())
+    assert rep["within"] and len(rep["edges"]) == 1
+    r = _cli("replay", path, "--perturb", "mass=3")
+    assert r.returncode == 1 and "OUTSIDE tolerance" in r.stdout, r.stdout + r.stderr
+
+
+@pytest.mark.slow
+def test_sweep_replays_each_plan(tmp_path):
+    """``sweep --replay``: each successful seed's record carries its replay; the table a column."""
+    cfg = write_config(tmp_path)
+    out = tmp_path / "r.jsonl"
+    r = _cli("sweep", "--config", cfg, "--seeds", "0:2", "--out", out, "--replay", timeout=900)
+    assert r.returncode == 0, r.stderr
+    recs = [json.loads(x) for x in out.read_text().splitlines() if x.strip()]
+    assert len(recs) == 2
+    for rec in recs:
+        if rec["success"]:
+            rep = rec["replay"]
+            assert rep["within"] is True and rep["pos_err_final"] < SETTINGS.pos_tol
+        else:
+            assert "replay" not in rec
+    assert "replay" in r.stdout.splitlines()[0]
+    assert "plans within tolerance" in r.stdout
