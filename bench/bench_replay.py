@@ -1,12 +1,12 @@
 """Plans executed in MuJoCo: tracking on the nominal model and under model error, per friction
 margin, and the wall time of a replay beside that of planning.
 
-    python bench/bench_replay.py --quick      # 4 seeds, margins 0 and 0.2, 2 robustness draws
-    python bench/bench_replay.py              # 16 seeds, margins 0, 0.1, 0.2, 8 draws each
+    python bench/bench_replay.py --quick      # 4 seeds, 2 variants, 2 robustness draws
+    python bench/bench_replay.py              # 16 seeds, every variant, 8 draws each
 
-The paper task (paper sampling), planner seed = 0..N-1, once per ``contact.friction_margin``
-(one compiled planner, moved between margins by ``Planner.set_task``: the margin is a traced
-number). Each plan is checked (``check_plan``) and replayed (``jaxmanip.replay``, the config's
+The paper task (paper sampling), planner seed = 0..N-1, once per variant: a friction margin
+(``contact.friction_margin``) and a squeeze (``contact.f_min``, the least normal force), one
+compiled planner moved between variants by ``Planner.set_task`` (both are traced numbers). Each plan is checked (``check_plan``) and replayed (``jaxmanip.replay``, the config's
 ``[replay]``): on the nominal model; under the issue's fixed model error (friction -20 %, object
 mass +10 %, torque noise 5 %); and under ``--draws`` perturbations drawn from the ``[replay]``
 robustness ranges. Records go to ``bench/results/replay.jsonl`` as each plan finishes
@@ -24,14 +24,39 @@ import _common as C
 
 OUT = C.RESULTS_DIR / "replay.jsonl"
 FIXED = "friction=0.8,mass=1.1,torque_noise=0.05"
-KEYS = ("within", "pos_err_final", "rot_err_final_deg", "force_err_median", "dropped", "wall_s")
+KEYS = (
+    "within",
+    "failures",
+    "pos_err_final",
+    "rot_err_final_deg",
+    "force_err_median",
+    "dropped",
+    "wall_s",
+)
 
 
 def _row(rep: dict) -> dict:
     return {k: rep[k] for k in KEYS} | {"within_robust": rep["within_robust"]}
 
 
-def run(seeds, margins, draws, resume: bool) -> list[dict]:
+# (friction_margin, f_min, effort_margin): the paper's (0, 0.1 N, 0) first
+VARIANTS = (
+    (0.0, 0.1, 0.0),
+    (0.1, 0.1, 0.0),
+    (0.2, 0.1, 0.0),
+    (0.0, 1.0, 0.0),
+    (0.2, 1.0, 0.0),
+    (0.0, 0.1, 0.2),
+    (0.2, 0.1, 0.2),
+)
+QUICK_VARIANTS = ((0.0, 0.1, 0.0), (0.2, 0.1, 0.2))
+
+
+def _key(r) -> tuple:
+    return (r["margin"], r.get("f_min", 0.1), r.get("effort_margin", 0.0), r["seed"])
+
+
+def run(seeds, variants, draws, resume: bool) -> list[dict]:
     C.setup_jax()
     from jaxmanip import replay as rp
     from jaxmanip.check import check_plan
@@ -45,16 +70,23 @@ def run(seeds, margins, draws, resume: bool) -> list[dict]:
         for line in OUT.read_text().splitlines():
             if line.strip():
                 r = json.loads(line)
-                done[(r["margin"], r["seed"])] = r
+                done[_key(r)] = r
     elif OUT.exists():
         OUT.unlink()
     base = load_config()
     model = load_model(base)
     planner = None
     fixed = rp.parse_perturbation(FIXED)
-    for margin in margins:
-        cfg = with_overrides(base, {"contact.friction_margin": margin})
-        todo = [s for s in seeds if (margin, s) not in done]
+    for margin, f_min, effort in variants:
+        cfg = with_overrides(
+            base,
+            {
+                "contact.friction_margin": margin,
+                "contact.f_min": f_min,
+                "hand.effort_margin": effort,
+            },
+        )
+        todo = [s for s in seeds if (margin, f_min, effort, s) not in done]
         if not todo:
             continue
         if planner is None:
@@ -63,7 +95,8 @@ def run(seeds, margins, draws, resume: bool) -> list[dict]:
         planner.set_task(cfg)
         for seed in todo:
             (res,) = planner.run([seed])
-            rec = {"margin": margin, "seed": seed, "success": res.success, "plan_s": res.time_s}
+            rec = {"margin": margin, "f_min": f_min, "effort_margin": effort, "seed": seed}
+            rec |= {"success": res.success, "plan_s": res.time_s}
             if res.success:
                 arrays = plan_arrays(res, cfg, model)
                 plan = {**arrays, "meta": json.loads(str(arrays["meta"]))}
@@ -74,16 +107,16 @@ def run(seeds, margins, draws, resume: bool) -> list[dict]:
                 rec["fixed"] = _row(rp.replay(plan, cfg.replay, fixed, seed=seed)[0])
                 rob = rp.robustness(plan, cfg.replay, draws, seed=seed)
                 rec["robust"] = [
-                    {"within_robust": r["within_robust"], **{k: r[k] for k in KEYS[1:]}}
+                    {"within_robust": r["within_robust"], **{k: r[k] for k in KEYS[2:]}}
                     | {"perturbation": r["perturbation"]}
                     for r in rob["runs"]
                 ]
-            done[(margin, seed)] = rec
+            done[_key(rec)] = rec
             with open(OUT, "a") as f:
                 f.write(json.dumps(rec) + "\n")
             n = rec.get("nominal", {})
             print(
-                f"margin {margin:g} seed {seed}: "
+                f"margin {margin:g} f_min {f_min:g} effort margin {effort:g} seed {seed}: "
                 + (
                     f"planned in {res.time_s:.1f} s, replay {n['pos_err_final'] * 1e3:.3f} mm / "
                     f"{n['rot_err_final_deg']:.3f} deg ({n['wall_s']:.2f} s wall); fixed error "
@@ -94,13 +127,13 @@ def run(seeds, margins, draws, resume: bool) -> list[dict]:
                 ),
                 flush=True,
             )
-    return [done[(m, s)] for m in margins for s in seeds if (m, s) in done]
+    return [done[(*v, s)] for v in variants for s in seeds if (*v, s) in done]
 
 
-def summarise(records, margins, tol) -> list[dict]:
+def summarise(records, variants) -> list[dict]:
     rows = []
-    for m in margins:
-        rs = [r for r in records if r["margin"] == m]
+    for m, f_min, effort in variants:
+        rs = [r for r in records if _key(r)[:3] == (m, f_min, effort)]
         ok = [r for r in rs if r["success"]]
         med = lambda v: statistics.median(v) if v else float("nan")  # noqa: E731
         nom = [r["nominal"] for r in ok]
@@ -109,6 +142,8 @@ def summarise(records, margins, tol) -> list[dict]:
         rows.append(
             {
                 "margin": m,
+                "f_min": f_min,
+                "effort_margin": effort,
                 "planned": len(ok),
                 "seeds": len(rs),
                 "checked": sum(r["check"] for r in ok),
@@ -141,7 +176,10 @@ def render(out: dict) -> str:
         "",
         C.machine_line(out["machine"], out["mode"]),
         "",
-        f"The paper task, seeds 0-{out['seeds'] - 1}, paper sampling, per `contact.friction_margin`. "
+        f"The paper task, seeds 0-{out['seeds'] - 1}, paper sampling, per friction margin "
+        "(`contact.friction_margin`: rolling contacts planned inside mu (1 - m)) and squeeze "
+        "(`contact.f_min`, the least normal force) and torque headroom (`hand.effort_margin`: "
+        "torques planned within (1 - m) of the efforts). "
         f"Nominal: the plan's own model; tolerance {t['pos'] * 1e3:g} mm / {t['rot']:g} deg at the goal, "
         f"normal forces {100 * t['force']:g} % (worst finger's median). Fixed error: `{FIXED}` "
         f"(the issue's target case); robust: draws from the `[replay]` ranges {out['ranges']}; "
@@ -154,6 +192,8 @@ def render(out: dict) -> str:
         rows.append(
             [
                 f"{r['margin']:g}",
+                f"{r['f_min']:g} N",
+                f"{r['effort_margin']:g}",
                 f"{r['planned']}/{r['seeds']} ({r['checked']} check)",
                 f"{r['plan_s_median']:.2f} s",
                 f"{r['nominal_within']}/{r['planned']}",
@@ -169,6 +209,8 @@ def render(out: dict) -> str:
         C.md_table(
             [
                 "margin",
+                "f_min",
+                "effort margin",
                 "planned",
                 "plan time (median)",
                 "nominal within",
@@ -195,10 +237,10 @@ def main() -> int:
     a = ap.parse_args()
     n = a.seeds or (4 if a.quick else 16)
     draws = a.draws or (2 if a.quick else 8)
-    margins = (0.0, 0.2) if a.quick else (0.0, 0.1, 0.2)
+    variants = QUICK_VARIANTS if a.quick else VARIANTS
     mach = C.machine("float64")
     t0 = time.perf_counter()
-    records = run(list(range(n)), margins, draws, a.resume)
+    records = run(list(range(n)), variants, draws, a.resume)
     from jaxmanip.config import load_config
 
     s = load_config().replay
@@ -223,7 +265,7 @@ def main() -> int:
             "torque_noise": s.robust_torque_noise,
             "pose": s.robust_pose,
         },
-        "rows": summarise(records, margins, tol),
+        "rows": summarise(records, variants),
         "total_s": time.perf_counter() - t0,
     }
     mach["load_after"] = C.load_average()

@@ -315,9 +315,11 @@ def check_plan(plan: dict) -> list[Check]:
         np.all((q >= lo - 1e-9) & (q <= hi + 1e-9)),
         f"min margin {np.min(np.minimum(q - lo, hi - q)):.3f} rad",
     )
+    scale = 1.0 - cfg.hand.effort_margin  # the plan's declared headroom
     add(
         "torque limits",
-        np.all(np.abs(tau) <= eff + 1e-9),
-        f"max |tau|/effort = {np.max(np.abs(tau) / eff):.3f}",
+        np.all(np.abs(tau) <= scale * eff + 1e-9),
+        f"max |tau|/effort = {np.max(np.abs(tau) / eff):.3f}"
+        + (f" (planned within {scale:g})" if scale < 1 else ""),
     )
     return out

@@ -1,4 +1,5 @@
-"""Command line: ``jaxmanip grasp | goal | plan | sweep | check | replay | show | figures``.
+"""Command line: ``jaxmanip grasp | goal | plan | sweep | report | check | replay | show |
+figures``.
 
 Bad input (a config, model or plan file, an option) prints one line ``jaxmanip: error: ...`` on
 stderr and exits with status 2; no traceback. Heavy imports happen inside the commands.
@@ -191,76 +192,119 @@ def cmd_sweep(args) -> int:
     seeds = parse_seeds(args.seeds)
     if args.batch is not None and args.batch < 1:
         raise JaxmanipError(f"--batch must be >= 1, got {args.batch}")
-    if args.workers < 1:
+    if args.workers is not None and args.workers < 1:
         raise JaxmanipError(f"--workers must be >= 1, got {args.workers}")
+    if args.address is not None and args.engine != "ray":
+        raise JaxmanipError("--address needs --engine ray")
+    if args.engine == "ray":
+        from .engines import require_ray
+
+        require_ray()  # a missing Ray is an error now, not after compiling
     if args.replay:
         from .replay import _mujoco
 
         _mujoco()  # a missing MuJoCo is an error now, not after the first plan
     out = Path(args.out)
     _check_writable(args.out, "--out")
-    done: dict[int, dict] = {}
+    if out.exists() and out.stat().st_size > 0 and not args.resume:
+        raise JaxmanipError(
+            f"--out {out} exists; pass --resume to continue it or choose another file"
+        )
+    cfg, model = _load(args)
+    from .study import grid, point_key, task_groups
+
+    points = grid(cfg, args.set or [], args.tasks)  # every point validated before planning
+    done: dict = {}
     if out.exists() and out.stat().st_size > 0:
-        if not args.resume:
-            raise JaxmanipError(
-                f"--out {out} exists; pass --resume to continue it or choose another file"
-            )
         from .sweep import read_results
 
         done = read_results(out)
     _x64()
     if args.cache is not None:
         _use_compilation_cache(args.cache)
-    cfg, model = _load(args)
-    from .report import table
-    from .sweep import append_result
-    from .tree import Planner
+    import jax
 
-    todo = [s for s in seeds if s not in done]
+    from .report import table
+    from .sweep import TaskRunner, append_result
+
+    # lockstep batches pay on a GPU; on the CPU one tree at a time was fastest (bench/)
+    default_batch = 1 if jax.default_backend() == "cpu" else 16
+    batch = max(1, min(args.batch or default_batch, len(seeds)))
+    groups = task_groups(points, seeds, batch, set(done))
+    n_todo = sum(len(g) for _, g in groups)
+    total = len(points) * len(seeds)
+    label = "tasks" if len(points) > 1 else "seeds"
     if done:
         print(
-            f"resuming: {len(seeds) - len(todo)} of {len(seeds)} seeds already in {out}",
+            f"resuming: {total - n_todo} of {total} {label} already in {out}",
             file=sys.stderr,
         )
-    if todo:
-        import jax
-
-        # lockstep batches pay on a GPU; on the CPU one tree at a time was fastest (bench/)
-        default_batch = 1 if jax.default_backend() == "cpu" else 16
-        batch = min(args.batch or default_batch, len(todo))
-        workers = min(args.workers, len(todo))
-        progress = _Progress(len(todo))
+    if len(points) > 1:
+        print(f"{len(points)} grid points x {len(seeds)} seeds = {total} tasks", file=sys.stderr)
+    if groups:
+        progress = _Progress(n_todo, label=label)
 
         def on_result(c):
             append_result(out, c, config=cfg.path)
-            done[c["seed"]] = c
+            done[(point_key(c.get("overrides") or {}), c["seed"])] = c
             progress.seed_done(c["success"])
 
-        print(
-            f"compiling the local planner (batch {batch}"
-            + (f", in each of {workers} processes" if workers > 1 else "")
-            + ") ...",
-            file=sys.stderr,
-            flush=True,
-        )
-        if workers == 1:
-            planner = Planner(cfg, model, batch=batch)
-            print(f"compiled in {planner.compile_s:.1f} s", file=sys.stderr, flush=True)
+        def on_compiled(s):
+            print(f"a planner compiled in {s:.1f} s", file=sys.stderr, flush=True)
             progress.restart()
-            from .sweep import record
 
-            planner.run(todo, on_done=lambda res: on_result(record(res, cfg, model, args.replay)))
+        if args.engine == "ray":
+            from .engines import run_ray
+
+            print("starting the Ray engine ...", file=sys.stderr, flush=True)
+            run_ray(
+                cfg,
+                points,
+                groups,
+                batch,
+                on_result,
+                workers=args.workers,
+                address=args.address,
+                replay=args.replay,
+                on_compiled=on_compiled,
+            )
         else:
-            from .sweep import run_workers
+            workers = min(args.workers or 1, len(groups))
+            print(
+                f"compiling the local planner (batch {batch}"
+                + (f", in each of {workers} processes" if workers > 1 else "")
+                + ") ...",
+                file=sys.stderr,
+                flush=True,
+            )
+            if workers == 1:
+                runner = TaskRunner(cfg, model, points, batch, args.replay, on_compiled)
+                for point, group in groups:
+                    runner.run(point, group, on_result)
+            else:
+                from .sweep import run_workers
 
-            def on_compiled(s):
-                print(f"a worker compiled in {s:.1f} s", file=sys.stderr, flush=True)
-                progress.restart()
-
-            run_workers(cfg.path, todo, batch, workers, on_result, on_compiled, args.replay)
+                run_workers(
+                    cfg.path, groups, batch, workers, on_result, on_compiled, args.replay, points
+                )
         progress.close()
-    print(table([done[s] for s in seeds if s in done]))
-    print(json.dumps({"seeds": len(seeds), "successes": sum(done[s]["success"] for s in seeds)}))
+    keys = [(point_key(p), s) for p in points for s in seeds]
+    if len(points) == 1:
+        print(table([done[k] for k in keys if k in done]))
+    else:
+        from .study import format_points
+
+        print(format_points(points, seeds, done))
+    print(
+        json.dumps(
+            {
+                "seeds": len(seeds),
+                "points": len(points),
+                "tasks": total,
+                "successes": sum(done[k]["success"] for k in keys if k in done),
+            }
+        )
+    )
     return 0
 
 
@@ -370,6 +414,37 @@ def _write_json(path: str, obj) -> None:
     os.replace(tmp, p)
 
 
+def cmd_report(args) -> int:
+    from .study import format_summary, read_study, summarise
+
+    records = read_study(args.results)
+    if args.by is not None and not any(args.by in (r.get("overrides") or {}) for r in records):
+        keys = sorted({k for r in records for k in (r.get("overrides") or {})})
+        raise JaxmanipError(
+            f"--by {args.by}: no record overrides it"
+            + (f" (the grid's keys: {', '.join(keys)})" if keys else " (the sweep had no grid)")
+        )
+    if args.rerun:
+        _check_writable(args.rerun, "--rerun")
+    rows = summarise(records, args.by)
+    print(format_summary(rows))
+    if args.json:
+        _check_writable(args.json, "--json")
+        _write_json(args.json, {"results": str(args.results), "by": args.by, "groups": rows})
+    if args.out:
+        from .study_viz import write_study_figures
+        from .viz import parse_size
+
+        for p in write_study_figures(records, args.out, size=parse_size(args.size)).values():
+            print(p)
+    if args.rerun:
+        from .study_viz import record_study
+
+        record_study(records, args.rerun)
+        print(f"recording written to {args.rerun}", file=sys.stderr)
+    return 0
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line on stderr and exit status 2."""
 
@@ -470,7 +545,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_plan.add_argument("--out", default=None, help="write the plan file (.npz) here")
     p_plan.add_argument("--rerun", default=None, help="write a rerun recording (.rrd) here")
     p_plan.set_defaults(func=cmd_plan)
-    sw = sub.add_parser("sweep", help="plan many seeds in lockstep batches; one JSON line per seed")
+    sw = sub.add_parser(
+        "sweep",
+        help="plan many seeds, over a grid of config overrides too; one JSON line per task",
+    )
     sw.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
     sw.add_argument("--seeds", required=True, help="START:STOP, N, or N,M,...")
     sw.add_argument(
@@ -482,9 +560,35 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument(
         "--workers",
         type=int,
-        default=1,
-        help="processes, each with its own compiled planner, taking seeds from a shared queue "
-        "(default 1)",
+        default=None,
+        help="processes (or Ray workers), each with its own compiled planner, taking tasks from "
+        "a shared queue (default 1; with --engine ray, one per CPU of the cluster)",
+    )
+    sw.add_argument(
+        "--set",
+        action="append",
+        default=None,
+        metavar="KEY=V1,V2,...",
+        help="a grid axis over any config key (repeatable: the grid is the product), e.g. "
+        "--set task.goal_angle_deg=10,30,50 --set contact.friction=0.4,0.5",
+    )
+    sw.add_argument(
+        "--tasks",
+        default=None,
+        metavar="random:N[:SEED]",
+        help="N random goals drawn from the config's [tasks] ranges, as grid points",
+    )
+    sw.add_argument(
+        "--engine",
+        choices=("local", "ray"),
+        default="local",
+        help="local: a process pool on this machine (default); ray: Ray tasks on a Ray cluster",
+    )
+    sw.add_argument(
+        "--address",
+        default=None,
+        help="with --engine ray: the cluster to join (e.g. ray://head:10001 or auto); default a "
+        "local Ray instance started for the sweep",
     )
     sw.add_argument(
         "--out", required=True, help="results file (.jsonl), appended as each seed finishes"
@@ -521,6 +625,22 @@ def build_parser() -> argparse.ArgumentParser:
         "is available, else write PLAN.rrd beside the plan",
     )
     sh.set_defaults(func=cmd_show)
+    rpt = sub.add_parser(
+        "report",
+        help="a study's results: success rate with its 95 % interval, times, candidates and "
+        "reasons per grid point; figures (capability map, times, reasons)",
+    )
+    rpt.add_argument("results", help="results file of jaxmanip sweep (.jsonl)")
+    rpt.add_argument(
+        "--by", default=None, metavar="KEY", help="group by this grid key instead of per point"
+    )
+    rpt.add_argument(
+        "--out", default=None, help="folder for capability.png, times.png, reasons.png"
+    )
+    rpt.add_argument("--size", default="1200x900", help="WIDTHxHEIGHT of the PNGs")
+    rpt.add_argument("--rerun", default=None, help="write a rerun recording (.rrd) here")
+    rpt.add_argument("--json", default=None, help="write the per-group figures here")
+    rpt.set_defaults(func=cmd_report)
     rp = sub.add_parser(
         "replay",
         help="execute a plan in MuJoCo (an independent physics engine) and report how it tracks; "

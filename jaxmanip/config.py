@@ -58,6 +58,9 @@ def _nonneg(kind="float", **kw):
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class HandSection:
     urdf: str = _field("path")
+    # plan every torque within (1 - effort_margin) of its URDF effort: headroom for the feedback
+    # that corrects model error when the plan runs (jaxmanip replay)
+    effort_margin: float = _field("float", lo=0.0, hi=0.9, default=0.0)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -179,6 +182,15 @@ class ReplaySection:
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
+class TasksSection:
+    """``jaxmanip sweep --tasks random:N[:SEED]``: the ranges random goals are drawn from (axis
+    uniform on the sphere; jaxmanip.tasks.random_goals). Every key may be left out."""
+
+    angle_deg: tuple = _field("floats", n=2, lo=0.0, hi=180.0, default=(10.0, 60.0))
+    translation: float = _nonneg(default=0.03)  # each component uniform in [-this, this] [m]
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class Config:
     """A validated task configuration. ``path`` is the file it came from (absolute)."""
 
@@ -193,6 +205,7 @@ class Config:
     solver: SolverSection
     cost: CostSection
     replay: ReplaySection = dataclasses.field(default_factory=ReplaySection)
+    tasks: TasksSection = dataclasses.field(default_factory=TasksSection)
     path: str = ""
 
     def to_dict(self) -> dict:
@@ -227,9 +240,10 @@ _SECTION_TYPES = {
     "solver": SolverSection,
     "cost": CostSection,
     "replay": ReplaySection,
+    "tasks": TasksSection,
 }
 # sections that may be left out (every key has a default)
-_OPTIONAL_SECTIONS = ("replay",)
+_OPTIONAL_SECTIONS = ("replay", "tasks")
 
 
 def _check_number(file, key, v, meta, want_int=False):
@@ -341,6 +355,9 @@ def _cross_checks(cfg: Config, file: str) -> None:
             raise ConfigError(
                 file, f"replay.{f.name}", f"lower bound {v[0]:g} exceeds upper {v[1]:g}"
             )
+    lo, hi = cfg.tasks.angle_deg
+    if hi < lo:
+        raise ConfigError(file, "tasks.angle_deg", f"lower bound {lo:g} exceeds upper {hi:g}")
     if cfg.replay.solref_timeconst < 2 * cfg.replay.timestep:
         raise ConfigError(
             file,

@@ -329,6 +329,10 @@ class Grasp:
     feasible: bool
 
 
+# jitted once here: called eagerly, solve_forces' loop would be lowered again for every task
+_solve_forces = jax.jit(friction.solve_forces)
+
+
 def statics_settings(cfg: Config) -> friction.SolverSettings:
     """Solver settings from the config's ``contact`` and ``solver`` sections, all steps run
     (one solve: the grasp's forces are the start of every plan, so take them converged rather
@@ -359,7 +363,7 @@ def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
     w = dynamics.object_wrench(cfg.object.mass, I_body, R0, zero, zero, zero, g)
     gH = dynamics.gravity_torques(model, q, g)
     F = model.n_fingers
-    sol = friction.solve_forces(
+    sol = _solve_forces(
         G,
         w,
         Jc,

@@ -74,6 +74,7 @@ class LocalPlannerParams:
       radii (3,), mass (), inertia (3, 3): the ellipsoid; gravity (3,) in {U}
       W (J,) torque weights of the cost (eq. 20)
       gap_tol, plate_margin, clearance, rank_tol: check tolerances [m, m, m, -]
+      effort_scale: the torque check's limit, ``(1 - hand.effort_margin)`` times the efforts
       baumgarte [1/s], recentre_gain [1/s], recentre_damping [m^2]
       solver: friction.SolverSettings
       body_points (P, 3): sample points on the links, in their link frames
@@ -93,6 +94,7 @@ class LocalPlannerParams:
     plate_margin: jnp.ndarray
     clearance: jnp.ndarray
     rank_tol: jnp.ndarray
+    effort_scale: jnp.ndarray
     baumgarte: jnp.ndarray
     recentre_gain: jnp.ndarray
     recentre_damping: jnp.ndarray
@@ -179,6 +181,7 @@ def params_from_config(
         plate_margin=f(c.plate_margin),
         clearance=f(c.clearance),
         rank_tol=f(c.rank_tol),
+        effort_scale=f(1.0 - cfg.hand.effort_margin),
         baumgarte=f(20.0),
         recentre_gain=f(cfg.planner.recentre_gain),
         recentre_damping=f(1e-3),
@@ -473,7 +476,7 @@ def _check_instant(model, params, mode, q, qd, qdd, inst: Instant, active=True, 
     sol = friction.solve_forces(
         G, w, J, tau0, params.W, sliding, v_rel[:, :2], params.solver, active=needed
     )
-    torque_ok = jnp.all(jnp.abs(sol.tau) <= jnp.asarray(model.effort, dt))
+    torque_ok = jnp.all(jnp.abs(sol.tau) <= params.effort_scale * jnp.asarray(model.effort, dt))
     f = sol.f.reshape(F, 3)
     f_world = jnp.einsum("fab,fb->fa", cs.frame, f)
     finite = (

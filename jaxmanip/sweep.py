@@ -18,14 +18,17 @@ def append_result(path: str | Path, counts: dict, **extra) -> None:
         os.fsync(f.fileno())
 
 
-def read_results(path: str | Path) -> dict[int, dict]:
-    """Seeds already finished in a results file. A final partial line (a sweep killed while
-    writing) is dropped from the file so that appending continues cleanly; any other bad line
-    is an error."""
+def read_results(path: str | Path) -> dict[tuple[str, int], dict]:
+    """Tasks already finished in a results file, keyed by ``(point key, seed)``
+    (:func:`jaxmanip.study.point_key` of the record's ``overrides``; ``"{}"`` for a plain
+    sweep). A final partial line (a sweep killed while writing) is dropped from the file so
+    that appending continues cleanly; any other bad line is an error."""
+    from .study import point_key
+
     path = Path(path)
     text = path.read_text(encoding="utf-8")
     lines = text.split("\n")
-    out: dict[int, dict] = {}
+    out: dict[tuple[str, int], dict] = {}
     good_len = 0
     for i, line in enumerate(lines):
         if not line.strip():
@@ -33,8 +36,8 @@ def read_results(path: str | Path) -> dict[int, dict]:
             continue
         try:
             rec = json.loads(line)
-            seed = int(rec["seed"])
-        except (ValueError, KeyError, TypeError):
+            key = (point_key(rec.get("overrides") or {}), int(rec["seed"]))
+        except (ValueError, KeyError, TypeError, AttributeError):
             if i == len(lines) - 1:  # the unterminated tail of an interrupted write
                 with open(path, "r+", encoding="utf-8") as f:
                     f.truncate(min(good_len, len(text.encode("utf-8"))))
@@ -42,7 +45,7 @@ def read_results(path: str | Path) -> dict[int, dict]:
             raise JaxmanipError(
                 f"{path}: line {i + 1} is not a sweep result; not resuming it"
             ) from None
-        out[seed] = rec
+        out[key] = rec
         good_len += len(line.encode("utf-8")) + 1
     return out
 
@@ -59,54 +62,85 @@ def replay_summary(result, cfg, model) -> dict:
     return summary(rep)
 
 
-def record(result, cfg, model, replay: bool) -> dict:
-    """A seed's sweep record; with ``replay``, a successful plan's replay figures under
-    ``replay``."""
+def record(result, cfg, model, replay: bool = False, overrides: dict | None = None) -> dict:
+    """A task's sweep record: the counts and diagnosis, the grid point's ``overrides`` and the
+    resolved config's ``config_hash``; with ``replay``, a successful plan's replay figures."""
+    from .study import config_hash
+
     rec = result.record()
+    rec["overrides"] = dict(overrides or {})
+    rec["config_hash"] = config_hash(cfg)
     if replay and result.success:
         rec["replay"] = replay_summary(result, cfg, model)
     return rec
 
 
-def _next_group(tasks, batch: int) -> tuple[list[int], bool]:
-    """Up to ``batch`` seeds from the shared task queue: the first waits, the rest only if
-    they are there now. ``(seeds, last)``: ``last`` once this worker's stop mark (None) came."""
-    import queue as queue_mod
+class TaskRunner:
+    """Plans (grid point, seeds) groups of a study in this process: one compiled Planner per
+    set of shape-deciding keys (:data:`jaxmanip.study.SHAPE_KEYS`), moved between the points
+    that share it by ``Planner.set_task`` (nothing recompiles there). ``on_compiled(seconds)``
+    after each compilation."""
 
-    group: list[int] = []
-    while len(group) < batch:
-        try:
-            seed = tasks.get() if not group else tasks.get_nowait()
-        except queue_mod.Empty:
-            break
-        if seed is None:
-            return group, True
-        group.append(seed)
-    return group, False
+    def __init__(self, cfg, model, points, batch: int, replay: bool = False, on_compiled=None):
+        self.cfg, self.model, self.points = cfg, model, points
+        self.batch, self.replay, self.on_compiled = batch, replay, on_compiled
+        self.planners: dict = {}
+        self.compiles = 0
+
+    def planner_for(self, cfg):
+        from .study import shape_key
+        from .tree import Planner
+
+        key = shape_key(cfg)
+        if key not in self.planners:
+            model = self.model if cfg.hand.urdf == self.cfg.hand.urdf else None
+            if model is None:
+                from .config import load_model
+
+                model = load_model(cfg)
+            self.planners[key] = Planner(cfg, model, batch=self.batch)
+            self.compiles += 1
+            if self.on_compiled is not None:
+                self.on_compiled(self.planners[key].compile_s)
+        planner = self.planners[key]
+        planner.set_task(cfg)
+        return planner
+
+    def run(self, point: int, seeds, on_record) -> None:
+        from .study import resolve
+
+        overrides = self.points[point]
+        cfg = resolve(self.cfg, overrides)
+        planner = self.planner_for(cfg)
+        model = planner.model
+        planner.run(
+            list(seeds),
+            on_done=lambda r: on_record(record(r, cfg, model, self.replay, overrides)),
+        )
 
 
-def _worker(config_path, tasks, batch, queue, replay=False):
-    """One sweep process: compile a Planner of ``batch`` trees, then plan the seeds it takes
-    from the shared ``tasks`` queue (up to ``batch`` at a time) until its stop mark; send
-    each seed's counts."""
+def _worker(config_path, points, tasks, batch, queue, replay=False):
+    """One sweep process: plan the (point, seeds) groups it takes from the shared ``tasks``
+    queue until its stop mark (None), compiling a Planner of ``batch`` trees once (per shape);
+    send each task's record."""
     try:
         import jax
 
         jax.config.update("jax_enable_x64", True)
         from .config import load_config, load_model
-        from .tree import Planner
 
         cfg = load_config(config_path)
-        model = load_model(cfg)
-        planner = Planner(cfg, model, batch=batch)
-        queue.put(("compiled", planner.compile_s))
-        last = False
-        while not last:
-            group, last = _next_group(tasks, batch)
-            if group:
-                planner.run(
-                    group, on_done=lambda r: queue.put(("result", record(r, cfg, model, replay)))
-                )
+        runner = TaskRunner(
+            cfg,
+            load_model(cfg),
+            points,
+            batch,
+            replay,
+            on_compiled=lambda s: queue.put(("compiled", s)),
+        )
+        while (group := tasks.get()) is not None:
+            point, seeds = group
+            runner.run(point, seeds, lambda rec: queue.put(("result", rec)))
         queue.put(("finished", None))
     except KeyboardInterrupt:  # the parent stops the sweep
         pass
@@ -115,14 +149,23 @@ def _worker(config_path, tasks, batch, queue, replay=False):
 
 
 def run_workers(
-    config_path, seeds, batch, workers, on_result, on_compiled=None, replay: bool = False
+    config_path,
+    groups,
+    batch,
+    workers,
+    on_result,
+    on_compiled=None,
+    replay: bool = False,
+    points=None,
 ):
-    """Plan ``seeds`` in ``workers`` processes (spawned, each with its own compiled planner of
-    ``batch`` trees; each takes the next seeds from a shared queue whenever it is free, so a
-    long seed does not hold back the others' share). ``on_result(counts)`` runs here, in the
-    parent, as each seed finishes; a plan depends on its seed only, not on the process or the
-    batch that planned it. A worker's error stops the sweep (JaxmanipError); so does
-    KeyboardInterrupt, after the workers are stopped (the results already passed on stay).
+    """Plan the ``groups`` (``(point index, [seeds])``, :func:`jaxmanip.study.task_groups`; or
+    a plain list of seeds, for the config as it is) in ``workers`` processes (spawned, each with
+    its own compiled planner of ``batch`` trees; each takes the next group from a shared queue
+    whenever it is free, so a long task does not hold back the others' share).
+    ``on_result(record)`` runs here, in the parent, as each task finishes; a plan depends on
+    its task only, not on the process or the batch that planned it. A worker's error stops the
+    sweep (JaxmanipError); so does KeyboardInterrupt, after the workers are stopped (the results
+    already passed on stay).
 
     With a persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``, which the processes
     inherit) the first process compiles alone and the others start once it has, to load its
@@ -131,16 +174,20 @@ def run_workers(
     import os
     import queue as queue_mod
 
+    if points is None:  # seeds of the config as it is
+        points = [{}]
+        groups = [(0, [int(s)]) for s in groups]
     ctx = mp.get_context("spawn")
     q, tasks = ctx.Queue(), ctx.Queue()
-    workers = max(1, min(workers, len(seeds)))
-    batch = max(1, min(batch, -(-len(seeds) // workers)))
-    for seed in seeds:
-        tasks.put(int(seed))
-    for _ in range(workers):  # one stop mark each, behind every seed (the queue is FIFO)
+    workers = max(1, min(workers, len(groups)))
+    for g in groups:
+        tasks.put((int(g[0]), [int(s) for s in g[1]]))
+    for _ in range(workers):  # one stop mark each, behind every group (the queue is FIFO)
         tasks.put(None)
     procs = [
-        ctx.Process(target=_worker, args=(config_path, tasks, batch, q, replay), daemon=True)
+        ctx.Process(
+            target=_worker, args=(config_path, points, tasks, batch, q, replay), daemon=True
+        )
         for _ in range(workers)
     ]
     staggered = bool(os.environ.get("JAX_COMPILATION_CACHE_DIR"))

@@ -220,22 +220,24 @@ def test_sweep_killed_then_resumed(tmp_path):
          "--cache", str(cache)]
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert "in each of 2 processes" in r.stderr and r.stderr.count("a worker compiled") == 2
+    assert "in each of 2 processes" in r.stderr and r.stderr.count("a planner compiled") == 2
     assert _records(par) == want
     assert any(cache.iterdir()), "nothing was written to the compilation cache"
 
 
-def test_worker_groups_from_the_shared_queue():
-    """A sweep worker takes up to `batch` seeds at a time and stops at its own mark, leaving
-    the rest of the queue (another worker's seeds and mark) alone."""
-    import queue
+def test_task_groups_are_per_point_and_skip_done_tasks():
+    """Work comes in groups of at most `batch` seeds of one grid point (lockstep trees share a
+    task), point-major, without the (point, seed) pairs already recorded."""
+    from jaxmanip.study import point_key, task_groups
 
-    from jaxmanip.sweep import _next_group
-
-    q = queue.Queue()
-    for item in (4, 7, 9, None, None):
-        q.put(item)
-    assert _next_group(q, 2) == ([4, 7], False)
-    assert _next_group(q, 2) == ([9], True)
-    assert _next_group(q, 2) == ([], True)
-    assert q.empty()
+    points = [{}, {"planner.goal_bias": 0.2}]
+    done = {(point_key({}), 1), (point_key(points[1]), 0)}
+    assert task_groups(points, [0, 1, 2], 2, done) == [(0, [0, 2]), (1, [1, 2])]
+    assert task_groups(points, [0, 1, 2], 1) == [
+        (0, [0]),
+        (0, [1]),
+        (0, [2]),
+        (1, [0]),
+        (1, [1]),
+        (1, [2]),
+    ]

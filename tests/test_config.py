@@ -72,6 +72,7 @@ def test_default_config_loads():
         "solver",
         "cost",
         "replay",
+        "tasks",
     }
     # round trip: the resolved mapping validates to the same config
     assert parse_config(d, cfg.path) == cfg

@@ -347,13 +347,18 @@ def test_robustness_draws_from_the_ranges(nominal):
 
 
 @pytest.mark.slow
-def test_friction_margin_plans_inside_the_narrower_cones(tmp_path_factory):
+def test_margins_plan_inside_the_narrower_limits(tmp_path_factory):
     """contact.friction_margin m: every rolling contact's force within mu (1 - m) f_n (sliding
-    ones keep mu: kinetic friction), the plan checks and replays."""
+    ones keep mu: kinetic friction); hand.effort_margin e: every torque within (1 - e) of its
+    effort; the plan checks and replays."""
     from jaxmanip.check import check_plan
 
-    m = 0.2
-    cfg = dataclasses.replace(CFG, contact=dataclasses.replace(CFG.contact, friction_margin=m))
+    m, e = 0.2, 0.25
+    cfg = dataclasses.replace(
+        CFG,
+        contact=dataclasses.replace(CFG.contact, friction_margin=m),
+        hand=dataclasses.replace(CFG.hand, effort_margin=e),
+    )
     plan = read_plan(_plan_file(tmp_path_factory, cfg, "margin.npz"))
     f, n = plan["contact_force"], plan["contact_normal"]
     fn = np.einsum("kfa,kfa->kf", f, n)
@@ -364,6 +369,7 @@ def test_friction_margin_plans_inside_the_narrower_cones(tmp_path_factory):
     assert np.all(ft <= mu * fn + 1e-6)
     sliding_slack = (mu * fn - ft)[~rolling]
     assert sliding_slack.size == 0 or np.median(sliding_slack) < 1e-3  # on the mu ray
+    assert np.all(np.abs(plan["tau"]) <= (1 - e) * np.asarray(MODEL.effort) + 1e-9)
     assert all(c.ok for c in check_plan(plan)), [c.line() for c in check_plan(plan) if not c.ok]
     rep, _ = rp.replay(plan)
     assert rep["within"], rep["failures"]
