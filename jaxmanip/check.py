@@ -64,11 +64,18 @@ def _omega(R, t, edge):
 
 
 def check_plan(plan: dict) -> list[Check]:
+    """Re-verify a read plan (:func:`~jaxmanip.planfile.read_plan`) from its own samples and
+    the model its meta names; one :class:`Check` per property. Host-side; computes in float64
+    inside a ``jax.enable_x64`` context, leaving the process's setting as it was."""
+    with jax.enable_x64(True):
+        return _check_plan(plan)
+
+
+def _check_plan(plan: dict) -> list[Check]:
     from . import dynamics, ellipsoid
     from .contact import mode_name
     from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
 
-    jax.config.update("jax_enable_x64", True)
     cfg, model = plan_model(plan)
     meta = plan["meta"]
     t, edge = plan["t"], plan["edge"]

@@ -84,7 +84,7 @@ def cmd_plan(args) -> int:
         file=sys.stderr,
         flush=True,
     )
-    progress = _Progress(1, label="iterations")
+    progress = _PlanProgress(planner, cfg.planner.max_iterations)
     (res,) = planner.run([args.seed], on_step=lambda live, queued: progress.tick())
     progress.close()
     print(table([res.counts()]))
@@ -109,6 +109,43 @@ def cmd_plan(args) -> int:
     return 0
 
 
+class _PlanProgress:
+    """Candidates tried, subgoals and elapsed time of one search on stderr: rewritten in place
+    on a terminal, otherwise a line at the first batched call and then every 5 s."""
+
+    def __init__(self, planner, max_iterations: int):
+        import time
+
+        self.planner, self.max = planner, max_iterations
+        self.tty = sys.stderr.isatty()
+        self.last = time.perf_counter() - 10.0  # the first call shows
+        self.shown = False
+
+    def tick(self):
+        import time
+
+        now = time.perf_counter()
+        if not self.tty and now - self.last < 5.0:
+            return
+        self.last = now
+        for t in self.planner.live():
+            msg = (
+                f"candidates {t['candidates']}/{self.max}  subgoals {t['subgoals']}  "
+                f"elapsed {t['elapsed_s']:.0f} s"
+            )
+            print(
+                ("\r  " if self.tty else "  ") + msg,
+                end="" if self.tty else "\n",
+                file=sys.stderr,
+                flush=True,
+            )
+            self.shown = True
+
+    def close(self):
+        if self.tty and self.shown:
+            print(file=sys.stderr)
+
+
 class _Progress:
     """A one-line progress display on stderr (seeds done, successes, ETA)."""
 
@@ -124,11 +161,6 @@ class _Progress:
         import time
 
         self.t0 = time.perf_counter()
-
-    def tick(self):
-        self.ticks += 1
-        if self.tty and self.label == "iterations":
-            print(f"\r  {self.ticks} batched REACHABLE calls", end="", file=sys.stderr, flush=True)
 
     def seed_done(self, success: bool):
         import time
@@ -257,7 +289,7 @@ def cmd_sweep(args) -> int:
             from .engines import run_ray
 
             print("starting the Ray engine ...", file=sys.stderr, flush=True)
-            run_ray(
+            info = run_ray(
                 cfg,
                 points,
                 groups,
@@ -267,6 +299,10 @@ def cmd_sweep(args) -> int:
                 address=args.address,
                 replay=args.replay,
                 on_compiled=on_compiled,
+            )
+            print(
+                f"Ray: {info['workers']} workers, compilations per worker {info['compiles']}",
+                file=sys.stderr,
             )
         else:
             workers = min(args.workers or 1, len(groups))

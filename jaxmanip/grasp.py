@@ -433,7 +433,7 @@ def format_grasp(g: Grasp, model: HandModel, cfg: Config) -> str:
         )
     lines.append(
         f"  sum of forces [N]: ({', '.join(f'{x:+.3f}' for x in g.force_world.sum(0))})  "
-        f"weight: {cfg.object.mass * 9.81:.3f} N"
+        f"weight: {cfg.object.mass * float(np.linalg.norm(cfg.world.gravity)):.3f} N"
     )
     lines.append("")
     lines.append("joint torques [N m] (g_H + J^T f), limits from the URDF:")

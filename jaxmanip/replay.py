@@ -593,20 +593,21 @@ def evaluate(plan: dict, trace: Trace, sim: SimModel, settings, plan_slip_speed=
     """The replay's figures, per edge and at the goal (JSON-ready), and whether they are within
     the ``[replay]`` tolerances (``within``, with the ``failures`` named).
 
-    Normal-force error: ``|f_sim - f_plan| / max(f_plan, 10 f_min)`` per (sample, finger) (the
-    floor keeps near-``f_min`` samples from dominating a relative figure); ``force_err_median``
+    Normal-force error: ``|f_sim - f_plan| / max(f_plan, f_floor)`` per (sample, finger),
+    ``f_floor`` a tenth of the plan's median normal force (so that samples near zero force do
+    not dominate a relative figure); ``force_err_median``
     is the worst finger's median, ``force_err_p90`` the 90th percentile over all. Slip: the
     simulated slip distance of each contact (integral of its tangential slip speed), while it is
     planned rolling, and while it is planned sliding beside the plan's own.
     """
     s = settings
-    f_min = float(plan["meta"]["solver"]["f_min"])
     err = errors(plan, trace)
     dt = float(sim.m.opt.timestep)
     mode = np.asarray(plan["mode"], bool)
     E, F = mode.shape
     ps = plan_slip(sim, plan) if plan_slip_speed is None else plan_slip_speed
-    rel = np.abs(err["fn_sim"] - err["fn_plan"]) / np.maximum(err["fn_plan"], 10 * f_min)
+    floor = 0.1 * float(np.median(err["fn_plan"]))
+    rel = np.abs(err["fn_sim"] - err["fn_plan"]) / np.maximum(err["fn_plan"], floor)
     rel[~err["alive"]] = np.nan
     ratio = np.abs(trace.torque) / sim.effort[None, :]
     edges = []

@@ -439,6 +439,7 @@ class Planner:
         order = list(queue)
         queue.reverse()
         slots: list[_Tree | None] = [None] * B
+        self._slots = slots  # for live()
         results: dict[int, PlanResult] = {}
         J = self.model.n_joints
         cap = cfg.planner.capacity
@@ -576,6 +577,21 @@ class Planner:
             if on_step is not None:
                 on_step(sum(s is not None for s in slots), len(queue))
         return [results[s] for s in order]
+
+    def live(self) -> list[dict]:
+        """The trees growing now (call from ``on_step``): per tree its seed, candidates tried,
+        subgoals added and elapsed seconds."""
+        now = time.perf_counter()
+        return [
+            {
+                "seed": tr.seed,
+                "candidates": tr.candidates,
+                "subgoals": tr.n - 1,
+                "elapsed_s": now - tr.started,
+            }
+            for tr in getattr(self, "_slots", [])
+            if tr is not None
+        ]
 
     def _edge_dict(self, res, i, best, dT):
         # index on the host (indexing the device array compiles eager slices); a copy, not a

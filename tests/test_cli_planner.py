@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -132,9 +133,19 @@ def test_plan_then_check(tmp_path):
     r = _run(["plan", "--config", str(cfg), "--seed", "1", "--out", str(tmp_path / "p.npz")])
     assert r.returncode == 0, r.stderr
     assert "mode sequence: RRR" in r.stdout and "paper, Table II" in r.stdout
+    # progress while it searches: candidates, subgoals, elapsed (a line, off a terminal)
+    assert re.search(r"candidates \d+/150  subgoals \d+  elapsed \d+ s", r.stderr), r.stderr
     c = _run(["check", str(tmp_path / "p.npz")])
     assert c.returncode == 0, c.stdout
     assert c.stdout.count("PASS") >= 12 and "0 failed" in c.stdout
+    # as a library call, check_plan computes in float64 without turning x64 on for the process
+    code = (
+        "import jax; from jaxmanip.planfile import read_plan; from jaxmanip.check import "
+        f"check_plan; cs = check_plan(read_plan({str(tmp_path / 'p.npz')!r})); "
+        "assert all(c.ok for c in cs); assert not jax.config.jax_enable_x64"
+    )
+    lib = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert lib.returncode == 0, lib.stderr
     # a perturbed plan fails, exit 1
     with np.load(tmp_path / "p.npz") as z:
         arrays = {k: z[k] for k in z.files}

@@ -302,6 +302,22 @@ def test_a_plan_replays_within_tolerance(nominal):
 
 
 @pytest.mark.slow
+def test_figures_draw_a_saved_replay(nominal, plan_path, tmp_path):
+    from jaxmanip.cli import _write_json
+
+    plan, (rep, _) = nominal
+    js = tmp_path / "replay.json"
+    _write_json(js, rep)
+    out = tmp_path / "figs"
+    r = _cli("figures", plan_path, "--out", out, "--size", "400x300", "--replay", js)
+    assert r.returncode == 0, r.stderr
+    assert (out / "replay.png").stat().st_size > 0 and (out / "tree.png").exists()
+    js.write_text("{}")
+    r = _cli("figures", plan_path, "--out", out, "--replay", js)
+    assert r.returncode == 2 and "not a replay report" in r.stderr
+
+
+@pytest.mark.slow
 def test_replay_is_deterministic(nominal):
     plan, _ = nominal
     pert = rp.Perturbation(torque_noise=0.05, pose=0.001)
@@ -435,6 +451,15 @@ def test_cli_replays_and_writes_json(tmp_path):
     assert rep["within"] and len(rep["edges"]) == 1
     r = _cli("replay", path, "--perturb", "mass=3")
     assert r.returncode == 1 and "OUTSIDE tolerance" in r.stdout, r.stdout + r.stderr
+    # --robustness: N draws, one progress line each, the fraction within and the worst case
+    rob = tmp_path / "rob.json"
+    r = _cli("replay", path, "--robustness", "3", "--seed", "4", "--json", rob)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "robustness: 3/3 replays within 3 mm / 1.5 deg" in r.stdout
+    assert r.stderr.count("  run ") == 3
+    runs = json.loads(rob.read_text())["robustness"]["runs"]
+    lo, hi = SETTINGS.robust_friction
+    assert len(runs) == 3 and all(lo <= x["perturbation"]["friction"] <= hi for x in runs)
 
 
 @pytest.mark.slow
