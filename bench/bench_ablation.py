@@ -47,7 +47,7 @@ from bench_reachable import make_edges  # noqa: E402
 
 from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.reachable import params_from_config, reachable  # noqa: E402
+from jaxmanip.local_planner import params_from_config, reachable  # noqa: E402
 from jaxmanip.xla_flags import YNN_OFF  # noqa: E402
 
 
@@ -72,7 +72,10 @@ def baseline_package(rev: str, where: Path):
         dest.parent.mkdir(parents=True, exist_ok=True)
         dest.write_text(text)
     sys.path.insert(0, str(where))
-    mods = {m: importlib.import_module(f"jaxmanip_base.{m}") for m in ("config", "reachable")}
+    mods = {"config": importlib.import_module("jaxmanip_base.config")}
+    # the local planner's module: local_planner.py, reachable.py before it was renamed
+    name = "local_planner" if (pkg / "local_planner.py").exists() else "reachable"
+    mods["reachable"] = importlib.import_module(f"jaxmanip_base.{name}")
     cfg = mods["config"].load_config(str(where / "configs" / "yashima2004.toml"))
     return mods, cfg
 

@@ -42,7 +42,7 @@ import numpy as np  # noqa: E402
 from jaxmanip import geometry  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose  # noqa: E402
-from jaxmanip.reachable import (  # noqa: E402
+from jaxmanip.local_planner import (  # noqa: E402
     Edge,
     _check_instant,
     _velocity,

@@ -40,7 +40,7 @@ import scipy.sparse as sp  # noqa: E402
 from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.friction import solve_forces  # noqa: E402
-from jaxmanip.reachable import params_from_config, solver_settings  # noqa: E402
+from jaxmanip.local_planner import params_from_config, solver_settings  # noqa: E402
 
 CFG = load_config()
 MODEL = load_model(CFG)

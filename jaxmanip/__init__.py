@@ -1,15 +1,92 @@
 """jaxmanip: randomized manipulation planning with contact-mode switching (Yashima 2004), in JAX.
 
-The public API; see DESIGN.md for the architecture: config -> model -> kernels -> reachable ->
-tree -> plan file -> viz/CLI.
+The public API (``__all__``), loaded on first use so that ``import jaxmanip`` and the command
+line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU when
+``jax_enable_x64`` is on, any float dtype otherwise):
+
+- kinematics: :func:`forward_kinematics` (link frames), :func:`plate_frames` (plates),
+  :func:`point_jacobian`; :func:`contact_state` (contacts at an instant, eqs. 1-3),
+  :func:`grasp_map`, :func:`hand_jacobian` (G and J of eq. 5);
+- dynamics: :func:`mass_matrix`, :func:`inverse_dynamics`, :func:`gravity_torques` (eq. 11),
+  :func:`object_wrench` (eq. 10);
+- the force solver: :func:`solve_forces` with :class:`SolverSettings` (eqs. 6, 7);
+- the local planner: :func:`reachable` on a batch of :class:`Edge` (REACHABLE + OPTIMAL_CM,
+  Fig. 5), answering a :class:`ReachResult` with :class:`Reason` codes; its parameters from a
+  config, :func:`params_from_config`; :func:`admissible_modes` (eq. 19), :func:`mode_name`.
+
+Host-side (numpy, Python): :func:`load_config`, :func:`load_model`; :class:`Planner` (one seed
+or a lockstep batch, EXTEND_RANDOM_TREE of Fig. 4) and :func:`plan`; :func:`initial_grasp`;
+plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`, :func:`plan_model`,
+:func:`check_plan`; the MuJoCo replay :func:`replay_plan` (``jaxmanip.replay.replay``; the ``sim`` extra).
 """
 
-from .config import Config as Config
-from .config import load_config as load_config
-from .config import load_model as load_model
-from .errors import ConfigError as ConfigError
-from .errors import JaxmanipError as JaxmanipError
-from .hand import HandModel as HandModel
-from .hand import load_hand as load_hand
+from __future__ import annotations
+
+import importlib
 
 __version__ = "0.1.0"
+
+# public name -> the module that defines it
+_API = {
+    "Config": "config",
+    "load_config": "config",
+    "load_model": "config",
+    "ConfigError": "errors",
+    "JaxmanipError": "errors",
+    "PlanFileError": "errors",
+    "HandModel": "hand",
+    "load_hand": "hand",
+    "forward_kinematics": "hand",
+    "plate_frames": "hand",
+    "point_jacobian": "hand",
+    "contact_state": "contact",
+    "grasp_map": "contact",
+    "hand_jacobian": "contact",
+    "admissible_modes": "contact",
+    "mode_name": "contact",
+    "mass_matrix": "dynamics",
+    "inverse_dynamics": "dynamics",
+    "gravity_torques": "dynamics",
+    "object_wrench": "dynamics",
+    "solve_forces": "friction",
+    "SolverSettings": "friction",
+    "ForceSolution": "friction",
+    "reachable": "local_planner",
+    "Edge": "local_planner",
+    "make_edges": "local_planner",
+    "ReachResult": "local_planner",
+    "Reason": "local_planner",
+    "reason_name": "local_planner",
+    "LocalPlannerParams": "local_planner",
+    "params_from_config": "local_planner",
+    "solver_settings": "local_planner",
+    "initial_grasp": "grasp",
+    "initial_pose": "grasp",
+    "goal_pose": "grasp",
+    "resolve_task": "grasp",
+    "Planner": "tree",
+    "PlanResult": "tree",
+    "plan": "tree",
+    "read_plan": "planfile",
+    "write_plan": "planfile",
+    "plan_arrays": "planfile",
+    "plan_model": "planfile",
+    "check_plan": "check",
+    # the module jaxmanip.replay holds it, so the package attribute `replay` is that module
+    "replay_plan": ("replay", "replay"),
+}
+__all__ = sorted(_API) + ["__version__"]
+
+
+def __getattr__(name: str):
+    where = _API.get(name)
+    if where is None:
+        raise AttributeError(f"module 'jaxmanip' has no attribute {name!r}")
+    mod, attr = where if isinstance(where, tuple) else (where, name)
+    value = getattr(importlib.import_module(f".{mod}", __name__), attr)
+    globals()[name] = value  # later lookups skip this function
+    return value
+
+
+def __dir__():
+    return sorted(set(__all__) | set(globals()))

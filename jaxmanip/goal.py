@@ -2,7 +2,7 @@
 
 At X_goal, from each of a family of start postures, the plates are put on the object by the
 grasp's inverse kinematics (:func:`jaxmanip.grasp.solve_ik`) and the hand is checked as
-REACHABLE checks a step, at rest (:func:`jaxmanip.reachable._check_instant` with qd = qdd = 0
+REACHABLE checks a step, at rest (:func:`jaxmanip.local_planner._check_instant` with qd = qdd = 0
 and the object still): every plate touching inside its face, joints within their limits,
 clearance between fingers and from the object, holding forces in the cones (every contact
 sticking, the all-rolling mode; eqs. 6, 10) and torques within the efforts (eq. 11). The rank
@@ -32,7 +32,7 @@ from .contact import contact_state, grasp_map, hand_jacobian
 from .geometry import ObjectState
 from .grasp import goal_pose, initial_grasp, resolve_task
 from .linalg import spd_solve
-from .reachable import REASON_NAMES, Instant, Reason, _check_instant, _geometric_checks
+from .local_planner import REASON_NAMES, Instant, Reason, _check_instant, _geometric_checks
 
 JOINT1_OFFSETS_DEG = (-40.0, -20.0, 0.0, 20.0, 40.0)  # every finger's first joint
 JOINT2_OFFSETS_DEG = (-15.0, 0.0, 15.0)  # every finger's second joint
@@ -43,7 +43,7 @@ JOINT3_OFFSETS_DEG = (-15.0, 0.0, 15.0)  # every finger's third joint
 class GoalGrasp:
     """The static check at X_goal, per start posture L (host arrays).
 
-    names (L,) start posture names; reason (L,) :class:`~jaxmanip.reachable.Reason` codes (OK: held);
+    names (L,) start posture names; reason (L,) :class:`~jaxmanip.local_planner.Reason` codes (OK: held);
     q (L, J) joint angles; force (L, F, 3) finger-on-object forces in {U}; tau (L, J);
     margin (L, F) cone margins mu f_n - |f_t| [N]; cost (L,) tau^T W tau; point (L, F, 3)
     contact points in {U}; best: the held start posture of least torque cost
@@ -132,9 +132,9 @@ def _check_static(model, params, q, x, R):
 
 def goal_grasp(cfg, model, params=None, extra=()) -> GoalGrasp:
     """Host: the static check at X_goal from every :func:`starts` posture (see the module
-    docstring). ``params``: the local planner's (:func:`jaxmanip.reachable.params_from_config`),
+    docstring). ``params``: the local planner's (:func:`jaxmanip.local_planner.params_from_config`),
     when the caller has them; ``extra``: more (name, q) start postures."""
-    from .reachable import params_from_config
+    from .local_planner import params_from_config
 
     cfg = resolve_task(cfg, model)
     params = params_from_config(cfg, model) if params is None else params

@@ -183,7 +183,7 @@ def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg):
 def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> list[str]:
     """The clearance checks of REACHABLE (links vs the object, points of different fingers) at
     one hand state (host arrays)."""
-    from .reachable import body_points
+    from .local_planner import body_points
 
     links, local, finger, on_obj, between = body_points(model)
     pts = cs.link_p[links] + np.einsum("pab,pb->pa", cs.link_R[links], local)
@@ -338,7 +338,7 @@ def statics_settings(cfg: Config) -> friction.SolverSettings:
     (one solve: the grasp's forces are the start of every plan, so take them converged rather
     than at the first step where the verdict is decided)."""
     from ._pytree import replace
-    from .reachable import solver_settings
+    from .local_planner import solver_settings
 
     return replace(solver_settings(cfg), early_exit=False)
 

@@ -35,7 +35,7 @@ KEYS = SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot", "meta")
 def plan_arrays(result, cfg, model) -> dict:
     """The plan file's arrays and meta for a successful :class:`~jaxmanip.tree.PlanResult`."""
     from . import __version__
-    from .reachable import solver_settings
+    from .local_planner import solver_settings
 
     if not result.success:
         raise ValueError("plan_arrays needs a successful plan")
@@ -102,7 +102,7 @@ def tree_meta(result) -> dict:
     candidate with the node it was tried from and the per-mode reason names."""
     from .contact import mode_name
     from .geometry import quat_wxyz_from_matrix
-    from .reachable import reason_name
+    from .local_planner import reason_name
 
     quat = lambda R: [float(v) for v in np.asarray(quat_wxyz_from_matrix(np.asarray(R)))]  # noqa: E731
     return {

@@ -1,7 +1,7 @@
 """EXTEND_RANDOM_TREE: the global planner (paper Fig. 4), many seeds in lockstep.
 
 A thin host loop. Each live tree contributes one edge per iteration to ONE batched
-:func:`~jaxmanip.reachable.reachable` call: its first edge is X_init -> X_goal (Fig. 4 line 1);
+:func:`~jaxmanip.local_planner.reachable` call: its first edge is X_init -> X_goal (Fig. 4 line 1);
 after that, a candidate edge X_near -> X_rand (lines 2-4), and right after a candidate became
 a subgoal, the edge X_rand -> X_goal (line 6). Finished trees drop out and their slots take the
 next seeds; empty slots carry a masked dummy edge, so the batch shape (and the compiled
@@ -40,7 +40,7 @@ from .contact import mode_name
 from .errors import JaxmanipError
 from .grasp import goal_pose, initial_grasp, initial_pose, resolve_task
 from .hand import HandModel
-from .reachable import REASON_NAMES, Edge, params_from_config, reachable
+from .local_planner import REASON_NAMES, Edge, params_from_config, reachable
 
 EDGE_KEYS = (
     "t",

@@ -15,7 +15,7 @@ from jaxmanip.config import load_config, load_model
 from jaxmanip.contact import contact_state
 from jaxmanip.goal import goal_grasp, summary
 from jaxmanip.grasp import goal_pose, initial_grasp
-from jaxmanip.reachable import Reason
+from jaxmanip.local_planner import Reason
 
 CFG = load_config()
 MODEL = load_model(CFG)

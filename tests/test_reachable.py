@@ -17,7 +17,7 @@ import pinocchio as pin
 import pytest
 
 from jaxmanip import geometry
-from jaxmanip import reachable as R
+from jaxmanip import local_planner as R
 from jaxmanip._pytree import replace
 from jaxmanip.config import load_config, load_model
 from jaxmanip.contact import mode_name
