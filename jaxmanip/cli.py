@@ -1,5 +1,4 @@
-"""Command line: ``jaxmanip grasp | goal | plan | sweep | report | check | replay | show |
-figures``.
+"""Command line: ``jaxmanip COMMAND``: grasp, goal, plan, sweep, report, check, replay, show, figures.
 
 Bad input (a config, model or plan file, an option) prints one line ``jaxmanip: error: ...`` on
 stderr and exits with status 2; no traceback. Heavy imports happen inside the commands.
@@ -663,7 +662,7 @@ def build_parser() -> argparse.ArgumentParser:
     sh.set_defaults(func=cmd_show)
     rpt = sub.add_parser(
         "report",
-        help="a study's results: success rate with its 95 % interval, times, candidates and "
+        help="a study's results: success rate with its 95 %% interval, times, candidates and "
         "reasons per grid point; figures (capability map, times, reasons)",
     )
     rpt.add_argument("results", help="results file of jaxmanip sweep (.jsonl)")

@@ -74,6 +74,18 @@ def test_bad_cache_folder(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    "command",
+    [None, "grasp", "goal", "plan", "sweep", "report", "check", "replay", "show", "figures"],
+)
+def test_help_of_every_command(command, capsys):
+    """--help prints and exits 0 (a stray % in a help text once broke it)."""
+    with pytest.raises(SystemExit) as e:
+        main(([command] if command else []) + ["--help"])
+    assert e.value.code == 0
+    assert "usage: jaxmanip" in capsys.readouterr().out
+
+
 def test_unknown_option():
     assert "unrecognized arguments: --bogus" in _one_line_error(
         _run(["plan", "--bogus"], timeout=60)
