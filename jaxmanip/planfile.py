@@ -65,14 +65,7 @@ def plan_arrays(result, cfg, model) -> dict:
     s = solver_settings(cfg)
     meta = {
         "config": cfg.to_dict(),
-        "model": {
-            "urdf": model.urdf_path,
-            "urdf_xml": Path(model.urdf_path).read_text(),
-            "object_radii": list(cfg.object.radii),
-            "object_mass": cfg.object.mass,
-            "friction": cfg.contact.friction,
-            "gravity": list(cfg.world.gravity),
-        },
+        "model": model_meta(cfg, model),
         "seed": result.seed,
         **{k: v for k, v in result.counts().items() if k != "seed"},
         "solver": {
@@ -94,6 +87,20 @@ def plan_arrays(result, cfg, model) -> dict:
     }
     out["meta"] = np.array(json.dumps(meta))
     return out
+
+
+def model_meta(cfg, model) -> dict:
+    """``meta.model``: what a plan was made against (the hand's URDF path and text, the
+    object's radii and mass, friction, gravity), so that it can be checked and replayed
+    anywhere."""
+    return {
+        "urdf": model.urdf_path,
+        "urdf_xml": Path(model.urdf_path).read_text(),
+        "object_radii": list(cfg.object.radii),
+        "object_mass": cfg.object.mass,
+        "friction": cfg.contact.friction,
+        "gravity": list(cfg.world.gravity),
+    }
 
 
 def tree_meta(result) -> dict:

@@ -67,17 +67,13 @@ def _reason_totals(records: list[dict]) -> dict:
 def write_study_figures(records: list[dict], out_dir, size=(1200, 900), dpi=100) -> dict:
     """``capability.png``, ``times.png``, ``reasons.png`` in ``out_dir`` (created); name ->
     path. Each exactly ``size`` pixels."""
-    try:
-        import matplotlib
+    from .viz import figure_size, require_matplotlib
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        raise JaxmanipError(
-            "figures need matplotlib: pip install 'jaxmanip[viz]' (or matplotlib)"
-        ) from None
+    require_matplotlib().use("Agg")
+    import matplotlib.pyplot as plt
+
     out = writable_folder(out_dir, "--out")
-    w, h = (int(v) for v in size)
+    w, h = figure_size(size)
     figsize = (w / dpi, h / dpi)
     paths = {n: out / f"{n}.png" for n in ("capability", "times", "reasons")}
 

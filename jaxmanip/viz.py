@@ -1232,6 +1232,25 @@ def _perturbation_spec(pert) -> str:
 # ----------------------------------------------------------------------------- figures
 
 
+def require_matplotlib():
+    """The matplotlib module, or a JaxmanipError saying how to install it."""
+    try:
+        import matplotlib
+    except ImportError:
+        raise JaxmanipError(
+            "figures need matplotlib: pip install 'jaxmanip[viz]' (or matplotlib)"
+        ) from None
+    return matplotlib
+
+
+def figure_size(size) -> tuple[int, int]:
+    """``(width, height)`` in pixels as ints; JaxmanipError unless both are positive."""
+    w, h = (int(v) for v in size)
+    if w < 1 or h < 1:
+        raise JaxmanipError(f"figure size must be positive, got {w}x{h}")
+    return w, h
+
+
 def parse_size(text: str) -> tuple[int, int]:
     """'1200x900' -> (1200, 900); :class:`JaxmanipError` on anything else."""
     import re
@@ -1759,17 +1778,9 @@ def write_figures(
     """Static PNGs of a plan (matplotlib, Agg): ``tree.png`` (Fig. 8), ``gauss.png`` (Fig. 9),
     ``hand.png`` (Fig. 10-like snapshots) and ``timeseries.png``, each exactly ``size`` pixels
     (width, height; figsize = size / dpi). Returns name -> path."""
-    try:
-        import matplotlib
-    except ImportError:
-        raise JaxmanipError(
-            "figures need matplotlib: pip install 'jaxmanip[viz]' (or matplotlib)"
-        ) from None
-
+    matplotlib = require_matplotlib()
     plan = as_plan(plan)
-    w, h = (int(v) for v in size)
-    if w < 1 or h < 1:
-        raise JaxmanipError(f"figure size must be positive, got {w}x{h}")
+    w, h = figure_size(size)
     out = writable_folder(out_dir, "figures folder")
     cfg, model = _model_and_cfg(plan, model, cfg)
     tv = tree_view(plan)
@@ -1807,17 +1818,9 @@ def replay_figure(
     object's position error [mm] and orientation error [deg] over time, the normal forces
     simulated (solid) and planned (dashed) per finger, and the slip speed per finger with the
     edges in which the plan has it slide shaded. Edge boundaries dotted, a drop in red."""
-    try:
-        import matplotlib
-    except ImportError:
-        raise JaxmanipError(
-            "figures need matplotlib: pip install 'jaxmanip[viz]' (or matplotlib)"
-        ) from None
-
+    matplotlib = require_matplotlib()
     plan = as_plan(plan)
-    w, h = (int(v) for v in size)
-    if w < 1 or h < 1:
-        raise JaxmanipError(f"figure size must be positive, got {w}x{h}")
+    w, h = figure_size(size)
     path = Path(path)
     d = path.parent if str(path.parent) else Path(".")
     if not d.is_dir():

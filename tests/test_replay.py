@@ -12,7 +12,6 @@ import dataclasses
 import json
 import subprocess
 import sys
-from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -26,7 +25,7 @@ mujoco = pytest.importorskip("mujoco")
 from jaxmanip import replay as rp  # noqa: E402
 from jaxmanip.errors import ConfigError, JaxmanipError  # noqa: E402
 from jaxmanip.hand import forward_kinematics, plate_frames  # noqa: E402
-from jaxmanip.planfile import read_plan, write_plan  # noqa: E402
+from jaxmanip.planfile import model_meta, read_plan, write_plan  # noqa: E402
 
 SETTINGS = CFG.replay
 
@@ -34,14 +33,7 @@ SETTINGS = CFG.replay
 def _meta(cfg=CFG, model=MODEL) -> dict:
     return {
         "config": cfg.to_dict(),
-        "model": {
-            "urdf": model.urdf_path,
-            "urdf_xml": Path(model.urdf_path).read_text(),
-            "object_radii": list(cfg.object.radii),
-            "object_mass": cfg.object.mass,
-            "friction": cfg.contact.friction,
-            "gravity": list(cfg.world.gravity),
-        },
+        "model": model_meta(cfg, model),
         "solver": {"f_min": cfg.contact.f_min},
     }
 

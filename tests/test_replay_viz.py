@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,18 +38,17 @@ def ns(seconds) -> list[int]:
 
 
 def json_round_trip(report: dict) -> dict:
-    """The report as ``jaxmanip replay --json`` writes it and json.load reads it back."""
+    """The report as ``jaxmanip replay --json`` writes it (cli._write_json: NaN as null) and
+    json.load reads it back (strictly: no NaN left)."""
+    import tempfile
 
-    def clean(x):
-        if isinstance(x, float) and not math.isfinite(x):
-            return None
-        if isinstance(x, dict):
-            return {k: clean(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [clean(v) for v in x]
-        return x
+    from jaxmanip.cli import _write_json
 
-    return json.loads(json.dumps(clean(report), allow_nan=False))
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "replay.json"
+        _write_json(path, report)
+        text = path.read_text()
+    return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
 
 
 def truncate(trace, m: int):
