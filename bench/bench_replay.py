@@ -61,7 +61,7 @@ def run(seeds, variants, draws, resume: bool) -> list[dict]:
     from jaxmanip import replay as rp
     from jaxmanip.check import check_plan
     from jaxmanip.config import load_config, load_model
-    from jaxmanip.planfile import plan_arrays
+    from jaxmanip.planfile import as_plan, plan_arrays
     from jaxmanip.tasks import with_overrides
     from jaxmanip.tree import Planner
 
@@ -99,7 +99,7 @@ def run(seeds, variants, draws, resume: bool) -> list[dict]:
             rec |= {"success": res.success, "plan_s": res.time_s}
             if res.success:
                 arrays = plan_arrays(res, cfg, model)
-                plan = {**arrays, "meta": json.loads(str(arrays["meta"]))}
+                plan = as_plan(arrays)
                 rec["check"] = all(c.ok for c in check_plan(plan))
                 rec["edges"] = len(res.path)
                 rec["duration_s"] = float(plan["t"][-1])

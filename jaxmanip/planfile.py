@@ -157,6 +157,28 @@ def write_plan(path: str | Path, arrays: dict) -> None:
         raise PlanFileError(f"{path}: cannot write: {e.strerror or e}") from None
 
 
+def as_plan(plan) -> dict:
+    """A plan as :func:`~jaxmanip.planfile.read_plan` returns it, from a path or an arrays dict
+    (``meta`` a dict, or the JSON string :func:`~jaxmanip.planfile.plan_arrays` makes)."""
+    if isinstance(plan, (str, os.PathLike)):
+        return read_plan(plan)
+    if not isinstance(plan, dict):
+        raise PlanFileError(f"expected a plan file path or a plan dict, got {type(plan).__name__}")
+    out = dict(plan)
+    meta = out.get("meta")
+    if isinstance(meta, np.ndarray):
+        meta = str(meta)
+    if isinstance(meta, str):
+        try:
+            meta = json.loads(meta)
+        except ValueError as e:
+            raise PlanFileError(f"plan meta is not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise PlanFileError("plan meta must be a mapping")
+    out["meta"] = meta
+    return out
+
+
 def plan_model(plan: dict):
     """(config, hand model) a read plan was made with, from its meta alone.
 

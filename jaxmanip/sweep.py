@@ -53,11 +53,10 @@ def read_results(path: str | Path) -> dict[tuple[str, int], dict]:
 def replay_summary(result, cfg, model) -> dict:
     """A successful plan replayed in MuJoCo (``[replay]`` of ``cfg``, nominal model): the
     figures a sweep record carries under ``replay``."""
-    from .planfile import plan_arrays
+    from .planfile import as_plan, plan_arrays
     from .replay import replay, summary
 
-    arrays = plan_arrays(result, cfg, model)
-    plan = {**arrays, "meta": json.loads(str(arrays["meta"]))}
+    plan = as_plan(plan_arrays(result, cfg, model))
     rep, _ = replay(plan, cfg.replay)
     return summary(rep)
 

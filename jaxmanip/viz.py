@@ -60,7 +60,6 @@ its own, application ``jaxmanip-replay``, entities ``world/sim/*``, ``world/plan
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 import tempfile
@@ -71,6 +70,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import JaxmanipError, PlanFileError, writable_folder
+from .planfile import as_plan
 
 DEFAULT_SIZE = (1200, 900)  # figure size in pixels (width, height)
 DEFAULT_DPI = 100
@@ -114,30 +114,6 @@ _TREE_MODE_COLORS = (
 
 
 # ----------------------------------------------------------------------------- plan data (host)
-
-
-def as_plan(plan) -> dict:
-    """A plan as :func:`~jaxmanip.planfile.read_plan` returns it, from a path or an arrays dict
-    (``meta`` a dict, or the JSON string :func:`~jaxmanip.planfile.plan_arrays` makes)."""
-    from .planfile import read_plan
-
-    if isinstance(plan, (str, os.PathLike)):
-        return read_plan(plan)
-    if not isinstance(plan, dict):
-        raise PlanFileError(f"expected a plan file path or a plan dict, got {type(plan).__name__}")
-    out = dict(plan)
-    meta = out.get("meta")
-    if isinstance(meta, np.ndarray):
-        meta = str(meta)
-    if isinstance(meta, str):
-        try:
-            meta = json.loads(meta)
-        except ValueError as e:
-            raise PlanFileError(f"plan meta is not valid JSON: {e}") from None
-    if not isinstance(meta, dict):
-        raise PlanFileError("plan meta must be a mapping")
-    out["meta"] = meta
-    return out
 
 
 def rot_from_wxyz(q) -> np.ndarray:
