@@ -14,6 +14,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .linalg import safe_normalize as _safe_normalize
+from .linalg import safe_sqrt as _safe_sqrt
+
 __all__ = [
     "contact_point_world",
     "distance_to_plane",
@@ -23,20 +26,6 @@ __all__ = [
     "support_point",
     "surface_point",
 ]
-
-
-def _safe_sqrt(x: jax.Array) -> jax.Array:
-    """``sqrt(x)`` for ``x >= 0`` with value 0 and gradient 0 (not inf/NaN) at ``x = 0``."""
-    pos = x > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, x, jnp.ones_like(x))), jnp.zeros_like(x))
-
-
-def _safe_normalize(v: jax.Array) -> jax.Array:
-    """``v / |v|`` over the last axis; ``0`` (finite gradient) at ``v = 0``."""
-    sq = jnp.sum(jnp.square(v), axis=-1, keepdims=True)
-    pos = sq > 0
-    inv = jnp.where(pos, 1.0 / jnp.sqrt(jnp.where(pos, sq, jnp.ones_like(sq))), 0.0)
-    return v * inv
 
 
 def _matvec(R: jax.Array, v: jax.Array) -> jax.Array:

@@ -35,6 +35,8 @@ import jax.numpy as jnp
 from jax import lax
 
 from ._pytree import pytree_dataclass, static
+from .linalg import safe_div as _safe_div
+from .linalg import safe_norm as _safe_norm
 
 __all__ = [
     "ForceSolution",
@@ -43,24 +45,6 @@ __all__ = [
     "soc_projection",
     "solve_forces",
 ]
-
-
-# --------------------------------------------------------------------------------------------
-# NaN-safe helpers (double where: the branch not taken never sees 0 under sqrt or /)
-# --------------------------------------------------------------------------------------------
-
-
-def _safe_norm(x: jax.Array, axis: int = -1) -> jax.Array:
-    """``|x|`` along ``axis``, with a finite (zero) gradient at ``x = 0``; NaN stays NaN."""
-    sq = jnp.sum(x * x, axis=axis)
-    zero = sq == 0
-    return jnp.where(zero, jnp.zeros_like(sq), jnp.sqrt(jnp.where(zero, jnp.ones_like(sq), sq)))
-
-
-def _safe_div(a: jax.Array, b: jax.Array) -> jax.Array:
-    """``a / b`` where ``b != 0``, else 0 (finite gradients either way)."""
-    nz = b != 0
-    return jnp.where(nz, a / jnp.where(nz, b, jnp.ones_like(b)), jnp.zeros_like(a * b))
 
 
 # --------------------------------------------------------------------------------------------

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 import jaxlie
 
 from jaxmanip._pytree import pytree_dataclass
+from jaxmanip.linalg import safe_norm as _safe_norm
 
 __all__ = [
     "ObjectState",
@@ -44,13 +45,6 @@ __all__ = [
 def _matvec(R: jax.Array, v: jax.Array) -> jax.Array:
     """``R v`` with broadcasting leading axes: ``(*, 3, 3), (*, 3) -> (*, 3)``."""
     return (R @ v[..., None])[..., 0]
-
-
-def _safe_norm(v: jax.Array) -> jax.Array:
-    """Euclidean norm over the last axis, ``(*, n) -> (*,)``, with gradient 0 at ``v = 0``."""
-    sq = jnp.sum(jnp.square(v), axis=-1)
-    pos = sq > 0
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, sq, jnp.ones_like(sq))), jnp.zeros_like(sq))
 
 
 def _float_dtype(*xs) -> jnp.dtype:

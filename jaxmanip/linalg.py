@@ -10,6 +10,37 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+# ----------------------------------------------------------------------------- NaN-safe helpers
+# One source for the guarded square root, norm and division of every kernel. The double
+# ``jnp.where`` keeps 0 out of the branch not taken, so values AND gradients stay finite at the
+# degenerate point (x = 0); a NaN input stays NaN (it must never turn into a finite distance, a
+# zero slip or a feasible verdict; kernels test ``isfinite``).
+
+
+def safe_sqrt(x: jnp.ndarray) -> jnp.ndarray:
+    """``sqrt(x)`` elementwise for ``x >= 0``; 0 with gradient 0 (not inf) at ``x = 0``; NaN
+    stays NaN. Negative inputs (round-off in a sum of squares) give 0."""
+    low = x <= 0  # False for NaN, which then flows through sqrt
+    return jnp.where(low, jnp.zeros_like(x), jnp.sqrt(jnp.where(low, jnp.ones_like(x), x)))
+
+
+def safe_norm(x: jnp.ndarray, axis: int = -1) -> jnp.ndarray:
+    """``|x|`` (Euclidean) along ``axis``, ``(..., n) -> (...)``; 0 with gradient 0 at
+    ``x = 0``; NaN stays NaN."""
+    return safe_sqrt(jnp.sum(x * x, axis=axis))
+
+
+def safe_div(a: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """``a / b`` where ``b != 0``, else 0 (finite gradients either way); NaN stays NaN."""
+    nz = b != 0
+    return jnp.where(nz, a / jnp.where(nz, b, jnp.ones_like(b)), jnp.zeros_like(a * b))
+
+
+def safe_normalize(v: jnp.ndarray) -> jnp.ndarray:
+    """``v / |v|`` over the last axis, ``(..., n) -> (..., n)``; 0 (finite gradient) at
+    ``v = 0``; NaN stays NaN."""
+    return safe_div(v, safe_norm(v)[..., None])
+
 
 def cholesky(A: jnp.ndarray) -> jnp.ndarray:
     """Lower Cholesky factor L of a symmetric positive-definite A (n, n) (static n, unrolled).

@@ -6,7 +6,16 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip.linalg import cholesky, lambda_max_bound, lambda_min_lower, spd_solve
+from jaxmanip.linalg import (
+    cholesky,
+    lambda_max_bound,
+    lambda_min_lower,
+    safe_div,
+    safe_norm,
+    safe_normalize,
+    safe_sqrt,
+    spd_solve,
+)
 
 
 def _spd(seed, n, cond):
@@ -52,3 +61,35 @@ def test_no_custom_calls():
     text = jax.jit(lambda a: (spd_solve(a, a[0]), lambda_min_lower(a))).lower(A).as_text()
     assert "custom_call" not in text
     assert "custom_call" in jax.jit(jnp.linalg.solve).lower(A, A[0]).as_text()
+
+
+# (magnitudes where x * x does not underflow: below ~1e-154 the norm itself underflows to 0)
+_moderate = st.floats(-1e3, 1e3).filter(lambda v: v == 0 or abs(v) > 1e-100)
+
+
+@given(st.lists(_moderate, min_size=1, max_size=6))
+def test_safe_helpers_agree_with_numpy_and_keep_gradients_finite(xs):
+    x = np.asarray(xs, dtype=np.float64)
+    n = np.linalg.norm(x)
+    np.testing.assert_allclose(float(safe_norm(jnp.asarray(x))), n, rtol=1e-14, atol=1e-300)
+    np.testing.assert_allclose(float(safe_sqrt(jnp.float64(n * n))), n, rtol=1e-14)
+    want = x / n if n > 0 else np.zeros_like(x)
+    np.testing.assert_allclose(np.asarray(safe_normalize(jnp.asarray(x))), want, atol=1e-14)
+    for f in (safe_norm, lambda v: jnp.sum(safe_normalize(v)), lambda v: safe_div(v[0], v[-1])):
+        assert np.all(np.isfinite(np.asarray(jax.grad(f)(jnp.asarray(x)))))
+
+
+def test_safe_helpers_at_zero_and_nan():
+    z = jnp.zeros(3)
+    assert float(safe_norm(z)) == 0.0 and float(safe_sqrt(jnp.float64(0))) == 0.0
+    np.testing.assert_array_equal(np.asarray(jax.grad(safe_norm)(z)), 0.0)
+    assert float(jax.grad(safe_sqrt)(jnp.float64(0))) == 0.0
+    assert float(safe_div(jnp.float64(1), jnp.float64(0))) == 0.0
+    # A NaN never becomes a finite norm, root, quotient or direction (a NaN pose must not look
+    # like a zero distance or a zero slip).
+    nan = jnp.array([1.0, jnp.nan, 0.0])
+    assert np.isnan(float(safe_norm(nan)))
+    assert np.isnan(float(safe_sqrt(jnp.float64(np.nan))))
+    assert np.isnan(float(safe_div(jnp.float64(np.nan), jnp.float64(2))))
+    assert np.all(np.isnan(np.asarray(safe_normalize(nan))))
+    assert float(safe_sqrt(jnp.float64(-1e-18))) == 0.0  # round-off below zero
