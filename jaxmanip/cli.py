@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .errors import JaxmanipError
+from .errors import JaxmanipError, writable_file
 
 
 def _x64():
@@ -49,28 +49,13 @@ def _load(args):
     return cfg, load_model(cfg)
 
 
-def _check_writable(path: str, what: str) -> None:
-    from pathlib import Path
-
-    p = Path(path)
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise JaxmanipError(f"{what} {path}: folder {parent} does not exist")
-    if p.is_dir():
-        raise JaxmanipError(f"{what} {path}: is a folder")
-    import os
-
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise JaxmanipError(f"{what} {path}: not writable")
-
-
 def cmd_plan(args) -> int:
     if args.seed < 0:
         raise JaxmanipError(f"--seed must be >= 0, got {args.seed}")
     if args.out:
-        _check_writable(args.out, "--out")
+        writable_file(args.out, "--out")
     if args.rerun:
-        _check_writable(args.rerun, "--rerun")
+        writable_file(args.rerun, "--rerun")
     _x64()
     cfg, model = _load(args)
     from .report import table
@@ -236,7 +221,7 @@ def cmd_sweep(args) -> int:
 
         _mujoco()  # a missing MuJoCo is an error now, not after the first plan
     out = Path(args.out)
-    _check_writable(args.out, "--out")
+    writable_file(args.out, "--out")
     if out.exists() and out.stat().st_size > 0 and not args.resume:
         raise JaxmanipError(
             f"--out {out} exists; pass --resume to continue it or choose another file"
@@ -390,7 +375,7 @@ def cmd_replay(args) -> int:
         raise JaxmanipError(f"--seed must be >= 0, got {args.seed}")
     for path, what in ((args.json, "--json"), (args.rerun, "--rerun")):
         if path:
-            _check_writable(path, what)
+            writable_file(path, what)
     if args.robustness is not None:
 
         def on_run(r, row):
@@ -460,11 +445,11 @@ def cmd_report(args) -> int:
             + (f" (the grid's keys: {', '.join(keys)})" if keys else " (the sweep had no grid)")
         )
     if args.rerun:
-        _check_writable(args.rerun, "--rerun")
+        writable_file(args.rerun, "--rerun")
     rows = summarise(records, args.by)
     print(format_summary(rows))
     if args.json:
-        _check_writable(args.json, "--json")
+        writable_file(args.json, "--json")
         _write_json(args.json, {"results": str(args.results), "by": args.by, "groups": rows})
     if args.out:
         from .study_viz import write_study_figures
@@ -501,7 +486,7 @@ def cmd_show(args) -> int:
 
     plan = read_plan(args.plan)
     if args.rerun:
-        _check_writable(args.rerun, "--rerun")
+        writable_file(args.rerun, "--rerun")
     _x64()
     from .viz import ViewerUnavailable, record_plan
 
@@ -517,7 +502,7 @@ def cmd_show(args) -> int:
         except ViewerUnavailable as e:
             print(f"jaxmanip: cannot start the rerun viewer ({e}); saving instead", file=sys.stderr)
     out = Path(args.plan).with_suffix(".rrd")
-    _check_writable(str(out), "recording")
+    writable_file(str(out), "recording")
     record_plan(plan, out)
     print(f"rerun recording written to {out}; view it with: rerun {out}")
     return 0

@@ -38,3 +38,21 @@ def writable_folder(folder, what: str):
     if not os.access(path, os.W_OK):
         raise JaxmanipError(f"{what} {folder}: not writable")
     return path
+
+
+def writable_file(file, what: str):
+    """``Path(file)`` when a file can be written there (its folder exists and is writable; the
+    path is not a folder; an existing file is writable), else a JaxmanipError naming ``what``
+    (the option, e.g. ``--out``). Checked before long work, so that nothing computed is lost."""
+    import os
+    from pathlib import Path
+
+    path = Path(file)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise JaxmanipError(f"{what} {file}: folder {parent} does not exist")
+    if path.is_dir():
+        raise JaxmanipError(f"{what} {file}: is a folder")
+    if not os.access(parent, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise JaxmanipError(f"{what} {file}: not writable")
+    return path

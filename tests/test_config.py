@@ -193,3 +193,20 @@ def test_cli_exit_status_and_no_traceback(tmp_path):
         and "object.mass" in r.stderr
         and "Traceback" not in r.stderr
     )
+
+
+def test_writable_file_and_folder_name_the_option(tmp_path):
+    from jaxmanip.errors import JaxmanipError, writable_file, writable_folder
+
+    assert writable_file(tmp_path / "a.npz", "--out") == tmp_path / "a.npz"
+    for bad, msg in [
+        (tmp_path / "no" / "a.npz", "does not exist"),
+        (tmp_path, "is a folder"),
+    ]:
+        with pytest.raises(JaxmanipError, match=f"^--out {bad}: .*{msg}"):
+            writable_file(bad, "--out")
+    made = writable_folder(tmp_path / "x" / "y", "--cache")
+    assert made.is_dir()
+    (tmp_path / "f").write_text("")
+    with pytest.raises(JaxmanipError, match="^--cache .*cannot create it"):
+        writable_folder(tmp_path / "f" / "sub", "--cache")
