@@ -25,11 +25,12 @@ from jaxmanip.friction import (
     soc_projection,
     solve_forces,
 )
+from jaxmanip.testing import FORCE_KEYS, force_arguments, force_instance, make_infeasible, skew
 
 SET = SolverSettings.default()
 MU, F_MIN, F_MAX, EPS = SET.mu, SET.f_min, SET.f_max, SET.eps
 RADII = (0.2, 0.2, 0.16)  # the paper's ellipsoid [m]
-KEYS = ("G", "w", "Jc", "tau0", "W", "sliding", "slip")
+KEYS = FORCE_KEYS
 
 _soc = jax.jit(soc_projection)
 _cset = jax.jit(contact_set_projection)
@@ -202,62 +203,9 @@ def test_projections_match_cvxpy():
 # --------------------------------------------------------------------------------------------
 
 
-def _skew(p):
-    return np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
-
-
-def _grasp_map(rng, F=3):
-    """G (6, 3F): contacts on the ellipsoid, inward normals, random tangent frames."""
-    A2 = np.diag(RADII) ** 2
-    az0 = rng.uniform(0, 2 * np.pi)
-    blocks = []
-    for i in range(F):
-        az = az0 + 2 * np.pi * i / F + rng.normal(0, 0.2)
-        el = rng.uniform(-1.0, 0.3)
-        n_out = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        p = A2 @ n_out / np.sqrt(n_out @ A2 @ n_out)  # surface point with outward normal n_out
-        z = -n_out
-        a = rng.normal(size=3)
-        x = a - (a @ z) * z
-        x /= np.linalg.norm(x)
-        R = np.stack([x, np.cross(z, x), z], axis=1)
-        blocks.append(np.vstack([R, _skew(p) @ R]))
-    return np.hstack(blocks)
-
-
 def _instance(rng, slide=None, slipping=True, block=False, nq=9):
     """A feasible instance: w = G f* for f* strictly inside the contact sets."""
-    G = _grasp_map(rng)
-    F = G.shape[1] // 3
-    Jc = rng.normal(0, 0.15, (3 * F, nq))
-    if block:  # finger i's joints only move contact i, as on the paper's hand
-        Jc = Jc * np.kron(np.eye(F), np.ones((3, nq // F)))
-    sliding = np.zeros(F, bool)
-    slip = np.zeros((F, 2))
-    if slide is not None:
-        sliding[slide] = True
-        if slipping:
-            slip[slide] = rng.normal(size=2) * rng.uniform(0.01, 0.1)
-    fs = []
-    for i in range(F):
-        fz = rng.uniform(0.5, 8.0)
-        if sliding[i] and slipping:
-            d = slip[i] / np.linalg.norm(slip[i])
-            fs.append(np.r_[-MU * d * fz, fz])
-        else:
-            ang, r = rng.uniform(0, 2 * np.pi), rng.uniform(0, 0.9) * MU * fz
-            fs.append(np.r_[r * np.cos(ang), r * np.sin(ang), fz])
-    f_star = np.concatenate(fs)
-    return dict(
-        G=G,
-        w=G @ f_star,
-        Jc=Jc,
-        tau0=rng.normal(0, 0.5, nq),
-        W=rng.uniform(0.5, 2.0, nq),
-        sliding=sliding,
-        slip=slip,
-        f_star=f_star,
-    )
+    return force_instance(rng, RADII, MU, slide, slipping=slipping, block=block, nq=nq)
 
 
 def _contact_constraints(f, inst, mu=MU, f_min=F_MIN, f_max=F_MAX):
@@ -304,11 +252,7 @@ def _distance(inst):
 
 
 def _args(insts, dtype=np.float64):
-    out = []
-    for k in KEYS:
-        a = np.stack([i[k] for i in insts])
-        out.append(jnp.asarray(a if a.dtype == bool else a.astype(dtype)))
-    return out
+    return force_arguments(insts, dtype)
 
 
 def _one(inst, dtype=np.float64):
@@ -327,22 +271,7 @@ def oracle_set():
     while len(infeasible) < 25:
         kind = len(infeasible) % 5
         inst = _instance(rng, slide=None if kind < 2 else int(rng.integers(3)), block=True)
-        if kind == 0:  # more force than f_max allows
-            inst["w"] = inst["w"] * rng.uniform(6, 15)
-        elif kind == 1:  # the fingers would have to pull
-            inst["w"] = -inst["w"]
-        elif kind == 2:  # a tangential load the cones cannot take
-            t = np.zeros(6)
-            t[:3] = rng.normal(size=3)
-            inst["w"] = inst["w"] + 40 * t / np.linalg.norm(t)
-        elif kind == 3:  # a sliding contact's friction pointing the wrong way
-            i = int(np.argmax(inst["sliding"]))
-            f = inst["f_star"].copy()
-            f[3 * i : 3 * i + 2] *= -1
-            inst["w"] = inst["G"] @ f
-        else:  # a small random change of the wrench: a sliding mode leaves a 1-D feasible set
-            delta = rng.normal(size=6)
-            inst["w"] = inst["w"] + 0.05 * np.linalg.norm(inst["w"]) * delta / np.linalg.norm(delta)
+        make_infeasible(rng, inst, kind)
         d = _distance(inst)
         if d >= 1e-2:  # a clear margin: 100 x the solver's res_tol
             inst["distance"] = d
@@ -473,7 +402,7 @@ def _paper_grasp():
         z = -(n_out[0] * e + np.array([0, 0, n_out[1]]))
         x = np.array([-np.sin(az), np.cos(az), 0.0])
         R = np.stack([x, np.cross(z, x), z], axis=1)
-        blocks.append(np.vstack([R, _skew(p) @ R]))
+        blocks.append(np.vstack([R, skew(p) @ R]))
     G = np.hstack(blocks)
     rng = np.random.default_rng(7)
     Jc = rng.normal(0, 0.15, (9, 9)) * np.kron(np.eye(3), np.ones((3, 3)))
@@ -640,3 +569,24 @@ def test_friction_margin_narrows_the_cones_not_the_rays(seed, slide, m):
     c = _solve(*_one(inst), SET)
     if bool(a.feasible) and bool(c.feasible):
         assert float(a.cost) >= float(c.cost) - 1e-6 * (1 + abs(float(c.cost)))
+
+
+@given(st.integers(0, 10_000), st.sampled_from([None, 0, 2, (True, False, True)]), st.booleans())
+def test_shared_instances_are_feasible_by_construction(seed, sliding, slipping):
+    """jaxmanip.testing's generator (the bench's too): w = G f*, f* strictly inside the rolling
+    cones, on the Coulomb ray opposite the slip for slipping contacts."""
+    inst = force_instance(np.random.default_rng(seed), RADII, MU, sliding, slipping=slipping)
+    f = inst["f_star"].reshape(3, 3)
+    np.testing.assert_allclose(inst["G"] @ inst["f_star"], inst["w"], atol=1e-12)
+    assert np.all(f[:, 2] > 0)
+    for i in range(3):
+        speed = np.linalg.norm(inst["slip"][i])
+        assert (speed > 0) == (bool(inst["sliding"][i]) and slipping)
+        if speed > 0:
+            np.testing.assert_allclose(f[i, :2], -MU * f[i, 2] * inst["slip"][i] / speed)
+        else:
+            assert np.linalg.norm(f[i, :2]) < MU * f[i, 2]
+    # the grasp map's blocks are rotations and [p]x R
+    for i in range(3):
+        R = inst["G"][:3, 3 * i : 3 * i + 3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
