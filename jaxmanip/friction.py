@@ -319,6 +319,7 @@ def _null_basis(proj: jax.Array, k: int) -> jax.Array:
     return jnp.stack(cols, axis=1) if cols else jnp.zeros((m, 0), proj.dtype)
 
 
+@jax.jit
 def solve_forces(
     G: jax.Array,
     w: jax.Array,
@@ -331,6 +332,12 @@ def solve_forces(
     active: jax.Array | bool = True,
 ) -> ForceSolution:
     """Least-torque contact forces for one instant and one mode (eqs. 6, 7, 10, 11, 20).
+
+    Jitted at its own boundary (``settings``' iteration counts are static: changing them
+    recompiles; new values of the arrays and tolerances do not); vmap it over a leading
+    batch axis of the arrays with ``in_axes=(0,) * 7 + (None,)``. Shapes, F contacts,
+    n = 3F, nq joints: G (6, n), w (6,), Jc (n, nq), tau0 (nq,), W (nq,), sliding (F,) bool,
+    slip (F, 2); returns a :class:`ForceSolution`.
 
     Solves the problem of the module docstring by ADMM with at most a fixed number of steps (OSQP's
     splitting, Stellato et al. 2020): ``x`` carries ``G f = w`` exactly, ``z`` the contact
