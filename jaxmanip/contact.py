@@ -10,12 +10,17 @@ Relative velocity at contact i, in the contact frame: v_i = G_i^T V_O - J_i q_do
 object's material point minus the finger's. A mode is an (F,) int array, 0 rolling, 1 sliding.
 Kernels take the full (3F)-row G and J and a row mask; the active rows of a mode are the
 x, y, z rows of a rolling contact and the z row of a sliding one (eqs. 3-5).
+
+:func:`contact_state`, :func:`grasp_map` and :func:`hand_jacobian` are jitted at their boundary
+(inlined when called from jitted code); :func:`admissible_modes` and :func:`mode_name` are
+host-side; the rest are pure helpers for jitted callers.
 """
 
 from __future__ import annotations
 
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -48,8 +53,16 @@ class ContactState:
     link_p: jnp.ndarray
 
 
+@jax.jit
 def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
-    """Contacts of every plate with the ellipsoid posed at (x_O (3,), R_O (3,3)); q (J,)."""
+    """Contacts of every plate with the ellipsoid posed at (x_O (3,), R_O (3,3)); q (J,).
+
+    radii (3,): the ellipsoid's semi-axes. Each plate touches the object at the ellipsoid point
+    whose outward normal is opposite the plate's face normal (DESIGN section 2), which gives the
+    contact frames of eqs. 1-3: a :class:`ContactState` with the F contact points and frames
+    (z into the object), the plate-to-surface gaps, the points in plate coordinates and the
+    link frames of the forward kinematics.
+    """
     R, p = forward_kinematics(model, q)
     frame, face = plate_frames(model, R, p)
     radii = jnp.asarray(radii, q.dtype)
@@ -76,6 +89,7 @@ def _contact_points(radii, x_O, R_O, normals):
     )
 
 
+@jax.jit
 def grasp_map(point: jnp.ndarray, frame: jnp.ndarray, x_O: jnp.ndarray) -> jnp.ndarray:
     """G (6, 3F): wrench on the object about its mass centre of unit contact-frame forces.
 
@@ -89,6 +103,7 @@ def grasp_map(point: jnp.ndarray, frame: jnp.ndarray, x_O: jnp.ndarray) -> jnp.n
     return jnp.concatenate([e.reshape(3 * F, 3), m.reshape(3 * F, 3)], axis=1).T
 
 
+@jax.jit
 def hand_jacobian(model: HandModel, cs: ContactState) -> jnp.ndarray:
     """J (3F, J): finger material-point velocity at each contact, in the contact frames (eq. 1)."""
     rows = []

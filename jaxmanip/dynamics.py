@@ -9,8 +9,8 @@ The paper's ``g_H`` lumps gravity and the velocity-product torques together; her
 kept apart: :func:`gravity_torques` is the gravity part, :func:`coriolis_torques` the
 velocity-product part ``C(q, qd) qd``.
 
-Every kernel is written for one configuration and is pure, jittable and vmappable; the
-caller does the batching. All vectors are in the palm frame {U}. The hand model's numpy
+Every public kernel is written for one configuration, pure, vmappable, and jitted at its own
+boundary (inlined when called from jitted code); the caller does the batching. All vectors are in the palm frame {U}. The hand model's numpy
 constants are cast to the dtype of ``q`` (or of ``R`` for the object), so float32 in gives
 float32 out. Nothing is specific to the three-finger hand: any tree that
 :func:`jaxmanip.hand.load_hand` accepts works.
@@ -105,6 +105,7 @@ def _newton_euler(fr: _Frames, qd, qdd, gravity) -> jnp.ndarray:
 # ----------------------------------------------------------------------------- hand (eq. 11)
 
 
+@jax.jit
 def mass_matrix(model: HandModel, q: jnp.ndarray) -> jnp.ndarray:
     """Joint-space inertia matrix M_H(q) of eq. 11: q (J,) -> (J, J), symmetric positive definite.
 
@@ -118,6 +119,7 @@ def mass_matrix(model: HandModel, q: jnp.ndarray) -> jnp.ndarray:
     return 0.5 * (M + M.T)
 
 
+@jax.jit
 def gravity_torques(model: HandModel, q: jnp.ndarray, gravity) -> jnp.ndarray:
     """Gravity torques g_H(q) of eq. 11: q (J,), gravity (3,) in {U} -> (J,).
 
@@ -130,6 +132,7 @@ def gravity_torques(model: HandModel, q: jnp.ndarray, gravity) -> jnp.ndarray:
     return _project(fr, F, jnp.zeros_like(F))
 
 
+@jax.jit
 def coriolis_torques(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.ndarray:
     """Velocity-product torques C(q, qd) qd of eq. 11 (Coriolis and centrifugal): (J,), (J,) -> (J,).
 
@@ -141,6 +144,7 @@ def coriolis_torques(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.n
     return _newton_euler(fr, qd, jnp.zeros_like(qd), zero3)
 
 
+@jax.jit
 def coriolis_matrix(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.ndarray:
     """Coriolis matrix C(q, qd) of eq. 11 from the Christoffel symbols of M_H: (J,), (J,) -> (J, J).
 
@@ -155,6 +159,7 @@ def coriolis_matrix(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.nd
     return 0.5 * (t1 + t2 - t3)
 
 
+@jax.jit
 def inverse_dynamics(model: HandModel, q, qd, qdd, gravity) -> jnp.ndarray:
     """Free-hand inverse dynamics ``M_H qdd + C qd + g_H`` (eq. 11 with no contact): (J,) each -> (J,).
 
@@ -164,6 +169,7 @@ def inverse_dynamics(model: HandModel, q, qd, qdd, gravity) -> jnp.ndarray:
     return _newton_euler(fr, qd, qdd, jnp.asarray(gravity, q.dtype))
 
 
+@jax.jit
 def joint_torques(model: HandModel, q, qd, qdd, gravity, Jc, f) -> jnp.ndarray:
     """Actuator torques tau of eq. 11 solved for tau: ``M qdd + C qd + g_H + Jc^T f`` -> (J,).
 
@@ -178,6 +184,7 @@ def joint_torques(model: HandModel, q, qd, qdd, gravity, Jc, f) -> jnp.ndarray:
 # ----------------------------------------------------------------------------- object (eq. 10)
 
 
+@jax.jit
 def object_wrench(mass, inertia_body, R, acc, omega, alpha, gravity) -> jnp.ndarray:
     """The wrench (6,) the contact forces must supply to the object (eq. 10), {U} components.
 
