@@ -52,6 +52,8 @@ def _load(args):
 def cmd_plan(args) -> int:
     if args.seed < 0:
         raise JaxmanipError(f"--seed must be >= 0, got {args.seed}")
+    if args.refine:
+        _refine_settings(args)  # bad refinement options fail before anything compiles
     if args.out:
         writable_file(args.out, "--out")
     if args.rerun:
@@ -78,10 +80,19 @@ def cmd_plan(args) -> int:
         print(format_diagnosis(res.diagnosis(), cfg), file=sys.stderr)
         return 1
     print("mode sequence: " + " -> ".join(res.mode_sequence))
-    if args.out or args.rerun:
+    if args.out or args.rerun or args.refine:
         from .planfile import plan_arrays, write_plan
 
         arrays = plan_arrays(res, cfg, model)
+    if args.refine:
+        from .planfile import as_plan
+
+        arrays, info, before, after = _refine_and_check(
+            as_plan(arrays), args, None, cfg=planner.cfg, model=model
+        )
+        print(_refine_line(info))
+        print(_margin_line("planned", before))
+        print(_margin_line("refined", after))
     if args.out:
         write_plan(args.out, arrays)
         print(f"plan written to {args.out}")
@@ -212,6 +223,12 @@ def cmd_sweep(args) -> int:
         raise JaxmanipError(f"--workers must be >= 1, got {args.workers}")
     if args.address is not None and args.engine != "ray":
         raise JaxmanipError("--address needs --engine ray")
+    refine = None
+    if args.refine:
+        if args.engine == "ray":
+            raise JaxmanipError("--refine needs --engine local")
+        # seeded per record by the plan's seed (TaskRunner)
+        refine = (args.refine_batch, _refine_settings(argparse.Namespace(**vars(args), seed=0)))
     if args.engine == "ray":
         from .engines import require_ray
 
@@ -298,14 +315,24 @@ def cmd_sweep(args) -> int:
                 flush=True,
             )
             if workers == 1:
-                runner = TaskRunner(cfg, model, points, batch, args.replay, on_compiled)
+                runner = TaskRunner(
+                    cfg, model, points, batch, args.replay, on_compiled, refine=refine
+                )
                 for point, group in groups:
                     runner.run(point, group, on_result)
             else:
                 from .sweep import run_workers
 
                 run_workers(
-                    cfg.path, groups, batch, workers, on_result, on_compiled, args.replay, points
+                    cfg.path,
+                    groups,
+                    batch,
+                    workers,
+                    on_result,
+                    on_compiled,
+                    args.replay,
+                    points,
+                    refine=refine,
                 )
         progress.close()
     keys = [(point_key(p), s) for p in points for s in seeds]
@@ -326,6 +353,94 @@ def cmd_sweep(args) -> int:
         )
     )
     return 0
+
+
+def _refine_settings(args):
+    """RefineSettings from the --iterations / --refine-seed / --batch style options."""
+    from .refine import RefineSettings
+
+    if args.iterations < 0:
+        raise JaxmanipError(f"--iterations must be >= 0, got {args.iterations}")
+    if args.refine_batch < 3:
+        raise JaxmanipError(f"--refine-batch must be >= 3, got {args.refine_batch}")
+    seed = getattr(args, "refine_seed", None)
+    seed = args.seed if seed is None else seed
+    if seed < 0:
+        raise JaxmanipError(f"--seed must be >= 0, got {seed}")
+    return RefineSettings(iterations=args.iterations, seed=seed, durations=not args.fixed_durations)
+
+
+def _refine_line(info: dict) -> str:
+    """One summary line of a refinement: cost, edges and duration before -> after."""
+    pct = 100.0 * (1.0 - info["cost_after"] / info["cost_before"]) if info["cost_before"] else 0.0
+    return (
+        f"refined: cost {info['cost_before']:.4g} -> {info['cost_after']:.4g} "
+        f"(-{pct:.1f} %), edges {info['edges_before']} -> {info['edges_after']}, duration "
+        f"{info['duration_before']:.2f} -> {info['duration_after']:.2f} s; {info['iterations']} "
+        f"iterations, {info['calls']} REACHABLE calls, {info['time_s']:.1f} s"
+        + ("" if info["changed"] else " (nothing better found: the input path is kept)")
+    )
+
+
+def _margin_line(name: str, m: dict) -> str:
+    f = lambda v, fmt: "-" if v is None else format(v, fmt)  # noqa: E731
+    return (
+        f"{name}: check {'passes' if m['ok'] else 'FAILS'}; worst margins: cone "
+        f"{f(m['cone_N'], '.3g')} N, plate {f(m['plate'], '.3f')}, joint limit "
+        f"{f(m['joint_rad'], '.3f')} rad, torque {f(m['torque'], '.3f')}"
+    )
+
+
+def _refine_and_check(plan, args, source, refiner=None, cfg=None, model=None):
+    """Refine a read plan with progress on stderr; check the input and the output
+    (check_plan); returns (arrays, info, margins before, margins after)."""
+    from .check import check_plan
+    from .planfile import as_plan
+    from .refine import Refiner, margins, refined_arrays
+
+    settings = _refine_settings(args)
+    if refiner is None:
+        if cfg is None:
+            from .planfile import plan_model
+
+            cfg, model = plan_model(plan)
+        print(
+            f"compiling the local planner for refinement (batch {args.refine_batch}) ...",
+            file=sys.stderr,
+            flush=True,
+        )
+        refiner = Refiner(cfg, model, batch=args.refine_batch)
+        print(f"compiled in {refiner.compile_s:.1f} s", file=sys.stderr, flush=True)
+
+    def on_iteration(it, best):
+        print(f"  iteration {it + 1}/{settings.iterations}: cost {best:.4g}", file=sys.stderr,
+              flush=True)  # fmt: skip
+
+    path, info = refiner.refine(plan, settings, on_iteration=on_iteration)
+    arrays = refined_arrays(plan, path, info, source)
+    before = margins(check_plan(plan))
+    after = margins(check_plan(as_plan(arrays)))
+    info["margins_before"], info["margins_after"] = before, after
+    arrays = refined_arrays(plan, path, info, source)  # meta with the margins
+    return arrays, info, before, after
+
+
+def cmd_refine(args) -> int:
+    from pathlib import Path
+
+    from .planfile import read_plan, write_plan
+
+    writable_file(args.out, "--out")
+    _refine_settings(args)  # bad options fail before anything compiles
+    plan = read_plan(args.plan)
+    _x64()
+    arrays, info, before, after = _refine_and_check(plan, args, Path(args.plan).name)
+    print(_refine_line(info))
+    print(_margin_line("input", before))
+    print(_margin_line("refined", after))
+    write_plan(args.out, arrays)
+    print(f"refined plan written to {args.out}")
+    return 0 if after["ok"] else 1
 
 
 def cmd_check(args) -> int:
@@ -413,9 +528,8 @@ def _write_json(path: str, obj) -> None:
     """Write ``obj`` as JSON atomically (NaN written as null)."""
     import json
     import math
-    import os
-    import tempfile
-    from pathlib import Path
+
+    from .files import atomic_open
 
     def clean(x):
         if isinstance(x, float) and not math.isfinite(x):
@@ -426,12 +540,8 @@ def _write_json(path: str, obj) -> None:
             return [clean(v) for v in x]
         return x
 
-    p = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=p.parent if str(p.parent) else ".", suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
+    with atomic_open(path, "w") as f:
         json.dump(clean(obj), f, indent=1)
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, p)
 
 
 def cmd_report(args) -> int:
@@ -452,13 +562,12 @@ def cmd_report(args) -> int:
         writable_file(args.json, "--json")
         _write_json(args.json, {"results": str(args.results), "by": args.by, "groups": rows})
     if args.out:
-        from .study_viz import write_study_figures
-        from .viz import parse_size
+        from .viz import parse_size, write_study_figures
 
         for p in write_study_figures(records, args.out, size=parse_size(args.size)).values():
             print(p)
     if args.rerun:
-        from .study_viz import record_study
+        from .viz import record_study
 
         record_study(records, args.rerun)
         print(f"recording written to {args.rerun}", file=sys.stderr)
@@ -542,6 +651,29 @@ def cmd_figures(args) -> int:
     return 0
 
 
+def _refine_options(p, prefix: str = "") -> None:
+    """The refinement options shared by refine, plan --refine and sweep --refine."""
+    p.add_argument(
+        "--iterations",
+        type=int,
+        default=10,
+        help=prefix + "optimiser iterations at most (default 10; 0: shortcuts only)",
+    )
+    p.add_argument(
+        "--refine-batch",
+        type=int,
+        default=7,
+        help=prefix + "edges per batched REACHABLE call: the path and (batch - 1) // 2 "
+        "antithetic perturbation pairs (default 7)",
+    )
+    p.add_argument(
+        "--fixed-durations",
+        action="store_true",
+        help=prefix + "keep every edge's duration (default: durations within trajectory.dT_range "
+        "are optimised too)",
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxmanip", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
@@ -564,6 +696,12 @@ def build_parser() -> argparse.ArgumentParser:
     p_plan.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p_plan.add_argument("--out", default=None, help="write the plan file (.npz) here")
     p_plan.add_argument("--rerun", default=None, help="write a rerun recording (.rrd) here")
+    p_plan.add_argument(
+        "--refine",
+        action="store_true",
+        help="refine the plan (jaxmanip refine, seeded by --seed) before writing it",
+    )
+    _refine_options(p_plan, "with --refine: ")
     p_plan.set_defaults(func=cmd_plan)
     sw = sub.add_parser(
         "sweep",
@@ -627,12 +765,29 @@ def build_parser() -> argparse.ArgumentParser:
         help="persistent compilation cache: a later sweep of the same task loads the compiled "
         "planner from DIR; with --workers the first process compiles, the others load it",
     )
+    sw.add_argument(
+        "--refine",
+        action="store_true",
+        help="refine each successful plan (jaxmanip refine, seeded by its seed); its record "
+        "gains cost, edges and duration before and after under 'refine'",
+    )
+    _refine_options(sw, "with --refine: ")
     sw.set_defaults(func=cmd_sweep)
     ck = sub.add_parser(
         "check", help="re-verify a plan file from its samples and the model it names"
     )
     ck.add_argument("plan", help="plan file (.npz)")
     ck.set_defaults(func=cmd_check)
+    rf = sub.add_parser(
+        "refine",
+        help="shorten and cheapen a plan with the batched local planner: shortcuts, then its "
+        "subgoals and durations optimised (Adam); a normal plan file, checked",
+    )
+    rf.add_argument("plan", help="plan file (.npz)")
+    rf.add_argument("--out", required=True, help="write the refined plan file (.npz) here")
+    rf.add_argument("--seed", type=int, default=0, help="seed of the perturbations (default 0)")
+    _refine_options(rf)
+    rf.set_defaults(func=cmd_refine)
     sh = sub.add_parser(
         "show",
         help="the plan's rerun recording: tree, Gauss map, hand and object animated, plots",

@@ -1,4 +1,6 @@
-"""The hand: URDF -> static model (host), and its kinematics (pure, jittable).
+"""The hand: URDF -> static model (host), and its kinematics (pure; the public kernels
+:func:`forward_kinematics`, :func:`point_jacobian`, :func:`plate_frames` are jitted at their
+boundary, inlined when called from jitted code; the URDF parsing is host-side).
 
 A hand is a tree of revolute joints rooted at the palm frame {U} (the URDF's root link). Each
 movable joint ``j`` moves exactly one child link, also indexed ``j``; joint order is the URDF's
@@ -16,6 +18,7 @@ import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -326,6 +329,41 @@ def load_hand(path: str | Path) -> HandModel:
     )
 
 
+def visual_boxes(
+    urdf_xml: str, link_names, file: str = "<urdf>"
+) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
+    """The visual ``<box>`` elements of the named links (host-side; what a viewer draws, no part
+    of the model's kinematics or dynamics).
+
+    ``link_names`` gives each link its index (``HandModel.link_names``: link ``j`` moves with
+    joint ``j``); links it does not name are passed over, and so are visuals of other shapes.
+    Returns, in file order, ``(link index, R (3, 3), p (3,), half sizes (3,))`` per box: the box
+    frame in its link frame (the visual's ``<origin>``) and half its ``size``. Raises
+    :class:`ConfigError` naming ``file`` and the element, as :func:`load_hand` does.
+    """
+    try:
+        root = ET.fromstring(urdf_xml)
+    except ET.ParseError as e:
+        raise ConfigError(file, "", f"malformed URDF XML: {e}") from None
+    index = {name: j for j, name in enumerate(link_names)}
+    out = []
+    for link in root.findall("link"):
+        j = index.get(link.get("name"))
+        if j is None:
+            continue
+        for vis in link.findall("visual"):
+            box = vis.find("geometry/box")
+            if box is None:
+                continue
+            key = f"link[{link.get('name')}].visual"
+            R, p = _origin(file, key, vis)
+            size = np.array(_floats(file, key + ".box.size", box.get("size"), 3))
+            if not np.all(size > 0):
+                raise ConfigError(file, key + ".box.size", f"must be > 0, got {size.tolist()}")
+            out.append((j, R, p, size / 2))
+    return out
+
+
 # ----------------------------------------------------------------------------- kinematics
 
 
@@ -337,6 +375,7 @@ def axis_angle_matrix(axis: jnp.ndarray, angle: jnp.ndarray) -> jnp.ndarray:
     return jnp.eye(3, dtype=K.dtype) + s * K + (1 - c) * (K @ K)
 
 
+@jax.jit
 def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Link frames in {U}. q (J,) -> R (J, 3, 3), p (J, 3): link ``j``'s frame (origin at joint j)."""
     dt = q.dtype
@@ -360,6 +399,7 @@ def joint_axes_world(model: HandModel, R: jnp.ndarray) -> jnp.ndarray:
     return jnp.einsum("jab,jb->ja", R, jnp.asarray(model.axis, R.dtype))
 
 
+@jax.jit
 def point_jacobian(model: HandModel, q: jnp.ndarray, link, point: jnp.ndarray) -> jnp.ndarray:
     """Linear-velocity Jacobian (3, J) of the material point of ``link`` at ``point`` ({U}, (3,)).
 
@@ -384,6 +424,7 @@ def angular_jacobian_from_frames(model, R, link):
     return jnp.where(anc[:, None], a, 0).T
 
 
+@jax.jit
 def plate_frames(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
     """Plate (collision box) frames in {U}: (F, 3, 3) rotations and (F, 3) contact-face centres.
 

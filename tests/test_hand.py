@@ -31,6 +31,7 @@ from jaxmanip.hand import (
     point_jacobian,
     point_jacobian_from_frames,
     rpy_matrix,
+    visual_boxes,
 )
 
 URDF = Path(__file__).resolve().parents[1] / "configs" / "hands" / "yashima3f.urdf"
@@ -374,3 +375,58 @@ def test_load_malformed_xml(tmp_path):
     path = tmp_path / "broken.urdf"
     path.write_text(_mini().replace("</robot>", "</robt>"))
     _raises(path, "malformed", "line")
+
+
+# ----------------------------------------------------------------------------- visual boxes
+
+
+def _visuals(size="0.1 0.02 0.04", rpy="0.3 -0.2 0.5") -> str:
+    return f"""<?xml version="1.0"?>
+<robot name="visuals">
+  <link name="palm"><visual><geometry><box size="1 1 1"/></geometry></visual></link>
+  <link name="l1">
+    <visual><origin xyz="0.05 0 0.01" rpy="{rpy}"/><geometry><box size="{size}"/></geometry></visual>
+    <visual><geometry><cylinder radius="0.01" length="0.1"/></geometry></visual>
+  </link>
+  <link name="l2"><visual><geometry><box size="0.2 0.07 0.01"/></geometry></visual></link>
+</robot>
+"""
+
+
+def test_visual_boxes_frames_and_half_sizes():
+    # indices from link_names, boxes in file order; the palm (not named) and the cylinder skipped
+    boxes = visual_boxes(_visuals(), ("l2", "l1"))
+    assert [b[0] for b in boxes] == [1, 0]
+    _, R, p, half = boxes[0]
+    np.testing.assert_allclose(R, pin.rpy.rpyToMatrix(0.3, -0.2, 0.5), atol=1e-15)
+    np.testing.assert_array_equal(p, [0.05, 0.0, 0.01])
+    np.testing.assert_allclose(half, [0.05, 0.01, 0.02], rtol=1e-15)
+    _, R, p, half = boxes[1]  # no <origin>: the link frame
+    np.testing.assert_array_equal(R, np.eye(3))
+    np.testing.assert_array_equal(p, np.zeros(3))
+    np.testing.assert_allclose(half, [0.1, 0.035, 0.005], rtol=1e-15)
+    # the paper hand: one visual box per moving link
+    hand = load_hand(URDF)
+    assert [b[0] for b in visual_boxes(URDF.read_text(), hand.link_names)] == list(
+        range(hand.n_joints)
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs, fragments",
+    [
+        (dict(size="0.1 x 0.04"), ["link[l1].visual.box.size", "0.1 x 0.04"]),
+        (dict(size="0.1 0.02"), ["link[l1].visual.box.size", "3"]),
+        (dict(size="0.1 0 0.04"), ["link[l1].visual.box.size", "must be > 0"]),
+        (dict(rpy="0 0 nan"), ["link[l1].visual.origin.rpy", "finite"]),
+    ],
+)
+def test_visual_boxes_errors_name_file_and_element(kwargs, fragments):
+    with pytest.raises(ConfigError) as err:
+        visual_boxes(_visuals(**kwargs), ("l1",), file="hands/v.urdf")
+    msg = str(err.value)
+    assert msg.startswith("hands/v.urdf: "), msg
+    for frag in fragments:
+        assert frag in msg, msg
+    with pytest.raises(ConfigError, match="malformed URDF XML"):
+        visual_boxes("<robot>", ("l1",))

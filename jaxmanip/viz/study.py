@@ -1,8 +1,9 @@
 """Figures of a study (``jaxmanip report --out DIR``; host only, lazy imports).
 
-From sweep records alone: the capability map (success over goal angle and translation, one
-marker per grid point), the distribution of planning times, and the reasons failed tasks
-stopped; as PNGs (matplotlib, the ``viz`` extra) and as a rerun recording.
+From sweep records alone (:mod:`jaxmanip.study` reads and tabulates them): the capability map
+(success over goal angle and translation, one marker per grid point), the distribution of
+planning times, and the reasons failed tasks stopped; as PNGs (matplotlib, the ``viz`` extra)
+and as a rerun recording.
 """
 
 from __future__ import annotations
@@ -11,13 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import JaxmanipError, writable_folder
+from ..errors import JaxmanipError, writable_folder
+from .figures import figure_size, require_matplotlib
+from .recording import recording_stream
 
 
 def _base_config(records: list[dict]):
     """The config the sweep ran (the records' ``config`` path when it is still there, else the
     paper's): the goal of a point that does not override it."""
-    from .config import load_config
+    from ..config import load_config
 
     for r in records:
         p = r.get("config")
@@ -40,7 +43,7 @@ def task_goal(rec: dict, base) -> tuple[float, float]:
 
 def capability(records: list[dict], base=None) -> list[dict]:
     """Per grid point: goal angle [deg], |translation| [m], tasks, successes."""
-    from .study import point_key
+    from ..study import point_key
 
     base = base or _base_config(records)
     pts: dict[str, dict] = {}
@@ -54,7 +57,7 @@ def capability(records: list[dict], base=None) -> list[dict]:
 
 
 def _reason_totals(records: list[dict]) -> dict:
-    from .study import reasons
+    from ..study import reasons
 
     tot: dict = {}
     for r in records:
@@ -67,8 +70,6 @@ def _reason_totals(records: list[dict]) -> dict:
 def write_study_figures(records: list[dict], out_dir, size=(1200, 900), dpi=100) -> dict:
     """``capability.png``, ``times.png``, ``reasons.png`` in ``out_dir`` (created); name ->
     path. Each exactly ``size`` pixels."""
-    from .viz import figure_size, require_matplotlib
-
     require_matplotlib().use("Agg")
     import matplotlib.pyplot as plt
 
@@ -131,21 +132,13 @@ def write_study_figures(records: list[dict], out_dir, size=(1200, 900), dpi=100)
 def record_study(records: list[dict], path) -> None:
     """A rerun recording (.rrd) of the same three views: the capability map as 2-D points
     coloured by success rate, the time histogram and the reasons as bar charts."""
-    import os
-    import tempfile
-
     import rerun as rr
 
-    path = Path(path)
-    d = path.parent if str(path.parent) else Path(".")
-    if not d.is_dir():
-        raise JaxmanipError(f"--rerun {path}: folder {d} does not exist")
-    rec = rr.RecordingStream("jaxmanip-study", send_properties=False)
-    rec.set_log_time_enabled(False)
-    rec.set_log_tick_enabled(False)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".rrd", dir=d)
-    os.close(fd)
-    rec.save(tmp)
+    with recording_stream("jaxmanip-study", path, label=f"--rerun {path}") as rec:
+        _log_study(rr, rec, records)
+
+
+def _log_study(rr, rec, records: list[dict]) -> None:
     cap = capability(records)
     rate = np.array([p["successes"] / p["tasks"] for p in cap])
     colours = np.stack([255 * (1 - rate), 200 * rate, np.full_like(rate, 60)], axis=1)
@@ -165,7 +158,3 @@ def record_study(records: list[dict], path) -> None:
     if tot:
         rec.log("reasons", rr.BarChart(np.array(list(tot.values()), float)))
         rec.log("reasons/names", rr.TextDocument("\n".join(f"{i}: {k}" for i, k in enumerate(tot))))
-    rec.flush()
-    rec.disconnect()
-    os.chmod(tmp, 0o644)
-    os.replace(tmp, path)

@@ -1,0 +1,468 @@
+"""The rerun recording of a plan (``jaxmanip show``): the tree, the Gauss map, the hand and the
+object along the plan, and the plots; plus the recording stream every recording here writes
+through (atomically, or to a spawned viewer).
+
+Rerun entity paths of :func:`record_plan` (palm frame {U}, metres, z up; two timelines:
+``time``, the plan's ``t`` as a duration in seconds, and ``sample``, the sample index ``k``; a
+node between two edges has two samples at one ``time``)::
+
+  info                              TextDocument: seed, counts, mode sequence, colour legend
+  world                             ViewCoordinates RIGHT_HAND_Z_UP                      static
+  world/tree/nodes                  Points3D, one per tree node, labels "k MODE"         static
+  world/tree/edges                  LineStrips3D, one 2-point strip per tree edge        static
+  world/tree/path                   LineStrips3D, root -> path nodes -> goal             static
+  world/tree/goal                   Points3D, label "goal MODE"                          static
+  world/tree/rejected/<reason>      Points3D, rejected candidates (reason e.g. joint_limit)
+  world/gauss/sphere                Ellipsoids3D, the unit sphere (wireframe)            static
+  world/gauss/nodes/{x,y,z}         Points3D, the axes of every tree node                static
+  world/gauss/path/{x,y,z}          LineStrips3D + Points3D, the path's axes             static
+  world/gauss/current               Arrows3D, the object's axes now                      animated
+  world/hand/palm                   Points3D, the palm origin                            static
+  world/hand/links                  Boxes3D, the URDF visual boxes of the non-plate links animated
+  world/hand/plates                 Boxes3D, one plate per finger                        animated
+  world/hand/skeleton               LineStrips3D, joint origins to plate tip per finger  animated
+  world/object                      Ellipsoids3D, the object (half_sizes, quaternion)    animated
+  world/object/trail                LineStrips3D, the object centre over the plan        static
+  world/contacts/points             Points3D, labels "f1 R" (R rolling / S sliding)      animated
+  world/contacts/forces             Arrows3D, force of each finger on the object         animated
+  plots/tau/<joint>                 Scalars [N m], URDF joint names
+  plots/normal_force/<finger>       Scalars [N], f . n (n into the object); fingers f1, f2, ...
+  plots/tangential_force/<finger>   Scalars [N], |f - (f . n) n|
+  plots/mode/<finger>               Scalars, 0 rolling, 1 sliding
+  plots/sliding                     Scalars, the number of sliding contacts
+
+The recording carries a default blueprint: the hand view, the tree and Gauss views, and the
+plots.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+
+from ..errors import JaxmanipError
+from ..files import atomic_path
+from ..planfile import as_plan
+from .views import (
+    AXIS_COLORS,
+    GOAL_COLOR,
+    LINK_COLOR,
+    MODE_COLORS,
+    PATH_COLOR,
+    TreeView,
+    finger_color,
+    finger_names,
+    force_scale,
+    mode_names,
+    model_and_cfg,
+    normal_tangential,
+    plan_hand_track,
+    quat_xyzw,
+    reason_color,
+    sample_modes,
+    summary_lines,
+    tree_view,
+)
+
+
+class ViewerUnavailable(JaxmanipError):
+    """The rerun viewer could not be spawned."""
+
+
+def rgb(hex_color: str) -> list[int]:
+    h = hex_color.lstrip("#")
+    return [int(h[i : i + 2], 16) for i in (0, 2, 4)]
+
+
+def entity(name: str) -> str:
+    """``name`` as one entity-path part (characters other than letters, digits, ``-_`` -> ``_``)."""
+    return "".join(ch if ch.isalnum() or ch in "-_" else "_" for ch in name) or "_"
+
+
+@contextlib.contextmanager
+def recording_stream(application_id: str, path=None, *, blueprint=None, label=None):
+    """A rerun ``RecordingStream`` (no log time, no ticks) that writes ``path`` atomically (a
+    temporary file beside it, renamed when the block ends without error, removed otherwise), or,
+    with ``path=None``, streams to a newly spawned viewer (:class:`ViewerUnavailable` when it
+    cannot start). ``label`` names the path in errors."""
+    import rerun as rr
+
+    rec = rr.RecordingStream(application_id, send_properties=False)
+    rec.set_log_time_enabled(False)
+    rec.set_log_tick_enabled(False)
+    if path is None:
+        try:
+            rec.spawn(default_blueprint=blueprint)
+        except Exception as e:  # the viewer binary missing, no display, ...
+            raise ViewerUnavailable(str(e)) from None
+        try:
+            yield rec
+            rec.flush()
+        finally:
+            rec.disconnect()
+        return
+    with atomic_path(path, label=label) as tmp:
+        rec.save(str(tmp), default_blueprint=blueprint)
+        try:
+            yield rec
+            rec.flush()
+        finally:
+            rec.disconnect()
+
+
+def _blueprint():
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial3DView(
+                    name="Hand and object (Fig. 10)",
+                    origin="/world",
+                    contents=["+ $origin/**", "- /world/tree/**", "- /world/gauss/**"],
+                ),
+                rrb.TextDocumentView(name="Plan", origin="/info"),
+                row_shares=[4, 1],
+            ),
+            rrb.Vertical(
+                rrb.Spatial3DView(name="Tree over positions (Fig. 8)", origin="/world/tree"),
+                rrb.Spatial3DView(name="Gauss map (Fig. 9)", origin="/world/gauss"),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="Joint torques [N m]", origin="/plots/tau"),
+                rrb.TimeSeriesView(name="Normal forces [N]", origin="/plots/normal_force"),
+                rrb.TimeSeriesView(name="Tangential forces [N]", origin="/plots/tangential_force"),
+                rrb.TimeSeriesView(name="Mode (1 = sliding)", origin="/plots/mode"),
+            ),
+            column_shares=[3, 2, 2],
+        ),
+        collapse_panels=False,
+    )
+
+
+def record_plan(
+    plan=None,
+    rrd_path=None,
+    *,
+    result=None,
+    cfg=None,
+    model=None,
+    spawn: bool = False,
+    application_id: str = "jaxmanip",
+) -> dict:
+    """Write the rerun recording of a plan to ``rrd_path`` (atomically), or stream it to a newly
+    spawned viewer (``spawn=True``).
+
+    ``plan``: a plan file path or the arrays dict (:func:`~jaxmanip.planfile.read_plan`,
+    :func:`~jaxmanip.planfile.plan_arrays`); or pass ``result`` (a successful
+    :class:`~jaxmanip.tree.PlanResult`) with ``cfg`` and ``model`` to record one just planned.
+    Returns counts: ``nodes``, ``tree_edges``, ``rejected``, ``frames`` (samples), ``times``
+    (distinct time points), ``path`` (the recording's path or None).
+    """
+    if result is not None:
+        from ..planfile import plan_arrays
+
+        if cfg is None or model is None:
+            raise ValueError("record_plan(result=...) needs cfg and model")
+        plan = plan_arrays(result, cfg, model)
+    if plan is None:
+        raise ValueError("record_plan needs a plan (path or arrays) or a result")
+    if rrd_path is None and not spawn:
+        raise ValueError("record_plan needs rrd_path or spawn=True")
+    plan = as_plan(plan)
+    cfg, model = model_and_cfg(plan, model, cfg)
+    tv = tree_view(plan)
+    ht = plan_hand_track(plan, model)
+
+    import rerun as rr
+
+    path = None if spawn else rrd_path
+    with recording_stream(application_id, path, blueprint=_blueprint()) as rec:
+        counts = _log_plan(rr, rec, plan, cfg, model, tv, ht)
+    counts["path"] = None if path is None else str(path)
+    return counts
+
+
+def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht) -> dict:
+    t = np.asarray(plan["t"], dtype=np.float64)
+    K = len(t)
+    F = plan["contact_point"].shape[1]
+    fingers = finger_names(F)
+    mode_k = sample_modes(plan)  # (K, F)
+    letters = mode_names(mode_k)  # (K,) e.g. "RSR"
+    radii = np.asarray(cfg.object.radii, dtype=np.float64)
+    scale = force_scale(plan["contact_force"])
+
+    # --- text
+    reasons = tv.reasons()
+    legend = "\n".join(
+        f"- <span style='color:{reason_color(r, '#000')}'>&#9679;</span> {r}: {len(v)}"
+        for r, v in reasons.items()
+    )
+    text = "\n\n".join(
+        [
+            "# jaxmanip plan",
+            "\n".join(f"- {s}" for s in summary_lines(plan, tv)),
+            "## Tree (Fig. 8)\nNodes labelled *k MODE* (k: order added, MODE: contact mode of the "
+            "edge into the node); the path in red, the goal in yellow. Rejected candidates "
+            "(reason of the most advanced mode, the one that got furthest):\n"
+            + (legend or "- none"),
+            "## Gauss map (Fig. 9)\nObject x, y, z axes in the palm frame: red, green, blue; "
+            "the path's axes traced along the plan.",
+            f"## Hand (Fig. 10)\nContacts blue rolling, orange sliding; force arrows end at the "
+            f"contact point, {scale * 100:g} cm per N.",
+        ]
+    )
+    rec.log("info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+    # --- tree (Fig. 8)
+    on_path = set(tv.path)
+    rec.log(
+        "world/tree/nodes",
+        rr.Points3D(
+            tv.pos,
+            radii=[0.0012 if k in on_path else 0.0008 for k in range(tv.n)],
+            colors=[rgb(PATH_COLOR) if k in on_path else [60, 60, 60] for k in range(tv.n)],
+            labels=tv.labels,
+            show_labels=True,
+        ),
+        static=True,
+    )
+    edges = tv.edges
+    rec.log(
+        "world/tree/edges",
+        rr.LineStrips3D(
+            [[tv.pos[a], tv.pos[b]] for a, b in edges] if edges else np.zeros((0, 2, 3)),
+            radii=0.0002,
+            colors=[120, 120, 120],
+        ),
+        static=True,
+    )
+    path_pts = np.concatenate([tv.pos[tv.path], tv.goal_pos[None]])
+    rec.log(
+        "world/tree/path",
+        rr.LineStrips3D([path_pts], radii=0.0005, colors=rgb(PATH_COLOR), labels=["path"]),
+        static=True,
+    )
+    rec.log(
+        "world/tree/goal",
+        rr.Points3D(
+            tv.goal_pos[None],
+            radii=0.0016,
+            colors=rgb(GOAL_COLOR),
+            labels=[tv.goal_label],
+            show_labels=True,
+        ),
+        static=True,
+    )
+    for reason, rs in reasons.items():
+        rec.log(
+            f"world/tree/rejected/{entity(reason)}",
+            rr.Points3D(
+                np.stack([r.pos for r in rs]),
+                radii=0.0007,
+                colors=rgb(reason_color(reason)),
+                labels=[f"{reason} ({r.mode}, step {r.step}, from node {r.near})" for r in rs],
+                show_labels=False,
+            ),
+            static=True,
+        )
+
+    # --- Gauss map (Fig. 9)
+    rec.log(
+        "world/gauss/sphere",
+        rr.Ellipsoids3D(
+            half_sizes=[[1.0, 1.0, 1.0]],
+            colors=[[170, 170, 170]],
+            line_radii=0.002,
+            fill_mode=rr.components.FillMode.MajorWireframe,
+        ),
+        static=True,
+    )
+    path_rot = np.concatenate([tv.rot[tv.path], tv.goal_rot[None]])
+    R_k = np.asarray(plan["object_rot"], dtype=np.float64)
+    for i, ax in enumerate("xyz"):
+        rec.log(
+            f"world/gauss/nodes/{ax}",
+            rr.Points3D(
+                tv.rot[:, :, i],
+                radii=0.012,
+                colors=rgb(AXIS_COLORS[i]),
+                labels=[f"{k} {ax}" for k in range(tv.n)],
+                show_labels=False,
+            ),
+            static=True,
+        )
+        rec.log(
+            f"world/gauss/path/{ax}",
+            rr.LineStrips3D([R_k[:, :, i]], radii=0.006, colors=rgb(AXIS_COLORS[i])),
+            rr.Points3D(
+                path_rot[:, :, i],
+                radii=0.025,
+                colors=rgb(AXIS_COLORS[i]),
+                labels=[str(k) for k in tv.path] + ["goal"],
+                show_labels=True,
+            ),
+            static=True,
+        )
+    rec.log(
+        "world/object/trail",
+        rr.LineStrips3D([plan["object_pos"]], radii=0.001, colors=rgb(PATH_COLOR)),
+        static=True,
+    )
+    log_palm(rr, rec)
+
+    # --- animation (Fig. 10)
+    q_obj = quat_xyzw(R_k)
+    c, f = plan["contact_point"], plan["contact_force"]
+    for k in range(K):
+        rec.set_time("sample", sequence=k)
+        rec.set_time("time", duration=float(t[k]))
+        rec.log(
+            "world/object",
+            rr.Ellipsoids3D(
+                half_sizes=[radii],
+                centers=[plan["object_pos"][k]],
+                quaternions=[rr.Quaternion(xyzw=q_obj[k])],
+                colors=[[200, 170, 120]],
+                line_radii=0.0008,
+                fill_mode=rr.components.FillMode.MajorWireframe,
+            ),
+        )
+        rec.log(
+            "world/gauss/current",
+            rr.Arrows3D(
+                vectors=R_k[k].T,
+                origins=np.zeros((3, 3)),
+                radii=0.008,
+                colors=[rgb(col) for col in AXIS_COLORS],
+            ),
+        )
+        log_hand(rr, rec, "world/hand", ht, k, fingers)
+        log_contacts(
+            rr,
+            rec,
+            "world/contacts",
+            c[k],
+            scale * f[k],
+            [rgb(MODE_COLORS[ch]) for ch in letters[k]],
+            [f"{fingers[i]} {letters[k][i]}" for i in range(F)],
+            [f"{np.linalg.norm(f[k, i]):.2f} N" for i in range(F)],
+        )
+
+    # --- time series
+    fn, ft = normal_tangential(f, plan["contact_normal"])
+    times = [rr.TimeColumn("sample", sequence=np.arange(K)), rr.TimeColumn("time", duration=t)]
+    tau = np.asarray(plan["tau"], dtype=np.float64)
+    finger_of = {j: i for i, ch in enumerate(model.finger_joints) for j in ch}
+
+    def send(path, name, color, vals):
+        rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
+        rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=vals))
+
+    for j, name in enumerate(model.joint_names):
+        send(f"plots/tau/{entity(name)}", name, rgb(finger_color(finger_of.get(j, 0))), tau[:, j])
+    for i, fname in enumerate(fingers):
+        col = rgb(finger_color(i))
+        send(f"plots/normal_force/{fname}", fname, col, fn[:, i])
+        send(f"plots/tangential_force/{fname}", fname, col, ft[:, i])
+        send(f"plots/mode/{fname}", fname, col, mode_k[:, i].astype(np.float64))
+    rec.log("plots/sliding", rr.SeriesLines(names="sliding contacts"), static=True)
+    rec.send_columns(
+        "plots/sliding",
+        indexes=times,
+        columns=rr.Scalars.columns(scalars=mode_k.sum(axis=1).astype(np.float64)),
+    )
+    return dict(
+        nodes=tv.n,
+        tree_edges=len(edges),
+        rejected=len(tv.rejected),
+        frames=K,
+        times=len(np.unique(t)),
+        force_scale=scale,
+    )
+
+
+def log_palm(rr, rec) -> None:
+    """``world/hand/palm``: the palm origin, static."""
+    rec.log(
+        "world/hand/palm",
+        rr.Points3D([[0.0, 0.0, 0.0]], radii=0.008, colors=[[60, 60, 60]], labels=["palm {U}"]),
+        static=True,
+    )
+
+
+def log_contacts(
+    rr,
+    rec,
+    root: str,
+    points,
+    arrows,
+    colors,
+    labels,
+    arrow_labels,
+    radii=(0.006, 0.002),
+    show_labels: bool = True,
+) -> None:
+    """``{root}/points`` (Points3D) and ``{root}/forces``: the force ``arrows`` (scaled to
+    metres) ending at the points (Arrows3D, labels hidden); ``radii`` of points and arrows."""
+    rec.log(
+        f"{root}/points",
+        rr.Points3D(
+            points,
+            radii=radii[0],
+            colors=colors,
+            labels=labels,
+            show_labels=show_labels,
+        ),
+    )
+    rec.log(
+        f"{root}/forces",
+        rr.Arrows3D(
+            origins=points - arrows,
+            vectors=arrows,
+            radii=radii[1],
+            colors=colors,
+            labels=arrow_labels,
+            show_labels=False,
+        ),
+    )
+
+
+def log_hand(rr, rec, root: str, ht, k: int, fingers, ghost=None) -> None:
+    """``{root}/links``, ``{root}/plates``, ``{root}/skeleton`` at sample ``k`` of a
+    :class:`~.views.HandTrack`: solid, in the link and finger colours, or with ``ghost`` (an
+    RGBA colour) as translucent wireframes of that colour."""
+    fill = rr.components.FillMode.MajorWireframe if ghost else rr.components.FillMode.Solid
+    if ht.box_half.size:
+        rec.log(
+            f"{root}/links",
+            rr.Boxes3D(
+                half_sizes=ht.box_half,
+                centers=ht.box_center[k],
+                quaternions=[rr.Quaternion(xyzw=v) for v in ht.box_quat[k]],
+                colors=[ghost or rgb(LINK_COLOR)],
+                fill_mode=fill,
+            ),
+        )
+    rec.log(
+        f"{root}/plates",
+        rr.Boxes3D(
+            half_sizes=ht.plate_half,
+            centers=ht.plate_center[k],
+            quaternions=[rr.Quaternion(xyzw=v) for v in ht.plate_quat[k]],
+            colors=[ghost] if ghost else [rgb(finger_color(i)) for i in range(len(fingers))],
+            fill_mode=fill,
+            labels=None if ghost else fingers,
+        ),
+    )
+    rec.log(
+        f"{root}/skeleton",
+        rr.LineStrips3D(
+            list(ht.skeleton[k]),
+            radii=0.001 if ghost else 0.002,
+            colors=[ghost or [50, 50, 50]],
+        ),
+    )

@@ -1,0 +1,427 @@
+"""A plan as the views draw it (host-side numpy): the explored tree, the hand's geometry at every
+sample, the shared colours, and the plan's summary lines.
+
+Nothing here draws; :mod:`.recording`, :mod:`.figures` and :mod:`.replay` draw what this
+computes. Mode names come from :func:`jaxmanip.contact.mode_name`, reason names from
+:data:`jaxmanip.local_planner.REASON_NAMES`, quaternions from :mod:`jaxmanip.geometry`, plates
+and visual boxes from the hand model (:func:`jaxmanip.hand.plate_frames`,
+:func:`jaxmanip.hand.visual_boxes`); JAX is imported by the functions that need it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PlanFileError
+
+DEFAULT_SIZE = (1200, 900)  # figure size in pixels (width, height)
+DEFAULT_DPI = 100
+
+AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # object x, y, z axes
+MODE_COLORS = {"R": "#1f77b4", "S": "#ff7f0e"}  # rolling, sliding (contact.mode_name's letters)
+FINGER_COLORS = ("#8c564b", "#9467bd", "#17becf", "#bcbd22", "#e377c2", "#7f7f7f")
+PATH_COLOR = "#d62728"
+GOAL_COLOR = "#ffbf00"
+LINK_COLOR = "#9a9a9a"
+# Node colours by the mode of the edge into the node: distinct for up to 16 modes (a four-finger
+# hand admits 15 by eq. 19; the paper's, 4), then repeating.
+TREE_MODE_COLORS = (
+    "#1f77b4",
+    "#ff7f0e",
+    "#2ca02c",
+    "#9467bd",
+    "#8c564b",
+    "#e377c2",
+    "#17becf",
+    "#bcbd22",
+    "#aec7e8",
+    "#ffbb78",
+    "#98df8a",
+    "#c5b0d5",
+    "#c49c94",
+    "#f7b6d2",
+    "#9edae5",
+    "#dbdb8d",
+)
+
+
+def reason_color(reason: str, default: str = "#000000") -> str:
+    """The colour of a rejection reason, by its name (:data:`~jaxmanip.local_planner.REASON_NAMES`:
+    ``"joint limit"``, ...); ``default`` for any other (``"unknown"``)."""
+    from ..local_planner import REASON_NAMES, Reason
+
+    colors = {
+        Reason.NONFINITE: "#7f7f7f",
+        Reason.RANK: "#9467bd",
+        Reason.OFF_PLATE: "#ff7f0e",
+        Reason.JOINT_LIMIT: "#d62728",
+        Reason.CONTACT_LOST: "#8c564b",
+        Reason.COLLISION: "#e377c2",
+        Reason.FORCE: "#1f77b4",
+        Reason.TORQUE: "#2ca02c",
+    }
+    return {REASON_NAMES[r]: c for r, c in colors.items()}.get(reason, default)
+
+
+def finger_color(i: int) -> str:
+    return FINGER_COLORS[i % len(FINGER_COLORS)]
+
+
+# ----------------------------------------------------------------------------- rotations, modes
+
+
+def rot_from_wxyz(q) -> np.ndarray:
+    """(..., 4) quaternions w, x, y, z (normalised first) -> (..., 3, 3) rotation matrices
+    (:func:`jaxmanip.geometry.matrix_from_quat_wxyz`, on host arrays)."""
+    from ..geometry import matrix_from_quat_wxyz
+
+    return np.asarray(matrix_from_quat_wxyz(np.asarray(q, dtype=np.float64)), dtype=np.float64)
+
+
+def quat_xyzw(R) -> np.ndarray:
+    """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions x, y, z, w (rerun's order; w >= 0,
+    :func:`jaxmanip.geometry.quat_wxyz_from_matrix`, on host arrays)."""
+    from ..geometry import quat_wxyz_from_matrix
+
+    q = np.asarray(quat_wxyz_from_matrix(np.asarray(R, dtype=np.float64)), dtype=np.float64)
+    return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
+
+
+def mode_names(modes) -> list[str]:
+    """(E, F) modes -> one name per row (:func:`jaxmanip.contact.mode_name`, e.g. ``"RSR"``)."""
+    from ..contact import mode_name
+
+    return [mode_name(m) for m in np.asarray(modes)]
+
+
+# ----------------------------------------------------------------------------- the tree (Fig. 8)
+
+
+@dataclasses.dataclass
+class Rejected:
+    """A candidate no mode could reach: where, from which node, and the reason shown."""
+
+    pos: np.ndarray
+    near: int
+    reason: str
+    mode: str  # the mode whose reason is shown (the most advanced one)
+    step: int  # the step at which that mode failed (-1 when unknown)
+
+
+@dataclasses.dataclass
+class TreeView:
+    """The explored tree, host-side: n nodes (node 0 the initial pose), the path and the goal."""
+
+    pos: np.ndarray  # (n, 3)
+    rot: np.ndarray  # (n, 3, 3)
+    parent: np.ndarray  # (n,) -1 for the root
+    node_mode: list  # (n,) mode name of the edge into each node; None for the root
+    path: list  # node indices root -> last subgoal
+    goal_pos: np.ndarray
+    goal_rot: np.ndarray
+    goal_mode: str
+    rejected: list  # Rejected
+    candidates: int
+    from_meta: bool  # False: no meta["tree"], the path alone
+
+    @property
+    def n(self) -> int:
+        return len(self.parent)
+
+    @property
+    def edges(self) -> list[tuple[int, int]]:
+        return [(int(p), k) for k, p in enumerate(self.parent) if p >= 0]
+
+    @property
+    def labels(self) -> list[str]:
+        return [f"{k} {m}" if m else f"{k} init" for k, m in enumerate(self.node_mode)]
+
+    @property
+    def goal_label(self) -> str:
+        return f"goal {self.goal_mode}"
+
+    def reasons(self) -> dict[str, list[Rejected]]:
+        out: dict[str, list[Rejected]] = {}
+        for r in self.rejected:
+            out.setdefault(r.reason, []).append(r)
+        return dict(sorted(out.items(), key=lambda kv: (-len(kv[1]), kv[0])))
+
+
+def shown_reason(cand: dict, modes: list[str]) -> tuple[str, str, int]:
+    """(reason, mode, step) shown for a rejected candidate: that of its most advanced mode."""
+    reasons = list(cand.get("reasons") or [])
+    if not reasons:
+        return "unknown", "", -1
+    ff = list(cand.get("first_fail") or [])
+    failed = [i for i, r in enumerate(reasons) if r != "ok"] or list(range(len(reasons)))
+    if len(ff) == len(reasons):
+        i = max(failed, key=lambda i: (ff[i], -i))
+        step = int(ff[i])
+    else:
+        i, step = failed[0], -1
+    return str(reasons[i]), (modes[i] if i < len(modes) else ""), step
+
+
+def tree_view(plan: dict) -> TreeView:
+    """The tree of ``meta["tree"]`` (or the path alone, for plans without it)."""
+    meta = plan["meta"]
+    goal_pos = np.asarray(plan["nodes_pos"][-1], dtype=np.float64)
+    goal_rot = np.asarray(plan["nodes_rot"][-1], dtype=np.float64)
+    seq = mode_names(plan["mode"])
+    tree = meta.get("tree")
+    if isinstance(tree, dict) and tree.get("nodes_pos"):
+        try:
+            pos = np.asarray(tree["nodes_pos"], dtype=np.float64).reshape(-1, 3)
+            rot = rot_from_wxyz(np.asarray(tree["nodes_quat"], dtype=np.float64).reshape(-1, 4))
+            parent = np.asarray(tree["parent"], dtype=np.int64).reshape(-1)
+            node_mode = list(tree.get("node_mode") or [None] * len(parent))
+            path = [int(k) for k in tree.get("path_nodes", [])]
+            modes = list(tree.get("modes") or [])
+            rejected = []
+            cands = list(tree.get("candidates") or [])
+            for c in cands:
+                if c.get("reachable"):
+                    continue
+                reason, mode, step = shown_reason(c, modes)
+                rejected.append(
+                    Rejected(np.asarray(c["pos"], np.float64), int(c["near"]), reason, mode, step)
+                )
+        except (KeyError, TypeError, ValueError) as e:
+            raise PlanFileError(f"meta.tree is malformed: {type(e).__name__}: {e}") from None
+        n = len(parent)
+        if not (len(pos) == len(rot) == len(node_mode) == n) or any(
+            not -1 <= p < n for p in parent
+        ):
+            raise PlanFileError("meta.tree: nodes_pos, nodes_quat, parent, node_mode disagree")
+        if any(not 0 <= k < n for k in path):
+            raise PlanFileError("meta.tree: path_nodes out of range")
+        return TreeView(
+            pos,
+            rot,
+            parent,
+            node_mode,
+            path,
+            goal_pos,
+            goal_rot,
+            seq[-1],
+            rejected,
+            len(cands),
+            True,
+        )
+    E = len(seq)
+    return TreeView(
+        np.asarray(plan["nodes_pos"][:-1], dtype=np.float64),
+        np.asarray(plan["nodes_rot"][:-1], dtype=np.float64),
+        np.arange(-1, E - 1),
+        [None] + seq[:-1],
+        list(range(E)),
+        goal_pos,
+        goal_rot,
+        seq[-1],
+        [],
+        int(meta.get("candidates", 0) or 0),
+        False,
+    )
+
+
+# ----------------------------------------------------------------------------- the hand (Fig. 10)
+
+
+@dataclasses.dataclass
+class HandTrack:
+    """The hand's geometry at every sample (K), from forward kinematics of ``q``.
+
+    boxes: ``box_center (K, B, 3)``, ``box_rot (K, B, 3, 3)``, ``box_quat (K, B, 4)`` (x, y, z,
+    w), ``box_half (B, 3)`` (the URDF visual boxes of the links that are not plates); plates:
+    ``plate_center (K, F, 3)``, ``plate_rot``, ``plate_quat``, ``plate_half (F, 3)``;
+    ``skeleton (K, F, n + 1, 3)``: each finger's joint origins, root to leaf, then the far end of
+    its plate; ``joint_pos (K, J, 3)``.
+    """
+
+    box_center: np.ndarray
+    box_rot: np.ndarray
+    box_quat: np.ndarray
+    box_half: np.ndarray
+    plate_center: np.ndarray
+    plate_rot: np.ndarray
+    plate_quat: np.ndarray
+    plate_half: np.ndarray
+    skeleton: np.ndarray
+    joint_pos: np.ndarray
+
+
+_FK = []
+
+
+def _batched_frames():
+    """Link frames and plate frames over samples, ``q (K, J) -> R, p, plate R, plate face``
+    (:func:`~jaxmanip.hand.forward_kinematics`, :func:`~jaxmanip.hand.plate_frames`), jitted once
+    per process (the model is an argument)."""
+    if not _FK:
+        import jax
+
+        from ..hand import forward_kinematics, plate_frames
+
+        def frames(model, q):
+            R, p = forward_kinematics(model, q)
+            return (R, p, *plate_frames(model, R, p))
+
+        _FK.append(jax.jit(jax.vmap(frames, in_axes=(None, 0))))
+    return _FK[0]
+
+
+def hand_track(model, q, urdf_xml: str | None = None) -> HandTrack:
+    """Forward kinematics of every sample of ``q (K, J)`` and the boxes to draw (the visual boxes
+    of ``urdf_xml``, by default the model's file; none when there is no text)."""
+    import jax.numpy as jnp
+
+    from ..hand import visual_boxes
+
+    q = np.asarray(q)
+    R, p, plate_rot, face = (
+        np.asarray(a, dtype=np.float64) for a in _batched_frames()(model, jnp.asarray(q))
+    )
+    K = q.shape[0]
+    if urdf_xml is None:
+        try:
+            urdf_xml = Path(model.urdf_path).read_text()
+        except OSError:
+            urdf_xml = ""
+    leaf = set(np.asarray(model.leaf).tolist())
+    boxes = visual_boxes(urdf_xml, model.link_names, model.urdf_path) if urdf_xml else []
+    boxes = [b for b in boxes if b[0] not in leaf]  # a leaf link is drawn as its plate
+    if boxes:
+        j = np.array([b[0] for b in boxes])
+        Rv = np.stack([b[1] for b in boxes])
+        pv = np.stack([b[2] for b in boxes])
+        box_center = p[:, j] + np.einsum("kbxy,by->kbx", R[:, j], pv)
+        box_rot = np.einsum("kbxy,byz->kbxz", R[:, j], Rv)
+        box_half = np.stack([b[3] for b in boxes])
+        box_quat = quat_xyzw(box_rot)
+    else:
+        box_center, box_rot, box_quat, box_half = (
+            np.zeros((K, 0, 3)),
+            np.zeros((K, 0, 3, 3)),
+            np.zeros((K, 0, 4)),
+            np.zeros((0, 3)),
+        )
+    plate_half = np.asarray(model.plate_size, dtype=np.float64) / 2
+    plate_center = face - plate_rot[..., :, 2] * plate_half[None, :, 2:3]  # the box centre
+    tip = plate_center + plate_rot[..., :, 0] * plate_half[None, :, 0:1]
+    chains = [list(c) for c in model.finger_joints]
+    n = max(len(c) for c in chains)
+    skel = np.zeros((K, len(chains), n + 1, 3))
+    for f, c in enumerate(chains):
+        pts = [p[:, j] for j in c] + [tip[:, f]]
+        pts += [pts[-1]] * (n + 1 - len(pts))
+        skel[:, f] = np.stack(pts, axis=1)
+    return HandTrack(
+        box_center,
+        box_rot,
+        box_quat,
+        box_half,
+        plate_center,
+        plate_rot,
+        quat_xyzw(plate_rot),
+        plate_half,
+        skel,
+        p,
+    )
+
+
+def plan_hand_track(plan: dict, model) -> HandTrack:
+    """:func:`hand_track` of the plan's ``q``, with the visual boxes of the URDF text in its meta."""
+    return hand_track(model, plan["q"], plan["meta"].get("model", {}).get("urdf_xml"))
+
+
+# ----------------------------------------------------------------------------- plan helpers
+
+
+def model_and_cfg(plan: dict, model=None, cfg=None):
+    """``(cfg, model)``: those given, else the plan's own (:func:`~jaxmanip.planfile.plan_model`)."""
+    if model is not None and cfg is not None:
+        return cfg, model
+    from ..planfile import plan_model
+
+    try:
+        c, m = plan_model(plan)
+    except (KeyError, TypeError) as e:
+        raise PlanFileError(
+            f"plan meta has no usable config/model: {type(e).__name__}: {e}"
+        ) from None
+    return (cfg or c), (model or m)
+
+
+def finger_names(F: int) -> list[str]:
+    return [f"f{i + 1}" for i in range(F)]
+
+
+def sample_modes(plan: dict) -> np.ndarray:
+    """(K, F) the mode of every sample (its edge's)."""
+    return np.asarray(plan["mode"])[np.asarray(plan["edge"])]
+
+
+def normal_tangential(force: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(f . n, |f - (f . n) n|)`` per contact, ``(..., F, 3) -> (..., F)`` each."""
+    fn = np.einsum("...fx,...fx->...f", force, normal)
+    return fn, np.linalg.norm(force - fn[..., None] * normal, axis=-1)
+
+
+def force_scale(forces: np.ndarray, length: float = 0.15) -> float:
+    """Metres per newton so that the largest force is drawn about ``length`` long (1-2-5 steps)."""
+    fmax = float(np.max(np.linalg.norm(forces, axis=-1), initial=0.0))
+    if not fmax > 0:
+        return 0.01
+    raw = length / fmax
+    e = math.floor(math.log10(raw))
+    for m in (5, 2, 1):
+        if m * 10**e <= raw:
+            return m * 10**e
+    return 10**e
+
+
+MAX_SNAPSHOTS = 11
+
+
+def snapshot_nodes(seq: list[str], most: int = MAX_SNAPSHOTS) -> list[int]:
+    """Path nodes (0 .. E) to draw: all of them, or for long paths the start, the goal, every
+    switch, and evenly spaced others up to ``most``."""
+    E = len(seq)
+    if E + 1 <= most:
+        return list(range(E + 1))
+    keep = {0, E} | {s for s in range(1, E) if seq[s - 1] != seq[s]}
+    for s in np.linspace(0, E, most).round().astype(int):
+        if len(keep) >= most:
+            break
+        keep.add(int(s))
+    return sorted(keep)
+
+
+def node_samples(plan: dict) -> list[int]:
+    """Sample index of each path node: the first sample of every edge, then the last sample."""
+    edge = np.asarray(plan["edge"])
+    firsts = [
+        int(np.nonzero(edge == e)[0][0]) for e in range(plan["mode"].shape[0]) if np.any(edge == e)
+    ]
+    return firsts + [len(edge) - 1]
+
+
+def _plural(n, word: str) -> str:
+    es = "es" if word.endswith(("s", "sh", "ch", "x")) else "s"
+    return f"{n} {word}" if n == 1 else f"{n} {word}{es}"
+
+
+def summary_lines(plan: dict, tv: TreeView) -> list[str]:
+    """The plan in three lines: counts, the mode sequence, the plan's time and samples."""
+    meta = plan["meta"]
+    seq = mode_names(plan["mode"])
+    return [
+        f"seed {meta.get('seed')}: {len(seq)} edges, {_plural(meta.get('switches'), 'switch')}, "
+        f"{_plural(tv.n - 1, 'subgoal')}, {_plural(tv.candidates, 'candidate')}",
+        "mode sequence: " + " -> ".join(seq),
+        f"plan time {float(plan['t'][-1]):.2f} s, {len(plan['t'])} samples",
+    ]
