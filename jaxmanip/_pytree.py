@@ -7,11 +7,15 @@ trigger recompilation when changed); every other field is a pytree leaf (traced 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, TypeVar, dataclass_transform
+from typing import TYPE_CHECKING, Any, TypeVar, cast, dataclass_transform
 
 import jax
 
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
 T = TypeVar("T")
+D = TypeVar("D", bound="DataclassInstance")
 
 
 def static(**kwargs: Any) -> Any:
@@ -25,11 +29,12 @@ def static(**kwargs: Any) -> Any:
 def pytree_dataclass(cls: type[T]) -> type[T]:
     """Make ``cls`` a frozen dataclass and register it with ``jax.tree_util``."""
     cls = dataclasses.dataclass(frozen=True)(cls)
-    fields = dataclasses.fields(cls)
+    # dataclass() just made it one; typeshed cannot say so
+    fields = dataclasses.fields(cast("type[DataclassInstance]", cls))
     meta = [f.name for f in fields if f.metadata.get("static", False)]
     data = [f.name for f in fields if not f.metadata.get("static", False)]
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
 
 
-def replace(obj: T, **changes: Any) -> T:
+def replace(obj: D, **changes: Any) -> D:
     return dataclasses.replace(obj, **changes)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +43,14 @@ def _field(
     default: Any = dataclasses.MISSING,
     doc: str = "",
 ) -> Any:
-    meta = {"kind": kind, "n": n, "lo": lo, "lo_open": lo_open, "hi": hi, "doc": doc}
+    meta: dict[str, Any] = {
+        "kind": kind,
+        "n": n,
+        "lo": lo,
+        "lo_open": lo_open,
+        "hi": hi,
+        "doc": doc,
+    }
     meta.update(choices=choices, optional=default is not dataclasses.MISSING)
     return dataclasses.field(default=default, metadata=meta)
 
@@ -267,7 +275,7 @@ def _check_number(file, key, v, meta, want_int=False):
     return int(v) if want_int else float(v)
 
 
-def _convert(file: str, key: str, v: Any, meta: dict, base: Path) -> Any:
+def _convert(file: str, key: str, v: Any, meta: Mapping[str, Any], base: Path) -> Any:
     kind = meta["kind"]
     if kind == "float":
         return _check_number(file, key, v, meta)

@@ -41,11 +41,11 @@ def atomic_path(path, error: type[JaxmanipError] = JaxmanipError, label: str | N
     if not folder.is_dir():
         raise error(f"{name}: folder {folder} does not exist")
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".tmp-{path.stem}-", suffix=path.suffix, dir=folder)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".tmp-{path.stem}-", suffix=path.suffix, dir=folder)
         os.close(fd)
     except OSError as e:
         raise error(f"{name}: cannot write: {e.strerror or e}") from None
-    tmp = Path(tmp)
+    tmp = Path(tmp_name)
     try:
         yield tmp
         os.chmod(tmp, _default_mode())

@@ -16,6 +16,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import jaxlie
+from jax.typing import ArrayLike
 
 from jaxmanip._pytree import pytree_dataclass
 from jaxmanip.linalg import safe_norm as _safe_norm
@@ -59,7 +60,7 @@ def _float_dtype(*xs) -> jnp.dtype:
 # SO(3).
 
 
-def hat(v: jax.Array) -> jax.Array:
+def hat(v: ArrayLike) -> jax.Array:
     """Skew-symmetric cross-product matrix: ``hat(v) @ u == cross(v, u)``.
 
     Shapes: ``v (*, 3) -> (*, 3, 3)``.
@@ -77,7 +78,7 @@ def hat(v: jax.Array) -> jax.Array:
     )
 
 
-def so3_exp(omega: jax.Array) -> jax.Array:
+def so3_exp(omega: ArrayLike) -> jax.Array:
     """Rotation matrix ``exp(hat(omega))`` of the rotation vector ``omega = phi k``.
 
     Shapes: ``omega (*, 3) -> (*, 3, 3)``. NaN-safe (Taylor branch) at ``omega = 0``.
@@ -85,7 +86,7 @@ def so3_exp(omega: jax.Array) -> jax.Array:
     return jaxlie.SO3.exp(jnp.asarray(omega)).as_matrix()
 
 
-def so3_log(R: jax.Array) -> jax.Array:
+def so3_log(R: ArrayLike) -> jax.Array:
     """Rotation vector ``phi k`` of ``R`` with ``phi`` in ``[0, pi]`` (inverse of so3_exp).
 
     Shapes: ``R (*, 3, 3) -> (*, 3)``. At ``phi = pi`` the sign of ``k`` is arbitrary.
@@ -93,7 +94,7 @@ def so3_log(R: jax.Array) -> jax.Array:
     return jaxlie.SO3.from_matrix(jnp.asarray(R)).log()
 
 
-def quat_wxyz_from_matrix(R: jax.Array) -> jax.Array:
+def quat_wxyz_from_matrix(R: ArrayLike) -> jax.Array:
     """Unit quaternion ``(w, x, y, z)`` of ``R``, sign fixed so that ``w >= 0``.
 
     Shapes: ``R (*, 3, 3) -> (*, 4)``. (At ``w == 0`` both signs are the same rotation.)
@@ -102,7 +103,7 @@ def quat_wxyz_from_matrix(R: jax.Array) -> jax.Array:
     return jnp.where(q[..., :1] < 0, -q, q)
 
 
-def matrix_from_quat_wxyz(q: jax.Array) -> jax.Array:
+def matrix_from_quat_wxyz(q: ArrayLike) -> jax.Array:
     """Rotation matrix of the quaternion ``(w, x, y, z)`` (normalised first).
 
     Shapes: ``q (*, 4) -> (*, 3, 3)``.

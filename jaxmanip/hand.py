@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -166,14 +167,12 @@ def load_hand(path: str | Path) -> HandModel:
                 file, key, f"unsupported joint type {jtype!r} (revolute or continuous only)"
             )
         par, chi = el.find("parent"), el.find("child")
-        if (
-            par is None
-            or chi is None
-            or par.get("link") not in links
-            or chi.get("link") not in links
-        ):
+        # "" for a missing element or attribute: never a link name (a nameless <link> raised above)
+        par_link = par.get("link", "") if par is not None else ""
+        chi_link = chi.get("link", "") if chi is not None else ""
+        if par_link not in links or chi_link not in links:
             raise ConfigError(file, key, "parent and child must name links of this file")
-        joints.append((name, jtype, par.get("link"), chi.get("link"), el))
+        joints.append((name, jtype, par_link, chi_link, el))
     if not joints:
         raise ConfigError(file, "joint", "no movable joints")
 
@@ -187,8 +186,8 @@ def load_hand(path: str | Path) -> HandModel:
 
     n = len(joints)
     parent = []
-    for _name, _, par, _, _ in joints:
-        parent.append(child_of.get(par, -1))
+    for _name, _, par_link, _, _ in joints:
+        parent.append(child_of.get(par_link, -1))
     # topological order (parents first); detect cycles
     order, done = [], set()
     for _ in range(n):
@@ -252,7 +251,7 @@ def load_hand(path: str | Path) -> HandModel:
         if m_el is None or I_el is None:
             raise ConfigError(file, lkey, "needs <mass> and <inertia>")
         try:
-            mass[j] = float(m_el.get("value"))
+            mass[j] = float(m_el.get("value", ""))  # missing: ValueError, as any non-number
             I = {k: float(I_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
         except (TypeError, ValueError):
             raise ConfigError(file, lkey, "mass and inertia must be numbers") from None
@@ -274,22 +273,20 @@ def load_hand(path: str | Path) -> HandModel:
     plate_R, plate_p, plate_size, finger_joints = [], [], [], []
     for j in leaves:
         lname = joints[j][3]
-        boxes = [c for c in links[lname].findall("collision") if c.find("geometry/box") is not None]
+        boxes = [
+            (c, box)
+            for c in links[lname].findall("collision")
+            if (box := c.find("geometry/box")) is not None
+        ]
         if len(boxes) != 1:
             raise ConfigError(
                 file,
                 f"link[{lname}].collision",
                 f"a finger's last link must carry exactly one collision <box> (the plate), found {len(boxes)}",
             )
-        Rb, pb = _origin(file, f"link[{lname}].collision", boxes[0])
-        size = np.array(
-            _floats(
-                file,
-                f"link[{lname}].collision.box.size",
-                boxes[0].find("geometry/box").get("size"),
-                3,
-            )
-        )
+        collision, box = boxes[0]
+        Rb, pb = _origin(file, f"link[{lname}].collision", collision)
+        size = np.array(_floats(file, f"link[{lname}].collision.box.size", box.get("size"), 3))
         if not np.all(size > 0):
             raise ConfigError(
                 file, f"link[{lname}].collision.box.size", f"must be > 0, got {size.tolist()}"
@@ -382,8 +379,8 @@ def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, j
     oR = jnp.asarray(model.origin_R, dt)
     op = jnp.asarray(model.origin_p, dt)
     ax = jnp.asarray(model.axis, dt)
-    Rs = [None] * model.n_joints
-    ps = [None] * model.n_joints
+    Rs: list[Any] = [None] * model.n_joints  # filled in topological order
+    ps: list[Any] = [None] * model.n_joints
     for j in model.order:
         par = model.parent[j]
         Rj = oR[j] @ axis_angle_matrix(ax[j], q[j])

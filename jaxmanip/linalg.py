@@ -8,6 +8,8 @@ so an unrolled Cholesky is as fast and keeps the program free of custom calls.
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax.numpy as jnp
 
 # ----------------------------------------------------------------------------- NaN-safe helpers
@@ -48,7 +50,7 @@ def cholesky(A: jnp.ndarray) -> jnp.ndarray:
     A non-positive pivot gives NaN entries (callers test ``isfinite``).
     """
     n = A.shape[-1]
-    L = [[None] * n for _ in range(n)]
+    L: list[list[Any]] = [[None] * n for _ in range(n)]  # filled entry by entry, unrolled
     zero = jnp.zeros_like(A[0, 0])
     for j in range(n):
         s = A[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), zero)
@@ -64,13 +66,13 @@ def cholesky(A: jnp.ndarray) -> jnp.ndarray:
 def cho_solve(L: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     """Solve (L L^T) x = b for x; b (n,) or (n, m)."""
     n = L.shape[-1]
-    y = [None] * n
+    y: list[Any] = [None] * n
     for i in range(n):
         acc = b[i]
         for k in range(i):
             acc = acc - L[i, k] * y[k]
         y[i] = acc / L[i, i]
-    x = [None] * n
+    x: list[Any] = [None] * n
     for i in reversed(range(n)):
         acc = y[i]
         for k in range(i + 1, n):

@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -141,7 +142,7 @@ def _mujoco():
 class SimModel:
     """The compiled MuJoCo model and the indices replay needs (F fingers, J joints)."""
 
-    m: object
+    m: Any  # mujoco.MjModel (mujoco ships no type information)
     plate_geom: np.ndarray  # (F,) geom ids of the plates, in finger order
     finger_body: np.ndarray  # (F,) body ids of the plates' links
     object_body: int
@@ -185,7 +186,7 @@ def build_model(plan: dict, settings, perturbation: Perturbation = Perturbation(
     solimp = [s.solimp_dmin, s.solimp_dmax, s.solimp_width, 0.5, 2.0]
 
     leaf_names = [hand.link_names[k] for k in hand.leaf]
-    plates = {}
+    plates: dict[str, list[Any]] = {}  # leaf link name -> its mujoco geom specs
     for g in spec.geoms:
         g.contype, g.conaffinity = 2, 0  # plates touch the object only, never each other
         g.condim = 3
@@ -610,12 +611,15 @@ def evaluate(plan: dict, trace: Trace, sim: SimModel, settings, plan_slip_speed=
     rel = np.abs(err["fn_sim"] - err["fn_plan"]) / np.maximum(err["fn_plan"], floor)
     rel[~err["alive"]] = np.nan
     ratio = np.abs(trace.torque) / sim.effort[None, :]
-    edges = []
+    edges: list[dict[str, Any]] = []
     for e in range(E):
         ks = np.nonzero(plan["edge"] == e)[0]
         steps = trace.edge == e
         t_e = plan["t"][ks]
-        slip_roll, slip_sim, slip_plan = [], [], []
+        # None where the contact is not in that mode on this edge
+        slip_roll: list[float | None] = []
+        slip_sim: list[float | None] = []
+        slip_plan: list[float | None] = []
         for i in range(F):
             dist = float(np.sum(trace.slip[steps, i]) * dt)
             planned = float(np.trapezoid(ps[ks, i], t_e)) if ks.size > 1 else 0.0

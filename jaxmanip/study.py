@@ -21,6 +21,7 @@ import hashlib
 import itertools
 import json
 import tomllib
+from collections.abc import Sequence
 
 from .config import Config
 from .errors import ConfigError, JaxmanipError
@@ -32,7 +33,10 @@ SHAPE_KEYS = ("trajectory.steps", "planner.capacity", "hand.urdf")
 def _split_values(text: str) -> list[str]:
     """``"1,2,[0.1, 0.2]"`` -> ``["1", "2", "[0.1, 0.2]"]`` (commas inside brackets or quotes
     kept)."""
-    out, depth, cur, quote = [], 0, [], None
+    out: list[str] = []
+    cur: list[str] = []
+    depth = 0
+    quote: str | None = None
     for ch in text:
         if quote:
             cur.append(ch)
@@ -94,7 +98,7 @@ def parse_tasks(text: str) -> tuple[int, int]:
     return n, seed
 
 
-def grid(cfg: Config, sets: list[str] = (), tasks: str | None = None) -> list[dict]:
+def grid(cfg: Config, sets: Sequence[str] = (), tasks: str | None = None) -> list[dict]:
     """The study's grid points (override mappings; ``[{}]`` without ``--set`` or ``--tasks``),
     each validated against ``cfg`` (ConfigError naming the key)."""
     from .tasks import random_goals

@@ -87,8 +87,8 @@ def force_instance(
         pattern[:] = np.asarray(sliding, bool)
     slip = np.zeros((F, 2))
     if slipping:
-        for i in np.flatnonzero(pattern):
-            slip[i] = rng.normal(size=2) * rng.uniform(0.01, 0.1)
+        for k in np.flatnonzero(pattern):
+            slip[k] = rng.normal(size=2) * rng.uniform(0.01, 0.1)
     fs = []
     for i in range(F):
         fz = rng.uniform(0.5, 8.0)

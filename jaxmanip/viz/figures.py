@@ -402,12 +402,12 @@ def _hand_figure(plan, tv, ht: HandTrack, radii, size, dpi, path: Path) -> None:
     scale = force_scale(f)
     # common limits: the hand and the object over every snapshot
     ks_sel = [ks[s] for s in sel]
-    pts = [ht.skeleton[ks_sel].reshape(-1, 3), ht.plate_center[ks_sel].reshape(-1, 3)]
+    parts = [ht.skeleton[ks_sel].reshape(-1, 3), ht.plate_center[ks_sel].reshape(-1, 3)]
     for k in ks_sel:
-        pts.append(plan["object_pos"][k] + np.diag(radii) @ plan["object_rot"][k].T)
-        pts.append(plan["object_pos"][k] - np.diag(radii) @ plan["object_rot"][k].T)
-        pts.append(c[k] - scale * f[k])
-    pts = np.concatenate(pts + [np.zeros((1, 3))])
+        parts.append(plan["object_pos"][k] + np.diag(radii) @ plan["object_rot"][k].T)
+        parts.append(plan["object_pos"][k] - np.diag(radii) @ plan["object_rot"][k].T)
+        parts.append(c[k] - scale * f[k])
+    pts = np.concatenate(parts + [np.zeros((1, 3))])
     names = (
         ["start"]
         + [

@@ -101,7 +101,8 @@ def write_study_figures(records: list[dict], out_dir, size=(1200, 900), dpi=100)
         for s in (True, False)
     }
     allt = times[True] + times[False]
-    bins = np.geomspace(max(min(allt), 1e-2), max(allt) * 1.01, 30) if allt else 10
+    # a list: matplotlib's stub types bins as int | Sequence[float] | str, not an ndarray
+    bins = np.geomspace(max(min(allt), 1e-2), max(allt) * 1.01, 30).tolist() if allt else 10
     for s, colour, label in ((True, "#2a9d3a", "planned"), (False, "#c83737", "no plan")):
         if times[s]:
             ax.hist(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -254,7 +255,7 @@ class HandTrack:
     joint_pos: np.ndarray
 
 
-_FK = []
+_FK: list[Any] = []  # the jitted batched kinematics, built on first use
 
 
 def _batched_frames():
