@@ -47,7 +47,8 @@ from bench_reachable import make_edges  # noqa: E402
 
 from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.local_planner import params_from_config, reachable  # noqa: E402
+from jaxmanip.local_planner import reachable  # noqa: E402
+from jaxmanip.params import params_from_config  # noqa: E402
 from jaxmanip.xla_flags import YNN_OFF  # noqa: E402
 
 
@@ -76,6 +77,12 @@ def baseline_package(rev: str, where: Path):
     # the local planner's module: local_planner.py, reachable.py before it was renamed
     name = "local_planner" if (pkg / "local_planner.py").exists() else "reachable"
     mods["reachable"] = importlib.import_module(f"jaxmanip_base.{name}")
+    # the config adapters (params_from_config): params.py, in the planner's module before
+    mods["params"] = (
+        importlib.import_module("jaxmanip_base.params")
+        if (pkg / "params.py").exists()
+        else mods["reachable"]
+    )
     cfg = mods["config"].load_config(str(where / "configs" / "yashima2004.toml"))
     return mods, cfg
 
@@ -178,7 +185,7 @@ def main(argv=None):
                 f"baseline {args.baseline}",
                 mods["reachable"].reachable,
                 bmodel,
-                mods["reachable"].params_from_config(bcfg, bmodel),
+                mods["params"].params_from_config(bcfg, bmodel),
             )
         )
 

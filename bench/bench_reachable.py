@@ -10,7 +10,7 @@ timed apart from the run), then the compiled call, median of a few runs. Memory:
 program's ``memory_analysis()`` (arguments, outputs, temporaries) and the process's peak RSS.
 
 Loop: the jitted kernels for one instant and one mode that the batched kernel is made of,
-``_velocity`` (qd and the contact kinematics) and ``_check_instant`` (with qdd from the
+``velocity_field`` (qd and the contact kinematics) and ``check_instant`` (with qdd from the
 differences of qd samples, as the kernel takes it), driven from Python: for every edge and
 mode, the explicit midpoint steps (``q + h vel(q + h/2 qd, t + h/2)``, arithmetic in numpy)
 and the checks of every step; verdict, first failing step, reason and cost (trapezoid of eq.
@@ -42,13 +42,8 @@ import numpy as np  # noqa: E402
 from jaxmanip import geometry  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose  # noqa: E402
-from jaxmanip.local_planner import (  # noqa: E402
-    Edge,
-    _check_instant,
-    _velocity,
-    params_from_config,
-    reachable,
-)
+from jaxmanip.local_planner import Edge, check_instant, reachable, velocity_field  # noqa: E402
+from jaxmanip.params import params_from_config  # noqa: E402
 
 
 def make_edges(cfg, model, E: int, seed: int = 0):
@@ -83,17 +78,17 @@ def edge_at(edges: Edge, i: int) -> Edge:
 
 
 def _vel(model, params, edge, mode, q, t):
-    """qd and the kinematics the checks reuse, at one instant (``reachable._velocity``)."""
-    return _velocity(model, params, edge, mode, q, t)
+    """qd and the kinematics the checks reuse, at one instant (``velocity_field``)."""
+    return velocity_field(model, params, edge, mode, q, t)
 
 
 def _vel_only(model, params, edge, mode, q, t):
-    return _velocity(model, params, edge, mode, q, t)[0]
+    return velocity_field(model, params, edge, mode, q, t)[0]
 
 
 def _check(model, params, mode, q, qd, qdd, inst):
-    """The step's checks from the velocity field's kinematics (``reachable._check_instant``)."""
-    reason, L, *_ = _check_instant(model, params, mode, q, qd, qdd, inst)
+    """The step's checks from the velocity field's kinematics (``check_instant``)."""
+    reason, L, *_ = check_instant(model, params, mode, q, qd, qdd, inst)
     return reason, L
 
 
@@ -347,7 +342,7 @@ def render(o) -> str:
             ],
         ),  # fmt: skip
         "",
-        f"Python loop (jitted `_velocity` and `_check_instant`, one instant and one mode per "
+        f"Python loop (jitted `velocity_field` and `check_instant`, one instant and one mode per "
         f"call; compiled apart: {lp['compile_parts_s']['vel_s']:.1f} s the velocity kernels, "
         f"{lp['compile_parts_s']['check_s']:.1f} s the checks), over the first {a['edges']} "
         f"edges of the largest batch (q compared on the reachable ones):",

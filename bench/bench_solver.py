@@ -40,7 +40,8 @@ import scipy.sparse as sp  # noqa: E402
 from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.friction import solve_forces  # noqa: E402
-from jaxmanip.local_planner import params_from_config, solver_settings  # noqa: E402
+from jaxmanip.params import params_from_config, solver_settings  # noqa: E402
+from jaxmanip.testing import FORCE_KEYS, force_arguments, force_instance, make_infeasible  # noqa: E402
 
 CFG = load_config()
 MODEL = load_model(CFG)
@@ -51,80 +52,10 @@ SET32 = solver_settings(CFG, jnp.float32)
 MU, F_MIN, F_MAX = float(CFG.contact.friction), float(CFG.contact.f_min), float(CFG.contact.f_max)
 EPS, SLIP_TOL = float(CFG.solver.eps), float(CFG.contact.slip_tol)
 RADII = tuple(CFG.object.radii)
-KEYS = ("G", "w", "Jc", "tau0", "W", "sliding", "slip")
+KEYS = FORCE_KEYS
 
 
-# ------------------------------------------------------------------ instances (tests' generator)
-
-
-def _skew(p):
-    return np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
-
-
-def _grasp_map(rng, F=3):
-    A2 = np.diag(RADII) ** 2
-    az0 = rng.uniform(0, 2 * np.pi)
-    blocks = []
-    for i in range(F):
-        az = az0 + 2 * np.pi * i / F + rng.normal(0, 0.2)
-        el = rng.uniform(-1.0, 0.3)
-        n_out = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-        p = A2 @ n_out / np.sqrt(n_out @ A2 @ n_out)
-        z = -n_out
-        a = rng.normal(size=3)
-        x = a - (a @ z) * z
-        x /= np.linalg.norm(x)
-        R = np.stack([x, np.cross(z, x), z], axis=1)
-        blocks.append(np.vstack([R, _skew(p) @ R]))
-    return np.hstack(blocks)
-
-
-def _instance(rng, sliding, nq=9):
-    """A feasible instance with the given sliding pattern: w = G f* for f* inside the sets."""
-    G = _grasp_map(rng)
-    F = G.shape[1] // 3
-    Jc = rng.normal(0, 0.15, (3 * F, nq)) * np.kron(np.eye(F), np.ones((3, nq // F)))
-    slip = np.zeros((F, 2))
-    fs = []
-    for i in range(F):
-        fz = rng.uniform(0.5, 8.0)
-        if sliding[i]:
-            slip[i] = rng.normal(size=2) * rng.uniform(0.01, 0.1)
-            d = slip[i] / np.linalg.norm(slip[i])
-            fs.append(np.r_[-MU * d * fz, fz])
-        else:
-            ang, r = rng.uniform(0, 2 * np.pi), rng.uniform(0, 0.9) * MU * fz
-            fs.append(np.r_[r * np.cos(ang), r * np.sin(ang), fz])
-    f_star = np.concatenate(fs)
-    return dict(
-        G=G,
-        w=G @ f_star,
-        Jc=Jc,
-        tau0=rng.normal(0, 0.5, nq),
-        W=rng.uniform(0.5, 2.0, nq),
-        sliding=np.asarray(sliding, bool),
-        slip=slip,
-        f_star=f_star,
-    )
-
-
-def _make_infeasible(rng, inst, kind):
-    if kind == 0:  # more force than f_max allows
-        inst["w"] = inst["w"] * rng.uniform(6, 15)
-    elif kind == 1:  # the fingers would have to pull
-        inst["w"] = -inst["w"]
-    elif kind == 2:  # a tangential load the cones cannot take
-        t = np.zeros(6)
-        t[:3] = rng.normal(size=3)
-        inst["w"] = inst["w"] + 40 * t / np.linalg.norm(t)
-    elif kind == 3 and inst["sliding"].any():  # a sliding friction pointing the wrong way
-        i = int(np.argmax(inst["sliding"]))
-        f = inst["f_star"].copy()
-        f[3 * i : 3 * i + 2] *= -1
-        inst["w"] = inst["G"] @ f
-    else:
-        inst["w"] = inst["w"] * rng.uniform(6, 15)
-    return inst
+# ------------------------------------------------------------------ instances (jaxmanip.testing, as the tests)
 
 
 def make_instances(E: int, seed: int = 20261213, infeasible_every: int = 4) -> list[dict]:
@@ -135,19 +66,16 @@ def make_instances(E: int, seed: int = 20261213, infeasible_every: int = 4) -> l
     for _ in range(E):
         for mode in MODES:
             for _ in range(STEPS):
-                inst = _instance(rng, mode)
+                inst = force_instance(rng, RADII, MU, mode, block=True)
                 if k % infeasible_every == infeasible_every - 1:
-                    inst = _make_infeasible(rng, inst, (k // infeasible_every) % 4)
+                    inst = make_infeasible(rng, inst, (k // infeasible_every) % 4)
                 out.append(inst)
                 k += 1
     return out
 
 
 def stack(insts, dtype):
-    return [
-        jnp.asarray(np.stack([i[k] for i in insts]).astype(bool if k == "sliding" else dtype))
-        for k in KEYS
-    ]
+    return force_arguments(insts, dtype)
 
 
 # ------------------------------------------------------------------ Clarabel references

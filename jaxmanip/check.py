@@ -288,7 +288,8 @@ def _check_plan(plan: dict) -> list[Check]:
     )
     # clearance (DESIGN section 4): plates of different fingers (exact face distances), the
     # point samples of the links between fingers and against the object, as the planner checks
-    from .local_planner import body_points, plate_distances
+    from .local_planner import plate_distances
+    from .params import body_points
 
     clr = cfg.contact.clearance
     d_plates = np.asarray(

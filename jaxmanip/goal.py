@@ -2,8 +2,8 @@
 
 At X_goal, from each of a family of start postures, the plates are put on the object by the
 grasp's inverse kinematics (:func:`jaxmanip.grasp.solve_ik`) and the hand is checked as
-REACHABLE checks a step, at rest (:func:`jaxmanip.local_planner._check_instant` with qd = qdd = 0
-and the object still): every plate touching inside its face, joints within their limits,
+REACHABLE checks a step, at rest (:func:`jaxmanip.local_planner.check_instant` with qd = qdd =
+0 and the object still): every plate touching inside its face, joints within their limits,
 clearance between fingers and from the object, holding forces in the cones (every contact
 sticking, the all-rolling mode; eqs. 6, 10) and torques within the efforts (eq. 11). The rank
 conditions (eqs. 8, 9) concern motion, not holding, and are left out.
@@ -32,7 +32,7 @@ from .contact import contact_state, grasp_map, hand_jacobian
 from .geometry import ObjectState
 from .grasp import goal_pose, initial_grasp, resolve_task
 from .linalg import spd_solve
-from .local_planner import REASON_NAMES, Instant, Reason, _check_instant, _geometric_checks
+from .local_planner import REASON_NAMES, Instant, Reason, check_instant, geometric_checks
 
 JOINT1_OFFSETS_DEG = (-40.0, -20.0, 0.0, 20.0, 40.0)  # every finger's first joint
 JOINT2_OFFSETS_DEG = (-15.0, 0.0, 15.0)  # every finger's second joint
@@ -62,11 +62,21 @@ class GoalGrasp:
 
     @property
     def feasible(self) -> bool:
+        """Whether some start posture holds the object at X_goal (``best >= 0``). Host-side."""
         return self.best >= 0
 
 
 def starts(cfg, model, grasp, extra=()):
-    """The IK's start postures: ``(names, q (L, J))``; ``extra``: (name, q) pairs to add."""
+    """The IK's start postures (module docstring), host-side (numpy).
+
+    Args:
+      cfg, model: the config and its hand (J joints); grasp: the initial grasp
+      (:func:`jaxmanip.grasp.initial_grasp`, its q (J,) the posture offset); extra: (name, q
+      (J,)) pairs to add.
+    Returns:
+      (names: tuple of L str, q (L, J) float64 [rad], within the joint limits), L = 45 +
+      len(extra).
+    """
     names, qs = [], []
     first = [f[0] for f in model.finger_joints]
     second = [f[1] for f in model.finger_joints if len(f) > 1]
@@ -86,9 +96,20 @@ def starts(cfg, model, grasp, extra=()):
 
 @jax.jit
 def touch_ik(model, radii, q0, x, R):
-    """Joint angles near ``q0`` (J,) with every plate touching the ellipsoid at (x, R) at its
-    face centre: damped Gauss-Newton on ``(1e3 gap, uv, 1e-2 (q - q0))``, 60 steps, each
-    projected onto the joint limits. -> q (J,)."""
+    """Joint angles near ``q0`` with every plate touching the ellipsoid at its face centre.
+
+    The contact kinematics of DESIGN section 2 (the paper assumes the grasp given): damped
+    Gauss-Newton on ``(1e3 gap, uv, 1e-2 (q - q0))``, 60 steps, each projected onto the joint
+    limits.
+
+    Args:
+      model: the hand; radii (3,): the ellipsoid's semi-axes; q0 (J,) float: the start
+      posture; x (3,), R (3, 3): the object's pose in {U}.
+    Returns:
+      q (J,) of q0's dtype.
+
+    Jitted at its own boundary (``jax.jit``).
+    """
 
     lower, upper = jnp.asarray(model.lower, q0.dtype), jnp.asarray(model.upper, q0.dtype)
 
@@ -119,10 +140,10 @@ def _check_static(model, params, q, x, R):
     X = ObjectState(pos=x, rot=R, vel=z, omega=z, acc=z, alpha=z)
     inst = Instant(cs=cs, G=G, J=J, X=X)
     mode = jnp.zeros(len(params.modes[0]), jnp.int32)  # all rolling: every contact sticking
-    geo = _geometric_checks(model, params, mode, q, inst)
+    geo = geometric_checks(model, params, mode, q, inst)
     geo = (jnp.bool_(True), *geo[1:])  # holding needs no rank condition
     zq = jnp.zeros_like(q)
-    reason, L, tau, point, normal, f = _check_instant(
+    reason, L, tau, point, normal, f = check_instant(
         model, params, mode, q, zq, zq, inst, True, geo
     )
     f_n = jnp.sum(f * normal, axis=-1)
@@ -131,10 +152,19 @@ def _check_static(model, params, q, x, R):
 
 
 def goal_grasp(cfg, model, params=None, extra=()) -> GoalGrasp:
-    """Host: the static check at X_goal from every :func:`starts` posture (see the module
-    docstring). ``params``: the local planner's (:func:`jaxmanip.local_planner.params_from_config`),
-    when the caller has them; ``extra``: more (name, q) start postures."""
-    from .local_planner import params_from_config
+    """The static check at X_goal from every :func:`starts` posture (module docstring): the
+    step checks of REACHABLE (Fig. 5) at rest, holding forces in the cones (eqs. 6, 10) and
+    torques within the efforts (eq. 11). Host-side: one jitted :func:`touch_ik` and one jitted
+    check per start posture (L calls of each, compiled once).
+
+    Args:
+      cfg: a validated config (its task resolved here); model: its hand; params: the local
+      planner's (:func:`jaxmanip.params.params_from_config`), when the caller has them;
+      extra: more (name, q (J,)) start postures.
+    Returns:
+      :class:`GoalGrasp` (numpy arrays with leading axis L).
+    """
+    from .params import params_from_config
 
     cfg = resolve_task(cfg, model)
     params = params_from_config(cfg, model) if params is None else params
@@ -155,9 +185,11 @@ def goal_grasp(cfg, model, params=None, extra=()) -> GoalGrasp:
 
 
 def summary(g: GoalGrasp, model) -> dict:
-    """JSON-ready: ``feasible``, ``starts`` (postures tried), ``held`` (how many hold), ``reasons``
-    (count per reason name over the start postures), and for the best one its ``start``,
-    ``q_deg``, ``normal_forces``, least cone margin and largest |tau| / effort."""
+    """JSON-ready: ``feasible``, ``starts`` (postures tried), ``held`` (how many hold),
+    ``reasons`` (count per reason name over the start postures), and for the best one its
+    ``start``, ``q_deg`` (J floats), ``force_norms`` (F floats, |f| [N]), least cone margin
+    ``min_cone_margin`` [N] (eq. 6) and largest |tau| / effort ``max_torque_ratio``.
+    Host-side; ``g``: a :func:`goal_grasp` answer, ``model``: its hand. -> dict."""
     reasons: dict[str, int] = {}
     for r in g.reason:
         name = REASON_NAMES.get(int(r), str(int(r)))
@@ -178,7 +210,8 @@ def summary(g: GoalGrasp, model) -> dict:
 
 
 def format_goal(s: dict, cfg) -> str:
-    """The summary as text (``jaxmanip goal``, and a failed ``jaxmanip plan``)."""
+    """The :func:`summary` ``s`` as text (``jaxmanip goal``, and a failed ``jaxmanip plan``):
+    a few lines, str. Host-side; ``cfg`` unused (kept for the callers)."""
     why = ", ".join(f"{k} {v}" for k, v in sorted(s["reasons"].items(), key=lambda kv: -kv[1]))
     head = (
         f"goal pose admits a static grasp: {s['held']} of {s['starts']} start postures hold it"

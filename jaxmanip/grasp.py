@@ -26,8 +26,8 @@ from .hand import HandModel, forward_kinematics, plate_frames
 
 
 def initial_pose(cfg: Config, dtype=jnp.float64):
-    """(x_init (3,), R_init (3,3)) of the object, from ``task``; ``cfg`` must be resolved
-    (:func:`resolve_task`) when it leaves ``task.init_position`` out."""
+    """(x_init (3,), R_init (3,3)) of the object, from ``task``, as ``dtype`` arrays (host-side);
+    ``cfg`` must be resolved (:func:`resolve_task`) when it leaves ``task.init_position`` out."""
     if cfg.task.init_position is None:
         raise JaxmanipError(
             f"{cfg.path}: task.init_position is not set: call jaxmanip.grasp.resolve_task(cfg, "
@@ -40,7 +40,9 @@ def initial_pose(cfg: Config, dtype=jnp.float64):
 
 
 def goal_pose(cfg: Config, dtype=jnp.float64):
-    """(x_goal, R_goal): R_goal = R_init exp(phi k^), x_goal = x_init + translation (section IV)."""
+    """(x_goal (3,), R_goal (3, 3)), host-side: R_goal = R_init exp(phi k^) with k the unit
+    ``task.goal_axis`` and phi ``task.goal_angle_deg``, x_goal = x_init + ``task.goal_translation``
+    (the paper's section IV task)."""
     x0, R0 = initial_pose(cfg, dtype)
     k = jnp.asarray(cfg.task.goal_axis, dtype)
     k = k / jnp.linalg.norm(k)
@@ -183,7 +185,7 @@ def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg):
 def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> list[str]:
     """The clearance checks of REACHABLE (links vs the object, points of different fingers) at
     one hand state (host arrays)."""
-    from .local_planner import body_points
+    from .params import body_points
 
     links, local, finger, on_obj, between = body_points(model)
     pts = cs.link_p[links] + np.einsum("pab,pb->pa", cs.link_R[links], local)
@@ -329,22 +331,22 @@ class Grasp:
     feasible: bool
 
 
-# jitted once here: called eagerly, solve_forces' loop would be lowered again for every task
-_solve_forces = jax.jit(friction.solve_forces)
-
-
 def statics_settings(cfg: Config) -> friction.SolverSettings:
     """Solver settings from the config's ``contact`` and ``solver`` sections, all steps run
     (one solve: the grasp's forces are the start of every plan, so take them converged rather
     than at the first step where the verdict is decided)."""
     from ._pytree import replace
-    from .local_planner import solver_settings
+    from .params import solver_settings
 
     return replace(solver_settings(cfg), early_exit=False)
 
 
 def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
-    """The initial grasp of ``cfg`` (resolved first: :func:`resolve_task`)."""
+    """The initial grasp of ``cfg`` (resolved first: :func:`resolve_task`), host-side: the
+    hand's q (J,) by inverse kinematics (every plate centre on the object's surface point of
+    ``[grasp]``, normals opposed) and its statics, the least-torque forces holding the object at
+    rest (eqs. 6, 7, 10, 11 with zero velocities: :func:`~jaxmanip.friction.solve_forces`,
+    converged). Returns a :class:`Grasp`."""
     cfg = resolve_task(cfg, model)
     dt = jnp.float64
     radii = jnp.asarray(cfg.object.radii, dt)
@@ -363,7 +365,7 @@ def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
     w = dynamics.object_wrench(cfg.object.mass, I_body, R0, zero, zero, zero, g)
     gH = dynamics.gravity_torques(model, q, g)
     F = model.n_fingers
-    sol = _solve_forces(
+    sol = friction.solve_forces(
         G,
         w,
         Jc,
@@ -394,6 +396,8 @@ def format_grasp(g: Grasp, model: HandModel, cfg: Config) -> str:
     deg = np.rad2deg(g.q)
     given = cfg.task.init_position is not None
     x0 = resolve_task(cfg, model).task.init_position
+    if x0 is None:  # resolve_task sets it or raises ConfigError
+        raise JaxmanipError(f"{cfg.path}: task.init_position left unresolved by resolve_task")
     lines = [
         f"initial grasp  ({cfg.path})",
         f"hand: {model.urdf_path}",

@@ -23,6 +23,14 @@ the object tangentially and moves its contact toward the plate centre,
 trajectory's speed profile d'(t) so that it vanishes at both ends). Integration: explicit
 midpoint (second order); accelerations by differences of the sampled velocities (central,
 second-order one-sided at both ends of the edge; see :func:`sample_accelerations`).
+
+The parameters (:class:`LocalPlannerParams`) come from a config on the host,
+:func:`jaxmanip.params.params_from_config`. Jitted at their boundary (inlined when called from
+jitted code): :func:`reachable`, and the kernels for one instant and one mode it is made of,
+:func:`velocity_field` (:func:`joint_velocity`), :func:`geometric_checks` and
+:func:`check_instant`. :func:`integrate_and_check` and the distance and difference helpers are
+pure functions for jitted callers; :func:`plate_pairs`, :func:`reason_name` and
+:func:`make_edges` are host-side.
 """
 
 from __future__ import annotations
@@ -37,7 +45,6 @@ from . import dynamics, ellipsoid, friction
 from ._pytree import pytree_dataclass, static
 from .contact import (
     SLIDING,
-    admissible_modes,
     contact_state,
     grasp_map,
     hand_jacobian,
@@ -68,7 +75,8 @@ REASON_NAMES = {r.value: r.name.lower().replace("_", " ") for r in Reason}
 
 @pytree_dataclass
 class LocalPlannerParams:
-    """Numbers of the local planner; floats are traced (a change never recompiles).
+    """Numbers of the local planner; floats are traced (a change never recompiles). Built on
+    the host by :func:`jaxmanip.params.params_from_config`.
 
     Attributes (shape):
       radii (3,), mass (), inertia (3, 3): the ellipsoid; gravity (3,) in {U}
@@ -80,7 +88,8 @@ class LocalPlannerParams:
       body_points (P, 3): sample points on the links, in their link frames
     Static:
       steps: samples per edge T; chunk: samples checked per chunk C (>= 3; REACHABLE stops
-      after the first chunk in which every (edge, mode) of the batch has failed); modes: (N, F) admissible modes (eq. 19)
+      after the first chunk in which every (edge, mode) of the batch has failed); modes:
+      (N, F) admissible modes (eq. 19)
       body_link (P,): link of each body point; object_pairs: indices of points checked against
       the object; finger_pairs (K, 2): point pairs on different fingers checked for clearance
     """
@@ -106,115 +115,6 @@ class LocalPlannerParams:
     body_link: tuple = static()
     object_points: tuple = static()
     finger_pairs: tuple = static()
-
-
-def body_points(model: HandModel, per_segment: int = 5):
-    """Host: sample points on each finger for the clearance checks.
-
-    Non-leaf links: ``per_segment`` points on the segment from the link origin to each child
-    joint (checked against the object, and between fingers unless the link hangs off the palm:
-    the first links of the paper's hand share their base point by design). Plates: the face's
-    corners, edge midpoints and centre (between fingers only: a plate touching a convex object
-    at a face point lies on the far side of the tangent plane).
-    Returns (link (P,), local (P, 3), finger (P,), on_object (P,) bool, between (P,) bool).
-    """
-    finger_of = {}
-    for f, joints in enumerate(model.finger_joints):
-        for j in joints:
-            finger_of.setdefault(j, f)
-    links, local, finger, on_obj, between = [], [], [], [], []
-    leaf_index = {leaf: i for i, leaf in enumerate(model.leaf)}
-    for l in range(model.n_joints):
-        children = [c for c in range(model.n_joints) if model.parent[c] == l]
-        if l in leaf_index:
-            i = leaf_index[l]
-            hx, hy, hz = np.asarray(model.plate_size[i]) / 2
-            Rb, pb = np.asarray(model.plate_R[i]), np.asarray(model.plate_p[i])
-            for u in (-hx, 0.0, hx):
-                for v in (-hy, 0.0, hy):
-                    links.append(l)
-                    local.append(pb + Rb @ np.array([u, v, hz]))
-                    finger.append(finger_of.get(l, -1))
-                    on_obj.append(False)
-                    between.append(True)
-            continue
-        for c in children:
-            end = np.asarray(model.origin_p[c])
-            for s in np.linspace(0.0, 1.0, per_segment):
-                links.append(l)
-                local.append(s * end)
-                finger.append(finger_of.get(l, -1))
-                on_obj.append(True)
-                between.append(model.parent[l] >= 0)
-    return (np.array(links), np.array(local), np.array(finger), np.array(on_obj), np.array(between))
-
-
-DEFAULT_CHUNKS = 6  # chunks per edge: the early exit's granularity (bench/RESULTS.md)
-
-
-def params_from_config(
-    cfg, model: HandModel, dtype=jnp.float64, chunks: int = DEFAULT_CHUNKS
-) -> LocalPlannerParams:
-    """The local planner's parameters from a validated config and its hand; ``chunks``: the T
-    samples of an edge are integrated and checked in this many chunks of
-    ``C = ceil((T + 1) / chunks) >= 3`` samples (the last one padded)."""
-    T = cfg.trajectory.steps
-    chunk = max(3, -(-(T + 1) // max(1, int(chunks))))
-    c = cfg.contact
-    links, local, finger, on_obj, between = body_points(model)
-    pairs = [
-        (a, b)
-        for a in range(len(links))
-        for b in range(a + 1, len(links))
-        if between[a] and between[b] and finger[a] != finger[b]
-    ]
-    modes = admissible_modes(model.n_fingers, model.n_joints)
-    radii = jnp.asarray(cfg.object.radii, dtype)
-    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return LocalPlannerParams(
-        radii=radii,
-        mass=f(cfg.object.mass),
-        inertia=ellipsoid.inertia(radii, f(cfg.object.mass)),
-        gravity=f(cfg.world.gravity),
-        W=f(cfg.cost.torque_weights),
-        gap_tol=f(c.gap_tol),
-        plate_margin=f(c.plate_margin),
-        clearance=f(c.clearance),
-        rank_tol=f(c.rank_tol),
-        effort_scale=f(1.0 - cfg.hand.effort_margin),
-        baumgarte=f(20.0),
-        recentre_gain=f(cfg.planner.recentre_gain),
-        recentre_damping=f(1e-3),
-        solver=solver_settings(cfg, dtype),
-        body_points=f(local),
-        steps=T,
-        chunk=chunk,
-        modes=tuple(tuple(int(x) for x in m) for m in modes),
-        body_link=tuple(int(x) for x in links),
-        object_points=tuple(int(i) for i in np.nonzero(on_obj)[0]),
-        finger_pairs=tuple(pairs),
-    )
-
-
-def solver_settings(cfg, dtype=jnp.float64) -> friction.SolverSettings:
-    """friction.SolverSettings from the config's ``contact`` and ``solver`` sections."""
-    c, s = cfg.contact, cfg.solver
-    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
-    return friction.SolverSettings(
-        outer_iterations=s.outer_iterations,
-        early_exit=s.early_exit,
-        inner_iterations=s.inner_iterations,
-        eps=f(s.eps),
-        rho=f(s.rho),
-        alpha=f(s.relaxation),
-        mu=f(c.friction),
-        friction_margin=f(c.friction_margin),
-        f_min=f(c.f_min),
-        f_max=f(c.f_max),
-        res_tol=f(s.tol_residual),
-        step_tol=f(s.tol_step),
-        slip_tol=f(c.slip_tol),
-    )
 
 
 @pytree_dataclass
@@ -279,8 +179,27 @@ class Instant:
     X: ObjectState
 
 
-def _velocity(model, params, edge: Edge, mode, q, t):
-    """(qd (J,), Instant) at time t of the edge, one mode (eqs. 3-5, Baumgarte, re-centring)."""
+@jax.jit
+def velocity_field(
+    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t
+) -> tuple[jnp.ndarray, Instant]:
+    """The joint velocity field of one mode along one edge: qd = v(q, t) (eqs. 3-5).
+
+    The active rows of eq. (5), ``J_A qd = G_A^T V_O`` with Baumgarte feedback on the normal
+    rows, solved for the minimum-norm qd, plus the sliding fingers' re-centring in the null
+    space (module docstring; DESIGN section 2). The object's pose and twist at t follow eqs.
+    (13)-(16).
+
+    Args:
+      model: the hand; params: :class:`LocalPlannerParams`; edge: one :class:`Edge` (no batch
+      axis); mode (F,) int (0 rolling, 1 sliding); q (J,) float; t () float in [0, dT].
+    Returns:
+      (qd (J,) of q's dtype, :class:`Instant`: the contacts, G_A (6, 3F), J_A (3F, J) and the
+      object state at t, which :func:`check_instant` reuses).
+
+    Jitted at its own boundary (inlined when called from jitted code); one instant and one
+    mode: :func:`integrate_and_check` vmaps it over instances.
+    """
     X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT)
     cs = contact_state(model, params.radii, q, X.pos, X.rot)
     G = grasp_map(cs.point, cs.frame, X.pos)
@@ -322,14 +241,18 @@ def _velocity(model, params, edge: Edge, mode, q, t):
     return qd, Instant(cs=cs, G=G, J=J, X=X)
 
 
+@jax.jit
 def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t):
-    """qd (J,) at time t of the edge, one mode (eqs. 3-5 with Baumgarte and re-centring)."""
-    return _velocity(model, params, edge, mode, q, t)[0]
+    """qd (J,) at time t () of one edge, one mode (F,): :func:`velocity_field` without its
+    kinematics (eqs. 3-5 with Baumgarte and re-centring). Jitted at its own boundary."""
+    return velocity_field(model, params, edge, mode, q, t)[0]
 
 
 def segment_distance(p1, q1, p2, q2):
     """Distance between the segments [p1, q1] and [p2, q2] (..., 3) -> (...): the closest points
-    with both parameters clamped to [0, 1] (Ericson, Real-Time Collision Detection 5.1.9)."""
+    with both parameters clamped to [0, 1] (Ericson, Real-Time Collision Detection 5.1.9).
+    Part of the clearance check (Reason.COLLISION; not in the paper). Traceable, not jitted
+    here; broadcasts over leading axes."""
     d1, d2, r = q1 - p1, q2 - p2, p1 - p2
     a = jnp.sum(d1 * d1, -1)
     e = jnp.sum(d2 * d2, -1)
@@ -372,7 +295,8 @@ def rect_distance(ca, axes_a, half_a, cb, axes_b, half_b):
     """Exact distance between two rectangles in space (0 where they intersect): centre (3,),
     rows of axes (3, 3) the two in-plane axes and the normal, half extents (2,). The closest
     points of two convex polygons are a vertex and a face or two edges, and intersecting ones
-    have an edge of one crossing the other."""
+    have an edge of one crossing the other. Returns () in the inputs' dtype. Part of the
+    clearance check (Reason.COLLISION; not in the paper). Traceable, not jitted here."""
 
     def corners(c, axes, half):
         sgn = jnp.asarray([[1, 1], [-1, 1], [-1, -1], [1, -1]], c.dtype)
@@ -392,7 +316,8 @@ def rect_distance(ca, axes_a, half_a, cb, axes_b, half_b):
 
 
 def plate_pairs(model: HandModel) -> tuple:
-    """Index pairs (a, b), a < b, of the plates of different fingers."""
+    """Index pairs (a, b), a < b, of the plates of different fingers: a tuple of (int, int),
+    F (F - 1) / 2 of them. Host-side (static: it fixes :func:`plate_distances`' shape)."""
     F = model.n_fingers
     return tuple((a, b) for a in range(F) for b in range(a + 1, F))
 
@@ -401,8 +326,10 @@ def plate_distances(model: HandModel, link_R, link_p):
     """Distances (len(plate_pairs),) between the plates of every two fingers at link frames
     ``link_R`` (J, 3, 3), ``link_p`` (J, 3): exact, between each plate's two large faces (the
     contact face and the one behind it, each a rectangle), the least of the four face pairs.
-    The point samples of :func:`body_points` alone missed plates of neighbouring fingers
-    coming within a millimetre of each other between the samples."""
+    The point samples of :func:`jaxmanip.params.body_points` alone missed plates of
+    neighbouring fingers coming within a millimetre of each other between the samples. Part of
+    the clearance check (Reason.COLLISION; DESIGN section 1, not in the paper). Traceable, not
+    jitted here."""
     pairs = plate_pairs(model)
     if not pairs:
         return jnp.zeros((0,), link_p.dtype)
@@ -425,9 +352,24 @@ def plate_distances(model: HandModel, link_R, link_p):
     return jnp.min(d.reshape(len(pairs), 4), axis=1)
 
 
-def _geometric_checks(model, params, mode, q, inst: Instant):
-    """The checks that need no forces, in Reason order: (rank, on plate, joint limits,
-    touching, clearance) booleans ()."""
+@jax.jit
+def geometric_checks(model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant):
+    """The checks of one step that need no forces, in :class:`Reason` order.
+
+    Rank: G_A of rank 6 and J_A of full row rank (eqs. 8, 9, singular values above
+    ``rank_tol``); the contact inside the plate (less ``plate_margin``); q within the URDF
+    limits; every contact touching (|gap| <= ``gap_tol``); link points clear of the object and
+    fingers clear of each other (``clearance``).
+
+    Args:
+      model, params; mode (F,) int; q (J,); inst: :class:`Instant` at (q, t) from
+      :func:`velocity_field`.
+    Returns:
+      (rank_ok, on_plate, in_limits, touching, clear): five () bool arrays.
+
+    Jitted at its own boundary (inlined when called from jitted code; vmapped by
+    :func:`integrate_and_check`; :mod:`jaxmanip.goal` calls it at rest).
+    """
     dt = q.dtype
     cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
     mask = row_mask(mode)
@@ -452,17 +394,43 @@ def _geometric_checks(model, params, mode, q, inst: Instant):
     return rank_ok, on_plate, in_limits, touching, clear_obj & clear_fingers
 
 
-def _check_instant(model, params, mode, q, qd, qdd, inst: Instant, active=True, geometric=None):
-    """One step, one mode, from the velocity field's kinematics ``inst`` at (q, t): (reason
-    code (), cost integrand (), tau (J,), contact point (F,3), normal (F,3), force in {U}
-    (F,3)). The force solve runs only where ``active`` and the geometric checks pass (its
-    verdict matters nowhere else: the reason is the first failing check). ``geometric``: the
-    result of :func:`_geometric_checks` at this instant, when the caller has it."""
+@jax.jit
+def check_instant(
+    model: HandModel,
+    params: LocalPlannerParams,
+    mode,
+    q,
+    qd,
+    qdd,
+    inst: Instant,
+    active=True,
+    geometric=None,
+):
+    """Every check of one step, one mode: INVERSE_PROBLEM of Fig. 5 at one instant.
+
+    Finite state, the :func:`geometric_checks` (eqs. 8, 9 and the contact and clearance
+    checks), a force distribution in the friction cones (sliding contacts on their rays) that
+    balances the object (eqs. 6, 7, 10) with the hand's dynamics (eq. 11), and the torque
+    limits; the first failing check is the reason.
+
+    Args:
+      model, params; mode (F,) int; q, qd, qdd (J,); inst: :class:`Instant` at (q, t) from
+      :func:`velocity_field`; active () bool: run the force solve (it runs only where
+      ``active`` and the geometric checks pass: its verdict matters nowhere else);
+      geometric: the result of :func:`geometric_checks` at this instant, when the caller has it.
+    Returns:
+      (reason () int32 :class:`Reason`, L () the cost integrand of eq. (20), tau (J,), contact
+      point (F, 3), contact normal (F, 3) into the object, finger-on-object force (F, 3) in {U}),
+      floats in q's dtype.
+
+    Jitted at its own boundary (inlined when called from jitted code; vmapped by
+    :func:`integrate_and_check`).
+    """
     dt = q.dtype
     cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
     F = cs.point.shape[0]
     if geometric is None:
-        geometric = _geometric_checks(model, params, mode, q, inst)
+        geometric = geometric_checks(model, params, mode, q, inst)
     needed = jnp.asarray(active, bool) & jnp.all(jnp.stack(geometric))
     # forces (eqs. 6, 7, 10, 11)
     V = jnp.concatenate([X.vel, X.omega])
@@ -500,7 +468,8 @@ def sample_accelerations(qd_window, h, first, last):
     must hold qd[s+2], at ``last`` qd[s-2]).
 
     qd_window (C + 4, J) (the last row is read only by the one-sided formula at ``first``);
-    h: the step; -> (C, J).
+    h: the step (); first, last (C,) bool; -> (C, J). qdd enters eq. (11). Traceable, not
+    jitted here.
     """
     W = qd_window
     C = W.shape[0] - 4
@@ -532,7 +501,66 @@ def _instances(model, params, edges: Edge):
     return jax.tree.map(rep, edges), jnp.tile(modes, (E, 1))
 
 
-def _integrate_and_check(model, params, edge: Edge, mode):
+@pytree_dataclass
+class SampleBuffers:
+    """Per-sample trajectories of B instances, Tp padded samples (sample s at index s + 1).
+
+    q, qd, tau (B, Tp, J): joint angles, velocities, torques; L (B, Tp): the cost integrand of
+    eq. (20); force (B, Tp, F, 3): finger-on-object forces in {U}; contact_point,
+    contact_normal (B, Tp, F, 3) in {U} (normal into the object).
+    """
+
+    q: jnp.ndarray
+    qd: jnp.ndarray
+    tau: jnp.ndarray
+    L: jnp.ndarray
+    force: jnp.ndarray
+    contact_point: jnp.ndarray
+    contact_normal: jnp.ndarray
+
+
+@pytree_dataclass
+class ChunkLoopState:
+    """The state of :func:`integrate_and_check`'s loop over chunks, B instances.
+
+    k () int32: chunks done; alive (B,) bool: no failing sample yet; first_fail (B,) int32
+    (T when none) and reason (B,) int32 (:class:`Reason`) of the first failing sample;
+    q (B, J): q at sample i0 = k C; q_prev (B, J): q at sample i0 - 1; qd_prev (B, 3, J): qd at
+    samples i0 - 3 .. i0 - 1; inst_prev: :class:`Instant` with leading axis B, the velocity
+    field's kinematics at sample i0 - 1; buf: :class:`SampleBuffers` (B, Tp, ...).
+    """
+
+    k: jnp.ndarray
+    alive: jnp.ndarray
+    first_fail: jnp.ndarray
+    reason: jnp.ndarray
+    q: jnp.ndarray
+    q_prev: jnp.ndarray
+    qd_prev: jnp.ndarray
+    inst_prev: Instant
+    buf: SampleBuffers
+
+
+@pytree_dataclass
+class InstanceResult:
+    """:func:`integrate_and_check`'s answer for B (edge, mode) instances, T samples.
+
+    feasible (B,) bool; first_fail (B,) int32 (T when none); reason (B,) int32 (:class:`Reason`
+    at first_fail); cost (B,) (J of eq. 20, inf when infeasible); t (B, T); samples:
+    :class:`SampleBuffers` of the T samples, (B, T, ...) (sample s at index s).
+    """
+
+    feasible: jnp.ndarray
+    first_fail: jnp.ndarray
+    reason: jnp.ndarray
+    cost: jnp.ndarray
+    t: jnp.ndarray
+    samples: SampleBuffers
+
+
+def integrate_and_check(
+    model: HandModel, params: LocalPlannerParams, edge: Edge, mode
+) -> InstanceResult:
     """Every (edge, mode) instance at once (leading axis B), chunk by chunk.
 
     Chunk k (C samples, ``i0 = k C``) integrates explicit midpoint steps from sample i0 to
@@ -541,6 +569,15 @@ def _integrate_and_check(model, params, edge: Edge, mode):
     central difference of qdd). An instance stops at the first chunk with a failing sample
     (its state is then kept as it was); the loop ends when every instance has stopped or all
     K chunks (K C >= T + 1 samples) are done. Buffers hold sample s at index s + 1.
+
+    Args:
+      model, params; edge: :class:`Edge` with leading axis B; mode (B, F) int.
+    Returns:
+      :class:`InstanceResult` with leading axis B: the verdict of every instance (Fig. 5's
+      INVERSE_PROBLEM over its T steps), its cost (eq. 20) and trajectories.
+
+    Traceable, not jitted here: :func:`reachable` is its jitted caller. Loop state:
+    :class:`ChunkLoopState`.
     """
     T = params.steps
     C, K, Tp = _chunks(params)
@@ -551,15 +588,15 @@ def _integrate_and_check(model, params, edge: Edge, mode):
     h = edge.dT * (1 / denom)  # (B,) = t[1] - t[0] of edge_times
 
     def velocity(e, m, q, t):
-        return _velocity(model, params, e, m, q, t)
+        return velocity_field(model, params, e, m, q, t)
 
     vel = jax.vmap(velocity)
     check_flat = jax.vmap(
-        lambda m, q, qd, qdd, inst, act, geo: _check_instant(
+        lambda m, q, qd, qdd, inst, act, geo: check_instant(
             model, params, m, q, qd, qdd, inst, act, geo
         )
     )
-    geometric_flat = jax.vmap(lambda m, q, inst: _geometric_checks(model, params, m, q, inst))
+    geometric_flat = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst))
 
     def flat(x):  # (B, C, ...) -> (B C, ...)
         return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), x)
@@ -580,16 +617,16 @@ def _integrate_and_check(model, params, edge: Edge, mode):
         velocity, jax.tree.map(lambda a: a[0], edge), mode[0], edge.q_A[0], edge.dT[0]
     )[1]
     zeros = lambda *s: jnp.zeros((B, *s), dt)  # noqa: E731
-    init = dict(
+    init = ChunkLoopState(
         k=jnp.int32(0),
         alive=jnp.ones(B, bool),
         first_fail=jnp.full(B, T, jnp.int32),
         reason=jnp.zeros(B, jnp.int32),
-        q=edge.q_A,  # q at sample i0
-        q_prev=edge.q_A,  # q at sample i0 - 1
-        qd_prev=zeros(3, J_n),  # qd at samples i0 - 3 .. i0 - 1
+        q=edge.q_A,
+        q_prev=edge.q_A,
+        qd_prev=zeros(3, J_n),
         inst_prev=jax.tree.map(lambda a: jnp.zeros((B, *a.shape), a.dtype), inst_shape),
-        buf=dict(
+        buf=SampleBuffers(
             q=zeros(Tp, J_n),
             qd=zeros(Tp, J_n),
             tau=zeros(Tp, J_n),
@@ -600,28 +637,24 @@ def _integrate_and_check(model, params, edge: Edge, mode):
         ),
     )
 
-    def cond(s):
-        return jnp.any(s["alive"]) & (s["k"] < K)
+    def cond(s: ChunkLoopState):
+        return jnp.any(s.alive) & (s.k < K)
 
-    def body(s):
-        i0 = s["k"] * C
-        q_end, (qs, qds, insts) = jax.lax.scan(
-            integrate, s["q"], i0 + jnp.arange(C, dtype=jnp.int32)
-        )
+    def body(s: ChunkLoopState) -> ChunkLoopState:
+        i0 = s.k * C
+        q_end, (qs, qds, insts) = jax.lax.scan(integrate, s.q, i0 + jnp.arange(C, dtype=jnp.int32))
         # scan outputs are (C, B, ...): samples i0 .. i0 + C - 1; to (B, C, ...)
         qs, qds = jnp.swapaxes(qs, 0, 1), jnp.swapaxes(qds, 0, 1)
         insts = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), insts)
         cat = lambda a, b: jnp.concatenate([a[:, None], b[:, :-1]], axis=1)  # noqa: E731
-        q_c = cat(s["q_prev"], qs)  # samples s = i0 - 1 .. i0 + C - 2
-        inst_c = jax.tree.map(cat, s["inst_prev"], insts)
-        qd_w = jnp.concatenate([s["qd_prev"], qds, jnp.zeros_like(qds[:, :1])], axis=1)
+        q_c = cat(s.q_prev, qs)  # samples s = i0 - 1 .. i0 + C - 2
+        inst_c = jax.tree.map(cat, s.inst_prev, insts)
+        qd_w = jnp.concatenate([s.qd_prev, qds, jnp.zeros_like(qds[:, :1])], axis=1)
         idx = i0 - 1 + jnp.arange(C, dtype=jnp.int32)
         qdd_c = jax.vmap(sample_accelerations, in_axes=(0, 0, None, None))(
             qd_w, h, idx == 0, idx == T - 1
         )
         qd_c = qd_w[:, 2 : C + 2]
-        # the force solves a chunk needs: live instances, up to the first sample that fails a
-        # geometric check (later samples cannot be the first failure)
         valid = (idx >= 0) & (idx < T)
         # the samples (B, C) as one flat batch of B C (one vmap level: the force solver's while
         # loop then batches once)
@@ -631,45 +664,46 @@ def _integrate_and_check(model, params, edge: Edge, mode):
         geo_ok = unflat(jnp.all(jnp.stack(geo), axis=0), C) | ~valid[None]
         # the force solves a chunk needs: live instances, up to the first sample that fails a
         # geometric check (later samples cannot be the first failure)
-        needed = s["alive"][:, None] & (jnp.cumsum(~geo_ok, axis=1) == 0)
+        needed = s.alive[:, None] & (jnp.cumsum(~geo_ok, axis=1) == 0)
         out = check_flat(m_c, q_f, qd_f, qdd_f, inst_f, needed.reshape(-1), geo)
         reason, L, tau, point, normal, force = unflat(out, C)
         reason = jnp.where(valid[None], reason, 0)  # (B, C)
         bad = reason != 0
         fails = jnp.any(bad, axis=1)
         j = jnp.argmax(bad, axis=1).astype(jnp.int32)
-        live = s["alive"]
-        new = dict(q=q_c, qd=qd_c, tau=tau, L=L, force=force)
-        new.update(contact_point=point, contact_normal=normal)
+        live = s.alive
+        new = SampleBuffers(
+            q=q_c, qd=qd_c, tau=tau, L=L, force=force, contact_point=point, contact_normal=normal
+        )
 
         def write(buf, x):
             upd = jax.lax.dynamic_update_slice_in_dim(buf, x, i0, axis=1)
             return jnp.where(live.reshape(-1, *([1] * (buf.ndim - 1))), upd, buf)
 
         keep = lambda a, b: jnp.where(live.reshape(-1, *([1] * (a.ndim - 1))), a, b)  # noqa: E731
-        return dict(
-            k=s["k"] + 1,
+        return ChunkLoopState(
+            k=s.k + 1,
             alive=live & ~fails,
-            first_fail=jnp.where(live & fails, idx[j], s["first_fail"]),
+            first_fail=jnp.where(live & fails, idx[j], s.first_fail),
             reason=jnp.where(
-                live & fails, jnp.take_along_axis(reason, j[:, None], 1)[:, 0], s["reason"]
+                live & fails, jnp.take_along_axis(reason, j[:, None], 1)[:, 0], s.reason
             ),
-            q=keep(q_end, s["q"]),
-            q_prev=keep(qs[:, -1], s["q_prev"]),
-            qd_prev=keep(qds[:, -3:], s["qd_prev"]),
-            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -1], b), insts, s["inst_prev"]),
-            buf={key: write(s["buf"][key], new[key]) for key in s["buf"]},
+            q=keep(q_end, s.q),
+            q_prev=keep(qs[:, -1], s.q_prev),
+            qd_prev=keep(qds[:, -3:], s.qd_prev),
+            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -1], b), insts, s.inst_prev),
+            buf=jax.tree.map(write, s.buf, new),
         )
 
     s = jax.lax.while_loop(cond, body, init)
-    buf = {key: v[:, 1 : T + 1] for key, v in s["buf"].items()}
+    buf = jax.tree.map(lambda v: v[:, 1 : T + 1], s.buf)
     t = jax.vmap(lambda dT: edge_times(T, dT, dtype=dt))(edge.dT)  # (B, T)
-    L = buf.pop("L")
+    L = buf.L
     cost = jnp.sum(0.5 * (L[:, 1:] + L[:, :-1]) * (t[:, 1:] - t[:, :-1]), axis=1)  # eq. (20)
-    feasible = s["alive"] & jnp.isfinite(cost)
+    feasible = s.alive & jnp.isfinite(cost)
     cost = jnp.where(feasible, cost, jnp.inf)
-    return dict(
-        feasible=feasible, first_fail=s["first_fail"], reason=s["reason"], cost=cost, t=t, **buf
+    return InstanceResult(
+        feasible=feasible, first_fail=s.first_fail, reason=s.reason, cost=cost, t=t, samples=buf
     )
 
 
@@ -680,34 +714,45 @@ def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> Reac
     Axes: ``edges`` has a leading axis E; every (edge, mode) pair, modes N all admissible ones
     (eq. 19), is one instance of a batch of E N; the T steps are integrated and checked chunk
     by chunk for all instances at once, and the loop stops after the first chunk in which every
-    instance has met a failing step (see :func:`_integrate_and_check`). Returns a
+    instance has met a failing step (see :func:`integrate_and_check`). Returns a
     :class:`ReachResult` with leading axis E. Compiles once per (E, T, N) and model structure.
+
+    Args:
+      model: the hand; params: :class:`LocalPlannerParams`
+      (:func:`jaxmanip.params.params_from_config`); edges: :class:`Edge` with leading axis E,
+      floats of params' dtype.
+    Returns:
+      :class:`ReachResult`, leading axis E: REACHABLE's verdict (reachable (E,) bool), every
+      mode's verdict, first failing step, reason and cost (eq. 20), and OPTIMAL_CM's choice
+      (best (E,)) with its trajectories.
+
+    Jitted at its own boundary (``jax.jit``; ``reachable.lower(...).compile()`` works).
     """
     E = edges.q_A.shape[0]
     N = len(params.modes)
     edge_b, mode_b = _instances(model, params, edges)
-    per = _integrate_and_check(model, params, edge_b, mode_b)
+    per = integrate_and_check(model, params, edge_b, mode_b)
     per = jax.tree.map(lambda a: a.reshape(E, N, *a.shape[1:]), per)
-    reachable_ = jnp.any(per["feasible"], axis=1)
-    best = jnp.where(reachable_, jnp.argmin(per["cost"], axis=1), 0)
+    reachable_ = jnp.any(per.feasible, axis=1)
+    best = jnp.where(reachable_, jnp.argmin(per.cost, axis=1), 0)
     pick = lambda x: jax.vmap(lambda a, b: a[b])(x, best)  # noqa: E731
-    t = pick(per["t"])
+    t = pick(per.t)
     X = jax.vmap(edge_trajectory)(edges.p_A, edges.R_A, edges.p_B, edges.R_B, t, edges.dT)
-    q = pick(per["q"])
+    q = pick(per.samples.q)
     return ReachResult(
-        feasible=per["feasible"],
-        first_fail=per["first_fail"],
-        reason=per["reason"],
-        cost=per["cost"],
+        feasible=per.feasible,
+        first_fail=per.first_fail,
+        reason=per.reason,
+        cost=per.cost,
         reachable=reachable_,
         best=best,
         t=t,
         q=q,
-        qd=pick(per["qd"]),
-        tau=pick(per["tau"]),
-        force=pick(per["force"]),
-        contact_point=pick(per["contact_point"]),
-        contact_normal=pick(per["contact_normal"]),
+        qd=pick(per.samples.qd),
+        tau=pick(per.samples.tau),
+        force=pick(per.samples.force),
+        contact_point=pick(per.samples.contact_point),
+        contact_normal=pick(per.samples.contact_normal),
         object_pos=X.pos,
         object_rot=X.rot,
         q_B=q[:, -1],
@@ -715,9 +760,13 @@ def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> Reac
 
 
 def reason_name(code: int) -> str:
+    """The name of a :class:`Reason` code (an int, or a () integer array): "ok", "off plate",
+    ...; ``unknown(<code>)`` for others. Host-side."""
     return REASON_NAMES.get(int(code), f"unknown({int(code)})")
 
 
 def make_edges(p_A, R_A, p_B, R_B, q_A, dT) -> Edge:
-    """Stack per-edge arrays (each with leading axis E) into an :class:`Edge` batch."""
+    """Per-edge arrays, each with leading axis E, as an :class:`Edge` batch: p_A, p_B (E, 3),
+    R_A, R_B (E, 3, 3) object poses X_A, X_B in {U}; q_A (E, J); dT (E,) the switching interval
+    [s] of eqs. (13)-(16). No copy, no jit: a constructor."""
     return Edge(p_A=p_A, R_A=R_A, p_B=p_B, R_B=R_B, q_A=q_A, dT=dT)

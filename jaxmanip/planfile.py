@@ -1,7 +1,16 @@
-"""Plan files (``.npz``, DESIGN section 6): write atomically, read with validation.
+"""Plan files (``.npz``, DESIGN section 6): write atomically, read with validation (host-side).
 
 K samples along the path (edges concatenated, each edge's samples including both its ends), E
-edges, F fingers, J joints; {U} components, SI units, float64. ``meta`` is a JSON string.
+edges, F fingers, J joints; {U} components, SI units, float64:
+
+  t (K,) [s]            time from the start          edge (K,) int    the edge of each sample
+  object_pos (K, 3)     object mass centre           object_rot (K, 3, 3)  object rotation
+  q, qd, tau (K, J)     joints, their rates, the actuator torques of eq. 11
+  contact_point, contact_normal, contact_force (K, F, 3)  contacts (normal into the object),
+                        the force each finger exerts on the object (eqs. 6, 7)
+  mode (E, F) int       each edge's contact mode (0 rolling, 1 sliding; OPTIMAL_CM's choice)
+  nodes_pos (E + 1, 3), nodes_rot (E + 1, 3, 3)  the subgoals X_0 ... X_E of the path
+  meta                  a JSON string: config, model (URDF text), seed, counts, solver, tree
 """
 
 from __future__ import annotations
@@ -33,32 +42,15 @@ KEYS = SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot", "meta")
 
 
 def plan_arrays(result, cfg, model) -> dict:
-    """The plan file's arrays and meta for a successful :class:`~jaxmanip.tree.PlanResult`."""
+    """The plan file's arrays (module docstring: names and shapes) and ``meta`` (a JSON
+    string) for a successful :class:`~jaxmanip.tree.PlanResult` made with ``cfg`` and
+    ``model``; ValueError for an unsuccessful one. Host-side."""
     from . import __version__
-    from .local_planner import solver_settings
+    from .params import solver_settings
 
     if not result.success:
         raise ValueError("plan_arrays needs a successful plan")
-    cols = {k: [] for k in SAMPLE_KEYS}
-    t0 = 0.0
-    for e, edge in enumerate(result.path):
-        T = edge["t"].shape[0]
-        cols["t"].append(t0 + edge["t"])
-        t0 += float(edge["t"][-1])
-        cols["edge"].append(np.full(T, e, dtype=np.int64))
-        for k_out, k_in in (
-            ("object_pos", "object_pos"),
-            ("object_rot", "object_rot"),
-            ("q", "q"),
-            ("qd", "qd"),
-            ("tau", "tau"),
-            ("contact_point", "contact_point"),
-            ("contact_normal", "contact_normal"),
-            ("contact_force", "force"),
-        ):
-            cols[k_out].append(np.asarray(edge[k_in], dtype=np.float64))
-    out = {k: np.concatenate(v) for k, v in cols.items()}
-    out["mode"] = np.stack([np.asarray(e["mode"], dtype=np.int64) for e in result.path])
+    out = path_arrays(result.path)
     nodes = result.path_nodes
     out["nodes_pos"] = np.concatenate([result.nodes_pos[nodes], result.goal_pos[None]])
     out["nodes_rot"] = np.concatenate([result.nodes_rot[nodes], result.goal_rot[None]])
@@ -86,6 +78,33 @@ def plan_arrays(result, cfg, model) -> dict:
         "format": FORMAT_VERSION,
     }
     out["meta"] = np.array(json.dumps(meta))
+    return out
+
+
+def path_arrays(path: list) -> dict:
+    """The per-sample arrays (:data:`SAMPLE_KEYS`) and ``mode`` (E, F) of a path: its edges in
+    order, each a dict of the chosen mode's trajectories (``tree.EDGE_KEYS``, T samples
+    including both ends) and ``mode`` (F,), as :attr:`tree.PlanResult.path` holds them."""
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in SAMPLE_KEYS}
+    t0 = 0.0
+    for e, edge in enumerate(path):
+        T = edge["t"].shape[0]
+        cols["t"].append(t0 + edge["t"])
+        t0 += float(edge["t"][-1])
+        cols["edge"].append(np.full(T, e, dtype=np.int64))
+        for k_out, k_in in (
+            ("object_pos", "object_pos"),
+            ("object_rot", "object_rot"),
+            ("q", "q"),
+            ("qd", "qd"),
+            ("tau", "tau"),
+            ("contact_point", "contact_point"),
+            ("contact_normal", "contact_normal"),
+            ("contact_force", "force"),
+        ):
+            cols[k_out].append(np.asarray(edge[k_in], dtype=np.float64))
+    out = {k: np.concatenate(v) for k, v in cols.items()}
+    out["mode"] = np.stack([np.asarray(e["mode"], dtype=np.int64) for e in path])
     return out
 
 
@@ -135,26 +154,12 @@ def tree_meta(result) -> dict:
 
 
 def write_plan(path: str | Path, arrays: dict) -> None:
-    """Write atomically: a temporary file in the same folder, then rename, so an existing file is
-    never left half-written."""
-    path = Path(path)
-    d = path.parent if str(path.parent) else Path(".")
-    if not d.is_dir():
-        raise PlanFileError(f"{path}: folder {d} does not exist")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".npz", dir=d)
-    except OSError as e:
-        raise PlanFileError(f"{path}: cannot write: {e.strerror or e}") from None
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the usual mode
-        os.replace(tmp, path)
-    except OSError as e:
-        Path(tmp).unlink(missing_ok=True)
-        raise PlanFileError(f"{path}: cannot write: {e.strerror or e}") from None
+    """Write a plan file (the dict :func:`plan_arrays` makes) atomically (host-side): an existing
+    file is never left half-written; :class:`PlanFileError` when it cannot be written."""
+    from .files import atomic_open
+
+    with atomic_open(path, "wb", error=PlanFileError) as f:
+        np.savez(f, **arrays)
 
 
 def as_plan(plan) -> dict:
@@ -200,10 +205,12 @@ def plan_model(plan: dict):
         return cfg, load_hand(p)
 
 
-def read_plan(path: str | Path) -> dict:
-    """Read and validate a plan file; :class:`PlanFileError` on anything malformed.
+def read_plan(path: str | os.PathLike) -> dict:
+    """Read and validate a plan file (host-side); :class:`PlanFileError` on anything malformed
+    (a missing key, a wrong shape, meta that is not JSON), naming the file and the key.
 
-    Returns the arrays plus ``meta`` decoded to a dict.
+    Returns the arrays of the module docstring (numpy, shapes checked against each other) plus
+    ``meta`` decoded to a dict.
     """
     path = Path(path)
     if not path.is_file():

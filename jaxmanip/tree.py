@@ -40,7 +40,8 @@ from .contact import mode_name
 from .errors import JaxmanipError
 from .grasp import goal_pose, initial_grasp, initial_pose, resolve_task
 from .hand import HandModel
-from .local_planner import REASON_NAMES, Edge, params_from_config, reachable
+from .local_planner import REASON_NAMES, Edge, reachable
+from .params import params_from_config
 
 EDGE_KEYS = (
     "t",
@@ -123,19 +124,24 @@ class PlanResult:
 
     @property
     def mode_sequence(self) -> list[str]:
+        """The chosen mode of each edge of the path (OPTIMAL_CM, Fig. 5), e.g. "RRR"."""
         return [mode_name(e["mode"]) for e in self.path]
 
     @property
     def edges(self) -> int:
+        """Edges of the path (0 when it failed)."""
         return len(self.path)
 
     @property
     def switches(self) -> int:
+        """Mode changes between consecutive edges of the path (compare Table II's
+        "Switching", which appears to count every edge boundary)."""
         seq = self.mode_sequence
         return sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True))
 
     @property
     def ratio(self) -> float:
+        """Candidates (X_rand) per subgoal (X_i), Table II's ratio; inf without subgoals."""
         return self.candidates / self.subgoals if self.subgoals else math.inf
 
     def counts(self) -> dict:
@@ -200,9 +206,9 @@ class _Tree:
         self.q = np.zeros((capacity, J))
         self.parent = -np.ones(capacity, dtype=np.int64)
         self.mode = -np.ones(capacity, dtype=np.int64)
-        self.dT = np.zeros(capacity)
         self.pos[0], self.rot[0], self.q[0] = x0, R0, q0
-        self.goal_parts = np.zeros((capacity, 2))  # each node's distance [m], angle [rad] to X_goal
+        # each node's distance [m], angle [rad] and rho (eq. 12, geometry.rho) to X_goal
+        self.goal_parts = np.zeros((capacity, 3))
         self.goal_parts[0] = parts0
         self.goal_blocked = np.zeros(capacity, bool)  # nodes already extended toward X_goal
         self.current_goal_biased = False
@@ -251,7 +257,9 @@ class SearchTask:
 
 
 def search_task(cfg: Config) -> SearchTask:
-    """Host: the :class:`SearchTask` of a resolved config (float64)."""
+    """The :class:`SearchTask` of a resolved config: numpy float64 () / (3,) / (3, 3) arrays
+    and bools (the sampling ball and options of Fig. 4 lines 2-3, rho's weights of eq. 12).
+    Host-side."""
     x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
     xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
     p, tr = cfg.planner, cfg.trajectory
@@ -284,7 +292,10 @@ def sample_candidate(seed, index, task: SearchTask):
     :func:`geometry.sample_subgoal`), dT from ``fold_in(key, 7)``, the goal-bias draw from
     ``fold_in(key, 13)``, the geodesic point from ``fold_in(key, 11)``: with the default
     options the draws are the paper's alone. Shapes: ``seed, index () int -> (pos (3,),
-    rot (3, 3), dT (), to_goal () bool)``.
+    rot (3, 3), dT (), to_goal () bool)``, floats of ``task``'s dtype. Fig. 4 line 2
+    (RANDOM_STATE).
+
+    Traceable, not jitted here: :class:`Planner` jits and vmaps it over the trees of a batch.
     """
     key = jax.random.fold_in(jax.random.PRNGKey(seed), index)
     dt = task.x0.dtype
@@ -313,8 +324,11 @@ def nearest_and_steer(
 
     Shapes: ``nodes_pos (P, 3), nodes_rot (P, 3, 3), n () int, pos (3,), rot (3, 3) ->
     (near () int, pos (3,), rot (3, 3), goal () bool: the candidate is X_goal, reached ()
-    bool: the target is the candidate itself, to_goal (2,): the target's distance [m] and
-    angle [rad] to X_goal)``.
+    bool: the target is the candidate itself, to_goal (3,): the target's distance [m],
+    angle [rad] and rho (eq. 12) to X_goal)``.
+
+    Traceable, not jitted here: :class:`Planner` jits and vmaps it over the trees of a batch
+    (one call per batched iteration, compiled once at the fixed capacity P).
     """
     n = jnp.asarray(n)
     live = jnp.arange(nodes_pos.shape[0], dtype=n.dtype) < n
@@ -333,23 +347,37 @@ def nearest_and_steer(
     pA, RA = nodes_pos[near], nodes_rot[near]
     p_new = jnp.where(reached, pos, pA + frac * (pos - pA))
     R_new = jnp.where(reached, rot, RA @ geometry.so3_exp(frac * geometry.so3_log(RA.T @ rot)))
-    to_goal = jnp.stack([jnp.linalg.norm(p_new - task.xg), geometry.rotation_angle(R_new, task.Rg)])
+    to_goal = jnp.stack(
+        [
+            jnp.linalg.norm(p_new - task.xg),
+            geometry.rotation_angle(R_new, task.Rg),
+            geometry.rho(p_new, R_new, task.xg, task.Rg, task.w_p, task.w_phi),
+        ]
+    )
     return near.astype(jnp.int32), p_new, R_new, goal, reached, to_goal
 
 
-def _rho_parts(task: SearchTask, dist, angle) -> dict:
-    return dict(
-        rho=float(task.w_p * dist + task.w_phi * angle),
-        distance_m=float(dist),
-        angle_deg=math.degrees(float(angle)),
-    )
+def _rho_parts(dist, angle, rho) -> dict:
+    """A node's (distance [m], angle [rad], rho) to X_goal as plain values."""
+    return dict(rho=float(rho), distance_m=float(dist), angle_deg=math.degrees(float(angle)))
 
 
 class Planner:
-    """EXTEND_RANDOM_TREE for one config: compiled once, reused for every seed and batch, and
-    for every task that differs only in traced numbers (:meth:`set_task`)."""
+    """EXTEND_RANDOM_TREE (paper Fig. 4) for one config: compiled once, reused for every seed
+    and batch, and for every task that differs only in traced numbers (:meth:`set_task`).
+
+    Host-side: a Python loop over batched iterations that calls three programs compiled here,
+    each with fixed shapes (``batch`` trees of ``planner.capacity`` nodes): the candidate
+    sampler (:func:`sample_candidate`), the nearest-node search (:func:`nearest_and_steer`,
+    rho of eq. 12 by :func:`jaxmanip.geometry.rho`) and REACHABLE
+    (:func:`jaxmanip.local_planner.reachable`, Fig. 5) on ``batch`` edges.
+    """
 
     def __init__(self, cfg: Config, model: HandModel, batch: int = 1):
+        """Compile the planner for ``cfg`` (its task resolved) and the hand ``model``;
+        ``batch``: trees grown in lockstep (the leading axis of every compiled call).
+        ``compile_s`` holds the compile time [s]. Raises JaxmanipError when the initial grasp
+        cannot hold the object. Host-side."""
         self.model, self.batch = model, int(batch)
         self._goal_grasp = None
         self._set(cfg)
@@ -380,14 +408,17 @@ class Planner:
         self.modes = np.array(params.modes)
         self.x0, self.R0, self.xg, self.Rg = self.task.x0, self.task.R0, self.task.xg, self.task.Rg
         self._goal_grasp = None
-        ang = float(geometry.rotation_angle(self.R0, self.Rg))  # eager, once per task
-        self._init_parts = np.array([np.linalg.norm(self.x0 - self.xg), ang])
+        # eager, once per task
+        ang = float(geometry.rotation_angle(self.R0, self.Rg))
+        t = self.task
+        rho0 = float(geometry.rho(self.x0, self.R0, self.xg, self.Rg, t.w_p, t.w_phi))
+        self._init_parts = np.array([np.linalg.norm(self.x0 - self.xg), ang, rho0])
 
     def set_task(self, cfg: Config) -> None:
         """Plan another task with the programs already compiled: ``cfg`` may differ from the
         planner's in every number (goal, init, object, friction, tolerances, search options)
         but not in what decides the compiled shapes (trajectory.steps, planner.capacity, the
-        hand). Raises JaxmanipError naming what differs."""
+        hand). Raises JaxmanipError naming what differs. Host-side; compiles nothing."""
         old = self.cfg
         for key, a, b in (
             ("trajectory.steps", old.trajectory.steps, cfg.trajectory.steps),
@@ -405,7 +436,8 @@ class Planner:
         self._set(cfg)
 
     def goal_grasp(self) -> dict:
-        """Whether X_goal admits a static grasp (:func:`jaxmanip.goal.goal_grasp`), cached."""
+        """Whether X_goal admits a static grasp: :func:`jaxmanip.goal.summary` of
+        :func:`jaxmanip.goal.goal_grasp` (a JSON-ready dict), cached per task. Host-side."""
         if self._goal_grasp is None:
             from .goal import goal_grasp, summary
 
@@ -431,9 +463,18 @@ class Planner:
         on_step: Callable[[int, int], None] | None = None,
         explain: bool = True,
     ) -> list[PlanResult]:
-        """Plan every seed; ``on_done(result)`` is called as each seed finishes (in finishing
-        order); ``on_step(live, queued)`` after every batched call. Returns results in seed
-        order. ``explain``: attach the goal's static-grasp check to failed runs."""
+        """EXTEND_RANDOM_TREE (Fig. 4) for every seed, ``batch`` trees at a time in lockstep.
+
+        Args:
+          seeds: int seeds (each tree's draws depend on its seed alone); on_done(result):
+          called as each seed finishes (in finishing order); on_step(live, queued): after
+          every batched call (ints: trees growing, seeds waiting); explain: attach the goal's
+          static-grasp check (:meth:`goal_grasp`) to failed runs.
+        Returns:
+          a :class:`PlanResult` per seed, in seed order (numpy float64 arrays).
+
+        Host-side: one call of each compiled program per batched iteration.
+        """
         cfg, B = self.cfg, self.batch
         queue = [int(s) for s in seeds]
         order = list(queue)
@@ -525,7 +566,7 @@ class Planner:
                     k = tr.current[1]
                     tr.pending_goal = None
                     step = cfg.planner.steer_step
-                    if step <= 0 or _rho_parts(self.task, *tr.goal_parts[k])["rho"] <= step:
+                    if step <= 0 or tr.goal_parts[k, 2] <= step:
                         tr.goal_blocked[k] = True  # a goal-biased extension is this edge
                     tr.goal_log.append(
                         GoalTry(k, bool(ok[i]), reason[i].copy(), first_fail[i].copy())
@@ -555,11 +596,11 @@ class Planner:
                         k = tr.n
                         tr.pos[k], tr.rot[k] = pos, rot
                         tr.q[k] = np.asarray(res.q_B)[i]
-                        tr.parent[k], tr.mode[k], tr.dT[k] = near, best[i], edT
+                        tr.parent[k], tr.mode[k] = near, best[i]
                         tr.edge_traj[k] = self._edge_dict(res, i, best[i], edT)
                         tr.goal_parts[k] = parts
                         tr.n += 1
-                        if radius <= 0 or _rho_parts(self.task, *parts)["rho"] <= radius:
+                        if radius <= 0 or parts[2] <= radius:
                             tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
                 done = (
                     tr.goal_edge is not None
@@ -579,8 +620,9 @@ class Planner:
         return [results[s] for s in order]
 
     def live(self) -> list[dict]:
-        """The trees growing now (call from ``on_step``): per tree its seed, candidates tried,
-        subgoals added and elapsed seconds."""
+        """The trees growing now (call from ``on_step``): a list of dicts, per tree its
+        ``seed``, ``candidates`` tried, ``subgoals`` added (ints) and ``elapsed_s`` (float).
+        Host-side."""
         now = time.perf_counter()
         return [
             {
@@ -604,9 +646,8 @@ class Planner:
     def _closest(self, tr: _Tree) -> dict:
         """The tree node nearest to X_goal by rho (eq. 12), with rho's parts."""
         parts = tr.goal_parts[: tr.n]
-        rho = self.task.w_p * parts[:, 0] + self.task.w_phi * parts[:, 1]
-        k = int(np.argmin(rho))
-        return dict(node=k, **_rho_parts(self.task, *parts[k]))
+        k = int(np.argmin(parts[:, 2]))
+        return dict(node=k, **_rho_parts(*parts[k]))
 
     def _result(self, tr: _Tree) -> PlanResult:
         path, nodes = [], []
@@ -652,7 +693,10 @@ class Planner:
 def plan(
     cfg: Config, model: HandModel, seeds: Iterable[int] = (0,), batch: int | None = None, **kw
 ) -> list[PlanResult]:
-    """Plan each seed (Python API). ``batch`` trees grow in lockstep (default: all seeds)."""
+    """Plan each seed (Python API): ``Planner(cfg, model, batch).run(seeds, **kw)``,
+    EXTEND_RANDOM_TREE of Fig. 4. ``batch`` trees grow in lockstep (default: all seeds); ``kw``: those of
+    :meth:`Planner.run`. Returns a :class:`PlanResult` per seed, in seed order. Host-side
+    (compiles the planner on each call; keep a :class:`Planner` to plan again)."""
     seeds = list(seeds)
     planner = Planner(cfg, model, batch=batch or len(seeds))
     return planner.run(seeds, **kw)

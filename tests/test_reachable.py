@@ -22,6 +22,7 @@ from jaxmanip._pytree import replace
 from jaxmanip.config import load_config, load_model
 from jaxmanip.contact import mode_name
 from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose
+from jaxmanip.params import params_from_config
 
 E = 4  # the one batch size of this module
 Reason = R.Reason
@@ -217,7 +218,7 @@ def _setup():
     cfg = load_config()
     model = load_model(cfg)
     g = initial_grasp(cfg, model)
-    params = R.params_from_config(cfg, model)
+    params = params_from_config(cfg, model)
     x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
     xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
     k = np.asarray(cfg.task.goal_axis) / np.linalg.norm(cfg.task.goal_axis)

@@ -134,7 +134,11 @@ def test_nearest_and_steer(seed, n, step):
         rest = float(geometry.rho(p_new, R_new, p, R, task.w_p, task.w_phi))
         assert abs(rest - (d - step)) < 1e-9
         np.testing.assert_allclose(R_new @ R_new.T, np.eye(3), atol=1e-12)
-    want = [np.linalg.norm(p_new - task.xg), float(geometry.rotation_angle(R_new, task.Rg))]
+    want = [
+        np.linalg.norm(p_new - task.xg),
+        float(geometry.rotation_angle(R_new, task.Rg)),
+        float(geometry.rho(p_new, R_new, task.xg, task.Rg, task.w_p, task.w_phi)),
+    ]
     np.testing.assert_allclose(to_goal, want, atol=1e-12)
 
 

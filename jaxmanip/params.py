@@ -1,0 +1,153 @@
+"""Host-side config adapters of the local planner: a validated config and its hand model ->
+the pytrees the jitted kernels take (:class:`jaxmanip.local_planner.LocalPlannerParams`,
+:class:`jaxmanip.friction.SolverSettings`), and the link sample points of the clearance checks.
+
+Nothing here is traced: these functions run once per config on the host (numpy, Python
+loops over the hand's links) and hand their answer to jitted code. Floats become arrays of
+the requested dtype (traced leaves: changing a tolerance never recompiles); the numbers that
+decide shapes (steps, chunk, modes, point indices) become static fields.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import ellipsoid, friction
+from .contact import admissible_modes
+from .hand import HandModel
+from .local_planner import LocalPlannerParams
+
+DEFAULT_CHUNKS = 6  # chunks per edge: the early exit's granularity (bench/RESULTS.md)
+
+
+def body_points(model: HandModel, per_segment: int = 5):
+    """Sample points on each finger for the clearance checks (Reason.COLLISION). Host-side.
+
+    Non-leaf links: ``per_segment`` points on the segment from the link origin to each child
+    joint (checked against the object, and between fingers unless the link hangs off the palm:
+    the first links of the paper's hand share their base point by design). Plates: the face's
+    corners, edge midpoints and centre (between fingers only: a plate touching a convex object
+    at a face point lies on the far side of the tangent plane). The paper states no collision
+    model; this is DESIGN section 1's (link-object and finger-finger clearance).
+
+    Args:
+      model: the static hand model; per_segment: points per link segment.
+    Returns:
+      numpy arrays (link (P,) int, local (P, 3) float64 [m] in the link's frame, finger (P,)
+      int (-1: on no finger), on_object (P,) bool, between (P,) bool).
+    """
+    finger_of = {}
+    for f, joints in enumerate(model.finger_joints):
+        for j in joints:
+            finger_of.setdefault(j, f)
+    links, local, finger, on_obj, between = [], [], [], [], []
+    leaf_index = {leaf: i for i, leaf in enumerate(model.leaf)}
+    for l in range(model.n_joints):
+        children = [c for c in range(model.n_joints) if model.parent[c] == l]
+        if l in leaf_index:
+            i = leaf_index[l]
+            hx, hy, hz = np.asarray(model.plate_size[i]) / 2
+            Rb, pb = np.asarray(model.plate_R[i]), np.asarray(model.plate_p[i])
+            for u in (-hx, 0.0, hx):
+                for v in (-hy, 0.0, hy):
+                    links.append(l)
+                    local.append(pb + Rb @ np.array([u, v, hz]))
+                    finger.append(finger_of.get(l, -1))
+                    on_obj.append(False)
+                    between.append(True)
+            continue
+        for c in children:
+            end = np.asarray(model.origin_p[c])
+            for s in np.linspace(0.0, 1.0, per_segment):
+                links.append(l)
+                local.append(s * end)
+                finger.append(finger_of.get(l, -1))
+                on_obj.append(True)
+                between.append(model.parent[l] >= 0)
+    return (np.array(links), np.array(local), np.array(finger), np.array(on_obj), np.array(between))
+
+
+def params_from_config(
+    cfg, model: HandModel, dtype=jnp.float64, chunks: int = DEFAULT_CHUNKS
+) -> LocalPlannerParams:
+    """The local planner's parameters (REACHABLE, Fig. 5) from a validated config. Host-side.
+
+    Args:
+      cfg: a validated :class:`jaxmanip.config.Config`; model: its hand model (J joints, F
+      fingers); dtype: the float dtype of every traced leaf; chunks: the T samples of an edge
+      are integrated and checked in this many chunks of ``C = ceil((T + 1) / chunks) >= 3``
+      samples (the last one padded).
+    Returns:
+      :class:`jaxmanip.local_planner.LocalPlannerParams`: object radii (3,), mass (), inertia
+      (3, 3) of the solid ellipsoid; gravity (3,); torque weights W (J,) of the cost (eq. 20);
+      check tolerances (); the friction solver's settings (eqs. 6, 7); body points (P, 3).
+      Static: steps T, chunk C, the admissible modes (N, F) of eq. (19), the clearance pairs.
+    """
+    T = cfg.trajectory.steps
+    chunk = max(3, -(-(T + 1) // max(1, int(chunks))))
+    c = cfg.contact
+    links, local, finger, on_obj, between = body_points(model)
+    pairs = [
+        (a, b)
+        for a in range(len(links))
+        for b in range(a + 1, len(links))
+        if between[a] and between[b] and finger[a] != finger[b]
+    ]
+    modes = admissible_modes(model.n_fingers, model.n_joints)
+    radii = jnp.asarray(cfg.object.radii, dtype)
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return LocalPlannerParams(
+        radii=radii,
+        mass=f(cfg.object.mass),
+        inertia=ellipsoid.inertia(radii, f(cfg.object.mass)),
+        gravity=f(cfg.world.gravity),
+        W=f(cfg.cost.torque_weights),
+        gap_tol=f(c.gap_tol),
+        plate_margin=f(c.plate_margin),
+        clearance=f(c.clearance),
+        rank_tol=f(c.rank_tol),
+        effort_scale=f(1.0 - cfg.hand.effort_margin),
+        baumgarte=f(20.0),
+        recentre_gain=f(cfg.planner.recentre_gain),
+        recentre_damping=f(1e-3),
+        solver=solver_settings(cfg, dtype),
+        body_points=f(local),
+        steps=T,
+        chunk=chunk,
+        modes=tuple(tuple(int(x) for x in m) for m in modes),
+        body_link=tuple(int(x) for x in links),
+        object_points=tuple(int(i) for i in np.nonzero(on_obj)[0]),
+        finger_pairs=tuple(pairs),
+    )
+
+
+def solver_settings(cfg, dtype=jnp.float64) -> friction.SolverSettings:
+    """The force-distribution solver's settings (eqs. 6, 7, 10, 11) from the config's
+    ``contact`` and ``solver`` sections. Host-side.
+
+    Args:
+      cfg: a validated :class:`jaxmanip.config.Config`; dtype: the float dtype of the traced
+      leaves.
+    Returns:
+      :class:`jaxmanip.friction.SolverSettings`: iteration counts and ``early_exit`` static;
+      eps, rho, alpha, mu, friction_margin, f_min, f_max, res_tol, step_tol, slip_tol () arrays
+      of ``dtype``.
+    """
+    c, s = cfg.contact, cfg.solver
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    return friction.SolverSettings(
+        outer_iterations=s.outer_iterations,
+        early_exit=s.early_exit,
+        inner_iterations=s.inner_iterations,
+        eps=f(s.eps),
+        rho=f(s.rho),
+        alpha=f(s.relaxation),
+        mu=f(c.friction),
+        friction_margin=f(c.friction_margin),
+        f_min=f(c.f_min),
+        f_max=f(c.f_max),
+        res_tol=f(s.tol_residual),
+        step_tol=f(s.tol_step),
+        slip_tol=f(c.slip_tol),
+    )
