@@ -12,12 +12,16 @@ line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU w
 - the force solver: :func:`solve_forces` with :class:`SolverSettings` (eqs. 6, 7);
 - the local planner: :func:`reachable` on a batch of :class:`Edge` (REACHABLE + OPTIMAL_CM,
   Fig. 5), answering a :class:`ReachResult` with :class:`Reason` codes; its parameters from a
-  config, :func:`params_from_config`; :func:`admissible_modes` (eq. 19), :func:`mode_name`.
+  config, :func:`params_from_config` and :func:`solver_settings` (``jaxmanip.params``);
+  per instant of an edge, :func:`velocity_field` (qd = v(q, t), eqs. 3-5, with the contact
+  kinematics it used) and :func:`check_instant` (INVERSE_PROBLEM of Fig. 5: the checks and the
+  force solve at one step); :func:`admissible_modes` (eq. 19), :func:`mode_name`.
 
 Host-side (numpy, Python): :func:`load_config`, :func:`load_model`; :class:`Planner` (one seed
 or a lockstep batch, EXTEND_RANDOM_TREE of Fig. 4) and :func:`plan`; :func:`initial_grasp`;
 plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`, :func:`plan_model`,
 :func:`check_plan`; the MuJoCo replay :func:`replay_plan` (``jaxmanip.replay.replay``; the ``sim`` extra).
+Random instances for tests and benchmarks of your own: ``jaxmanip.testing``.
 """
 
 from __future__ import annotations
@@ -52,6 +56,8 @@ _API = {
     "SolverSettings": "friction",
     "ForceSolution": "friction",
     "reachable": "local_planner",
+    "velocity_field": "local_planner",
+    "check_instant": "local_planner",
     "Edge": "local_planner",
     "make_edges": "local_planner",
     "ReachResult": "local_planner",
