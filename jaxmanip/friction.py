@@ -217,16 +217,16 @@ class SolverSettings:
     outer_iterations: int = static(default=10)
     inner_iterations: int = static(default=20)
     early_exit: bool = static(default=True)
-    eps: float = 1e-4
-    rho: float = 10.0
-    alpha: float = 1.8
-    mu: float = 0.5
-    friction_margin: float = 0.0
-    f_min: float = 0.1
-    f_max: float = 30.0
-    res_tol: float = 1e-4
-    step_tol: float = 1e-4
-    slip_tol: float = 1e-6
+    eps: float | jax.Array = 1e-4
+    rho: float | jax.Array = 10.0
+    alpha: float | jax.Array = 1.8
+    mu: float | jax.Array = 0.5
+    friction_margin: float | jax.Array = 0.0
+    f_min: float | jax.Array = 0.1
+    f_max: float | jax.Array = 30.0
+    res_tol: float | jax.Array = 1e-4
+    step_tol: float | jax.Array = 1e-4
+    slip_tol: float | jax.Array = 1e-6
 
     @classmethod
     def default(cls, **overrides) -> SolverSettings:

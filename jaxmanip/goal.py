@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -194,7 +195,9 @@ def summary(g: GoalGrasp, model) -> dict:
     for r in g.reason:
         name = REASON_NAMES.get(int(r), str(int(r)))
         reasons[name] = reasons.get(name, 0) + 1
-    out = dict(feasible=g.feasible, starts=len(g.names), held=int(np.sum(g.reason == 0)))
+    out: dict[str, Any] = dict(
+        feasible=g.feasible, starts=len(g.names), held=int(np.sum(g.reason == 0))
+    )
     out["reasons"] = reasons
     if g.feasible:
         k = g.best

@@ -45,6 +45,7 @@ from . import dynamics, ellipsoid, friction
 from ._pytree import pytree_dataclass, static
 from .contact import (
     SLIDING,
+    ContactState,
     contact_state,
     grasp_map,
     hand_jacobian,
@@ -173,7 +174,7 @@ class Instant:
     cs: ContactState; G (6, 3F) grasp map; J (3F, J) hand Jacobian; X: ObjectState at t.
     """
 
-    cs: object
+    cs: ContactState
     G: jnp.ndarray
     J: jnp.ndarray
     X: ObjectState

@@ -37,7 +37,7 @@ def body_points(model: HandModel, per_segment: int = 5):
       numpy arrays (link (P,) int, local (P, 3) float64 [m] in the link's frame, finger (P,)
       int (-1: on no finger), on_object (P,) bool, between (P,) bool).
     """
-    finger_of = {}
+    finger_of: dict[int, int] = {}
     for f, joints in enumerate(model.finger_joints):
         for j in joints:
             finger_of.setdefault(j, f)

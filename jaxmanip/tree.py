@@ -28,6 +28,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable, Iterable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -165,7 +166,9 @@ class PlanResult:
         """Per stage (:data:`STAGES`) and mode name, how many edges ended with each reason
         (``{"near -> rand": {"RRR": {"ok": 3, "joint limit": 12, ...}, ...}, "-> goal": ...}``);
         every mode of every edge tried is counted once, at its first failing step."""
-        out = {st: {mode_name(m): {} for m in self.modes} for st in STAGES}
+        out: dict[str, dict[str, dict[str, int]]] = {
+            st: {mode_name(m): {} for m in self.modes} for st in STAGES
+        }
         for stage, log in ((STAGES[0], self.candidate_log), (STAGES[1], self.goal_log)):
             for c in log:
                 stage_c = STAGES[1] if getattr(c, "to_goal", False) else stage
@@ -199,7 +202,16 @@ class PlanResult:
 class _Tree:
     """Per-seed state of the host loop."""
 
-    def __init__(self, seed, capacity, x0, R0, q0, J, parts0):
+    def __init__(
+        self,
+        seed: int,
+        capacity: int,
+        x0: np.ndarray,
+        R0: np.ndarray,
+        q0: np.ndarray,
+        J: int,
+        parts0: np.ndarray,
+    ) -> None:
         self.seed = int(seed)
         self.pos = np.zeros((capacity, 3))
         self.rot = np.zeros((capacity, 3, 3))
@@ -222,9 +234,9 @@ class _Tree:
         self.log: list[Candidate] = []
         self.goal_log: list[GoalTry] = []
         self.started = time.perf_counter()
-        self.current = (
-            None  # what this slot's edge is: ("goal", node) or ("cand", near, pos, rot, dT)
-        )
+        # what this slot's edge is: ("goal", node) or
+        # ("cand", near, pos, rot, dT, to_goal, goal_parts); None before the first
+        self.current: tuple[Any, ...] | None = None
 
 
 @pytree_dataclass
@@ -236,24 +248,28 @@ class SearchTask:
     angle_range () [rad]; goal_bias () probability; geodesic () bool (``sampling``);
     dT, dT_lo, dT_hi () [s], random_dT () bool; w_p, w_phi (): rho's weights (eq. 12);
     steer_step () (0: off).
+
+    Leaves are numpy on the host (:func:`search_task`: float64 arrays, and float64 / bool
+    scalars for the () fields) and jax arrays inside the jitted programs, hence ``Any``: the
+    traced kernels they feed (:func:`jaxmanip.geometry.rho`, ...) are typed for the latter.
     """
 
-    x0: jnp.ndarray
-    R0: jnp.ndarray
-    xg: jnp.ndarray
-    Rg: jnp.ndarray
-    mid: jnp.ndarray
-    radius: jnp.ndarray
-    angle_range: jnp.ndarray
-    goal_bias: jnp.ndarray
-    geodesic: jnp.ndarray
-    dT: jnp.ndarray
-    dT_lo: jnp.ndarray
-    dT_hi: jnp.ndarray
-    random_dT: jnp.ndarray
-    w_p: jnp.ndarray
-    w_phi: jnp.ndarray
-    steer_step: jnp.ndarray
+    x0: Any
+    R0: Any
+    xg: Any
+    Rg: Any
+    mid: Any
+    radius: Any
+    angle_range: Any
+    goal_bias: Any
+    geodesic: Any
+    dT: Any
+    dT_lo: Any
+    dT_hi: Any
+    random_dT: Any
+    w_p: Any
+    w_phi: Any
+    steer_step: Any
 
 
 def search_task(cfg: Config) -> SearchTask:
@@ -379,7 +395,7 @@ class Planner:
         ``compile_s`` holds the compile time [s]. Raises JaxmanipError when the initial grasp
         cannot hold the object. Host-side."""
         self.model, self.batch = model, int(batch)
-        self._goal_grasp = None
+        self._goal_grasp: dict | None = None
         self._set(cfg)
         self._sampler = jax.jit(jax.vmap(sample_candidate, in_axes=(0, 0, None)))
         self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, 0, 0, 0, None, 0, 0)))
@@ -406,12 +422,13 @@ class Planner:
         self.cfg, self.params, self.grasp = cfg, params, grasp
         self.task = search_task(cfg)
         self.modes = np.array(params.modes)
-        self.x0, self.R0, self.xg, self.Rg = self.task.x0, self.task.R0, self.task.xg, self.task.Rg
+        t = self.task
+        # the host's poses: search_task's numpy arrays themselves (np.asarray copies nothing)
+        self.x0, self.R0, self.xg, self.Rg = (np.asarray(a) for a in (t.x0, t.R0, t.xg, t.Rg))
         self._goal_grasp = None
         # eager, once per task
-        ang = float(geometry.rotation_angle(self.R0, self.Rg))
-        t = self.task
-        rho0 = float(geometry.rho(self.x0, self.R0, self.xg, self.Rg, t.w_p, t.w_phi))
+        ang = float(geometry.rotation_angle(t.R0, t.Rg))
+        rho0 = float(geometry.rho(t.x0, t.R0, t.xg, t.Rg, t.w_p, t.w_phi))
         self._init_parts = np.array([np.linalg.norm(self.x0 - self.xg), ang, rho0])
 
     def set_task(self, cfg: Config) -> None:
@@ -431,7 +448,9 @@ class Planner:
                     "build a new Planner"
                 )
         params = params_from_config(cfg, self.model)
-        if jax.tree.structure(params) != jax.tree.structure(self.params):
+        # jax annotates structure() with tree_util.PyTreeDef, an alias of a compiled class
+        # that mypy cannot resolve (it reads it as an unknown type without __ne__)
+        if jax.tree.structure(params) != jax.tree.structure(self.params):  # type: ignore[operator]
             raise JaxmanipError(f"{cfg.path}: changes the compiled planner; build a new Planner")
         self._set(cfg)
 
@@ -492,32 +511,30 @@ class Planner:
                     slots[i] = _Tree(
                         queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts
                     )
-            live = [i for i in range(B) if slots[i] is not None]
+            live = [(i, tr) for i, tr in enumerate(slots) if tr is not None]  # (slot, tree)
             if not live:
                 break
             # sample candidates for the slots that need one (one vectorised call)
             seeds_arr = np.zeros(B, np.int32)
             idx_arr = np.zeros(B, np.int32)
             n_arr = np.ones(B, np.int32)
-            for i in live:
-                seeds_arr[i] = slots[i].seed
-                idx_arr[i] = slots[i].candidates
-                n_arr[i] = slots[i].n
+            for i, tr in live:
+                seeds_arr[i] = tr.seed
+                idx_arr[i] = tr.candidates
+                n_arr[i] = tr.n
             spos, srot, sdT, sbias = self._sampler_c(
                 *jax.device_put((seeds_arr, idx_arr)), task_dev
             )
-            tree_pos = np.stack(
-                [slots[i].pos if slots[i] else np.zeros((cap, 3)) for i in range(B)]
-            )
+            tree_pos = np.stack([tr.pos if tr is not None else np.zeros((cap, 3)) for tr in slots])
             tree_rot = np.stack(
-                [slots[i].rot if slots[i] else np.zeros((cap, 3, 3)) for i in range(B)]
+                [tr.rot if tr is not None else np.zeros((cap, 3, 3)) for tr in slots]
             )
             sdT = np.asarray(sdT)
             # a goal-biased candidate extends the nearest node toward X_goal not extended so
             # before: from the same node, the same edge would give the same verdict again
             blocked = np.zeros((B, cap), bool)
-            for i in live:
-                blocked[i] = slots[i].goal_blocked
+            for i, tr in live:
+                blocked[i] = tr.goal_blocked
             near_a, tpos, trot, sgoal, treached, tgoal = (
                 np.asarray(a)
                 for a in self._select_c(
@@ -534,8 +551,7 @@ class Planner:
             pB, RB = pA.copy(), RA.copy()
             qA = np.broadcast_to(self.grasp.q, (B, J)).copy()
             dT = np.full(B, cfg.trajectory.dT)
-            for i in live:
-                tr = slots[i]
+            for i, tr in live:
                 if tr.pending_goal is not None:
                     k = tr.pending_goal
                     tr.current = ("goal", k)
@@ -558,12 +574,14 @@ class Planner:
             ok = np.asarray(res.reachable)
             best = np.asarray(res.best)
             reason, first_fail = np.asarray(res.reason), np.asarray(res.first_fail)
-            for i in live:
-                tr = slots[i]
+            for i, tr in live:
                 tr.iterations += 1
-                kind = tr.current[0]
+                current = tr.current
+                if current is None:  # set for every live tree above
+                    raise RuntimeError(f"seed {tr.seed}: no edge in flight (planner bug)")
+                kind = current[0]
                 if kind == "goal":
-                    k = tr.current[1]
+                    k = current[1]
                     tr.pending_goal = None
                     step = cfg.planner.steer_step
                     if step <= 0 or tr.goal_parts[k, 2] <= step:
@@ -575,7 +593,7 @@ class Planner:
                         tr.goal_edge = self._edge_dict(res, i, best[i], dT[i])
                         tr.goal_from = k
                 else:
-                    _, near, pos, rot, edT, to_goal, parts = tr.current
+                    _, near, pos, rot, edT, to_goal, parts = current
                     if tr.current_goal_biased:
                         tr.goal_blocked[near] = True
                     tr.log.append(
@@ -650,16 +668,20 @@ class Planner:
         return dict(node=k, **_rho_parts(*parts[k]))
 
     def _result(self, tr: _Tree) -> PlanResult:
-        path, nodes = [], []
-        success = tr.goal_edge is not None
-        if success:
+        path: list[dict] = []
+        nodes: list[int] = []
+        goal_edge = tr.goal_edge
+        success = goal_edge is not None
+        if goal_edge is not None:
             k = tr.goal_from
+            if k is None:  # set with goal_edge
+                raise RuntimeError(f"seed {tr.seed}: a goal edge from no node (planner bug)")
             while k > 0:
                 nodes.append(k)
                 k = int(tr.parent[k])
             nodes.append(0)
             nodes.reverse()
-            path = [tr.edge_traj[k] for k in nodes[1:]] + [tr.goal_edge]
+            path = [tr.edge_traj[k] for k in nodes[1:]] + [goal_edge]
         n = tr.n
         return PlanResult(
             seed=tr.seed,
