@@ -383,7 +383,10 @@ def _cross_checks(cfg: Config, file: str) -> None:
 
 
 def load_config(path: str | Path | None = None) -> Config:
-    """Read and validate a TOML config (default: the paper's task)."""
+    """Read and validate a TOML config (default: the paper's task).
+
+    Host-side (numpy and Python; not traceable).
+    """
     path = Path(path) if path is not None else DEFAULT_CONFIG
     file = str(path)
     if not path.is_file():
@@ -416,7 +419,10 @@ def check_against_model(cfg: Config, model) -> None:
 
 
 def load_model(cfg: Config):
-    """The hand of a config, loaded and cross-checked (ConfigError names the key on failure)."""
+    """The hand of a config, loaded and cross-checked (ConfigError names the key on failure).
+
+    Host-side (numpy and Python; not traceable).
+    """
     from .hand import load_hand
 
     try:

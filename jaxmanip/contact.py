@@ -62,6 +62,8 @@ def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
     contact frames of eqs. 1-3: a :class:`ContactState` with the F contact points and frames
     (z into the object), the plate-to-surface gaps, the points in plate coordinates and the
     link frames of the forward kinematics.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     R, p = forward_kinematics(model, q)
     frame, face = plate_frames(model, R, p)
@@ -95,6 +97,8 @@ def grasp_map(point: jnp.ndarray, frame: jnp.ndarray, x_O: jnp.ndarray) -> jnp.n
 
     Column 3i+k is [e; (c_i - x_O) x e] with e = frame[i][:, k]; G^T V_O is then the object's
     material-point velocity at each contact in the contact frames (eqs. 1, 10).
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     r = point - x_O  # (F, 3)
     e = jnp.swapaxes(frame, 1, 2)  # (F, 3 axes, 3 comps)
@@ -105,7 +109,10 @@ def grasp_map(point: jnp.ndarray, frame: jnp.ndarray, x_O: jnp.ndarray) -> jnp.n
 
 @jax.jit
 def hand_jacobian(model: HandModel, cs: ContactState) -> jnp.ndarray:
-    """J (3F, J): finger material-point velocity at each contact, in the contact frames (eq. 1)."""
+    """J (3F, J): finger material-point velocity at each contact, in the contact frames (eq. 1).
+
+    Jitted at its own boundary (inlined when called from jitted code).
+    """
     rows = []
     for i, leaf in enumerate(model.leaf):
         Jp = point_jacobian_from_frames(model, cs.link_R, cs.link_p, leaf, cs.point[i])  # (3, J)
@@ -129,7 +136,10 @@ def admissible_modes(n_fingers: int, n_theta: int) -> np.ndarray:
 
 
 def mode_name(mode) -> str:
-    """(F,) mode -> e.g. 'RSR'."""
+    """(F,) mode -> e.g. 'RSR'.
+
+    Host-side (numpy and Python; not traceable).
+    """
     return "".join("S" if int(m) == SLIDING else "R" for m in np.asarray(mode))
 
 

@@ -112,6 +112,8 @@ def mass_matrix(model: HandModel, q: jnp.ndarray) -> jnp.ndarray:
     ``M_H = sum_l m_l Jv_l^T Jv_l + Jw_l^T (R_l I_l R_l^T) Jw_l`` over the links ``l``, with
     ``Jv_l`` (3, J) the linear Jacobian of link l's centre of mass and ``Jw_l`` (3, J) its
     angular Jacobian, both in {U}.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     fr = _frames(model, q)
     Jv, Jw = _com_jacobians(fr)
@@ -125,6 +127,8 @@ def gravity_torques(model: HandModel, q: jnp.ndarray, gravity) -> jnp.ndarray:
 
     ``g_H = -sum_l m_l Jv_l^T gravity``, the torques that hold the hand still against gravity
     (e.g. ``gravity = (0, 0, -9.81)``), so that ``M qdd + C qd + g_H = tau - sum_i J_i^T f_i``.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     fr = _frames(model, q)
     g = jnp.asarray(gravity, q.dtype)
@@ -138,6 +142,8 @@ def coriolis_torques(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.n
 
     Computed directly by Newton-Euler with zero acceleration and gravity (no autodiff); equals
     ``coriolis_matrix(model, q, qd) @ qd`` and ``Mdot qd - 0.5 d/dq (qd^T M qd)``.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     fr = _frames(model, q)
     zero3 = jnp.zeros((3,), q.dtype)
@@ -151,6 +157,8 @@ def coriolis_matrix(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.nd
     ``C_ij = sum_k 0.5 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_k``. With this choice
     ``Mdot - 2 C`` is skew-symmetric. dM/dq by forward-mode autodiff of :func:`mass_matrix`
     (J extra evaluations of M); use :func:`coriolis_torques` when only ``C qd`` is needed.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     dM = jax.jacfwd(lambda x: mass_matrix(model, x))(q)  # (J, J, J): dM[i, j, k] = dM_ij/dq_k
     t1 = dM @ qd  # Mdot_ij
@@ -164,6 +172,8 @@ def inverse_dynamics(model: HandModel, q, qd, qdd, gravity) -> jnp.ndarray:
     """Free-hand inverse dynamics ``M_H qdd + C qd + g_H`` (eq. 11 with no contact): (J,) each -> (J,).
 
     ``gravity`` (3,) in {U}. One forward-kinematics pass and one Newton-Euler pass.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     fr = _frames(model, q)
     return _newton_euler(fr, qd, qdd, jnp.asarray(gravity, q.dtype))
@@ -177,6 +187,8 @@ def joint_torques(model: HandModel, q, qd, qdd, gravity, Jc, f) -> jnp.ndarray:
     contact frames, or only the rows the mode constrains); f (n,): the matching components of
     the forces the fingers exert on the object, in the same frames. qd, qdd, Jc and f are state
     and must have q's dtype; gravity is cast to it.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     return inverse_dynamics(model, q, qd, qdd, gravity) + jnp.asarray(Jc).T @ f
 
@@ -196,6 +208,8 @@ def object_wrench(mass, inertia_body, R, acc, omega, alpha, gravity) -> jnp.ndar
       ``[m (acc - gravity); I_w alpha + omega x I_w omega]``, I_w = R I_body R^T: the total
       contact force and the total contact moment about the mass centre, i.e. ``M_O Vdot_O - g_o``
       of eq. 10 with the Coriolis (gyroscopic) term included.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     dt = R.dtype
     m = jnp.asarray(mass, dt)

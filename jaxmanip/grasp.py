@@ -225,7 +225,10 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
     RESOLVE_NORMAL_TOL), puts a contact off its plate, a joint outside its limits or a link
     within ``contact.clearance`` of the object or another finger, or when the grasp inverse
     kinematics from q_guess at the position found (what :func:`initial_grasp` runs) reaches
-    another hand state."""
+    another hand state.
+
+    Host-side (numpy and Python; not traceable).
+    """
     if cfg.task.init_position is not None:
         return cfg
     f64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731

@@ -137,7 +137,10 @@ def _origin(file, key, elem):
 
 
 def load_hand(path: str | Path) -> HandModel:
-    """Parse a URDF into a :class:`HandModel`; raises :class:`ConfigError` naming file and element."""
+    """Parse a URDF into a :class:`HandModel`; raises :class:`ConfigError` naming file and element.
+
+    Host-side (numpy and Python; not traceable).
+    """
     path = Path(path)
     file = str(path)
     if not path.is_file():
@@ -374,7 +377,10 @@ def axis_angle_matrix(axis: jnp.ndarray, angle: jnp.ndarray) -> jnp.ndarray:
 
 @jax.jit
 def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
-    """Link frames in {U}. q (J,) -> R (J, 3, 3), p (J, 3): link ``j``'s frame (origin at joint j)."""
+    """Link frames in {U}. q (J,) -> R (J, 3, 3), p (J, 3): link ``j``'s frame (origin at joint j).
+
+    Jitted at its own boundary (inlined when called from jitted code).
+    """
     dt = q.dtype
     oR = jnp.asarray(model.origin_R, dt)
     op = jnp.asarray(model.origin_p, dt)
@@ -401,6 +407,8 @@ def point_jacobian(model: HandModel, q: jnp.ndarray, link, point: jnp.ndarray) -
     """Linear-velocity Jacobian (3, J) of the material point of ``link`` at ``point`` ({U}, (3,)).
 
     d/dt point = J @ q_dot, with columns of joints not moving ``link`` zero. ``link`` may be traced.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     R, p = forward_kinematics(model, q)
     return point_jacobian_from_frames(model, R, p, link, point)
@@ -427,6 +435,8 @@ def plate_frames(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
 
     The face centre is the box centre moved by half the thickness along the box +z axis; the
     face normal (column 2 of the rotation) points out of the plate toward the object.
+
+    Jitted at its own boundary (inlined when called from jitted code).
     """
     dt = R.dtype
     leaf = np.asarray(model.leaf)

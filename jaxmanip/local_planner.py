@@ -769,5 +769,5 @@ def reason_name(code: int) -> str:
 def make_edges(p_A, R_A, p_B, R_B, q_A, dT) -> Edge:
     """Per-edge arrays, each with leading axis E, as an :class:`Edge` batch: p_A, p_B (E, 3),
     R_A, R_B (E, 3, 3) object poses X_A, X_B in {U}; q_A (E, J); dT (E,) the switching interval
-    [s] of eqs. (13)-(16). No copy, no jit: a constructor."""
+    [s] of eqs. (13)-(16). No copy, no jit: a constructor, host-side or traced alike."""
     return Edge(p_A=p_A, R_A=R_A, p_B=p_B, R_B=R_B, q_A=q_A, dT=dT)

@@ -190,6 +190,8 @@ def plan_model(plan: dict):
     The hand is the file ``meta.model.urdf`` when it still holds the text the plan recorded,
     else ``meta.model.urdf_xml`` parsed through a temporary file that is removed again (the
     model's ``urdf_path`` then names that removed file).
+
+    Host-side (numpy and Python; not traceable).
     """
     from .config import parse_config
     from .hand import load_hand

@@ -730,6 +730,8 @@ def replay(plan: dict, settings=None, perturbation: Perturbation = Perturbation(
     Returns ``(report, trace)``: :func:`evaluate`'s mapping (plus ``perturbation`` and ``seed``)
     and the :class:`Trace`. Deterministic for a seed (the seed draws the torque noise and the
     pose offset).
+
+    Host-side (numpy and Python; not traceable).
     """
     if settings is None:
         from .planfile import plan_model

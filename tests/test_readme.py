@@ -45,3 +45,24 @@ def test_public_api_is_complete_and_light():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_public_functions_say_jitted_or_host_side_and_are():
+    """Each public function's docstring gives shapes and says whether it is jitted at its own
+    boundary or host-side; the ones that say jitted are jax.jit-wrapped (they can be lowered)."""
+    import inspect
+
+    import jaxmanip as jm
+
+    for name in jm.__all__:
+        obj = getattr(jm, name, None)
+        if not callable(obj) or inspect.isclass(obj):
+            continue
+        doc = inspect.getdoc(obj) or ""
+        jitted = "jitted at its own boundary" in doc.lower()
+        host = "host-side" in doc.lower()
+        assert jitted or host, f"{name}: docstring says neither jitted nor host-side"
+        assert "(" in doc, f"{name}: docstring gives no shapes"
+        assert jitted == hasattr(obj, "lower"), (
+            f"{name}: jitted={jitted} but has lower={hasattr(obj, 'lower')}"
+        )
