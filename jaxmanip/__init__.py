@@ -20,7 +20,8 @@ line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU w
 Host-side (numpy, Python): :func:`load_config`, :func:`load_model`; :class:`Planner` (one seed
 or a lockstep batch, EXTEND_RANDOM_TREE of Fig. 4) and :func:`plan`; :func:`initial_grasp`;
 plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`, :func:`plan_model`,
-:func:`check_plan`; the MuJoCo replay :func:`replay_plan` (``jaxmanip.replay.replay``; the ``sim`` extra).
+:func:`check_plan`; path refinement :func:`refine_plan` (:class:`Refiner`,
+:class:`RefineSettings`: shortcuts and subgoals optimised with optax); the MuJoCo replay :func:`replay_plan` (``jaxmanip.replay.replay``; the ``sim`` extra).
 Random instances for tests and benchmarks of your own: ``jaxmanip.testing``.
 """
 
@@ -78,6 +79,9 @@ _API = {
     "plan_arrays": "planfile",
     "plan_model": "planfile",
     "check_plan": "check",
+    "refine_plan": "refine",
+    "Refiner": "refine",
+    "RefineSettings": "refine",
     # the module jaxmanip.replay holds it, so the package attribute `replay` is that module
     "replay_plan": ("replay", "replay"),
 }

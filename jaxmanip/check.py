@@ -37,9 +37,16 @@ TOL = dict(
 
 @dataclasses.dataclass
 class Check:
+    """One property of a plan: its name, verdict, a one-line detail, and for the constraint
+    checks the worst margin as a number (``None`` for the others): ``friction cones`` min
+    ``mu f_n - |f_t|`` [N]; ``contact inside plate`` 1 - the largest contact coordinate over the
+    plate's half size; ``joint limits`` the least distance to a limit [rad]; ``torque limits``
+    1 - the largest ``|tau|`` / effort."""
+
     name: str
     ok: bool
     detail: str
+    margin: float | None = None
 
     def line(self) -> str:
         return f"{'PASS' if self.ok else 'FAIL'}  {self.name}: {self.detail}"
@@ -91,8 +98,8 @@ def _check_plan(plan: dict) -> list[Check]:
     m = cfg.object.mass
     out: list[Check] = []
 
-    def add(name, ok, detail):
-        out.append(Check(name, bool(ok), detail))
+    def add(name, ok, detail, margin=None):
+        out.append(Check(name, bool(ok), detail, None if margin is None else float(margin)))
 
     # counts
     names = [mode_name(mm) for mm in mode]
@@ -165,6 +172,7 @@ def _check_plan(plan: dict) -> list[Check]:
         "contact inside plate",
         inside,
         f"max |u|/half {np.max(np.abs(uv[..., 0]) / half[None, :, 0]):.3f}, max |v|/half {np.max(np.abs(uv[..., 1]) / half[None, :, 1]):.3f}",
+        1.0 - np.max(np.abs(uv) / half[None]),
     )
     nerr = np.max(np.abs(frame[:, :, :, 2] - n))
     n_out = local / radii**2
@@ -192,6 +200,7 @@ def _check_plan(plan: dict) -> list[Check]:
             else ""
         )
         + f", min f_n = {np.min(fn):.3f} N (f_min {f_min:g})",
+        slack,
     )
     # contact velocities (finite differences of poses; finger via the model's Jacobians)
     v_obj = _fd(x, t, edge)
@@ -322,6 +331,7 @@ def _check_plan(plan: dict) -> list[Check]:
         "joint limits",
         np.all((q >= lo - 1e-9) & (q <= hi + 1e-9)),
         f"min margin {np.min(np.minimum(q - lo, hi - q)):.3f} rad",
+        np.min(np.minimum(q - lo, hi - q)),
     )
     scale = 1.0 - cfg.hand.effort_margin  # the plan's declared headroom
     add(
@@ -329,5 +339,6 @@ def _check_plan(plan: dict) -> list[Check]:
         np.all(np.abs(tau) <= scale * eff + 1e-9),
         f"max |tau|/effort = {np.max(np.abs(tau) / eff):.3f}"
         + (f" (planned within {scale:g})" if scale < 1 else ""),
+        1.0 - np.max(np.abs(tau) / eff),
     )
     return out

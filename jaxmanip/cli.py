@@ -101,7 +101,7 @@ def cmd_plan(args) -> int:
 
         record_plan(arrays, args.rerun, cfg=cfg, model=model)
         print(f"rerun recording written to {args.rerun}")
-    return 0
+    return 1 if args.refine and not after["ok"] else 0  # refined: checked (exit 1 as check)
 
 
 class _PlanProgress:
@@ -356,18 +356,24 @@ def cmd_sweep(args) -> int:
 
 
 def _refine_settings(args):
-    """RefineSettings from the --iterations / --refine-seed / --batch style options."""
+    """RefineSettings from the refinement options (:func:`_refine_options`), seeded by --seed."""
     from .refine import RefineSettings
 
     if args.iterations < 0:
         raise JaxmanipError(f"--iterations must be >= 0, got {args.iterations}")
     if args.refine_batch < 3:
         raise JaxmanipError(f"--refine-batch must be >= 3, got {args.refine_batch}")
-    seed = getattr(args, "refine_seed", None)
-    seed = args.seed if seed is None else seed
+    seed = args.seed
     if seed < 0:
         raise JaxmanipError(f"--seed must be >= 0, got {seed}")
-    return RefineSettings(iterations=args.iterations, seed=seed, durations=not args.fixed_durations)
+    if args.plate_margin is not None and args.plate_margin < 0:
+        raise JaxmanipError(f"--plate-margin must be >= 0, got {args.plate_margin}")
+    return RefineSettings(
+        iterations=args.iterations,
+        seed=seed,
+        durations=not args.fixed_durations,
+        plate_margin=args.plate_margin,
+    )
 
 
 def _refine_line(info: dict) -> str:
@@ -419,7 +425,25 @@ def _refine_and_check(plan, args, source, refiner=None, cfg=None, model=None):
     path, info = refiner.refine(plan, settings, on_iteration=on_iteration)
     arrays = refined_arrays(plan, path, info, source)
     before = margins(check_plan(plan))
-    after = margins(check_plan(as_plan(arrays)))
+    checks = check_plan(as_plan(arrays))
+    after = margins(checks)
+    if before["ok"] and not after["ok"]:  # never worse: the input path, which passes
+        from .refine import path_of_plan
+
+        failed = [c.name for c in checks if not c.ok]
+        print(
+            f"jaxmanip: the refined plan fails check ({', '.join(failed)}); keeping the input path",
+            file=sys.stderr,
+        )
+        path = path_of_plan(plan, refiner.W)
+        info.update(
+            changed=False,
+            cost_after=path.cost,
+            edges_after=path.n_edges,
+            duration_after=path.duration,
+            rejected_by_check=failed,
+        )
+        after = before
     info["margins_before"], info["margins_after"] = before, after
     arrays = refined_arrays(plan, path, info, source)  # meta with the margins
     return arrays, info, before, after
@@ -671,6 +695,14 @@ def _refine_options(p, prefix: str = "") -> None:
         action="store_true",
         help=prefix + "keep every edge's duration (default: durations within trajectory.dT_range "
         "are optimised too)",
+    )
+    p.add_argument(
+        "--plate-margin",
+        type=float,
+        default=None,
+        metavar="M",
+        help=prefix + "every new edge keeps its contacts M metres inside the plate edges "
+        "(default: the plan's contact.plate_margin)",
     )
 
 

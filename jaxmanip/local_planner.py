@@ -164,6 +164,21 @@ class ReachResult:
     q_B: jnp.ndarray
 
 
+# ReachResult's fields holding the chosen mode's trajectories (T samples per edge): what a path
+# keeps of each edge (tree.PlanResult.path, refine, plan files)
+EDGE_KEYS = (
+    "t",
+    "q",
+    "qd",
+    "tau",
+    "force",
+    "contact_point",
+    "contact_normal",
+    "object_pos",
+    "object_rot",
+)
+
+
 # ----------------------------------------------------------------------------- one instant
 
 

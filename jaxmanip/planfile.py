@@ -83,7 +83,7 @@ def plan_arrays(result, cfg, model) -> dict:
 
 def path_arrays(path: list) -> dict:
     """The per-sample arrays (:data:`SAMPLE_KEYS`) and ``mode`` (E, F) of a path: its edges in
-    order, each a dict of the chosen mode's trajectories (``tree.EDGE_KEYS``, T samples
+    order, each a dict of the chosen mode's trajectories (``local_planner.EDGE_KEYS``, T samples
     including both ends) and ``mode`` (F,), as :attr:`tree.PlanResult.path` holds them."""
     cols: dict[str, list[np.ndarray]] = {k: [] for k in SAMPLE_KEYS}
     t0 = 0.0

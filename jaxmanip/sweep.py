@@ -61,14 +61,30 @@ def replay_summary(result, cfg, model) -> dict:
     return summary(rep)
 
 
-def record(result, cfg, model, replay: bool = False, overrides: dict | None = None) -> dict:
+def refine_summary(result, cfg, model, refiner, settings) -> dict:
+    """A successful plan refined (:class:`jaxmanip.refine.Refiner`): the figures a sweep record
+    carries under ``refine`` (cost, edges and duration before and after, time, calls)."""
+    from .planfile import as_plan, plan_arrays
+
+    _, info = refiner.refine(as_plan(plan_arrays(result, cfg, model)), settings)
+    keys = ("cost_before", "cost_after", "edges_before", "edges_after", "duration_before",
+            "duration_after", "changed", "iterations", "calls", "time_s")  # fmt: skip
+    return {k: info[k] for k in keys}
+
+
+def record(
+    result, cfg, model, replay: bool = False, overrides: dict | None = None, refine=None
+) -> dict:
     """A task's sweep record: the counts and diagnosis, the grid point's ``overrides`` and the
-    resolved config's ``config_hash``; with ``replay``, a successful plan's replay figures."""
+    resolved config's ``config_hash``; with ``replay``, a successful plan's replay figures; with
+    ``refine`` (``(refiner, settings)``), a successful plan's refinement figures."""
     from .study import config_hash
 
     rec = result.record()
     rec["overrides"] = dict(overrides or {})
     rec["config_hash"] = config_hash(cfg)
+    if refine is not None and result.success:
+        rec["refine"] = refine_summary(result, cfg, model, *refine)
     if replay and result.success:
         rec["replay"] = replay_summary(result, cfg, model)
     return rec
@@ -80,11 +96,30 @@ class TaskRunner:
     that share it by ``Planner.set_task`` (nothing recompiles there). ``on_compiled(seconds)``
     after each compilation."""
 
-    def __init__(self, cfg, model, points, batch: int, replay: bool = False, on_compiled=None):
+    def __init__(
+        self, cfg, model, points, batch: int, replay: bool = False, on_compiled=None, refine=None
+    ):
         self.cfg, self.model, self.points = cfg, model, points
         self.batch, self.replay, self.on_compiled = batch, replay, on_compiled
+        self.refine = refine  # None, or (refiner batch, RefineSettings): sweep --refine
         self.planners: dict = {}
+        self.refiners: dict = {}
         self.compiles = 0
+
+    def refiner_for(self, cfg, planner):
+        """(Refiner, settings) for ``cfg``'s planner shape (compiled once), or None."""
+        if self.refine is None:
+            return None
+        from .refine import Refiner
+        from .study import shape_key
+
+        key = shape_key(cfg)
+        if key not in self.refiners:
+            self.refiners[key] = Refiner(planner.cfg, planner.model, batch=self.refine[0])
+            if self.on_compiled is not None:
+                self.on_compiled(self.refiners[key].compile_s)
+        self.refiners[key].set_config(planner.cfg)  # this point's numbers, nothing recompiled
+        return self.refiners[key], self.refine[1]
 
     def planner_for(self, cfg):
         from .study import shape_key
@@ -112,13 +147,25 @@ class TaskRunner:
         cfg = resolve(self.cfg, overrides)
         planner = self.planner_for(cfg)
         model = planner.model
+        refine = self.refiner_for(cfg, planner)
         planner.run(
             list(seeds),
-            on_done=lambda r: on_record(record(r, cfg, model, self.replay, overrides)),
+            on_done=lambda r: on_record(
+                record(r, cfg, model, self.replay, overrides, self._seeded(refine, r.seed))
+            ),
         )
 
+    @staticmethod
+    def _seeded(refine, seed):
+        """A seed's refinement settings: the refinement seeded by the plan's seed."""
+        if refine is None:
+            return None
+        import dataclasses
 
-def _worker(config_path, points, tasks, batch, queue, replay=False):
+        return refine[0], dataclasses.replace(refine[1], seed=int(seed))
+
+
+def _worker(config_path, points, tasks, batch, queue, replay=False, refine=None):
     """One sweep process: plan the (point, seeds) groups it takes from the shared ``tasks``
     queue until its stop mark (None), compiling a Planner of ``batch`` trees once (per shape);
     send each task's record."""
@@ -136,6 +183,7 @@ def _worker(config_path, points, tasks, batch, queue, replay=False):
             batch,
             replay,
             on_compiled=lambda s: queue.put(("compiled", s)),
+            refine=refine,
         )
         while (group := tasks.get()) is not None:
             point, seeds = group
@@ -156,6 +204,7 @@ def run_workers(
     on_compiled=None,
     replay: bool = False,
     points=None,
+    refine=None,
 ):
     """Plan the ``groups`` (``(point index, [seeds])``, :func:`jaxmanip.study.task_groups`; or
     a plain list of seeds, for the config as it is) in ``workers`` processes (spawned, each with
@@ -185,7 +234,9 @@ def run_workers(
         tasks.put(None)
     procs = [
         ctx.Process(
-            target=_worker, args=(config_path, points, tasks, batch, q, replay), daemon=True
+            target=_worker,
+            args=(config_path, points, tasks, batch, q, replay, refine),
+            daemon=True,
         )
         for _ in range(workers)
     ]

@@ -41,21 +41,8 @@ from .contact import mode_name
 from .errors import JaxmanipError
 from .grasp import goal_pose, initial_grasp, initial_pose, resolve_task
 from .hand import HandModel
-from .local_planner import REASON_NAMES, Edge, reachable
+from .local_planner import EDGE_KEYS, REASON_NAMES, Edge, reachable
 from .params import params_from_config
-
-EDGE_KEYS = (
-    "t",
-    "q",
-    "qd",
-    "tau",
-    "force",
-    "contact_point",
-    "contact_normal",
-    "object_pos",
-    "object_rot",
-)
-
 
 STOP_REASONS = {
     "goal": "the goal was reached",

@@ -4,6 +4,9 @@
 from __future__ import annotations
 
 import dataclasses
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import jax
@@ -56,3 +59,24 @@ def lowered_during(fn):
     finally:
         active[0] = False
     return out, lowered
+
+
+def run_cli(args, timeout=900, **kw) -> subprocess.CompletedProcess:
+    """``python -m jaxmanip ARGS`` in a child process on the CPU, output captured as text."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    return subprocess.run(
+        [sys.executable, "-m", "jaxmanip", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=timeout,
+        **kw,
+    )
+
+
+def one_line_error(r: subprocess.CompletedProcess) -> str:
+    """The single stderr line of a run that refused its input (exit 2, no traceback)."""
+    assert r.returncode == 2, (r.returncode, r.stderr)
+    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
+    assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in r.stderr, r.stderr
+    return lines[0]

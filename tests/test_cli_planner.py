@@ -13,31 +13,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _planner_cases import write_config
+from _planner_cases import one_line_error, run_cli, write_config
 
 from jaxmanip.cli import main, parse_seeds
 from jaxmanip.errors import JaxmanipError
 
 VOLATILE = {"time_s", "compile_s"}
-
-
-def _run(args, timeout=900, **kw):
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    return subprocess.run(
-        [sys.executable, "-m", "jaxmanip", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=timeout,
-        **kw,
-    )
-
-
-def _one_line_error(r):
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    lines = [ln for ln in r.stderr.strip().splitlines() if ln.strip()]
-    assert len(lines) == 1 and "error" in lines[0] and "Traceback" not in r.stderr, r.stderr
-    return lines[0]
 
 
 # ------------------------------------------------------------------------- bad input (fast)
@@ -76,7 +57,19 @@ def test_bad_cache_folder(tmp_path, capsys):
 
 @pytest.mark.parametrize(
     "command",
-    [None, "grasp", "goal", "plan", "sweep", "report", "check", "replay", "show", "figures"],
+    [
+        None,
+        "grasp",
+        "goal",
+        "plan",
+        "refine",
+        "sweep",
+        "report",
+        "check",
+        "replay",
+        "show",
+        "figures",
+    ],
 )
 def test_help_of_every_command(command, capsys):
     """--help prints and exits 0 (a stray % in a help text once broke it)."""
@@ -87,14 +80,14 @@ def test_help_of_every_command(command, capsys):
 
 
 def test_unknown_option():
-    assert "unrecognized arguments: --bogus" in _one_line_error(
-        _run(["plan", "--bogus"], timeout=60)
+    assert "unrecognized arguments: --bogus" in one_line_error(
+        run_cli(["plan", "--bogus"], timeout=60)
     )
 
 
 def test_bad_seeds_cli(tmp_path):
-    line = _one_line_error(
-        _run(["sweep", "--seeds", "9:3", "--out", str(tmp_path / "r.jsonl")], timeout=60)
+    line = one_line_error(
+        run_cli(["sweep", "--seeds", "9:3", "--out", str(tmp_path / "r.jsonl")], timeout=60)
     )
     assert "--seeds" in line
     assert not (tmp_path / "r.jsonl").exists()
@@ -142,12 +135,12 @@ def _records(path):
 @pytest.mark.slow
 def test_plan_then_check(tmp_path):
     cfg = write_config(tmp_path)
-    r = _run(["plan", "--config", str(cfg), "--seed", "1", "--out", str(tmp_path / "p.npz")])
+    r = run_cli(["plan", "--config", str(cfg), "--seed", "1", "--out", str(tmp_path / "p.npz")])
     assert r.returncode == 0, r.stderr
     assert "mode sequence: RRR" in r.stdout and "paper, Table II" in r.stdout
     # progress while it searches: candidates, subgoals, elapsed (a line, off a terminal)
     assert re.search(r"candidates \d+/150  subgoals \d+  elapsed \d+ s", r.stderr), r.stderr
-    c = _run(["check", str(tmp_path / "p.npz")])
+    c = run_cli(["check", str(tmp_path / "p.npz")])
     assert c.returncode == 0, c.stdout
     assert c.stdout.count("PASS") >= 12 and "0 failed" in c.stdout
     # as a library call, check_plan computes in float64 without turning x64 on for the process
@@ -163,7 +156,7 @@ def test_plan_then_check(tmp_path):
         arrays = {k: z[k] for k in z.files}
     arrays["tau"] = arrays["tau"] + 0.3
     np.savez(tmp_path / "bad.npz", **arrays)
-    c = _run(["check", str(tmp_path / "bad.npz")])
+    c = run_cli(["check", str(tmp_path / "bad.npz")])
     assert c.returncode == 1 and "FAIL  hand dynamics" in c.stdout
 
 
@@ -173,7 +166,9 @@ def test_sweep_killed_then_resumed(tmp_path):
     same 3 results as an uninterrupted sweep."""
     cfg = write_config(tmp_path)
     full = tmp_path / "full.jsonl"
-    r = _run(["sweep", "--config", str(cfg), "--seeds", "1:4", "--batch", "1", "--out", str(full)])
+    r = run_cli(
+        ["sweep", "--config", str(cfg), "--seeds", "1:4", "--batch", "1", "--out", str(full)]
+    )
     assert r.returncode == 0, r.stderr
     assert "paper, Table II" in r.stdout and "ave." in r.stdout
     want = _records(full)
@@ -214,7 +209,7 @@ def test_sweep_killed_then_resumed(tmp_path):
     n_before = part.read_text().count("\n")
     assert 1 <= n_before < 3, "the sweep was not interrupted after its first seed"
     before = _records(part)
-    r = _run(
+    r = run_cli(
         [
             "sweep",
             "--config",
@@ -238,7 +233,7 @@ def test_sweep_killed_then_resumed(tmp_path):
     # two worker processes (seeds from a shared queue) give the same records; with a fresh
     # compilation cache the first compiles it, the second starts after and loads it
     par, cache = tmp_path / "workers.jsonl", tmp_path / "xla"
-    r = _run(
+    r = run_cli(
         ["sweep", "--config", str(cfg), "--seeds", "1:4", "--workers", "2", "--out", str(par),
          "--cache", str(cache)]
     )  # fmt: skip

@@ -776,19 +776,7 @@ def assert_rows_equal(a, b, atol=1e-12):
         "best",
     ):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
-    for name in (
-        "cost",
-        "t",
-        "q",
-        "qd",
-        "tau",
-        "force",
-        "contact_point",
-        "contact_normal",
-        "object_pos",
-        "object_rot",
-        "q_B",
-    ):
+    for name in ("cost", *R.EDGE_KEYS, "q_B"):
         np.testing.assert_allclose(
             getattr(a, name), getattr(b, name), rtol=atol, atol=atol, err_msg=name
         )

@@ -1,0 +1,607 @@
+"""Path refinement (issue 14): shorter, cheaper plans from the batched local planner.
+
+The random tree returns whatever path its samples gave; OPTIMAL_CM (eq. 20) optimised only the
+mode of each edge. Here the whole path is improved with REACHABLE itself as the oracle, every
+candidate checked in full (all checks of :func:`jaxmanip.local_planner.reachable`), so the result
+is feasible by the planner's own verdicts and never costlier than its input:
+
+1. Shortcut (:meth:`Refiner.shortcut`). From X_0 with the hand state q_0, ONE batched REACHABLE
+   call tries the edges X_0 -> X_j to every later subgoal and to the goal; the farthest feasible
+   one is taken, and the search goes on from X_j with the hand state that edge reached (rolling
+   is non-holonomic: the hand state at X_j depends on how it was reached, so the rest of the
+   path is re-checked from there, including its original next edge). A node from which nothing
+   is feasible sends the search back to the next-farthest choice before it (depth first,
+   bounded by ``max_shortcut_calls``); when no path is found, the input path is kept.
+2. Subgoal refinement (:meth:`Refiner.optimise`). Parameters: the intermediate subgoals'
+   positions and so(3) tangent offsets (``R_k exp(dphi_k)``), and the log of each edge's
+   duration (within ``trajectory.dT_range``), in units of ``pos_scale``, ``rot_scale`` and
+   ``dT_scale``. The objective is the path's total cost (eq. 20 summed over its edges, each edge
+   in its best mode). Its gradient is estimated by simultaneous perturbation (SPSA) from M
+   antithetic pairs ``theta +- sigma u`` (u Rademacher), and the centre ``theta`` is moved by Adam
+   (optax). Each iteration evaluates the centre and its 2M perturbed paths in one batched
+   REACHABLE call per edge of the path (E = batch rows: the edges of a path are evaluated
+   sequentially because an edge's end hand state q_B is the next edge's q_A; the paths side by
+   side). The best path is replaced only by an evaluated path (centre or perturbed) that is
+   feasible in every edge and cheaper; each iteration goes on from the best path, and an
+   iteration whose centre was infeasible or no better halves the step and the perturbation.
+   Why not autodiff: REACHABLE's loops (``lax.while_loop`` with early exits, in the integrator
+   and the force solver) have no reverse mode, and its verdicts are discrete, so the cost is
+   not differentiable across the feasibility boundary the optimum tends to sit on. The
+   perturbed paths add no calls (they share the centre's batched call); on the CPU a call's time
+   still grows with the batch, less than in proportion (bench/bench_refine.py).
+
+Every REACHABLE call has the same batch size E (unused rows carry an edge that fails at its
+first sample), so the local planner compiles once per :class:`Refiner`; the small helpers
+(perturbed poses, the Adam step) compile once per path length. Keys: ``fold_in(PRNGKey(seed),
+iteration)``: a seed gives the same refinement on the same machine.
+
+Host-side driver; the output is a normal plan file (:func:`refined_arrays`) whose ``meta.refine``
+says how it was made and from which plan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from . import geometry
+from ._pytree import replace
+from .errors import JaxmanipError
+from .hand import HandModel
+from .local_planner import EDGE_KEYS, Edge, LocalPlannerParams, reachable
+
+
+@dataclasses.dataclass(frozen=True)
+class RefineSettings:
+    """How a path is refined (host-side; nothing here is traced).
+
+    iterations: optimiser iterations at most (0: shortcut only); seed: of the perturbations;
+    plate_margin [m]: every new edge keeps its contacts this far inside the plate edges
+    (REACHABLE's ``contact.plate_margin`` during the refinement; None: the plan's own);
+    shortcut / durations: whether to shortcut, whether edge durations are parameters;
+    sigma: perturbation size, lr: Adam's step, both in parameter units; pos_scale [m],
+    rot_scale [rad], dT_scale [log s]: one parameter unit; patience: stop after this many
+    iterations without a better path; min_step: stop once the step has been halved below
+    this fraction of ``lr``; max_shortcut_calls: REACHABLE calls the shortcut search may make.
+    """
+
+    iterations: int = 10
+    seed: int = 0
+    shortcut: bool = True
+    durations: bool = True
+    sigma: float = 0.5
+    lr: float = 0.5
+    pos_scale: float = 0.01
+    rot_scale: float = 0.05
+    dT_scale: float = 0.1
+    patience: int = 3
+    min_step: float = 0.05
+    max_shortcut_calls: int = 12
+    plate_margin: float | None = None
+
+    def __post_init__(self):
+        for name in ("iterations", "seed", "patience", "max_shortcut_calls"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, np.integer)) or v < 0:
+                raise JaxmanipError(f"refine {name} must be an integer >= 0, got {v!r}")
+        for name in ("sigma", "lr", "pos_scale", "rot_scale", "dT_scale", "min_step"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise JaxmanipError(f"refine {name} must be a number > 0, got {v!r}")
+        m = self.plate_margin
+        if m is not None and not (isinstance(m, (int, float)) and math.isfinite(m) and m >= 0):
+            raise JaxmanipError(f"refine plate_margin must be a number >= 0, got {m!r}")
+
+
+@dataclasses.dataclass
+class Path:
+    """A feasible path (host, float64): nodes X_0..X_m (``nodes_pos (m+1, 3)``, ``nodes_rot
+    (m+1, 3, 3)``), durations ``dT (m,)``, per-edge costs ``costs (m,)`` (eq. 20) and the edges'
+    trajectories (dicts of :data:`EDGE_KEYS` plus ``mode (F,)`` and ``dT``)."""
+
+    nodes_pos: np.ndarray
+    nodes_rot: np.ndarray
+    dT: np.ndarray
+    costs: np.ndarray
+    edges: list
+
+    @property
+    def cost(self) -> float:
+        return float(np.sum(self.costs))
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.dT)
+
+    @property
+    def duration(self) -> float:
+        return float(np.sum(self.dT))
+
+
+# ----------------------------------------------------------------------------- a read plan
+
+
+def plan_digest(plan: dict) -> str:
+    """sha256 (hex) of a plan's sample and node arrays, in :data:`planfile.KEYS` order (the same
+    for a plan read from a file and the arrays it was written from)."""
+    from .planfile import KEYS
+
+    h = hashlib.sha256()
+    for k in KEYS:
+        if k == "meta":
+            continue
+        a = np.ascontiguousarray(plan[k])
+        h.update(k.encode())
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def edge_cost(t, tau, W) -> float:
+    """J of eq. (20) for one edge from its samples: the trapezoid rule over ``t`` of
+    ``tau^T W tau``, as REACHABLE integrates it."""
+    L = np.einsum("kj,j,kj->k", tau, np.asarray(W, np.float64), tau)
+    return float(np.sum(0.5 * (L[1:] + L[:-1]) * np.diff(t)))
+
+
+def path_of_plan(plan: dict, W) -> Path:
+    """The :class:`Path` a read plan holds (its samples, split at the edge boundaries)."""
+    t, edge = np.asarray(plan["t"]), np.asarray(plan["edge"])
+    edges, dT, costs = [], [], []
+    for e in range(plan["mode"].shape[0]):
+        idx = np.nonzero(edge == e)[0]
+        if len(idx) < 2:
+            raise JaxmanipError(f"plan edge {e} has {len(idx)} samples")
+        te = t[idx] - t[idx[0]]
+        d = dict(
+            t=te,
+            q=plan["q"][idx],
+            qd=plan["qd"][idx],
+            tau=plan["tau"][idx],
+            force=plan["contact_force"][idx],
+            contact_point=plan["contact_point"][idx],
+            contact_normal=plan["contact_normal"][idx],
+            object_pos=plan["object_pos"][idx],
+            object_rot=plan["object_rot"][idx],
+            mode=np.asarray(plan["mode"][e], np.int64),
+            dT=float(te[-1]),
+        )
+        edges.append(d)
+        dT.append(float(te[-1]))
+        costs.append(edge_cost(te, d["tau"], W))
+    return Path(
+        nodes_pos=np.asarray(plan["nodes_pos"], np.float64),
+        nodes_rot=np.asarray(plan["nodes_rot"], np.float64),
+        dT=np.asarray(dT),
+        costs=np.asarray(costs),
+        edges=edges,
+    )
+
+
+MARGIN_NAMES = {
+    "friction cones": "cone_N",  # min over samples of mu f_n - |f_t| [N]
+    "contact inside plate": "plate",  # 1 - max |u|/half, |v|/half (fraction of the half size)
+    "joint limits": "joint_rad",  # least distance to a joint limit [rad]
+    "torque limits": "torque",  # 1 - max |tau| / effort
+}
+
+
+def margins(checks) -> dict:
+    """The worst constraint margins of a plan, :func:`jaxmanip.check.check_plan`'s own numbers
+    (:class:`~jaxmanip.check.Check` ``margin``): ``cone_N`` (least ``mu f_n - |f_t|`` [N]),
+    ``plate`` (1 - the largest contact coordinate over the plate's half size), ``joint_rad``
+    (least distance to a joint limit), ``torque`` (1 - the largest ``|tau|`` / effort); ``ok``
+    whether every check passed."""
+    out: dict[str, float | bool | None] = {v: None for v in MARGIN_NAMES.values()}
+    for c in checks:
+        if c.name in MARGIN_NAMES:
+            out[MARGIN_NAMES[c.name]] = c.margin
+    out["ok"] = all(c.ok for c in checks)
+    return out
+
+
+# ----------------------------------------------------------------------------- helpers (jit)
+
+
+def _member_poses(base_pos, base_rot, base_dT, theta, scales, dT_lo, dT_hi):
+    """The paths of parameter rows ``theta (P, d)``, ``d = 6 (m - 1) + m``: intermediate node k
+    at ``(p_k + s_p dp_k, R_k exp(s_r dphi_k))``, edge e lasting ``clip(dT_e exp(s_d l_e),
+    lo, hi)``; X_0 and X_m stay. Shapes: ``base_pos (m+1, 3), base_rot (m+1, 3, 3), base_dT
+    (m,) -> pos (P, m+1, 3), rot (P, m+1, 3, 3), dT (P, m)``."""
+    m = base_dT.shape[0]
+    P = theta.shape[0]
+    x = theta * scales
+    n_int = m - 1
+    dp = x[:, : 3 * n_int].reshape(P, n_int, 3)
+    dr = x[:, 3 * n_int : 6 * n_int].reshape(P, n_int, 3)
+    ld = x[:, 6 * n_int :]
+    pos = jnp.broadcast_to(base_pos, (P, m + 1, 3))
+    rot = jnp.broadcast_to(base_rot, (P, m + 1, 3, 3))
+    if n_int:
+        pos = pos.at[:, 1:m].add(dp)
+        rot = rot.at[:, 1:m].set(jnp.einsum("kab,pkbc->pkac", base_rot[1:m], geometry.so3_exp(dr)))
+    dT = jnp.clip(base_dT * jnp.exp(ld), dT_lo, dT_hi)
+    return pos, rot, dT
+
+
+def _directions(seed, it, M: int, d: int):
+    """M Rademacher directions (M, d) of iteration ``it``: ``fold_in(PRNGKey(seed), it)``."""
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), it)
+    return jax.random.rademacher(key, (M, d), dtype=jnp.float64)
+
+
+_ADAM = optax.scale_by_adam()
+
+
+def _adam_step(grad, state):
+    """Adam's direction (to be scaled by ``-lr``) and its new state (optax's bias correction
+    mixes its int32 step count with floats: standard promotion inside)."""
+    with jax.numpy_dtype_promotion("standard"):
+        return _ADAM.update(grad, state)
+
+
+def _same_structure(a, b) -> bool:
+    """Whether two pytrees have one structure (static fields included): one compiled program."""
+    sa: object = jax.tree.structure(a)
+    return sa == jax.tree.structure(b)
+
+
+# ----------------------------------------------------------------------------- the refiner
+
+
+class Refiner:
+    """Refines plans of one config: REACHABLE compiled once for a batch of ``batch`` edges and
+    reused for every call, plan and seed (``batch >= 3``: the centre and at least one antithetic
+    pair per iteration; more rows, more pairs). ``compile_s``: the compile time."""
+
+    def __init__(self, cfg, model: HandModel, batch: int = 7):
+        if int(batch) < 3:
+            raise JaxmanipError(f"refine batch must be >= 3, got {batch}")
+        from .params import params_from_config
+
+        self.model, self.batch = model, int(batch)
+        self._use(cfg, params_from_config(cfg, model))
+        J = model.n_joints
+        lo, hi = np.asarray(model.lower, np.float64), np.asarray(model.upper, np.float64)
+        # the hand state of an unused row: beyond the upper limits, so it fails at sample 0
+        self._q_dead = hi + 0.5 * (hi - lo) + 0.1
+        E = self.batch
+        t0 = time.perf_counter()
+        eye = np.broadcast_to(np.eye(3), (E, 3, 3))
+        dummy = dict(p_A=np.zeros((E, 3)), R_A=eye, p_B=np.zeros((E, 3)), R_B=eye,
+                     q_A=np.zeros((E, J)), dT=np.ones(E))  # fmt: skip
+        self._reach = reachable.lower(model, self.params, Edge(**jax.device_put(dummy))).compile()
+        self.compile_s = time.perf_counter() - t0
+        self._poses = jax.jit(_member_poses)
+        self._dirs = jax.jit(_directions, static_argnums=(2, 3))
+        self._adam = jax.jit(_adam_step)
+        self._adam_init = jax.jit(_ADAM.init)
+        self.calls = 0
+
+    def set_config(self, cfg) -> None:
+        """Refine plans of ``cfg`` with the program already compiled: ``cfg`` may differ from
+        the refiner's in every traced number (object, friction, tolerances, weights, durations)
+        but not in what decides the compiled shapes (JaxmanipError)."""
+        from .params import params_from_config
+
+        params = params_from_config(cfg, self.model)
+        if not _same_structure(params, self.params):
+            raise JaxmanipError(f"{cfg.path}: changes the compiled refiner; build a new Refiner")
+        self._use(cfg, params)
+
+    def _use(self, cfg, params: LocalPlannerParams) -> None:
+        self.cfg, self.params = cfg, params
+        self.modes = np.array(params.modes)
+        self.W = np.asarray(cfg.cost.torque_weights, np.float64)
+        self.dT_default = float(cfg.trajectory.dT)
+        self.dT_lo, self.dT_hi = (float(x) for x in cfg.trajectory.dT_range)
+
+    # -- one batched call ------------------------------------------------------------------
+
+    def _call(self, p_A, R_A, p_B, R_B, q_A, dT, live=None) -> dict:
+        """REACHABLE on up to ``batch`` edges (rows beyond them, and rows not ``live``, carry an
+        edge that fails at its first sample); host arrays of the first rows back."""
+        E, n = self.batch, len(dT)
+        if n > E:
+            raise ValueError(f"{n} edges in a batch of {E}")
+        live = np.ones(n, bool) if live is None else np.asarray(live, bool)
+        pad = lambda a, fill: np.concatenate([a, np.broadcast_to(fill, (E - n, *a.shape[1:]))])  # noqa: E731
+        q = np.where(live[:, None], q_A, self._q_dead)
+        fields = dict(
+            p_A=pad(np.asarray(p_A, np.float64), p_A[0]),
+            R_A=pad(np.asarray(R_A, np.float64), R_A[0]),
+            p_B=pad(np.asarray(p_B, np.float64), p_A[0]),
+            R_B=pad(np.asarray(R_B, np.float64), R_A[0]),
+            q_A=pad(np.asarray(q, np.float64), self._q_dead),
+            dT=pad(np.asarray(dT, np.float64), np.float64(self.dT_default)),
+        )
+        res = self._reach(self.model, self.params, Edge(**jax.device_put(fields)))
+        self.calls += 1
+        out = {
+            k: np.asarray(getattr(res, k))[:n] for k in (*EDGE_KEYS, "reachable", "best", "cost")
+        }
+        out["q_B"] = out["q"][:, -1]
+        out["reachable"] = out["reachable"] & live
+        out["edge_cost"] = np.where(
+            out["reachable"], out["cost"][np.arange(n), out["best"]], np.inf
+        )
+        return out
+
+    def _edge(self, out: dict, i: int, dT: float) -> dict:
+        d = {k: out[k][i].copy() for k in EDGE_KEYS}
+        d["mode"] = self.modes[int(out["best"][i])].copy()
+        d["dT"] = float(dT)
+        return d
+
+    def evaluate(self, pos, rot, dT, q0):
+        """Paths side by side (``pos (P, m+1, 3), rot (P, m+1, 3, 3), dT (P, m)``, P <= batch)
+        from hand state ``q0``: edge e of every path in one call, its q_A the q_B the path's
+        edge e - 1 reached. Returns ``(cost (P,) (inf where an edge is infeasible), outs)``
+        (``outs``: per edge the call's host arrays, for :meth:`path_from`)."""
+        P, m = dT.shape
+        q = np.broadcast_to(np.asarray(q0, np.float64), (P, len(q0))).copy()
+        alive = np.ones(P, bool)
+        cost = np.zeros(P)
+        outs = []
+        for e in range(m):
+            out = self._call(pos[:, e], rot[:, e], pos[:, e + 1], rot[:, e + 1], q, dT[:, e], alive)
+            alive = out["reachable"]
+            cost = cost + np.where(alive, out["edge_cost"], 0.0)
+            q = out["q_B"]
+            outs.append(out)
+            if not alive.any():
+                break
+        return np.where(alive, cost, np.inf), outs
+
+    def path_from(self, pos, rot, dT, outs, i) -> Path:
+        """Row ``i`` of an :meth:`evaluate` batch as a :class:`Path`."""
+        m = dT.shape[1]
+        return Path(
+            nodes_pos=np.asarray(pos[i], np.float64).copy(),
+            nodes_rot=np.asarray(rot[i], np.float64).copy(),
+            dT=np.asarray(dT[i], np.float64).copy(),
+            costs=np.array([outs[e]["edge_cost"][i] for e in range(m)]),
+            edges=[self._edge(outs[e], i, dT[i, e]) for e in range(m)],
+        )
+
+    # -- 1. shortcut --------------------------------------------------------------------------
+
+    def shortcut(self, path: Path, q0, max_calls: int = 12) -> Path | None:
+        """The shortcut path through ``path``'s nodes (module docstring, step 1), or None when
+        the search found none within ``max_calls`` REACHABLE calls. An original edge X_i ->
+        X_{i+1} keeps its duration; a shortcut lasts ``trajectory.dT``."""
+        n = path.n_edges
+        P, Rn = path.nodes_pos, path.nodes_rot
+        calls = [0]
+
+        def visit(i, q):
+            targets = list(range(n, i, -1))  # farthest first
+            feasible = []
+            for c in range(0, len(targets), self.batch):
+                if calls[0] >= max_calls:
+                    return None
+                js = targets[c : c + self.batch]
+                k = len(js)
+                dT = np.array([path.dT[i] if j == i + 1 else self.dT_default for j in js])
+                out = self._call(
+                    np.broadcast_to(P[i], (k, 3)),
+                    np.broadcast_to(Rn[i], (k, 3, 3)),
+                    P[js],
+                    Rn[js],
+                    np.broadcast_to(q, (k, len(q))),
+                    dT,
+                )
+                calls[0] += 1
+                feasible += [(j, self._edge(out, r, dT[r]), out["edge_cost"][r])
+                             for r, j in enumerate(js) if out["reachable"][r]]  # fmt: skip
+            for j, edge, cost in feasible:
+                if j == n:
+                    return [(j, edge, cost)]
+                rest = visit(j, edge["q"][-1])
+                if rest is not None:
+                    return [(j, edge, cost), *rest]
+            return None
+
+        chain = visit(0, np.asarray(q0, np.float64))
+        if chain is None:
+            return None
+        idx = [0] + [j for j, _, _ in chain]
+        return Path(
+            nodes_pos=P[idx].copy(),
+            nodes_rot=Rn[idx].copy(),
+            dT=np.array([e["dT"] for _, e, _ in chain]),
+            costs=np.array([c for _, _, c in chain]),
+            edges=[e for _, e, _ in chain],
+        )
+
+    # -- 2. subgoal refinement ---------------------------------------------------------------
+
+    def optimise(self, path: Path, q0, settings: RefineSettings, on_iteration=None):
+        """Lower ``path``'s total cost (module docstring, step 2). Returns ``(best path,
+        history)``: per iteration the best cost so far, the centre's cost, the step scale and
+        the pairs that gave a gradient. ``on_iteration(it, best_cost)`` after each."""
+        m = path.n_edges
+        n_int = m - 1
+        d = 6 * n_int + m
+        s = settings
+        scales = np.concatenate(
+            [
+                np.full(3 * n_int, s.pos_scale),
+                np.full(3 * n_int, s.rot_scale),
+                np.full(m, s.dT_scale if s.durations else 0.0),
+            ]
+        )
+        if not scales.any():
+            return path, []
+        M = (self.batch - 1) // 2
+        base = (path.nodes_pos, path.nodes_rot, path.dT)
+        lo, hi = np.float64(self.dT_lo), np.float64(self.dT_hi)
+        if s.durations:  # durations outside the range stay where they are
+            lo, hi = np.float64(min(lo, path.dT.min())), np.float64(max(hi, path.dT.max()))
+        best, best_theta = path, np.zeros(d)
+        theta = np.zeros(d)
+        state = self._adam_init(jnp.zeros(d))
+        step, stale, history = 1.0, 0, []
+        for it in range(s.iterations):
+            U = np.asarray(self._dirs(np.int64(s.seed), np.int64(it), M, d))
+            sigma = s.sigma * step  # perturbations shrink with the step
+            rows = np.concatenate([theta[None], theta + sigma * U, theta - sigma * U])
+            pos, rot, dT = (np.asarray(a) for a in self._poses(*base, rows, scales, lo, hi))
+            cost, outs = self.evaluate(pos, rot, dT, q0)
+            k = int(np.argmin(cost))
+            improved = bool(np.isfinite(cost[k]) and cost[k] < best.cost)
+            if improved:
+                best, best_theta = self.path_from(pos, rot, dT, outs, k), rows[k].copy()
+                stale = 0
+            else:
+                stale += 1
+            cp, cm = cost[1 : M + 1], cost[M + 1 : 2 * M + 1]
+            ok = np.isfinite(cp) & np.isfinite(cm)
+            history.append(
+                dict(best=best.cost, centre=float(cost[0]), step=step, pairs=int(ok.sum()))
+            )
+            if on_iteration is not None:
+                on_iteration(it, best.cost)
+            # the centre was infeasible or no better than the path it came from, or no pair
+            # gave a gradient: smaller steps (once per iteration); always on from the best path
+            if not (improved and np.isfinite(cost[0])) or not ok.any():
+                step *= 0.5
+            theta = best_theta.copy()
+            if ok.any():
+                g = np.mean(((cp[ok] - cm[ok]) / (2 * sigma))[:, None] * U[ok], axis=0)
+                g = g / max(best.cost, 1e-12)  # relative cost: the same steps at any scale
+                upd, state = self._adam(jnp.asarray(g), state)
+                theta = theta - s.lr * step * np.asarray(upd)
+            if stale >= s.patience or step < s.min_step:
+                break
+        return best, history
+
+    # -- both -----------------------------------------------------------------------------------
+
+    def refine(self, plan: dict, settings: RefineSettings | None = None, on_iteration=None):
+        """Refine a read plan (:func:`jaxmanip.planfile.as_plan`): shortcut, then optimise.
+        Returns ``(path, info)``: the cheapest feasible path found (the plan's own when nothing
+        beat it; ``info["changed"]`` says which) and the figures of ``meta.refine``."""
+        s = settings or RefineSettings()
+        params = self.params
+        if s.plate_margin is not None:  # a traced number: nothing recompiles
+            self.params = replace(params, plate_margin=jnp.asarray(s.plate_margin, jnp.float64))
+        try:
+            return self._refine(plan, s, on_iteration)
+        finally:
+            self.params = params
+
+    def _refine(self, plan, s, on_iteration):
+        t0 = time.perf_counter()
+        calls0 = self.calls
+        original = path_of_plan(plan, self.W)
+        q0 = np.asarray(plan["q"][0], np.float64)
+        stages = {"input": original.cost}
+        current = original
+        if s.shortcut and original.n_edges > 1:
+            short = self.shortcut(original, q0, s.max_shortcut_calls)
+            if short is not None:
+                stages["shortcut"] = short.cost
+                if short.n_edges < original.n_edges or short.cost < original.cost:
+                    current = short
+        t_short = time.perf_counter() - t0
+        history = []
+        if s.iterations > 0:
+            opt, history = self.optimise(current, q0, s, on_iteration)
+            stages["optimised"] = opt.cost
+            if opt.cost < current.cost:
+                current = opt
+        # never worse in cost than the input; a shortcut with fewer edges is kept at equal cost
+        if current.cost > original.cost:
+            current = original
+        info = dict(
+            changed=current is not original,
+            cost_before=original.cost,
+            cost_after=current.cost,
+            edges_before=original.n_edges,
+            edges_after=current.n_edges,
+            duration_before=original.duration,
+            duration_after=current.duration,
+            stages=stages,
+            iterations=len(history),
+            history=history,
+            calls=self.calls - calls0,
+            batch=self.batch,
+            time_s=time.perf_counter() - t0,
+            shortcut_s=t_short,
+            compile_s=self.compile_s,
+            settings=dataclasses.asdict(s),
+        )
+        return current, info
+
+
+def refined_arrays(plan: dict, path: Path, info: dict, source: str | None = None) -> dict:
+    """The plan file's arrays for a refined ``path`` of the read ``plan``: meta as the input's
+    (config, model, seed, planning counts, solver), the path's own counts (edges, switches,
+    mode sequence), no ``tree`` (the refined path's subgoals are not the tree's nodes), and
+    ``refine``: ``info`` plus where it came from (``source`` file name, ``source_sha256`` of the
+    plan's arrays, :func:`plan_digest`)."""
+    import json
+
+    from . import __version__
+    from .contact import mode_name
+    from .planfile import FORMAT_VERSION, path_arrays
+
+    out = path_arrays(path.edges)
+    out["nodes_pos"] = np.asarray(path.nodes_pos, np.float64)
+    out["nodes_rot"] = np.asarray(path.nodes_rot, np.float64)
+    meta = {k: v for k, v in plan["meta"].items() if k != "tree"}
+    seq = [mode_name(e["mode"]) for e in path.edges]
+    meta.update(
+        edges=len(seq),
+        mode_sequence=seq,
+        switches=sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True)),
+        version=__version__,
+        format=FORMAT_VERSION,
+    )
+    prior = plan["meta"].get("refine")
+    meta["refine"] = {
+        **{k: v for k, v in info.items() if k != "history"},
+        "history": [h["best"] for h in info.get("history", [])],
+        "source": source,
+        "source_sha256": plan_digest(plan),
+        "source_refine": prior,  # a plan refined again keeps what the first refinement said
+    }
+    out["meta"] = np.array(json.dumps(_jsonable(meta)))
+    return out
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.generic,)):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def refine_plan(plan, settings: RefineSettings | None = None, batch: int = 7, refiner=None):
+    """Python API: refine a plan (a path or a read plan) with a new :class:`Refiner` (or the
+    given one); returns ``(arrays of the refined plan file, info)``: the arrays of
+    :mod:`jaxmanip.planfile` (K samples, E edges: t (K,), q (K, J), mode (E, F), ...) for
+    :func:`~jaxmanip.planfile.write_plan`, and ``info`` with cost, edges and duration before and
+    after. Host-side (the REACHABLE calls inside are jitted, compiled once per Refiner)."""
+    from .planfile import as_plan, plan_model
+
+    source = str(plan) if not isinstance(plan, dict) else None
+    plan = as_plan(plan)
+    if refiner is None:
+        cfg, model = plan_model(plan)
+        refiner = Refiner(cfg, model, batch=batch)
+    path, info = refiner.refine(plan, settings)
+    return refined_arrays(plan, path, info, source), info
