@@ -26,7 +26,13 @@ import numpy as np
 
 from . import ellipsoid
 from ._pytree import pytree_dataclass
-from .hand import HandModel, forward_kinematics, plate_frames, point_jacobian_from_frames
+from .hand import (
+    HandModel,
+    forward_kinematics,
+    joint_axes_world,
+    plate_frames,
+    point_jacobian_from_frames,
+)
 from .linalg import lambda_min_lower
 
 ROLLING, SLIDING = 0, 1
@@ -118,6 +124,50 @@ def hand_jacobian(model: HandModel, cs: ContactState) -> jnp.ndarray:
         Jp = point_jacobian_from_frames(model, cs.link_R, cs.link_p, leaf, cs.point[i])  # (3, J)
         rows.append(cs.frame[i].T @ Jp)
     return jnp.concatenate(rows, axis=0)
+
+
+def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
+    """The rates of the contacts' plate coordinates ``uv`` (eqs. 1-3): ``d uv / dt = J_uv qd +
+    duv_dt`` with the object moving at (vel (3,), omega (3,), {U}) through (x_O (3,), R_O (3, 3)).
+
+    Closed form from the kinematics ``cs`` already holds (no second forward kinematics, no
+    autodiff): with ``a_j`` the joint axes in {U}, finger i's plate frame (x, y, n) and face
+    centre f turn and move with its leaf link (``d x / dq_j = a_j x x``, ``d f / dq_j =
+    a_j x (f - p_j)`` for the joints that move it), and its contact point c = x_O + R_O s(m),
+    ``m = -R_O^T n``, ``s(m) = A^2 m / sigma``, ``sigma = sqrt(m^T A^2 m)`` (the ellipsoid
+    point whose outward normal is -n) moves with n through ``M = R_O Ds R_O^T``, ``Ds = (A^2 -
+    A^2 m m^T A^2 / sigma^2) / sigma``: ``dc/dq_j = -M (a_j x n)``, and with the object
+    ``dc/dt = vel + omega x (c - x_O) + M (omega x n)``. Then ``uv = ((c - f) . x, (c - f) .
+    y)`` gives ``J_uv`` (2F, J) (rows u_1, v_1, u_2, ...) and ``duv_dt`` (2F,) (at fixed q).
+
+    radii (3,); cs: :func:`contact_state` at (q, x_O, R_O). Pure; for jitted callers (the
+    velocity field's re-centring of sliding contacts). Equals ``jax.jacfwd`` / ``jax.jvp`` of
+    ``contact_state(...).uv`` (tests/test_contact.py).
+    """
+    dt = cs.point.dtype
+    A2 = jnp.square(jnp.asarray(radii, dt))
+    axes = joint_axes_world(model, cs.link_R)  # (J, 3)
+    _, face = plate_frames(model, cs.link_R, cs.link_p)
+    anc = model.ancestors()  # (J, J) static: anc[l, j], joint j moves link l
+    rows, rates = [], []
+    for i, leaf in enumerate(model.leaf):
+        x, y, n = cs.frame[i][:, 0], cs.frame[i][:, 1], cs.frame[i][:, 2]
+        c, f = cs.point[i], face[i]
+        m = -(R_O.T @ n)
+        a2m = A2 * m
+        sigma = jnp.sqrt(jnp.dot(m, a2m))
+        Ds = (jnp.diag(A2) - jnp.outer(a2m, a2m) / sigma**2) / sigma
+        M = R_O @ Ds @ R_O.T
+        moves = jnp.asarray(anc[leaf])[:, None]
+        a = jnp.where(moves, axes, jnp.zeros_like(axes))  # (J, 3)
+        dc = -jnp.cross(a, n) @ M.T  # (J, 3): dc/dq_j = -M (a_j x n)
+        df = jnp.cross(a, f[None, :] - cs.link_p)  # (J, 3)
+        d = c - f
+        ddx, ddy = jnp.cross(a, x) @ d, jnp.cross(a, y) @ d  # d . dx/dq_j, d . dy/dq_j
+        rows += [(dc - df) @ x + ddx, (dc - df) @ y + ddy]
+        dc_dt = vel + jnp.cross(omega, c - x_O) + M @ jnp.cross(omega, n)
+        rates += [jnp.dot(dc_dt, x), jnp.dot(dc_dt, y)]
+    return jnp.stack(rows), jnp.stack(rates)
 
 
 def admissible_modes(n_fingers: int, n_theta: int) -> np.ndarray:

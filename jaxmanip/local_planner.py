@@ -49,6 +49,7 @@ from .contact import (
     contact_state,
     grasp_map,
     hand_jacobian,
+    plate_coordinate_rates,
     rank_margins,
     row_mask,
 )
@@ -243,12 +244,8 @@ def velocity_field(
     sliding = (jnp.asarray(mode) == SLIDING).astype(dt)
     s2 = jnp.repeat(sliding, 2)
 
-    def uv_of(qq, tt):
-        Xt = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, tt, edge.dT)
-        return contact_state(model, params.radii, qq, Xt.pos, Xt.rot).uv.reshape(-1)
-
-    J_uv = jax.jacfwd(uv_of)(q, t)  # (2F, J)
-    _, duv_dt = jax.jvp(lambda tt: uv_of(q, tt), (t,), (jnp.ones_like(t),))
+    # (2F, J) and (2F,), in closed form from the kinematics at hand (contact.py)
+    J_uv, duv_dt = plate_coordinate_rates(model, params.radii, cs, X.pos, X.rot, X.vel, X.omega)
     gain = params.recentre_gain * profile
     b2 = s2 * (-gain * cs.uv.reshape(-1) - duv_dt - J_uv @ qd0)
     JN = (J_uv * s2[:, None]) @ P

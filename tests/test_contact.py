@@ -19,6 +19,7 @@ from jaxmanip.contact import (
     hand_jacobian,
     mode_from_name,
     mode_name,
+    plate_coordinate_rates,
     rank_margins,
     relative_velocity,
     row_mask,
@@ -158,3 +159,19 @@ def test_float32(dtype):
     )
     assert cs.point.dtype == dtype and cs.gap.dtype == dtype
     assert np.all(np.abs(np.asarray(cs.gap)) < 1e-4)
+
+
+@given(vec3, vec3, vec3, vec3, vec3, st.sampled_from([(0.2, 0.2, 0.16), (0.25, 0.15, 0.1)]))
+def test_plate_coordinate_rates_match_autodiff(dq, dx, w, v, om, radii):
+    """The closed-form J_uv and d uv / dt equal forward-mode autodiff of contact_state's uv
+    (in q, and along the object's motion x + t v, exp(t omega) R at fixed q)."""
+    q, x, R = _state(dq, dx, w)
+    v, om = 0.1 * jnp.asarray(v), jnp.asarray(om)
+    rad = jnp.asarray(radii)
+    cs = contact_state(MODEL, rad, q, x, R)
+    J_uv, duv_dt = plate_coordinate_rates(MODEL, rad, cs, x, R, v, om)
+    uv = lambda qq, xx, RR: contact_state(MODEL, rad, qq, xx, RR).uv.reshape(-1)  # noqa: E731
+    np.testing.assert_allclose(J_uv, jax.jacfwd(uv)(q, x, R), rtol=1e-9, atol=1e-12)
+    along = lambda t: uv(q, x + t * v, geometry.so3_exp(t * om) @ R)  # noqa: E731
+    _, ref = jax.jvp(along, (jnp.float64(0),), (jnp.float64(1),))
+    np.testing.assert_allclose(duv_dt, ref, rtol=1e-9, atol=1e-12)
