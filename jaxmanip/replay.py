@@ -331,8 +331,7 @@ def initial_state(sim: SimModel, plan: dict, perturbation: Perturbation, rng) ->
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
         ang = perturbation.pose / float(np.mean(sim.radii))
-        Kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        R = (np.eye(3) + math.sin(ang) * Kx + (1 - math.cos(ang)) * Kx @ Kx) @ R
+        R = _geometry64("so3_exp", axis * ang) @ R
         off = rng.normal(size=3)
         pos = pos + perturbation.pose * off / np.linalg.norm(off)
     if perturbation.pose > 0 or perturbation.radii != 1.0:
@@ -555,10 +554,20 @@ def plan_slip(sim: SimModel, plan: dict) -> np.ndarray:
 # --------------------------------------------------------------------------------------------
 
 
+def _geometry64(name: str, *args) -> np.ndarray:
+    """``jaxmanip.geometry.<name>(*args)`` on host arrays, in float64 whatever the process's x64
+    setting (as check_plan does), back as numpy."""
+    import jax
+
+    from . import geometry
+
+    with jax.enable_x64(True):
+        return np.asarray(getattr(geometry, name)(*(np.asarray(a, np.float64) for a in args)))
+
+
 def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    """(K,) angle of Ra^T Rb [deg], by the chord (accurate near 0, unlike arccos)."""
-    chord = np.linalg.norm(Ra - Rb, axis=(-2, -1)) / (2.0 * math.sqrt(2.0))
-    return np.degrees(2.0 * np.arcsin(np.clip(chord, 0.0, 1.0)))
+    """(K,) angle of Ra^T Rb [deg] (geometry.rotation_angle: accurate near 0 and pi)."""
+    return np.degrees(_geometry64("rotation_angle", Ra, Rb))
 
 
 def errors(plan: dict, trace: Trace) -> dict:
