@@ -24,13 +24,13 @@ from jaxmanip.hand import forward_kinematics, load_hand, plate_frames
 from jaxmanip.planfile import read_plan, write_plan
 from jaxmanip.viz import (
     MAX_SNAPSHOTS,
-    _snapshot_nodes,
     as_plan,
     parse_size,
     quat_xyzw,
     record_plan,
     rot_from_wxyz,
     shown_reason,
+    snapshot_nodes,
     tree_view,
     write_figures,
 )
@@ -242,9 +242,9 @@ def test_quaternions_round_trip():
 
 
 def test_snapshot_nodes():
-    assert _snapshot_nodes(["RRR"] * 4) == [0, 1, 2, 3, 4]
+    assert snapshot_nodes(["RRR"] * 4) == [0, 1, 2, 3, 4]
     seq = ["RRR"] * 10 + ["RSR"] * 10 + ["RRR"] * 10
-    sel = _snapshot_nodes(seq)
+    sel = snapshot_nodes(seq)
     assert len(sel) == MAX_SNAPSHOTS and {0, 10, 20, 30} <= set(sel) and sel == sorted(set(sel))
 
 

@@ -61,8 +61,6 @@ from .views import (
     tree_view,
 )
 
-_snapshot_nodes = snapshot_nodes  # the name tests/test_viz.py imports
-
 __all__ = [
     "DEFAULT_DPI",
     "DEFAULT_SIZE",
