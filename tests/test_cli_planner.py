@@ -238,7 +238,9 @@ def test_sweep_killed_then_resumed(tmp_path):
          "--cache", str(cache)]
     )  # fmt: skip
     assert r.returncode == 0, r.stderr
-    assert "in each of 2 processes" in r.stderr and r.stderr.count("a planner compiled") == 2
+    # (the second process compiles only if a seed is left for it once it has loaded the
+    # program: with plans of about a second, the first may have done all three by then)
+    assert "in each of 2 processes" in r.stderr and r.stderr.count("a planner compiled") in (1, 2)
     assert _records(par) == want
     assert any(cache.iterdir()), "nothing was written to the compilation cache"
 
