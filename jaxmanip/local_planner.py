@@ -13,7 +13,9 @@ one instance of a flat batch B = E N; the T steps of all instances advance toget
 chunk (C steps: integrate, then check), and the loop ends after the first chunk in which every
 instance has met a failing step. The velocity field's kinematics at each sample (contacts,
 grasp map, hand Jacobian) serve the checks too, and the force solves run only where the
-geometric checks passed and stop once their verdict is decided (friction.solve_forces).
+geometric checks passed and stop once their verdict is decided, each lane for itself
+(friction.solve_forces_batch: the undecided lanes set apart after a few blocks, so one hard
+solve no longer paces the whole batch).
 
 Joint velocities (one instant, one mode; DESIGN section 2): the active rows of eq. (5),
 ``J_A qd = G_A^T V_O`` with Baumgarte feedback ``+ k_b gap`` on every normal row, solved for the
@@ -439,13 +441,23 @@ def check_instant(
     Jitted at its own boundary (inlined when called from jitted code; vmapped by
     :func:`integrate_and_check`).
     """
-    dt = q.dtype
-    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
-    F = cs.point.shape[0]
     if geometric is None:
         geometric = geometric_checks(model, params, mode, q, inst)
+    problem, needed = force_problem(model, params, mode, q, qd, qdd, inst, active, geometric)
+    sol = friction.solve_forces(*problem, params.solver, active=needed)
+    return step_verdict(model, params, q, qd, qdd, inst, geometric, sol)
+
+
+def force_problem(
+    model: HandModel, params: LocalPlannerParams, mode, q, qd, qdd, inst, active, geometric
+):
+    """The force-distribution problem of one step (eqs. 6, 7, 10, 11): ``((G (6, 3F), w (6,),
+    J (3F, J), tau0 (J,), W (J,), sliding (F,) bool, slip (F, 2)), needed () bool)``, the
+    arguments of :func:`jaxmanip.friction.solve_forces` before its settings, and whether the
+    solve is needed (``active`` and every geometric check passed). Pure; for jitted callers."""
+    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
+    F = cs.point.shape[0]
     needed = jnp.asarray(active, bool) & jnp.all(jnp.stack(geometric))
-    # forces (eqs. 6, 7, 10, 11)
     V = jnp.concatenate([X.vel, X.omega])
     v_rel = (G.T @ V - J @ qd).reshape(F, 3)
     sliding = jnp.asarray(mode) == SLIDING
@@ -454,9 +466,16 @@ def check_instant(
     )
     tau0 = dynamics.inverse_dynamics(model, q, qd, qdd, params.gravity)
     # a sliding contact's rows: only z is constrained, so its tangential force follows eq. (7)
-    sol = friction.solve_forces(
-        G, w, J, tau0, params.W, sliding, v_rel[:, :2], params.solver, active=needed
-    )
+    return (G, w, J, tau0, params.W, sliding, v_rel[:, :2]), needed
+
+
+def step_verdict(model: HandModel, params: LocalPlannerParams, q, qd, qdd, inst, geometric, sol):
+    """:func:`check_instant`'s answer from the step's geometric checks and its force solution
+    ``sol`` (:class:`jaxmanip.friction.ForceSolution`): (reason, L, tau, contact point, normal,
+    finger-on-object force in {U}). Pure; for jitted callers."""
+    dt = q.dtype
+    cs = inst.cs
+    F = cs.point.shape[0]
     torque_ok = jnp.all(jnp.abs(sol.tau) <= params.effort_scale * jnp.asarray(model.effort, dt))
     f = sol.f.reshape(F, 3)
     f_world = jnp.einsum("fab,fb->fa", cs.frame, f)
@@ -604,11 +623,22 @@ def integrate_and_check(
         return velocity_field(model, params, e, m, q, t)
 
     vel = jax.vmap(velocity)
-    check_flat = jax.vmap(
-        lambda m, q, qd, qdd, inst, act, geo: check_instant(
+    problem_flat = jax.vmap(
+        lambda m, q, qd, qdd, inst, act, geo: force_problem(
             model, params, m, q, qd, qdd, inst, act, geo
         )
     )
+    verdict_flat = jax.vmap(
+        lambda q, qd, qdd, inst, geo, sol: step_verdict(model, params, q, qd, qdd, inst, geo, sol)
+    )
+
+    def check_flat(m, q, qd, qdd, inst, act, geo):
+        # check_instant over the flat batch, the force solves batched apart: every lane of a
+        # vmapped while loop would run as long as the slowest (friction.solve_forces_batch)
+        problem, needed = problem_flat(m, q, qd, qdd, inst, act, geo)
+        sol = friction.solve_forces_batch(*problem, params.solver, needed)
+        return verdict_flat(q, qd, qdd, inst, geo, sol)
+
     geometric_flat = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst))
 
     def flat(x):  # (B, C, ...) -> (B C, ...)
