@@ -31,7 +31,6 @@ from .hand import (
     forward_kinematics,
     joint_axes_world,
     plate_frames,
-    point_jacobian_from_frames,
 )
 from .linalg import lambda_min_lower
 
@@ -76,25 +75,15 @@ def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
     radii = jnp.asarray(radii, q.dtype)
     n = frame[:, :, 2]
     point = _contact_points(radii, x_O, R_O, n)
-    gap = jnp.stack(
-        [
-            ellipsoid.distance_to_plane(radii, x_O, R_O, face[i], n[i])
-            for i in range(model.n_fingers)
-        ]
-    )
+    gap = ellipsoid.distance_to_plane(radii, x_O, R_O, face, n)  # all fingers at once
     d = point - face
     uv = jnp.stack([jnp.sum(d * frame[:, :, 0], -1), jnp.sum(d * frame[:, :, 1], -1)], -1)
     return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
 
 
 def _contact_points(radii, x_O, R_O, normals):
-    """Object contact points (F, 3) for plate normals (F, 3)."""
-    return jnp.stack(
-        [
-            ellipsoid.contact_point_world(radii, x_O, R_O, normals[i])
-            for i in range(normals.shape[0])
-        ]
-    )
+    """Object contact points (F, 3) for plate normals (F, 3), all fingers at once."""
+    return ellipsoid.contact_point_world(radii, x_O, R_O, normals)
 
 
 @jax.jit
@@ -119,11 +108,13 @@ def hand_jacobian(model: HandModel, cs: ContactState) -> jnp.ndarray:
 
     Jitted at its own boundary (inlined when called from jitted code).
     """
-    rows = []
-    for i, leaf in enumerate(model.leaf):
-        Jp = point_jacobian_from_frames(model, cs.link_R, cs.link_p, leaf, cs.point[i])  # (3, J)
-        rows.append(cs.frame[i].T @ Jp)
-    return jnp.concatenate(rows, axis=0)
+    leaf = np.asarray(model.leaf)
+    a = joint_axes_world(model, cs.link_R)  # (J, 3)
+    cols = jnp.cross(a[None], cs.point[:, None, :] - cs.link_p[None])  # (F, J, 3)
+    moves = jnp.asarray(model.ancestors()[leaf])[:, :, None]  # (F, J, 1): joint j moves leaf f
+    cols = jnp.where(moves, cols, jnp.zeros_like(cols))
+    # rows of finger f: its contact frame's axes (columns of frame[f]) dotted with each column
+    return jnp.einsum("fak,fja->fkj", cs.frame, cols).reshape(3 * leaf.size, -1)
 
 
 def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
@@ -149,25 +140,28 @@ def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, 
     axes = joint_axes_world(model, cs.link_R)  # (J, 3)
     _, face = plate_frames(model, cs.link_R, cs.link_p)
     anc = model.ancestors()  # (J, J) static: anc[l, j], joint j moves link l
-    rows, rates = [], []
-    for i, leaf in enumerate(model.leaf):
-        x, y, n = cs.frame[i][:, 0], cs.frame[i][:, 1], cs.frame[i][:, 2]
-        c, f = cs.point[i], face[i]
-        m = -(R_O.T @ n)
-        a2m = A2 * m
-        sigma = jnp.sqrt(jnp.dot(m, a2m))
-        Ds = (jnp.diag(A2) - jnp.outer(a2m, a2m) / sigma**2) / sigma
-        M = R_O @ Ds @ R_O.T
-        moves = jnp.asarray(anc[leaf])[:, None]
-        a = jnp.where(moves, axes, jnp.zeros_like(axes))  # (J, 3)
-        dc = -jnp.cross(a, n) @ M.T  # (J, 3): dc/dq_j = -M (a_j x n)
-        df = jnp.cross(a, f[None, :] - cs.link_p)  # (J, 3)
-        d = c - f
-        ddx, ddy = jnp.cross(a, x) @ d, jnp.cross(a, y) @ d  # d . dx/dq_j, d . dy/dq_j
-        rows += [(dc - df) @ x + ddx, (dc - df) @ y + ddy]
-        dc_dt = vel + jnp.cross(omega, c - x_O) + M @ jnp.cross(omega, n)
-        rates += [jnp.dot(dc_dt, x), jnp.dot(dc_dt, y)]
-    return jnp.stack(rows), jnp.stack(rates)
+    leaf = np.asarray(model.leaf)
+    F = leaf.size
+    # all fingers at once (F leading): plate axes x, y, n, contact c, face centre f
+    x, y, n = cs.frame[:, :, 0], cs.frame[:, :, 1], cs.frame[:, :, 2]  # (F, 3)
+    c = cs.point
+    m = -jnp.einsum("ba,fb->fa", R_O, n)  # -R_O^T n
+    a2m = A2 * m
+    sigma = jnp.sqrt(jnp.sum(m * a2m, -1))[:, None, None]  # (F, 1, 1)
+    Ds = (jnp.diag(A2) - a2m[:, :, None] * a2m[:, None, :] / sigma**2) / sigma  # (F, 3, 3)
+    M = jnp.einsum("ab,fbc,dc->fad", R_O, Ds, R_O)  # R_O Ds R_O^T
+    moves = jnp.asarray(anc[leaf])[:, :, None]  # (F, J, 1)
+    a = jnp.where(moves, axes[None], jnp.zeros_like(axes[None]))  # (F, J, 3)
+    dc = -jnp.einsum("fjb,fab->fja", jnp.cross(a, n[:, None, :]), M)  # -M (a_j x n)
+    df = jnp.cross(a, face[:, None, :] - cs.link_p[None])  # (F, J, 3)
+    d = c - face  # (F, 3)
+    ddx = jnp.einsum("fjk,fk->fj", jnp.cross(a, x[:, None, :]), d)  # d . dx/dq_j
+    ddy = jnp.einsum("fjk,fk->fj", jnp.cross(a, y[:, None, :]), d)
+    du = jnp.einsum("fjk,fk->fj", dc - df, x) + ddx  # (F, J)
+    dv = jnp.einsum("fjk,fk->fj", dc - df, y) + ddy
+    dc_dt = vel + jnp.cross(omega, c - x_O) + jnp.einsum("fab,fb->fa", M, jnp.cross(omega, n))
+    rates = jnp.stack([jnp.sum(dc_dt * x, -1), jnp.sum(dc_dt * y, -1)], -1)  # (F, 2)
+    return jnp.stack([du, dv], 1).reshape(2 * F, -1), rates.reshape(2 * F)
 
 
 def admissible_modes(n_fingers: int, n_theta: int) -> np.ndarray:

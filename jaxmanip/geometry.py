@@ -193,6 +193,12 @@ def smoothstep(s: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
     return d, d_s, d_ss
 
 
+def edge_rotation(R_A: jax.Array, R_B: jax.Array) -> jax.Array:
+    """``phi_E k = so3_log(R_A^T R_B)`` (eq. 16), the edge's rotation vector in the object's frame
+    at pose A. Shapes: ``R (*, 3, 3) -> (*, 3)``."""
+    return so3_log(jnp.swapaxes(R_A, -1, -2) @ R_B)
+
+
 def edge_trajectory(
     p_A: jax.Array,
     R_A: jax.Array,
@@ -200,6 +206,7 @@ def edge_trajectory(
     R_B: jax.Array,
     t: jax.Array | float,
     dT: jax.Array | float,
+    xi: jax.Array | None = None,
 ) -> ObjectState:
     """The object's nominal trajectory from pose A to pose B at time ``t`` (eqs. 13-16).
 
@@ -217,7 +224,8 @@ def edge_trajectory(
     everything broadcasts over leading axes) to sample an edge, e.g. at ``edge_times``.
 
     Shapes: ``p (*, 3), R (*, 3, 3), t (*,), dT scalar or (*,) -> ObjectState`` with batch
-    axes ``*``.
+    axes ``*``. ``xi`` (*, 3): the edge's ``phi_E k = so3_log(R_A^T R_B)`` when the caller has
+    it (:func:`edge_rotation`; the local planner computes it once per edge, not per sample).
     """
     dtype = _float_dtype(p_A, R_A, p_B, R_B)
     t = jnp.asarray(t, dtype=dtype)
@@ -227,7 +235,7 @@ def edge_trajectory(
     d_tt = d_ss / (dT * dT)
 
     dp = p_B - p_A
-    xi = so3_log(jnp.swapaxes(R_A, -1, -2) @ R_B)  # phi_E k, object frame at A
+    xi = edge_rotation(R_A, R_B) if xi is None else jnp.asarray(xi, dtype)
     axis_palm = _matvec(R_A, xi)  # R_A phi_E k, constant along the edge
 
     pos = p_A + d[..., None] * dp

@@ -368,33 +368,75 @@ def visual_boxes(
 
 
 def axis_angle_matrix(axis: jnp.ndarray, angle: jnp.ndarray) -> jnp.ndarray:
-    """Rodrigues: rotation by ``angle`` about unit ``axis`` (3,) -> (3, 3)."""
-    x, y, z = axis[0], axis[1], axis[2]
-    K = jnp.array([[0 * x, -z, y], [z, 0 * x, -x], [-y, x, 0 * x]])
-    s, c = jnp.sin(angle), jnp.cos(angle)
+    """Rodrigues: rotation by ``angle`` about unit ``axis``: (..., 3), (...) -> (..., 3, 3)."""
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    o = jnp.zeros_like(x)
+    K = jnp.stack([o, -z, y, z, o, -x, -y, x, o], axis=-1).reshape(*x.shape, 3, 3)
+    s, c = jnp.sin(angle)[..., None, None], jnp.cos(angle)[..., None, None]
     return jnp.eye(3, dtype=K.dtype) + s * K + (1 - c) * (K @ K)
+
+
+def _levels(model: HandModel) -> tuple:
+    """The joints by depth in the kinematic tree (host-side, static): a tuple of (joints,
+    parents' positions in the level above or None at the palm) per depth, and the permutation
+    that takes the levels' concatenation back to joint order."""
+    depth = [0] * model.n_joints
+    for j in model.order:
+        par = model.parent[j]
+        depth[j] = 0 if par < 0 else depth[par] + 1
+    levels, pos = [], {}
+    for d in range(max(depth, default=-1) + 1):
+        joints = [j for j in range(model.n_joints) if depth[j] == d]
+        for i, j in enumerate(joints):
+            pos[j] = i
+        parents = None if d == 0 else tuple(pos[model.parent[j]] for j in joints)
+        levels.append((tuple(joints), parents))
+    flat = [j for joints, _ in levels for j in joints]
+    perm = tuple(int(i) for i in np.argsort(flat))
+    return tuple(levels), perm
+
+
+def _take(a: jnp.ndarray, idx: tuple) -> jnp.ndarray:
+    """``a[idx]`` along axis 0 for a static index tuple: a (strided) slice where the indices
+    step evenly (no gather kernel), else a gather."""
+    step = idx[1] - idx[0] if len(idx) > 1 else 1
+    if step > 0 and idx == tuple(range(idx[0], idx[0] + step * len(idx), step)):
+        return a[idx[0] : idx[0] + step * (len(idx) - 1) + 1 : step]
+    return a[np.asarray(idx)]
 
 
 @jax.jit
 def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Link frames in {U}. q (J,) -> R (J, 3, 3), p (J, 3): link ``j``'s frame (origin at joint j).
 
-    Jitted at its own boundary (inlined when called from jitted code).
+    Level by level of the kinematic tree (all joints of one depth at once: a few kernels per
+    level, not per joint; issue 15). Jitted at its own boundary (inlined when called from
+    jitted code).
     """
     dt = q.dtype
     oR = jnp.asarray(model.origin_R, dt)
     op = jnp.asarray(model.origin_p, dt)
     ax = jnp.asarray(model.axis, dt)
-    Rs: list[Any] = [None] * model.n_joints  # filled in topological order
-    ps: list[Any] = [None] * model.n_joints
-    for j in model.order:
-        par = model.parent[j]
-        Rj = oR[j] @ axis_angle_matrix(ax[j], q[j])
-        if par < 0:
-            Rs[j], ps[j] = Rj, op[j]
-        else:
-            Rs[j], ps[j] = Rs[par] @ Rj, Rs[par] @ op[j] + ps[par]
-    return jnp.stack(Rs), jnp.stack(ps)
+    levels, perm = _levels(model)
+    local = oR @ axis_angle_matrix(ax, q)  # (J, 3, 3): each joint's frame in its parent's
+    Rs: list[Any] = []
+    ps: list[Any] = []
+    for joints, parents in levels:
+        Rj, pj = _take(local, joints), _take(op, joints)
+        if parents is not None:
+            Rp, pp = _take(Rs[-1], parents), _take(ps[-1], parents)
+            Rj, pj = Rp @ Rj, (Rp @ pj[..., None])[..., 0] + pp
+        Rs.append(Rj)
+        ps.append(pj)
+    J, L = len(perm), len(levels)
+    if J % L == 0 and perm == tuple(np.arange(J).reshape(L, J // L).T.ravel()):
+        # equal levels, joints numbered chain by chain (the usual hand): a transpose
+        R = jnp.swapaxes(jnp.stack(Rs), 0, 1).reshape(J, 3, 3)
+        return R, jnp.swapaxes(jnp.stack(ps), 0, 1).reshape(J, 3)
+    R, p = jnp.concatenate(Rs), jnp.concatenate(ps)
+    if perm != tuple(range(J)):
+        R, p = R[np.asarray(perm)], p[np.asarray(perm)]
+    return R, p
 
 
 def joint_axes_world(model: HandModel, R: jnp.ndarray) -> jnp.ndarray:
@@ -439,8 +481,7 @@ def plate_frames(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
     Jitted at its own boundary (inlined when called from jitted code).
     """
     dt = R.dtype
-    leaf = np.asarray(model.leaf)
-    Rl, pl = R[leaf], p[leaf]
+    Rl, pl = _take(R, tuple(model.leaf)), _take(p, tuple(model.leaf))
     Rb = jnp.einsum("fab,fbc->fac", Rl, jnp.asarray(model.plate_R, dt))
     centre = pl + jnp.einsum("fab,fb->fa", Rl, jnp.asarray(model.plate_p, dt))
     half = jnp.asarray(model.plate_size, dt) / 2

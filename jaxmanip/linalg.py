@@ -3,12 +3,10 @@
 Why: on XLA's CPU runtime (jax 0.10.2) the batched local planner deadlocked (all threads in
 futex_wait) once LAPACK custom calls (``jnp.linalg.svd`` / ``solve``) sat in the same vmapped
 program as the solver's loops, for batches of 4+ edges. The matrices here are tiny (n <= ~12),
-so an unrolled Cholesky is as fast and keeps the program free of custom calls.
+so elimination unrolled in plain jnp is as fast and keeps the program free of custom calls.
 """
 
 from __future__ import annotations
-
-from typing import Any
 
 import jax.numpy as jnp
 
@@ -44,46 +42,26 @@ def safe_normalize(v: jnp.ndarray) -> jnp.ndarray:
     return safe_div(v, safe_norm(v)[..., None])
 
 
-def cholesky(A: jnp.ndarray) -> jnp.ndarray:
-    """Lower Cholesky factor L of a symmetric positive-definite A (n, n) (static n, unrolled).
+def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
+    """x = A^-1 b for symmetric positive-definite A (n, n); b (n,) or (n, m); static n, m.
 
-    A non-positive pivot gives NaN entries (callers test ``isfinite``).
+    Gauss-Jordan elimination without pivoting (stable for SPD matrices, as Cholesky is) on the
+    augmented matrix [A | b], unrolled over the n pivots. Each pivot is one elementwise update
+    of the whole (n, n + m) array, which XLA compiles to one kernel: n kernels in all, where the
+    entry-by-entry Cholesky and its two triangular solves cost O(n^2) (each entry a kernel of
+    its own on XLA:CPU, whose per-kernel overhead dominates at these sizes; issue 15). A
+    non-positive pivot gives NaN entries (callers test ``isfinite``).
     """
     n = A.shape[-1]
-    L: list[list[Any]] = [[None] * n for _ in range(n)]  # filled entry by entry, unrolled
-    zero = jnp.zeros_like(A[0, 0])
-    for j in range(n):
-        s = A[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), zero)
-        d = jnp.sqrt(jnp.where(s > 0, s, jnp.nan))
-        L[j][j] = d
-        for i in range(j + 1, n):
-            t = A[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), zero)
-            L[i][j] = t / d
-    rows = [jnp.stack([L[i][k] if k <= i else zero for k in range(n)]) for i in range(n)]
-    return jnp.stack(rows)
-
-
-def cho_solve(L: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """Solve (L L^T) x = b for x; b (n,) or (n, m)."""
-    n = L.shape[-1]
-    y: list[Any] = [None] * n
-    for i in range(n):
-        acc = b[i]
-        for k in range(i):
-            acc = acc - L[i, k] * y[k]
-        y[i] = acc / L[i, i]
-    x: list[Any] = [None] * n
-    for i in reversed(range(n)):
-        acc = y[i]
-        for k in range(i + 1, n):
-            acc = acc - L[k, i] * x[k]
-        x[i] = acc / L[i, i]
-    return jnp.stack(x)
-
-
-def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
-    """x = A^-1 b for symmetric positive-definite A (n, n); b (n,) or (n, m)."""
-    return cho_solve(cholesky(A), b)
+    vec = b.ndim == 1
+    M = jnp.concatenate([A, b[:, None] if vec else b], axis=1)
+    rows = jnp.arange(n)[:, None]
+    for k in range(n):
+        p = M[k, k]
+        r = M[k] / jnp.where(p > 0, p, jnp.nan)
+        M = jnp.where(rows == k, r[None, :], M - M[:, k : k + 1] * r[None, :])
+    x = M[:, n:]
+    return x[:, 0] if vec else x
 
 
 def lambda_max_bound(a: jnp.ndarray, squarings: int = 4) -> jnp.ndarray:

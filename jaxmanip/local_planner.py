@@ -55,9 +55,9 @@ from .contact import (
     rank_margins,
     row_mask,
 )
-from .geometry import ObjectState, edge_times, edge_trajectory, smoothstep
+from .geometry import ObjectState, edge_rotation, edge_times, edge_trajectory, smoothstep
 from .hand import HandModel
-from .linalg import cho_solve, cholesky, spd_solve
+from .linalg import spd_solve
 
 
 class Reason(enum.IntEnum):
@@ -200,7 +200,7 @@ class Instant:
 
 @jax.jit
 def velocity_field(
-    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t
+    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t, xi=None
 ) -> tuple[jnp.ndarray, Instant]:
     """The joint velocity field of one mode along one edge: qd = v(q, t) (eqs. 3-5).
 
@@ -211,7 +211,9 @@ def velocity_field(
 
     Args:
       model: the hand; params: :class:`LocalPlannerParams`; edge: one :class:`Edge` (no batch
-      axis); mode (F,) int (0 rolling, 1 sliding); q (J,) float; t () float in [0, dT].
+      axis); mode (F,) int (0 rolling, 1 sliding); q (J,) float; t () float in [0, dT]; xi
+      (3,) or None: the edge's rotation vector (:func:`jaxmanip.geometry.edge_rotation`),
+      computed here when None (:func:`integrate_and_check` computes it once per edge).
     Returns:
       (qd (J,) of q's dtype, :class:`Instant`: the contacts, G_A (6, 3F), J_A (3F, J) and the
       object state at t, which :func:`check_instant` reuses).
@@ -219,7 +221,7 @@ def velocity_field(
     Jitted at its own boundary (inlined when called from jitted code); one instant and one
     mode: :func:`integrate_and_check` vmaps it over instances.
     """
-    X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT)
+    X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT, xi)
     cs = contact_state(model, params.radii, q, X.pos, X.rot)
     G = grasp_map(cs.point, cs.frame, X.pos)
     J = hand_jacobian(model, cs)
@@ -237,9 +239,9 @@ def velocity_field(
     A = J * mask[:, None]
     eye_n = jnp.eye(n, dtype=dt)
     K = A @ A.T + jnp.diag(1.0 - mask) + 1e-12 * eye_n
-    Lk = cholesky(K)
-    qd0 = A.T @ cho_solve(Lk, mask * b)
-    P = jnp.eye(q.shape[0], dtype=dt) - A.T @ cho_solve(Lk, A)  # null-space projector
+    Kinv_bA = spd_solve(K, jnp.concatenate([(mask * b)[:, None], A], axis=1))  # K^-1 [mask b|A]
+    qd0 = A.T @ Kinv_bA[:, 0]
+    P = jnp.eye(q.shape[0], dtype=dt) - A.T @ Kinv_bA[:, 1:]  # null-space projector
     # secondary task, sliding fingers only: move the contact on the plate toward its centre,
     # d(uv)/dt = -k(t) uv, with the exact plate-coordinate kinematics (the contact also moves
     # across the plate as the object turns relative to it: feed that forward)
@@ -619,8 +621,10 @@ def integrate_and_check(
     denom = jnp.asarray(T - 1, dt)
     h = edge.dT * (1 / denom)  # (B,) = t[1] - t[0] of edge_times
 
-    def velocity(e, m, q, t):
-        return velocity_field(model, params, e, m, q, t)
+    xi = edge_rotation(edge.R_A, edge.R_B)  # (B, 3), once per edge, not per sample
+
+    def velocity(e, m, q, t, xi=None):
+        return velocity_field(model, params, e, m, q, t, xi)
 
     vel = jax.vmap(velocity)
     problem_flat = jax.vmap(
@@ -652,8 +656,8 @@ def integrate_and_check(
 
     def integrate(q, i):
         t = time_of(i)
-        k1, inst = vel(edge, mode, q, t)
-        k2, _ = vel(edge, mode, q + 0.5 * h[:, None] * k1, t + 0.5 * h)
+        k1, inst = vel(edge, mode, q, t, xi)
+        k2, _ = vel(edge, mode, q + 0.5 * h[:, None] * k1, t + 0.5 * h, xi)
         return q + h[:, None] * k2, (q, k1, inst)
 
     inst_shape = jax.eval_shape(

@@ -7,7 +7,6 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaxmanip.linalg import (
-    cholesky,
     lambda_max_bound,
     lambda_min_lower,
     safe_div,
@@ -25,18 +24,15 @@ def _spd(seed, n, cond):
     return Q @ np.diag(ev) @ Q.T, ev
 
 
-@given(st.integers(0, 10_000), st.integers(1, 9), st.floats(1.0, 1e6))
-def test_cholesky_and_solve(seed, n, cond):
+@given(st.integers(0, 10_000), st.integers(1, 9), st.integers(0, 10), st.floats(1.0, 1e6))
+def test_spd_solve(seed, n, m, cond):
+    """Against numpy's LU solve, for one right-hand side (n,) and for m columns (n, m)."""
     A, _ = _spd(seed, n, cond)
-    L = np.asarray(cholesky(jnp.asarray(A)))
-    np.testing.assert_allclose(L, np.linalg.cholesky(A), rtol=1e-6, atol=1e-9)
-    b = np.random.default_rng(seed + 1).normal(size=(n, 2))
-    np.testing.assert_allclose(
-        np.asarray(spd_solve(jnp.asarray(A), jnp.asarray(b))),
-        np.linalg.solve(A, b),
-        rtol=1e-6 * cond,
-        atol=1e-9 * cond,
-    )
+    rng = np.random.default_rng(seed + 1)
+    for b in (rng.normal(size=n), rng.normal(size=(n, m))):
+        x = np.asarray(spd_solve(jnp.asarray(A), jnp.asarray(b)))
+        assert x.shape == b.shape
+        np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-6 * cond, atol=1e-9 * cond)
 
 
 @given(st.integers(0, 10_000), st.integers(2, 9), st.floats(1.0, 1e4))
@@ -52,7 +48,9 @@ def test_singular_and_nan():
     A = np.diag([1.0, 1.0, 0.0])
     assert float(lambda_min_lower(jnp.asarray(A))) == 0.0
     assert float(lambda_min_lower(jnp.full((3, 3), jnp.nan))) == 0.0
-    assert not np.all(np.isfinite(np.asarray(cholesky(jnp.asarray(-np.eye(2))))))
+    # a non-positive pivot: NaN, never a finite answer
+    for A in (-np.eye(2), np.diag([1.0, 0.0]), np.array([[1.0, 2.0], [2.0, 1.0]])):
+        assert not np.all(np.isfinite(np.asarray(spd_solve(jnp.asarray(A), jnp.ones(2)))))
 
 
 def test_no_custom_calls():
