@@ -322,7 +322,7 @@ class Refiner:
             q_A=pad(np.asarray(q, np.float64), self._q_dead),
             dT=pad(np.asarray(dT, np.float64), np.float64(self.dT_default)),
         )
-        res = self._reach(self.model, self.params, Edge(**jax.device_put(fields)))
+        res = self._reach(self.model, self.params, Edge(**fields))  # numpy in: no device_put
         self.calls += 1
         out = {
             k: np.asarray(getattr(res, k))[:n] for k in (*EDGE_KEYS, "reachable", "best", "cost")

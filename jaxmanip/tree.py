@@ -509,9 +509,7 @@ class Planner:
                 seeds_arr[i] = tr.seed
                 idx_arr[i] = tr.candidates
                 n_arr[i] = tr.n
-            spos, srot, sdT, sbias = self._sampler_c(
-                *jax.device_put((seeds_arr, idx_arr)), task_dev
-            )
+            spos, srot, sdT, sbias = self._sampler_c(seeds_arr, idx_arr, task_dev)
             tree_pos = np.stack([tr.pos if tr is not None else np.zeros((cap, 3)) for tr in slots])
             tree_rot = np.stack(
                 [tr.rot if tr is not None else np.zeros((cap, 3, 3)) for tr in slots]
@@ -525,12 +523,14 @@ class Planner:
             near_a, tpos, trot, sgoal, treached, tgoal = (
                 np.asarray(a)
                 for a in self._select_c(
-                    *jax.device_put((tree_pos, tree_rot, n_arr)),
+                    tree_pos,
+                    tree_rot,
+                    n_arr,
                     spos,
                     srot,
                     task_dev,
                     sbias,
-                    jax.device_put(blocked),
+                    blocked,
                 )
             )
             pA = np.broadcast_to(self.x0, (B, 3)).copy()
@@ -553,10 +553,11 @@ class Planner:
                     tr.candidates += 1
                     pA[i], RA[i], qA[i] = tr.pos[near], tr.rot[near], tr.q[near]
                     pB[i], RB[i], dT[i] = tpos[i], trot[i], sdT[i]
-            # device_put, not jnp.asarray: that stages each array through an eagerly
-            # compiled identity, one compilation per shape in the first call
-            dev = jax.device_put(dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT))
-            edges = Edge(**dev)
+            # numpy straight into the compiled programs: jnp.asarray would stage each array
+            # through an eagerly compiled identity (one compilation per shape in the first
+            # call), and jax.device_put costs ~0.1 ms a call here, ~10x the compiled call's
+            # own transfer (measured; issue 15)
+            edges = Edge(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT)
             res = self._reach(self.model, self.params, edges)
             ok = np.asarray(res.reachable)
             best = np.asarray(res.best)
