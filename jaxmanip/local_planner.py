@@ -240,8 +240,9 @@ def velocity_field(
     eye_n = jnp.eye(n, dtype=dt)
     K = A @ A.T + jnp.diag(1.0 - mask) + 1e-12 * eye_n
     Kinv_bA = spd_solve(K, jnp.concatenate([(mask * b)[:, None], A], axis=1))  # K^-1 [mask b|A]
-    qd0 = A.T @ Kinv_bA[:, 0]
-    P = jnp.eye(q.shape[0], dtype=dt) - A.T @ Kinv_bA[:, 1:]  # null-space projector
+    AtKinv_bA = A.T @ Kinv_bA  # one product for both: A^T K^-1 [mask b | A]
+    qd0 = AtKinv_bA[:, 0]
+    P = jnp.eye(q.shape[0], dtype=dt) - AtKinv_bA[:, 1:]  # null-space projector
     # secondary task, sliding fingers only: move the contact on the plate toward its centre,
     # d(uv)/dt = -k(t) uv, with the exact plate-coordinate kinematics (the contact also moves
     # across the plate as the object turns relative to it: feed that forward)
