@@ -25,6 +25,7 @@ import numpy as np
 
 from ._pytree import pytree_dataclass, static
 from .errors import ConfigError
+from .linalg import take_rows
 
 
 @pytree_dataclass
@@ -396,15 +397,6 @@ def _levels(model: HandModel) -> tuple:
     return tuple(levels), perm
 
 
-def _take(a: jnp.ndarray, idx: tuple) -> jnp.ndarray:
-    """``a[idx]`` along axis 0 for a static index tuple: a (strided) slice where the indices
-    step evenly (no gather kernel), else a gather."""
-    step = idx[1] - idx[0] if len(idx) > 1 else 1
-    if step > 0 and idx == tuple(range(idx[0], idx[0] + step * len(idx), step)):
-        return a[idx[0] : idx[0] + step * (len(idx) - 1) + 1 : step]
-    return a[np.asarray(idx)]
-
-
 @jax.jit
 def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Link frames in {U}. q (J,) -> R (J, 3, 3), p (J, 3): link ``j``'s frame (origin at joint j).
@@ -422,9 +414,9 @@ def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, j
     Rs: list[Any] = []
     ps: list[Any] = []
     for joints, parents in levels:
-        Rj, pj = _take(local, joints), _take(op, joints)
+        Rj, pj = take_rows(local, joints), take_rows(op, joints)
         if parents is not None:
-            Rp, pp = _take(Rs[-1], parents), _take(ps[-1], parents)
+            Rp, pp = take_rows(Rs[-1], parents), take_rows(ps[-1], parents)
             Rj, pj = Rp @ Rj, (Rp @ pj[..., None])[..., 0] + pp
         Rs.append(Rj)
         ps.append(pj)
@@ -481,7 +473,7 @@ def plate_frames(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
     Jitted at its own boundary (inlined when called from jitted code).
     """
     dt = R.dtype
-    Rl, pl = _take(R, tuple(model.leaf)), _take(p, tuple(model.leaf))
+    Rl, pl = take_rows(R, tuple(model.leaf)), take_rows(p, tuple(model.leaf))
     Rb = jnp.einsum("fab,fbc->fac", Rl, jnp.asarray(model.plate_R, dt))
     centre = pl + jnp.einsum("fab,fb->fa", Rl, jnp.asarray(model.plate_p, dt))
     half = jnp.asarray(model.plate_size, dt) / 2

@@ -9,6 +9,7 @@ so elimination unrolled in plain jnp is as fast and keeps the program free of cu
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 
 # ----------------------------------------------------------------------------- NaN-safe helpers
 # One source for the guarded square root, norm and division of every kernel. The double
@@ -40,6 +41,15 @@ def safe_normalize(v: jnp.ndarray) -> jnp.ndarray:
     """``v / |v|`` over the last axis, ``(..., n) -> (..., n)``; 0 (finite gradient) at
     ``v = 0``; NaN stays NaN."""
     return safe_div(v, safe_norm(v)[..., None])
+
+
+def take_rows(a: jnp.ndarray, idx: tuple) -> jnp.ndarray:
+    """``a[idx]`` along axis 0 for a static tuple of indices: a (strided) slice where they step
+    evenly, which XLA fuses into its consumers, else a gather (a kernel of its own)."""
+    step = idx[1] - idx[0] if len(idx) > 1 else 1
+    if step > 0 and idx == tuple(range(idx[0], idx[0] + step * len(idx), step)):
+        return a[idx[0] : idx[0] + step * (len(idx) - 1) + 1 : step]
+    return a[np.asarray(idx)]
 
 
 def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:

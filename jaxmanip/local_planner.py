@@ -38,6 +38,7 @@ pure functions for jitted callers; :func:`plate_pairs`, :func:`reason_name` and
 from __future__ import annotations
 
 import enum
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -57,7 +58,7 @@ from .contact import (
 )
 from .geometry import ObjectState, edge_rotation, edge_times, edge_trajectory, smoothstep
 from .hand import HandModel
-from .linalg import spd_solve
+from .linalg import safe_normalize, spd_solve, take_rows
 
 
 class Reason(enum.IntEnum):
@@ -126,6 +127,7 @@ class Edge:
     """One local-planning problem (batched by a leading axis E).
 
     p_A, p_B (3,), R_A, R_B (3, 3): object poses in {U}; q_A (J,): hand at X_A; dT (): duration.
+    jax arrays, or numpy ones straight into a compiled REACHABLE (the planner's loop).
     """
 
     p_A: jnp.ndarray
@@ -370,8 +372,62 @@ def plate_distances(model: HandModel, link_R, link_p):
     return jnp.min(d.reshape(len(pairs), 4), axis=1)
 
 
-@jax.jit
-def geometric_checks(model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant):
+def plate_separation_bound(model: HandModel, link_R, link_p):
+    """Lower bounds (len(plate_pairs),) on the distances of :func:`plate_distances`, at link
+    frames link_R (J, 3, 3), link_p (J, 3): the separating-axis gap of the two plate boxes,
+    the most over seven axes (the line between the box centres and each box's three axes);
+    the gap of two convex sets along any unit axis is at most their distance. Traceable."""
+    pairs = plate_pairs(model)
+    dt = link_p.dtype
+    ia = np.asarray([a for a, _ in pairs])
+    ib = np.asarray([b for _, b in pairs])
+    leaf = tuple(model.leaf)
+    Rl = take_rows(link_R, leaf)
+    Rb = jnp.einsum("fab,fbc->fac", Rl, jnp.asarray(model.plate_R, dt))  # (F, 3, 3)
+    centre = take_rows(link_p, leaf) + jnp.einsum("fab,fb->fa", Rl, jnp.asarray(model.plate_p, dt))
+    half = jnp.asarray(model.plate_size, dt) / 2  # (F, 3)
+    d = centre[ib] - centre[ia]  # (P, 3)
+    line = safe_normalize(d)[:, None, :]  # (P, 1, 3)
+    axes = jnp.concatenate([line, jnp.swapaxes(Rb[ia], 1, 2), jnp.swapaxes(Rb[ib], 1, 2)], 1)
+    extent = lambda R, h: jnp.sum(jnp.abs(jnp.einsum("pkx,pxi->pki", axes, R)) * h[:, None], -1)  # noqa: E731
+    gap = jnp.abs(jnp.einsum("pkx,px->pk", axes, d)) - extent(Rb[ia], half[ia])
+    gap = gap - extent(Rb[ib], half[ib])  # (P, 7)
+    return jnp.max(gap, axis=-1)
+
+
+def plates_clear(model: HandModel, clearance, link_R, link_p):
+    """Whether the plates of every two fingers are ``clearance`` apart, for a batch of B
+    instants: link frames link_R (B, J, 3, 3), link_p (B, J, 3) -> (B,) bool, sample by sample
+    the answer of ``plate_distances(...) >= clearance``.
+
+    :func:`plate_separation_bound` first, for all samples; the exact :func:`plate_distances`
+    (12 rectangle pairs of 16 segment distances each for the paper's hand, most of the
+    geometric checks' flops; issue 15) only for the samples it does not clear: those are
+    gathered, ``max(8, B // 64)`` at a time, and their answers scattered back (on the paper
+    task under 0.1 % of samples need it, so most chunks run no round at all). Traceable, not
+    jitted here (:func:`integrate_and_check` calls it)."""
+    B = link_p.shape[0]
+    if not plate_pairs(model):
+        return jnp.ones((B,), bool)
+    # the margin keeps the exact distances' round-off (~1e-16 m) from ever mattering
+    bound = jax.vmap(lambda R, p: plate_separation_bound(model, R, p))(link_R, link_p)
+    need = ~jnp.all(bound > clearance + 1e-9, axis=-1)  # NaN: needs the exact answer too
+    cap = min(B, max(8, B // 64))
+    order = jnp.argsort(~need, stable=True)  # the samples that need it first
+    rounds = (jnp.sum(need) + cap - 1) // cap
+
+    def round_(r, ok):
+        idx = jax.lax.dynamic_slice(order, (jnp.minimum(r * cap, B - cap),), (cap,))
+        d = jax.vmap(lambda R, p: plate_distances(model, R, p))(link_R[idx], link_p[idx])
+        return ok.at[idx].set(jnp.where(need[idx], jnp.all(d >= clearance, -1), ok[idx]))
+
+    return jax.lax.fori_loop(0, rounds, round_, jnp.ones((B,), bool))
+
+
+@functools.partial(jax.jit, static_argnames="plates")
+def geometric_checks(
+    model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant, plates: bool = True
+):
     """The checks of one step that need no forces, in :class:`Reason` order.
 
     Rank: G_A of rank 6 and J_A of full row rank (eqs. 8, 9, singular values above
@@ -381,7 +437,8 @@ def geometric_checks(model: HandModel, params: LocalPlannerParams, mode, q, inst
 
     Args:
       model, params; mode (F,) int; q (J,); inst: :class:`Instant` at (q, t) from
-      :func:`velocity_field`.
+      :func:`velocity_field`; plates (static): include the exact plate-to-plate distances in
+      ``clear`` (False: the caller checks them batched, :func:`plates_clear`).
     Returns:
       (rank_ok, on_plate, in_limits, touching, clear): five () bool arrays.
 
@@ -406,9 +463,10 @@ def geometric_checks(model: HandModel, params: LocalPlannerParams, mode, q, inst
     clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii))
     pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
     dist = jnp.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=-1)
-    clear_fingers = jnp.all(dist >= params.clearance) & jnp.all(
-        plate_distances(model, cs.link_R, cs.link_p) >= params.clearance
-    )
+    clear_fingers = jnp.all(dist >= params.clearance)
+    if plates:
+        d_plates = plate_distances(model, cs.link_R, cs.link_p)
+        clear_fingers = clear_fingers & jnp.all(d_plates >= params.clearance)
     return rank_ok, on_plate, in_limits, touching, clear_obj & clear_fingers
 
 
@@ -644,7 +702,12 @@ def integrate_and_check(
         sol = friction.solve_forces_batch(*problem, params.solver, needed)
         return verdict_flat(q, qd, qdd, inst, geo, sol)
 
-    geometric_flat = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst))
+    def geometric_flat(m, q, inst):  # the B C samples of a chunk, the plates batched apart
+        geo = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst, False))(
+            m, q, inst
+        )
+        clear = geo[4] & plates_clear(model, params.clearance, inst.cs.link_R, inst.cs.link_p)
+        return (*geo[:4], clear)
 
     def flat(x):  # (B, C, ...) -> (B C, ...)
         return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), x)

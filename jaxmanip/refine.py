@@ -45,6 +45,7 @@ import dataclasses
 import hashlib
 import math
 import time
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -314,7 +315,7 @@ class Refiner:
         live = np.ones(n, bool) if live is None else np.asarray(live, bool)
         pad = lambda a, fill: np.concatenate([a, np.broadcast_to(fill, (E - n, *a.shape[1:]))])  # noqa: E731
         q = np.where(live[:, None], q_A, self._q_dead)
-        fields = dict(
+        fields: dict[str, Any] = dict(
             p_A=pad(np.asarray(p_A, np.float64), p_A[0]),
             R_A=pad(np.asarray(R_A, np.float64), R_A[0]),
             p_B=pad(np.asarray(p_B, np.float64), p_A[0]),

@@ -557,7 +557,8 @@ class Planner:
             # through an eagerly compiled identity (one compilation per shape in the first
             # call), and jax.device_put costs ~0.1 ms a call here, ~10x the compiled call's
             # own transfer (measured; issue 15)
-            edges = Edge(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT)
+            fields: dict[str, Any] = dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT)
+            edges = Edge(**fields)
             res = self._reach(self.model, self.params, edges)
             ok = np.asarray(res.reachable)
             best = np.asarray(res.best)
