@@ -55,7 +55,8 @@ def take_rows(a: jnp.ndarray, idx: tuple) -> jnp.ndarray:
 def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     """x = A^-1 b for symmetric positive-definite A (n, n); b (n,) or (n, m); static n, m.
 
-    Gauss-Jordan elimination without pivoting (stable for SPD matrices, as Cholesky is) on the
+    Gauss-Jordan elimination without pivoting (its pivots are Cholesky's squared: stable for the
+    small SPD matrices here; it reads the whole of A, which must be symmetric) on the
     augmented matrix [A | b], unrolled over the n pivots. Each pivot is one elementwise update
     of the whole (n, n + m) array, which XLA compiles to one kernel: n kernels in all, where the
     entry-by-entry Cholesky and its two triangular solves cost O(n^2) (each entry a kernel of

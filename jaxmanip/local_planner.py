@@ -374,13 +374,16 @@ def plate_distances(model: HandModel, link_R, link_p):
 
 def plate_separation_bound(model: HandModel, link_R, link_p):
     """Lower bounds (len(plate_pairs),) on the distances of :func:`plate_distances`, at link
-    frames link_R (J, 3, 3), link_p (J, 3): the separating-axis gap of the two plate boxes,
-    the most over seven axes (the line between the box centres and each box's three axes);
-    the gap of two convex sets along any unit axis is at most their distance. Traceable."""
+    frames link_R (J, 3, 3), link_p (J, 3): the separating-axis gap of the two plate boxes
+    (both faces :func:`plate_distances` measures lie on the box), the most over seven axes (the
+    line between the box centres and each box's three axes); the gap of two convex sets along
+    any unit axis is at most their distance. Traceable."""
     pairs = plate_pairs(model)
     dt = link_p.dtype
-    ia = np.asarray([a for a, _ in pairs])
-    ib = np.asarray([b for _, b in pairs])
+    if not pairs:
+        return jnp.zeros((0,), dt)
+    ia = np.asarray([a for a, _ in pairs], dtype=int)
+    ib = np.asarray([b for _, b in pairs], dtype=int)
     leaf = tuple(model.leaf)
     Rl = take_rows(link_R, leaf)
     Rb = jnp.einsum("fab,fbc->fac", Rl, jnp.asarray(model.plate_R, dt))  # (F, 3, 3)
@@ -395,23 +398,28 @@ def plate_separation_bound(model: HandModel, link_R, link_p):
     return jnp.max(gap, axis=-1)
 
 
-def plates_clear(model: HandModel, clearance, link_R, link_p):
+def plates_clear(model: HandModel, clearance, link_R, link_p, live=None):
     """Whether the plates of every two fingers are ``clearance`` apart, for a batch of B
     instants: link frames link_R (B, J, 3, 3), link_p (B, J, 3) -> (B,) bool, sample by sample
-    the answer of ``plate_distances(...) >= clearance``.
+    the answer of ``plate_distances(...) >= clearance`` (True, unchecked, where ``live`` (B,)
+    bool is False: samples whose answer the caller does not read).
 
     :func:`plate_separation_bound` first, for all samples; the exact :func:`plate_distances`
-    (12 rectangle pairs of 16 segment distances each for the paper's hand, most of the
-    geometric checks' flops; issue 15) only for the samples it does not clear: those are
-    gathered, ``max(8, B // 64)`` at a time, and their answers scattered back (on the paper
-    task under 0.1 % of samples need it, so most chunks run no round at all). Traceable, not
-    jitted here (:func:`integrate_and_check` calls it)."""
+    (per plate pair four face pairs of 16 segment distances, 8 vertex-face distances and 8
+    crossing tests: most of the geometric checks' flops; issue 15) only for the live samples it
+    does not clear: those are gathered, ``min(B, max(8, B // 64))`` at a time, and their answers
+    scattered back (on the paper task under 0.1 % of samples need it, so most chunks run no
+    round at all). Traceable, not jitted here (:func:`integrate_and_check` calls it)."""
     B = link_p.shape[0]
     if not plate_pairs(model):
         return jnp.ones((B,), bool)
-    # the margin keeps the exact distances' round-off (~1e-16 m) from ever mattering
     bound = jax.vmap(lambda R, p: plate_separation_bound(model, R, p))(link_R, link_p)
-    need = ~jnp.all(bound > clearance + 1e-9, axis=-1)  # NaN: needs the exact answer too
+    # a margin well above the exact distances' round-off (coordinates of order 1 m), so that
+    # the bound decides only where the exact check would agree, in float32 too
+    margin = 1e3 * jnp.finfo(link_p.dtype).eps
+    need = ~jnp.all(bound > clearance + margin, axis=-1)  # NaN: needs the exact answer too
+    if live is not None:
+        need = need & live
     cap = min(B, max(8, B // 64))
     order = jnp.argsort(~need, stable=True)  # the samples that need it first
     rounds = (jnp.sum(need) + cap - 1) // cap
@@ -702,11 +710,11 @@ def integrate_and_check(
         sol = friction.solve_forces_batch(*problem, params.solver, needed)
         return verdict_flat(q, qd, qdd, inst, geo, sol)
 
-    def geometric_flat(m, q, inst):  # the B C samples of a chunk, the plates batched apart
+    def geometric_flat(m, q, inst, live):  # the B C samples of a chunk, the plates apart
         geo = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst, False))(
             m, q, inst
         )
-        clear = geo[4] & plates_clear(model, params.clearance, inst.cs.link_R, inst.cs.link_p)
+        clear = geo[4] & plates_clear(model, params.clearance, inst.cs.link_R, inst.cs.link_p, live)
         return (*geo[:4], clear)
 
     def flat(x):  # (B, C, ...) -> (B C, ...)
@@ -771,7 +779,9 @@ def integrate_and_check(
         # loop then batches once)
         m_c = jnp.repeat(mode, C, axis=0)
         q_f, qd_f, qdd_f, inst_f = flat((q_c, qd_c, qdd_c, inst_c))
-        geo = geometric_flat(m_c, q_f, inst_f)
+        # samples whose answers are read: valid ones of live instances
+        read = (s.alive[:, None] & valid[None]).reshape(-1)
+        geo = geometric_flat(m_c, q_f, inst_f, read)
         geo_ok = unflat(jnp.all(jnp.stack(geo), axis=0), C) | ~valid[None]
         # the force solves a chunk needs: live instances, up to the first sample that fails a
         # geometric check (later samples cannot be the first failure)

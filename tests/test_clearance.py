@@ -63,22 +63,27 @@ def test_separation_bound_is_a_lower_bound(name, seed, spread):
         assert np.all(bound[:, k] >= sphere - 1e-12)
 
 
+@pytest.mark.parametrize("dtype", [jnp.float64, jnp.float32])
 @pytest.mark.parametrize("name", sorted(MODELS))
-def test_plates_clear_equals_the_exact_check(name):
-    """Sample by sample the answer of ``plate_distances >= clearance``, for clearances that
-    leave no sample, some (several gather rounds of 8) and all of them to the exact check;
-    a NaN frame is never clear."""
+def test_plates_clear_equals_the_exact_check(name, dtype):
+    """Sample by sample the answer of ``plate_distances >= clearance`` (in the frames' dtype),
+    for clearances that leave no sample, some (several gather rounds of 8) and all of them to
+    the exact check; a NaN frame is never clear; samples not ``live`` are True, unchecked."""
     model = MODELS[name]
     R, p = _frames(model, 3, 40, 0.15)
-    p = p.at[5].set(jnp.nan)
+    R, p = R.astype(dtype), p.at[5].set(jnp.nan).astype(dtype)
     exact = np.asarray(_exact(model, R, p)).min(-1)
     bound = np.asarray(_bound(model, R, p)).min(-1)
-    check = jax.jit(lambda c, R, p: plates_clear(model, c, R, p))
+    check = jax.jit(lambda c, R, p, live: plates_clear(model, c, R, p, live))
     finite = np.isfinite(exact)
+    live = np.arange(40) % 7 != 3
     for c in (1e-6, float(np.median(exact[finite])), float(np.max(exact[finite])) + 1.0):
-        got = np.asarray(check(jnp.asarray(c), R, p))
+        c = jnp.asarray(c, dtype)
+        got = np.asarray(check(c, R, p, jnp.ones(40, bool)))
         np.testing.assert_array_equal(got, exact >= c)
         assert not got[5]
+        got = np.asarray(check(c, R, p, jnp.asarray(live)))
+        np.testing.assert_array_equal(got, np.where(live, exact >= c, True))
     # the middle clearance did leave more samples to the exact check than one round takes
     c = float(np.median(exact[finite]))
     assert np.sum(~(bound > c + 1e-9)) > 8
