@@ -472,13 +472,20 @@ def plate_frames(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
 
     Jitted at its own boundary (inlined when called from jitted code).
     """
+    Rb, centre = plate_boxes(model, R, p)
+    half = jnp.asarray(model.plate_size, R.dtype) / 2
+    face = centre + Rb[:, :, 2] * half[:, 2:3]
+    return Rb, face
+
+
+def plate_boxes(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
+    """The plates' boxes in {U} at link frames R (J, 3, 3), p (J, 3): (F, 3, 3) rotations and
+    (F, 3) box centres (half extents ``model.plate_size / 2``). Traceable, for jitted callers
+    (:func:`plate_frames`, the local planner's plate-to-plate clearance)."""
     dt = R.dtype
     Rl, pl = take_rows(R, tuple(model.leaf)), take_rows(p, tuple(model.leaf))
     Rb = jnp.einsum("fab,fbc->fac", Rl, jnp.asarray(model.plate_R, dt))
-    centre = pl + jnp.einsum("fab,fb->fa", Rl, jnp.asarray(model.plate_p, dt))
-    half = jnp.asarray(model.plate_size, dt) / 2
-    face = centre + Rb[:, :, 2] * half[:, 2:3]
-    return Rb, face
+    return Rb, pl + jnp.einsum("fab,fb->fa", Rl, jnp.asarray(model.plate_p, dt))
 
 
 def com_positions(model: HandModel, R: jnp.ndarray, p: jnp.ndarray) -> jnp.ndarray:

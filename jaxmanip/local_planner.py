@@ -57,8 +57,8 @@ from .contact import (
     row_mask,
 )
 from .geometry import ObjectState, edge_rotation, edge_times, edge_trajectory, smoothstep
-from .hand import HandModel
-from .linalg import safe_normalize, spd_solve, take_rows
+from .hand import HandModel, plate_boxes
+from .linalg import safe_normalize, spd_solve
 
 
 class Reason(enum.IntEnum):
@@ -353,10 +353,8 @@ def plate_distances(model: HandModel, link_R, link_p):
     pairs = plate_pairs(model)
     if not pairs:
         return jnp.zeros((0,), link_p.dtype)
-    leaf = np.asarray(model.leaf)
     dt = link_p.dtype
-    Rb = jnp.einsum("fab,fbc->fac", link_R[leaf], jnp.asarray(model.plate_R, dt))  # (F, 3, 3)
-    pb = link_p[leaf] + jnp.einsum("fab,fb->fa", link_R[leaf], jnp.asarray(model.plate_p, dt))
+    Rb, pb = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
     size = jnp.asarray(model.plate_size, dt)
     axes = jnp.swapaxes(Rb, -1, -2)  # rows: plate x, y, z (face normal) in {U}
     half = size[:, :2] / 2
@@ -384,10 +382,7 @@ def plate_separation_bound(model: HandModel, link_R, link_p):
         return jnp.zeros((0,), dt)
     ia = np.asarray([a for a, _ in pairs], dtype=int)
     ib = np.asarray([b for _, b in pairs], dtype=int)
-    leaf = tuple(model.leaf)
-    Rl = take_rows(link_R, leaf)
-    Rb = jnp.einsum("fab,fbc->fac", Rl, jnp.asarray(model.plate_R, dt))  # (F, 3, 3)
-    centre = take_rows(link_p, leaf) + jnp.einsum("fab,fb->fa", Rl, jnp.asarray(model.plate_p, dt))
+    Rb, centre = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
     half = jnp.asarray(model.plate_size, dt) / 2  # (F, 3)
     d = centre[ib] - centre[ia]  # (P, 3)
     line = safe_normalize(d)[:, None, :]  # (P, 1, 3)
