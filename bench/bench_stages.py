@@ -62,6 +62,7 @@ from jaxmanip import dynamics, friction, geometry  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.contact import SLIDING  # noqa: E402
 from jaxmanip.local_planner import (  # noqa: E402
+    LAG,
     _chunks,
     _instances,
     check_instant,
@@ -130,9 +131,9 @@ def capture(model, params, edges):
         first_fail=jnp.full(B, T, jnp.int32),
         reason=jnp.zeros(B, jnp.int32),
         q=edge.q_A,
-        q_prev=edge.q_A,
-        qd_prev=zeros(3, J_n),
-        inst_prev=jax.tree.map(lambda a: jnp.zeros((B, *a.shape), a.dtype), inst_shape),
+        q_prev=jnp.repeat(edge.q_A[:, None], LAG, axis=1),
+        qd_prev=zeros(LAG + 4, J_n),
+        inst_prev=jax.tree.map(lambda a: jnp.zeros((B, LAG, *a.shape), a.dtype), inst_shape),
         L=zeros(Tp),
     )
 
@@ -142,15 +143,13 @@ def capture(model, params, edges):
         rec = dict(any_alive=jnp.any(s["alive"]), q0=s["q"], qs=qs, qds=qds)  # qs: (C, B, J)
         qs, qds = jnp.swapaxes(qs, 0, 1), jnp.swapaxes(qds, 0, 1)
         insts = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), insts)
-        cat = lambda a, b: jnp.concatenate([a[:, None], b[:, :-1]], axis=1)  # noqa: E731
+        cat = lambda a, b: jnp.concatenate([a, b[:, : C_ - LAG]], axis=1)  # noqa: E731
         q_c = cat(s["q_prev"], qs)
         inst_c = jax.tree.map(cat, s["inst_prev"], insts)
-        qd_w = jnp.concatenate([s["qd_prev"], qds, jnp.zeros_like(qds[:, :1])], axis=1)
-        idx = i0 - 1 + jnp.arange(C_, dtype=jnp.int32)
-        qdd_c = jax.vmap(sample_accelerations, in_axes=(0, 0, None, None))(
-            qd_w, h, idx == 0, idx == T - 1
-        )
-        qd_c = qd_w[:, 2 : C_ + 2]
+        qd_w = jnp.concatenate([s["qd_prev"], qds, jnp.zeros_like(qds[:, :2])], axis=1)
+        idx = i0 - LAG + jnp.arange(C_, dtype=jnp.int32)
+        qdd_c = jax.vmap(sample_accelerations, in_axes=(0, 0, None, None))(qd_w, h, idx, T)
+        qd_c = qd_w[:, 4 : C_ + 4]
         valid = (idx >= 0) & (idx < T)
         m_c = jnp.repeat(mode, C_, axis=0)
         q_f, qd_f, qdd_f, inst_f = flat((q_c, qd_c, qdd_c, inst_c))
@@ -172,9 +171,11 @@ def capture(model, params, edges):
                 live & fails, jnp.take_along_axis(reason, j[:, None], 1)[:, 0], s["reason"]
             ),
             q=keep(q_end, s["q"]),
-            q_prev=keep(qs[:, -1], s["q_prev"]),
-            qd_prev=keep(qds[:, -3:], s["qd_prev"]),
-            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -1], b), insts, s["inst_prev"]),
+            q_prev=keep(qs[:, -LAG:], s["q_prev"]),
+            qd_prev=keep(
+                jnp.concatenate([s["qd_prev"], qds], axis=1)[:, -(LAG + 4) :], s["qd_prev"]
+            ),
+            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -LAG:], b), insts, s["inst_prev"]),
             L=keep(upd, s["L"]),
         )
         rec.update(q_f=q_f, qd_f=qd_f, qdd_f=qdd_f, inst_f=inst_f, needed=needed.reshape(-1))
@@ -182,7 +183,7 @@ def capture(model, params, edges):
 
     s, rec = lax.scan(body, state, jnp.arange(K, dtype=jnp.int32))
     t = jax.vmap(lambda dT: geometry.edge_times(T, dT, dtype=dt))(edge.dT)
-    L = s["L"][:, 1 : T + 1]
+    L = s["L"][:, LAG : T + LAG]
     cost = jnp.sum(0.5 * (L[:, 1:] + L[:, :-1]) * (t[:, 1:] - t[:, :-1]), axis=1)
     feasible = s["alive"] & jnp.isfinite(cost)
     verdict = dict(

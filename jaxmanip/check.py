@@ -1,11 +1,19 @@
 """``jaxmanip check``: re-verify a plan file from its own samples and the model it names.
 
-Independent of the planner's integrator: velocities and accelerations of the object and the
-hand are finite differences of the sampled poses and joint velocities inside each edge, and the
-physics is re-evaluated from them (contact on both surfaces and inside the plate, cones, no slip
-for rolling, slip-opposing friction for sliding, Newton-Euler of the object, eq. 11 for the
-hand, clearance between fingers and of the links from the object, limits, continuity at
-subgoals, counts). One line per check; any failure -> exit 1.
+Independent of the planner's integrator and of its difference formulas: velocities and
+accelerations of the object and the hand are seven-sample (sixth-order) differences of the
+sampled poses and joint velocities inside each edge (:func:`sample_derivative`; the planner
+uses five-sample ones), and the physics is re-evaluated from them (contact on both surfaces and
+inside the plate, cones, no slip for rolling, slip-opposing friction for sliding, Newton-Euler
+of the object, eq. 11 for the hand, clearance between fingers and of the links from the object,
+limits, continuity at subgoals, counts). One line per check; any failure -> exit 1.
+
+Eq. (11) is checked relative to the torques, per sample: ``|tau - tau_ref| <= hand_dynamics_rtol
+|tau_ref| + 2 u``, where tau_ref takes qdd from the seven-sample differences and u, the
+differences' own uncertainty at that sample, is the largest gap between tau_ref and the torques
+of the five- and nine-sample ones (polynomial fits of one order less and more). u is small where
+the samples resolve the motion and large only where they do not (a fast transient at a short
+edge's end): the check asks of a plan what its samples can show, and no more.
 """
 
 from __future__ import annotations
@@ -18,8 +26,9 @@ import numpy as np
 
 from .planfile import plan_model
 
-# Tolerances (SI). Finite differences over a 51-sample edge of 1 s have errors ~1e-4 of the
-# quantities here; the bounds leave a factor of ~10 above what correct plans show.
+# Tolerances (SI). Seven-sample differences over a 51-sample edge of 0.5-2 s have errors well
+# below 1e-6 of the quantities here where the motion is resolved; the absolute bounds leave a
+# wide factor above what correct plans show.
 TOL = dict(
     surface=1e-6,  # |level - 1| of the object contact point
     normal=1e-6,  # plate normal vs contact_normal
@@ -29,10 +38,12 @@ TOL = dict(
     friction_angle=0.995,  # cos of the angle between -f_t and v_t when slipping
     force_balance=5e-2,  # N
     moment_balance=1e-2,  # N m
-    hand_dynamics=5e-2,  # N m, eq. 11 residual
+    hand_dynamics_rtol=1e-4,  # eq. 11 residual relative to |tau_ref| (plus the uncertainty)
+    hand_dynamics_atol=1e-9,  # N m, a floor for torques that vanish
     continuity=1e-9,
     rest=1e-6,  # rad/s, |qd| at the ends of an edge
 )
+POINTS = 7  # samples of the check's differences (sixth order); POINTS + 2 for the uncertainty
 
 
 @dataclasses.dataclass
@@ -52,18 +63,42 @@ class Check:
         return f"{'PASS' if self.ok else 'FAIL'}  {self.name}: {self.detail}"
 
 
-def _fd(x, t, edge):
-    """Central differences of x (K, ...) in t within each edge (one-sided at the edge ends)."""
+def _derivative_matrix(t, points: int) -> np.ndarray:
+    """D (n, n) with ``D @ x`` the derivative at each of n samples t (n,) of the polynomial through
+    the ``points`` samples nearest to it (a window kept inside [0, n), centred where it fits)."""
+    n = len(t)
+    if n < points:
+        raise ValueError(f"an edge of {n} samples is too short for {points}-sample differences")
+    D = np.zeros((n, n))
+    for s in range(n):
+        lo = min(max(s - points // 2, 0), n - points)
+        h = (t[lo + points - 1] - t[lo]) / (points - 1)
+        off = (t[lo : lo + points] - t[s]) / h  # scaled offsets: a well-conditioned Vandermonde
+        V = np.vander(off, points, increasing=True).T  # V[i, j] = off_j^i
+        rhs = np.zeros(points)
+        rhs[1] = 1.0
+        D[s, lo : lo + points] = np.linalg.solve(V, rhs) / h
+    return D
+
+
+def sample_derivative(x, t, edge, points: int = POINTS) -> np.ndarray:
+    """d/dt of sampled x (K, ...) at times t (K,), edge by edge (edge (K,) int): the derivative
+    of the polynomial through the ``points`` samples nearest inside the same edge (order
+    ``points - 1``; one-sided windows at the edge ends, never across a subgoal, where velocities
+    and forces may jump). Host-side (numpy); the plan's edges need at least ``points`` samples."""
+    x = np.asarray(x, float)
     out = np.zeros_like(x)
     for e in np.unique(edge):
         idx = np.nonzero(edge == e)[0]
-        out[idx] = np.gradient(x[idx], t[idx], axis=0, edge_order=2)
+        D = _derivative_matrix(np.asarray(t, float)[idx], points)
+        out[idx] = np.tensordot(D, x[idx], axes=1)
     return out
 
 
-def _omega(R, t, edge):
-    """Angular velocity in {U} from rotation samples: vee(Rdot R^T)."""
-    Rd = _fd(R, t, edge)
+def angular_velocity(R, t, edge, points: int = POINTS) -> np.ndarray:
+    """Angular velocity (K, 3) in {U} from rotation samples R (K, 3, 3): vee(Rdot R^T), Rdot by
+    :func:`sample_derivative`. Host-side (numpy)."""
+    Rd = sample_derivative(R, t, edge, points)
     W = np.einsum("kab,kcb->kac", Rd, R)
     return 0.5 * np.stack(
         [W[:, 2, 1] - W[:, 1, 2], W[:, 0, 2] - W[:, 2, 0], W[:, 1, 0] - W[:, 0, 1]], axis=1
@@ -203,8 +238,8 @@ def _check_plan(plan: dict) -> list[Check]:
         slack,
     )
     # contact velocities (finite differences of poses; finger via the model's Jacobians)
-    v_obj = _fd(x, t, edge)
-    w_obj = _omega(R, t, edge)
+    v_obj = sample_derivative(x, t, edge)
+    w_obj = angular_velocity(R, t, edge)
     v_o = v_obj[:, None, :] + np.cross(w_obj[:, None, :], c - x[:, None, :])
     leaves = list(model.leaf)
 
@@ -253,8 +288,8 @@ def _check_plan(plan: dict) -> list[Check]:
     else:
         add("sliding friction", True, "no slipping samples")
     # Newton-Euler of the object (eq. 10), accelerations by finite differences
-    a = _fd(v_obj, t, edge)
-    alpha = _fd(w_obj, t, edge)
+    a = sample_derivative(v_obj, t, edge)
+    alpha = sample_derivative(w_obj, t, edge)
     I_body = np.diag(
         m
         / 5
@@ -278,7 +313,7 @@ def _check_plan(plan: dict) -> list[Check]:
         f"max force residual {np.max(np.abs(res_f)):.2e} N, moment {np.max(np.abs(res_m)):.2e} N m",
     )
     # hand dynamics (eq. 11): tau = M qdd + C qd + g_H + sum J_i^T f_i
-    qdd = _fd(qd, t, edge)
+    qdd, qdd5, qdd9 = (sample_derivative(qd, t, edge, p) for p in (POINTS, POINTS - 2, POINTS + 2))
 
     def hand_tau(qk, qdk, qddk, Rk, pk, ck, fk_):
         tau0 = dynamics.inverse_dynamics(model, qk, qdk, qddk, jnp.asarray(g))
@@ -286,14 +321,26 @@ def _check_plan(plan: dict) -> list[Check]:
             tau0 = tau0 + point_jacobian_from_frames(model, Rk, pk, leaf, ck[i]).T @ fk_[i]
         return tau0
 
-    tau_ref = np.asarray(
-        jax.jit(jax.vmap(hand_tau))(*(jnp.asarray(v) for v in (q, qd, qdd, Rl, pl, c, f)))
+    hand_tau_k = jax.jit(jax.vmap(hand_tau))
+    others = tuple(jnp.asarray(v) for v in (Rl, pl, c, f))
+    tau_ref, tau_ref5, tau_ref9 = (
+        np.asarray(hand_tau_k(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(a_), *others))
+        for a_ in (qdd, qdd5, qdd9)
     )
-    err = np.max(np.abs(tau_ref - tau))
+    err = np.linalg.norm(tau - tau_ref, axis=1)
+    scale = np.linalg.norm(tau_ref, axis=1)
+    # M (qdd - qdd5), M (qdd - qdd9): the spread of the fits, the differences' own uncertainty
+    unc = np.maximum(*(np.linalg.norm(tau_ref - x, axis=1) for x in (tau_ref5, tau_ref9)))
+    tol = TOL["hand_dynamics_rtol"] * scale + 2 * unc + TOL["hand_dynamics_atol"]
+    k = int(np.argmax(err / tol))
     add(
         "hand dynamics (eq. 11)",
-        err <= TOL["hand_dynamics"],
-        f"max |tau - (M qdd + C qd + g_H + J^T f)| = {err:.2e} N m",
+        bool(np.all(err <= tol)),
+        f"max |tau - tau_ref| / |tau_ref| = {np.max(err / np.maximum(scale, 1e-300)):.1e}, "
+        f"worst against its tolerance at sample {k} (edge {int(edge[k])}): {err[k] / scale[k]:.1e} "
+        f"<= {TOL['hand_dynamics_rtol']:g} + 2 x {unc[k] / scale[k]:.1e} (the spread of the "
+        f"{POINTS - 2}- to {POINTS + 2}-sample qdd); tau_ref = M qdd + C qd + g_H + J^T f, qdd by "
+        f"{POINTS}-sample differences of qd",
     )
     # clearance (DESIGN section 4): plates of different fingers (exact face distances), the
     # point samples of the links between fingers and against the object, as the planner checks

@@ -23,8 +23,8 @@ minimum-norm ``qd``; a sliding finger's remaining freedom (null space of the act
 the object tangentially and moves its contact toward the plate centre,
 ``J_t qd ~ G_t^T V_O + k(t) uv`` (damped least squares, gain ``k(t)`` scaled with the
 trajectory's speed profile d'(t) so that it vanishes at both ends). Integration: explicit
-midpoint (second order); accelerations by differences of the sampled velocities (central,
-second-order one-sided at both ends of the edge; see :func:`sample_accelerations`).
+midpoint (second order); accelerations by fourth-order differences of the sampled velocities
+(the five samples nearest inside the edge; see :func:`sample_accelerations`).
 
 The parameters (:class:`LocalPlannerParams`) come from a config on the host,
 :func:`jaxmanip.params.params_from_config`. Jitted at their boundary (inlined when called from
@@ -557,34 +557,62 @@ def step_verdict(model: HandModel, params: LocalPlannerParams, q, qd, qdd, inst,
     return reason, sol.cost, sol.tau, cs.point, cs.frame[:, :, 2], f_world
 
 
-def sample_accelerations(qd_window, h, first, last):
-    """qdd at C consecutive samples s0 .. s0 + C - 1 from qd at samples s0 - 2 .. s0 + C + 1:
-    central differences ``(qd[s+1] - qd[s-1]) / 2h``, second-order one-sided at the edge's
-    first and last samples (where ``first`` / ``last`` (C,) are true; at ``first`` the window
-    must hold qd[s+2], at ``last`` qd[s-2]).
+# First-derivative weights of the five-sample Lagrange stencils (fourth order), times 12 h:
+# row r is the stencil for a sample r - 2 places from the nearest edge end it may not pass;
+# offsets -4 .. 4 around the sample (rows 0, 1 at the first two samples of an edge, 2 inside,
+# 3, 4 at the last two).
+_STENCILS = np.array(
+    [
+        [0, 0, 0, 0, -25, 48, -36, 16, -3],  # s = 0: samples s .. s + 4
+        [0, 0, 0, -3, -10, 18, -6, 1, 0],  # s = 1: samples s - 1 .. s + 3
+        [0, 0, 1, -8, 0, 8, -1, 0, 0],  # inside: samples s - 2 .. s + 2
+        [0, -1, 6, -18, 10, 3, 0, 0, 0],  # s = T - 2: samples s - 3 .. s + 1
+        [3, -16, 36, -48, 25, 0, 0, 0, 0],  # s = T - 1: samples s - 4 .. s
+    ]
+)
 
-    qd_window (C + 4, J) (the last row is read only by the one-sided formula at ``first``);
-    h: the step (); first, last (C,) bool; -> (C, J). qdd enters eq. (11). Traceable, not
-    jitted here.
+
+def sample_accelerations(qd_window, h, idx, T: int):
+    """qdd at C consecutive samples ``idx = s0 .. s0 + C - 1`` of an edge of T samples, from qd
+    at samples ``s0 - 4 .. s0 + C + 3``: the derivative of the quartic through the five samples
+    nearest to s inside the edge (central ``(qd[s-2] - 8 qd[s-1] + 8 qd[s+1] - qd[s+2]) / 12h``,
+    shifted windows at the first and last two samples), fourth order everywhere.
+
+    Fourth order, not second: an independent check differentiates the plan's samples, and at a
+    short edge's ends second-order differences put eq. (11)'s torques 3e-3 off (issue 20).
+    Each sample's qdd reads only the five samples of its stencil, and rows of the window outside
+    the edge (samples < 0 or >= T) are zeroed first: a non-finite value anywhere else cannot
+    reach it.
+
+    qd_window (C + 8, J); h: the step (); idx (C,) int; -> (C, J). qdd enters eq. (11).
+    Traceable, not jitted here.
     """
     W = qd_window
-    C = W.shape[0] - 4
-    prev2, prev, cur = W[:C], W[1 : C + 1], W[2 : C + 2]
-    nxt, nxt2 = W[3 : C + 3], W[4 : C + 4]
-    central = (nxt - prev) / (2 * h)
-    forward = (-3 * cur + 4 * nxt - nxt2) / (2 * h)
-    backward = (3 * cur - 4 * prev + prev2) / (2 * h)
-    out = jnp.where(last[:, None], backward, central)
-    return jnp.where(first[:, None], forward, out)
+    C = W.shape[0] - 8
+    sample = idx[0] - 4 + jnp.arange(C + 8)
+    W = jnp.where(((sample >= 0) & (sample < T))[:, None], W, 0)
+    shifted = [W[o : o + C] for o in range(9)]  # (C, J) each: offsets -4 .. 4
+
+    def stencil(r):  # only the offsets a stencil weighs are read: a NaN elsewhere stays there
+        return sum(int(c) * shifted[o] for o, c in enumerate(_STENCILS[r]) if c != 0)
+
+    out = stencil(2)
+    for r, at in ((0, 0), (1, 1), (3, T - 2), (4, T - 1)):
+        out = jnp.where((idx == at)[:, None], stencil(r), out)
+    return out / (12 * h)
 
 
 # ----------------------------------------------------------------------------- the batch
 
 
+LAG = 2  # samples the checks of a chunk run behind its integration (qdd needs qd[s + 2])
+
+
 def _chunks(params):
-    """(C, K, Tp): samples per chunk, chunks, padded length (K C >= T + 1)."""
+    """(C, K, Tp): samples per chunk, chunks, padded length (K C >= T + LAG: the checks run
+    LAG samples behind the integration, so the last sample T - 1 is checked in chunk K - 1)."""
     T, C = params.steps, params.chunk
-    K = -(-(T + 1) // C)
+    K = -(-(T + LAG) // C)
     return C, K, K * C
 
 
@@ -599,7 +627,7 @@ def _instances(model, params, edges: Edge):
 
 @pytree_dataclass
 class SampleBuffers:
-    """Per-sample trajectories of B instances, Tp padded samples (sample s at index s + 1).
+    """Per-sample trajectories of B instances, Tp padded samples (sample s at index s + LAG).
 
     q, qd, tau (B, Tp, J): joint angles, velocities, torques; L (B, Tp): the cost integrand of
     eq. (20); force (B, Tp, F, 3): finger-on-object forces in {U}; contact_point,
@@ -621,9 +649,10 @@ class ChunkLoopState:
 
     k () int32: chunks done; alive (B,) bool: no failing sample yet; first_fail (B,) int32
     (T when none) and reason (B,) int32 (:class:`Reason`) of the first failing sample;
-    q (B, J): q at sample i0 = k C; q_prev (B, J): q at sample i0 - 1; qd_prev (B, 3, J): qd at
-    samples i0 - 3 .. i0 - 1; inst_prev: :class:`Instant` with leading axis B, the velocity
-    field's kinematics at sample i0 - 1; buf: :class:`SampleBuffers` (B, Tp, ...).
+    q (B, J): q at sample i0 = k C; q_prev (B, LAG, J): q at samples i0 - LAG .. i0 - 1;
+    qd_prev (B, LAG + 4, J): qd at samples i0 - LAG - 4 .. i0 - 1; inst_prev: :class:`Instant`
+    with leading axes (B, LAG), the velocity field's kinematics at samples i0 - LAG .. i0 - 1;
+    buf: :class:`SampleBuffers` (B, Tp, ...), sample s at index s + LAG.
     """
 
     k: jnp.ndarray
@@ -661,10 +690,11 @@ def integrate_and_check(
 
     Chunk k (C samples, ``i0 = k C``) integrates explicit midpoint steps from sample i0 to
     i0 + C, keeping qd and the velocity field's kinematics at every sample, and checks the
-    samples ``s = i0 - 1 .. i0 + C - 2`` (one behind, so that qd[s + 1] is known for the
-    central difference of qdd). An instance stops at the first chunk with a failing sample
-    (its state is then kept as it was); the loop ends when every instance has stopped or all
-    K chunks (K C >= T + 1 samples) are done. Buffers hold sample s at index s + 1.
+    samples ``s = i0 - LAG .. i0 + C - LAG - 1`` (LAG = 2 behind, so that qd[s + 2] is known for
+    the five-sample difference of qdd, :func:`sample_accelerations`). An instance stops at the
+    first chunk with a failing sample (its state is then kept as it was); the loop ends when
+    every instance has stopped or all K chunks (K C >= T + LAG samples) are done. Buffers hold
+    sample s at index s + LAG.
 
     Args:
       model, params; edge: :class:`Edge` with leading axis B; mode (B, F) int.
@@ -737,9 +767,9 @@ def integrate_and_check(
         first_fail=jnp.full(B, T, jnp.int32),
         reason=jnp.zeros(B, jnp.int32),
         q=edge.q_A,
-        q_prev=edge.q_A,
-        qd_prev=zeros(3, J_n),
-        inst_prev=jax.tree.map(lambda a: jnp.zeros((B, *a.shape), a.dtype), inst_shape),
+        q_prev=jnp.repeat(edge.q_A[:, None], LAG, axis=1),
+        qd_prev=zeros(LAG + 4, J_n),
+        inst_prev=jax.tree.map(lambda a: jnp.zeros((B, LAG, *a.shape), a.dtype), inst_shape),
         buf=SampleBuffers(
             q=zeros(Tp, J_n),
             qd=zeros(Tp, J_n),
@@ -760,15 +790,14 @@ def integrate_and_check(
         # scan outputs are (C, B, ...): samples i0 .. i0 + C - 1; to (B, C, ...)
         qs, qds = jnp.swapaxes(qs, 0, 1), jnp.swapaxes(qds, 0, 1)
         insts = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), insts)
-        cat = lambda a, b: jnp.concatenate([a[:, None], b[:, :-1]], axis=1)  # noqa: E731
-        q_c = cat(s.q_prev, qs)  # samples s = i0 - 1 .. i0 + C - 2
+        cat = lambda a, b: jnp.concatenate([a, b[:, : C - LAG]], axis=1)  # noqa: E731
+        q_c = cat(s.q_prev, qs)  # samples s = i0 - LAG .. i0 + C - LAG - 1
         inst_c = jax.tree.map(cat, s.inst_prev, insts)
-        qd_w = jnp.concatenate([s.qd_prev, qds, jnp.zeros_like(qds[:, :1])], axis=1)
-        idx = i0 - 1 + jnp.arange(C, dtype=jnp.int32)
-        qdd_c = jax.vmap(sample_accelerations, in_axes=(0, 0, None, None))(
-            qd_w, h, idx == 0, idx == T - 1
-        )
-        qd_c = qd_w[:, 2 : C + 2]
+        # qd at samples i0 - LAG - 4 .. i0 + C + 1 (the last two rows are never read)
+        qd_w = jnp.concatenate([s.qd_prev, qds, jnp.zeros_like(qds[:, :2])], axis=1)
+        idx = i0 - LAG + jnp.arange(C, dtype=jnp.int32)
+        qdd_c = jax.vmap(sample_accelerations, in_axes=(0, 0, None, None))(qd_w, h, idx, T)
+        qd_c = qd_w[:, 4 : C + 4]
         valid = (idx >= 0) & (idx < T)
         # the samples (B, C) as one flat batch of B C (one vmap level: the force solver's while
         # loop then batches once)
@@ -793,7 +822,7 @@ def integrate_and_check(
         )
 
         def write(buf, x):
-            upd = jax.lax.dynamic_update_slice_in_dim(buf, x, i0, axis=1)
+            upd = jax.lax.dynamic_update_slice_in_dim(buf, x, i0, axis=1)  # sample i0 - LAG
             return jnp.where(live.reshape(-1, *([1] * (buf.ndim - 1))), upd, buf)
 
         keep = lambda a, b: jnp.where(live.reshape(-1, *([1] * (a.ndim - 1))), a, b)  # noqa: E731
@@ -805,14 +834,14 @@ def integrate_and_check(
                 live & fails, jnp.take_along_axis(reason, j[:, None], 1)[:, 0], s.reason
             ),
             q=keep(q_end, s.q),
-            q_prev=keep(qs[:, -1], s.q_prev),
-            qd_prev=keep(qds[:, -3:], s.qd_prev),
-            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -1], b), insts, s.inst_prev),
+            q_prev=keep(qs[:, -LAG:], s.q_prev),
+            qd_prev=keep(jnp.concatenate([s.qd_prev, qds], axis=1)[:, -(LAG + 4) :], s.qd_prev),
+            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -LAG:], b), insts, s.inst_prev),
             buf=jax.tree.map(write, s.buf, new),
         )
 
     s = jax.lax.while_loop(cond, body, init)
-    buf = jax.tree.map(lambda v: v[:, 1 : T + 1], s.buf)
+    buf = jax.tree.map(lambda v: v[:, LAG : T + LAG], s.buf)
     t = jax.vmap(lambda dT: edge_times(T, dT, dtype=dt))(edge.dT)  # (B, T)
     L = buf.L
     cost = jnp.sum(0.5 * (L[:, 1:] + L[:, :-1]) * (t[:, 1:] - t[:, :-1]), axis=1)  # eq. (20)

@@ -16,7 +16,7 @@ import numpy as np
 from . import ellipsoid, friction
 from .contact import admissible_modes
 from .hand import HandModel
-from .local_planner import LocalPlannerParams
+from .local_planner import LAG, LocalPlannerParams
 
 DEFAULT_CHUNKS = 6  # chunks per edge: the early exit's granularity (bench/RESULTS.md)
 
@@ -76,8 +76,8 @@ def params_from_config(
     Args:
       cfg: a validated :class:`jaxmanip.config.Config`; model: its hand model (J joints, F
       fingers); dtype: the float dtype of every traced leaf; chunks: the T samples of an edge
-      are integrated and checked in this many chunks of ``C = ceil((T + 1) / chunks) >= 3``
-      samples (the last one padded).
+      are integrated and checked in this many chunks of ``C = max(5, ceil((T + 2) / chunks))``
+      samples (the last one padded; the checks run 2 samples behind the integration).
     Returns:
       :class:`jaxmanip.local_planner.LocalPlannerParams`: object radii (3,), mass (), inertia
       (3, 3) of the solid ellipsoid; gravity (3,); torque weights W (J,) of the cost (eq. 20);
@@ -85,7 +85,8 @@ def params_from_config(
       Static: steps T, chunk C, the admissible modes (N, F) of eq. (19), the clearance pairs.
     """
     T = cfg.trajectory.steps
-    chunk = max(3, -(-(T + 1) // max(1, int(chunks))))
+    # C >= 5: the qdd stencil of an edge's first sample reads qd up to sample 4 within chunk 0
+    chunk = max(5, -(-(T + LAG) // max(1, int(chunks))))
     c = cfg.contact
     links, local, finger, on_obj, between = body_points(model)
     pairs = [

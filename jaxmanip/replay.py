@@ -516,15 +516,15 @@ def _interp_positions(plan: dict, times: np.ndarray) -> np.ndarray:
 def plan_slip(sim: SimModel, plan: dict) -> np.ndarray:
     """(K, F) the plan's own tangential slip speed of the object relative to each finger at its
     contact point [m/s], from MuJoCo's kinematics of the planned states (object velocity by
-    central differences within each edge): the sliding the plan asks for."""
+    the plan check's differences within each edge): the sliding the plan asks for."""
     mujoco = _mujoco()
-    from .check import _fd, _omega
+    from .check import angular_velocity, sample_derivative
 
     m = sim.m
     d = mujoco.MjData(m)
     t, edge = plan["t"], plan["edge"]
     x, R = plan["object_pos"], plan["object_rot"]
-    v, w = _fd(x, t, edge), _omega(R, t, edge)
+    v, w = sample_derivative(x, t, edge), angular_velocity(R, t, edge)
     K, F = plan["contact_point"].shape[:2]
     out = np.zeros((K, F))
     jac_o, jac_f = np.zeros((3, m.nv)), np.zeros((3, m.nv))

@@ -1,0 +1,154 @@
+"""Eq. (11) held by the planner's torques, checked independently (issue 20).
+
+    python bench/bench_eq11.py --quick   # +-45 deg task: 4 seeds, their refinements, dT 0.5 / 2 s
+    python bench/bench_eq11.py           # the default config: 16 seeds and their refinements,
+                                         # 8 seeds at dT = 0.5 s and at 2 s, 4 of the 4-finger hand
+
+For every sample of every edge of each plan: the hand's torques against Pinocchio's recursive
+Newton-Euler (an independent rigid-body library, the ``test`` extra) of the plan's own q and qd
+with joint accelerations from five-sample differences of its qd inside the edge (the polynomial
+through the five samples nearest inside the edge), plus ``J_i^T f_i`` with Pinocchio's frame
+Jacobians at the contact points: ``|tau - tau_id| / |tau_id|`` per sample, its maximum per plan.
+Seven-sample differences are reported beside it: where the two disagree, the plan's 51 samples
+resolve the motion only to that level (fast sliding re-centring at a short edge's end).
+
+Target (issue 20): the five-sample residual <= 1e-4 at every sample, on 16 seeds' plans and their
+refinements, and on plans with dT at both ends of trajectory.dT_range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+
+import _common as C
+
+jax = C.setup_jax()
+
+import numpy as np  # noqa: E402
+import pinocchio as pin  # noqa: E402
+from bench_planner import task  # noqa: E402
+
+sys.path.insert(0, str(C.ROOT / "tests"))
+from _oracles import PinOracle  # noqa: E402
+
+from jaxmanip.check import sample_derivative  # noqa: E402
+from jaxmanip.config import load_config, load_model  # noqa: E402
+from jaxmanip.planfile import as_plan, plan_arrays, plan_model  # noqa: E402
+from jaxmanip.refine import Refiner, RefineSettings, refined_arrays  # noqa: E402
+from jaxmanip.tree import Planner  # noqa: E402
+
+NAME = "bench_eq11"
+TARGET = 1e-4
+
+
+def residual(plan: dict, points: int) -> tuple[float, int, int]:
+    """(max relative eq. 11 residual, its edge, its sample within the edge) of a plan, with qdd
+    by ``points``-sample differences and Pinocchio's dynamics."""
+    cfg, model = plan_model(plan)
+    o = PinOracle(model, model.urdf_path)
+    o.set_gravity(cfg.world.gravity)
+    t, edge, q, qd, tau = (plan[k] for k in ("t", "edge", "q", "qd", "tau"))
+    c, f = plan["contact_point"], plan["contact_force"]
+    qdd = sample_derivative(qd, t, edge, points)
+    rel = np.zeros(len(t))
+    for k in range(len(t)):
+        tid = o.ours(pin.rnea(o.pm, o.data, o.q(q[k]), o.v(qd[k]), o.v(qdd[k])))
+        o.kinematics(q[k])
+        for i, leaf in enumerate(model.leaf):
+            Jw = pin.getFrameJacobian(o.pm, o.data, o.body[leaf], pin.WORLD)  # twist at the origin
+            p = c[k, i]
+            S = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
+            tid = tid + o.cols(Jw[:3] - S @ Jw[3:]).T @ f[k, i]  # the point's linear Jacobian
+        rel[k] = np.linalg.norm(tau[k] - tid) / np.linalg.norm(tid)
+    k = int(np.argmax(rel))
+    first = int(np.nonzero(edge == edge[k])[0][0])
+    return float(rel[k]), int(edge[k]), k - first
+
+
+def row_of(kind: str, seed: int, plan: dict) -> dict:
+    r5, e5, s5 = residual(plan, 5)
+    r7, _, _ = residual(plan, 7)
+    dT = [float(np.ptp(plan["t"][plan["edge"] == e])) for e in np.unique(plan["edge"])]
+    row = dict(kind=kind, seed=seed, modes=plan["meta"]["mode_sequence"], dT=dT,
+               rel5=r5, edge=e5, sample=s5, rel7=r7)  # fmt: skip
+    print(f"{kind} seed {seed}: {'-'.join(row['modes'])}, dT {min(dT):.2f}-{max(dT):.2f} s: "
+          f"max rel residual {r5:.1e} (edge {e5}, sample {s5}); 7-sample {r7:.1e}", flush=True)  # fmt: skip
+    return row
+
+
+def with_dT(cfg, dT):
+    return dataclasses.replace(cfg, trajectory=dataclasses.replace(cfg.trajectory, dT=dT))
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="+-45 deg task, 4 seeds")
+    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
+    args = ap.parse_args(argv)
+    mode = "quick" if args.quick else "full"
+    n, n_dT, n_4f = (4, 2, 0) if args.quick else (16, 8, 4)
+    cfg, label = task(args.quick)
+    model = load_model(cfg)
+    info = C.machine("float64")
+    print(C.machine_line(info, mode), flush=True)
+    planner = Planner(cfg, model, batch=1)
+    refiner = Refiner(planner.cfg, model, batch=7)
+    rows: list[dict] = []
+    out = dict(mode=mode, machine=info, task=label, rows=rows)
+    for seed in range(n):
+        (res,) = planner.run([seed], explain=False)
+        if not res.success:
+            print(f"plan seed {seed}: no plan", flush=True)
+            continue
+        plan = as_plan(plan_arrays(res, planner.cfg, model))
+        rows.append(row_of("plan", seed, plan))
+        path, ri = refiner.refine(plan, RefineSettings(iterations=10, seed=seed))
+        rows.append(row_of("refined", seed, as_plan(refined_arrays(plan, path, ri))))
+    for dT in (0.5, 2.0):
+        task_cfg = with_dT(cfg, dT)
+        planner.set_task(task_cfg)
+        for seed in range(n_dT):
+            (res,) = planner.run([seed], explain=False)
+            if res.success:
+                rows.append(row_of(f"dT {dT:g}", seed, as_plan(plan_arrays(res, task_cfg, model))))
+    if n_4f:
+        cfg4 = load_config(C.ROOT / "configs" / "yashima4f.toml")
+        model4 = load_model(cfg4)
+        p4 = Planner(cfg4, model4, batch=1)
+        for seed in range(n_4f):
+            (res,) = p4.run([seed], explain=False)
+            if res.success:
+                rows.append(row_of("4 fingers", seed, as_plan(plan_arrays(res, p4.cfg, model4))))
+    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    C.publish(NAME, out, render, write_md=not args.no_md)
+    return out
+
+
+def render(o) -> str:
+    rows = o["rows"]
+    kinds = list(dict.fromkeys(r["kind"] for r in rows))
+    table = []
+    for kind in kinds:
+        rs = [r for r in rows if r["kind"] == kind]
+        worst = max(rs, key=lambda r: r["rel5"])
+        table.append([
+            kind, len(rs), f"{worst['rel5']:.1e} (seed {worst['seed']}, edge {worst['edge']}, "
+            f"sample {worst['sample']})", f"{max(r['rel7'] for r in rs):.1e}",
+            f"{min(min(r['dT']) for r in rs):.2f}-{max(max(r['dT']) for r in rs):.2f} s",
+            "met" if worst["rel5"] <= TARGET else "**not met**",
+        ])  # fmt: skip
+    return "\n".join([
+        "## Eq. (11) against Pinocchio (`bench/bench_eq11.py`, issue 20)", "",
+        C.machine_line(o["machine"], o["mode"]),
+        f"Task: {o['task']}. Per plan, the largest |tau - tau_id| / |tau_id| over its samples, "
+        "tau_id = Pinocchio RNEA(q, qd, qdd) + J^T f with qdd from five-sample differences of the "
+        "plan's qd inside each edge (seven-sample beside it); target <= 1e-4 at every sample.", "",
+        C.md_table(["plans", "n", "worst, 5-sample qdd", "worst, 7-sample qdd", "edge dT",
+                    "target"], table),
+    ])  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
