@@ -302,7 +302,12 @@ def cmd_sweep(args) -> int:
                 on_compiled=on_compiled,
             )
             print(
-                f"Ray: {info['workers']} workers, compilations per worker {info['compiles']}",
+                f"Ray: {info['workers']} workers, compilations per worker {info['compiles']}"
+                + (
+                    f", {info['lost']} tasks planned again after a lost worker"
+                    if info["lost"]
+                    else ""
+                ),
                 file=sys.stderr,
             )
         else:

@@ -589,7 +589,7 @@ def sample_accelerations(qd_window, h, idx, T: int):
     """
     W = qd_window
     C = W.shape[0] - 8
-    sample = idx[0] - 4 + jnp.arange(C + 8)
+    sample = idx[0] - 4 + jnp.arange(C + 8, dtype=idx.dtype)
     W = jnp.where(((sample >= 0) & (sample < T))[:, None], W, 0)
     shifted = [W[o : o + C] for o in range(9)]  # (C, J) each: offsets -4 .. 4
 
