@@ -277,8 +277,12 @@ def test_object_wrench_vs_body_frame_and_momentum(mass, axes, rot_i, rot, acc, o
     wb, ab = R.T @ omega, R.T @ alpha
     close(w[3:], R @ (I_body @ ab + np.cross(wb, I_body @ wb)))
     # d/dt of the angular momentum R(t) I R(t)^T omega(t), omega(t) = omega + alpha t, with
-    # R(t) = exp(omega t + alpha t^2 / 2) R (Magnus, O(t^3)): central differences
-    h = 1e-4
+    # R(t) = exp(omega t + alpha t^2 / 2) R (Magnus, O(t^3)): central differences. Both the
+    # difference and the Magnus truncation are second order, an error c h^2 with c up to ~1e2
+    # (relative) on this strategy's box: at h = 1e-4 the corners (|omega_i| = 5, |alpha_i| =
+    # 10, a 5 kg ellipsoid of 0.5 m axes) measured 0.99 of the 1e-6 below, at h = 1e-5 0.01 of
+    # it; float64 rounding adds eps |L| / h ~ 2e-11 relative.
+    h = 1e-5
 
     def L(t):
         Rt = _rot(omega * t + alpha * t * t / 2) @ R

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from jaxmanip.friction import (
@@ -31,6 +31,18 @@ SET = SolverSettings.default()
 MU, F_MIN, F_MAX, EPS = SET.mu, SET.f_min, SET.f_max, SET.eps
 RADII = (0.2, 0.2, 0.16)  # the paper's ellipsoid [m]
 KEYS = FORCE_KEYS
+
+# The accuracies the comparisons of optima below are derived from (see _objective_tolerance):
+# the solver's stopping rule (SolverSettings: a feasible verdict means |S (G f - w)| <= res_tol
+# (|S w| + F f_min), and the last ADMM step was within step_tol), and the reference's: Clarabel
+# stops at tol_gap_abs = tol_gap_rel = tol_feas = 1e-8 (its defaults); CLARABEL_RTOL is 100x
+# that, relative to 1 + |optimum|.
+RES_TOL, STEP_TOL = SET.res_tol, SET.step_tol
+CLARABEL_RTOL = 1e-6
+# A float64 scale recomputed here (numpy) from the solver's inputs differs from the solver's
+# own (XLA) by the rounding of a few operations, ~1e-16 relative: the relative allowance where
+# a solver's output meets its threshold on that scale.
+ROUNDING = 1e-12
 
 _soc = jax.jit(soc_projection)
 _cset = jax.jit(contact_set_projection)
@@ -209,34 +221,80 @@ def _instance(rng, slide=None, slipping=True, block=False, nq=9):
 
 
 def _contact_constraints(f, inst, mu=MU, f_min=F_MIN, f_max=F_MAX):
+    """The contact sets: truncated cones, and the rays of slipping contacts.
+
+    A ray is its equality alone: the cone it lies on is implied (``f_z >= f_min > 0``), and
+    stated as well it is active at every point of the ray, which left Clarabel at
+    'optimal_inaccurate' on 3 of 1000 random instances with a slipping contact."""
     cons = []
     for i in range(inst["G"].shape[1] // 3):
         fi = f[3 * i : 3 * i + 3]
-        cons += [cp.norm(fi[:2]) <= mu * fi[2], fi[2] >= f_min, fi[2] <= f_max]
+        cons += [fi[2] >= f_min, fi[2] <= f_max]
         speed = np.linalg.norm(inst["slip"][i])
         if inst["sliding"][i] and speed >= SET.slip_tol:
             cons.append(fi[:2] == -mu * inst["slip"][i] / speed * fi[2])
+        else:
+            cons.append(cp.norm(fi[:2]) <= mu * fi[2])
     return cons
 
 
 def _clarabel(inst):
-    """(status, f, objective) of the same problem by cvxpy + Clarabel."""
+    """(status, f, objective, lam) of the same problem by cvxpy + Clarabel; ``lam`` (6,) the
+    multiplier of ``G f = w`` (the optimum's sensitivity to the wrench)."""
     n = inst["G"].shape[1]
     f = cp.Variable(n)
     tau = inst["tau0"] + inst["Jc"].T @ f
     obj = 0.5 * cp.sum_squares(cp.multiply(np.sqrt(inst["W"]), tau)) + 0.5 * EPS * cp.sum_squares(f)
-    prob = cp.Problem(
-        cp.Minimize(obj), [inst["G"] @ f == inst["w"]] + _contact_constraints(f, inst)
-    )
+    wrench = inst["G"] @ f == inst["w"]
+    prob = cp.Problem(cp.Minimize(obj), [wrench] + _contact_constraints(f, inst))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         prob.solve(solver=cp.CLARABEL)
-    return prob.status, f.value, prob.value
+    return prob.status, f.value, prob.value, wrench.dual_value
 
 
 def _row_scale(G):
     length = np.sqrt(np.sum(G[3:] ** 2) / np.sum(G[:3] ** 2))
     return np.r_[1.0, 1.0, 1.0, np.full(3, 1 / length)]
+
+
+def _objective(sol):
+    """What the solver minimises, ``0.5 tau^T diag(W) tau + 0.5 eps |f|^2``, in float64 (shape
+    of ``sol.cost``)."""
+    f = np.asarray(sol.f, np.float64)
+    return 0.5 * np.asarray(sol.cost, np.float64) + 0.5 * EPS * np.sum(f**2, axis=-1)
+
+
+def _wrench_sensitivity(inst, lam):
+    """``|S^-1 lam|``: how much the optimum moves per N of the scaled wrench residual
+    ``|S (G f - w)|`` (``lam`` Clarabel's multiplier of ``G f = w``, in unscaled rows)."""
+    return float(np.linalg.norm(lam / _row_scale(inst["G"])))
+
+
+def _objective_tolerance(inst, lam, residual, value):
+    """How far the solver's objective may lie from the optimum ``value`` (Clarabel's), from
+    its stopping rule, for a solution with scaled wrench residual ``residual``.
+
+    - The residual: the returned ``f`` lies in the contact sets exactly (a projection) but
+      meets the wrench only within ``residual = |S (G f - w)|`` (a feasible verdict:
+      ``<= res_tol (|S w| + F f_min)``). It is the optimum of the problem with wrench ``G f``
+      at best, and the optimal value ``V`` is convex in the wrench with subgradient ``lam``, so
+      ``|obj(f) - V(w)| <= |S^-1 lam| residual`` to first order (exact below ``V``). A narrowed
+      cone (friction_margin) brings an instance nearer infeasibility, where ``lam`` is large:
+      objective errors up to 8.3e-4 of ``V`` measured on 1044 random instances with margins of
+      0.05..0.5 (solved with a margin), up to 1.4e-4 without one; so no fixed relative
+      tolerance is the solver's (a flat 2e-4 stood here before).
+    - Stopping: the last step was within ``step_tol`` (relative) of the one before; what that
+      leaves of the descent has no closed form, and is allowed ``step_tol |V|``, the rule's
+      own relative tolerance. Measured beyond the residual's term: at most 3.6e-6 of ``V``
+      (515 random instances, each with and without a margin; x86-64, AMD EPYC).
+    - Clarabel's own accuracy, ``CLARABEL_RTOL (1 + |V|)``.
+    """
+    return (
+        _wrench_sensitivity(inst, lam) * float(residual)
+        + STEP_TOL * abs(value)
+        + CLARABEL_RTOL * (1 + abs(value))
+    )
 
 
 def _distance(inst):
@@ -287,16 +345,18 @@ def oracle_set():
 
 
 def test_solver_matches_clarabel(oracle_set):
-    """Same verdict on all 73 instances; same optimum on the 48 feasible ones.
+    """Same verdict on all 73 instances; same optimum on the 48 feasible ones, within what the
+    stopping rule allows (_objective_tolerance).
 
     Worst gaps measured (x86-64 CPU, default settings: early exit, at most 200 steps),
     float64: verdict disagreements 0; relative objective gap 6.3e-5 (2.9e-9 when all 200
-    steps run, see test_early_exit_keeps_verdicts); force difference 3.1e-3 N (the cost is
-    flat along directions weighted only by eps; 7.1e-5 N after 200 steps); torque difference
-    6.2e-4 N m; least relative residual of an infeasible one 2.0e-2, never below its
-    distance to the reachable wrenches (least distance 1.8e-2). Feasible instances met the
-    tolerances after 40 steps (median), 80 at most. The tolerances below leave a factor of
-    about 3 or more.
+    steps run, see test_early_exit_keeps_verdicts), at most 0.31 of _objective_tolerance;
+    force difference 3.1e-3 N (the cost is flat along directions weighted only by eps; 7.1e-5
+    N after 200 steps); torque difference 6.2e-4 N m; least relative residual of an
+    infeasible one 2.0e-2, never below its distance to the reachable wrenches (least distance
+    1.8e-2). Feasible instances met the tolerances after 40 steps (median), 80 at most. The
+    force and torque tolerances are measured ones (no bound follows from the stopping rule:
+    the cost is flat along eps-weighted directions) with a factor of about 3.
     """
     insts, refs, sol = oracle_set
     ok = np.array([r[0] == cp.OPTIMAL for r in refs])
@@ -304,24 +364,28 @@ def test_solver_matches_clarabel(oracle_set):
     np.testing.assert_array_equal(np.asarray(sol.feasible), ok)
 
     f = np.asarray(sol.f)
-    obj = 0.5 * np.asarray(sol.cost) + 0.5 * EPS * np.sum(f**2, axis=1)
+    obj = _objective(sol)
     for k in np.nonzero(ok)[0]:
-        _, f_ref, v_ref = refs[k]
+        _, f_ref, v_ref, lam = refs[k]
         tau_ref = insts[k]["tau0"] + insts[k]["Jc"].T @ f_ref
-        assert abs(obj[k] - v_ref) <= 2e-4 * abs(v_ref), (k, obj[k], v_ref)
+        tol = _objective_tolerance(insts[k], lam, sol.residual[k], v_ref)
+        assert abs(obj[k] - v_ref) <= tol, (k, obj[k], v_ref, tol)
         np.testing.assert_allclose(f[k], f_ref, atol=1e-2)
         np.testing.assert_allclose(np.asarray(sol.tau)[k], tau_ref, atol=2e-3)
 
     scale = np.array([np.linalg.norm(_row_scale(i["G"]) * i["w"]) + 3 * F_MIN for i in insts])
     rel = np.asarray(sol.residual) / scale
-    assert np.all(rel[ok] <= SET.res_tol)
-    for k in np.nonzero(~ok)[0]:
-        assert rel[k] >= insts[k]["distance"] * (1 - 1e-6)
+    # the verdict's own test, recomputed here in numpy: equal up to the rounding of the scale
+    assert np.all(rel[ok] <= RES_TOL * (1 + ROUNDING))
+    for k in np.nonzero(~ok)[0]:  # Clarabel's distance is accurate to its tolerances
+        assert rel[k] >= insts[k]["distance"] - CLARABEL_RTOL
     assert not np.any(np.asarray(sol.converged)[~ok])
 
 
 def test_float32_same_verdict(oracle_set):
-    """float32 in, float32 out, finite, the same verdicts and nearly the same optimum."""
+    """float32 in, float32 out, finite, the same verdicts and nearly the same optimum: within
+    the stopping rule's allowance, as float64 (measured 6.3e-5 relative, 0.31 of it; float32's
+    rounding of the cost, ~1e-7 relative, is far inside step_tol)."""
     insts, refs, _ = oracle_set
     sol = _solve_batch(*_args(insts, np.float32), SET)
     for leaf in (sol.f, sol.tau, sol.cost, sol.residual, sol.margin):
@@ -330,10 +394,12 @@ def test_float32_same_verdict(oracle_set):
     ok = np.array([r[0] == cp.OPTIMAL for r in refs])
     np.testing.assert_array_equal(np.asarray(sol.feasible), ok)
     f = np.asarray(sol.f, np.float64)
-    obj = 0.5 * np.asarray(sol.cost, np.float64) + 0.5 * EPS * np.sum(f**2, axis=1)
+    obj = _objective(sol)
     for k in np.nonzero(ok)[0]:
-        assert abs(obj[k] - refs[k][2]) <= 2e-4 * abs(refs[k][2])  # early exit, as float64
-        np.testing.assert_allclose(f[k], refs[k][1], atol=1e-2)
+        _, f_ref, v_ref, lam = refs[k]
+        tol = _objective_tolerance(insts[k], lam, sol.residual[k], v_ref)
+        assert abs(obj[k] - v_ref) <= tol, (k, obj[k], v_ref, tol)
+        np.testing.assert_allclose(f[k], f_ref, atol=1e-2)
 
 
 def test_sliding_force_lies_on_the_ray(oracle_set):
@@ -383,8 +449,9 @@ def test_solution_invariants(seed, slide, block):
     S = _row_scale(inst["G"])
     res = np.linalg.norm(S * (inst["G"] @ f.reshape(-1) - inst["w"]))
     np.testing.assert_allclose(float(sol.residual), res, rtol=1e-9, atol=1e-12)
-    if bool(sol.feasible):
-        assert res <= SET.res_tol * (np.linalg.norm(S * inst["w"]) + 3 * F_MIN)
+    if bool(sol.feasible):  # the verdict's test (its scale recomputed in numpy)
+        scale = np.linalg.norm(S * inst["w"]) + 3 * F_MIN
+        assert float(sol.residual) <= RES_TOL * scale * (1 + ROUNDING)
         assert bool(sol.converged)
     assert 0 < int(sol.iterations) <= SET.outer_iterations * SET.inner_iterations
 
@@ -457,8 +524,9 @@ def test_nan_inputs_are_infeasible(where):
 
 def test_early_exit_keeps_verdicts(oracle_set):
     """The early exit changes no verdict on the 73 instances: every infeasible one is proved
-    so by the separating hyperplane (and no feasible one), in fewer steps; the cost stays
-    within 2e-4 of the one after all steps (measured 6.3e-5)."""
+    so by the separating hyperplane (and no feasible one), in fewer steps; the objective
+    stays within the two solutions' allowances (_objective_tolerance, each against Clarabel's
+    optimum) of the one after all steps (measured 6.3e-5 relative, 0.20 of the allowance)."""
     insts, refs, early = oracle_set
     full = _solve_batch(*_args(insts), SolverSettings.default(early_exit=False))
     ok = np.array([r[0] == cp.OPTIMAL for r in refs])
@@ -469,8 +537,11 @@ def test_early_exit_keeps_verdicts(oracle_set):
     it = np.asarray(early.iterations)
     assert np.all(it % SET.inner_iterations == 0) and it.max() < total
     assert np.all(it[~ok] < it[ok].max())  # proofs of infeasibility come early
-    c_e, c_f = np.asarray(early.cost)[ok], np.asarray(full.cost)[ok]
-    assert np.all(np.abs(c_e - c_f) <= 2e-4 * np.abs(c_f))
+    o_e, o_f = _objective(early), _objective(full)
+    for k in np.nonzero(ok)[0]:
+        _, _, v_ref, lam = refs[k]
+        tol = sum(_objective_tolerance(insts[k], lam, s.residual[k], v_ref) for s in (early, full))
+        assert abs(o_e[k] - o_f[k]) <= tol, (k, o_e[k], o_f[k], tol)
 
 
 @given(st.integers(0, 2**32 - 1), st.sampled_from([None, 0, 1]), st.floats(-2.0, 12.0))
@@ -483,7 +554,7 @@ def test_infeasibility_certificate_is_sound(seed, slide, scale):
     sol = _solve(*_one(inst), SET)
     if bool(sol.certified_infeasible):
         assert not bool(sol.feasible)
-        assert _distance(inst) > SET.res_tol
+        assert _distance(inst) > RES_TOL - CLARABEL_RTOL  # the reference, to its accuracy
 
 
 def test_inactive_solve_is_skipped():
@@ -545,7 +616,11 @@ def test_settings_are_pytrees_with_static_iteration_counts():
     assert SolverSettings.default(mu=0.3).mu == 0.3
 
 
-@given(st.integers(0, 2**32 - 1), st.sampled_from([None, 0, 2]), st.floats(0.05, 0.5))
+@given(seed=st.integers(0, 2**32 - 1), slide=st.sampled_from([None, 0, 2]), m=st.floats(0.05, 0.5))
+# Issue 20, item 2: on an AMD EPYC host the narrowed solve's cost (8.527031) came out below the
+# wider one's (8.527061), 3.5e-6 relative, against a 1e-6 allowance; both optima are in fact
+# equal (the margin does not bind there) and each solve is within its stopping rule.
+@example(seed=536870911, slide=0, m=0.25)
 def test_friction_margin_narrows_the_cones_not_the_rays(seed, slide, m):
     """A second formulation: margin m on mu is the solve with rolling cones of mu (1 - m) and
     the slipping rays of mu, i.e. the solve with mu' = mu (1 - m) whose slipping instance's ray
@@ -561,14 +636,32 @@ def test_friction_margin_narrows_the_cones_not_the_rays(seed, slide, m):
     if slide is not None:
         d = inst["slip"][slide] / np.linalg.norm(inst["slip"][slide])
         np.testing.assert_allclose(fa[slide, :2], -MU * d * fa[slide, 2], atol=1e-9)
-    if slide is None:  # all rolling: exactly the solve with mu (1 - m)
+    if slide is None:  # all rolling: exactly the solve with mu (1 - m), the same arithmetic
         b = _solve(*_one(inst), SolverSettings(mu=MU * (1 - m)))
         assert bool(a.feasible) == bool(b.feasible)
         np.testing.assert_allclose(np.asarray(a.f), np.asarray(b.f), atol=1e-12)
-    # a narrower set never lowers the optimum
+    # A narrower set never lowers the optimum: V_m(w) >= V(w) for the optimal values of the
+    # objective (what the solver minimises; its cost tau^T W tau alone leaves out eps |f|^2
+    # and need not follow). Each solve is only within its stopping rule of its own optimum,
+    # so the comparison is against Clarabel's wide optimum V with the allowance derived from
+    # it (_objective_tolerance): f_a lies in the narrowed sets and meets the wrench G f_a, so
+    # obj(f_a) >= V_m(G f_a) >= V(G f_a) >= V(w) - |S^-1 lam| |S (G f_a - w)| (V convex in the
+    # wrench, lam its subgradient, Clarabel's multiplier): a bound with no room for the
+    # solver's rounding or its stopping, only for Clarabel's accuracy: the wide problem's
+    # multiplier times the residual the narrowed solve stopped at (issue 20's example: 3.7e-6
+    # of V below it, the allowance 1.2e-4 of V).
+    if not bool(a.feasible):
+        return
+    status, _, v_wide, lam = _clarabel(inst)
+    assert status == cp.OPTIMAL  # feasible by construction: w = G f*
+    allowance = _wrench_sensitivity(inst, lam) * float(a.residual) + CLARABEL_RTOL * (1 + v_wide)
+    obj_a = float(_objective(a))
+    assert obj_a >= v_wide - allowance, (obj_a, v_wide, allowance)
+    # ... and the solver's own wide solve: below obj(f_a) by at most both allowances
     c = _solve(*_one(inst), SET)
-    if bool(a.feasible) and bool(c.feasible):
-        assert float(a.cost) >= float(c.cost) - 1e-6 * (1 + abs(float(c.cost)))
+    if bool(c.feasible):
+        tol_c = _objective_tolerance(inst, lam, c.residual, v_wide)
+        assert obj_a >= float(_objective(c)) - allowance - tol_c
 
 
 @given(st.integers(0, 10_000), st.sampled_from([None, 0, 2, (True, False, True)]), st.booleans())

@@ -7,8 +7,8 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pinocchio as pin
 import pytest
+from _oracles import PinOracle
 
 from jaxmanip.cli import main
 from jaxmanip.config import load_config, load_model
@@ -19,6 +19,9 @@ from jaxmanip.local_planner import Reason
 
 CFG = load_config()
 MODEL = load_model(CFG)
+# [N] a wrench recomputed here from the planner's forces (a few N) differs from the solver's own
+# by float64 rounding (~1e-15 N): the allowance where it meets the solver's threshold, 1000x.
+ROUNDING = 1e-12
 
 
 def _goal(angle, translation, axis=None):
@@ -37,20 +40,7 @@ def paper_goal():
 
 
 def _pin_static_torques(q, points, forces, gravity):
-    pm = pin.buildModelFromUrdf(MODEL.urdf_path)
-    pm.gravity.linear = np.asarray(gravity)
-    data = pm.createData()
-    idx = [pm.joints[pm.getJointId(n)].idx_q for n in MODEL.joint_names]
-    qp = np.zeros(pm.nq)
-    qp[idx] = q
-    tau = pin.computeGeneralizedGravity(pm, data, qp).copy()
-    pin.computeJointJacobians(pm, data, qp)
-    for i, leaf in enumerate(MODEL.leaf):
-        jid = pm.getJointId(MODEL.joint_names[leaf])
-        Jw = pin.getJointJacobian(pm, data, jid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        r = points[i] - data.oMi[jid].translation
-        tau += (Jw[:3] - np.cross(r, Jw[3:].T).T).T @ forces[i]
-    return tau[idx]
+    return PinOracle(MODEL, gravity=gravity).static_torques(q, points, forces)
 
 
 def test_held_postures_hold(paper_goal):
@@ -61,15 +51,24 @@ def test_held_postures_hold(paper_goal):
     assert g.feasible and len(held) >= 1 and g.best in held
     mu, m = CFG.contact.friction, CFG.object.mass
     weight = m * np.asarray(CFG.world.gravity)
+    res_bound = CFG.solver.tol_residual * (
+        np.linalg.norm(weight) + MODEL.n_fingers * CFG.contact.f_min
+    )
     for k in held:
         cs = contact_state(MODEL, np.asarray(CFG.object.radii), g.q[k], xg, Rg)
         np.testing.assert_allclose(cs.gap, 0.0, atol=CFG.contact.gap_tol)
         assert np.all(np.abs(cs.uv) <= np.asarray(MODEL.plate_size)[:, :2] / 2)
         assert np.all((g.q[k] >= MODEL.lower) & (g.q[k] <= MODEL.upper))
         f, c = g.force[k], g.point[k]
-        tol = 1e-3 * (1 + np.abs(f).max())
-        np.testing.assert_allclose(f.sum(0) + weight, 0.0, atol=tol)
-        np.testing.assert_allclose(np.cross(c - xg, f).sum(0), 0.0, atol=tol)
+        # Newton-Euler at rest: the net wrench (force, and moment over the grasp's length l)
+        # is the solve's residual |S (G f - w)|, which its feasible verdict (reason OK) bounds
+        # by res_tol (|S w| + F f_min), w = [-m g; 0]. The planner's settings stop at the first
+        # block where that holds, so this bound (1.0e-3 N here) is the solver's accuracy.
+        lever = c - xg
+        length = np.sqrt(2 * np.mean(np.sum(lever**2, axis=1)) / 3)  # |G_moment|_F / |G_force|_F
+        moment = np.cross(lever, f).sum(0)
+        error = np.hypot(np.linalg.norm(f.sum(0) + weight), np.linalg.norm(moment) / length)
+        assert error <= res_bound + ROUNDING, (k, error, res_bound)
         n = np.asarray(cs.frame)[:, :, 2]  # into the object
         f_n = np.sum(f * n, axis=1)
         f_t = np.linalg.norm(f - f_n[:, None] * n, axis=1)

@@ -7,13 +7,15 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-import pinocchio as pin
 import pytest
+from _oracles import PinOracle
 
 from jaxmanip.cli import main
 from jaxmanip.config import DEFAULT_CONFIG, load_config, load_model
 from jaxmanip.errors import ConfigError, JaxmanipError
 from jaxmanip.grasp import initial_grasp, initial_pose, resolve_task
+
+ROUNDING = 1e-12  # [N] float64 rounding of sums of a few forces of a few N (~1e-15), 1000x
 
 
 @pytest.fixture(scope="module")
@@ -46,38 +48,29 @@ def test_forces_hold_object(setup):
     assert np.all(np.hypot(f[:, 0], f[:, 1]) <= mu * f[:, 2] + 1e-9)
     np.testing.assert_allclose(g.margin, mu * f[:, 2] - np.hypot(f[:, 0], f[:, 1]), atol=1e-9)
     assert np.all(g.margin >= -1e-9)
+    # Newton-Euler at rest (eq. 10: w = [-m g; 0] about the centre). The net wrench of the
+    # contact forces is the solve's residual |S (G f - w)| (force rows in N, moment rows over
+    # the grasp's length l, friction.solve_forces), which its feasible verdict bounds by
+    # res_tol (|S w| + F f_min): the solver's stated accuracy (all steps run here, measured
+    # 2e-15 N), not a fixed atol. The identity itself holds to float64 rounding.
     weight = cfg.object.mass * np.asarray(cfg.world.gravity)
-    np.testing.assert_allclose(g.force_world.sum(0) + weight, 0.0, atol=1e-6)
     x0 = np.asarray(cfg.task.init_position)
-    moment = np.cross(g.contacts.point - x0, g.force_world).sum(0)
-    np.testing.assert_allclose(moment, 0.0, atol=1e-6)
+    lever = g.contacts.point - x0
+    length = np.sqrt(2 * np.mean(np.sum(lever**2, axis=1)) / 3)  # |G_moment|_F / |G_force|_F
+    net = g.force_world.sum(0) + weight
+    moment = np.cross(lever, g.force_world).sum(0)
+    wrench_error = np.hypot(np.linalg.norm(net), np.linalg.norm(moment) / length)
+    np.testing.assert_allclose(wrench_error, g.residual, rtol=0, atol=ROUNDING)
+    F = len(f)
+    assert g.residual <= cfg.solver.tol_residual * (np.linalg.norm(weight) + F * cfg.contact.f_min)
 
 
 def test_torques_match_pinocchio(setup):
     cfg, model, g = setup
-    pm = pin.buildModelFromUrdf(model.urdf_path)
-    pm.gravity.linear = np.asarray(cfg.world.gravity)
-    data = pm.createData()
-    qp = np.zeros(pm.nq)
-    idx = {}
-    for j, name in enumerate(model.joint_names):
-        jid = pm.getJointId(name)
-        idx[j] = pm.joints[jid].idx_q
-        qp[idx[j]] = g.q[j]
-    g_pin = pin.computeGeneralizedGravity(pm, data, qp)
-    pin.computeJointJacobians(pm, data, qp)
-    pin.updateFramePlacements(pm, data)
-    tau = g_pin.copy()
-    for i, leaf in enumerate(model.leaf):
-        jid = pm.getJointId(model.joint_names[leaf])
-        Jw = pin.getJointJacobian(pm, data, jid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-        # shift the linear part from the joint origin to the contact point
-        r = g.contacts.point[i] - data.oMi[jid].translation
-        Jv = Jw[:3] - np.cross(r, Jw[3:].T).T
-        tau += Jv.T @ g.force_world[i]
-    perm = np.array([idx[j] for j in range(model.n_joints)])
-    np.testing.assert_allclose(g.tau, tau[perm], atol=1e-9)
-    np.testing.assert_allclose(g.gravity_tau, g_pin[perm], atol=1e-9)
+    orc = PinOracle(model, gravity=cfg.world.gravity)
+    tau = orc.static_torques(g.q, g.contacts.point, g.force_world)
+    np.testing.assert_allclose(g.tau, tau, atol=1e-9)
+    np.testing.assert_allclose(g.gravity_tau, orc.gravity_torques(g.q), atol=1e-9)
     assert np.all(np.abs(g.tau) <= model.effort)
 
 

@@ -26,6 +26,7 @@ from jaxmanip.tree import Planner
 pytestmark = pytest.mark.slow
 CONFIG = Path(__file__).resolve().parents[1] / "configs" / "yashima4f.toml"
 SEED = 0
+ROUNDING = 1e-12  # [N] float64 rounding of sums of a few forces of a few N (~1e-15), 1000x
 
 BASE = load_config(CONFIG)
 CFG = dataclasses.replace(
@@ -57,9 +58,13 @@ def test_initial_grasp_holds(model):
     g = initial_grasp(CFG, model)
     assert g.feasible and g.ik_residual < 1e-3
     assert np.all(g.force[:, 2] >= CFG.contact.f_min) and np.all(g.margin > 0)
-    np.testing.assert_allclose(
-        g.force_world.sum(0), -CFG.object.mass * np.asarray(CFG.world.gravity), atol=1e-6
-    )
+    # The net force's error is within the solve's wrench residual (its force rows), which the
+    # feasible verdict bounds by res_tol (|w| + F f_min): the solver's stated accuracy (all
+    # steps run, measured 2e-15 N), up to float64 rounding (ROUNDING [N]).
+    weight = CFG.object.mass * np.asarray(CFG.world.gravity)
+    assert np.linalg.norm(g.force_world.sum(0) + weight) <= g.residual + ROUNDING
+    F = model.n_fingers
+    assert g.residual <= CFG.solver.tol_residual * (np.linalg.norm(weight) + F * CFG.contact.f_min)
     assert np.all(np.abs(g.tau) <= np.asarray(model.effort))
 
 
