@@ -15,11 +15,11 @@ import numpy as np
 import pytest
 
 from jaxmanip.check import check_plan
+from jaxmanip.collision import rect_distance
 from jaxmanip.config import load_config, load_model
 from jaxmanip.contact import admissible_modes, mode_name
 from jaxmanip.geometry import so3_exp
 from jaxmanip.grasp import initial_grasp
-from jaxmanip.local_planner import rect_distance
 from jaxmanip.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.tree import Planner
 

@@ -1,0 +1,178 @@
+"""Collision geometry of the clearance check (Reason.COLLISION; DESIGN sections 1 and 4, not in
+the paper): exact distances between segments and between rectangles, the plates of every two
+fingers (their two large faces), a separating-axis lower bound that clears most samples
+cheaply, and the batched plate check REACHABLE runs.
+
+Pure functions of arrays and the static hand model, traceable, not jitted here (their jitted
+callers: :func:`jaxmanip.local_planner.geometric_checks`, :func:`jaxmanip.local_planner.reachable`,
+and ``jaxmanip check``, which measures the plates with :func:`plate_distances`);
+:func:`plate_pairs` is host-side (it fixes shapes).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .hand import HandModel, plate_boxes
+from .linalg import safe_normalize
+
+
+def segment_distance(p1, q1, p2, q2):
+    """Distance between the segments [p1, q1] and [p2, q2] (..., 3) -> (...): the closest points
+    with both parameters clamped to [0, 1] (Ericson, Real-Time Collision Detection 5.1.9).
+    Part of the clearance check (Reason.COLLISION; not in the paper). Traceable, not jitted
+    here; broadcasts over leading axes."""
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = jnp.sum(d1 * d1, -1)
+    e = jnp.sum(d2 * d2, -1)
+    b = jnp.sum(d1 * d2, -1)
+    c = jnp.sum(d1 * r, -1)
+    f = jnp.sum(d2 * r, -1)
+    tiny = jnp.finfo(r.dtype).tiny
+    denom = a * e - b * b
+    parallel = denom <= 1e-12 * a * e
+    s = jnp.where(parallel, 0.0, jnp.clip((b * f - c * e) / jnp.where(parallel, 1.0, denom), 0, 1))
+    t = (b * s + f) / jnp.maximum(e, tiny)
+    s = jnp.where(t < 0, jnp.clip(-c / jnp.maximum(a, tiny), 0, 1), s)
+    s = jnp.where(t > 1, jnp.clip((b - c) / jnp.maximum(a, tiny), 0, 1), s)
+    t = jnp.clip(t, 0, 1)
+    d = (p1 + s[..., None] * d1) - (p2 + t[..., None] * d2)
+    return jnp.sqrt(jnp.sum(d * d, -1))
+
+
+def _point_rect_distance(p, c, axes, half):
+    """Distance from points p (..., 3) to the rectangle centred at c (3,) with in-plane axes
+    axes[0], axes[1] and normal axes[2] (rows of (3, 3)), half extents half (2,)."""
+    local = jnp.einsum("ka,...a->...k", axes, p - c)
+    out = jnp.maximum(jnp.abs(local[..., :2]) - half, 0.0)
+    return jnp.sqrt(jnp.sum(out * out, -1) + local[..., 2] ** 2)
+
+
+def _segment_crosses_rect(p, q, c, axes, half):
+    """Whether the segments [p, q] (..., 3) pass through the rectangle (as in
+    :func:`_point_rect_distance`) across its plane."""
+    wp = jnp.einsum("a,...a->...", axes[2], p - c)
+    wq = jnp.einsum("a,...a->...", axes[2], q - c)
+    across = (wp * wq <= 0) & (wp != wq)
+    s = wp / jnp.where(across, wp - wq, 1.0)
+    x = p + s[..., None] * (q - p)
+    uv = jnp.einsum("ka,...a->...k", axes[:2], x - c)
+    return across & jnp.all(jnp.abs(uv) <= half, -1)
+
+
+def rect_distance(ca, axes_a, half_a, cb, axes_b, half_b):
+    """Exact distance between two rectangles in space (0 where they intersect): centre (3,),
+    rows of axes (3, 3) the two in-plane axes and the normal, half extents (2,). The closest
+    points of two convex polygons are a vertex and a face or two edges, and intersecting ones
+    have an edge of one crossing the other. Returns () in the inputs' dtype. Part of the
+    clearance check (Reason.COLLISION; not in the paper). Traceable, not jitted here."""
+
+    def corners(c, axes, half):
+        sgn = jnp.asarray([[1, 1], [-1, 1], [-1, -1], [1, -1]], c.dtype)
+        return c + (sgn * half) @ axes[:2]
+
+    va, vb = corners(ca, axes_a, half_a), corners(cb, axes_b, half_b)
+    ea, eb = jnp.roll(va, -1, axis=0), jnp.roll(vb, -1, axis=0)
+    d_edges = segment_distance(va[:, None], ea[:, None], vb[None], eb[None])  # (4, 4)
+    d_vert = jnp.minimum(
+        jnp.min(_point_rect_distance(va, cb, axes_b, half_b)),
+        jnp.min(_point_rect_distance(vb, ca, axes_a, half_a)),
+    )
+    crossing = jnp.any(_segment_crosses_rect(va, ea, cb, axes_b, half_b)) | jnp.any(
+        _segment_crosses_rect(vb, eb, ca, axes_a, half_a)
+    )
+    return jnp.where(crossing, 0.0, jnp.minimum(jnp.min(d_edges), d_vert))
+
+
+def plate_pairs(model: HandModel) -> tuple:
+    """Index pairs (a, b), a < b, of the plates of different fingers: a tuple of (int, int),
+    F (F - 1) / 2 of them. Host-side (static: it fixes :func:`plate_distances`' shape)."""
+    F = model.n_fingers
+    return tuple((a, b) for a in range(F) for b in range(a + 1, F))
+
+
+def plate_distances(model: HandModel, link_R, link_p):
+    """Distances (len(plate_pairs),) between the plates of every two fingers at link frames
+    ``link_R`` (J, 3, 3), ``link_p`` (J, 3): exact, between each plate's two large faces (the
+    contact face and the one behind it, each a rectangle), the least of the four face pairs.
+    The point samples of :func:`jaxmanip.params.body_points` alone missed plates of
+    neighbouring fingers coming within a millimetre of each other between the samples. Part of
+    the clearance check (Reason.COLLISION; DESIGN section 1, not in the paper). Traceable, not
+    jitted here."""
+    pairs = plate_pairs(model)
+    if not pairs:
+        return jnp.zeros((0,), link_p.dtype)
+    dt = link_p.dtype
+    Rb, pb = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
+    size = jnp.asarray(model.plate_size, dt)
+    axes = jnp.swapaxes(Rb, -1, -2)  # rows: plate x, y, z (face normal) in {U}
+    half = size[:, :2] / 2
+    hz = size[:, 2] / 2
+    centres = jnp.stack([pb + hz[:, None] * axes[:, 2], pb - hz[:, None] * axes[:, 2]], 1)
+    ia = np.asarray([a for a, _ in pairs for _ in range(4)])
+    ib = np.asarray([b for _, b in pairs for _ in range(4)])
+    sa = np.asarray([0, 0, 1, 1] * len(pairs))
+    sb = np.asarray([0, 1, 0, 1] * len(pairs))
+    d = jax.vmap(rect_distance)(
+        centres[ia, sa], axes[ia], half[ia], centres[ib, sb], axes[ib], half[ib]
+    )
+    return jnp.min(d.reshape(len(pairs), 4), axis=1)
+
+
+def plate_separation_bound(model: HandModel, link_R, link_p):
+    """Lower bounds (len(plate_pairs),) on the distances of :func:`plate_distances`, at link
+    frames link_R (J, 3, 3), link_p (J, 3): the separating-axis gap of the two plate boxes
+    (both faces :func:`plate_distances` measures lie on the box), the most over seven axes (the
+    line between the box centres and each box's three axes); the gap of two convex sets along
+    any unit axis is at most their distance. Traceable."""
+    pairs = plate_pairs(model)
+    dt = link_p.dtype
+    if not pairs:
+        return jnp.zeros((0,), dt)
+    ia = np.asarray([a for a, _ in pairs], dtype=int)
+    ib = np.asarray([b for _, b in pairs], dtype=int)
+    Rb, centre = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
+    half = jnp.asarray(model.plate_size, dt) / 2  # (F, 3)
+    d = centre[ib] - centre[ia]  # (P, 3)
+    line = safe_normalize(d)[:, None, :]  # (P, 1, 3)
+    axes = jnp.concatenate([line, jnp.swapaxes(Rb[ia], 1, 2), jnp.swapaxes(Rb[ib], 1, 2)], 1)
+    extent = lambda R, h: jnp.sum(jnp.abs(jnp.einsum("pkx,pxi->pki", axes, R)) * h[:, None], -1)  # noqa: E731
+    gap = jnp.abs(jnp.einsum("pkx,px->pk", axes, d)) - extent(Rb[ia], half[ia])
+    gap = gap - extent(Rb[ib], half[ib])  # (P, 7)
+    return jnp.max(gap, axis=-1)
+
+
+def plates_clear(model: HandModel, clearance, link_R, link_p, live=None):
+    """Whether the plates of every two fingers are ``clearance`` apart, for a batch of B
+    instants: link frames link_R (B, J, 3, 3), link_p (B, J, 3) -> (B,) bool, sample by sample
+    the answer of ``plate_distances(...) >= clearance`` (True, unchecked, where ``live`` (B,)
+    bool is False: samples whose answer the caller does not read).
+
+    :func:`plate_separation_bound` first, for all samples; the exact :func:`plate_distances`
+    (per plate pair four face pairs of 16 segment distances, 8 vertex-face distances and 8
+    crossing tests: most of the geometric checks' flops; issue 15) only for the live samples it
+    does not clear: those are gathered, ``min(B, max(8, B // 64))`` at a time, and their answers
+    scattered back (on the paper task under 0.1 % of samples need it, so most chunks run no
+    round at all). Traceable, not jitted here (:func:`integrate_and_check` calls it)."""
+    B = link_p.shape[0]
+    if not plate_pairs(model):
+        return jnp.ones((B,), bool)
+    bound = jax.vmap(lambda R, p: plate_separation_bound(model, R, p))(link_R, link_p)
+    # a margin well above the exact distances' round-off (coordinates of order 1 m), so that
+    # the bound decides only where the exact check would agree, in float32 too
+    margin = 1e3 * jnp.finfo(link_p.dtype).eps
+    need = ~jnp.all(bound > clearance + margin, axis=-1)  # NaN: needs the exact answer too
+    if live is not None:
+        need = need & live
+    cap = min(B, max(8, B // 64))
+    order = jnp.argsort(~need, stable=True)  # the samples that need it first
+    rounds = (jnp.sum(need) + cap - 1) // cap
+
+    def round_(r, ok):
+        idx = jax.lax.dynamic_slice(order, (jnp.minimum(r * cap, B - cap),), (cap,))
+        d = jax.vmap(lambda R, p: plate_distances(model, R, p))(link_R[idx], link_p[idx])
+        return ok.at[idx].set(jnp.where(need[idx], jnp.all(d >= clearance, -1), ok[idx]))
+
+    return jax.lax.fori_loop(0, rounds, round_, jnp.ones((B,), bool))
