@@ -19,12 +19,21 @@ edge's end): the check asks of a plan what its samples can show, and no more.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import dynamics, ellipsoid
+from .contact import ROLLING, SLIDING, mode_name
+from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
 from .planfile import plan_model
+
+if TYPE_CHECKING:
+    from .config import Config
+    from .hand import HandModel
 
 # Tolerances (SI). Seven-sample differences over a 51-sample edge of 0.5-2 s have errors well
 # below 1e-6 of the quantities here where the motion is resolved; the absolute bounds leave a
@@ -65,11 +74,13 @@ class Check:
 
 def _derivative_matrix(t, points: int) -> np.ndarray:
     """D (n, n) with ``D @ x`` the derivative at each of n samples t (n,) of the polynomial through
-    the ``points`` samples nearest to it (a window kept inside [0, n), centred where it fits)."""
+    the ``points`` samples nearest to it (a window kept inside [0, n), centred where it fits);
+    an edge of fewer samples uses all it has (order n - 1; a single sample: derivative 0)."""
     n = len(t)
-    if n < points:
-        raise ValueError(f"an edge of {n} samples is too short for {points}-sample differences")
+    points = min(points, n)
     D = np.zeros((n, n))
+    if n < 2:
+        return D
     for s in range(n):
         lo = min(max(s - points // 2, 0), n - points)
         h = (t[lo + points - 1] - t[lo]) / (points - 1)
@@ -85,7 +96,8 @@ def sample_derivative(x, t, edge, points: int = POINTS) -> np.ndarray:
     """d/dt of sampled x (K, ...) at times t (K,), edge by edge (edge (K,) int): the derivative
     of the polynomial through the ``points`` samples nearest inside the same edge (order
     ``points - 1``; one-sided windows at the edge ends, never across a subgoal, where velocities
-    and forces may jump). Host-side (numpy); the plan's edges need at least ``points`` samples."""
+    and forces may jump; an edge shorter than ``points`` samples uses all of them). Host-side
+    (numpy)."""
     x = np.asarray(x, float)
     out = np.zeros_like(x)
     for e in np.unique(edge):
@@ -105,254 +117,366 @@ def angular_velocity(R, t, edge, points: int = POINTS) -> np.ndarray:
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class PlanSamples:
+    """What the checks of :func:`check_plan` share, computed once from a read plan by
+    :func:`_plan_samples` (host-side numpy, float64). Shapes: K samples, E edges, F fingers,
+    J joints, L links. Velocities and accelerations are the check's own
+    :func:`sample_derivative` differences within each edge."""
+
+    plan: dict  # the read plan (meta, nodes)
+    cfg: Config
+    model: HandModel
+    t: np.ndarray  # (K,) sample times
+    edge: np.ndarray  # (K,) int, the edge of each sample
+    x: np.ndarray  # (K, 3) object position
+    R: np.ndarray  # (K, 3, 3) object rotation
+    q: np.ndarray  # (K, J)
+    qd: np.ndarray  # (K, J)
+    tau: np.ndarray  # (K, J)
+    c: np.ndarray  # (K, F, 3) contact points
+    n: np.ndarray  # (K, F, 3) contact normals (the plates')
+    f: np.ndarray  # (K, F, 3) contact forces on the object
+    mode: np.ndarray  # (E, F) each edge's contact modes (ROLLING / SLIDING)
+    mode_kf: np.ndarray  # (K, F) the mode of each sample's edge
+    radii: np.ndarray  # (3,) object semi-axes
+    g: np.ndarray  # (3,) gravity
+    Rl: np.ndarray  # (K, L, 3, 3) link rotations (forward kinematics)
+    pl: np.ndarray  # (K, L, 3) link origins
+    frame: np.ndarray  # (K, F, 3, 3) plate frames, columns u, v, normal
+    face: np.ndarray  # (K, F, 3) plate face centres
+    r: np.ndarray  # (K, F, 3) contact points relative to the object's centre, c - x
+    c_local: np.ndarray  # (K, F, 3) contact points in the object's frame
+    fn: np.ndarray  # (K, F) normal force f . n
+    ft: np.ndarray  # (K, F, 3) tangential force
+    ftn: np.ndarray  # (K, F) |ft|
+    v_obj: np.ndarray  # (K, 3) object velocity
+    w_obj: np.ndarray  # (K, 3) object angular velocity in {U}
+    a_obj: np.ndarray  # (K, 3) object acceleration
+    alpha_obj: np.ndarray  # (K, 3) object angular acceleration
+    v_rel: np.ndarray  # (K, F, 3) object minus finger velocity at the contact points
+    v_n: np.ndarray  # (K, F) its normal part v_rel . n
+    v_t: np.ndarray  # (K, F, 3) its tangential part
+
+    @property
+    def meta(self) -> dict:
+        return self.plan["meta"]
+
+    @property
+    def n_edges(self) -> int:
+        return len(self.mode)
+
+
 def check_plan(plan: dict) -> list[Check]:
     """Re-verify a read plan (:func:`~jaxmanip.planfile.read_plan`) from its own samples and
     the model its meta names; one :class:`Check` per property. Host-side; computes in float64
     inside a ``jax.enable_x64`` context, leaving the process's setting as it was."""
     with jax.enable_x64(True):
-        return _check_plan(plan)
+        s = _plan_samples(plan)
+        return [check(s) for check in _CHECKS]
 
 
-def _check_plan(plan: dict) -> list[Check]:
-    from . import dynamics, ellipsoid
-    from .contact import mode_name
-    from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
+def _result(name: str, ok, detail: str, margin=None) -> Check:
+    return Check(name, bool(ok), detail, None if margin is None else float(margin))
 
+
+def _finger_jacobians(model: HandModel, Rk, pk, ck) -> list[jax.Array]:
+    """The (3, J) point Jacobians of each finger's leaf link at its contact point ck (F, 3)."""
+    return [
+        point_jacobian_from_frames(model, Rk, pk, leaf, ck[i])
+        for i, leaf in enumerate(list(model.leaf))
+    ]
+
+
+def _plan_samples(plan: dict) -> PlanSamples:
+    """The shared samples of ``plan`` (call inside ``jax.enable_x64``)."""
     cfg, model = plan_model(plan)
-    meta = plan["meta"]
     t, edge = plan["t"], plan["edge"]
     x, R = plan["object_pos"], plan["object_rot"]
-    q, qd, tau = plan["q"], plan["qd"], plan["tau"]
     c, n, f = plan["contact_point"], plan["contact_normal"], plan["contact_force"]
-    mode = plan["mode"]
-    K, F = c.shape[:2]
+    qd = plan["qd"]
     radii = np.asarray(cfg.object.radii)
-    mu, f_min = cfg.contact.friction, cfg.contact.f_min
-    mu_cone = mu * (1.0 - cfg.contact.friction_margin)  # rolling cones with the plan's margin
-    g = np.asarray(cfg.world.gravity)
-    m = cfg.object.mass
-    out: list[Check] = []
+    fk = jax.jit(jax.vmap(lambda qq: forward_kinematics(model, qq)))
+    Rl, pl = (np.asarray(a) for a in fk(jnp.asarray(plan["q"])))
+    frame, face = (
+        np.asarray(a)
+        for a in jax.vmap(lambda a, b: plate_frames(model, a, b))(jnp.asarray(Rl), jnp.asarray(pl))
+    )
+    r = c - x[:, None, :]
+    fn = np.einsum("kfa,kfa->kf", f, n)
+    ft = f - fn[..., None] * n
+    v_obj = sample_derivative(x, t, edge)
+    w_obj = angular_velocity(R, t, edge)
+    v_o = v_obj[:, None, :] + np.cross(w_obj[:, None, :], r)
 
-    def add(name, ok, detail, margin=None):
-        out.append(Check(name, bool(ok), detail, None if margin is None else float(margin)))
+    def finger_vel(Rk, pk, ck, qdk):
+        return jnp.stack([J @ qdk for J in _finger_jacobians(model, Rk, pk, ck)])
 
-    # counts
-    names = [mode_name(mm) for mm in mode]
+    v_rel = v_o - np.asarray(
+        jax.jit(jax.vmap(finger_vel))(
+            jnp.asarray(Rl), jnp.asarray(pl), jnp.asarray(c), jnp.asarray(qd)
+        )
+    )
+    v_n = np.einsum("kfa,kfa->kf", v_rel, n)
+    return PlanSamples(
+        plan=plan,
+        cfg=cfg,
+        model=model,
+        t=t,
+        edge=edge,
+        x=x,
+        R=R,
+        q=plan["q"],
+        qd=qd,
+        tau=plan["tau"],
+        c=c,
+        n=n,
+        f=f,
+        mode=plan["mode"],
+        mode_kf=plan["mode"][edge],
+        radii=radii,
+        g=np.asarray(cfg.world.gravity),
+        Rl=Rl,
+        pl=pl,
+        frame=frame,
+        face=face,
+        r=r,
+        c_local=np.einsum("kba,kfb->kfa", R, r),
+        fn=fn,
+        ft=ft,
+        ftn=np.linalg.norm(ft, axis=-1),
+        v_obj=v_obj,
+        w_obj=w_obj,
+        a_obj=sample_derivative(v_obj, t, edge),
+        alpha_obj=sample_derivative(w_obj, t, edge),
+        v_rel=v_rel,
+        v_n=v_n,
+        v_t=v_rel - v_n[..., None] * n,
+    )
+
+
+def _check_counts(s: PlanSamples) -> Check:
+    meta = s.meta
+    names = [mode_name(mm) for mm in s.mode]
     switches = sum(a != b for a, b in zip(names[:-1], names[1:], strict=True))
     ok = (
         meta.get("edges") == len(names)
         and meta.get("mode_sequence") == names
         and meta.get("switches") == switches
     )
-    add(
+    return _result(
         "counts",
         ok,
         f"{len(names)} edges, modes {' -> '.join(names)}, {switches} switches "
         f"(meta: {meta.get('edges')}, {meta.get('mode_sequence')}, {meta.get('switches')})",
     )
-    # continuity at subgoals and rest at the nodes
-    E = len(names)
+
+
+def _check_continuity(s: PlanSamples) -> Check:
+    """Continuity at the subgoals and rest at the nodes."""
+    E, edge, x, R, tol = s.n_edges, s.edge, s.x, s.R, TOL["continuity"]
+    nodes_pos, nodes_rot = s.plan["nodes_pos"], s.plan["nodes_rot"]
     bad = []
     for e in range(E):
         idx = np.nonzero(edge == e)[0]
         if len(idx) < 2 or np.any(np.diff(idx) != 1):
             bad.append(f"edge {e} samples not contiguous")
             continue
-        if not np.allclose(
-            x[idx[0]], plan["nodes_pos"][e], atol=TOL["continuity"]
-        ) or not np.allclose(R[idx[0]], plan["nodes_rot"][e], atol=TOL["continuity"]):
+        if not np.allclose(x[idx[0]], nodes_pos[e], atol=tol) or not np.allclose(
+            R[idx[0]], nodes_rot[e], atol=tol
+        ):
             bad.append(f"edge {e} does not start at node {e}")
         if e == E - 1 and (
-            not np.allclose(x[idx[-1]], plan["nodes_pos"][E], atol=TOL["continuity"])
-            or not np.allclose(R[idx[-1]], plan["nodes_rot"][E], atol=TOL["continuity"])
+            not np.allclose(x[idx[-1]], nodes_pos[E], atol=tol)
+            or not np.allclose(R[idx[-1]], nodes_rot[E], atol=tol)
         ):
             bad.append("the last edge does not end at the goal")
         if e > 0:
             prev = np.nonzero(edge == e - 1)[0][-1]
-            for k_, arr in (("q", q), ("object_pos", x), ("object_rot", R)):
-                if not np.allclose(arr[prev], arr[idx[0]], atol=TOL["continuity"]):
+            for k_, arr in (("q", s.q), ("object_pos", x), ("object_rot", R)):
+                if not np.allclose(arr[prev], arr[idx[0]], atol=tol):
                     bad.append(f"{k_} jumps between edges {e - 1} and {e}")
-        if np.max(np.abs(qd[idx[[0, -1]]])) > TOL["rest"]:
+        if np.max(np.abs(s.qd[idx[[0, -1]]])) > TOL["rest"]:
             bad.append(f"hand not at rest at the ends of edge {e}")
-    add(
+    return _result(
         "continuity",
         not bad,
         "; ".join(bad) or f"{E} edges join at their subgoals, hand at rest there",
     )
 
-    # kinematics from the model
-    fk = jax.jit(jax.vmap(lambda qq: forward_kinematics(model, qq)))
-    Rl, pl = (np.asarray(a) for a in fk(jnp.asarray(q)))
-    frame, face = (
-        np.asarray(a)
-        for a in jax.vmap(lambda a, b: plate_frames(model, a, b))(jnp.asarray(Rl), jnp.asarray(pl))
-    )
-    local = np.einsum("kba,kfb->kfa", R, c - x[:, None, :])
-    lvl = np.asarray(ellipsoid.level(jnp.asarray(radii), jnp.asarray(local)))
-    add(
+
+def _check_contact_on_object(s: PlanSamples) -> Check:
+    lvl = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(s.c_local)))
+    return _result(
         "contact on object",
         np.max(np.abs(lvl - 1)) <= TOL["surface"],
         f"max |level - 1| = {np.max(np.abs(lvl - 1)):.1e}",
     )
-    gap = np.einsum("kfa,kfa->kf", c - face, frame[:, :, :, 2])
-    add(
+
+
+def _check_contact_on_plate(s: PlanSamples) -> Check:
+    gap = np.einsum("kfa,kfa->kf", s.c - s.face, s.frame[:, :, :, 2])
+    gap_tol = s.cfg.contact.gap_tol
+    return _result(
         "contact on plate",
-        np.max(np.abs(gap)) <= cfg.contact.gap_tol,
-        f"max plate distance {np.max(np.abs(gap)):.1e} m (tol {cfg.contact.gap_tol:g})",
+        np.max(np.abs(gap)) <= gap_tol,
+        f"max plate distance {np.max(np.abs(gap)):.1e} m (tol {gap_tol:g})",
     )
-    uv = np.stack([np.einsum("kfa,kfa->kf", c - face, frame[:, :, :, i]) for i in (0, 1)], -1)
-    half = np.asarray(model.plate_size)[:, :2] / 2
+
+
+def _check_contact_inside_plate(s: PlanSamples) -> Check:
+    uv = np.stack([np.einsum("kfa,kfa->kf", s.c - s.face, s.frame[:, :, :, i]) for i in (0, 1)], -1)
+    half = np.asarray(s.model.plate_size)[:, :2] / 2
     inside = np.all(np.abs(uv) <= half[None] + 1e-9)
-    add(
+    return _result(
         "contact inside plate",
         inside,
-        f"max |u|/half {np.max(np.abs(uv[..., 0]) / half[None, :, 0]):.3f}, max |v|/half {np.max(np.abs(uv[..., 1]) / half[None, :, 1]):.3f}",
+        f"max |u|/half {np.max(np.abs(uv[..., 0]) / half[None, :, 0]):.3f}, "
+        f"max |v|/half {np.max(np.abs(uv[..., 1]) / half[None, :, 1]):.3f}",
         1.0 - np.max(np.abs(uv) / half[None]),
     )
-    nerr = np.max(np.abs(frame[:, :, :, 2] - n))
-    n_out = local / radii**2
-    n_out = np.einsum("kab,kfb->kfa", R, n_out / np.linalg.norm(n_out, axis=-1, keepdims=True))
-    nerr = max(nerr, np.max(np.abs(n_out + n)))
-    add(
+
+
+def _check_contact_normals(s: PlanSamples) -> Check:
+    nerr = np.max(np.abs(s.frame[:, :, :, 2] - s.n))
+    n_out = s.c_local / s.radii**2
+    n_out = np.einsum("kab,kfb->kfa", s.R, n_out / np.linalg.norm(n_out, axis=-1, keepdims=True))
+    nerr = max(nerr, np.max(np.abs(n_out + s.n)))
+    return _result(
         "contact normals",
         nerr <= TOL["normal"],
         f"max error {nerr:.1e} (plate normal = -object normal = contact_normal)",
     )
-    # cones
-    fn = np.einsum("kfa,kfa->kf", f, n)
-    ft = f - fn[..., None] * n
-    ftn = np.linalg.norm(ft, axis=-1)
+
+
+def _check_friction_cones(s: PlanSamples) -> Check:
+    contact = s.cfg.contact
+    mu, f_min, margin = contact.friction, contact.f_min, contact.friction_margin
+    mu_cone = mu * (1.0 - margin)  # rolling cones with the plan's margin
+    fn, ftn = s.fn, s.ftn
     slack = np.min(mu * fn - ftn)
-    rolling_kf = mode[edge] == 0  # (K, F)
-    roll_slack = np.min((mu_cone * fn - ftn)[rolling_kf]) if rolling_kf.any() else 0.0
-    add(
+    rolling = s.mode_kf == ROLLING
+    roll_slack = np.min((mu_cone * fn - ftn)[rolling]) if rolling.any() else 0.0
+    return _result(
         "friction cones",
         slack >= -TOL["cone"] and roll_slack >= -TOL["cone"] and np.min(fn) >= f_min - TOL["cone"],
         f"min mu f_n - |f_t| = {slack:.2e} N"
         + (
-            f", rolling: min mu (1 - m) f_n - |f_t| = {roll_slack:.2e} N (m = {cfg.contact.friction_margin:g})"
-            if cfg.contact.friction_margin > 0
+            f", rolling: min mu (1 - m) f_n - |f_t| = {roll_slack:.2e} N (m = {margin:g})"
+            if margin > 0
             else ""
         )
         + f", min f_n = {np.min(fn):.3f} N (f_min {f_min:g})",
         slack,
     )
-    # contact velocities (finite differences of poses; finger via the model's Jacobians)
-    v_obj = sample_derivative(x, t, edge)
-    w_obj = angular_velocity(R, t, edge)
-    v_o = v_obj[:, None, :] + np.cross(w_obj[:, None, :], c - x[:, None, :])
-    leaves = list(model.leaf)
 
-    def finger_vel(Rk, pk, ck, qdk):
-        return jnp.stack(
-            [
-                point_jacobian_from_frames(model, Rk, pk, leaf, ck[i]) @ qdk
-                for i, leaf in enumerate(leaves)
-            ]
-        )
 
-    v_f = np.asarray(
-        jax.jit(jax.vmap(finger_vel))(
-            jnp.asarray(Rl), jnp.asarray(pl), jnp.asarray(c), jnp.asarray(qd)
-        )
+def _check_no_slip(s: PlanSamples) -> Check:
+    rolling = s.mode_kf != SLIDING
+    worst = np.max(np.linalg.norm(s.v_rel, axis=-1)[rolling]) if rolling.any() else 0.0
+    return _result(
+        "no slip (rolling)", worst <= TOL["slip_rolling"], f"max |v_rel| = {worst:.2e} m/s"
     )
-    v_rel = v_o - v_f
-    v_n = np.einsum("kfa,kfa->kf", v_rel, n)
-    v_t = v_rel - v_n[..., None] * n
-    sliding = mode[edge] == 1  # (K, F)
-    rolling = ~sliding
-    worst_roll = np.max(np.linalg.norm(v_rel, axis=-1)[rolling]) if rolling.any() else 0.0
-    add(
-        "no slip (rolling)",
-        worst_roll <= TOL["slip_rolling"],
-        f"max |v_rel| = {worst_roll:.2e} m/s",
-    )
-    add(
+
+
+def _check_normal_velocity(s: PlanSamples) -> Check:
+    v_n = s.v_n
+    return _result(
         "normal velocity",
         np.max(np.abs(v_n)) <= TOL["slip_normal"],
         f"max |v_n| = {np.max(np.abs(v_n)):.2e} m/s",
     )
-    slipping = sliding & (
-        np.linalg.norm(v_t, axis=-1) > 10 * cfg.contact.slip_tol + TOL["slip_rolling"]
+
+
+def _check_sliding_friction(s: PlanSamples) -> Check:
+    v_t = s.v_t
+    mu, fn, ftn = s.cfg.contact.friction, s.fn, s.ftn
+    slipping = (s.mode_kf == SLIDING) & (
+        np.linalg.norm(v_t, axis=-1) > 10 * s.cfg.contact.slip_tol + TOL["slip_rolling"]
     )
-    if slipping.any():
-        cosang = -np.einsum("kfa,kfa->kf", ft, v_t)[slipping] / (
-            ftn[slipping] * np.linalg.norm(v_t, axis=-1)[slipping] + 1e-300
-        )
-        on_edge = np.max(np.abs(ftn - mu * fn)[slipping])
-        add(
-            "sliding friction",
-            np.min(cosang) >= TOL["friction_angle"] and on_edge <= 1e-6 + 1e-6 * np.max(fn),
-            f"{int(slipping.sum())} slipping samples: min cos(-f_t, v_t) = {np.min(cosang):.4f}, max ||f_t| - mu f_n| = {on_edge:.1e} N",
-        )
-    else:
-        add("sliding friction", True, "no slipping samples")
-    # Newton-Euler of the object (eq. 10), accelerations by finite differences
-    a = sample_derivative(v_obj, t, edge)
-    alpha = sample_derivative(w_obj, t, edge)
-    I_body = np.diag(
-        m
-        / 5
-        * np.array(
-            [
-                radii[1] ** 2 + radii[2] ** 2,
-                radii[0] ** 2 + radii[2] ** 2,
-                radii[0] ** 2 + radii[1] ** 2,
-            ]
-        )
+    if not slipping.any():
+        return _result("sliding friction", True, "no slipping samples")
+    cosang = -np.einsum("kfa,kfa->kf", s.ft, v_t)[slipping] / (
+        ftn[slipping] * np.linalg.norm(v_t, axis=-1)[slipping] + 1e-300
     )
-    Iw = np.einsum("kab,bc,kdc->kad", R, I_body, R)
-    res_f = f.sum(1) + m * g - m * a
-    res_m = np.cross(c - x[:, None, :], f).sum(1) - (
-        np.einsum("kab,kb->ka", Iw, alpha) + np.cross(w_obj, np.einsum("kab,kb->ka", Iw, w_obj))
+    on_edge = np.max(np.abs(ftn - mu * fn)[slipping])
+    return _result(
+        "sliding friction",
+        np.min(cosang) >= TOL["friction_angle"] and on_edge <= 1e-6 + 1e-6 * np.max(fn),
+        f"{int(slipping.sum())} slipping samples: min cos(-f_t, v_t) = {np.min(cosang):.4f}, "
+        f"max ||f_t| - mu f_n| = {on_edge:.1e} N",
     )
-    add(
+
+
+def _check_object_newton_euler(s: PlanSamples) -> Check:
+    """Newton-Euler of the object (eq. 10), accelerations by the check's differences."""
+    m, w = s.cfg.object.mass, s.w_obj
+    I_body = np.asarray(ellipsoid.inertia(jnp.asarray(s.radii), m))
+    Iw = np.einsum("kab,bc,kdc->kad", s.R, I_body, s.R)
+    res_f = s.f.sum(1) + m * s.g - m * s.a_obj
+    res_m = np.cross(s.r, s.f).sum(1) - (
+        np.einsum("kab,kb->ka", Iw, s.alpha_obj) + np.cross(w, np.einsum("kab,kb->ka", Iw, w))
+    )
+    return _result(
         "object Newton-Euler",
         np.max(np.abs(res_f)) <= TOL["force_balance"]
         and np.max(np.abs(res_m)) <= TOL["moment_balance"],
         f"max force residual {np.max(np.abs(res_f)):.2e} N, moment {np.max(np.abs(res_m)):.2e} N m",
     )
-    # hand dynamics (eq. 11): tau = M qdd + C qd + g_H + sum J_i^T f_i
-    qdd, qdd5, qdd9 = (sample_derivative(qd, t, edge, p) for p in (POINTS, POINTS - 2, POINTS + 2))
+
+
+def _hand_torques(s: PlanSamples, qdd_list) -> list[np.ndarray]:
+    """(K, J) ``M qdd + C qd + g_H + sum J_i^T f_i`` for each qdd (K, J) of ``qdd_list``."""
+    model, g = s.model, jnp.asarray(s.g)
 
     def hand_tau(qk, qdk, qddk, Rk, pk, ck, fk_):
-        tau0 = dynamics.inverse_dynamics(model, qk, qdk, qddk, jnp.asarray(g))
-        for i, leaf in enumerate(leaves):
-            tau0 = tau0 + point_jacobian_from_frames(model, Rk, pk, leaf, ck[i]).T @ fk_[i]
+        tau0 = dynamics.inverse_dynamics(model, qk, qdk, qddk, g)
+        for i, J in enumerate(_finger_jacobians(model, Rk, pk, ck)):
+            tau0 = tau0 + J.T @ fk_[i]
         return tau0
 
     hand_tau_k = jax.jit(jax.vmap(hand_tau))
-    others = tuple(jnp.asarray(v) for v in (Rl, pl, c, f))
-    tau_ref, tau_ref5, tau_ref9 = (
-        np.asarray(hand_tau_k(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(a_), *others))
-        for a_ in (qdd, qdd5, qdd9)
-    )
-    err = np.linalg.norm(tau - tau_ref, axis=1)
+    others = tuple(jnp.asarray(v) for v in (s.Rl, s.pl, s.c, s.f))
+    return [
+        np.asarray(hand_tau_k(jnp.asarray(s.q), jnp.asarray(s.qd), jnp.asarray(a_), *others))
+        for a_ in qdd_list
+    ]
+
+
+def _check_hand_dynamics(s: PlanSamples) -> Check:
+    """Eq. (11), ``tau = M qdd + C qd + g_H + sum J_i^T f_i``, within the differences' spread."""
+    qdd_list = [sample_derivative(s.qd, s.t, s.edge, p) for p in (POINTS, POINTS - 2, POINTS + 2)]
+    tau_ref, tau_ref5, tau_ref9 = _hand_torques(s, qdd_list)
+    err = np.linalg.norm(s.tau - tau_ref, axis=1)
     scale = np.linalg.norm(tau_ref, axis=1)
     # M (qdd - qdd5), M (qdd - qdd9): the spread of the fits, the differences' own uncertainty
     unc = np.maximum(*(np.linalg.norm(tau_ref - x, axis=1) for x in (tau_ref5, tau_ref9)))
     tol = TOL["hand_dynamics_rtol"] * scale + 2 * unc + TOL["hand_dynamics_atol"]
     k = int(np.argmax(err / tol))
-    add(
+    return _result(
         "hand dynamics (eq. 11)",
         bool(np.all(err <= tol)),
         f"max |tau - tau_ref| / |tau_ref| = {np.max(err / np.maximum(scale, 1e-300)):.1e}, "
-        f"worst against its tolerance at sample {k} (edge {int(edge[k])}): {err[k] / scale[k]:.1e} "
+        f"worst against its tolerance at sample {k} (edge {int(s.edge[k])}): {err[k] / scale[k]:.1e} "
         f"<= {TOL['hand_dynamics_rtol']:g} + 2 x {unc[k] / scale[k]:.1e} (the spread of the "
         f"{POINTS - 2}- to {POINTS + 2}-sample qdd); tau_ref = M qdd + C qd + g_H + J^T f, qdd by "
         f"{POINTS}-sample differences of qd",
     )
-    # clearance (DESIGN section 4): plates of different fingers (exact face distances), the
-    # point samples of the links between fingers and against the object, as the planner checks
+
+
+def _check_clearance(s: PlanSamples) -> Check:
+    """DESIGN section 4: plates of different fingers (exact face distances), the point samples
+    of the links between fingers and against the object, as the planner checks."""
     from .local_planner import plate_distances
     from .params import body_points
 
-    clr = cfg.contact.clearance
+    model, Rl, pl = s.model, s.Rl, s.pl
+    clr = s.cfg.contact.clearance
     d_plates = np.asarray(
         jax.jit(jax.vmap(lambda a, b: plate_distances(model, a, b)))(
             jnp.asarray(Rl), jnp.asarray(pl)
         )
-    ).reshape(K, -1)
+    ).reshape(len(s.t), -1)
     links, pts_local, finger, on_obj, between = body_points(model)
     pts = np.einsum("kpab,pb->kpa", Rl[:, links], pts_local) + pl[:, links]
     ia, ib = np.nonzero(
@@ -362,30 +486,57 @@ def _check_plan(plan: dict) -> list[Check]:
         & np.triu(np.ones((len(links),) * 2, dtype=bool), 1)
     )
     d_pts = np.linalg.norm(pts[:, ia] - pts[:, ib], axis=-1)
-    d_fingers = min(np.min(d_plates, initial=np.inf), np.min(d_pts, initial=np.inf))
-    obj_local = np.einsum("kba,kpb->kpa", R, pts[:, on_obj] - x[:, None, :])
-    lvl_links = np.asarray(ellipsoid.level(jnp.asarray(radii), jnp.asarray(obj_local)))
+    d_plates_min = np.min(d_plates, initial=np.inf)
+    d_fingers = min(d_plates_min, np.min(d_pts, initial=np.inf))
+    obj_local = np.einsum("kba,kpb->kpa", s.R, pts[:, on_obj] - s.x[:, None, :])
+    lvl_links = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(obj_local)))
     lvl_min = np.min(lvl_links, initial=np.inf)
-    add(
+    return _result(
         "clearance",
-        d_fingers >= clr - 1e-9 and lvl_min >= 1.0 + clr / np.max(radii) - 1e-9,
-        f"min finger-finger distance {d_fingers * 1000:.1f} mm (plates {np.min(d_plates, initial=np.inf) * 1000:.1f} mm), "
+        d_fingers >= clr - 1e-9 and lvl_min >= 1.0 + clr / np.max(s.radii) - 1e-9,
+        f"min finger-finger distance {d_fingers * 1000:.1f} mm (plates {d_plates_min * 1000:.1f} mm), "
         f"links vs object: min level {lvl_min:.4f} (clearance {clr * 1000:g} mm)",
     )
-    # limits
-    lo, hi, eff = (np.asarray(a) for a in (model.lower, model.upper, model.effort))
-    add(
+
+
+def _check_joint_limits(s: PlanSamples) -> Check:
+    q, lo, hi = s.q, np.asarray(s.model.lower), np.asarray(s.model.upper)
+    margin = np.min(np.minimum(q - lo, hi - q))
+    return _result(
         "joint limits",
         np.all((q >= lo - 1e-9) & (q <= hi + 1e-9)),
-        f"min margin {np.min(np.minimum(q - lo, hi - q)):.3f} rad",
-        np.min(np.minimum(q - lo, hi - q)),
+        f"min margin {margin:.3f} rad",
+        margin,
     )
-    scale = 1.0 - cfg.hand.effort_margin  # the plan's declared headroom
-    add(
+
+
+def _check_torque_limits(s: PlanSamples) -> Check:
+    eff = np.asarray(s.model.effort)
+    scale = 1.0 - s.cfg.hand.effort_margin  # the plan's declared headroom
+    ratio = np.max(np.abs(s.tau) / eff)
+    return _result(
         "torque limits",
-        np.all(np.abs(tau) <= scale * eff + 1e-9),
-        f"max |tau|/effort = {np.max(np.abs(tau) / eff):.3f}"
-        + (f" (planned within {scale:g})" if scale < 1 else ""),
-        1.0 - np.max(np.abs(tau) / eff),
+        np.all(np.abs(s.tau) <= scale * eff + 1e-9),
+        f"max |tau|/effort = {ratio:.3f}" + (f" (planned within {scale:g})" if scale < 1 else ""),
+        1.0 - ratio,
     )
-    return out
+
+
+# The checks of check_plan, in the order of its lines.
+_CHECKS: tuple[Callable[[PlanSamples], Check], ...] = (
+    _check_counts,
+    _check_continuity,
+    _check_contact_on_object,
+    _check_contact_on_plate,
+    _check_contact_inside_plate,
+    _check_contact_normals,
+    _check_friction_cones,
+    _check_no_slip,
+    _check_normal_velocity,
+    _check_sliding_friction,
+    _check_object_newton_euler,
+    _check_hand_dynamics,
+    _check_clearance,
+    _check_joint_limits,
+    _check_torque_limits,
+)

@@ -159,6 +159,18 @@ class SimModel:
     mu: float
 
 
+def _inertia64(radii: np.ndarray, mass: float) -> np.ndarray:
+    """(3, 3) :func:`jaxmanip.ellipsoid.inertia` of the object in float64 whatever the process's
+    x64 setting, back as numpy."""
+    import jax
+    import jax.numpy as jnp
+
+    from . import ellipsoid
+
+    with jax.enable_x64(True):
+        return np.asarray(ellipsoid.inertia(jnp.asarray(radii, jnp.float64), mass))
+
+
 def build_model(plan: dict, settings, perturbation: Perturbation = Perturbation()) -> SimModel:
     """The MuJoCo model of the plan's hand and object under ``perturbation``."""
     mujoco = _mujoco()
@@ -199,16 +211,11 @@ def build_model(plan: dict, settings, perturbation: Perturbation = Perturbation(
             raise JaxmanipError(f"replay: leaf link {name!r} must carry exactly one collision box")
         plates[name][0].name = f"plate{k}"
 
-    a, b, c = radii
     body = spec.worldbody.add_body(name="object")
     body.add_freejoint(name="object_free")
     body.explicitinertial = True
     body.mass = mass
-    body.inertia = [
-        mass / 5 * (b * b + c * c),
-        mass / 5 * (a * a + c * c),
-        mass / 5 * (a * a + b * b),
-    ]
+    body.inertia = np.diag(_inertia64(radii, mass))
     body.ipos = [0.0, 0.0, 0.0]
     og = body.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=radii)
     og.contype, og.conaffinity = 0, 2
