@@ -711,25 +711,31 @@ def _refine_options(p, prefix: str = "") -> None:
     )
 
 
+TASK_CONFIG = "task config TOML (default: the paper's task)"
+
+
+def _config_option(p, help: str = TASK_CONFIG) -> None:
+    """The ``--config PATH`` option of a command (one definition for all of them)."""
+    p.add_argument("--config", default=None, help=help)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="jaxmanip", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     g = sub.add_parser("grasp", help="solve and print the initial grasp and its statics")
-    g.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
+    _config_option(g)
     g.set_defaults(func=cmd_grasp)
     gl = sub.add_parser(
         "goal",
         help="whether the goal pose admits a static grasp (exit 1 when none of the postures "
         "tried holds it)",
     )
-    gl.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
+    _config_option(gl)
     gl.set_defaults(func=cmd_goal)
     p_plan = sub.add_parser(
         "plan", help="plan one seed on a task (default: the paper's) and print its Table II row"
     )
-    p_plan.add_argument(
-        "--config", default=None, help="task config TOML (default: the paper's task)"
-    )
+    _config_option(p_plan)
     p_plan.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p_plan.add_argument("--out", default=None, help="write the plan file (.npz) here")
     p_plan.add_argument("--rerun", default=None, help="write a rerun recording (.rrd) here")
@@ -744,7 +750,7 @@ def build_parser() -> argparse.ArgumentParser:
         "sweep",
         help="plan many seeds, over a grid of config overrides too; one JSON line per task",
     )
-    sw.add_argument("--config", default=None, help="task config TOML (default: the paper's task)")
+    _config_option(sw)
     sw.add_argument("--seeds", required=True, help="START:STOP, N, or N,M,...")
     sw.add_argument(
         "--batch",
@@ -859,11 +865,7 @@ def build_parser() -> argparse.ArgumentParser:
         "exit 1 outside the [replay] tolerances",
     )
     rp.add_argument("plan", help="plan file (.npz)")
-    rp.add_argument(
-        "--config",
-        default=None,
-        help="take the [replay] section from this config (default: the plan's own)",
-    )
+    _config_option(rp, "take the [replay] section from this config (default: the plan's own)")
     rp.add_argument("--json", default=None, help="write the figures (per edge, at the goal) here")
     rp.add_argument(
         "--rerun", default=None, help="write a recording of the replay over the plan (.rrd) here"

@@ -235,6 +235,22 @@ class Config:
         return Path(self.hand.urdf)
 
 
+# The keys that decide the compiled programs' shapes: configs differing in one need another
+# planner (Planner.set_task refuses them; a study starts a planner per value).
+SHAPE_KEYS = ("trajectory.steps", "planner.capacity", "hand.urdf")
+
+
+def config_value(cfg: Config, key: str) -> Any:
+    """The value of a dotted ``section.key`` of a config (host-side)."""
+    section, name = key.split(".")
+    return getattr(getattr(cfg, section), name)
+
+
+def shape_key(cfg: Config) -> tuple:
+    """The values of :data:`SHAPE_KEYS` in ``cfg``: equal for configs one compiled planner serves."""
+    return tuple(config_value(cfg, k) for k in SHAPE_KEYS)
+
+
 _SECTIONS = {f.name: f.type for f in dataclasses.fields(Config) if f.name != "path"}
 _SECTION_TYPES = {
     "hand": HandSection,

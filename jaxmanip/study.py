@@ -11,7 +11,7 @@ configuration, and ``--resume`` skips the (point, seed) pairs already recorded.
 
 Points that differ only in traced numbers (goal, friction, tolerances, search options, ...)
 share one compiled planner (``Planner.set_task``); keys that fix compiled shapes
-(:data:`SHAPE_KEYS`) start a new planner for their points.
+(:data:`jaxmanip.config.SHAPE_KEYS`) start a new planner for their points.
 """
 
 from __future__ import annotations
@@ -25,9 +25,6 @@ from collections.abc import Sequence
 
 from .config import Config
 from .errors import ConfigError, JaxmanipError
-
-# Keys that decide the compiled programs' shapes: points differing in one need another planner.
-SHAPE_KEYS = ("trajectory.steps", "planner.capacity", "hand.urdf")
 
 
 def _split_values(text: str) -> list[str]:
@@ -167,10 +164,6 @@ def config_hash(cfg: Config) -> str:
         pass
     text = json.dumps(data, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def shape_key(cfg: Config) -> tuple:
-    return (cfg.trajectory.steps, cfg.planner.capacity, cfg.hand.urdf)
 
 
 def task_groups(points: list[dict], seeds: list[int], batch: int, done=frozenset()) -> list:

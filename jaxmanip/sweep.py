@@ -92,7 +92,7 @@ def record(
 
 class TaskRunner:
     """Plans (grid point, seeds) groups of a study in this process: one compiled Planner per
-    set of shape-deciding keys (:data:`jaxmanip.study.SHAPE_KEYS`), moved between the points
+    set of shape-deciding keys (:data:`jaxmanip.config.SHAPE_KEYS`), moved between the points
     that share it by ``Planner.set_task`` (nothing recompiles there). ``on_compiled(seconds)``
     after each compilation."""
 
@@ -110,8 +110,8 @@ class TaskRunner:
         """(Refiner, settings) for ``cfg``'s planner shape (compiled once), or None."""
         if self.refine is None:
             return None
+        from .config import shape_key
         from .refine import Refiner
-        from .study import shape_key
 
         key = shape_key(cfg)
         if key not in self.refiners:
@@ -122,7 +122,7 @@ class TaskRunner:
         return self.refiners[key], self.refine[1]
 
     def planner_for(self, cfg):
-        from .study import shape_key
+        from .config import shape_key
         from .tree import Planner
 
         key = shape_key(cfg)

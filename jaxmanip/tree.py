@@ -36,7 +36,7 @@ import numpy as np
 
 from . import geometry
 from ._pytree import pytree_dataclass
-from .config import Config
+from .config import SHAPE_KEYS, Config, shape_key
 from .contact import mode_name
 from .errors import JaxmanipError
 from .grasp import goal_pose, initial_grasp, initial_pose, resolve_task
@@ -423,12 +423,7 @@ class Planner:
         planner's in every number (goal, init, object, friction, tolerances, search options)
         but not in what decides the compiled shapes (trajectory.steps, planner.capacity, the
         hand). Raises JaxmanipError naming what differs. Host-side; compiles nothing."""
-        old = self.cfg
-        for key, a, b in (
-            ("trajectory.steps", old.trajectory.steps, cfg.trajectory.steps),
-            ("planner.capacity", old.planner.capacity, cfg.planner.capacity),
-            ("hand.urdf", old.hand.urdf, cfg.hand.urdf),
-        ):
+        for key, a, b in zip(SHAPE_KEYS, shape_key(self.cfg), shape_key(cfg), strict=True):
             if a != b:
                 raise JaxmanipError(
                     f"{cfg.path}: {key} = {b} differs from the compiled planner's {a}; "
