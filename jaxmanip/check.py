@@ -467,7 +467,7 @@ def _check_hand_dynamics(s: PlanSamples) -> Check:
 def _check_clearance(s: PlanSamples) -> Check:
     """DESIGN section 4: plates of different fingers (exact face distances), the point samples
     of the links between fingers and against the object, as the planner checks."""
-    from .local_planner import plate_distances
+    from .collision import plate_distances
     from .params import body_points
 
     model, Rl, pl = s.model, s.Rl, s.pl

@@ -47,7 +47,9 @@ def test_the_import_reader_sees_every_form():
     assert {"dynamics", "ellipsoid", "friction", "collision", "contact", "hand"} <= (
         imported_modules("local_planner")
     )
-    assert {"planfile", "dynamics", "ellipsoid", "hand", "params"} <= imported_modules("check")
+    assert {"planfile", "dynamics", "ellipsoid", "hand", "params", "collision"} <= (
+        imported_modules("check")
+    )
 
 
 @pytest.mark.parametrize("name", KERNELS)
