@@ -1,5 +1,6 @@
-"""Test oracles shared by the kinematics and dynamics tests: Pinocchio loaded from the same URDF
-(joints mapped to our file order by name) and a random branching URDF tree."""
+"""Test oracles shared by the kinematics, dynamics, statics and local-planner tests: Pinocchio
+loaded from the same URDF (joints mapped to our file order by name; the one Pinocchio oracle of
+the tests) and a random branching URDF tree."""
 
 from __future__ import annotations
 
@@ -14,10 +15,14 @@ from jaxmanip.hand import rpy_matrix
 class PinOracle:
     """Pinocchio model of the same URDF, with our joint order mapped to Pinocchio's by name."""
 
-    def __init__(self, hm, urdf_path):
+    def __init__(self, hm, urdf_path=None, gravity=None):
+        """``hm``: our HandModel; ``urdf_path``: its URDF (default ``hm.urdf_path``);
+        ``gravity`` (3,): Pinocchio's gravity vector (default Pinocchio's, (0, 0, -9.81))."""
         self.hm = hm
-        self.pm = pin.buildModelFromUrdf(str(urdf_path))
+        self.pm = pin.buildModelFromUrdf(str(hm.urdf_path if urdf_path is None else urdf_path))
         pm = self.pm
+        if gravity is not None:
+            pm.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
         assert pm.njoints - 1 == hm.n_joints  # joint 0 is Pinocchio's "universe"
         self.jid = [pm.getJointId(name) for name in hm.joint_names]
         assert all(0 < j < pm.njoints for j in self.jid)
@@ -61,6 +66,64 @@ class PinOracle:
     def crba(self, q):
         M = pin.crba(self.pm, self.data, self.q(q))
         return self.ours2(np.triu(M) + np.triu(M, 1).T)  # Pinocchio fills the upper triangle
+
+    def rnea(self, q, v, a):
+        """Inverse dynamics tau (J,) = M(q) a + C(q, v) v + g(q), our joint order."""
+        return self.ours(pin.rnea(self.pm, self.data, self.q(q), self.v(v), self.v(a)))
+
+    def gravity_torques(self, q):
+        """g(q) (J,), our joint order."""
+        return self.ours(pin.computeGeneralizedGravity(self.pm, self.data, self.q(q)))
+
+    # -- the plates (the leaf links' collision boxes) and contacts on them -------------------
+
+    def leaf_poses(self, q):
+        """(F, 3, 3), (F, 3): the leaf (plate) link frames in {U}."""
+        pin.forwardKinematics(self.pm, self.data, self.q(q))
+        jids = [self.jid[leaf] for leaf in self.hm.leaf]
+        Rs = np.stack([self.data.oMi[j].rotation for j in jids])
+        ps = np.stack([self.data.oMi[j].translation for j in jids])
+        return Rs, ps
+
+    @property
+    def half(self):
+        """(F, 3) the plate boxes' half sizes."""
+        return np.asarray(self.hm.plate_size) / 2
+
+    def plates(self, q):
+        """Plate frames (F, 3, 3) (z out of the face, into the object) and face centres (F, 3)."""
+        Rl, pl = self.leaf_poses(q)
+        Rb = Rl @ np.asarray(self.hm.plate_R)
+        face = pl + np.einsum("fab,fb->fa", Rl, np.asarray(self.hm.plate_p))
+        return Rb, face + Rb[:, :, 2] * self.half[:, 2:3]
+
+    def link_poses(self, q):
+        """(J, 3, 3), (J, 3): every link's frame in {U} (link k is the child of joint k)."""
+        pin.forwardKinematics(self.pm, self.data, self.q(q))
+        Rs = np.stack([self.data.oMi[j].rotation for j in self.jid])
+        ps = np.stack([self.data.oMi[j].translation for j in self.jid])
+        return Rs, ps
+
+    def point_jacobians(self, q, points):
+        """(F, 3, J) linear Jacobians (our joint order) of each leaf's material point at
+        points[i]: Pinocchio's joint Jacobian (LOCAL_WORLD_ALIGNED) shifted to the point."""
+        pin.computeJointJacobians(self.pm, self.data, self.q(q))  # also runs forward kinematics
+        out = []
+        for i, leaf in enumerate(self.hm.leaf):
+            j = self.jid[leaf]
+            Jw = pin.getJointJacobian(self.pm, self.data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            r = np.asarray(points[i]) - self.data.oMi[j].translation
+            out.append(self.cols(Jw[:3] - np.cross(r, Jw[3:].T).T))
+        return np.stack(out)
+
+    def contact_torque(self, q, points, forces):
+        """sum_i J_i(c_i)^T f_i (J,), our joint order: the torques that carry the contact forces
+        ``forces`` (F, 3) (on the fingers' plates, in {U}) at ``points`` (F, 3)."""
+        return np.einsum("faj,fa->j", self.point_jacobians(q, points), np.asarray(forces))
+
+    def static_torques(self, q, points, forces):
+        """g(q) + sum_i J_i(c_i)^T f_i (J,): the torques of a posture held at rest."""
+        return self.gravity_torques(q) + self.contact_torque(q, points, forces)
 
 
 def random_tree_urdf(seed: int) -> str:

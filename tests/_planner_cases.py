@@ -61,16 +61,22 @@ def lowered_during(fn):
     return out, lowered
 
 
+def cli_argv(args) -> list[str]:
+    """The command line of ``python -m jaxmanip ARGS`` (this interpreter)."""
+    return [sys.executable, "-m", "jaxmanip", *map(str, args)]
+
+
+def cli_env() -> dict[str, str]:
+    """The environment of a CLI child process: this one's, on the CPU whatever it says."""
+    return {**os.environ, "JAX_PLATFORMS": "cpu"}
+
+
 def run_cli(args, timeout=900, **kw) -> subprocess.CompletedProcess:
-    """``python -m jaxmanip ARGS`` in a child process on the CPU, output captured as text."""
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    """``python -m jaxmanip ARGS`` in a child process on the CPU, output captured as text: the
+    one runner of the command line for the tests (``cli_argv`` and ``cli_env`` for a child
+    that must be started and stopped by hand)."""
     return subprocess.run(
-        [sys.executable, "-m", "jaxmanip", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=timeout,
-        **kw,
+        cli_argv(args), capture_output=True, text=True, env=cli_env(), timeout=timeout, **kw
     )
 
 

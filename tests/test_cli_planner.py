@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import re
 import signal
 import subprocess
@@ -13,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _planner_cases import one_line_error, run_cli, write_config
+from _planner_cases import cli_argv, cli_env, one_line_error, run_cli, write_config
 
 from jaxmanip.cli import main, parse_seeds
 from jaxmanip.errors import JaxmanipError
@@ -179,25 +178,11 @@ def test_sweep_killed_then_resumed(tmp_path):
         assert sum(rej["near -> rand"]["RRR"].values()) == rec["candidates"]
 
     part = tmp_path / "part.jsonl"
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "jaxmanip",
-            "sweep",
-            "--config",
-            str(cfg),
-            "--seeds",
-            "1:4",
-            "--batch",
-            "1",
-            "--out",
-            str(part),
-        ],
+        cli_argv(["sweep", "--config", cfg, "--seeds", "1:4", "--batch", "1", "--out", part]),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        env=env,
+        env=cli_env(),
     )
     deadline = time.time() + 900
     while time.time() < deadline and proc.poll() is None:

@@ -3,13 +3,11 @@ through ``jaxmanip grasp`` (exit status 2, no traceback)."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 import tomllib
 from pathlib import Path
 
 import pytest
+from _planner_cases import run_cli
 
 from jaxmanip.cli import main
 from jaxmanip.config import DEFAULT_CONFIG, load_config, parse_config
@@ -179,14 +177,7 @@ def test_cli_exit_status_and_no_traceback(tmp_path):
     """The installed entry point, as a user runs it: one line on stderr, status 2."""
     path = tmp_path / "cfg.toml"
     path.write_text(dump(_set(base_data(), "object.mass", -1.0)))
-    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
-    r = subprocess.run(
-        [sys.executable, "-m", "jaxmanip", "grasp", "--config", str(path)],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=120,
-    )
+    r = run_cli(["grasp", "--config", path], timeout=120)
     assert r.returncode == 2
     assert (
         r.stderr.strip().count("\n") == 0

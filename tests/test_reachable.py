@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin
 import pytest
+from _oracles import PinOracle
 
 from jaxmanip import geometry
 from jaxmanip import local_planner as R
@@ -45,67 +46,6 @@ MAIN = ("small", "slide", "small_b", "direct")  # rows of the main batch
 
 
 # ----------------------------------------------------------------------------- oracle
-
-
-class Pin:
-    """Pinocchio model of the hand's URDF; our joint order mapped to Pinocchio's by name."""
-
-    def __init__(self, model, gravity):
-        self.pm = pin.buildModelFromUrdf(model.urdf_path)
-        pm = self.pm
-        pm.gravity = pin.Motion(np.asarray(gravity, float), np.zeros(3))
-        self.data = pm.createData()
-        jid = [pm.getJointId(n) for n in model.joint_names]
-        assert all(0 < j < pm.njoints for j in jid)
-        self.iq = np.array([pm.joints[j].idx_q for j in jid])
-        self.iv = np.array([pm.joints[j].idx_v for j in jid])
-        self.leaf_jid = [jid[leaf] for leaf in model.leaf]
-        self.plate_R = np.asarray(model.plate_R)
-        self.plate_p = np.asarray(model.plate_p)
-        self.half = np.asarray(model.plate_size) / 2
-
-    def _q(self, q):
-        out = np.zeros(self.pm.nq)
-        out[self.iq] = q
-        return out
-
-    def _v(self, v):
-        out = np.zeros(self.pm.nv)
-        out[self.iv] = v
-        return out
-
-    def leaf_poses(self, q):
-        """(F, 3, 3), (F, 3): the leaf (plate) link frames in {U}."""
-        pin.forwardKinematics(self.pm, self.data, self._q(q))
-        Rs = np.stack([self.data.oMi[j].rotation for j in self.leaf_jid])
-        ps = np.stack([self.data.oMi[j].translation for j in self.leaf_jid])
-        return Rs, ps
-
-    def plates(self, q):
-        """Plate frames (F, 3, 3) (z out of the face, into the object) and face centres (F, 3)."""
-        Rl, pl = self.leaf_poses(q)
-        Rb = Rl @ self.plate_R
-        face = pl + np.einsum("fab,fb->fa", Rl, self.plate_p) + Rb[:, :, 2] * self.half[:, 2:3]
-        return Rb, face
-
-    def rnea(self, q, v, a):
-        tau = pin.rnea(self.pm, self.data, self._q(q), self._v(v), self._v(a))
-        return np.asarray(tau)[self.iv]
-
-    def point_jacobians(self, q, points):
-        """(F, 3, J) linear Jacobians (our joint order) of each leaf's material point at
-        points[i]: Pinocchio's joint Jacobian (LOCAL_WORLD_ALIGNED) shifted to the point."""
-        pin.computeJointJacobians(self.pm, self.data, self._q(q))
-        out = []
-        for i, j in enumerate(self.leaf_jid):
-            Jw = pin.getJointJacobian(self.pm, self.data, j, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
-            r = points[i] - self.data.oMi[j].translation
-            out.append((Jw[:3] - np.cross(r, Jw[3:].T).T)[:, self.iv])
-        return np.stack(out)
-
-    def contact_torque(self, q, points, forces):
-        """sum_i J_i(c_i)^T f_i (our joint order)."""
-        return np.einsum("faj,fa->j", self.point_jacobians(q, points), forces)
 
 
 def plate_coords(P, q, points):
@@ -266,7 +206,7 @@ def _setup():
         g=g,
         params=params,
         modes=[mode_name(m) for m in params.modes],
-        pin=Pin(model, cfg.world.gravity),
+        pin=PinOracle(model, gravity=cfg.world.gravity),
         radii=np.asarray(cfg.object.radii),
         edges=edges,
         main_edges=main_edges,
@@ -317,13 +257,20 @@ def planner_rates(S, edge, mode, q, t):
 
 
 def planner_qdd(qd, h):
-    """The planner's qdd (T, J) from its qd samples (T, J): central differences inside,
-    second-order one-sided at both ends (written here independently of
-    ``reachable.sample_accelerations``)."""
+    """The planner's qdd (T, J) from its qd samples (T, J): at each sample the derivative of the
+    quartic through the five samples nearest to it inside the edge (centred inside, the window
+    shifted at the first and last two samples). Written here independently of
+    ``local_planner.sample_accelerations``: the weights come from the interpolating polynomial
+    (a Vandermonde solve), not from a table of stencils."""
+    T = qd.shape[0]
+    V = np.vander(np.arange(5.0), 5, increasing=True)  # p(x) = sum_i c_i x^i at x = 0..4
     out = np.empty_like(qd)
-    out[1:-1] = (qd[2:] - qd[:-2]) / (2 * h)
-    out[0] = (-3 * qd[0] + 4 * qd[1] - qd[2]) / (2 * h)
-    out[-1] = (3 * qd[-1] - 4 * qd[-2] + qd[-3]) / (2 * h)
+    for s in range(T):
+        s0 = min(max(s - 2, 0), T - 5)
+        x = float(s - s0)
+        dp = np.array([i * x ** (i - 1) if i else 0.0 for i in range(5)])  # d/dx x^i at x
+        w = np.linalg.solve(V.T, dp)  # p'(x) = dp . V^-1 qd[window] = w . qd[window]
+        out[s] = w @ qd[s0 : s0 + 5] / h
     return out
 
 
@@ -439,8 +386,8 @@ TOL_NE_F = 1e-2  # N: sum f + m g - m a [1.0e-6]; the solver accepts
 TOL_NE_M = 2e-3  # N m: moments about the centre [1.4e-7]; that bound's moment rows x l ~ 0.16 m
 TOL_TAU_FD = 1.5e-3  # N m: tau vs rnea(q, qd, FD(qd)) + sum J^T f [1.1e-4] (FD error of qdd,
 # up to 0.011 rad/s^2 against the planner's own qdd, times M_H)
-TOL_TAU = 1e-8  # N m: the same with the planner's own qdd (differences of its qd samples,
-# central inside, second-order one-sided at both ends) [7.0e-11]
+TOL_TAU = 1e-8  # N m: the same with the planner's own qdd (differences of its qd samples:
+# the five-sample quartic's derivative, planner_qdd)
 TOL_QDD = 2e-2  # relative to max |qdd|: the planner's qdd (differences over h = dT / 50) vs
 # the time derivative of its velocity field along the flow (step 1e-5 s): O(h^2) [5e-3]
 SLIP_CHECK = 2e-3  # m/s: FD slip speed above which a sliding contact certainly slips
@@ -576,18 +523,26 @@ def check_physics(S, r, edge, mode):
 def test_feasible_edge_physics(S, name):
     """A returned feasible trajectory obeys the contact kinematics, the integration, the
     object's Newton-Euler balance, eq. 11 and every limit (checked with Pinocchio and finite
-    differences). "small" returns RRR; "slide" returns a sliding mode (SRR when written)."""
+    differences). "small" returns RRR (the cheapest of its feasible modes); "slide" returns
+    SRR, its only feasible mode (RRR collides, RRS and RSR fail FORCE: see
+    test_reason_collision_natural and test_force_verdicts_agree_with_clarabel), so the
+    sliding checks run on it."""
     e = MAIN.index(name)
     res = S["main"]
-    assert bool(res.reachable[e]), verdicts(S, res, e)
+    msg = verdicts(S, res, e)
+    assert bool(res.reachable[e]), msg
     best = int(res.best[e])
     mode = np.asarray(S["params"].modes[best])
     if name == "small":
-        assert S["modes"][best] == "RRR", verdicts(S, res, e)
+        assert S["modes"][best] == "RRR", msg
+    else:
+        feasible = [m for i, m in enumerate(S["modes"]) if res.feasible[e, i]]
+        assert feasible == ["SRR"] and S["modes"][best] == "SRR", msg
+        assert np.count_nonzero(mode == 1) == 1
     rep = check_physics(S, row(res, e), row(S["main_edges"], e), mode)
     print(f"\n{name} ({S['modes'][best]}):", rep)
-    if name == "slide" and not np.any(mode == 1):
-        pytest.skip(f"'slide' now returns {S['modes'][best]}: the sliding checks did not run")
+    if name == "slide":  # the sliding contact's checks ran (check_physics: >= 10 slipping samples)
+        assert f"slip{int(np.argmax(mode))}" in rep, rep
 
 
 # ----------------------------------------------------------------------------- 2. reasons
@@ -686,8 +641,44 @@ def test_reason_collision(S):
     assert_all_modes(S, res, e, Reason.COLLISION, first_fail=0)
     _, face = S["pin"].plates(S["g"].q)
     assert np.linalg.norm(face[0] - face[1]) < 0.5
-    # and a natural one: on "slide" RRR collides (reported, not asserted: it may change)
-    print("\nslide:", verdicts(S, S["main"], MAIN.index("slide")))
+
+
+def test_reason_collision_natural(S):
+    """A natural collision: on "slide" RRR fails the clearance check late (step 43 when
+    written), a link point of a finger coming within the clearance of the object. Checked
+    without the planner's checks: the RRR trajectory rebuilt by the planner's scheme up to
+    first_fail (test_force_oracle_tools), the link frames by Pinocchio, the object's pose by
+    eqs. 13-16 in numpy, the points of the hand's clearance model (params.body_points): every
+    point clear of the object, and the fingers' points of each other, before first_fail, and a
+    point within the clearance of the object at it."""
+    e = MAIN.index("slide")
+    res, params, P = S["main"], S["params"], S["pin"]
+    msg = verdicts(S, res, e)
+    assert S["modes"][0] == "RRR"
+    assert int(res.reason[e, 0]) == Reason.COLLISION, msg
+    k = int(res.first_fail[e, 0])
+    assert 0 < k < params.steps, msg
+    edge = row(S["main_edges"], e)
+    qs, t = reconstruct(S, edge, np.zeros(3, int), k)
+    clearance = float(params.clearance)
+    radii = S["radii"]
+    links = np.asarray(params.body_link)
+    obj = np.asarray(params.object_points)
+    pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
+    level_min, pair_min = [], []
+    for j in range(k + 1):
+        Rl, pl = P.link_poses(qs[j])
+        pts = pl[links] + np.einsum("pab,pb->pa", Rl[links], np.asarray(params.body_points))
+        x, Rot, *_ = motion(edge, t[j])
+        # |A^-1 p| of the points in the object frame: 1 on the surface; the planner's bound
+        # 1 + clearance / max(radii) keeps a point at least the clearance off the surface
+        level_min.append(np.linalg.norm(((pts[obj] - x) @ Rot) / radii, axis=-1).min())
+        pair_min.append(np.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=-1).min())
+    level_min, pair_min = np.array(level_min), np.array(pair_min)
+    bound = 1.0 + clearance / radii.max()
+    assert np.all(level_min[:k] >= bound), (msg, level_min[:k].min(), bound)
+    assert np.all(pair_min[:k] >= clearance), (msg, pair_min[:k].min())
+    assert level_min[k] < bound, (msg, level_min[k], bound)
 
 
 def test_reason_rank(S):

@@ -125,22 +125,47 @@ def test_refinement_is_deterministic_and_compiles_nothing_again(refined):
 
 
 def test_second_refinement_changes_little(refiner, refined, split_plan):
+    """The refined plan, refined again with the same settings: its plan file gives back the
+    first refinement's cost exactly (samples written and read back), it keeps its one edge,
+    and the first refinement left less than 2 % to gain (it stopped at a local optimum, not
+    early)."""
     (path, info), _, _ = refined
     plan, _ = split_plan
     again = as_plan(refined_arrays(plan, path, info))
+    assert again["meta"]["refine"]["cost_after"] == info["cost_after"]
     path2, info2 = refiner.refine(again, SETTINGS)
-    assert info2["edges_after"] == info["edges_after"]
-    assert info2["cost_after"] <= info2["cost_before"]
+    assert info2["cost_before"] == pytest.approx(info["cost_after"], rel=1e-12)
+    assert info2["edges_before"] == info2["edges_after"] == info["edges_after"] == 1
+    assert "shortcut" not in info2["stages"]  # one edge: nothing to shortcut
     assert info2["cost_after"] >= 0.98 * info2["cost_before"]  # little left to gain
+    lineage = as_plan(refined_arrays(again, path2, info2))["meta"]["refine"]
+    assert lineage["source_refine"] == again["meta"]["refine"]
 
 
 def test_subgoal_refinement_without_shortcuts(refiner, split_plan):
-    """Optimising the subgoals of the split path itself: never worse, feasible, passes check;
-    the endpoints stay."""
+    """Optimising the subgoals of the split path itself (no shortcut): it keeps its three
+    edges and endpoints, moves the intermediate subgoals or the durations, is strictly
+    cheaper (the input comes back only when nothing beat it), and is what REACHABLE says:
+    the refined nodes and durations, evaluated again from the plan's first hand state, give
+    its cost; the plan passes check."""
     plan, _ = split_plan
     path, info = refiner.refine(plan, RefineSettings(iterations=2, seed=1, shortcut=False))
-    assert info["edges_after"] == SPLIT and info["cost_after"] <= info["cost_before"]
-    np.testing.assert_array_equal(path.nodes_pos[[0, -1]], plan["nodes_pos"][[0, -1]])
+    assert "shortcut" not in info["stages"]
+    assert info["changed"], info["stages"]
+    assert info["edges_after"] == SPLIT and path.n_edges == SPLIT
+    assert info["cost_after"] < info["cost_before"], info["stages"]
+    assert info["cost_after"] == pytest.approx(path.cost)
+    for key in ("nodes_pos", "nodes_rot"):
+        np.testing.assert_array_equal(getattr(path, key)[[0, -1]], plan[key][[0, -1]])
+    before = path_of_plan(plan, refiner.W)
+    moved = np.abs(path.nodes_pos[1:-1] - before.nodes_pos[1:-1]).max()
+    turned = np.abs(path.nodes_rot[1:-1] - before.nodes_rot[1:-1]).max()
+    retimed = np.abs(path.dT - before.dT).max()
+    assert max(moved, turned, retimed) > 1e-6, (moved, turned, retimed)
+    cost, _ = refiner.evaluate(
+        path.nodes_pos[None], path.nodes_rot[None], path.dT[None], plan["q"][0]
+    )
+    assert cost[0] == pytest.approx(path.cost, rel=1e-9)
     arrays = as_plan(refined_arrays(plan, path, info))
     checks = check_plan(arrays)
     assert all(c.ok for c in checks), [c.line() for c in checks if not c.ok]

@@ -10,13 +10,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import subprocess
-import sys
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from _planner_cases import CFG, MODEL, write_config
+from _planner_cases import CFG, MODEL, one_line_error, run_cli, write_config
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -247,16 +245,28 @@ def test_replay_section_is_validated(tmp_path):
 # --------------------------------------------------------------------------------------------
 
 
+PLAN_SEEDS = range(8)  # searched for a plan with a sliding edge (seed 0 has one when written)
+
+
+def _has_sliding_edge(res) -> bool:
+    return any(np.any(np.asarray(e["mode"]) == 1) for e in res.path)
+
+
 def _plan_file(tmp_path_factory, cfg, name):
+    """The plan of the first seed of PLAN_SEEDS that succeeds with a sliding edge (so the
+    sliding checks have something to check); none: the test fails."""
     from jaxmanip.planfile import plan_arrays
     from jaxmanip.tree import Planner
 
-    res, planner = None, Planner(cfg, MODEL)
-    for seed in range(4):  # the first seed whose plan has a sliding edge
+    planner = Planner(cfg, MODEL)
+    tried = []
+    for seed in PLAN_SEEDS:
         (res,) = planner.run([seed])
-        if res.success and any(1 in np.asarray(e["mode"]) for e in res.path):
+        tried.append((seed, res.mode_sequence if res.success else None))
+        if res.success and _has_sliding_edge(res):
             break
-    assert res is not None and res.success
+    else:
+        pytest.fail(f"no plan with a sliding edge in seeds {list(PLAN_SEEDS)}: {tried}")
     path = tmp_path_factory.mktemp("replay") / name
     write_plan(path, plan_arrays(res, cfg, MODEL))
     return path
@@ -284,11 +294,14 @@ def test_a_plan_replays_within_tolerance(nominal):
     assert not rep["dropped"]
     # rolling contacts do not slip (far less than the distance the contact travels)...
     assert rep["slip_rolling_max"] < 1e-3
-    # ... and sliding ones slide as far as planned
+    # ... and sliding ones slide as far as planned (the plan has a sliding edge: _plan_file)
+    checked = 0
     for ed in rep["edges"]:
         for sim_d, plan_d in zip(ed["slip_sliding"], ed["slip_sliding_plan"], strict=True):
             if sim_d is not None and plan_d > 1e-3:
                 assert abs(sim_d - plan_d) < 0.1 * plan_d, (sim_d, plan_d)
+                checked += 1
+    assert checked >= 1, [(ed["mode"], ed["slip_sliding_plan"]) for ed in rep["edges"]]
     json.dumps(rep)  # JSON-ready
     assert len(rep["series"]["t"]) == plan["t"].shape[0]
 
@@ -301,11 +314,11 @@ def test_figures_draw_a_saved_replay(nominal, plan_path, tmp_path):
     js = tmp_path / "replay.json"
     _write_json(js, rep)
     out = tmp_path / "figs"
-    r = _cli("figures", plan_path, "--out", out, "--size", "400x300", "--replay", js)
+    r = run_cli(["figures", plan_path, "--out", out, "--size", "400x300", "--replay", js])
     assert r.returncode == 0, r.stderr
     assert (out / "replay.png").stat().st_size > 0 and (out / "tree.png").exists()
     js.write_text("{}")
-    r = _cli("figures", plan_path, "--out", out, "--replay", js)
+    r = run_cli(["figures", plan_path, "--out", out, "--replay", js])
     assert r.returncode == 2 and "not a replay report" in r.stderr
 
 
@@ -323,10 +336,48 @@ def test_replay_is_deterministic(nominal):
     assert not np.array_equal(ta.torque, tc.torque)
 
 
+FAILURE_KINDS = (
+    "dropped",
+    "final position error",
+    "final orientation error",
+    "normal-force error",
+    "torque",
+)
+
+
+def _failure_kinds(rep) -> set:
+    """The tolerances a replay exceeded, by the names of replay.evaluate's failure lines."""
+    kinds = set()
+    for line in rep["failures"]:
+        (kind,) = [k for k in FAILURE_KINDS if line.startswith(k)]
+        kinds.add(kind)
+    return kinds
+
+
+# What each tampering must break, and nothing else (the margins when written in brackets).
+TAMPERED = {
+    # the feed-forward of eq. 11 gone: the PD terms alone carry the object, which sags off the
+    # plan (4.5 mm, 1.5 deg), and the fingers' normal forces are not the plan's (16 %);
+    # the torques stay within effort (0.67)
+    "torques_zeroed": {"final position error", "final orientation error", "normal-force error"},
+    # finger 2's recorded force reversed: the commands (q, qd, tau) are the plan's, so the
+    # motion is the nominal replay's; only the normal forces disagree with the plan's
+    "finger_forces_reversed": {"normal-force error"},
+    # twice the mass the plan was made for: the object sags (5 mm, 2.2 deg), the fingers press
+    # about twice as hard (114 %), and the PD terms need twice the effort (1.95)
+    "mass_doubled": {
+        "final position error",
+        "final orientation error",
+        "normal-force error",
+        "torque",
+    },
+}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("tamper", ["torques_zeroed", "finger_forces_reversed", "mass_doubled"])
+@pytest.mark.parametrize("tamper", sorted(TAMPERED))
 def test_a_tampered_plan_fails_replay(nominal, tamper):
-    plan, _ = nominal
+    plan, (rep0, _) = nominal
     bad = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in plan.items()}
     bad["meta"] = json.loads(json.dumps(plan["meta"]))
     if tamper == "torques_zeroed":
@@ -336,7 +387,17 @@ def test_a_tampered_plan_fails_replay(nominal, tamper):
     else:
         bad["meta"]["model"]["object_mass"] *= 2.0
     rep, _ = rp.replay(bad, SETTINGS)
-    assert not rep["within"], rep
+    assert not rep["within"], rep["failures"]
+    assert _failure_kinds(rep) == TAMPERED[tamper], rep["failures"]
+    assert not rep["dropped"]
+    if "final position error" in TAMPERED[tamper]:
+        assert rep["pos_err_final"] > SETTINGS.pos_tol
+    if tamper == "finger_forces_reversed":
+        for k in ("pos_err_final", "rot_err_final_deg", "torque_ratio_max"):
+            assert rep[k] == rep0[k], (k, rep[k], rep0[k])
+        assert rep["force_err_median"] > 1.0  # finger 2: |f + f| / f ~ 2, far beyond force_tol
+    if tamper == "mass_doubled":
+        assert 0.5 < rep["force_err_median"] < 2.0  # about twice the planned normal forces
 
 
 @pytest.mark.slow
@@ -376,7 +437,9 @@ def test_margins_plan_inside_the_narrower_limits(tmp_path_factory):
     assert np.all((ft <= mu * (1 - m) * fn + 1e-6)[rolling])
     assert np.all(ft <= mu * fn + 1e-6)
     sliding_slack = (mu * fn - ft)[~rolling]
-    assert sliding_slack.size == 0 or np.median(sliding_slack) < 1e-3  # on the mu ray
+    assert sliding_slack.size > 0  # the plan has a sliding edge (_plan_file)
+    assert np.median(sliding_slack) < 1e-3  # on the mu ray, not inside mu (1 - m)
+    assert np.any(ft[~rolling] > mu * (1 - m) * fn[~rolling] + 1e-6)  # beyond the rolling cones
     assert np.all(np.abs(plan["tau"]) <= (1 - e) * np.asarray(MODEL.effort) + 1e-9)
     assert all(c.ok for c in check_plan(plan)), [c.line() for c in check_plan(plan) if not c.ok]
     rep, _ = rp.replay(plan)
@@ -388,41 +451,33 @@ def test_margins_plan_inside_the_narrower_limits(tmp_path_factory):
 # --------------------------------------------------------------------------------------------
 
 
-def _cli(*args, timeout=600):
-    return subprocess.run(
-        [sys.executable, "-m", "jaxmanip", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-
-
 def _one_line_error(r, needle):
-    assert r.returncode == 2, (r.returncode, r.stderr)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
-    assert needle in lines[0], lines[0]
+    line = one_line_error(r)
+    assert needle in line, line
 
 
 def test_cli_bad_inputs(tmp_path):
-    _one_line_error(_cli("replay", tmp_path / "none.npz"), "plan file not found")
+    _one_line_error(run_cli(["replay", tmp_path / "none.npz"]), "plan file not found")
     junk = tmp_path / "junk.npz"
     junk.write_bytes(b"not a zip")
-    _one_line_error(_cli("replay", junk), "not a readable .npz plan file")
+    _one_line_error(run_cli(["replay", junk]), "not a readable .npz plan file")
     good = tmp_path / "grasp.npz"
     arr = _grasp_plan(0.2)
     arr["meta"] = np.array(json.dumps({**arr["meta"], **_counts()}))
     write_plan(good, arr)
-    _one_line_error(_cli("replay", good, "--perturb", "mass=x"), "--perturb: mass")
-    _one_line_error(_cli("replay", good, "--robustness", "0"), "--robustness must be >= 1")
+    _one_line_error(run_cli(["replay", good, "--perturb", "mass=x"]), "--perturb: mass")
+    _one_line_error(run_cli(["replay", good, "--robustness", "0"]), "--robustness must be >= 1")
     _one_line_error(
-        _cli("replay", good, "--robustness", "2", "--perturb", "mass=1.1"), "exclude each other"
+        run_cli(["replay", good, "--robustness", "2", "--perturb", "mass=1.1"]),
+        "exclude each other",
     )
-    _one_line_error(_cli("replay", good, "--json", tmp_path / "no" / "r.json"), "does not exist")
+    _one_line_error(
+        run_cli(["replay", good, "--json", tmp_path / "no" / "r.json"]), "does not exist"
+    )
     cfg = write_config(
         tmp_path, dataclasses.replace(CFG, replay=dataclasses.replace(SETTINGS, kp=0.0))
     )
-    _one_line_error(_cli("replay", good, "--config", cfg), "replay.kp: must be > 0")
+    _one_line_error(run_cli(["replay", good, "--config", cfg]), "replay.kp: must be > 0")
 
 
 def _counts() -> dict:
@@ -436,16 +491,16 @@ def test_cli_replays_and_writes_json(tmp_path):
     arr["meta"] = np.array(json.dumps({**arr["meta"], **_counts()}))
     write_plan(path, arr)
     out = tmp_path / "r.json"
-    r = _cli("replay", path, "--json", out)
+    r = run_cli(["replay", path, "--json", out])
     assert r.returncode == 0, r.stdout + r.stderr
     assert "replay: within tolerance" in r.stdout
     rep = json.loads(out.read_text())
     assert rep["within"] and len(rep["edges"]) == 1
-    r = _cli("replay", path, "--perturb", "mass=3")
+    r = run_cli(["replay", path, "--perturb", "mass=3"])
     assert r.returncode == 1 and "OUTSIDE tolerance" in r.stdout, r.stdout + r.stderr
     # --robustness: N draws, one progress line each, the fraction within and the worst case
     rob = tmp_path / "rob.json"
-    r = _cli("replay", path, "--robustness", "3", "--seed", "4", "--json", rob)
+    r = run_cli(["replay", path, "--robustness", "3", "--seed", "4", "--json", rob])
     assert r.returncode == 0, r.stdout + r.stderr
     assert "robustness: 3/3 replays within 3 mm / 1.5 deg" in r.stdout
     assert r.stderr.count("  run ") == 3
@@ -459,7 +514,7 @@ def test_sweep_replays_each_plan(tmp_path):
     """``sweep --replay``: each successful seed's record carries its replay; the table a column."""
     cfg = write_config(tmp_path)
     out = tmp_path / "r.jsonl"
-    r = _cli("sweep", "--config", cfg, "--seeds", "0:2", "--out", out, "--replay", timeout=900)
+    r = run_cli(["sweep", "--config", cfg, "--seeds", "0:2", "--out", out, "--replay"], timeout=900)
     assert r.returncode == 0, r.stderr
     recs = [json.loads(x) for x in out.read_text().splitlines() if x.strip()]
     assert len(recs) == 2

@@ -7,11 +7,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-import subprocess
-import sys
 
 import pytest
-from _planner_cases import CFG, MODEL, lowered_during, write_config
+from _planner_cases import CFG, MODEL, lowered_during, run_cli, write_config
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -154,15 +152,6 @@ def test_grid_points_share_one_compiled_planner():
 # --------------------------------------------------------------------------------------------
 
 
-def _cli(*args, timeout=900):
-    return subprocess.run(
-        [sys.executable, "-m", "jaxmanip", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-    )
-
-
 def test_cli_refuses_a_bad_grid_before_planning(tmp_path):
     cfg = write_config(tmp_path)
     out = tmp_path / "r.jsonl"
@@ -172,7 +161,7 @@ def test_cli_refuses_a_bad_grid_before_planning(tmp_path):
         (["--tasks", "random:x"], "--tasks"),
         (["--address", "auto"], "--address needs --engine ray"),
     ):
-        r = _cli("sweep", "--config", cfg, "--seeds", "0:2", "--out", out, *args)
+        r = run_cli(["sweep", "--config", cfg, "--seeds", "0:2", "--out", out, *args])
         assert r.returncode == 2, r.stderr
         lines = r.stderr.strip().splitlines()
         assert len(lines) == 1 and needle in lines[0], r.stderr
@@ -186,15 +175,15 @@ def test_cli_grid_resumes_per_point(tmp_path):
     cfg = write_config(tmp_path)
     out = tmp_path / "r.jsonl"
     cache = tmp_path / "cache"
-    r = _cli(
+    r = run_cli([
         "sweep", "--config", cfg, "--seeds", "0", "--out", out, "--cache", cache,
         "--set", "planner.goal_bias=0",
-    )  # fmt: skip
+    ])  # fmt: skip
     assert r.returncode == 0, r.stderr
-    r = _cli(
+    r = run_cli([
         "sweep", "--config", cfg, "--seeds", "0", "--out", out, "--cache", cache, "--resume",
         "--set", "planner.goal_bias=0,0.3",
-    )  # fmt: skip
+    ])  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "resuming: 1 of 2 tasks" in r.stderr
     recs = [json.loads(x) for x in out.read_text().splitlines() if x.strip()]
@@ -220,7 +209,9 @@ def _timeless(rec: dict) -> dict:
 @pytest.mark.slow
 def test_ray_engine_records_equal_the_local_engines(tmp_path):
     """On a local Ray instance (started and shut down here), 2 workers plan a 2 x 2 grid: the
-    records equal the local engine's (wall times aside), and each worker compiled once."""
+    records equal the local engine's (wall times aside), the first worker compiled once and no
+    worker more than once (the second may still be loading the program when the grid is done:
+    the sweep does not wait for it, and its count is then 0)."""
     pytest.importorskip("ray")
     from jaxmanip.engines import run_ray
     from jaxmanip.sweep import TaskRunner
@@ -234,7 +225,8 @@ def test_ray_engine_records_equal_the_local_engines(tmp_path):
         runner.run(point, group, local.append)
     remote: list[dict] = []
     info = run_ray(CFG, points, groups, 1, remote.append, workers=2)
-    assert info["workers"] == 2 and info["compiles"] == [1, 1]
+    assert info["workers"] == 2 and info["compiles"][0] == 1 and max(info["compiles"]) == 1
+    assert info["lost"] == 0
     key = lambda r: (point_key(r["overrides"]), r["seed"])  # noqa: E731
     assert sorted(map(key, remote)) == sorted(map(key, local))
     by_key = {key(r): _timeless(r) for r in local}
@@ -280,6 +272,73 @@ def test_wilson_interval(k, n):
     if n >= 4:  # more tasks, a narrower interval
         lo4, hi4 = wilson(4 * k, 4 * n)
         assert hi4 - lo4 < hi - lo
+
+
+def _wilson_reference(k, n, conf=0.95):
+    """The Wilson score interval from its definition, independently of jaxmanip.study: the p
+    with |k/n - p| = z sqrt(p (1 - p) / n), the two roots of a quadratic in p, z the normal
+    quantile of (1 + conf) / 2 from the standard library."""
+    import math
+    from statistics import NormalDist
+
+    z = NormalDist().inv_cdf((1 + conf) / 2)
+    ph = k / n
+    # (1 + z^2/n) p^2 - (2 ph + z^2/n) p + ph^2 = 0
+    a, b, c = 1 + z * z / n, -(2 * ph + z * z / n), ph * ph
+    disc = math.sqrt(b * b - 4 * a * c)
+    return (-b - disc) / (2 * a), (-b + disc) / (2 * a)
+
+
+# Published 95 % Wilson intervals, to the 4 decimals printed: Newcombe (1998), "Two-sided
+# confidence intervals for the single proportion", Stat. Med. 17:857, Table I, method 3 (the
+# score interval without continuity correction); 8/10, 0/10, 10/10 from the definition, as
+# scipy.stats.binomtest(k, n).proportion_ci(method="wilson") gives them.
+WILSON_PUBLISHED = {
+    (81, 263): (0.2553, 0.3662),
+    (15, 148): (0.0624, 0.1605),
+    (0, 20): (0.0, 0.1611),
+    (1, 29): (0.0061, 0.1718),
+    (8, 10): (0.4902, 0.9433),
+    (0, 10): (0.0, 0.2775),
+    (10, 10): (0.7225, 1.0),
+}
+
+
+@pytest.mark.parametrize("k, n", sorted(WILSON_PUBLISHED))
+def test_wilson_interval_known_values(k, n):
+    """The interval's numbers: the published ones to their 4 decimals, and the definition's
+    (z = the 97.5 % normal quantile, 1.959963985) to 1e-7 (a z rounded to 1.96 moves them by
+    ~5e-6); the ends exactly 0 and 1 at k = 0 and k = n."""
+    from jaxmanip.study import wilson
+
+    lo, hi = wilson(k, n)
+    want_lo, want_hi = WILSON_PUBLISHED[k, n]
+    assert abs(lo - want_lo) <= 5e-5 and abs(hi - want_hi) <= 5e-5, (lo, hi)
+    ref_lo, ref_hi = _wilson_reference(k, n)
+    assert abs(lo - ref_lo) < 1e-7 and abs(hi - ref_hi) < 1e-7, (lo, hi, ref_lo, ref_hi)
+    assert (lo == 0.0) == (k == 0) and (hi == 1.0) == (k == n)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_wilson_interval_agrees_with_scipy():
+    """A third implementation: SciPy's Wilson interval (exact normal quantile), to 1e-7."""
+    stats = pytest.importorskip("scipy.stats")
+    from jaxmanip.study import wilson
+
+    for k, n in [*WILSON_PUBLISHED, (3, 7), (199, 200), (1, 1)]:
+        ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+        lo, hi = wilson(k, n)
+        assert abs(lo - ci.low) < 1e-7 and abs(hi - ci.high) < 1e-7, (k, n, lo, hi, ci)
+
+
+def test_wilson_interval_other_levels():
+    """``z`` sets the level: z = 1.644854 (90 %) and 2.575829 (99 %) give the definition's."""
+    from jaxmanip.study import wilson
+
+    for conf, z in ((0.90, 1.644854), (0.99, 2.575829)):
+        for k, n in ((8, 10), (3, 50), (81, 263)):
+            got, ref = wilson(k, n, z=z), _wilson_reference(k, n, conf)
+            assert max(abs(g - r) for g, r in zip(got, ref, strict=True)) < 1e-6, (conf, k, n)
 
 
 def _synthetic_records(rng_seed=0):
@@ -339,10 +398,10 @@ def test_report_cli(tmp_path):
     res = tmp_path / "r.jsonl"
     res.write_text("".join(json.dumps(r) + "\n" for r in recs) + '{"seed": 1, "succ')  # torn tail
     out = tmp_path / "figs"
-    r = _cli(
+    r = run_cli([
         "report", res, "--out", out, "--size", "640x480", "--rerun", tmp_path / "s.rrd",
         "--json", tmp_path / "s.json",
-    )  # fmt: skip
+    ])  # fmt: skip
     assert r.returncode == 0, r.stderr
     assert "task.goal_angle_deg=50, task.goal_translation=[0.02, 0, 0]" in r.stdout
     import matplotlib.image as mpimg
@@ -363,6 +422,6 @@ def test_report_cli(tmp_path):
         (["nope.jsonl"], "results file not found"),
         ([res, "--by", "task.goal_axis"], "no record overrides it"),
     ):
-        r = _cli("report", *args)
+        r = run_cli(["report", *args])
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert needle in r.stderr

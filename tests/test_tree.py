@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL, lowered_during
 
 from jaxmanip.check import check_plan
-from jaxmanip.planfile import KEYS, plan_arrays, read_plan, write_plan
+from jaxmanip.planfile import KEYS, model_meta, plan_arrays, read_plan, write_plan
 from jaxmanip.tree import EDGE_KEYS, Planner
 
 pytestmark = pytest.mark.slow
@@ -117,11 +119,9 @@ def test_plan_file_format(plan_file, result):
         "version",
     ):
         assert k in meta, k
-    assert meta["model"]["urdf_xml"].lstrip().startswith("<?xml") and meta["model"]["gravity"] == [
-        0.0,
-        0.0,
-        -9.81,
-    ]
+    assert meta["model"]["urdf_xml"].lstrip().startswith("<?xml")
+    assert meta["model"]["gravity"] == list(CFG.world.gravity)
+    assert meta["config"]["world"]["gravity"] == list(CFG.world.gravity)
     assert meta["mode_sequence"] == result.mode_sequence and meta["seed"] == SEED
     # rotations in the file are rotations
     R = plan["object_rot"]
@@ -130,10 +130,37 @@ def test_plan_file_format(plan_file, result):
     )
 
 
+def test_gravity_in_the_plan_meta_is_the_configs():
+    """The plan file's model records the config's gravity, not a constant."""
+    other = dataclasses.replace(CFG, world=dataclasses.replace(CFG.world, gravity=(0.5, 0.0, -9.0)))
+    assert model_meta(other, MODEL)["gravity"] == [0.5, 0.0, -9.0]
+    assert model_meta(CFG, MODEL)["gravity"] == list(CFG.world.gravity)
+
+
+# The checks of jaxmanip check (jaxmanip/check.py), one each, in this order.
+CHECK_NAMES = [
+    "counts",
+    "continuity",
+    "contact on object",
+    "contact on plate",
+    "contact inside plate",
+    "contact normals",
+    "friction cones",
+    "no slip (rolling)",
+    "normal velocity",
+    "sliding friction",
+    "object Newton-Euler",
+    "hand dynamics (eq. 11)",
+    "clearance",
+    "joint limits",
+    "torque limits",
+]
+
+
 def test_check_passes(plan_file):
     checks = check_plan(read_plan(plan_file))
     assert all(c.ok for c in checks), "\n".join(c.line() for c in checks)
-    assert len(checks) >= 12
+    assert [c.name for c in checks] == CHECK_NAMES
 
 
 @pytest.mark.parametrize(
