@@ -19,6 +19,25 @@ CFG = dataclasses.replace(
 )
 MODEL = load_model(CFG)
 
+# The checks of jaxmanip check (jaxmanip/check.py), one each, in this order.
+CHECK_NAMES = [
+    "counts",
+    "continuity",
+    "contact on object",
+    "contact on plate",
+    "contact inside plate",
+    "contact normals",
+    "friction cones",
+    "no slip (rolling)",
+    "normal velocity",
+    "sliding friction",
+    "object Newton-Euler",
+    "hand dynamics (eq. 11)",
+    "clearance",
+    "joint limits",
+    "torque limits",
+]
+
 
 def toml_text(cfg=CFG) -> str:
     """The config as TOML (absolute URDF path), for the CLI."""

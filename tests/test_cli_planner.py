@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _planner_cases import cli_argv, cli_env, one_line_error, run_cli, write_config
+from _planner_cases import CHECK_NAMES, cli_argv, cli_env, one_line_error, run_cli, write_config
 
 from jaxmanip.cli import main, parse_seeds
 from jaxmanip.errors import JaxmanipError
@@ -141,7 +141,8 @@ def test_plan_then_check(tmp_path):
     assert re.search(r"candidates \d+/150  subgoals \d+  elapsed \d+ s", r.stderr), r.stderr
     c = run_cli(["check", str(tmp_path / "p.npz")])
     assert c.returncode == 0, c.stdout
-    assert c.stdout.count("PASS") >= 12 and "0 failed" in c.stdout
+    n = len(CHECK_NAMES)  # every check, one PASS line each
+    assert c.stdout.count("PASS  ") == n and f"{n} passed, 0 failed" in c.stdout, c.stdout
     # as a library call, check_plan computes in float64 without turning x64 on for the process
     code = (
         "import jax; from jaxmanip.planfile import read_plan; from jaxmanip.check import "

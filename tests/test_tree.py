@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from _planner_cases import CFG, MODEL, lowered_during
+from _planner_cases import CFG, CHECK_NAMES, MODEL, lowered_during
 
 from jaxmanip.check import check_plan
 from jaxmanip.planfile import KEYS, model_meta, plan_arrays, read_plan, write_plan
@@ -135,26 +135,6 @@ def test_gravity_in_the_plan_meta_is_the_configs():
     other = dataclasses.replace(CFG, world=dataclasses.replace(CFG.world, gravity=(0.5, 0.0, -9.0)))
     assert model_meta(other, MODEL)["gravity"] == [0.5, 0.0, -9.0]
     assert model_meta(CFG, MODEL)["gravity"] == list(CFG.world.gravity)
-
-
-# The checks of jaxmanip check (jaxmanip/check.py), one each, in this order.
-CHECK_NAMES = [
-    "counts",
-    "continuity",
-    "contact on object",
-    "contact on plate",
-    "contact inside plate",
-    "contact normals",
-    "friction cones",
-    "no slip (rolling)",
-    "normal velocity",
-    "sliding friction",
-    "object Newton-Euler",
-    "hand dynamics (eq. 11)",
-    "clearance",
-    "joint limits",
-    "torque limits",
-]
 
 
 def test_check_passes(plan_file):
