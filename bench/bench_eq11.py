@@ -61,7 +61,7 @@ def residual(plan: dict, points: int) -> tuple[float, int, int]:
             p = c[k, i]
             S = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
             tid = tid + o.cols(Jw[:3] - S @ Jw[3:]).T @ f[k, i]  # the point's linear Jacobian
-        rel[k] = np.linalg.norm(tau[k] - tid) / np.linalg.norm(tid)
+        rel[k] = np.linalg.norm(tau[k] - tid) / max(np.linalg.norm(tid), 1e-12)
     k = int(np.argmax(rel))
     first = int(np.nonzero(edge == edge[k])[0][0])
     return float(rel[k]), int(edge[k]), k - first

@@ -13,7 +13,8 @@ Eq. (11) is checked relative to the torques, per sample: ``|tau - tau_ref| <= ha
 differences' own uncertainty at that sample, is the largest gap between tau_ref and the torques
 of the five- and nine-sample ones (polynomial fits of one order less and more). u is small where
 the samples resolve the motion and large only where they do not (a fast transient at a short
-edge's end): the check asks of a plan what its samples can show, and no more.
+edge's end): the check asks of a plan what its samples can show, and no more; where u exceeds
+``hand_dynamics_spread`` of the torques, the samples confirm too little and the check fails.
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ TOL = dict(
     moment_balance=1e-2,  # N m
     hand_dynamics_rtol=1e-4,  # eq. 11 residual relative to |tau_ref| (plus the uncertainty)
     hand_dynamics_atol=1e-9,  # N m, a floor for torques that vanish
+    # the most the uncertainty may be, relative to |tau_ref|: beyond it the samples do not
+    # resolve the motion well enough to confirm eq. 11 (plans measured: at most 3.7e-3)
+    hand_dynamics_spread=1e-2,
     continuity=1e-9,
     rest=1e-6,  # rad/s, |qd| at the ends of an edge
 )
@@ -448,19 +452,22 @@ def _check_hand_dynamics(s: PlanSamples) -> Check:
     qdd_list = [sample_derivative(s.qd, s.t, s.edge, p) for p in (POINTS, POINTS - 2, POINTS + 2)]
     tau_ref, tau_ref5, tau_ref9 = _hand_torques(s, qdd_list)
     err = np.linalg.norm(s.tau - tau_ref, axis=1)
-    scale = np.linalg.norm(tau_ref, axis=1)
+    scale = np.maximum(np.linalg.norm(tau_ref, axis=1), TOL["hand_dynamics_atol"])
     # M (qdd - qdd5), M (qdd - qdd9): the spread of the fits, the differences' own uncertainty
     unc = np.maximum(*(np.linalg.norm(tau_ref - x, axis=1) for x in (tau_ref5, tau_ref9)))
     tol = TOL["hand_dynamics_rtol"] * scale + 2 * unc + TOL["hand_dynamics_atol"]
     k = int(np.argmax(err / tol))
+    spread = unc / scale
+    resolved = float(np.max(spread)) <= TOL["hand_dynamics_spread"]
     return _result(
         "hand dynamics (eq. 11)",
-        bool(np.all(err <= tol)),
-        f"max |tau - tau_ref| / |tau_ref| = {np.max(err / np.maximum(scale, 1e-300)):.1e}, "
-        f"worst against its tolerance at sample {k} (edge {int(s.edge[k])}): {err[k] / scale[k]:.1e} "
-        f"<= {TOL['hand_dynamics_rtol']:g} + 2 x {unc[k] / scale[k]:.1e} (the spread of the "
-        f"{POINTS - 2}- to {POINTS + 2}-sample qdd); tau_ref = M qdd + C qd + g_H + J^T f, qdd by "
-        f"{POINTS}-sample differences of qd",
+        bool(np.all(err <= tol)) and resolved,
+        f"max |tau - tau_ref| / |tau_ref| = {np.max(err / scale):.1e}, worst against its "
+        f"tolerance at sample {k} (edge {int(s.edge[k])}): {err[k] / scale[k]:.1e} <= "
+        f"{TOL['hand_dynamics_rtol']:g} + 2 x {spread[k]:.1e} (the spread of the {POINTS - 2}- to "
+        f"{POINTS + 2}-sample qdd); the spread at most {np.max(spread):.1e} of |tau| (must be <= "
+        f"{TOL['hand_dynamics_spread']:g}: samples that resolve the motion); tau_ref = M qdd + C qd "
+        f"+ g_H + J^T f, qdd by {POINTS}-sample differences of qd",
     )
 
 

@@ -649,9 +649,10 @@ def integrate_and_check(
         read = (s.alive[:, None] & valid[None]).reshape(-1)
         geo = geometric_flat(m_c, q_f, inst_f, read)
         geo_ok = unflat(jnp.all(jnp.stack(geo), axis=0), C) | ~valid[None]
-        # the force solves a chunk needs: live instances, up to the first sample that fails a
-        # geometric check (later samples cannot be the first failure)
-        needed = s.alive[:, None] & (jnp.cumsum(~geo_ok, axis=1) == 0)
+        # the force solves a chunk needs: the edge's samples (not those before it or past its
+        # end) of live instances, up to the first that fails a geometric check (later samples
+        # cannot be the first failure)
+        needed = s.alive[:, None] & valid[None] & (jnp.cumsum(~geo_ok, axis=1) == 0)
         out = check_flat(m_c, q_f, qd_f, qdd_f, inst_f, needed.reshape(-1), geo)
         reason, L, tau, point, normal, force = unflat(out, C)
         reason = jnp.where(valid[None], reason, 0)  # (B, C)
