@@ -27,7 +27,6 @@ import _common as C
 jax = C.setup_jax()
 
 import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
 from bench_planner import task  # noqa: E402
 
 sys.path.insert(0, str(C.ROOT / "tests"))
@@ -43,33 +42,31 @@ NAME = "bench_eq11"
 TARGET = 1e-4
 
 
-def residual(plan: dict, points: int) -> tuple[float, int, int]:
-    """(max relative eq. 11 residual, its edge, its sample within the edge) of a plan, with qdd
-    by ``points``-sample differences and Pinocchio's dynamics."""
+def residuals(plan: dict, points=(5, 7)) -> list[tuple[float, int, int]]:
+    """For each stencil size in ``points``: (max relative eq. 11 residual, its edge, its sample
+    within the edge) of a plan, with qdd by that many samples' differences and Pinocchio's
+    dynamics (the tests' oracle, tests/_oracles.py)."""
     cfg, model = plan_model(plan)
-    o = PinOracle(model, model.urdf_path)
-    o.set_gravity(cfg.world.gravity)
+    o = PinOracle(model, gravity=cfg.world.gravity)
     t, edge, q, qd, tau = (plan[k] for k in ("t", "edge", "q", "qd", "tau"))
     c, f = plan["contact_point"], plan["contact_force"]
-    qdd = sample_derivative(qd, t, edge, points)
-    rel = np.zeros(len(t))
+    qdds = [sample_derivative(qd, t, edge, n) for n in points]
+    rel = np.zeros((len(points), len(t)))
     for k in range(len(t)):
-        tid = o.ours(pin.rnea(o.pm, o.data, o.q(q[k]), o.v(qd[k]), o.v(qdd[k])))
-        o.kinematics(q[k])
-        for i, leaf in enumerate(model.leaf):
-            Jw = pin.getFrameJacobian(o.pm, o.data, o.body[leaf], pin.WORLD)  # twist at the origin
-            p = c[k, i]
-            S = np.array([[0, -p[2], p[1]], [p[2], 0, -p[0]], [-p[1], p[0], 0]])
-            tid = tid + o.cols(Jw[:3] - S @ Jw[3:]).T @ f[k, i]  # the point's linear Jacobian
-        rel[k] = np.linalg.norm(tau[k] - tid) / max(np.linalg.norm(tid), 1e-12)
-    k = int(np.argmax(rel))
-    first = int(np.nonzero(edge == edge[k])[0][0])
-    return float(rel[k]), int(edge[k]), k - first
+        contact = o.contact_torque(q[k], c[k], f[k])  # sum_i J_i(c_i)^T f_i
+        for i, qdd in enumerate(qdds):
+            tid = o.rnea(q[k], qd[k], qdd[k]) + contact
+            rel[i, k] = np.linalg.norm(tau[k] - tid) / max(np.linalg.norm(tid), 1e-12)
+    out = []
+    for r in rel:
+        k = int(np.argmax(r))
+        first = int(np.nonzero(edge == edge[k])[0][0])
+        out.append((float(r[k]), int(edge[k]), k - first))
+    return out
 
 
 def row_of(kind: str, seed: int, plan: dict) -> dict:
-    r5, e5, s5 = residual(plan, 5)
-    r7, _, _ = residual(plan, 7)
+    (r5, e5, s5), (r7, _, _) = residuals(plan)
     dT = [float(np.ptp(plan["t"][plan["edge"] == e])) for e in np.unique(plan["edge"])]
     row = dict(kind=kind, seed=seed, modes=plan["meta"]["mode_sequence"], dT=dT,
                rel5=r5, edge=e5, sample=s5, rel7=r7)  # fmt: skip
