@@ -37,12 +37,12 @@ def setup_jax():
     """Import jax (on the default backend: a GPU where there is one) with float64 on; no
     persistent compilation cache (compile times measured here are cold ones)."""
     os.environ.pop("JAX_COMPILATION_CACHE_DIR", None)
-    from jaxmanip.xla_flags import apply_cpu_defaults
+    from jaxmanip.xla_flags import apply_cpu_defaults, enable_float64
 
     apply_cpu_defaults()  # the XLA flags the command line runs with
+    enable_float64()
     import jax
 
-    jax.config.update("jax_enable_x64", True)
     return jax
 
 

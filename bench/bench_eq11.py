@@ -34,8 +34,8 @@ from _oracles import PinOracle  # noqa: E402
 
 from jaxmanip.check import sample_derivative  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.planfile import as_plan, plan_arrays, plan_model  # noqa: E402
-from jaxmanip.refine import Refiner, RefineSettings, refined_arrays  # noqa: E402
+from jaxmanip.io.planfile import as_plan, plan_arrays, plan_model  # noqa: E402
+from jaxmanip.refine import Refiner, RefineSettings  # noqa: E402
 from jaxmanip.tree import Planner  # noqa: E402
 
 NAME = "bench_eq11"
@@ -101,8 +101,8 @@ def main(argv=None):
             continue
         plan = as_plan(plan_arrays(res, planner.cfg, model))
         rows.append(row_of("plan", seed, plan))
-        path, ri = refiner.refine(plan, RefineSettings(iterations=10, seed=seed))
-        rows.append(row_of("refined", seed, as_plan(refined_arrays(plan, path, ri))))
+        r = refiner.refine(plan, RefineSettings(iterations=10, seed=seed), check=False)
+        rows.append(row_of("refined", seed, as_plan(r.arrays)))
     for dT in (0.5, 2.0):
         task_cfg = with_dT(cfg, dT)
         planner.set_task(task_cfg)

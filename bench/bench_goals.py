@@ -4,7 +4,7 @@
     python bench/bench_goals.py                    # 32 goals, every variant
     python bench/bench_goals.py --goals 64 --variants paper,steer+bias --workers 2
 
-A suite of random goals (:func:`jaxmanip.tasks.random_goals`, suite seed 0: axis uniform on the
+A suite of random goals (:func:`jaxmanip.study.tasks.random_goals`, suite seed 0: axis uniform on the
 sphere, angle 10-60 deg, each translation component within +-3 cm; everything else the paper's
 config) is planned once per variant, a variant being a set of ``[planner]`` / ``[trajectory]``
 overrides (:data:`VARIANTS`); planner seed = goal index. Each process compiles one planner and
@@ -49,8 +49,8 @@ def _worker(tasks, results, max_iterations):
     C.setup_jax()
     from jaxmanip.check import check_plan
     from jaxmanip.config import load_config, load_model
-    from jaxmanip.planfile import plan_arrays, read_plan, write_plan
-    from jaxmanip.tasks import goal_task, with_overrides
+    from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+    from jaxmanip.study.tasks import goal_task, with_overrides
     from jaxmanip.tree import Planner
 
     base = load_config()
@@ -180,7 +180,7 @@ def render(out: dict) -> str:
         "",
         C.machine_line(m, out["mode"]),
         "",
-        f"Suite: {out['goals']} random goals (`jaxmanip.tasks.random_goals`, suite seed "
+        f"Suite: {out['goals']} random goals (`jaxmanip.study.tasks.random_goals`, suite seed "
         f"{out['suite_seed']}: axis uniform on the sphere, angle 10-60 deg, each translation "
         "component within +-3 cm), the paper's config otherwise, default limits "
         f"(planner.max_iterations = {out['max_iterations']}), planner seed = goal index, "
@@ -279,7 +279,7 @@ def main() -> int:
             sys.exit(f"bench_goals: unknown variant {v!r} (one of {', '.join(VARIANTS)})")
     C.setup_jax()
     machine = C.machine("float64")
-    from jaxmanip.tasks import random_goals
+    from jaxmanip.study.tasks import random_goals
 
     goals = random_goals(n_goals, args.suite_seed)
     out_path = Path(args.out)

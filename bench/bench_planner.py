@@ -35,7 +35,7 @@ jax = C.setup_jax()
 from jax import monitoring  # noqa: E402
 
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.report import PAPER_TABLE_II  # noqa: E402
+from jaxmanip.study.report import PAPER_TABLE_II  # noqa: E402
 from jaxmanip.tree import Planner  # noqa: E402
 
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
@@ -140,10 +140,10 @@ def main(argv=None):
 
 
 def run_parallel(cfg, seeds, workers) -> dict:
-    """``jaxmanip sweep --workers W`` (jaxmanip.sweep.run_workers, batch 1 per process): wall
+    """``jaxmanip sweep --workers W`` (jaxmanip.study.sweep.run_workers, batch 1 per process): wall
     time from the start of the processes, and from the moment the last one had compiled (the
     sweep proper; workers that compiled earlier had already started planning)."""
-    from jaxmanip.sweep import run_workers
+    from jaxmanip.study.sweep import run_workers
 
     if load_config(cfg.path) != cfg:  # the processes read the task from its file
         raise SystemExit("bench_planner: --workers needs the task as its config file has it")
@@ -263,7 +263,7 @@ def render(o) -> str:
         f"Per seed (batch {alone['batch']}; time_s excludes compile), beside the paper's Table II "
         "(MATLAB, Pentium IV 1.4 GHz; times in minutes). `switches` = mode changes between "
         "consecutive edges; the paper's 'Switching' compares with `edges - 1` "
-        "(see jaxmanip/report.py).",
+        "(see jaxmanip/study/report.py).",
         "",
     ]
     rows = []

@@ -32,8 +32,8 @@ from bench_planner import task  # noqa: E402  (the same tasks as the planner ben
 
 from jaxmanip.check import check_plan  # noqa: E402
 from jaxmanip.config import load_model  # noqa: E402
-from jaxmanip.planfile import as_plan, plan_arrays  # noqa: E402
-from jaxmanip.refine import Refiner, RefineSettings, margins, refined_arrays  # noqa: E402
+from jaxmanip.io.planfile import as_plan, plan_arrays  # noqa: E402
+from jaxmanip.refine import Refiner, RefineSettings, margins  # noqa: E402
 from jaxmanip.tree import Planner  # noqa: E402
 
 NAME = "bench_refine"
@@ -86,23 +86,24 @@ def main(argv=None):
             durations=not args.fixed_durations,
             plate_margin=args.plate_margin,
         )
-        path, ri = refiner.refine(plan, settings)
+        r = refiner.refine(plan, settings, check=False)  # checked here, timed on its own
+        ri = r.info
         t0 = time.perf_counter()
         before = margins(check_plan(plan))
-        after = margins(check_plan(as_plan(refined_arrays(plan, path, ri))))
+        after = margins(check_plan(as_plan(r.arrays)))
         row.update(
-            refine_s=ri["time_s"], shortcut_s=ri["shortcut_s"], calls=ri["calls"],
-            iterations=ri["iterations"], cost_before=ri["cost_before"],
-            cost_after=ri["cost_after"], cost_shortcut=ri["stages"].get("shortcut"),
-            edges_before=ri["edges_before"], edges_after=ri["edges_after"],
-            duration_before=ri["duration_before"], duration_after=ri["duration_after"],
-            changed=ri["changed"], margins_before=before, margins_after=after,
+            refine_s=ri.time_s, shortcut_s=ri.shortcut_s, calls=ri.calls,
+            iterations=ri.iterations, cost_before=ri.cost_before,
+            cost_after=ri.cost_after, cost_shortcut=ri.stages.get("shortcut"),
+            edges_before=ri.edges_before, edges_after=ri.edges_after,
+            duration_before=ri.duration_before, duration_after=ri.duration_after,
+            changed=ri.changed, margins_before=before, margins_after=after,
             check_s=time.perf_counter() - t0,
         )  # fmt: skip
-        print(f"seed {seed}: plan {res.time_s:.2f} s, refine {ri['time_s']:.2f} s "
-              f"({ri['calls']} calls); cost {ri['cost_before']:.3f} -> {ri['cost_after']:.3f}, "
-              f"edges {ri['edges_before']} -> {ri['edges_after']}, duration "
-              f"{ri['duration_before']:.2f} -> {ri['duration_after']:.2f} s; check "
+        print(f"seed {seed}: plan {res.time_s:.2f} s, refine {ri.time_s:.2f} s "
+              f"({ri.calls} calls); cost {ri.cost_before:.3f} -> {ri.cost_after:.3f}, "
+              f"edges {ri.edges_before} -> {ri.edges_after}, duration "
+              f"{ri.duration_before:.2f} -> {ri.duration_after:.2f} s; check "
               f"{'pass' if after['ok'] else 'FAIL'} (input {'pass' if before['ok'] else 'FAIL'})",
               flush=True)  # fmt: skip
         C.write_json(name + ".partial", out)

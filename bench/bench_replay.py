@@ -6,7 +6,7 @@ margin, and the wall time of a replay beside that of planning.
 
 The paper task (paper sampling), planner seed = 0..N-1, once per variant: a friction margin
 (``contact.friction_margin``) and a squeeze (``contact.f_min``, the least normal force), one
-compiled planner moved between variants by ``Planner.set_task`` (both are traced numbers). Each plan is checked (``check_plan``) and replayed (``jaxmanip.replay``, the config's
+compiled planner moved between variants by ``Planner.set_task`` (both are traced numbers). Each plan is checked (``check_plan``) and replayed (``jaxmanip.sim``, the config's
 ``[replay]``): on the nominal model; under the issue's fixed model error (friction -20 %, object
 mass +10 %, torque noise 5 %); and under ``--draws`` perturbations drawn from the ``[replay]``
 robustness ranges. Records go to ``bench/results/replay.jsonl`` as each plan finishes
@@ -58,11 +58,11 @@ def _key(r) -> tuple:
 
 def run(seeds, variants, draws, resume: bool) -> list[dict]:
     C.setup_jax()
-    from jaxmanip import replay as rp
+    from jaxmanip import sim as rp
     from jaxmanip.check import check_plan
     from jaxmanip.config import load_config, load_model
-    from jaxmanip.planfile import as_plan, plan_arrays
-    from jaxmanip.tasks import with_overrides
+    from jaxmanip.io.planfile import as_plan, plan_arrays
+    from jaxmanip.study.tasks import with_overrides
     from jaxmanip.tree import Planner
 
     done = {}

@@ -6,27 +6,30 @@ flops it does there.
 
 Edges: ``bench_reachable.make_edges`` (X_init -> X_goal, then X_init -> subgoals within
 ``--angle`` deg). For every E the whole ``reachable()`` call is compiled and timed, then each
-stage as its own jitted program on the inputs the real call sees:
+stage of its chunk loop, the planner's own functions (``local_planner.chunk_step`` and the
+stages it is made of), as its own jitted program on the inputs the real call gives it:
 
-- inputs: a copy of ``integrate_and_check``'s chunk loop (a scan over the K chunks, with the
-  real loop's state updates, so that instances that failed keep re-computing their frozen state
-  as they do in the real call) records every chunk's inputs; its verdicts, first failing steps,
-  reasons and costs are checked against ``reachable()``'s, and only the chunks the real while
-  loop runs (while any instance is alive) are used;
+- inputs: ``chunk_step`` (the real loop's body) in a scan over all K chunks records each
+  chunk's ``ChunkTrace`` (instances that failed keep re-computing their frozen state, as in the
+  real call); the verdicts, first failing steps, reasons and costs of its last state
+  (``instance_result``) are checked against ``reachable()``'s, and only the chunks the real
+  while loop runs (while any instance is alive) are used;
 - velocity field: ``velocity_field`` vmapped over the B = E N (edge, mode) instances, in a
   ``lax.scan`` over the samples, twice per sample (at q and at the midpoint), as
-  ``integrate_and_check``'s ``integrate`` calls it;
-- integration: the midpoint scan itself (the velocity field included), chunk by chunk from each
+  ``integrate_chunk`` calls it;
+- integration: ``integrate_chunk`` (the velocity field included), chunk by chunk from each
   chunk's starting q; "integration less velocity field" is the difference;
-- geometric checks: ``geometric_checks`` vmapped over the B C samples of a chunk, chunk by chunk;
-- solve inputs: the object wrench (eq. 10), the free-hand inverse dynamics (eq. 11) and the
-  relative contact velocities that ``check_instant`` computes before its solve;
-- force solve: ``friction.solve_forces`` vmapped over the B C samples of a chunk with the real
+- geometric checks: ``batch_geometric_checks`` over the B C samples of a chunk (the exact plate
+  distances only for the lanes read), chunk by chunk;
+- solve inputs: ``batch_force_problems``: the object wrench (eq. 10), the free-hand inverse
+  dynamics (eq. 11) and the relative contact velocities of each sample;
+- force solve: ``friction.solve_forces_batch`` over the B C samples of a chunk with the real
   call's ``active`` mask and ``params.solver``;
 - bookkeeping: the whole call less integration, geometric checks, solve inputs and force solve
-  (the chunk loop's buffers, accelerations, verdicts, the cost, OPTIMAL_CM's pick);
-- reference (not with ``--quick`` unless ``--checks``): ``check_instant`` over the chunk as the real call calls it
-  (all of the checks; its force solves' costs are compared with the stage's).
+  (the window and accelerations, the verdicts, the buffers, the cost, OPTIMAL_CM's pick);
+- reference (not with ``--quick`` unless ``--checks``): ``check_instant`` vmapped over the
+  chunk (all of the checks, ``vmap(solve_forces)``: its force solves' costs are compared with
+  the stage's).
 
 Times: once every program of an E is compiled and has run once (the warm-up), they are timed
 in rounds, each once per round (``_common.timeit``), so that all see the same load; the least
@@ -35,16 +38,20 @@ per (mode, step): divided by E N T (T samples per edge), whatever the real call 
 besides (padded samples, dead instances). Flops:
 XLA's ``cost_analysis()['flops']``, which counts the body of a loop once whatever its trip
 count: each stage program's loop body (one sample or one chunk of the batch) times its trip
-count, and for the force solve ``solve_forces`` vmapped over 8 lanes and traced with its loops
-unrolled (``early_exit`` off, 1 and 2 blocks): per lane setup + blocks x (one block), with the
-blocks the batched while loop runs (the most any active lane of the chunk needs: under vmap
-every lane computes every block); the share of those flops that active lanes need is shown too.
+count (the geometric checks' round of exact plate distances counted once per chunk), and for
+the force solve ``solve_forces`` vmapped over 8 lanes and traced with its loops unrolled
+(``early_exit`` off, 1 and 2 blocks): per lane setup + blocks x (one block), with the blocks
+``solve_forces_batch`` runs (every lane of the chunk the first ``HEAD_BLOCKS``, or fewer if
+all are decided sooner, then the undecided lanes again from the start in rounds of ``cap``
+lanes, as many blocks as the round's slowest; under vmap every lane computes every block); the
+share of those flops that active lanes need is shown too.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import statistics
 import sys
 import time
@@ -58,17 +65,21 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_reachable import make_edges  # noqa: E402
 
-from jaxmanip import dynamics, friction, geometry  # noqa: E402
+from jaxmanip import friction  # noqa: E402
+from jaxmanip.collision import plate_pairs  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.contact import SLIDING  # noqa: E402
 from jaxmanip.local_planner import (  # noqa: E402
-    LAG,
     _chunks,
-    _instances,
+    _pairs,
+    batch_force_problems,
+    batch_geometric_checks,
     check_instant,
-    geometric_checks,
+    chunk_step,
+    initial_state,
+    instance_result,
+    instances,
+    integrate_chunk,
     reachable,
-    sample_accelerations,
     velocity_field,
 )
 from jaxmanip.params import params_from_config  # noqa: E402
@@ -90,109 +101,20 @@ STAGES = (
 
 
 def capture(model, params, edges):
-    """``integrate_and_check``'s chunk loop (local_planner.py) as a scan over all K chunks,
-    recording each chunk's inputs (leading axis K). Its state updates are the real loop's, so
-    the chunks it runs while some instance is alive see exactly the real call's values."""
-    edge, mode = _instances(model, params, edges)
-    T = params.steps
-    C_, K, Tp = _chunks(params)
-    B, J_n = edge.q_A.shape
-    dt = edge.q_A.dtype
-    denom = jnp.asarray(T - 1, dt)
-    h = edge.dT * (1 / denom)
-    vel = jax.vmap(lambda e, m, q, t: velocity_field(model, params, e, m, q, t))
-    geo_flat = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst))
-    check_flat = jax.vmap(
-        lambda m, q, qd, qdd, inst, act, geo: check_instant(
-            model, params, m, q, qd, qdd, inst, act, geo
-        )
-    )
-
-    def time_of(i):
-        return edge.dT * (i.astype(dt) / denom)
-
-    def integrate(q, i):
-        t = time_of(i)
-        k1, inst = vel(edge, mode, q, t)
-        k2, _ = vel(edge, mode, q + 0.5 * h[:, None] * k1, t + 0.5 * h)
-        return q + h[:, None] * k2, (q, k1, inst)
-
-    inst_shape = jax.eval_shape(
-        lambda e, m, q, t: velocity_field(model, params, e, m, q, t),
-        jax.tree.map(lambda a: a[0], edge),
-        mode[0],
-        edge.q_A[0],
-        edge.dT[0],
-    )[1]
-    zeros = lambda *s: jnp.zeros((B, *s), dt)  # noqa: E731
-    flat = lambda x: jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), x)  # noqa: E731
-    state = dict(
-        alive=jnp.ones(B, bool),
-        first_fail=jnp.full(B, T, jnp.int32),
-        reason=jnp.zeros(B, jnp.int32),
-        q=edge.q_A,
-        q_prev=jnp.repeat(edge.q_A[:, None], LAG, axis=1),
-        qd_prev=zeros(LAG + 4, J_n),
-        inst_prev=jax.tree.map(lambda a: jnp.zeros((B, LAG, *a.shape), a.dtype), inst_shape),
-        L=zeros(Tp),
-    )
-
-    def body(s, k):
-        i0 = k * C_
-        q_end, (qs, qds, insts) = lax.scan(integrate, s["q"], i0 + jnp.arange(C_, dtype=jnp.int32))
-        rec = dict(any_alive=jnp.any(s["alive"]), q0=s["q"], qs=qs, qds=qds)  # qs: (C, B, J)
-        qs, qds = jnp.swapaxes(qs, 0, 1), jnp.swapaxes(qds, 0, 1)
-        insts = jax.tree.map(lambda a: jnp.swapaxes(a, 0, 1), insts)
-        cat = lambda a, b: jnp.concatenate([a, b[:, : C_ - LAG]], axis=1)  # noqa: E731
-        q_c = cat(s["q_prev"], qs)
-        inst_c = jax.tree.map(cat, s["inst_prev"], insts)
-        qd_w = jnp.concatenate([s["qd_prev"], qds, jnp.zeros_like(qds[:, :2])], axis=1)
-        idx = i0 - LAG + jnp.arange(C_, dtype=jnp.int32)
-        qdd_c = jax.vmap(sample_accelerations, in_axes=(0, 0, None, None))(qd_w, h, idx, T)
-        qd_c = qd_w[:, 4 : C_ + 4]
-        valid = (idx >= 0) & (idx < T)
-        m_c = jnp.repeat(mode, C_, axis=0)
-        q_f, qd_f, qdd_f, inst_f = flat((q_c, qd_c, qdd_c, inst_c))
-        geo = geo_flat(m_c, q_f, inst_f)
-        geo_ok = jnp.all(jnp.stack(geo), axis=0).reshape(B, C_) | ~valid[None]
-        needed = s["alive"][:, None] & (jnp.cumsum(~geo_ok, axis=1) == 0)
-        reason, L = check_flat(m_c, q_f, qd_f, qdd_f, inst_f, needed.reshape(-1), geo)[:2]
-        reason = jnp.where(valid[None], reason.reshape(B, C_), 0)
-        bad = reason != 0
-        fails = jnp.any(bad, axis=1)
-        j = jnp.argmax(bad, axis=1).astype(jnp.int32)
-        live = s["alive"]
-        keep = lambda a, b: jnp.where(live.reshape(-1, *([1] * (a.ndim - 1))), a, b)  # noqa: E731
-        upd = lax.dynamic_update_slice_in_dim(s["L"], L.reshape(B, C_), i0, axis=1)
-        new = dict(
-            alive=live & ~fails,
-            first_fail=jnp.where(live & fails, idx[j], s["first_fail"]),
-            reason=jnp.where(
-                live & fails, jnp.take_along_axis(reason, j[:, None], 1)[:, 0], s["reason"]
-            ),
-            q=keep(q_end, s["q"]),
-            q_prev=keep(qs[:, -LAG:], s["q_prev"]),
-            qd_prev=keep(
-                jnp.concatenate([s["qd_prev"], qds], axis=1)[:, -(LAG + 4) :], s["qd_prev"]
-            ),
-            inst_prev=jax.tree.map(lambda a, b: keep(a[:, -LAG:], b), insts, s["inst_prev"]),
-            L=keep(upd, s["L"]),
-        )
-        rec.update(q_f=q_f, qd_f=qd_f, qdd_f=qdd_f, inst_f=inst_f, needed=needed.reshape(-1))
-        return new, rec
-
-    s, rec = lax.scan(body, state, jnp.arange(K, dtype=jnp.int32))
-    t = jax.vmap(lambda dT: geometry.edge_times(T, dT, dtype=dt))(edge.dT)
-    L = s["L"][:, LAG : T + LAG]
-    cost = jnp.sum(0.5 * (L[:, 1:] + L[:, :-1]) * (t[:, 1:] - t[:, :-1]), axis=1)
-    feasible = s["alive"] & jnp.isfinite(cost)
+    """``local_planner.chunk_step``, the real loop's body, as a scan over all K chunks: each
+    chunk's ``ChunkTrace`` (leading axis K) and the verdicts of the last state. The chunks it
+    runs while some instance is alive see exactly the real call's values (after that every
+    instance keeps its state, as in the real loop)."""
+    edge, mode = _pairs(params, edges)
+    b = instances(params, edge, mode)
+    K = _chunks(params)[1]
+    step = lambda s, _: chunk_step(model, params, b, s)  # noqa: E731
+    s, trace = lax.scan(step, initial_state(model, params, b), None, length=K)
+    res = instance_result(params, edge, s)
     verdict = dict(
-        feasible=feasible,
-        first_fail=s["first_fail"],
-        reason=s["reason"],
-        cost=jnp.where(feasible, cost, jnp.inf),
+        feasible=res.feasible, first_fail=res.first_fail, reason=res.reason, cost=res.cost
     )
-    return verdict, rec
+    return verdict, trace
 
 
 capture_jit = jax.jit(capture)
@@ -201,62 +123,39 @@ capture_jit = jax.jit(capture)
 # ------------------------------------------------------------------ the stages
 
 
-def st_velocity(model, params, edge, mode, q_s, qm_s, t_s, tm_s):
+def st_velocity(model, params, b, q_s, qm_s, t_s, tm_s):
     """The velocity field at every sample (S, B, ...) and its midpoint, in a scan."""
-    vel = jax.vmap(lambda e, m, q, t: velocity_field(model, params, e, m, q, t))
+    vel = jax.vmap(lambda e, m, q, t, xi: velocity_field(model, params, e, m, q, t, xi))
 
     def step(_, x):
         q, qm, t, tm = x
-        k1, inst = vel(edge, mode, q, t)
-        k2, _ = vel(edge, mode, qm, tm)
+        k1, inst = vel(b.edge, b.mode, q, t, b.xi)
+        k2, _ = vel(b.edge, b.mode, qm, tm, b.xi)
         return None, (k1, k2, inst)
 
     return lax.scan(step, None, (q_s, qm_s, t_s, tm_s))[1]
 
 
-def st_integration(model, params, edge, mode, q0_k, i0_k):
-    """The midpoint scan of every chunk (K', B, J) from its first q (``integrate``)."""
-    T = params.steps
-    C_ = params.chunk
-    dt = edge.q_A.dtype
-    denom = jnp.asarray(T - 1, dt)
-    h = edge.dT * (1 / denom)
-    vel = jax.vmap(lambda e, m, q, t: velocity_field(model, params, e, m, q, t))
-
-    def integrate(q, i):
-        t = edge.dT * (i.astype(dt) / denom)
-        k1, inst = vel(edge, mode, q, t)
-        k2, _ = vel(edge, mode, q + 0.5 * h[:, None] * k1, t + 0.5 * h)
-        return q + h[:, None] * k2, (q, k1, inst)
-
-    def chunk(_, x):
-        q0, i0 = x
-        return None, lax.scan(integrate, q0, i0 + jnp.arange(C_, dtype=jnp.int32))
-
-    return lax.scan(chunk, None, (q0_k, i0_k))[1]
+def st_integration(model, params, b, q0_k, i0_k):
+    """``integrate_chunk`` of every chunk (K', B, J) from its first q."""
+    return lax.map(lambda x: integrate_chunk(model, params, b, *x), (q0_k, i0_k))
 
 
-def st_geometric(model, params, m_c, q_k, inst_k):
-    geo = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst))
-    return lax.map(lambda x: geo(m_c, *x), (q_k, inst_k))
+def st_geometric(model, params, steps_k, read_k):
+    """``batch_geometric_checks`` of every chunk's B C steps."""
+    return lax.map(lambda x: batch_geometric_checks(model, params, *x), (steps_k, read_k))
 
 
-def _solve_inputs(model, params, mode, q, qd, qdd, inst):
-    """What ``check_instant`` computes for ``solve_forces`` (one sample)."""
-    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
-    F = cs.point.shape[0]
-    V = jnp.concatenate([X.vel, X.omega])
-    v_rel = (G.T @ V - J @ qd).reshape(F, 3)
-    w = dynamics.object_wrench(
-        params.mass, params.inertia, X.rot, X.acc, X.omega, X.alpha, params.gravity
-    )
-    tau0 = dynamics.inverse_dynamics(model, q, qd, qdd, params.gravity)
-    return w, tau0, v_rel[:, :2], jnp.asarray(mode) == SLIDING
+def st_solve_inputs(model, params, steps_k, needed_k, geo_k):
+    """``batch_force_problems`` of every chunk's B C steps."""
+    f = functools.partial(batch_force_problems, model, params)
+    return lax.map(lambda x: f(*x), (steps_k, needed_k, geo_k))
 
 
-def st_solve_inputs(model, params, m_c, q_k, qd_k, qdd_k, inst_k):
-    f = jax.vmap(lambda m, q, qd, qdd, inst: _solve_inputs(model, params, m, q, qd, qdd, inst))
-    return lax.map(lambda x: f(m_c, *x), (q_k, qd_k, qdd_k, inst_k))
+def st_solve(params, problem_k, active_k):
+    """``friction.solve_forces_batch`` of every chunk's B C force problems."""
+    f = lambda p, a: friction.solve_forces_batch(*p, params.solver, a)  # noqa: E731
+    return lax.map(lambda x: f(*x), (problem_k, active_k))
 
 
 def _solve_one(params, G, w, Jc, tau0, sliding, slip, active, settings=None):
@@ -265,18 +164,13 @@ def _solve_one(params, G, w, Jc, tau0, sliding, slip, active, settings=None):
     )
 
 
-def st_solve(params, G_k, w_k, J_k, tau0_k, sliding_k, slip_k, active_k):
-    f = jax.vmap(lambda *a: _solve_one(params, *a))
-    return lax.map(lambda x: f(*x), (G_k, w_k, J_k, tau0_k, sliding_k, slip_k, active_k))
-
-
-def st_checks(model, params, m_c, q_k, qd_k, qdd_k, inst_k, needed_k, geo_k):
-    f = jax.vmap(
-        lambda m, q, qd, qdd, inst, act, geo: check_instant(
-            model, params, m, q, qd, qdd, inst, act, geo
-        )
+def st_checks(model, params, steps_k, needed_k, geo_k):
+    """The reference: ``check_instant`` vmapped over every chunk's B C steps."""
+    f = jax.vmap(functools.partial(check_instant, model, params))
+    return lax.map(
+        lambda x: f(x[0].mode, x[0].q, x[0].qd, x[0].qdd, x[0].inst, *x[1:]),
+        (steps_k, needed_k, geo_k),
     )
-    return lax.map(lambda x: f(m_c, *x), (q_k, qd_k, qdd_k, inst_k, needed_k, geo_k))
 
 
 # ------------------------------------------------------------------ flops
@@ -359,23 +253,41 @@ def round_robin(calls: dict, reps: int, budget: float) -> dict:
     }
 
 
-def run_size(model, params, edges, reps, budget, with_checks, cache) -> dict:
-    E = edges.q_A.shape[0]
-    N, T = len(params.modes), params.steps
-    C_, K, _ = _chunks(params)
-    B = E * N
-    units = E * N * T  # (mode, step) pairs
-    row = dict(E=E, B=B, units=units)
+def solve_schedule(blocks, active, settings) -> tuple[float, float, list]:
+    """What ``friction.solve_forces_batch`` runs for one chunk of L lanes, from the blocks each
+    lane ran (``iterations // inner``, (L,)) and the active mask (L,): (lane-blocks run, lane
+    setups run, the blocks of each round: the head's first, then the undecided lanes' rounds;
+    every lane of a round computes every block of it)."""
+    L, head = blocks.shape[0], friction.HEAD_BLOCKS
+    most = int(blocks[active].max()) if active.any() else 0
+    if not settings.early_exit or settings.outer_iterations <= head or L <= 8:
+        return float(L * most), float(L), [most]
+    undecided = active & (blocks >= head)
+    runs, cap = [min(most, head)], max(8, L // 8)
+    order = np.argsort(~undecided, kind="stable")
+    for r in range(-(-int(undecided.sum()) // cap)):
+        idx = order[min(r * cap, L - cap) :][:cap]
+        runs.append(int(blocks[idx][undecided[idx]].max()))
+    return float(L * runs[0] + cap * sum(runs[1:])), float(L + cap * (len(runs) - 1)), runs
 
-    # the whole call
+
+def _same(x, y) -> bool:
+    """Two pytrees of the same structure with equal leaves (NaN equal to NaN)."""
+    lx, ly = [[np.asarray(a) for a in jax.tree.leaves(t)] for t in (x, y)]
+    eq = lambda a, b: np.array_equal(a, b, equal_nan=a.dtype.kind in "fc")  # noqa: E731
+    return len(lx) == len(ly) and all(eq(a, b) for a, b in zip(lx, ly, strict=True))
+
+
+def real_call(model, params, edges, row: dict):
+    """The whole call compiled and run, and its inputs by stage (``capture``): (its timed
+    call, the traces of the chunks the real while loop runs); ``row`` gets the facts and how
+    many (edge, mode) verdicts of the capture differ from the call's."""
+    E, N, K = edges.q_A.shape[0], len(params.modes), _chunks(params)[1]
     t0 = time.perf_counter()
     comp = reachable.lower(model, params, edges).compile()
     row["total_compile_s"] = time.perf_counter() - t0
     res = jax.block_until_ready(comp(model, params, edges))
-    calls = {"total": lambda: jax.block_until_ready(comp(model, params, edges))}
     row["reachable"] = int(np.sum(np.asarray(res.reachable)))
-
-    # its inputs, stage by stage (verdicts checked against the real call)
     t0 = time.perf_counter()
     verdict, rec = jax.block_until_ready(capture_jit(model, params, edges))
     row["capture_s"] = time.perf_counter() - t0  # compile (cached for the first E) and run
@@ -386,54 +298,99 @@ def run_size(model, params, edges, reps, budget, with_checks, cache) -> dict:
         same = (a == b) | (np.isinf(a) & np.isinf(b)) if key == "cost" else a == b
         diff[key] = int(np.sum(~same))
     row["capture_differs"] = diff
-    alive = np.asarray(rec["any_alive"])
+    alive = np.asarray(jnp.any(rec.alive, axis=1))
     kf = int(np.argmin(alive)) if not alive.all() else K  # chunks the real while loop runs
-    row["chunks_run"], row["chunks"], row["chunk"] = kf, K, C_
-    rec = jax.tree.map(lambda a: a[:kf], rec)
+    row["chunks_run"], row["chunks"], row["chunk"] = kf, K, params.chunk
+    call = lambda: jax.block_until_ready(comp(model, params, edges))  # noqa: E731
+    return call, jax.tree.map(lambda a: a[:kf], rec)
 
-    edge_b, mode_b = _instances(model, params, edges)
-    dt = edge_b.q_A.dtype
-    h = edge_b.dT * (1 / jnp.asarray(T - 1, dt))  # as integrate_and_check's
-    S = kf * C_  # samples integrated
-    i_s = jnp.arange(S, dtype=dt)
-    t_s = edge_b.dT[None, :] * (i_s[:, None] / (T - 1))  # (S, B)
-    q_s = rec["qs"].reshape(S, B, -1)
-    qm_s = q_s + 0.5 * h[None, :, None] * rec["qds"].reshape(S, B, -1)
-    tm_s = t_s + 0.5 * h[None, :]
-    m_c = jnp.repeat(mode_b, C_, axis=0)
-    stages = {}
-    _, stages["velocity"], calls["velocity"] = compiled_stage(
-        st_velocity, (model, params, edge_b, mode_b, q_s, qm_s, t_s, tm_s)
+
+def stage_programs(model, params, edges, rec, with_checks, row: dict):
+    """Every stage as its own compiled program on the recorded inputs ``rec`` (K' chunks):
+    (facts per stage, a timed call per stage, the outputs the flop count needs)."""
+    kf, C_ = row["chunks_run"], params.chunk
+    bi = instances(params, *_pairs(params, edges))
+    B, S = bi.h.shape[0], kf * C_  # instances, samples integrated
+    per_sample = lambda a: jnp.swapaxes(a, 1, 2).reshape(S, B, -1)  # noqa: E731  (K', B, C, J)
+    q_s, qd_s = per_sample(rec.chunk.q), per_sample(rec.chunk.qd)  # (S, B, J)
+    t_s = bi.edge.dT[None, :] * (jnp.arange(S, dtype=bi.h.dtype)[:, None] / bi.denom)  # (S, B)
+    qm_s, tm_s = q_s + 0.5 * bi.h[None, :, None] * qd_s, t_s + 0.5 * bi.h[None, :]
+    steps = rec.window.steps
+    programs = dict(
+        velocity=(st_velocity, (model, params, bi, q_s, qm_s, t_s, tm_s)),
+        integration=(st_integration, (model, params, bi, rec.chunk.q[:, :, 0], rec.chunk.i0)),
+        geometric=(st_geometric, (model, params, steps, rec.read)),
+        solve_inputs=(st_solve_inputs, (model, params, steps, rec.needed, rec.geo)),
+        solve=(st_solve, (params, rec.problem, rec.active)),
     )
-    i0_k = jnp.arange(kf, dtype=jnp.int32) * C_
-    _, stages["integration"], calls["integration"] = compiled_stage(
-        st_integration, (model, params, edge_b, mode_b, rec["q0"], i0_k)
+    if with_checks:  # the reference: all of check_instant, vmap(solve_forces) for the solves
+        programs["checks"] = (st_checks, (model, params, steps, rec.needed, rec.geo))
+    stages, calls, out = {}, {}, {}
+    for k, (fn, args) in programs.items():
+        out[k], stages[k], calls[k] = compiled_stage(fn, args)
+    # each stage's answer against the one the real loop's body computed on the way (compiled
+    # alone, a stage may round differently in the last bit: XLA fuses it otherwise)
+    row["stage_outputs_differ"] = dict(
+        geometric=not _same(out["geometric"], rec.geo),
+        solve_inputs=not _same(out["solve_inputs"], (rec.problem, rec.active)),
     )
-    geo, stages["geometric"], calls["geometric"] = compiled_stage(
-        st_geometric, (model, params, m_c, rec["q_f"], rec["inst_f"])
-    )
-    ins = (model, params, m_c, rec["q_f"], rec["qd_f"], rec["qdd_f"], rec["inst_f"])
-    (w, tau0, slip, sliding), stages["solve_inputs"], calls["solve_inputs"] = compiled_stage(
-        st_solve_inputs, ins
-    )
-    inst = rec["inst_f"]
-    # check_instant solves where the chunk needs it and the sample's geometric checks pass
-    active = rec["needed"] & jnp.all(jnp.stack(geo), axis=0)
-    sol, stages["solve"], calls["solve"] = compiled_stage(
-        st_solve, (params, inst.G, w, inst.J, tau0, sliding, slip, active)
-    )
-    if with_checks:  # the reference: all of check_instant as the real call calls it
-        chk, stages["checks"], calls["checks"] = compiled_stage(
-            st_checks,
-            (model, params, m_c, rec["q_f"], rec["qd_f"], rec["qdd_f"], inst, rec["needed"], geo),
-        )
-    a_np = np.asarray(active)
     if with_checks:  # the force solves against check_instant's own (its L)
+        a_np, sol = np.asarray(rec.active), out["solve"]
         row["solve_cost_differs"] = int(
-            np.sum(np.asarray(chk[1])[a_np] != np.asarray(sol.cost)[a_np])
+            np.sum(np.asarray(out["checks"].L)[a_np] != np.asarray(sol.cost)[a_np])
         )
+    return stages, calls, out
+
+
+def stage_flops(model, params, rec, stages, sol, row: dict, cache) -> dict:
+    """Flops executed (every lane of every batched op), per stage: the stage programs' loop
+    bodies (one sample, or one chunk) times their trip counts; the force solve from its
+    unrolled lanes and the blocks ``solve_forces_batch`` ran (``row["solve_detail"]``, with
+    the share the active lanes need)."""
+    kf, S = row["chunks_run"], row["chunks_run"] * params.chunk
+    a_np = np.asarray(rec.active)
+    blocks = np.asarray(sol.iterations) // params.solver.inner_iterations  # (kf, B C) per lane
+    sched = [solve_schedule(bl, ac, params.solver) for bl, ac in zip(blocks, a_np, strict=True)]
+    if "solver" not in cache:  # per lane: the same for every E
+        p0 = jax.tree.map(lambda a: a[0], rec.problem)
+        cache["solver"] = solver_flops(params, (p0.G, p0.w, p0.Jc, p0.tau0, p0.sliding, p0.slip))
+    sf = row["solver_flops"] = cache["solver"]
+    solve_exec = sum(sf["setup"] * n_setup + sf["block"] * n_block for n_block, n_setup, _ in sched)
+    solve_useful = float(np.sum(a_np * (sf["setup"] + blocks * sf["block"])))
+    body = {k: stages[k]["flops_body"] for k in ("velocity", "integration", "geometric")}
+    body["solve_inputs"] = stages["solve_inputs"]["flops_body"]
+    # the scans over chunks and samples; the geometric checks' round of exact plate distances
+    expected_loops = dict(velocity=1, integration=2, solve_inputs=1)
+    expected_loops["geometric"] = 2 if plate_pairs(model) else 1
+    row["extra_loops"] = {
+        k: stages[k]["loops"] - n for k, n in expected_loops.items() if stages[k]["loops"] != n
+    }
+    row["solve_detail"] = dict(
+        solves_active=int(a_np.sum()), lanes=int(a_np.size),
+        blocks_active_median=float(np.median(blocks[a_np])) if a_np.any() else None,
+        blocks_run_per_chunk=[runs for _, _, runs in sched],
+        lanes_at_cap=int(np.sum(a_np & (blocks >= params.solver.outer_iterations))),
+        useful_share=solve_useful / solve_exec if solve_exec else None,
+    )  # fmt: skip
+    return dict(
+        velocity=S * body["velocity"],
+        integration=S * body["integration"],
+        integration_rest=S * (body["integration"] - body["velocity"]),
+        geometric=kf * body["geometric"],
+        solve_inputs=kf * body["solve_inputs"],
+        solve=solve_exec,
+    )
+
+
+def run_size(model, params, edges, reps, budget, with_checks, cache) -> dict:
+    """One E: the whole call and its stages, compiled, checked and timed side by side."""
+    E, N, T = edges.q_A.shape[0], len(params.modes), params.steps
+    units = E * N * T  # (mode, step) pairs
+    row = dict(E=E, B=E * N, units=units)
+    call, rec = real_call(model, params, edges, row)
+    stages, calls, out = stage_programs(model, params, edges, rec, with_checks, row)
     # timed side by side, once everything is compiled
-    tm = round_robin(calls, reps, budget)
+    tm = round_robin({"total": call, **calls}, reps, budget)
     row["total"] = tm.pop("total")
     for k, v in tm.items():
         stages[k].update(v)
@@ -442,36 +399,7 @@ def run_size(model, params, edges, reps, budget, with_checks, cache) -> dict:
         time=stages["integration"]["time"] - stages["velocity"]["time"]
     )
     stages["bookkeeping"] = dict(time=total - sum(stages[k]["time"] for k in SUMMED))
-
-    # flops executed (every lane of every batched op): the stage programs' loop bodies (one
-    # sample, or one chunk) times their trip counts; the force solve from its unrolled lanes
-    # and the blocks the batched while loop ran, with the share the active lanes need
-    inner = params.solver.inner_iterations
-    blocks = np.asarray(sol.iterations) // inner  # (kf, B C) blocks each lane ran
-    max_blocks = blocks.max(axis=1)  # the batched while loop's trip count, per chunk
-    if "solver" not in cache:  # per lane: the same for every E
-        lane_args = jax.tree.map(lambda a: a[0], (inst.G, w, inst.J, tau0, sliding, slip))
-        cache["solver"] = solver_flops(params, lane_args)
-    sf = cache["solver"]
-    lanes = B * C_
-    solve_exec = float(np.sum(lanes * sf["setup"] + lanes * max_blocks * sf["block"]))
-    solve_useful = float(np.sum(a_np * (sf["setup"] + blocks * sf["block"])))
-    body = {
-        k: stages[k]["flops_body"] for k in ("velocity", "integration", "geometric", "solve_inputs")
-    }
-    flops = dict(
-        velocity=S * body["velocity"],
-        integration=S * body["integration"],
-        integration_rest=S * (body["integration"] - body["velocity"]),
-        geometric=kf * body["geometric"],
-        solve_inputs=kf * body["solve_inputs"],
-        solve=solve_exec,
-    )
-    expected_loops = dict(velocity=1, integration=2, geometric=1, solve_inputs=1)
-    row["extra_loops"] = {
-        k: stages[k]["loops"] - n for k, n in expected_loops.items() if stages[k]["loops"] != n
-    }
-    row["solver_flops"] = sf
+    flops = stage_flops(model, params, rec, stages, out["solve"], row, cache)
     for k, v in stages.items():
         v["per_unit_s"] = v["time"] / units
         v["share"] = v["time"] / total
@@ -484,20 +412,14 @@ def run_size(model, params, edges, reps, budget, with_checks, cache) -> dict:
         per_unit_s=total / units, flops_per_unit=all_flops / units, gflops=all_flops / total / 1e9
     )
     row["stages"] = stages
-    row["solve_detail"] = dict(
-        solves_active=int(a_np.sum()), lanes=int(a_np.size),
-        blocks_active_median=float(np.median(blocks[a_np])) if a_np.any() else None,
-        blocks_run_per_chunk=max_blocks.tolist(),
-        lanes_at_cap=int(np.sum(a_np & (blocks >= params.solver.outer_iterations))),
-        useful_share=solve_useful / solve_exec,
-    )  # fmt: skip
     dom = max((k for k, _ in STAGES), key=lambda k: stages[k]["time"])
     row["dominant"] = dom
     print(
         f"E={E}: total {C.fmt_time(total / units)}/(mode, step) ({C.fmt_time(total)}/call), "
-        f"{kf}/{K} chunks; "
+        f"{row['chunks_run']}/{row['chunks']} chunks; "
         + ", ".join(f"{k} {C.fmt_time(stages[k]['per_unit_s'])}" for k, _ in STAGES)
-        + f"; capture differs {diff}; dominant: {dom}; compile "
+        + f"; capture differs {row['capture_differs']}; stage outputs differ "
+        + f"{row['stage_outputs_differ']}; dominant: {dom}; compile "
         + ", ".join(f"{k} {v['compile_s']:.1f} s" for k, v in stages.items() if "compile_s" in v)
         + f", reachable {row['total_compile_s']:.1f} s, capture {row['capture_s']:.1f} s",
         flush=True,
@@ -597,41 +519,7 @@ def render(o) -> str:
         f"({100 * r['stages'][r['dominant']]['share']:.0f} % of the call)"
         for r in rows
     )
-    ratio = ""
-    if len(rows) > 1:
-        a, b = rows[0], rows[-1]
-        ratio = (
-            f" Per (mode, step), E = {b['E']} against E = {a['E']}: whole call "
-            f"{b['total']['per_unit_s'] / a['total']['per_unit_s']:.2f}x, "
-            + ", ".join(
-                f"{dict(STAGES)[k]} {b['stages'][k]['per_unit_s'] / a['stages'][k]['per_unit_s']:.2f}x"
-                for k, _ in STAGES
-                if k != "bookkeeping" and a["stages"][k]["per_unit_s"] > 0
-            )
-            + "."
-        )
-    sd = [
-        f"E = {r['E']}: {r['solve_detail']['solves_active']} active solves of "
-        f"{r['solve_detail']['lanes']} lanes, median {r['solve_detail']['blocks_active_median']} "
-        f"blocks of {o['solver']['inner']} steps, blocks run per chunk "
-        f"{r['solve_detail']['blocks_run_per_chunk']} ({r['solve_detail']['lanes_at_cap']} "
-        f"active solves ran all {o['solver']['outer']} blocks), active lanes' share of the solve's flops "
-        f"{100 * r['solve_detail']['useful_share']:.0f} %"
-        for r in rows
-    ]
-    chk = [
-        f"E = {r['E']}: {r['reachable']}/{r['E']} reachable, {r['chunks_run']}/{r['chunks']} "
-        f"chunks run, call {C.fmt_time(r['total']['min'])} least, "
-        f"{C.fmt_time(r['total']['median'])} median of {r['total']['reps']} rounds (compile "
-        f"{r['total_compile_s']:.1f} s), inputs differ from the call's verdicts in "
-        f"{sum(r['capture_differs'].values())} (edge, mode) fields"
-        + (
-            f", the force solves' costs from `check_instant`'s in {r['solve_cost_differs']}"
-            if "solve_cost_differs" in r
-            else ""
-        )
-        for r in rows
-    ]
+    ratio = _ratio_text(rows)
     lines = [
         "## REACHABLE by stage (`bench/bench_stages.py`, issue 15)",
         "",
@@ -644,8 +532,9 @@ def render(o) -> str:
         "shared), per (mode, step) = time / (E N T). "
         "Flops: XLA `cost_analysis()` of each stage program's loop body (one sample or one "
         "chunk; XLA counts a loop body once) times its trip count; the force solve: setup + "
-        "the blocks the batched while loop runs (every lane computes every block), per lane "
-        "from the solver vmapped with its loops unrolled. GFLOP/s = flops / time.",
+        "the blocks `solve_forces_batch` runs (every lane the head's, then the undecided lanes "
+        "in rounds; every lane of a round computes every block of it), per lane from the "
+        "solver vmapped with its loops unrolled. GFLOP/s = flops / time.",
         "",
         C.md_table(head, body),
         "",
@@ -660,11 +549,57 @@ def render(o) -> str:
         + (f" (loops left inside: {', '.join(lp)}: lower bounds)" if lp else "")
         + ".",
         "",
-        "Force solve: " + "; ".join(sd) + ".",
+        "Force solve: " + "; ".join(_solve_text(o, r) for r in rows) + ".",
         "",
-        "Runs: " + "; ".join(chk) + f". Wall time of the bench {o['wall_s']:.0f} s.",
+        "Runs: " + "; ".join(_run_text(r) for r in rows) + f". Wall time of the bench "
+        f"{o['wall_s']:.0f} s.",
     ]
     return "\n".join(lines)
+
+
+def _ratio_text(rows) -> str:
+    if len(rows) < 2:
+        return ""
+    a, b = rows[0], rows[-1]
+    return (
+        f" Per (mode, step), E = {b['E']} against E = {a['E']}: whole call "
+        f"{b['total']['per_unit_s'] / a['total']['per_unit_s']:.2f}x, "
+        + ", ".join(
+            f"{dict(STAGES)[k]} {b['stages'][k]['per_unit_s'] / a['stages'][k]['per_unit_s']:.2f}x"
+            for k, _ in STAGES
+            if k != "bookkeeping" and a["stages"][k]["per_unit_s"] > 0
+        )
+        + "."
+    )
+
+
+def _solve_text(o, r) -> str:
+    d = r["solve_detail"]
+    share = "-" if d["useful_share"] is None else f"{100 * d['useful_share']:.0f} %"
+    return (
+        f"E = {r['E']}: {d['solves_active']} active solves of {d['lanes']} lanes, median "
+        f"{d['blocks_active_median']} blocks of {o['solver']['inner']} steps, blocks run per "
+        f"chunk (the head, then each round) {d['blocks_run_per_chunk']} ({d['lanes_at_cap']} "
+        f"active solves ran all {o['solver']['outer']} blocks), active lanes' share of the "
+        f"solve's flops {share}"
+    )
+
+
+def _run_text(r) -> str:
+    differ = [k for k, v in r.get("stage_outputs_differ", {}).items() if v]
+    return (
+        f"E = {r['E']}: {r['reachable']}/{r['E']} reachable, {r['chunks_run']}/{r['chunks']} "
+        f"chunks run, call {C.fmt_time(r['total']['min'])} least, "
+        f"{C.fmt_time(r['total']['median'])} median of {r['total']['reps']} rounds (compile "
+        f"{r['total_compile_s']:.1f} s), inputs differ from the call's verdicts in "
+        f"{sum(r['capture_differs'].values())} (edge, mode) fields, stage outputs from the "
+        f"loop's own in {', '.join(differ) or 'none'}"
+        + (
+            f", the force solves' costs from `check_instant`'s in {r['solve_cost_differs']}"
+            if "solve_cost_differs" in r
+            else ""
+        )
+    )
 
 
 if __name__ == "__main__":

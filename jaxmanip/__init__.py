@@ -21,7 +21,7 @@ Host-side (numpy, Python): :func:`load_config`, :func:`load_model`; :class:`Plan
 or a lockstep batch, EXTEND_RANDOM_TREE of Fig. 4) and :func:`plan`; :func:`initial_grasp`;
 plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`, :func:`plan_model`,
 :func:`check_plan`; path refinement :func:`refine_plan` (:class:`Refiner`,
-:class:`RefineSettings`: shortcuts and subgoals optimised with optax); the MuJoCo replay :func:`replay_plan` (``jaxmanip.replay.replay``; the ``sim`` extra).
+:class:`RefineSettings`: shortcuts and subgoals optimised with optax); the MuJoCo replay :func:`replay_plan` (``jaxmanip.sim.replay``; the ``sim`` extra).
 Random instances for tests and benchmarks of your own: ``jaxmanip.testing``.
 """
 
@@ -68,22 +68,27 @@ _API = {
     "params_from_config": "params",
     "solver_settings": "params",
     "initial_grasp": "grasp",
-    "initial_pose": "grasp",
-    "goal_pose": "grasp",
+    "initial_pose": "task",
+    "goal_pose": "task",
+    "Task": "task",
+    "task_from_config": "task",
     "resolve_task": "grasp",
     "Planner": "tree",
     "PlanResult": "tree",
     "plan": "tree",
-    "read_plan": "planfile",
-    "write_plan": "planfile",
-    "plan_arrays": "planfile",
-    "plan_model": "planfile",
+    "read_plan": "io.planfile",
+    "write_plan": "io.planfile",
+    "plan_arrays": "io.planfile",
+    "plan_model": "io.planfile",
     "check_plan": "check",
     "refine_plan": "refine",
     "Refiner": "refine",
     "RefineSettings": "refine",
-    # the module jaxmanip.replay holds it, so the package attribute `replay` is that module
-    "replay_plan": ("replay", "replay"),
+    "Refinement": "refine",
+    "RefineInfo": "refine",
+    "PathEdge": "path",
+    # jaxmanip.sim's replay, under the name it had when it lived in jaxmanip.replay
+    "replay_plan": ("sim", "replay"),
 }
 __all__ = sorted(_API) + ["__version__"]
 

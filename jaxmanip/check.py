@@ -30,7 +30,8 @@ import numpy as np
 from . import dynamics, ellipsoid
 from .contact import ROLLING, SLIDING, mode_name
 from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
-from .planfile import plan_model
+from .io.planfile import plan_model
+from .path import switches
 
 if TYPE_CHECKING:
     from .config import Config
@@ -172,7 +173,7 @@ class PlanSamples:
 
 
 def check_plan(plan: dict) -> list[Check]:
-    """Re-verify a read plan (:func:`~jaxmanip.planfile.read_plan`) from its own samples and
+    """Re-verify a read plan (:func:`~jaxmanip.io.planfile.read_plan`) from its own samples and
     the model its meta names; one :class:`Check` per property. Host-side; computes in float64
     inside a ``jax.enable_x64`` context, leaving the process's setting as it was."""
     with jax.enable_x64(True):
@@ -262,16 +263,16 @@ def _plan_samples(plan: dict) -> PlanSamples:
 def _check_counts(s: PlanSamples) -> Check:
     meta = s.meta
     names = [mode_name(mm) for mm in s.mode]
-    switches = sum(a != b for a, b in zip(names[:-1], names[1:], strict=True))
+    n_switches = switches(names)
     ok = (
         meta.get("edges") == len(names)
         and meta.get("mode_sequence") == names
-        and meta.get("switches") == switches
+        and meta.get("switches") == n_switches
     )
     return _result(
         "counts",
         ok,
-        f"{len(names)} edges, modes {' -> '.join(names)}, {switches} switches "
+        f"{len(names)} edges, modes {' -> '.join(names)}, {n_switches} switches "
         f"(meta: {meta.get('edges')}, {meta.get('mode_sequence')}, {meta.get('switches')})",
     )
 

@@ -158,7 +158,7 @@ class CostSection:
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class ReplaySection:
-    """``jaxmanip replay`` (replay.py): the MuJoCo model, the tracking controller, tolerances
+    """``jaxmanip replay`` (jaxmanip/sim): the MuJoCo model, the tracking controller, tolerances
     and the ranges ``--robustness`` draws perturbations from. Every key may be left out."""
 
     timestep: float = _pos(default=0.0005)  # [s]
@@ -192,7 +192,7 @@ class ReplaySection:
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class TasksSection:
     """``jaxmanip sweep --tasks random:N[:SEED]``: the ranges random goals are drawn from (axis
-    uniform on the sphere; jaxmanip.tasks.random_goals). Every key may be left out."""
+    uniform on the sphere; jaxmanip.study.tasks.random_goals). Every key may be left out."""
 
     angle_deg: tuple = _field("floats", n=2, lo=0.0, hi=180.0, default=(10.0, 60.0))
     translation: float = _nonneg(default=0.03)  # each component uniform in [-this, this] [m]

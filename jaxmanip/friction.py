@@ -30,6 +30,8 @@ traced values, and compute in the dtype of their inputs (float32 or float64).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 from jax import lax
@@ -435,11 +437,143 @@ def solve_forces(
     Returns:
       :class:`ForceSolution`.
     """
+    p = _setup(G, w, Jc, tau0, W, sliding, slip, settings)
+    active = jnp.asarray(active, bool)
+    return _answer(p, _run_admm(p, settings, active), active, settings.inner_iterations)
+
+
+# --------------------------------------------------------------------------------------------
+# The solver's stages: setup (once per call), the ADMM block (x-step map, steps, checks,
+# penalty), the stopping rule, the answer. Each is for one instance; solve_forces chains them.
+# --------------------------------------------------------------------------------------------
+
+
+@pytree_dataclass
+class _Problem:
+    """One instance of :func:`solve_forces`' problem after :func:`_setup` (cast, rows scaled,
+    slipping contacts reparametrised ``f = B y``, affine set built); ``n = 3F``, ``nq`` joints.
+
+    Attributes (shape):
+      G, w, Jc, tau0, W, slip  the inputs, cast: (6, n), (6,), (n, nq), (nq,), (nq,), (F, 2)
+      Gs, ws    (6, n), (6,)   ``S G``, ``S w`` (moment rows divided by the length ``l``)
+      B         (F, 3, 3)      per contact ``f_i = B_i y_i`` (identity, or ``[0 0 u_i]``)
+      Gy        (6, n)         ``Gs B``, the grasp map on ``y``
+      GGinv     (6, 6)         ``(Gy Gy^T)^-1``
+      x_p       (n,)           least-norm solution of ``Gy x = ws`` (refined once)
+      N         (n, n - 6)     orthonormal basis of the null space of ``Gy`` (refined once)
+      Hn, a     (n - 6, n - 6), (n - 6,)  the cost on the null space: N^T H N, N^T (g + H x_p)
+      mu_y      (F,)           friction coefficient of each contact's set in ``y`` (0: a ray)
+      mu_cone   ()             ``mu (1 - friction_margin)``, rolling and non-slipping contacts
+      eps, rho_rel, alpha, f_min, f_max, res_tol, step_tol  () the settings, cast
+      w_scale   ()             ``|ws| + F f_min``, the scale of the tolerances
+      rho0      ()             the first ADMM penalty, ``rho_rel trace(H) / n``
+    """
+
+    G: jax.Array
+    w: jax.Array
+    Jc: jax.Array
+    tau0: jax.Array
+    W: jax.Array
+    slip: jax.Array
+    Gs: jax.Array
+    ws: jax.Array
+    B: jax.Array
+    Gy: jax.Array
+    GGinv: jax.Array
+    x_p: jax.Array
+    N: jax.Array
+    Hn: jax.Array
+    a: jax.Array
+    mu_y: jax.Array
+    mu_cone: jax.Array
+    eps: jax.Array
+    rho_rel: jax.Array
+    alpha: jax.Array
+    f_min: jax.Array
+    f_max: jax.Array
+    res_tol: jax.Array
+    step_tol: jax.Array
+    w_scale: jax.Array
+    rho0: jax.Array
+
+
+class _AdmmState(NamedTuple):
+    """The ADMM loop's carry, one instance (``n`` variables ``y``).
+
+    Attributes (shape):
+      k          () int32  blocks run
+      z          (n,)      the contact-set iterate
+      u          (n,)      the scaled multiplier of ``x = z`` (for the current ``rho``)
+      rho        ()        the penalty of the next block
+      dz, du     ()        ``|z - z_prev|`` and ``|xr - z|`` of the last step
+      done       () bool   the verdict is decided (or the instance is inactive)
+      infeasible () bool   certified infeasible at the last block end
+    """
+
+    k: jax.Array
+    z: jax.Array
+    u: jax.Array
+    rho: jax.Array
+    dz: jax.Array
+    du: jax.Array
+    done: jax.Array
+    infeasible: jax.Array
+
+
+def _row_scaled(G: jax.Array, w: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(Gs, ws) = (S G, S w)``, (6, n) and (6,): moment rows in N, divided by the grasp's
+    characteristic length ``l = sqrt(|G_moment|_F^2 / |G_force|_F^2)`` (1 where that is 0)."""
+    dt = G.dtype
+    length = jnp.sqrt(_safe_div(jnp.sum(G[3:] * G[3:]), jnp.sum(G[:3] * G[:3])))
+    length = jnp.where(length > 0, length, jnp.ones_like(length))
+    row_scale = jnp.concatenate([jnp.ones((3,), dt), jnp.full((3,), 1, dt) / length])
+    return G * row_scale[:, None], w * row_scale
+
+
+def _slip_variables(Gs, Jc, sliding, slip, mu, slip_tol) -> tuple[jax.Array, ...]:
+    """Slipping contacts (eq. 7) reparametrised: ``f_i = B_i y_i``, ``B_i = [0 0 u_i]``,
+    ``y_i = (0, 0, s_i)``; identity for the others. Returns ``(slipping (F,) bool, B (F, 3, 3),
+    Gy = Gs B (6, n), Jy = B^T Jc (n, nq), reg (n,))``, ``|f|^2 = y^T diag(reg) y`` on the sets
+    (the dropped tangential variables are 0 there)."""
+    dt = Gs.dtype
+    n = Gs.shape[1]
+    F = n // 3
+    slipping = sliding & (_safe_norm(slip) >= slip_tol)
+    d = _safe_div(slip, _safe_norm(slip)[:, None])
+    u_ray = jnp.stack([-mu * d[:, 0], -mu * d[:, 1], jnp.ones((F,), dt)], axis=1)  # (F, 3)
+    ray_B = jnp.zeros((F, 3, 3), dt).at[:, :, 2].set(u_ray)
+    B = jnp.where(slipping[:, None, None], ray_B, jnp.eye(3, dtype=dt)[None])  # (F, 3, 3)
+    Gy = jnp.einsum("rfk,fkl->rfl", Gs.reshape(6, F, 3), B).reshape(6, n)
+    Jy = jnp.einsum("fkl,fkq->flq", B, Jc.reshape(F, 3, -1)).reshape(n, -1)
+    z_axis = jnp.asarray([0, 0, 1], dt)
+    reg = (1 + jnp.where(slipping[:, None], (mu * mu) * z_axis, jnp.zeros((F, 3), dt))).reshape(n)
+    return slipping, B, Gy, Jy, reg
+
+
+def _affine_set(Gy: jax.Array, ws: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The affine set ``{Gy x = ws} = {x_p + N t}``: ``(GGinv (6, 6), x_p (n,), N (n, n - 6))``,
+    ``x_p`` the least-norm solution, ``N`` an orthonormal basis of the null space of ``Gy``.
+
+    One step of iterative refinement each: the normal equations square the condition number
+    of Gy, which in float32 left equality residuals up to 2e-3 relative; after it, ~1e-6."""
+    n = Gy.shape[1]
+    eye = jnp.eye(n, dtype=Gy.dtype)
+    GGinv = _spd_inverse(Gy @ Gy.T)
+    Gp = Gy.T @ GGinv  # (n, 6) pseudo-inverse
+    x_p = Gp @ ws
+    N = _null_basis(eye - Gp @ Gy, n - 6)
+    x_p = x_p + Gp @ (ws - Gy @ x_p)
+    N = N - Gp @ (Gy @ N)
+    return GGinv, x_p, N
+
+
+def _setup(G, w, Jc, tau0, W, sliding, slip, s: SolverSettings) -> _Problem:
+    """Once per call: cast to one dtype, scale the rows, reparametrise slipping contacts, build
+    the cost ``0.5 y^T H y + g^T y`` and the affine set (:func:`solve_forces`' arguments)."""
     dt = jnp.result_type(G, w, Jc, tau0, W, slip)
     G, w, Jc, tau0, W, slip = (jnp.asarray(a, dt) for a in (G, w, Jc, tau0, W, slip))
     n = G.shape[1]
     F = n // 3
-    s = settings
     eps, rho_rel, alpha, mu, f_min, f_max, res_tol, step_tol, slip_tol, fmargin = (
         jnp.asarray(a, dt)
         for a in (
@@ -449,169 +583,161 @@ def solve_forces(
     )  # fmt: skip
     mu_cone = mu * (1 - fmargin)  # rolling and non-slipping contacts
     sliding = jnp.asarray(sliding, bool)
-
-    # Moment rows in N: divide by the characteristic length l.
-    length = jnp.sqrt(_safe_div(jnp.sum(G[3:] * G[3:]), jnp.sum(G[:3] * G[:3])))
-    length = jnp.where(length > 0, length, jnp.ones_like(length))
-    row_scale = jnp.concatenate([jnp.ones((3,), dt), jnp.full((3,), 1, dt) / length])
-    Gs = G * row_scale[:, None]
-    ws = w * row_scale
-
-    # Slipping contacts (eq. 7): f_i = B_i y_i with B_i = [0 0 u_i], y_i = (0, 0, s_i).
-    slipping = sliding & (_safe_norm(slip) >= slip_tol)
-    d = _safe_div(slip, _safe_norm(slip)[:, None])
-    u_ray = jnp.stack([-mu * d[:, 0], -mu * d[:, 1], jnp.ones((F,), dt)], axis=1)  # (F, 3)
-    ray_B = jnp.zeros((F, 3, 3), dt).at[:, :, 2].set(u_ray)
-    B = jnp.where(slipping[:, None, None], ray_B, jnp.eye(3, dtype=dt)[None])  # (F, 3, 3)
-    Gy = jnp.einsum("rfk,fkl->rfl", Gs.reshape(6, F, 3), B).reshape(6, n)
-    Jy = jnp.einsum("fkl,fkq->flq", B, Jc.reshape(F, 3, -1)).reshape(n, -1)
-    # |f|^2 = y^T D y on the set (the dropped tangential variables are 0 there).
-    z_axis = jnp.asarray([0, 0, 1], dt)
-    reg = (1 + jnp.where(slipping[:, None], (mu * mu) * z_axis, jnp.zeros((F, 3), dt))).reshape(n)
-
+    Gs, ws = _row_scaled(G, w)
+    slipping, B, Gy, Jy, reg = _slip_variables(Gs, Jc, sliding, slip, mu, slip_tol)
     # Cost 0.5 y^T H y + g^T y + const.
     JW = Jy * W[None, :]
     H = JW @ Jy.T + jnp.diag(eps * reg)
     g = JW @ tau0
     rho0 = rho_rel * jnp.trace(H) / n
     rho0 = jnp.where(rho0 > 0, rho0, jnp.ones_like(rho0))
-    # The affine set {Gy x = ws} = {x_p + N t}: x_p the least-norm solution, N (n, n - 6) an
-    # orthonormal basis of the null space of Gy, built once; then the x-step for any rho is
-    # x = x_p + N (N^T H N + rho I)^-1 N^T (rho v - g - H x_p), a (n - 6)-square inverse.
-    eye = jnp.eye(n, dtype=dt)
-    GGinv = _spd_inverse(Gy @ Gy.T)
-    Gp = Gy.T @ GGinv  # (n, 6) pseudo-inverse
-    x_p = Gp @ ws
-    N = _null_basis(eye - Gp @ Gy, n - 6)
-    # One step of iterative refinement each: the normal equations square the condition number
-    # of Gy, which in float32 left equality residuals up to 2e-3 relative; after it, ~1e-6.
-    x_p = x_p + Gp @ (ws - Gy @ x_p)
-    N = N - Gp @ (Gy @ N)
+    # Built once; then the x-step for any rho is an (n - 6)-square inverse (_x_step_map).
+    GGinv, x_p, N = _affine_set(Gy, ws)
     Hn = N.T @ H @ N
     a = N.T @ (g + H @ x_p)
-
-    def affine_map(rho):
-        """``(M, c)`` with ``argmin_{Gy x = ws} 0.5 x^T H x + g^T x + rho/2 |x - v|^2
-        = M v + c``."""
-        NR = N @ _spd_inverse(Hn + rho * jnp.eye(n - 6, dtype=dt))
-        return rho * (NR @ N.T), x_p - NR @ a
-
     # In y the set of a slipping contact is {(0, 0, s): f_min <= s <= f_max}: the truncated
     # cone with mu = 0, so one projection serves all contacts (no select in the loop).
     mu_y = jnp.where(slipping, jnp.zeros_like(mu), mu_cone)
-
-    def project(y):
-        y3 = y.reshape(F, 3)
-        k, z = _truncated_cone_scale(y3, mu_y, f_min, f_max)
-        return _assemble(y3, k, z).reshape(n)
-
     w_scale = _safe_norm(ws) + F * f_min
+    return _Problem(
+        G=G, w=w, Jc=Jc, tau0=tau0, W=W, slip=slip, Gs=Gs, ws=ws, B=B, Gy=Gy, GGinv=GGinv,
+        x_p=x_p, N=N, Hn=Hn, a=a, mu_y=mu_y, mu_cone=mu_cone, eps=eps, rho_rel=rho_rel,
+        alpha=alpha, f_min=f_min, f_max=f_max, res_tol=res_tol, step_tol=step_tol,
+        w_scale=w_scale, rho0=rho0,
+    )  # fmt: skip
+
+
+def _x_step_map(p: _Problem, rho: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(M (n, n), c (n,))`` with ``argmin_{Gy x = ws} 0.5 x^T H x + g^T x + rho/2 |x - v|^2
+    = M v + c``: ``x = x_p + N (N^T H N + rho I)^-1 N^T (rho v - g - H x_p)``. Once per block
+    (the penalty changes between blocks)."""
+    k = p.Hn.shape[0]
+    NR = p.N @ _spd_inverse(p.Hn + rho * jnp.eye(k, dtype=p.Hn.dtype))
+    return rho * (NR @ p.N.T), p.x_p - NR @ p.a
+
+
+def _project(p: _Problem, y: jax.Array) -> jax.Array:
+    """``P_C(y)``, (n,) -> (n,): every contact's set in ``y`` is a truncated cone (``mu_y``)."""
+    n = y.shape[0]
+    y3 = y.reshape(n // 3, 3)
+    k, z = _truncated_cone_scale(y3, p.mu_y, p.f_min, p.f_max)
+    return _assemble(y3, k, z).reshape(n)
+
+
+def _admm_step(p: _Problem, M, c, z, u):
+    """One ADMM step (:func:`solve_forces`): ``(z, u, x, xr)`` after it, each (n,)."""
+    x = M @ (z - u) + c
+    xr = p.alpha * x + (1 - p.alpha) * z
+    z_new = _project(p, xr + u)
+    # Written as (u + xr) - z_new: the form u + (xr - z_new) made XLA:CPU insert a copy
+    # in the loop and ran 2.2x slower (measured, B = 256).
+    return z_new, u + xr - z_new, x, xr
+
+
+def _check(p: _Problem, z, dz, du):
+    """The tolerances at ``z``: ``(f (n,), residual (), met () bool, settled () bool)``, ``f =
+    B z`` the forces, ``met`` the wrench tolerance, ``settled`` the step tolerance."""
+    n = z.shape[0]
+    F = n // 3
+    f = jnp.einsum("fkl,fl->fk", p.B, z.reshape(F, 3)).reshape(n)
+    residual = _safe_norm(p.Gs @ f - p.ws)
+    met = residual <= p.res_tol * p.w_scale
+    settled = dz + du <= p.step_tol * (_safe_norm(f) + F * p.f_min)
+    return f, residual, met, settled
+
+
+def _certified_infeasible(p: _Problem, z: jax.Array) -> jax.Array:
+    """() bool, a separating hyperplane: with ``lam = (Gy Gy^T)^-1 (ws - Gy z)`` (for an
+    infeasible wrench ``x - z`` tends to the gap between the affine set and the contact
+    sets, which is ``Gy^T lam``: normal to both), every y in the sets has
+    ``lam . Gy y <= support`` (closed form, the sets are compact); if that is below
+    ``lam . ws - res_tol w_scale |lam|``, no y meets the wrench within the tolerance, ever,
+    so the verdict of any step count is ``False``."""
+    lam = p.GGinv @ (p.ws - p.Gy @ z)
+    d = (p.Gy.T @ lam).reshape(-1, 3)
+    a = d[:, 2] + p.mu_y * _safe_norm(d[:, :2])
+    support = jnp.sum(jnp.maximum(p.f_min * a, p.f_max * a))
+    bound = jnp.dot(lam, p.ws) - p.res_tol * p.w_scale * _safe_norm(lam)
+    return support < bound
+
+
+def _rebalanced_penalty(p: _Problem, rho, x, z, dz, u) -> jax.Array:
+    """The next block's penalty (OSQP's rule, applied after every block since the
+    refactorisation is paid anyway): balance the relative primal residual
+    ``|x - z| / max(|x|, |z|)`` and the relative dual residual ``|dz| / |u|``; kept within
+    [1e-3, 1e3] of the first one."""
+    prim = _safe_div(_safe_norm(x - z), jnp.maximum(_safe_norm(x), _safe_norm(z)))
+    dual = _safe_div(dz, _safe_norm(u))
+    ratio = jnp.sqrt(_safe_div(prim, dual))
+    ratio = jnp.where(jnp.isfinite(ratio) & (ratio > 0), ratio, jnp.ones_like(ratio))
+    return jnp.clip(rho * ratio, p.rho0 * 1e-3, p.rho0 * 1e3)
+
+
+def _decided(met, settled, infeasible, z) -> jax.Array:
+    """The stopping rule, () bool: both tolerances hold, or certified infeasible, or the
+    iterates are not finite (the verdict is then ``False`` at any step count)."""
+    return (met & settled) | infeasible | ~jnp.all(jnp.isfinite(z))
+
+
+def _admm_block(p: _Problem, s: SolverSettings, st: _AdmmState) -> _AdmmState:
+    """``inner_iterations`` ADMM steps at the penalty ``st.rho``, then the checks of the block
+    end and the rebalanced penalty."""
+    M, c = _x_step_map(p, st.rho)
+    # inner - 1 steps with the smallest carry (loop-carried extras cost copies), then the
+    # last step in the open, whose x, dz and du the checks and the penalty update need.
+    z, u = lax.fori_loop(
+        0, s.inner_iterations - 1, lambda _, zu: _admm_step(p, M, c, *zu)[:2], (st.z, st.u)
+    )
+    z_prev = z
+    z, u, x, xr = _admm_step(p, M, c, z, u)
+    dz, du = _safe_norm(z - z_prev), _safe_norm(xr - z)
+    _, _, met, settled = _check(p, z, dz, du)
+    infeasible = _certified_infeasible(p, z)
+    rho_new = _rebalanced_penalty(p, st.rho, x, z, dz, u)
+    u = u * (st.rho / rho_new)
+    done = _decided(met, settled, infeasible, z)
+    return _AdmmState(st.k + 1, z, u, rho_new, dz, du, done, infeasible)
+
+
+def _run_admm(p: _Problem, s: SolverSettings, active: jax.Array) -> _AdmmState:
+    """The ADMM blocks from ``z = P_C(0)``, ``u = 0``: until decided (``early_exit``; at most
+    ``outer_iterations``) or all ``outer_iterations``; none for an inactive instance."""
+    dt = p.ws.dtype
+    n = p.x_p.shape[0]
     zero = jnp.zeros((), dt)
-
-    def admm_step(M, c, z, u):
-        x = M @ (z - u) + c
-        xr = alpha * x + (1 - alpha) * z
-        z_new = project(xr + u)
-        # Written as (u + xr) - z_new: the form u + (xr - z_new) made XLA:CPU insert a copy
-        # in the loop and ran 2.2x slower (measured, B = 256).
-        return z_new, u + xr - z_new, x, xr
-
-    def check(z, dz, du):
-        f = jnp.einsum("fkl,fl->fk", B, z.reshape(F, 3)).reshape(n)
-        residual = _safe_norm(Gs @ f - ws)
-        met = residual <= res_tol * w_scale
-        settled = dz + du <= step_tol * (_safe_norm(f) + F * f_min)
-        return f, residual, met, settled
-
-    def certified_infeasible(z):
-        """A separating hyperplane: with ``lam = (Gy Gy^T)^-1 (ws - Gy z)`` (for an
-        infeasible wrench ``x - z`` tends to the gap between the affine set and the contact
-        sets, which is ``Gy^T lam``: normal to both), every y in the sets has
-        ``lam . Gy y <= support`` (closed form, the sets are compact); if that is below
-        ``lam . ws - res_tol w_scale |lam|``, no y meets the wrench within the tolerance, ever,
-        so the verdict of any step count is ``False``."""
-        lam = GGinv @ (ws - Gy @ z)
-        d = (Gy.T @ lam).reshape(F, 3)
-        a = d[:, 2] + mu_y * _safe_norm(d[:, :2])
-        support = jnp.sum(jnp.maximum(f_min * a, f_max * a))
-        bound = jnp.dot(lam, ws) - res_tol * w_scale * _safe_norm(lam)
-        return support < bound
-
-    def block(carry):
-        k, z, u, rho = carry[:4]
-        M, c = affine_map(rho)
-        # inner - 1 steps with the smallest carry (loop-carried extras cost copies), then the
-        # last step in the open, whose x, dz and du the checks and the penalty update need.
-        z, u = lax.fori_loop(
-            0, s.inner_iterations - 1, lambda _, zu: admm_step(M, c, *zu)[:2], (z, u)
-        )
-        z_prev = z
-        z, u, x, xr = admm_step(M, c, z, u)
-        dz, du = _safe_norm(z - z_prev), _safe_norm(xr - z)
-        _, _, met, settled = check(z, dz, du)
-        infeasible = certified_infeasible(z)
-        # Adaptive penalty (OSQP's rule, applied after every block since the refactorisation
-        # is paid anyway): balance the relative primal residual |x - z| / max(|x|, |z|) and
-        # the relative dual residual |dz| / |u|; kept within [1e-3, 1e3] of the first one.
-        prim = _safe_div(_safe_norm(x - z), jnp.maximum(_safe_norm(x), _safe_norm(z)))
-        dual = _safe_div(dz, _safe_norm(u))
-        ratio = jnp.sqrt(_safe_div(prim, dual))
-        ratio = jnp.where(jnp.isfinite(ratio) & (ratio > 0), ratio, jnp.ones_like(ratio))
-        rho_new = jnp.clip(rho * ratio, rho0 * 1e-3, rho0 * 1e3)
-        u = u * (rho / rho_new)
-        done = (met & settled) | infeasible | ~jnp.all(jnp.isfinite(z))
-        return k + 1, z, u, rho_new, dz, du, done, infeasible
-
-    def running(carry):
-        k, done = carry[0], carry[6]
-        return (k < s.outer_iterations) & ~done
-
-    z0 = project(jnp.zeros((n,), dt))
-    active = jnp.asarray(active, bool)
-    init = (jnp.int32(0), z0, jnp.zeros((n,), dt), rho0, zero, zero, ~active, jnp.bool_(False))
+    z0 = _project(p, jnp.zeros((n,), dt))
+    init = _AdmmState(
+        jnp.int32(0), z0, jnp.zeros((n,), dt), p.rho0, zero, zero, ~active, jnp.bool_(False)
+    )
     if s.early_exit:
-        k, z, u, _, dz, du, _, infeasible = lax.while_loop(running, block, init)
-    else:
-        k, z, u, _, dz, du, _, infeasible = lax.fori_loop(
-            0, s.outer_iterations, lambda _, c: block(c), init
+        return lax.while_loop(
+            lambda st: (st.k < s.outer_iterations) & ~st.done,
+            lambda st: _admm_block(p, s, st),
+            init,
         )
+    return lax.fori_loop(0, s.outer_iterations, lambda _, st: _admm_block(p, s, st), init)
 
-    f, residual, met, converged = check(z, dz, du)
-    tau = tau0 + Jc.T @ f
-    cost = jnp.dot(tau, W * tau)
-    f3 = f.reshape(F, 3)
-    margin = mu_cone * f3[:, 2] - _safe_norm(f3[:, :2])
 
+def _answer(p: _Problem, st: _AdmmState, active: jax.Array, inner: int) -> ForceSolution:
+    """The forces of the last iterate ``f = B z``, their torques, cost, margins and the verdict
+    (:func:`solve_forces`' Verdict)."""
+    f, residual, met, converged = _check(p, st.z, st.dz, st.du)
+    tau = p.tau0 + p.Jc.T @ f
+    cost = jnp.dot(tau, p.W * tau)
+    f3 = f.reshape(-1, 3)
+    margin = p.mu_cone * f3[:, 2] - _safe_norm(f3[:, :2])
     inputs = (
-        G,
-        w,
-        Jc,
-        tau0,
-        W,
-        slip,
-        eps,
-        rho_rel,
-        alpha,
-        mu_cone,
-        f_min,
-        f_max,
-        res_tol,
-        step_tol,
-    )
+        p.G, p.w, p.Jc, p.tau0, p.W, p.slip, p.eps, p.rho_rel, p.alpha, p.mu_cone, p.f_min,
+        p.f_max, p.res_tol, p.step_tol,
+    )  # fmt: skip
     finite_in = jnp.stack([jnp.all(jnp.isfinite(a)) for a in inputs]).all()
-    finite_out = jnp.all(jnp.isfinite(f)) & jnp.all(jnp.isfinite(tau)) & jnp.isfinite(u).all()
-    feasible = finite_in & finite_out & met & converged & active & ~infeasible
+    finite_out = jnp.all(jnp.isfinite(f)) & jnp.all(jnp.isfinite(tau)) & jnp.isfinite(st.u).all()
+    feasible = finite_in & finite_out & met & converged & active & ~st.infeasible
     return ForceSolution(
-        f=f,
-        tau=tau,
-        cost=cost,
-        residual=residual,
-        margin=margin,
-        feasible=feasible,
-        converged=converged & finite_out,
-        iterations=k * s.inner_iterations,
-        certified_infeasible=infeasible & finite_in & finite_out,
-    )
+        f=f, tau=tau, cost=cost, residual=residual, margin=margin, feasible=feasible,
+        converged=converged & finite_out, iterations=st.k * inner,
+        certified_infeasible=st.infeasible & finite_in & finite_out,
+    )  # fmt: skip
 
 
 HEAD_BLOCKS = 4  # blocks every lane of a batch runs before the undecided ones are set apart

@@ -31,7 +31,6 @@ import numpy as np
 
 from .contact import contact_state, grasp_map, hand_jacobian
 from .geometry import ObjectState
-from .grasp import goal_pose, initial_grasp, resolve_task
 from .linalg import spd_solve
 from .local_planner import REASON_NAMES, Instant, Reason, check_instant, geometric_checks
 
@@ -142,7 +141,7 @@ def _check_static(model, params, q, x, R):
     inst = Instant(cs=cs, G=G, J=J, X=X)
     mode = jnp.zeros(len(params.modes[0]), jnp.int32)  # all rolling: every contact sticking
     geo = geometric_checks(model, params, mode, q, inst)
-    geo = (jnp.bool_(True), *geo[1:])  # holding needs no rank condition
+    geo = geo._replace(rank_ok=jnp.bool_(True))  # holding needs no rank condition
     zq = jnp.zeros_like(q)
     reason, L, tau, point, normal, f = check_instant(
         model, params, mode, q, zq, zq, inst, True, geo
@@ -152,7 +151,7 @@ def _check_static(model, params, q, x, R):
     return reason, L, tau, f, params.solver.mu * f_n - f_t, point
 
 
-def goal_grasp(cfg, model, params=None, extra=()) -> GoalGrasp:
+def goal_grasp(cfg, model, params=None, extra=(), task=None) -> GoalGrasp:
     """The static check at X_goal from every :func:`starts` posture (module docstring): the
     step checks of REACHABLE (Fig. 5) at rest, holding forces in the cones (eqs. 6, 10) and
     torques within the efforts (eq. 11). Host-side: one jitted :func:`touch_ik` and one jitted
@@ -161,17 +160,16 @@ def goal_grasp(cfg, model, params=None, extra=()) -> GoalGrasp:
     Args:
       cfg: a validated config (its task resolved here); model: its hand; params: the local
       planner's (:func:`jaxmanip.params.params_from_config`), when the caller has them;
-      extra: more (name, q (J,)) start postures.
+      extra: more (name, q (J,)) start postures; task: ``cfg`` already resolved
+      (:func:`jaxmanip.task.task_from_config`; then ``cfg`` and ``params`` are its own).
     Returns:
       :class:`GoalGrasp` (numpy arrays with leading axis L).
     """
-    from .params import params_from_config
+    from .task import task_from_config
 
-    cfg = resolve_task(cfg, model)
-    params = params_from_config(cfg, model) if params is None else params
-    grasp = initial_grasp(cfg, model)
+    task = task_from_config(cfg, model, params) if task is None else task
+    cfg, params, grasp, xg, Rg = task.cfg, task.params, task.grasp, task.xg, task.Rg
     names, q_starts = starts(cfg, model, grasp, extra)
-    xg, Rg = goal_pose(cfg)
     radii = jnp.asarray(cfg.object.radii, jnp.float64)
     rows = []
     for q0 in q_starts:

@@ -12,7 +12,6 @@ placement solved jointly over the joints and the object's centre.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
@@ -23,31 +22,7 @@ from .config import Config
 from .contact import ContactState, contact_state, grasp_map, hand_jacobian
 from .errors import ConfigError, JaxmanipError
 from .hand import HandModel, forward_kinematics, plate_frames
-
-
-def initial_pose(cfg: Config, dtype=jnp.float64):
-    """(x_init (3,), R_init (3,3)) of the object, from ``task``, as ``dtype`` arrays (host-side);
-    ``cfg`` must be resolved (:func:`resolve_task`) when it leaves ``task.init_position`` out."""
-    if cfg.task.init_position is None:
-        raise JaxmanipError(
-            f"{cfg.path}: task.init_position is not set: call jaxmanip.grasp.resolve_task(cfg, "
-            "model) first, which takes it from the grasp solve"
-        )
-    qw = jnp.asarray(cfg.task.init_quaternion, dtype)
-    return jnp.asarray(cfg.task.init_position, dtype), geometry.matrix_from_quat_wxyz(
-        qw / jnp.linalg.norm(qw)
-    )
-
-
-def goal_pose(cfg: Config, dtype=jnp.float64):
-    """(x_goal (3,), R_goal (3, 3)), host-side: R_goal = R_init exp(phi k^) with k the unit
-    ``task.goal_axis`` and phi ``task.goal_angle_deg``, x_goal = x_init + ``task.goal_translation``
-    (the paper's section IV task)."""
-    x0, R0 = initial_pose(cfg, dtype)
-    k = jnp.asarray(cfg.task.goal_axis, dtype)
-    k = k / jnp.linalg.norm(k)
-    phi = math.radians(cfg.task.goal_angle_deg)
-    return x0 + jnp.asarray(cfg.task.goal_translation, dtype), R0 @ geometry.so3_exp(k * phi)
+from .task import goal_pose, initial_pose  # noqa: F401  (also importable from here, as before)
 
 
 def grasp_targets(radii, x_O, R_O, azimuth, elevation):
@@ -243,66 +218,15 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
         f64(RESOLVE_REG),
     )
     out = jax.tree.map(np.asarray, out)
-    q, x, gap, step, cs = out["q"], out["x"], out["gap"], out["step"], out["contacts"]
-    dp, dn = out["point_misfit"], out["normal_misfit"]
-
-    problems = []
+    q, x = out["q"], out["x"]
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(x))):
-        problems.append("the solve diverged")
+        problems = ["the solve diverged"]
     else:
-        if step > RESOLVE_STEP_TOL:
-            problems.append(
-                f"the solve did not converge (Gauss-Newton step left {step:.1e} > "
-                f"{RESOLVE_STEP_TOL:g})"
-            )
-        rms_p, rms_n = float(np.sqrt(np.mean(dp**2))), float(np.sqrt(np.mean(dn**2)))
-        if rms_p > RESOLVE_POINT_TOL:
-            problems.append(
-                f"the plates' centres miss the grasp points by {rms_p:.3f} m RMS "
-                f"(> {RESOLVE_POINT_TOL:g} m)"
-            )
-        if rms_n > RESOLVE_NORMAL_TOL:
-            problems.append(
-                f"the plates' normals miss the surface normals by {rms_n:.3f} RMS "
-                f"(> {RESOLVE_NORMAL_TOL:g})"
-            )
-        if np.max(np.abs(gap)) > RESOLVE_GAP_TOL:
-            problems.append(
-                f"a plate does not touch the object (|gap| {np.max(np.abs(gap)):.1e} m "
-                f"> {RESOLVE_GAP_TOL:g} m)"
-            )
-        half = np.asarray(model.plate_size)[:, :2] / 2 - cfg.contact.plate_margin
-        off = np.flatnonzero(np.any(np.abs(cs.uv) > half, axis=-1))
-        if off.size:
-            problems.append(
-                "the contact lies off the plate of finger " + ", ".join(str(i + 1) for i in off)
-            )
-        lo, hi = np.asarray(model.lower), np.asarray(model.upper)
-        out_of_limits = np.flatnonzero((q < lo) | (q > hi))
-        if out_of_limits.size:
-            names = [
-                f"{model.joint_names[j]} = {np.rad2deg(q[j]):.1f} deg not in "
-                f"[{np.rad2deg(lo[j]):.0f}, {np.rad2deg(hi[j]):.0f}]"
-                for j in out_of_limits[:3]
-            ]
-            more = out_of_limits.size - len(names)
-            problems.append(
-                "joints outside their limits: "
-                + ", ".join(names)
-                + (f" and {more} more" if more else "")
-            )
-        problems += _clearance_problems(cfg, model, np.asarray(radii), cs, x, out["R_O"])
+        problems = _solve_problems(out) + _hand_problems(cfg, model, out)
+        problems += _clearance_problems(cfg, model, np.asarray(radii), out["contacts"], x,
+                                        out["R_O"])  # fmt: skip
         if not problems:  # initial_grasp's IK (one compiled program for both) finds this hand
-            ik_args = (out["targets"], out["normals"], radii, out["x"], out["R_O"])
-            q_ik, _ = solve_ik(model, f64(q_guess), *map(f64, ik_args))
-            dq_ik = float(np.max(np.abs(np.asarray(q_ik) - q)))
-            if dq_ik > RESOLVE_IK_TOL:
-                problems.append(
-                    f"the grasp IK from grasp.q_guess_deg reaches another hand state ({dq_ik:.1e} "
-                    "rad away); set grasp.q_guess_deg to ["
-                    + ", ".join(f"{v:.2f}" for v in np.rad2deg(q))
-                    + "]"
-                )
+            problems = _ik_problems(model, f64(q_guess), radii, out)
     if problems:
         radii_s = ", ".join(f"{r:g}" for r in cfg.object.radii)
         raise ConfigError(
@@ -315,6 +239,78 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
     return dataclasses.replace(
         cfg, task=dataclasses.replace(cfg.task, init_position=tuple(float(v) for v in x))
     )
+
+
+def _solve_problems(out: dict) -> list[str]:
+    """What is wrong with :func:`_resolve`'s answer ``out`` (host arrays) as a solve: not
+    converged, targets missed, a plate off the object."""
+    problems = []
+    step, gap, dp, dn = out["step"], out["gap"], out["point_misfit"], out["normal_misfit"]
+    if step > RESOLVE_STEP_TOL:
+        problems.append(
+            f"the solve did not converge (Gauss-Newton step left {step:.1e} > {RESOLVE_STEP_TOL:g})"
+        )
+    rms_p, rms_n = float(np.sqrt(np.mean(dp**2))), float(np.sqrt(np.mean(dn**2)))
+    if rms_p > RESOLVE_POINT_TOL:
+        problems.append(
+            f"the plates' centres miss the grasp points by {rms_p:.3f} m RMS "
+            f"(> {RESOLVE_POINT_TOL:g} m)"
+        )
+    if rms_n > RESOLVE_NORMAL_TOL:
+        problems.append(
+            f"the plates' normals miss the surface normals by {rms_n:.3f} RMS "
+            f"(> {RESOLVE_NORMAL_TOL:g})"
+        )
+    if np.max(np.abs(gap)) > RESOLVE_GAP_TOL:
+        problems.append(
+            f"a plate does not touch the object (|gap| {np.max(np.abs(gap)):.1e} m "
+            f"> {RESOLVE_GAP_TOL:g} m)"
+        )
+    return problems
+
+
+def _hand_problems(cfg: Config, model: HandModel, out: dict) -> list[str]:
+    """Contacts off their plates (``contact.plate_margin`` inside) and joints outside their
+    limits at :func:`_resolve`'s answer ``out``."""
+    problems = []
+    q, cs = out["q"], out["contacts"]
+    half = np.asarray(model.plate_size)[:, :2] / 2 - cfg.contact.plate_margin
+    off = np.flatnonzero(np.any(np.abs(cs.uv) > half, axis=-1))
+    if off.size:
+        problems.append(
+            "the contact lies off the plate of finger " + ", ".join(str(i + 1) for i in off)
+        )
+    lo, hi = np.asarray(model.lower), np.asarray(model.upper)
+    out_of_limits = np.flatnonzero((q < lo) | (q > hi))
+    if out_of_limits.size:
+        names = [
+            f"{model.joint_names[j]} = {np.rad2deg(q[j]):.1f} deg not in "
+            f"[{np.rad2deg(lo[j]):.0f}, {np.rad2deg(hi[j]):.0f}]"
+            for j in out_of_limits[:3]
+        ]
+        more = out_of_limits.size - len(names)
+        problems.append(
+            "joints outside their limits: "
+            + ", ".join(names)
+            + (f" and {more} more" if more else "")
+        )
+    return problems
+
+
+def _ik_problems(model: HandModel, q_guess, radii, out: dict) -> list[str]:
+    """Whether the grasp IK from ``q_guess`` (what :func:`initial_grasp` runs) reaches the
+    hand state :func:`_resolve` found (within RESOLVE_IK_TOL)."""
+    f64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731
+    ik_args = (out["targets"], out["normals"], radii, out["x"], out["R_O"])
+    q_ik, _ = solve_ik(model, q_guess, *map(f64, ik_args))
+    q = out["q"]
+    dq_ik = float(np.max(np.abs(np.asarray(q_ik) - q)))
+    if dq_ik <= RESOLVE_IK_TOL:
+        return []
+    return [
+        f"the grasp IK from grasp.q_guess_deg reaches another hand state ({dq_ik:.1e} "
+        "rad away); set grasp.q_guess_deg to [" + ", ".join(f"{v:.2f}" for v in np.rad2deg(q)) + "]"
+    ]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -350,7 +346,12 @@ def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
     ``[grasp]``, normals opposed) and its statics, the least-torque forces holding the object at
     rest (eqs. 6, 7, 10, 11 with zero velocities: :func:`~jaxmanip.friction.solve_forces`,
     converged). Returns a :class:`Grasp`."""
-    cfg = resolve_task(cfg, model)
+    return grasp_at_init(resolve_task(cfg, model), model)
+
+
+def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
+    """:func:`initial_grasp` of a resolved ``cfg`` (``task.init_position`` set: resolved once
+    by the caller, :func:`jaxmanip.task.task_from_config`). Host-side; returns a :class:`Grasp`."""
     dt = jnp.float64
     radii = jnp.asarray(cfg.object.radii, dt)
     x0, R0 = initial_pose(cfg, dt)
@@ -395,10 +396,14 @@ def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
     )
 
 
-def format_grasp(g: Grasp, model: HandModel, cfg: Config) -> str:
+def format_grasp(g: Grasp, model: HandModel, cfg: Config, x0=None) -> str:
+    """``jaxmanip grasp``'s report of the grasp ``g`` of ``cfg`` (as the user wrote it: whether
+    it gives ``task.init_position`` is said); ``x0`` (3,): the object's resolved initial
+    position (:class:`jaxmanip.task.Task`'s), resolved here when not given. Host-side."""
     deg = np.rad2deg(g.q)
     given = cfg.task.init_position is not None
-    x0 = resolve_task(cfg, model).task.init_position
+    if x0 is None:
+        x0 = resolve_task(cfg, model).task.init_position
     if x0 is None:  # resolve_task sets it or raises ConfigError
         raise JaxmanipError(f"{cfg.path}: task.init_position left unresolved by resolve_task")
     lines = [

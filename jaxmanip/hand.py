@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -137,12 +137,18 @@ def _origin(file, key, elem):
     return rpy_matrix(rpy), np.array(xyz)
 
 
-def load_hand(path: str | Path) -> HandModel:
-    """Parse a URDF into a :class:`HandModel`; raises :class:`ConfigError` naming file and element.
+class _UrdfJoint(NamedTuple):
+    """A movable ``<joint>`` of the URDF, as read (host-side)."""
 
-    Host-side (numpy and Python; not traceable).
-    """
-    path = Path(path)
+    name: str
+    type: str  # "revolute" or "continuous"
+    parent: str  # parent link name
+    child: str  # child link name (the moving link)
+    element: ET.Element
+
+
+def _parse_urdf(path: Path) -> ET.Element:
+    """The ``<robot>`` root element of the URDF file ``path``."""
     file = str(path)
     if not path.is_file():
         raise ConfigError(file, "", "hand model (URDF) file not found")
@@ -152,7 +158,11 @@ def load_hand(path: str | Path) -> HandModel:
         raise ConfigError(file, "", f"malformed URDF XML: {e}") from None
     if root.tag != "robot":
         raise ConfigError(file, "", f"root element must be <robot>, got <{root.tag}>")
+    return root
 
+
+def _read_links(file: str, root: ET.Element) -> tuple[dict[str, ET.Element], list[str]]:
+    """The ``<link>`` elements by name, and their names in file order."""
     links = {}
     link_order = []
     for el in root.findall("link"):
@@ -161,6 +171,11 @@ def load_hand(path: str | Path) -> HandModel:
             raise ConfigError(file, "link", "a <link> has no name")
         links[name] = el
         link_order.append(name)
+    return links, link_order
+
+
+def _read_joints(file: str, root: ET.Element, links: dict[str, ET.Element]) -> list[_UrdfJoint]:
+    """The movable joints in file order (revolute or continuous, between links of ``links``)."""
     joints = []
     for el in root.findall("joint"):
         name = el.get("name") or "?"
@@ -176,24 +191,29 @@ def load_hand(path: str | Path) -> HandModel:
         chi_link = chi.get("link", "") if chi is not None else ""
         if par_link not in links or chi_link not in links:
             raise ConfigError(file, key, "parent and child must name links of this file")
-        joints.append((name, jtype, par_link, chi_link, el))
+        joints.append(_UrdfJoint(name, jtype, par_link, chi_link, el))
     if not joints:
         raise ConfigError(file, "joint", "no movable joints")
+    return joints
 
-    child_of = {c: i for i, (_, _, _, c, _) in enumerate(joints)}
+
+def _build_tree(
+    file: str, joints: list[_UrdfJoint], link_order: list[str]
+) -> tuple[list[int], list[int], str]:
+    """``(parent, order, root_name)``: each joint's parent joint (-1: the palm), a topological
+    order (parents first), and the one root link (the palm); raises unless the joints form a
+    tree."""
+    child_of = {jt.child: i for i, jt in enumerate(joints)}
     if len(child_of) != len(joints):
         raise ConfigError(file, "joint", "a link is the child of two joints")
     roots = [n for n in link_order if n not in child_of]
     if len(roots) != 1:
         raise ConfigError(file, "link", f"expected one root link (the palm), found {roots}")
-    root_name = roots[0]
-
     n = len(joints)
-    parent = []
-    for _name, _, par_link, _, _ in joints:
-        parent.append(child_of.get(par_link, -1))
+    parent = [child_of.get(jt.parent, -1) for jt in joints]
     # topological order (parents first); detect cycles
-    order, done = [], set()
+    order: list[int] = []
+    done: set[int] = set()
     for _ in range(n):
         for j in range(n):
             if j not in done and (parent[j] < 0 or parent[j] in done):
@@ -201,7 +221,125 @@ def load_hand(path: str | Path) -> HandModel:
                 order.append(j)
     if len(order) != n:
         raise ConfigError(file, "joint", "the joints do not form a tree")
+    return parent, order, roots[0]
 
+
+def _joint_axis(file: str, key: str, el: ET.Element) -> np.ndarray:
+    """The unit joint axis (3,) of ``<axis xyz>`` (default x)."""
+    ax_el = el.find("axis")
+    ax = np.array(
+        _floats(file, key + ".axis.xyz", ax_el.get("xyz"), 3) if ax_el is not None else [1.0, 0, 0]
+    )
+    if np.linalg.norm(ax) < 1e-12:
+        raise ConfigError(file, key + ".axis.xyz", "axis must be non-zero")
+    return ax / np.linalg.norm(ax)
+
+
+def _joint_limits(file: str, key: str, jt: _UrdfJoint) -> tuple[float, float, float, float]:
+    """``(lower, upper, effort, velocity)`` of ``<limit>``: position and effort required
+    (position open for a continuous joint), velocity infinite by default."""
+    lim = jt.element.find("limit")
+    if lim is None:
+        raise ConfigError(
+            file, key + ".limit", "missing <limit> (position and effort limits are required)"
+        )
+    vals = {}
+    for attr, default in (("lower", None), ("upper", None), ("effort", None), ("velocity", "inf")):
+        txt = lim.get(attr, default)
+        if txt is None and jt.type == "continuous" and attr in ("lower", "upper"):
+            txt = "-inf" if attr == "lower" else "inf"
+        if txt is None:
+            raise ConfigError(file, f"{key}.limit.{attr}", "missing")
+        try:
+            vals[attr] = float(txt)
+        except ValueError:
+            raise ConfigError(file, f"{key}.limit.{attr}", f"not a number: {txt!r}") from None
+    lower, upper, effort = vals["lower"], vals["upper"], vals["effort"]
+    if not lower <= upper:
+        raise ConfigError(file, f"{key}.limit", f"lower {lower} > upper {upper}")
+    if not effort > 0:
+        raise ConfigError(file, f"{key}.limit.effort", f"must be > 0, got {effort}")
+    return lower, upper, effort, vals["velocity"]
+
+
+def _link_inertial(file: str, name: str, link: ET.Element) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(mass, com (3,), inertia (3, 3))`` of a moving link's ``<inertial>``: the centre of
+    mass in the link frame and the inertia about it in link-frame axes."""
+    inel = link.find("inertial")
+    lkey = f"link[{name}].inertial"
+    if inel is None:
+        raise ConfigError(file, lkey, "missing (every moving link needs mass and inertia)")
+    Rc, pc = _origin(file, lkey, inel)
+    m_el, I_el = inel.find("mass"), inel.find("inertia")
+    if m_el is None or I_el is None:
+        raise ConfigError(file, lkey, "needs <mass> and <inertia>")
+    try:
+        mass = float(m_el.get("value", ""))  # missing: ValueError, as any non-number
+        I = {k: float(I_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    except (TypeError, ValueError):
+        raise ConfigError(file, lkey, "mass and inertia must be numbers") from None
+    if not mass > 0:
+        raise ConfigError(file, lkey + ".mass", f"must be > 0, got {mass}")
+    Ic = np.array(
+        [
+            [I["ixx"], I["ixy"], I["ixz"]],
+            [I["ixy"], I["iyy"], I["iyz"]],
+            [I["ixz"], I["iyz"], I["izz"]],
+        ]
+    )
+    return mass, pc, Rc @ Ic @ Rc.T
+
+
+def _plate(file: str, name: str, link: ET.Element) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(R (3, 3), p (3,), size (3,))`` of a finger's leaf link's one collision ``<box>``: the
+    plate's frame in the link frame and its full extents."""
+    boxes = [
+        (c, box) for c in link.findall("collision") if (box := c.find("geometry/box")) is not None
+    ]
+    if len(boxes) != 1:
+        raise ConfigError(
+            file,
+            f"link[{name}].collision",
+            f"a finger's last link must carry exactly one collision <box> (the plate), found {len(boxes)}",
+        )
+    collision, box = boxes[0]
+    Rb, pb = _origin(file, f"link[{name}].collision", collision)
+    size = np.array(_floats(file, f"link[{name}].collision.box.size", box.get("size"), 3))
+    if not np.all(size > 0):
+        raise ConfigError(
+            file, f"link[{name}].collision.box.size", f"must be > 0, got {size.tolist()}"
+        )
+    return Rb, pb, size
+
+
+def _fingers(parent: list[int], leaves: list[int]) -> tuple[tuple[int, ...], ...]:
+    """Each leaf's chain of joints, root to leaf."""
+    finger_joints = []
+    for j in leaves:
+        chain = []
+        k = j
+        while k >= 0:
+            chain.append(k)
+            k = parent[k]
+        finger_joints.append(tuple(reversed(chain)))
+    return tuple(finger_joints)
+
+
+def load_hand(path: str | Path) -> HandModel:
+    """Parse a URDF into a :class:`HandModel`; raises :class:`ConfigError` naming file and element.
+
+    Host-side (numpy and Python; not traceable). Steps: parse the file, read links and joints,
+    build the tree (parents, order, palm), each joint's origin, axis and limits and its child
+    link's inertial, then the fingers (leaf links, in file order) and their plates.
+    """
+    path = Path(path)
+    file = str(path)
+    root = _parse_urdf(path)
+    links, link_order = _read_links(file, root)
+    joints = _read_joints(file, root, links)
+    parent, order, root_name = _build_tree(file, joints, link_order)
+
+    n = len(joints)
     origin_R = np.zeros((n, 3, 3))
     origin_p = np.zeros((n, 3))
     axis = np.zeros((n, 3))
@@ -209,101 +347,17 @@ def load_hand(path: str | Path) -> HandModel:
     mass = np.zeros(n)
     com = np.zeros((n, 3))
     inertia = np.zeros((n, 3, 3))
-    for j, (name, jtype, _, child, el) in enumerate(joints):
-        key = f"joint[{name}]"
-        origin_R[j], origin_p[j] = _origin(file, key, el)
-        ax_el = el.find("axis")
-        ax = np.array(
-            _floats(file, key + ".axis.xyz", ax_el.get("xyz"), 3)
-            if ax_el is not None
-            else [1.0, 0, 0]
-        )
-        if np.linalg.norm(ax) < 1e-12:
-            raise ConfigError(file, key + ".axis.xyz", "axis must be non-zero")
-        axis[j] = ax / np.linalg.norm(ax)
-        lim = el.find("limit")
-        if lim is None:
-            raise ConfigError(
-                file, key + ".limit", "missing <limit> (position and effort limits are required)"
-            )
-        for attr, arr, default in (
-            ("lower", lower, None),
-            ("upper", upper, None),
-            ("effort", effort, None),
-            ("velocity", velocity, "inf"),
-        ):
-            txt = lim.get(attr, default)
-            if txt is None and jtype == "continuous" and attr in ("lower", "upper"):
-                txt = "-inf" if attr == "lower" else "inf"
-            if txt is None:
-                raise ConfigError(file, f"{key}.limit.{attr}", "missing")
-            try:
-                arr[j] = float(txt)
-            except ValueError:
-                raise ConfigError(file, f"{key}.limit.{attr}", f"not a number: {txt!r}") from None
-        if not lower[j] <= upper[j]:
-            raise ConfigError(file, f"{key}.limit", f"lower {lower[j]} > upper {upper[j]}")
-        if not effort[j] > 0:
-            raise ConfigError(file, f"{key}.limit.effort", f"must be > 0, got {effort[j]}")
-        lel = links[child]
-        inel = lel.find("inertial")
-        lkey = f"link[{child}].inertial"
-        if inel is None:
-            raise ConfigError(file, lkey, "missing (every moving link needs mass and inertia)")
-        Rc, pc = _origin(file, lkey, inel)
-        m_el, I_el = inel.find("mass"), inel.find("inertia")
-        if m_el is None or I_el is None:
-            raise ConfigError(file, lkey, "needs <mass> and <inertia>")
-        try:
-            mass[j] = float(m_el.get("value", ""))  # missing: ValueError, as any non-number
-            I = {k: float(I_el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
-        except (TypeError, ValueError):
-            raise ConfigError(file, lkey, "mass and inertia must be numbers") from None
-        if not mass[j] > 0:
-            raise ConfigError(file, lkey + ".mass", f"must be > 0, got {mass[j]}")
-        Ic = np.array(
-            [
-                [I["ixx"], I["ixy"], I["ixz"]],
-                [I["ixy"], I["iyy"], I["iyz"]],
-                [I["ixz"], I["iyz"], I["izz"]],
-            ]
-        )
-        com[j] = pc
-        inertia[j] = Rc @ Ic @ Rc.T
+    for j, jt in enumerate(joints):
+        key = f"joint[{jt.name}]"
+        origin_R[j], origin_p[j] = _origin(file, key, jt.element)
+        axis[j] = _joint_axis(file, key, jt.element)
+        lower[j], upper[j], effort[j], velocity[j] = _joint_limits(file, key, jt)
+        mass[j], com[j], inertia[j] = _link_inertial(file, jt.child, links[jt.child])
 
     has_child = {parent[j] for j in range(n) if parent[j] >= 0}
     leaves = [j for j in range(n) if j not in has_child]
-    leaves.sort(key=lambda j: link_order.index(joints[j][3]))
-    plate_R, plate_p, plate_size, finger_joints = [], [], [], []
-    for j in leaves:
-        lname = joints[j][3]
-        boxes = [
-            (c, box)
-            for c in links[lname].findall("collision")
-            if (box := c.find("geometry/box")) is not None
-        ]
-        if len(boxes) != 1:
-            raise ConfigError(
-                file,
-                f"link[{lname}].collision",
-                f"a finger's last link must carry exactly one collision <box> (the plate), found {len(boxes)}",
-            )
-        collision, box = boxes[0]
-        Rb, pb = _origin(file, f"link[{lname}].collision", collision)
-        size = np.array(_floats(file, f"link[{lname}].collision.box.size", box.get("size"), 3))
-        if not np.all(size > 0):
-            raise ConfigError(
-                file, f"link[{lname}].collision.box.size", f"must be > 0, got {size.tolist()}"
-            )
-        plate_R.append(Rb)
-        plate_p.append(pb)
-        plate_size.append(size)
-        chain = []
-        k = j
-        while k >= 0:
-            chain.append(k)
-            k = parent[k]
-        finger_joints.append(tuple(reversed(chain)))
+    leaves.sort(key=lambda j: link_order.index(joints[j].child))
+    plates = [_plate(file, joints[j].child, links[joints[j].child]) for j in leaves]
 
     return HandModel(
         origin_R=origin_R,
@@ -316,15 +370,15 @@ def load_hand(path: str | Path) -> HandModel:
         mass=mass,
         com=com,
         inertia=inertia,
-        plate_R=np.stack(plate_R),
-        plate_p=np.stack(plate_p),
-        plate_size=np.stack(plate_size),
+        plate_R=np.stack([R for R, _, _ in plates]),
+        plate_p=np.stack([p for _, p, _ in plates]),
+        plate_size=np.stack([size for _, _, size in plates]),
         parent=tuple(parent),
         order=tuple(order),
-        finger_joints=tuple(finger_joints),
+        finger_joints=_fingers(parent, leaves),
         leaf=tuple(leaves),
-        joint_names=tuple(j[0] for j in joints),
-        link_names=tuple(j[3] for j in joints),
+        joint_names=tuple(jt.name for jt in joints),
+        link_names=tuple(jt.child for jt in joints),
         root_name=root_name,
         urdf_path=str(path.resolve()),
     )

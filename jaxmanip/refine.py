@@ -56,7 +56,8 @@ from . import geometry
 from ._pytree import replace
 from .errors import JaxmanipError
 from .hand import HandModel
-from .local_planner import EDGE_KEYS, Edge, LocalPlannerParams, reachable
+from .local_planner import Edge, LocalPlannerParams, reachable
+from .path import REACH_FIELDS, Path, PathEdge, switches
 
 
 @dataclasses.dataclass(frozen=True)
@@ -101,38 +102,13 @@ class RefineSettings:
             raise JaxmanipError(f"refine plate_margin must be a number >= 0, got {m!r}")
 
 
-@dataclasses.dataclass
-class Path:
-    """A feasible path (host, float64): nodes X_0..X_m (``nodes_pos (m+1, 3)``, ``nodes_rot
-    (m+1, 3, 3)``), durations ``dT (m,)``, per-edge costs ``costs (m,)`` (eq. 20) and the edges'
-    trajectories (dicts of :data:`EDGE_KEYS` plus ``mode (F,)`` and ``dT``)."""
-
-    nodes_pos: np.ndarray
-    nodes_rot: np.ndarray
-    dT: np.ndarray
-    costs: np.ndarray
-    edges: list
-
-    @property
-    def cost(self) -> float:
-        return float(np.sum(self.costs))
-
-    @property
-    def n_edges(self) -> int:
-        return len(self.dT)
-
-    @property
-    def duration(self) -> float:
-        return float(np.sum(self.dT))
-
-
 # ----------------------------------------------------------------------------- a read plan
 
 
 def plan_digest(plan: dict) -> str:
     """sha256 (hex) of a plan's sample and node arrays, in :data:`planfile.KEYS` order (the same
     for a plan read from a file and the arrays it was written from)."""
-    from .planfile import KEYS
+    from .io.planfile import KEYS
 
     h = hashlib.sha256()
     for k in KEYS:
@@ -153,35 +129,20 @@ def edge_cost(t, tau, W) -> float:
 
 
 def path_of_plan(plan: dict, W) -> Path:
-    """The :class:`Path` a read plan holds (its samples, split at the edge boundaries)."""
-    t, edge = np.asarray(plan["t"]), np.asarray(plan["edge"])
-    edges, dT, costs = [], [], []
+    """The :class:`~jaxmanip.path.Path` a read plan holds (its samples, split at the edge
+    boundaries), each edge's cost by :func:`edge_cost` with weights ``W`` (J,)."""
+    edge = np.asarray(plan["edge"])
+    edges = []
     for e in range(plan["mode"].shape[0]):
         idx = np.nonzero(edge == e)[0]
         if len(idx) < 2:
             raise JaxmanipError(f"plan edge {e} has {len(idx)} samples")
-        te = t[idx] - t[idx[0]]
-        d = dict(
-            t=te,
-            q=plan["q"][idx],
-            qd=plan["qd"][idx],
-            tau=plan["tau"][idx],
-            force=plan["contact_force"][idx],
-            contact_point=plan["contact_point"][idx],
-            contact_normal=plan["contact_normal"][idx],
-            object_pos=plan["object_pos"][idx],
-            object_rot=plan["object_rot"][idx],
-            mode=np.asarray(plan["mode"][e], np.int64),
-            dT=float(te[-1]),
-        )
-        edges.append(d)
-        dT.append(float(te[-1]))
-        costs.append(edge_cost(te, d["tau"], W))
+        edges.append(PathEdge.from_samples(plan, idx, plan["mode"][e]))
     return Path(
         nodes_pos=np.asarray(plan["nodes_pos"], np.float64),
         nodes_rot=np.asarray(plan["nodes_rot"], np.float64),
-        dT=np.asarray(dT),
-        costs=np.asarray(costs),
+        dT=np.asarray([d.dT for d in edges]),
+        costs=np.asarray([edge_cost(d.t, d.tau, W) for d in edges]),
         edges=edges,
     )
 
@@ -306,9 +267,10 @@ class Refiner:
 
     # -- one batched call ------------------------------------------------------------------
 
-    def _call(self, p_A, R_A, p_B, R_B, q_A, dT, live=None) -> dict:
-        """REACHABLE on up to ``batch`` edges (rows beyond them, and rows not ``live``, carry an
-        edge that fails at its first sample); host arrays of the first rows back."""
+    def _call(self, params, p_A, R_A, p_B, R_B, q_A, dT, live=None) -> dict:
+        """REACHABLE with ``params`` (the refiner's, or with another plate margin) on up to
+        ``batch`` edges (rows beyond them, and rows not ``live``, carry an edge that fails at
+        its first sample); host arrays of the first rows back."""
         E, n = self.batch, len(dT)
         if n > E:
             raise ValueError(f"{n} edges in a batch of {E}")
@@ -323,10 +285,11 @@ class Refiner:
             q_A=pad(np.asarray(q, np.float64), self._q_dead),
             dT=pad(np.asarray(dT, np.float64), np.float64(self.dT_default)),
         )
-        res = self._reach(self.model, self.params, Edge(**fields))  # numpy in: no device_put
+        res = self._reach(self.model, params, Edge(**fields))  # numpy in: no device_put
         self.calls += 1
         out = {
-            k: np.asarray(getattr(res, k))[:n] for k in (*EDGE_KEYS, "reachable", "best", "cost")
+            k: np.asarray(getattr(res, k))[:n]
+            for k in (*REACH_FIELDS.values(), "reachable", "best", "cost")
         }
         out["q_B"] = out["q"][:, -1]
         out["reachable"] = out["reachable"] & live
@@ -335,24 +298,25 @@ class Refiner:
         )
         return out
 
-    def _edge(self, out: dict, i: int, dT: float) -> dict:
-        d = {k: out[k][i].copy() for k in EDGE_KEYS}
-        d["mode"] = self.modes[int(out["best"][i])].copy()
-        d["dT"] = float(dT)
-        return d
+    def _edge(self, out: dict, i: int, dT: float) -> PathEdge:
+        return PathEdge.from_reach(out, i, self.modes[int(out["best"][i])], dT)
 
-    def evaluate(self, pos, rot, dT, q0):
+    def evaluate(self, pos, rot, dT, q0, params=None):
         """Paths side by side (``pos (P, m+1, 3), rot (P, m+1, 3, 3), dT (P, m)``, P <= batch)
         from hand state ``q0``: edge e of every path in one call, its q_A the q_B the path's
         edge e - 1 reached. Returns ``(cost (P,) (inf where an edge is infeasible), outs)``
-        (``outs``: per edge the call's host arrays, for :meth:`path_from`)."""
+        (``outs``: per edge the call's host arrays, for :meth:`path_from`). ``params``: the
+        local planner's (default: the refiner's)."""
+        params = self.params if params is None else params
         P, m = dT.shape
         q = np.broadcast_to(np.asarray(q0, np.float64), (P, len(q0))).copy()
         alive = np.ones(P, bool)
         cost = np.zeros(P)
         outs = []
         for e in range(m):
-            out = self._call(pos[:, e], rot[:, e], pos[:, e + 1], rot[:, e + 1], q, dT[:, e], alive)
+            out = self._call(
+                params, pos[:, e], rot[:, e], pos[:, e + 1], rot[:, e + 1], q, dT[:, e], alive
+            )
             alive = out["reachable"]
             cost = cost + np.where(alive, out["edge_cost"], 0.0)
             q = out["q_B"]
@@ -374,10 +338,12 @@ class Refiner:
 
     # -- 1. shortcut --------------------------------------------------------------------------
 
-    def shortcut(self, path: Path, q0, max_calls: int = 12) -> Path | None:
+    def shortcut(self, path: Path, q0, max_calls: int = 12, params=None) -> Path | None:
         """The shortcut path through ``path``'s nodes (module docstring, step 1), or None when
         the search found none within ``max_calls`` REACHABLE calls. An original edge X_i ->
-        X_{i+1} keeps its duration; a shortcut lasts ``trajectory.dT``."""
+        X_{i+1} keeps its duration; a shortcut lasts ``trajectory.dT``. ``params``: the local
+        planner's (default: the refiner's)."""
+        params = self.params if params is None else params
         n = path.n_edges
         P, Rn = path.nodes_pos, path.nodes_rot
         calls = [0]
@@ -392,6 +358,7 @@ class Refiner:
                 k = len(js)
                 dT = np.array([path.dT[i] if j == i + 1 else self.dT_default for j in js])
                 out = self._call(
+                    params,
                     np.broadcast_to(P[i], (k, 3)),
                     np.broadcast_to(Rn[i], (k, 3, 3)),
                     P[js],
@@ -405,7 +372,7 @@ class Refiner:
             for j, edge, cost in feasible:
                 if j == n:
                     return [(j, edge, cost)]
-                rest = visit(j, edge["q"][-1])
+                rest = visit(j, edge.q_B)
                 if rest is not None:
                     return [(j, edge, cost), *rest]
             return None
@@ -417,17 +384,18 @@ class Refiner:
         return Path(
             nodes_pos=P[idx].copy(),
             nodes_rot=Rn[idx].copy(),
-            dT=np.array([e["dT"] for _, e, _ in chain]),
+            dT=np.array([e.dT for _, e, _ in chain]),
             costs=np.array([c for _, _, c in chain]),
             edges=[e for _, e, _ in chain],
         )
 
     # -- 2. subgoal refinement ---------------------------------------------------------------
 
-    def optimise(self, path: Path, q0, settings: RefineSettings, on_iteration=None):
+    def optimise(self, path: Path, q0, settings: RefineSettings, on_iteration=None, params=None):
         """Lower ``path``'s total cost (module docstring, step 2). Returns ``(best path,
         history)``: per iteration the best cost so far, the centre's cost, the step scale and
-        the pairs that gave a gradient. ``on_iteration(it, best_cost)`` after each."""
+        the pairs that gave a gradient. ``on_iteration(it, best_cost)`` after each; ``params``:
+        the local planner's (default: the refiner's)."""
         m = path.n_edges
         n_int = m - 1
         d = 6 * n_int + m
@@ -455,7 +423,7 @@ class Refiner:
             sigma = s.sigma * step  # perturbations shrink with the step
             rows = np.concatenate([theta[None], theta + sigma * U, theta - sigma * U])
             pos, rot, dT = (np.asarray(a) for a in self._poses(*base, rows, scales, lo, hi))
-            cost, outs = self.evaluate(pos, rot, dT, q0)
+            cost, outs = self.evaluate(pos, rot, dT, q0, params)
             k = int(np.argmin(cost))
             improved = bool(np.isfinite(cost[k]) and cost[k] < best.cost)
             if improved:
@@ -486,20 +454,34 @@ class Refiner:
 
     # -- both -----------------------------------------------------------------------------------
 
-    def refine(self, plan: dict, settings: RefineSettings | None = None, on_iteration=None):
-        """Refine a read plan (:func:`jaxmanip.planfile.as_plan`): shortcut, then optimise.
-        Returns ``(path, info)``: the cheapest feasible path found (the plan's own when nothing
-        beat it; ``info["changed"]`` says which) and the figures of ``meta.refine``."""
+    def refine(
+        self,
+        plan: dict,
+        settings: RefineSettings | None = None,
+        on_iteration=None,
+        check: bool = True,
+        source: str | None = None,
+    ) -> Refinement:
+        """Refine a read plan (:func:`jaxmanip.io.planfile.as_plan`): shortcut, then optimise,
+        then (``check``) the policy every caller shares: both plans go through
+        :func:`jaxmanip.check.check_plan`, and a refined plan that fails where its input
+        passed is dropped for the input's path (``info.rejected_by_check`` names the checks).
+
+        Returns a :class:`Refinement`: the path kept (the plan's own when nothing beat it or
+        the check rejected it; ``info.changed`` says which), :class:`RefineInfo` and the plan
+        file's arrays (:func:`refined_arrays`, ``source`` the input's file name). Host-side."""
         s = settings or RefineSettings()
         params = self.params
         if s.plate_margin is not None:  # a traced number: nothing recompiles
-            self.params = replace(params, plate_margin=jnp.asarray(s.plate_margin, jnp.float64))
-        try:
-            return self._refine(plan, s, on_iteration)
-        finally:
-            self.params = params
+            params = replace(params, plate_margin=jnp.asarray(s.plate_margin, jnp.float64))
+        path, info = self._search(plan, s, on_iteration, params)
+        if check:
+            path, info = self._check(plan, path, info, source)
+        return Refinement(path, info, refined_arrays(plan, path, info, source))
 
-    def _refine(self, plan, s, on_iteration):
+    def _search(self, plan, s: RefineSettings, on_iteration, params) -> tuple[Path, RefineInfo]:
+        """Shortcut, then optimise (module docstring); the cheapest path, never costlier than
+        the input's."""
         t0 = time.perf_counter()
         calls0 = self.calls
         original = path_of_plan(plan, self.W)
@@ -507,22 +489,22 @@ class Refiner:
         stages = {"input": original.cost}
         current = original
         if s.shortcut and original.n_edges > 1:
-            short = self.shortcut(original, q0, s.max_shortcut_calls)
+            short = self.shortcut(original, q0, s.max_shortcut_calls, params)
             if short is not None:
                 stages["shortcut"] = short.cost
                 if short.n_edges < original.n_edges or short.cost < original.cost:
                     current = short
         t_short = time.perf_counter() - t0
-        history = []
+        history: list[dict] = []
         if s.iterations > 0:
-            opt, history = self.optimise(current, q0, s, on_iteration)
+            opt, history = self.optimise(current, q0, s, on_iteration, params)
             stages["optimised"] = opt.cost
             if opt.cost < current.cost:
                 current = opt
         # never worse in cost than the input; a shortcut with fewer edges is kept at equal cost
         if current.cost > original.cost:
             current = original
-        info = dict(
+        info = RefineInfo(
             changed=current is not original,
             cost_before=original.cost,
             cost_after=current.cost,
@@ -542,8 +524,116 @@ class Refiner:
         )
         return current, info
 
+    def _check(self, plan, path: Path, info: RefineInfo, source) -> tuple[Path, RefineInfo]:
+        """check_plan on the input and on the plan file the refinement writes; the input's
+        path when the refined plan fails and the input passes. Returns the path kept and
+        ``info`` with the margins (and the rejection)."""
+        from .check import check_plan
+        from .io.planfile import as_plan
 
-def refined_arrays(plan: dict, path: Path, info: dict, source: str | None = None) -> dict:
+        before = margins(check_plan(plan))
+        checks = check_plan(as_plan(refined_arrays(plan, path, info, source)))
+        after = margins(checks)
+        if before["ok"] and not after["ok"]:  # never worse: the input path, which passes
+            path = path_of_plan(plan, self.W)
+            info = dataclasses.replace(
+                info,
+                changed=False,
+                cost_after=path.cost,
+                edges_after=path.n_edges,
+                duration_after=path.duration,
+                rejected_by_check=[c.name for c in checks if not c.ok],
+            )
+            after = before
+        return path, dataclasses.replace(info, margins_before=before, margins_after=after)
+
+
+@dataclasses.dataclass
+class RefineInfo:
+    """What a refinement did, the plan file's ``meta.refine`` (:meth:`record`): cost (eq. 20),
+    edges and duration [s] ``_before`` and ``_after``; ``changed``: a new path was kept;
+    ``stages``: the cost after each stage run (``input``, ``shortcut``, ``optimised``);
+    ``iterations`` run and their ``history`` (per iteration: best cost, centre cost, step,
+    pairs); REACHABLE ``calls`` of ``batch`` edges; ``time_s``, ``shortcut_s``, ``compile_s``
+    [s]; ``settings`` (:class:`RefineSettings` as a dict); from the check
+    (:meth:`Refiner.refine`): ``margins_before`` / ``margins_after`` (:func:`margins`) and
+    ``rejected_by_check`` (the failed checks' names when the refined path was dropped)."""
+
+    changed: bool
+    cost_before: float
+    cost_after: float
+    edges_before: int
+    edges_after: int
+    duration_before: float
+    duration_after: float
+    stages: dict
+    iterations: int
+    history: list
+    calls: int
+    batch: int
+    time_s: float
+    shortcut_s: float
+    compile_s: float
+    settings: dict
+    rejected_by_check: list[str] | None = None
+    margins_before: dict | None = None
+    margins_after: dict | None = None
+
+    def record(self) -> dict:
+        """The JSON-ready ``meta.refine`` fields: every field (the history as its best costs;
+        the check's fields only when the check ran)."""
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "history"}
+        optional = ("rejected_by_check", "margins_before", "margins_after")
+        d = {k: v for k, v in d.items() if not (k in optional and v is None)}
+        d["history"] = [h["best"] for h in self.history]  # last, as the dicts of before
+        return _jsonable(d)
+
+    # the dict reads of releases before RefineInfo (deprecated: read the attributes)
+    def __getitem__(self, key: str):
+        _deprecated(f"RefineInfo is a dataclass now: read info.{key} instead of info[{key!r}]")
+        if key not in self.keys():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def get(self, key: str, default=None):
+        _deprecated(f"RefineInfo is a dataclass now: read info.{key} instead of info.get()")
+        return getattr(self, key) if key in self.keys() else default
+
+    def keys(self) -> list[str]:
+        return [f.name for f in dataclasses.fields(self)]
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.keys()
+
+    @property
+    def check_ok(self) -> bool | None:
+        """Whether the kept plan passes check (None when the check did not run)."""
+        return None if self.margins_after is None else bool(self.margins_after["ok"])
+
+
+@dataclasses.dataclass
+class Refinement:
+    """A refinement's outcome: the ``path`` kept, its ``info`` and the plan file's ``arrays``
+    (:func:`refined_arrays`)."""
+
+    path: Path
+    info: RefineInfo
+    arrays: dict
+
+    def __iter__(self):
+        """``path, info = refiner.refine(...)``, the tuple of releases before Refinement
+        (deprecated: read the attributes)."""
+        _deprecated("Refiner.refine answers a Refinement now: read .path and .info")
+        return iter((self.path, self.info))
+
+
+def _deprecated(message: str) -> None:
+    import warnings
+
+    warnings.warn(message, DeprecationWarning, stacklevel=3)
+
+
+def refined_arrays(plan: dict, path: Path, info: RefineInfo, source: str | None = None) -> dict:
     """The plan file's arrays for a refined ``path`` of the read ``plan``: meta as the input's
     (config, model, seed, planning counts, solver), the path's own counts (edges, switches,
     mode sequence), no ``tree`` (the refined path's subgoals are not the tree's nodes), and
@@ -552,25 +642,23 @@ def refined_arrays(plan: dict, path: Path, info: dict, source: str | None = None
     import json
 
     from . import __version__
-    from .contact import mode_name
-    from .planfile import FORMAT_VERSION, path_arrays
+    from .io.planfile import FORMAT_VERSION, path_arrays
 
     out = path_arrays(path.edges)
     out["nodes_pos"] = np.asarray(path.nodes_pos, np.float64)
     out["nodes_rot"] = np.asarray(path.nodes_rot, np.float64)
     meta = {k: v for k, v in plan["meta"].items() if k != "tree"}
-    seq = [mode_name(e["mode"]) for e in path.edges]
+    seq = path.mode_sequence
     meta.update(
         edges=len(seq),
         mode_sequence=seq,
-        switches=sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True)),
+        switches=switches(seq),
         version=__version__,
         format=FORMAT_VERSION,
     )
     prior = plan["meta"].get("refine")
     meta["refine"] = {
-        **{k: v for k, v in info.items() if k != "history"},
-        "history": [h["best"] for h in info.get("history", [])],
+        **info.record(),
         "source": source,
         "source_sha256": plan_digest(plan),
         "source_refine": prior,  # a plan refined again keeps what the first refinement said
@@ -593,16 +681,17 @@ def _jsonable(x):
 
 def refine_plan(plan, settings: RefineSettings | None = None, batch: int = 7, refiner=None):
     """Python API: refine a plan (a path or a read plan) with a new :class:`Refiner` (or the
-    given one); returns ``(arrays of the refined plan file, info)``: the arrays of
-    :mod:`jaxmanip.planfile` (K samples, E edges: t (K,), q (K, J), mode (E, F), ...) for
-    :func:`~jaxmanip.planfile.write_plan`, and ``info`` with cost, edges and duration before and
-    after. Host-side (the REACHABLE calls inside are jitted, compiled once per Refiner)."""
-    from .planfile import as_plan, plan_model
+    given one), checked as :meth:`Refiner.refine` checks; returns ``(arrays of the refined
+    plan file, info)``: the arrays of :mod:`jaxmanip.io.planfile` (K samples, E edges: t (K,),
+    q (K, J), mode (E, F), ...) for :func:`~jaxmanip.io.planfile.write_plan`, and ``info``
+    (:class:`RefineInfo`) with cost, edges and duration before and after. Host-side (the
+    REACHABLE calls inside are jitted, compiled once per Refiner)."""
+    from .io.planfile import as_plan, plan_model
 
     source = str(plan) if not isinstance(plan, dict) else None
     plan = as_plan(plan)
     if refiner is None:
         cfg, model = plan_model(plan)
         refiner = Refiner(cfg, model, batch=batch)
-    path, info = refiner.refine(plan, settings)
-    return refined_arrays(plan, path, info, source), info
+    r = refiner.refine(plan, settings, source=source)
+    return r.arrays, r.info

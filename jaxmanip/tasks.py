@@ -1,61 +1,11 @@
-"""Tasks other than the paper's: random goals and option overrides of a config (host only).
+"""Deprecated name: the module is :mod:`jaxmanip.study.tasks` (issue 21: the periphery grouped
+by job). ``import jaxmanip.tasks`` still gives that module, with a DeprecationWarning."""
 
-A random goal (issue "any goal"): the axis uniform on the unit sphere, the angle uniform in
-``angle_deg``, each translation component uniform in ``[-translation, translation]``; drawn
-from ``numpy.random.default_rng(seed)`` in a fixed order, so goal ``i`` of a suite depends on
-the suite's seed and ``i`` only.
-"""
+import importlib
+import sys
+import warnings
 
-from __future__ import annotations
-
-import dataclasses
-
-import numpy as np
-
-from .config import Config
-from .errors import ConfigError
-
-
-def random_goals(
-    n: int, seed: int = 0, angle_deg=(10.0, 60.0), translation: float = 0.03
-) -> list[dict]:
-    """``n`` goals as ``task`` overrides: ``goal_axis`` (3,), ``goal_angle_deg``,
-    ``goal_translation`` (3,) [m] (see the module docstring)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(int(n)):
-        g = rng.normal(size=3)
-        axis = g / np.linalg.norm(g)
-        angle = rng.uniform(*angle_deg)
-        trans = rng.uniform(-translation, translation, size=3)
-        out.append(
-            dict(
-                goal_axis=tuple(float(v) for v in axis),
-                goal_angle_deg=float(angle),
-                goal_translation=tuple(float(v) for v in trans),
-            )
-        )
-    return out
-
-
-def with_overrides(cfg: Config, overrides: dict) -> Config:
-    """``cfg`` with ``{"section.key": value}`` replaced, validated as the config loader
-    validates a file (ConfigError names the bad key)."""
-    from .config import parse_config
-
-    data = cfg.to_dict()
-    for key, value in overrides.items():
-        sec, _, name = key.partition(".")
-        if sec not in data or not name:
-            raise ConfigError(cfg.path, key, "unknown key (expected SECTION.KEY)")
-        data[sec][name] = list(value) if isinstance(value, tuple) else value
-    from pathlib import Path
-
-    return dataclasses.replace(
-        parse_config(data, cfg.path, base=Path(cfg.path).parent), path=cfg.path
-    )
-
-
-def goal_task(cfg: Config, goal: dict) -> Config:
-    """``cfg`` with the goal of :func:`random_goals` (``task.goal_*``)."""
-    return with_overrides(cfg, {f"task.{k}": v for k, v in goal.items()})
+warnings.warn(
+    "jaxmanip.tasks is deprecated: import jaxmanip.study.tasks", DeprecationWarning, stacklevel=2
+)
+sys.modules[__name__] = importlib.import_module("jaxmanip.study.tasks")

@@ -39,10 +39,11 @@ from ._pytree import pytree_dataclass
 from .config import SHAPE_KEYS, Config, shape_key
 from .contact import mode_name
 from .errors import JaxmanipError
-from .grasp import goal_pose, initial_grasp, initial_pose, resolve_task
 from .hand import HandModel
-from .local_planner import EDGE_KEYS, REASON_NAMES, Edge, reachable
+from .local_planner import REASON_NAMES, Edge, ReachResult, reachable
 from .params import params_from_config
+from .path import PathEdge, switches
+from .task import Task, goal_pose, initial_pose, task_from_config
 
 STOP_REASONS = {
     "goal": "the goal was reached",
@@ -82,8 +83,8 @@ class PlanResult:
 
     Tree (n nodes, node 0 = X_init): ``nodes_pos (n,3)``, ``nodes_rot (n,3,3)``, ``nodes_q (n,J)``,
     ``parent (n,)`` (-1 for the root), ``node_mode (n,)`` (mode index of the edge into the node).
-    ``path``: the solution's edges in order, each a dict of the chosen mode's trajectories
-    (keys :data:`EDGE_KEYS`, T samples including both ends) plus ``mode`` (F,) and ``dT``;
+    ``path``: the solution's edges in order (:class:`~jaxmanip.path.PathEdge`: the chosen
+    mode's trajectories, T samples including both ends, its ``mode`` (F,) and ``dT``);
     ``path_nodes``: node indices from the root to the last subgoal (then the goal).
     """
 
@@ -101,7 +102,7 @@ class PlanResult:
     node_mode: np.ndarray
     modes: np.ndarray  # (N, F) the admissible modes
     candidate_log: list
-    path: list
+    path: list[PathEdge]
     path_nodes: list
     goal_pos: np.ndarray
     goal_rot: np.ndarray
@@ -113,7 +114,7 @@ class PlanResult:
     @property
     def mode_sequence(self) -> list[str]:
         """The chosen mode of each edge of the path (OPTIMAL_CM, Fig. 5), e.g. "RRR"."""
-        return [mode_name(e["mode"]) for e in self.path]
+        return [e.mode_name for e in self.path]
 
     @property
     def edges(self) -> int:
@@ -124,8 +125,7 @@ class PlanResult:
     def switches(self) -> int:
         """Mode changes between consecutive edges of the path (compare Table II's
         "Switching", which appears to count every edge boundary)."""
-        seq = self.mode_sequence
-        return sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True))
+        return switches(self.mode_sequence)
 
     @property
     def ratio(self) -> float:
@@ -186,6 +186,56 @@ class PlanResult:
         return {**self.counts(), "diagnosis": self.diagnosis()}
 
 
+@dataclasses.dataclass(frozen=True)
+class GoalEdge:
+    """An edge to X_goal in flight: from tree node ``node`` (X_init first, Fig. 4 line 1,
+    then each new subgoal, line 6), lasting ``dT`` [s]."""
+
+    node: int
+    dT: float
+
+
+@dataclasses.dataclass(frozen=True)
+class CandidateEdge:
+    """A candidate edge in flight: X_near (tree node ``near``) -> the pose ``pos (3,)``,
+    ``rot (3, 3)`` (X_rand, or the steered pose), lasting ``dT`` [s]. ``goal_target``: the
+    candidate is X_goal (drawn so by the goal bias, from a node not extended toward it
+    before: :func:`nearest_and_steer`); ``to_goal``: and the pose is X_goal itself (not a
+    steered pose short of it);
+    ``goal_parts (3,)``: the pose's distance [m], angle [rad] and rho (eq. 12) to X_goal."""
+
+    near: int
+    pos: np.ndarray
+    rot: np.ndarray
+    dT: float
+    goal_target: bool
+    to_goal: bool
+    goal_parts: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
+class _BatchAnswer:
+    """REACHABLE's answer for a batch: its verdicts on the host, ok (B,), best (B,), reason
+    and first_fail (B, N), and the :class:`~jaxmanip.local_planner.ReachResult` itself
+    (``res``), whose trajectories are read only for the edges kept."""
+
+    ok: np.ndarray
+    best: np.ndarray
+    reason: np.ndarray
+    first_fail: np.ndarray
+    res: ReachResult
+
+    @classmethod
+    def of(cls, res: ReachResult) -> _BatchAnswer:
+        return cls(
+            ok=np.asarray(res.reachable),
+            best=np.asarray(res.best),
+            reason=np.asarray(res.reason),
+            first_fail=np.asarray(res.first_fail),
+            res=res,
+        )
+
+
 class _Tree:
     """Per-seed state of the host loop."""
 
@@ -210,20 +260,17 @@ class _Tree:
         self.goal_parts = np.zeros((capacity, 3))
         self.goal_parts[0] = parts0
         self.goal_blocked = np.zeros(capacity, bool)  # nodes already extended toward X_goal
-        self.current_goal_biased = False
         self.n = 1
-        self.edge_traj: dict[int, dict] = {}  # node -> trajectories of the edge into it
+        self.edge_traj: dict[int, PathEdge] = {}  # node -> the edge into it
         self.candidates = 0
         self.iterations = 0
         self.pending_goal: int | None = 0  # Fig. 4 line 1: try X_init -> X_goal first
-        self.goal_edge: dict | None = None
+        self.goal_edge: PathEdge | None = None
         self.goal_from: int | None = None
         self.log: list[Candidate] = []
         self.goal_log: list[GoalTry] = []
         self.started = time.perf_counter()
-        # what this slot's edge is: ("goal", node) or
-        # ("cand", near, pos, rot, dT, to_goal, goal_parts); None before the first
-        self.current: tuple[Any, ...] | None = None
+        self.in_flight: GoalEdge | CandidateEdge | None = None  # the edge REACHABLE checks
 
 
 @pytree_dataclass
@@ -259,12 +306,17 @@ class SearchTask:
     steer_step: Any
 
 
-def search_task(cfg: Config) -> SearchTask:
-    """The :class:`SearchTask` of a resolved config: numpy float64 () / (3,) / (3, 3) arrays
-    and bools (the sampling ball and options of Fig. 4 lines 2-3, rho's weights of eq. 12).
+def search_task(task: Task | Config) -> SearchTask:
+    """The :class:`SearchTask` of a resolved task (:func:`jaxmanip.task.task_from_config`; or
+    a config whose ``task.init_position`` is set): numpy float64 () / (3,) / (3, 3) arrays and
+    bools (the sampling ball and options of Fig. 4 lines 2-3, rho's weights of eq. 12).
     Host-side."""
-    x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
-    xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
+    if isinstance(task, Task):
+        cfg, x0, R0, xg, Rg = task.cfg, task.x0, task.R0, task.xg, task.Rg
+    else:
+        cfg = task
+        x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
+        xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
     p, tr = cfg.planner, cfg.trajectory
     f = np.float64
     return SearchTask(
@@ -295,7 +347,7 @@ def sample_candidate(seed, index, task: SearchTask):
     :func:`geometry.sample_subgoal`), dT from ``fold_in(key, 7)``, the goal-bias draw from
     ``fold_in(key, 13)``, the geodesic point from ``fold_in(key, 11)``: with the default
     options the draws are the paper's alone. Shapes: ``seed, index () int -> (pos (3,),
-    rot (3, 3), dT (), to_goal () bool)``, floats of ``task``'s dtype. Fig. 4 line 2
+    rot (3, 3), dT (), goal_biased () bool)``, floats of ``task``'s dtype. Fig. 4 line 2
     (RANDOM_STATE).
 
     Traceable, not jitted here: :class:`Planner` jits and vmaps it over the trees of a batch.
@@ -309,16 +361,16 @@ def sample_candidate(seed, index, task: SearchTask):
     dT = jax.random.uniform(
         jax.random.fold_in(key, 7), (), minval=task.dT_lo, maxval=task.dT_hi, dtype=dt
     )
-    to_goal = jax.random.uniform(jax.random.fold_in(key, 13), (), dtype=dt) < task.goal_bias
-    return pos, rot, jnp.where(task.random_dT, dT, task.dT), to_goal
+    goal_biased = jax.random.uniform(jax.random.fold_in(key, 13), (), dtype=dt) < task.goal_bias
+    return pos, rot, jnp.where(task.random_dT, dT, task.dT), goal_biased
 
 
 def nearest_and_steer(
-    nodes_pos, nodes_rot, n, pos, rot, task: SearchTask, to_goal=False, blocked=None
+    nodes_pos, nodes_rot, n, pos, rot, task: SearchTask, goal_biased=False, blocked=None
 ):
     """X_near and the pose the edge goes to, for the candidate X_rand = (pos, rot).
 
-    ``to_goal`` (goal bias): X_rand is X_goal instead, and X_near the node nearest to it
+    ``goal_biased`` (goal bias): X_rand is X_goal instead, and X_near the node nearest to it
     among those not ``blocked`` (P,) bool (already extended toward the goal); when every node
     is blocked the candidate stays the random one. X_near is the node of least rho to X_rand
     (eq. 12) among the first ``n``. The edge goes to X_rand or, with ``steer_step > 0`` and
@@ -327,7 +379,7 @@ def nearest_and_steer(
 
     Shapes: ``nodes_pos (P, 3), nodes_rot (P, 3, 3), n () int, pos (3,), rot (3, 3) ->
     (near () int, pos (3,), rot (3, 3), goal () bool: the candidate is X_goal, reached ()
-    bool: the target is the candidate itself, to_goal (3,): the target's distance [m],
+    bool: the target is the candidate itself, goal_parts (3,): the target's distance [m],
     angle [rad] and rho (eq. 12) to X_goal)``.
 
     Traceable, not jitted here: :class:`Planner` jits and vmaps it over the trees of a batch
@@ -336,10 +388,10 @@ def nearest_and_steer(
     n = jnp.asarray(n)
     live = jnp.arange(nodes_pos.shape[0], dtype=n.dtype) < n
     if blocked is not None:
-        goal = to_goal & jnp.any(live & ~blocked)
+        goal = goal_biased & jnp.any(live & ~blocked)
         live = live & ~(blocked & goal)
     else:
-        goal = jnp.asarray(to_goal, bool)
+        goal = jnp.asarray(goal_biased, bool)
     pos, rot = jnp.where(goal, task.xg, pos), jnp.where(goal, task.Rg, rot)
     r = geometry.rho(nodes_pos, nodes_rot, pos, rot, task.w_p, task.w_phi)
     r = jnp.where(live, r, jnp.inf)
@@ -350,14 +402,14 @@ def nearest_and_steer(
     pA, RA = nodes_pos[near], nodes_rot[near]
     p_new = jnp.where(reached, pos, pA + frac * (pos - pA))
     R_new = jnp.where(reached, rot, RA @ geometry.so3_exp(frac * geometry.so3_log(RA.T @ rot)))
-    to_goal = jnp.stack(
+    goal_parts = jnp.stack(
         [
             jnp.linalg.norm(p_new - task.xg),
             geometry.rotation_angle(R_new, task.Rg),
             geometry.rho(p_new, R_new, task.xg, task.Rg, task.w_p, task.w_phi),
         ]
     )
-    return near.astype(jnp.int32), p_new, R_new, goal, reached, to_goal
+    return near.astype(jnp.int32), p_new, R_new, goal, reached, goal_parts
 
 
 def _rho_parts(dist, angle, rho) -> dict:
@@ -383,6 +435,7 @@ class Planner:
         cannot hold the object. Host-side."""
         self.model, self.batch = model, int(batch)
         self._goal_grasp: dict | None = None
+        self._slots: list[_Tree | None] = []  # the trees growing in run()
         self._set(cfg)
         self._sampler = jax.jit(jax.vmap(sample_candidate, in_axes=(0, 0, None)))
         self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, 0, 0, 0, None, 0, 0)))
@@ -391,28 +444,28 @@ class Planner:
         self._reach = reachable.lower(model, self.params, dummy).compile()
         B, cap = self.batch, self.cfg.planner.capacity
         i32 = jnp.zeros(B, jnp.int32)
-        self._sampler_c = self._sampler.lower(i32, i32, self.task).compile()
+        self._sampler_c = self._sampler.lower(i32, i32, self.search).compile()
         self._select_c = self._select.lower(
             jnp.zeros((B, cap, 3)), jnp.zeros((B, cap, 3, 3)), i32, jnp.zeros((B, 3)),
-            jnp.zeros((B, 3, 3)), self.task, jnp.zeros(B, bool), jnp.zeros((B, cap), bool),
+            jnp.zeros((B, 3, 3)), self.search, jnp.zeros(B, bool), jnp.zeros((B, cap), bool),
         ).compile()  # fmt: skip
         self.compile_s = time.perf_counter() - t0
 
-    def _set(self, cfg: Config) -> None:
-        cfg = resolve_task(cfg, self.model)
-        params = params_from_config(cfg, self.model)
-        grasp = initial_grasp(cfg, self.model)
-        if not grasp.feasible:
+    def _set(self, cfg: Config, params=None) -> None:
+        """Resolve ``cfg`` into the planner's task (once: :func:`jaxmanip.task.task_from_config`)
+        and the search's traced numbers."""
+        task = task_from_config(cfg, self.model, params)
+        if not task.grasp.feasible:
             raise JaxmanipError(
                 f"{cfg.path}: the initial grasp cannot hold the object (see `jaxmanip grasp`)"
             )
-        self.cfg, self.params, self.grasp = cfg, params, grasp
-        self.task = search_task(cfg)
-        self.modes = np.array(params.modes)
-        t = self.task
-        # the host's poses: search_task's numpy arrays themselves (np.asarray copies nothing)
-        self.x0, self.R0, self.xg, self.Rg = (np.asarray(a) for a in (t.x0, t.R0, t.xg, t.Rg))
+        self.task = task
+        self.cfg, self.params, self.grasp = task.cfg, task.params, task.grasp
+        self.search = search_task(task)
+        self.modes = np.array(self.params.modes)
+        self.x0, self.R0, self.xg, self.Rg = task.x0, task.R0, task.xg, task.Rg
         self._goal_grasp = None
+        t = self.search
         # eager, once per task
         ang = float(geometry.rotation_angle(t.R0, t.Rg))
         rho0 = float(geometry.rho(t.x0, t.R0, t.xg, t.Rg, t.w_p, t.w_phi))
@@ -434,7 +487,7 @@ class Planner:
         # that mypy cannot resolve (it reads it as an unknown type without __ne__)
         if jax.tree.structure(params) != jax.tree.structure(self.params):  # type: ignore[operator]
             raise JaxmanipError(f"{cfg.path}: changes the compiled planner; build a new Planner")
-        self._set(cfg)
+        self._set(cfg, params)
 
     def goal_grasp(self) -> dict:
         """Whether X_goal admits a static grasp: :func:`jaxmanip.goal.summary` of
@@ -442,7 +495,8 @@ class Planner:
         if self._goal_grasp is None:
             from .goal import goal_grasp, summary
 
-            self._goal_grasp = summary(goal_grasp(self.cfg, self.model, self.params), self.model)
+            g = goal_grasp(self.cfg, self.model, task=self.task)
+            self._goal_grasp = summary(g, self.model)
         return self._goal_grasp
 
     def _dummy_edges(self):
@@ -474,152 +528,167 @@ class Planner:
         Returns:
           a :class:`PlanResult` per seed, in seed order (numpy float64 arrays).
 
-        Host-side: one call of each compiled program per batched iteration.
+        Host-side: one call of each compiled program per batched iteration: refill the free
+        slots, sample an edge for every live tree, REACHABLE on the batch, absorb its answers.
         """
-        cfg, B = self.cfg, self.batch
         queue = [int(s) for s in seeds]
         order = list(queue)
         queue.reverse()
-        slots: list[_Tree | None] = [None] * B
-        self._slots = slots  # for live()
+        self._slots = [None] * self.batch  # read by live()
         results: dict[int, PlanResult] = {}
-        J = self.model.n_joints
-        cap = cfg.planner.capacity
-        radius = cfg.planner.connect_radius
-        task_dev = jax.device_put(self.task)
+        task_dev = jax.device_put(self.search)
         while True:
-            for i in range(B):
-                if slots[i] is None and queue:
-                    slots[i] = _Tree(
-                        queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts
-                    )
-            live = [(i, tr) for i, tr in enumerate(slots) if tr is not None]  # (slot, tree)
+            self._refill(queue)
+            live = [(i, tr) for i, tr in enumerate(self._slots) if tr is not None]
             if not live:
                 break
-            # sample candidates for the slots that need one (one vectorised call)
-            seeds_arr = np.zeros(B, np.int32)
-            idx_arr = np.zeros(B, np.int32)
-            n_arr = np.ones(B, np.int32)
+            for (_, tr), edge in zip(live, self._next_edges(live, task_dev), strict=True):
+                tr.in_flight = edge
+            res = self._reach(self.model, self.params, self._edge_batch(live))
+            answer = _BatchAnswer.of(res)
             for i, tr in live:
-                seeds_arr[i] = tr.seed
-                idx_arr[i] = tr.candidates
-                n_arr[i] = tr.n
-            spos, srot, sdT, sbias = self._sampler_c(seeds_arr, idx_arr, task_dev)
-            tree_pos = np.stack([tr.pos if tr is not None else np.zeros((cap, 3)) for tr in slots])
-            tree_rot = np.stack(
-                [tr.rot if tr is not None else np.zeros((cap, 3, 3)) for tr in slots]
-            )
-            sdT = np.asarray(sdT)
-            # a goal-biased candidate extends the nearest node toward X_goal not extended so
-            # before: from the same node, the same edge would give the same verdict again
-            blocked = np.zeros((B, cap), bool)
-            for i, tr in live:
-                blocked[i] = tr.goal_blocked
-            near_a, tpos, trot, sgoal, treached, tgoal = (
-                np.asarray(a)
-                for a in self._select_c(
-                    tree_pos,
-                    tree_rot,
-                    n_arr,
-                    spos,
-                    srot,
-                    task_dev,
-                    sbias,
-                    blocked,
-                )
-            )
-            pA = np.broadcast_to(self.x0, (B, 3)).copy()
-            RA = np.broadcast_to(self.R0, (B, 3, 3)).copy()
-            pB, RB = pA.copy(), RA.copy()
-            qA = np.broadcast_to(self.grasp.q, (B, J)).copy()
-            dT = np.full(B, cfg.trajectory.dT)
-            for i, tr in live:
-                if tr.pending_goal is not None:
-                    k = tr.pending_goal
-                    tr.current = ("goal", k)
-                    pA[i], RA[i], qA[i] = tr.pos[k], tr.rot[k], tr.q[k]
-                    pB[i], RB[i] = self.xg, self.Rg
-                    dT[i] = cfg.trajectory.dT if k == 0 or not cfg.trajectory.random_dT else sdT[i]
-                else:
-                    near = int(near_a[i])
-                    to_goal = bool(sgoal[i] and treached[i])
-                    tr.current = ("cand", near, tpos[i], trot[i], float(sdT[i]), to_goal, tgoal[i])
-                    tr.current_goal_biased = bool(sgoal[i])
-                    tr.candidates += 1
-                    pA[i], RA[i], qA[i] = tr.pos[near], tr.rot[near], tr.q[near]
-                    pB[i], RB[i], dT[i] = tpos[i], trot[i], sdT[i]
-            # numpy straight into the compiled programs: jnp.asarray would stage each array
-            # through an eagerly compiled identity (one compilation per shape in the first
-            # call), and jax.device_put costs ~0.1 ms a call here, ~10x the compiled call's
-            # own transfer (measured; issue 15)
-            fields: dict[str, Any] = dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT)
-            edges = Edge(**fields)
-            res = self._reach(self.model, self.params, edges)
-            ok = np.asarray(res.reachable)
-            best = np.asarray(res.best)
-            reason, first_fail = np.asarray(res.reason), np.asarray(res.first_fail)
-            for i, tr in live:
-                tr.iterations += 1
-                current = tr.current
-                if current is None:  # set for every live tree above
-                    raise RuntimeError(f"seed {tr.seed}: no edge in flight (planner bug)")
-                kind = current[0]
-                if kind == "goal":
-                    k = current[1]
-                    tr.pending_goal = None
-                    step = cfg.planner.steer_step
-                    if step <= 0 or tr.goal_parts[k, 2] <= step:
-                        tr.goal_blocked[k] = True  # a goal-biased extension is this edge
-                    tr.goal_log.append(
-                        GoalTry(k, bool(ok[i]), reason[i].copy(), first_fail[i].copy())
-                    )
-                    if ok[i]:
-                        tr.goal_edge = self._edge_dict(res, i, best[i], dT[i])
-                        tr.goal_from = k
-                else:
-                    _, near, pos, rot, edT, to_goal, parts = current
-                    if tr.current_goal_biased:
-                        tr.goal_blocked[near] = True
-                    tr.log.append(
-                        Candidate(
-                            pos=pos.copy(),
-                            rot=rot.copy(),
-                            near=near,
-                            reachable=bool(ok[i]),
-                            reason=reason[i].copy(),
-                            first_fail=first_fail[i].copy(),
-                            to_goal=to_goal,
-                        )
-                    )
-                    if ok[i] and to_goal:  # the edge went to X_goal itself
-                        tr.goal_edge = self._edge_dict(res, i, best[i], edT)
-                        tr.goal_from = near
-                    elif ok[i] and tr.n < cap:
-                        k = tr.n
-                        tr.pos[k], tr.rot[k] = pos, rot
-                        tr.q[k] = np.asarray(res.q_B)[i]
-                        tr.parent[k], tr.mode[k] = near, best[i]
-                        tr.edge_traj[k] = self._edge_dict(res, i, best[i], edT)
-                        tr.goal_parts[k] = parts
-                        tr.n += 1
-                        if radius <= 0 or parts[2] <= radius:
-                            tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
-                done = (
-                    tr.goal_edge is not None
-                    or (tr.pending_goal is None and tr.candidates >= cfg.planner.max_iterations)
-                    or (tr.pending_goal is None and tr.n >= cap)
-                )
-                if done:
+                if self._absorb(tr, answer, i):
                     r = self._result(tr)
                     if not r.success and explain:
                         r.goal_grasp = self.goal_grasp()
                     results[tr.seed] = r
-                    slots[i] = None
+                    self._slots[i] = None
                     if on_done is not None:
                         on_done(r)
             if on_step is not None:
-                on_step(sum(s is not None for s in slots), len(queue))
+                on_step(sum(s is not None for s in self._slots), len(queue))
         return [results[s] for s in order]
+
+    # -- the steps of one batched iteration ---------------------------------------------------
+
+    def _refill(self, queue: list[int]) -> None:
+        """Free slots take the next seeds (``queue`` is popped from its end)."""
+        J, cap = self.model.n_joints, self.cfg.planner.capacity
+        for i in range(self.batch):
+            if self._slots[i] is None and queue:
+                self._slots[i] = _Tree(
+                    queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts
+                )
+
+    def _next_edges(self, live, task_dev) -> list[GoalEdge | CandidateEdge]:
+        """The edge each live tree tries next: its pending edge to X_goal (Fig. 4 lines 1, 6),
+        else a candidate X_near -> X_rand (lines 2-4), counted in the tree's ``candidates``.
+        Candidates are sampled and their X_near found for every slot in one vectorised call
+        each (slots that do not use theirs waste nothing: the shapes are fixed)."""
+        B, cap = self.batch, self.cfg.planner.capacity
+        seeds, index, n = np.zeros(B, np.int32), np.zeros(B, np.int32), np.ones(B, np.int32)
+        tree_pos, tree_rot = np.zeros((B, cap, 3)), np.zeros((B, cap, 3, 3))
+        # a goal-biased candidate extends the nearest node toward X_goal not extended so
+        # before: from the same node, the same edge would give the same verdict again
+        blocked = np.zeros((B, cap), bool)
+        for i, tr in live:
+            seeds[i], index[i], n[i] = tr.seed, tr.candidates, tr.n
+            tree_pos[i], tree_rot[i], blocked[i] = tr.pos, tr.rot, tr.goal_blocked
+        spos, srot, sdT, sbias = self._sampler_c(seeds, index, task_dev)
+        sdT = np.asarray(sdT)
+        near, pos, rot, is_goal, reached, parts = (
+            np.asarray(a)
+            for a in self._select_c(tree_pos, tree_rot, n, spos, srot, task_dev, sbias, blocked)
+        )
+        tr_cfg = self.cfg.trajectory
+        edges: list[GoalEdge | CandidateEdge] = []
+        for i, tr in live:
+            k = tr.pending_goal
+            if k is not None:
+                fixed = k == 0 or not tr_cfg.random_dT  # X_init -> X_goal lasts trajectory.dT
+                edges.append(GoalEdge(node=k, dT=float(tr_cfg.dT if fixed else sdT[i])))
+                continue
+            tr.candidates += 1
+            edges.append(
+                CandidateEdge(
+                    near=int(near[i]),
+                    pos=pos[i],
+                    rot=rot[i],
+                    dT=float(sdT[i]),
+                    goal_target=bool(is_goal[i]),
+                    to_goal=bool(is_goal[i] and reached[i]),
+                    goal_parts=parts[i],
+                )
+            )
+        return edges
+
+    def _edge_batch(self, live) -> Edge:
+        """The batch's :class:`~jaxmanip.local_planner.Edge` (numpy, (B, ...)): each live
+        tree's edge in flight; free slots carry X_init -> X_init."""
+        B, J = self.batch, self.model.n_joints
+        pA = np.broadcast_to(self.x0, (B, 3)).copy()
+        RA = np.broadcast_to(self.R0, (B, 3, 3)).copy()
+        pB, RB = pA.copy(), RA.copy()
+        qA = np.broadcast_to(self.grasp.q, (B, J)).copy()
+        dT = np.full(B, self.cfg.trajectory.dT)
+        for i, tr in live:
+            e = tr.in_flight
+            a = e.node if isinstance(e, GoalEdge) else e.near
+            pA[i], RA[i], qA[i] = tr.pos[a], tr.rot[a], tr.q[a]
+            if isinstance(e, GoalEdge):
+                pB[i], RB[i] = self.xg, self.Rg
+            else:
+                pB[i], RB[i] = e.pos, e.rot
+            dT[i] = e.dT
+        # numpy straight into the compiled programs: jnp.asarray would stage each array
+        # through an eagerly compiled identity (one compilation per shape in the first
+        # call), and jax.device_put costs ~0.1 ms a call here, ~10x the compiled call's
+        # own transfer (measured; issue 15)
+        fields: dict[str, Any] = dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT)
+        return Edge(**fields)
+
+    def _absorb(self, tr: _Tree, answer: _BatchAnswer, i: int) -> bool:
+        """Record REACHABLE's verdict on tree ``tr``'s edge in flight (row ``i`` of the
+        batch): log it, add the subgoal or keep the goal edge. Returns whether the tree is
+        done (the goal reached, or no candidates or room left)."""
+        tr.iterations += 1
+        e = tr.in_flight
+        if e is None:  # set for every live tree before the call
+            raise RuntimeError(f"seed {tr.seed}: no edge in flight (planner bug)")
+        tr.in_flight = None
+        ok = bool(answer.ok[i])
+        if isinstance(e, GoalEdge):
+            tr.pending_goal = None
+            step = self.cfg.planner.steer_step
+            if step <= 0 or tr.goal_parts[e.node, 2] <= step:
+                tr.goal_blocked[e.node] = True  # a goal-biased extension is this edge
+            tr.goal_log.append(
+                GoalTry(e.node, ok, answer.reason[i].copy(), answer.first_fail[i].copy())
+            )
+            if ok:
+                tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.node
+        else:
+            self._absorb_candidate(tr, e, answer, i)
+        cfg = self.cfg.planner
+        idle = tr.pending_goal is None
+        return tr.goal_edge is not None or (
+            idle and (tr.candidates >= cfg.max_iterations or tr.n >= cfg.capacity)
+        )
+
+    def _absorb_candidate(self, tr: _Tree, e: CandidateEdge, answer: _BatchAnswer, i: int):
+        """A candidate edge's verdict (row ``i``): logged; if reachable, the goal edge (when
+        it went to X_goal) or a new subgoal, whose edge to X_goal is tried next."""
+        ok = bool(answer.ok[i])
+        if e.goal_target:
+            tr.goal_blocked[e.near] = True
+        tr.log.append(
+            Candidate(pos=e.pos.copy(), rot=e.rot.copy(), near=e.near, reachable=ok,
+                      reason=answer.reason[i].copy(), first_fail=answer.first_fail[i].copy(),
+                      to_goal=e.to_goal)
+        )  # fmt: skip
+        if ok and e.to_goal:  # the edge went to X_goal itself
+            tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.near
+        elif ok and tr.n < self.cfg.planner.capacity:
+            k = tr.n
+            tr.pos[k], tr.rot[k] = e.pos, e.rot
+            tr.q[k] = np.asarray(answer.res.q_B)[i]
+            tr.parent[k], tr.mode[k] = e.near, answer.best[i]
+            tr.edge_traj[k] = self._path_edge(answer, i, e.dT)
+            tr.goal_parts[k] = e.goal_parts
+            tr.n += 1
+            radius = self.cfg.planner.connect_radius
+            if radius <= 0 or e.goal_parts[2] <= radius:
+                tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
 
     def live(self) -> list[dict]:
         """The trees growing now (call from ``on_step``): a list of dicts, per tree its
@@ -633,17 +702,12 @@ class Planner:
                 "subgoals": tr.n - 1,
                 "elapsed_s": now - tr.started,
             }
-            for tr in getattr(self, "_slots", [])
+            for tr in self._slots
             if tr is not None
         ]
 
-    def _edge_dict(self, res, i, best, dT):
-        # index on the host (indexing the device array compiles eager slices); a copy, not a
-        # view that would keep the whole batch alive
-        d = {k: np.asarray(getattr(res, k))[i].copy() for k in EDGE_KEYS}
-        d["mode"] = self.modes[int(best)].copy()
-        d["dT"] = float(dT)
-        return d
+    def _path_edge(self, answer: _BatchAnswer, i: int, dT) -> PathEdge:
+        return PathEdge.from_reach(answer.res, i, self.modes[int(answer.best[i])], dT)
 
     def _closest(self, tr: _Tree) -> dict:
         """The tree node nearest to X_goal by rho (eq. 12), with rho's parts."""
@@ -652,7 +716,7 @@ class Planner:
         return dict(node=k, **_rho_parts(*parts[k]))
 
     def _result(self, tr: _Tree) -> PlanResult:
-        path: list[dict] = []
+        path: list[PathEdge] = []
         nodes: list[int] = []
         goal_edge = tr.goal_edge
         success = goal_edge is not None

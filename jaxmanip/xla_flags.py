@@ -66,3 +66,15 @@ def apply_cpu_defaults() -> bool:
     if new != old:
         os.environ["XLA_FLAGS"] = new
     return new != old
+
+
+def enable_float64() -> None:
+    """Turn on JAX's float64 (``jax_enable_x64``), as the processes of the command line that
+    compute with JAX run (its commands but check, replay and report, which compute in a
+    ``jax.enable_x64`` context of their own; sweep and Ray workers; the benchmarks): the one
+    place it is set.
+    Call it after :func:`apply_cpu_defaults` (which must run before JAX starts its backend) and
+    before the first computation of the process."""
+    import jax
+
+    jax.config.update("jax_enable_x64", True)

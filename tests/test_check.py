@@ -20,8 +20,8 @@ from hypothesis import strategies as st
 from jaxmanip import dynamics
 from jaxmanip.check import TOL, angular_velocity, check_plan, sample_derivative
 from jaxmanip.geometry import so3_exp
+from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.local_planner import sample_accelerations
-from jaxmanip.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.tree import Planner
 
 # ----------------------------------------------------------------------------- the differences

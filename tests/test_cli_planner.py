@@ -145,7 +145,7 @@ def test_plan_then_check(tmp_path):
     assert c.stdout.count("PASS  ") == n and f"{n} passed, 0 failed" in c.stdout, c.stdout
     # as a library call, check_plan computes in float64 without turning x64 on for the process
     code = (
-        "import jax; from jaxmanip.planfile import read_plan; from jaxmanip.check import "
+        "import jax; from jaxmanip.io.planfile import read_plan; from jaxmanip.check import "
         f"check_plan; cs = check_plan(read_plan({str(tmp_path / 'p.npz')!r})); "
         "assert all(c.ok for c in cs); assert not jax.config.jax_enable_x64"
     )
@@ -234,7 +234,7 @@ def test_sweep_killed_then_resumed(tmp_path):
 def test_task_groups_are_per_point_and_skip_done_tasks():
     """Work comes in groups of at most `batch` seeds of one grid point (lockstep trees share a
     task), point-major, without the (point, seed) pairs already recorded."""
-    from jaxmanip.study import point_key, task_groups
+    from jaxmanip.study.points import point_key, task_groups
 
     points = [{}, {"planner.goal_bias": 0.2}]
     done = {(point_key({}), 1), (point_key(points[1]), 0)}

@@ -1,4 +1,4 @@
-"""jaxmanip.files.atomic_open: all or nothing, the usual file mode, one-line errors."""
+"""jaxmanip.io.files.atomic_open: all or nothing, the usual file mode, one-line errors."""
 
 import os
 import stat
@@ -6,7 +6,7 @@ import stat
 import pytest
 
 from jaxmanip.errors import JaxmanipError, PlanFileError
-from jaxmanip.files import atomic_open
+from jaxmanip.io.files import atomic_open
 
 
 def test_writes_with_the_usual_mode_and_leaves_no_temporary(tmp_path):

@@ -20,7 +20,7 @@ from jaxmanip.config import load_config, load_model
 from jaxmanip.contact import admissible_modes, mode_name
 from jaxmanip.geometry import so3_exp
 from jaxmanip.grasp import initial_grasp
-from jaxmanip.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.tree import Planner
 
 pytestmark = pytest.mark.slow
@@ -110,9 +110,9 @@ def test_plans(result, model):
     assert all(len(s) == 4 and s in admissible for s in seq)
     assert result.switches == sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True))
     for a, b in zip(result.path[:-1], result.path[1:], strict=True):
-        np.testing.assert_allclose(a["q"][-1], b["q"][0], atol=1e-12)
-    np.testing.assert_allclose(result.path[-1]["object_pos"][-1], result.goal_pos, atol=1e-12)
-    np.testing.assert_allclose(result.path[-1]["object_rot"][-1], result.goal_rot, atol=1e-12)
+        np.testing.assert_allclose(a.q[-1], b.q[0], atol=1e-12)
+    np.testing.assert_allclose(result.path[-1].object_pos[-1], result.goal_pos, atol=1e-12)
+    np.testing.assert_allclose(result.path[-1].object_rot[-1], result.goal_rot, atol=1e-12)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,7 @@ def plan(result, model, tmp_path_factory):
 
 
 def test_plan_file(plan, result, model):
-    K = sum(e["t"].shape[0] for e in result.path)
+    K = sum(e.t.shape[0] for e in result.path)
     E, F, J = len(result.path), model.n_fingers, model.n_joints
     assert (F, J) == (4, 12)
     assert plan["q"].shape == (K, J) and plan["tau"].shape == (K, J)

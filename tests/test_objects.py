@@ -21,7 +21,7 @@ from _planner_cases import CFG, MODEL
 
 from jaxmanip.check import check_plan
 from jaxmanip.grasp import initial_grasp, resolve_task
-from jaxmanip.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.tree import Planner
 
 pytestmark = pytest.mark.slow
@@ -54,10 +54,10 @@ def test_plans(planned):
     assert result.success, result.counts()
     assert result.seed == seed and result.edges == len(result.mode_sequence)
     # the plan starts at the resolved position, in the initial grasp's hand state
-    np.testing.assert_allclose(result.path[0]["object_pos"][0], cfg.task.init_position)
+    np.testing.assert_allclose(result.path[0].object_pos[0], cfg.task.init_position)
     assert grasp.feasible
     np.testing.assert_array_equal(grasp.q, planner_grasp.q)
-    np.testing.assert_allclose(result.path[0]["q"][0], grasp.q, atol=1e-12)
+    np.testing.assert_allclose(result.path[0].q[0], grasp.q, atol=1e-12)
 
 
 def test_plan_file_checks(planned):

@@ -1,4 +1,4 @@
-"""The Ray engine (jaxmanip/engines.py) outlives lost workers: a worker process killed mid-sweep
+"""The Ray engine (jaxmanip/study/engines.py) outlives lost workers: a worker process killed mid-sweep
 (SIGKILL) has its group planned again by another worker, every (point, seed) recorded once and
 equal to an undisturbed sweep's; a group that kills its worker on every try is reported by
 name after ``engines.TRIES`` tries; the loss of every worker ends the sweep with an error.
@@ -20,9 +20,9 @@ import time
 import pytest
 from _planner_cases import CFG, write_config
 
-from jaxmanip import engines
 from jaxmanip.errors import JaxmanipError
-from jaxmanip.study import grid, point_key, task_groups
+from jaxmanip.study import engines
+from jaxmanip.study.points import grid, point_key, task_groups
 
 pytest.importorskip("ray")
 

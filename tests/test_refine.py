@@ -18,9 +18,16 @@ from _planner_cases import CFG, MODEL, lowered_during, one_line_error, run_cli
 
 from jaxmanip import geometry
 from jaxmanip.check import check_plan
-from jaxmanip.contact import mode_name
 from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose
-from jaxmanip.planfile import SAMPLE_KEYS, as_plan, model_meta, path_arrays, read_plan, write_plan
+from jaxmanip.io.planfile import (
+    SAMPLE_KEYS,
+    as_plan,
+    model_meta,
+    path_arrays,
+    read_plan,
+    write_plan,
+)
+from jaxmanip.path import switches
 from jaxmanip.refine import Refiner, RefineSettings, margins, path_of_plan, refined_arrays
 
 E = 4
@@ -42,14 +49,14 @@ def _plan(refiner, nodes_pos, nodes_rot, q0):
     path = refiner.path_from(nodes_pos[None], nodes_rot[None], dT, outs, 0)
     arrays = path_arrays(path.edges)
     arrays["nodes_pos"], arrays["nodes_rot"] = path.nodes_pos, path.nodes_rot
-    seq = [mode_name(e["mode"]) for e in path.edges]
+    seq = path.mode_sequence
     meta = dict(
         config=CFG.to_dict(),
         model=model_meta(CFG, MODEL),
         seed=0,
         edges=m,
         mode_sequence=seq,
-        switches=sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True)),
+        switches=switches(seq),
         solver={},
     )
     arrays["meta"] = np.array(json.dumps(meta))
@@ -95,33 +102,33 @@ SETTINGS = RefineSettings(iterations=10, seed=5)  # converges (patience) in abou
 def refined(refiner, split_plan):
     """The split plan refined twice with one seed (the second run: what it lowered)."""
     plan, _ = split_plan
-    a = refiner.refine(plan, SETTINGS)
-    b, lowered = lowered_during(lambda: refiner.refine(plan, SETTINGS))
-    return a, b, lowered
+    a = refiner.refine(plan, SETTINGS, check=False)
+    b, lowered = lowered_during(lambda: refiner.refine(plan, SETTINGS, check=False))
+    return (a.path, a.info), (b.path, b.info), lowered
 
 
 def test_refined_plan_is_cheaper_and_passes_check(refined, split_plan):
     (path, info), _, _ = refined
     plan, _ = split_plan
-    assert info["changed"] and info["edges_before"] == SPLIT and info["edges_after"] == 1
-    assert info["cost_after"] <= info["cost_before"] * (1 - 0.3)
-    assert info["cost_after"] == pytest.approx(path.cost)
+    assert info.changed and info.edges_before == SPLIT and info.edges_after == 1
+    assert info.cost_after <= info.cost_before * (1 - 0.3)
+    assert info.cost_after == pytest.approx(path.cost)
     arrays = refined_arrays(plan, path, info, "split.npz")
     checks = check_plan(as_plan(arrays))
     assert all(c.ok for c in checks), [c.line() for c in checks if not c.ok]
     meta = as_plan(arrays)["meta"]
     assert meta["edges"] == 1 and "tree" not in meta
     assert meta["refine"]["source"] == "split.npz" and len(meta["refine"]["source_sha256"]) == 64
-    assert meta["refine"]["cost_before"] == info["cost_before"]
+    assert meta["refine"]["cost_before"] == info.cost_before
 
 
 def test_refinement_is_deterministic_and_compiles_nothing_again(refined):
     (pa, ia), (pb, ib), lowered = refined
     assert lowered == []
-    assert ia["cost_after"] == ib["cost_after"] and ia["history"] == ib["history"]
+    assert ia.cost_after == ib.cost_after and ia.history == ib.history
     for ea, eb in zip(pa.edges, pb.edges, strict=True):
-        for k in ("q", "tau", "force", "object_pos"):
-            np.testing.assert_array_equal(ea[k], eb[k])
+        for k in ("q", "tau", "contact_force", "object_pos"):
+            np.testing.assert_array_equal(getattr(ea, k), getattr(eb, k))
 
 
 def test_second_refinement_changes_little(refiner, refined, split_plan):
@@ -132,12 +139,13 @@ def test_second_refinement_changes_little(refiner, refined, split_plan):
     (path, info), _, _ = refined
     plan, _ = split_plan
     again = as_plan(refined_arrays(plan, path, info))
-    assert again["meta"]["refine"]["cost_after"] == info["cost_after"]
-    path2, info2 = refiner.refine(again, SETTINGS)
-    assert info2["cost_before"] == pytest.approx(info["cost_after"], rel=1e-12)
-    assert info2["edges_before"] == info2["edges_after"] == info["edges_after"] == 1
-    assert "shortcut" not in info2["stages"]  # one edge: nothing to shortcut
-    assert info2["cost_after"] >= 0.98 * info2["cost_before"]  # little left to gain
+    assert again["meta"]["refine"]["cost_after"] == info.cost_after
+    r2 = refiner.refine(again, SETTINGS, check=False)
+    path2, info2 = r2.path, r2.info
+    assert info2.cost_before == pytest.approx(info.cost_after, rel=1e-12)
+    assert info2.edges_before == info2.edges_after == info.edges_after == 1
+    assert "shortcut" not in info2.stages  # one edge: nothing to shortcut
+    assert info2.cost_after >= 0.98 * info2.cost_before  # little left to gain
     lineage = as_plan(refined_arrays(again, path2, info2))["meta"]["refine"]
     assert lineage["source_refine"] == again["meta"]["refine"]
 
@@ -149,12 +157,13 @@ def test_subgoal_refinement_without_shortcuts(refiner, split_plan):
     the refined nodes and durations, evaluated again from the plan's first hand state, give
     its cost; the plan passes check."""
     plan, _ = split_plan
-    path, info = refiner.refine(plan, RefineSettings(iterations=2, seed=1, shortcut=False))
-    assert "shortcut" not in info["stages"]
-    assert info["changed"], info["stages"]
-    assert info["edges_after"] == SPLIT and path.n_edges == SPLIT
-    assert info["cost_after"] < info["cost_before"], info["stages"]
-    assert info["cost_after"] == pytest.approx(path.cost)
+    r = refiner.refine(plan, RefineSettings(iterations=2, seed=1, shortcut=False), check=False)
+    path, info = r.path, r.info
+    assert "shortcut" not in info.stages
+    assert info.changed, info.stages
+    assert info.edges_after == SPLIT and path.n_edges == SPLIT
+    assert info.cost_after < info.cost_before, info.stages
+    assert info.cost_after == pytest.approx(path.cost)
     for key in ("nodes_pos", "nodes_rot"):
         np.testing.assert_array_equal(getattr(path, key)[[0, -1]], plan[key][[0, -1]])
     before = path_of_plan(plan, refiner.W)
@@ -177,12 +186,52 @@ def test_plate_margin_is_kept(refiner, split_plan):
     plan, _ = split_plan
     before = float(refiner.params.plate_margin)
     margin = 0.004  # [m]
-    path, info = refiner.refine(plan, RefineSettings(iterations=2, seed=2, plate_margin=margin))
+    r = refiner.refine(plan, RefineSettings(iterations=2, seed=2, plate_margin=margin))
+    info = r.info
     assert float(refiner.params.plate_margin) == before
-    assert info["changed"] and info["cost_after"] <= info["cost_before"]
-    m = margins(check_plan(as_plan(refined_arrays(plan, path, info))))
+    assert info.changed and info.cost_after <= info.cost_before
+    m = margins(check_plan(as_plan(r.arrays)))
+    assert info.margins_after == m  # the refiner's own check saw the same numbers
     half = np.asarray(MODEL.plate_size)[:, :2] / 2
     assert m["ok"] and m["plate"] >= margin / half.max() - 1e-9
+
+
+def test_a_refined_plan_that_fails_check_is_dropped(refiner, split_plan, monkeypatch):
+    """The policy every refinement shares (``plan --refine``, ``refine``, ``sweep --refine``,
+    :func:`refine_plan`: all go through Refiner.refine): a refined plan that fails check where
+    its input passed is dropped for the input's path, and says which check rejected it. Here
+    check is made to fail the one check on any refined plan (its meta has ``refine``)."""
+    import dataclasses
+
+    import jaxmanip.check as check_module
+
+    real = check_module.check_plan
+
+    def strict(plan):
+        checks = real(plan)
+        if "refine" in plan["meta"]:
+            checks[-1] = dataclasses.replace(checks[-1], ok=False)
+        return checks
+
+    monkeypatch.setattr(check_module, "check_plan", strict)
+    plan, _ = split_plan
+    r = refiner.refine(plan, RefineSettings(iterations=0), source="split.npz")
+    name = real(plan)[-1].name
+    assert r.info.rejected_by_check == [name] and not r.info.changed
+    assert r.path.n_edges == r.info.edges_after == SPLIT
+    assert r.info.cost_after == r.info.cost_before == pytest.approx(r.path.cost)
+    assert r.info.margins_after == r.info.margins_before and r.info.check_ok
+    for k in SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot"):
+        np.testing.assert_array_equal(r.arrays[k], plan[k])
+    meta = as_plan(r.arrays)["meta"]["refine"]
+    assert meta["rejected_by_check"] == [name] and meta["changed"] is False
+    with pytest.warns(DeprecationWarning, match="info.changed"):  # the dict access of before
+        assert r.info["changed"] is False
+    # without the rejection the same settings shorten the path: the rejection did the keeping
+    monkeypatch.setattr(check_module, "check_plan", real)
+    kept = refiner.refine(plan, RefineSettings(iterations=0))
+    assert kept.info.changed and kept.info.rejected_by_check is None and kept.info.check_ok
+    assert kept.path.n_edges < SPLIT
 
 
 def test_margins_are_the_checks_numbers(split_plan):
@@ -305,6 +354,7 @@ def test_plan_and_sweep_refine_end_to_end(tmp_path):
     (rec,) = [json.loads(line) for line in res.read_text().splitlines()]
     keys = ("cost_before", "cost_after", "edges_before", "edges_after")
     assert all(rec["refine"][k] == info[k] for k in keys), (rec["refine"], info)
+    assert rec["refine"]["check_ok"] is True
     try:
         import mujoco  # noqa: F401
     except ImportError:

@@ -24,8 +24,8 @@ pytest.importorskip("matplotlib")
 from test_viz import column, png_size, read_rrd, synthetic_arrays, times  # noqa: E402
 
 from jaxmanip.errors import JaxmanipError  # noqa: E402
-from jaxmanip.planfile import plan_arrays, read_plan, write_plan  # noqa: E402
-from jaxmanip.replay import replay, series  # noqa: E402
+from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan  # noqa: E402
+from jaxmanip.sim import replay, series  # noqa: E402
 from jaxmanip.viz import record_replay, replay_figure, replay_frames  # noqa: E402
 
 SEED = 1  # the 45-deg paper task: RRR RRR RRR RSR (a sliding edge to shade)

@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 from jaxmanip import geometry
 from jaxmanip.config import load_config
 from jaxmanip.errors import ConfigError
-from jaxmanip.tasks import goal_task, random_goals, with_overrides
+from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
 from jaxmanip.tree import nearest_and_steer, sample_candidate, search_task
 
 CFG = load_config()
@@ -35,7 +35,7 @@ def test_default_options_draw_the_papers_candidates():
     paper's sampling), and never the goal."""
     task = _task()
     for index in range(20):
-        pos, rot, dT, to_goal = sample(3, index, task)
+        pos, rot, dT, goal_biased = sample(3, index, task)
         key = jax.random.fold_in(jax.random.PRNGKey(3), index)
         p_ref, R_ref = geometry.sample_subgoal(
             key, task.mid, task.radius, task.R0, task.angle_range
@@ -43,7 +43,7 @@ def test_default_options_draw_the_papers_candidates():
         # the same draws (compiled and eager arithmetic differ in the last bit only)
         np.testing.assert_allclose(pos, p_ref, rtol=0, atol=1e-15)
         np.testing.assert_allclose(rot, R_ref, rtol=0, atol=1e-15)
-        assert float(dT) == CFG.trajectory.dT and not bool(to_goal)
+        assert float(dT) == CFG.trajectory.dT and not bool(goal_biased)
 
 
 def test_goal_bias_frequency():
@@ -116,7 +116,7 @@ def test_nearest_and_steer(seed, n, step):
     p = rng.normal(scale=0.05, size=3)
     R = np.asarray(geometry.so3_exp(jnp.asarray(rng.normal(scale=1.0, size=3))))
     task = _task(steer_step=step)
-    near, p_new, R_new, goal, reached, to_goal = steer(pos, rot, n, p, R, task)
+    near, p_new, R_new, goal, reached, goal_parts = steer(pos, rot, n, p, R, task)
     assert not bool(goal)
     rho = np.asarray(geometry.rho(pos[:n], rot[:n], p, R, task.w_p, task.w_phi))
     assert int(near) == int(np.argmin(rho))
@@ -139,7 +139,7 @@ def test_nearest_and_steer(seed, n, step):
         float(geometry.rotation_angle(R_new, task.Rg)),
         float(geometry.rho(p_new, R_new, task.xg, task.Rg, task.w_p, task.w_phi)),
     ]
-    np.testing.assert_allclose(to_goal, want, atol=1e-12)
+    np.testing.assert_allclose(goal_parts, want, atol=1e-12)
 
 
 def test_random_goals_deterministic_and_in_range():

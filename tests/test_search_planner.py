@@ -13,8 +13,8 @@ from _planner_cases import CFG, MODEL, lowered_during, write_config
 from jaxmanip import geometry
 from jaxmanip.check import check_plan
 from jaxmanip.cli import main
-from jaxmanip.planfile import plan_arrays, read_plan, write_plan
-from jaxmanip.tasks import random_goals, with_overrides
+from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.study.tasks import random_goals, with_overrides
 from jaxmanip.tree import STAGES, Planner
 
 pytestmark = pytest.mark.slow

@@ -1,6 +1,6 @@
-"""Studies: grids of config overrides x seeds (jaxmanip/study.py), the task runner that moves
-one compiled planner between grid points, resume per (point, seed), and the Ray engine
-(jaxmanip/engines.py) against the local one."""
+"""Studies: grids of config overrides x seeds (jaxmanip/study/points.py), the task runner that
+moves one compiled planner between grid points, resume per (point, seed), and the Ray engine
+(jaxmanip/study/engines.py) against the local one."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaxmanip.errors import ConfigError, JaxmanipError
-from jaxmanip.study import (
+from jaxmanip.study.points import (
     config_hash,
     grid,
     parse_set,
@@ -133,7 +133,7 @@ def test_grid_points_share_one_compiled_planner():
     """Points that differ only in traced numbers (friction, goal, search options) run on the
     planner compiled for the first: nothing is lowered again, and each record carries its
     point's overrides and hash."""
-    from jaxmanip.sweep import TaskRunner
+    from jaxmanip.study.sweep import TaskRunner
 
     points = grid(CFG, ["contact.friction=0.5,0.45", "planner.goal_bias=0,0.2"])
     runner = TaskRunner(CFG, MODEL, points, batch=1)
@@ -213,8 +213,8 @@ def test_ray_engine_records_equal_the_local_engines(tmp_path):
     worker more than once (the second may still be loading the program when the grid is done:
     the sweep does not wait for it, and its count is then 0)."""
     pytest.importorskip("ray")
-    from jaxmanip.engines import run_ray
-    from jaxmanip.sweep import TaskRunner
+    from jaxmanip.study.engines import run_ray
+    from jaxmanip.study.sweep import TaskRunner
 
     points = grid(CFG, ["contact.friction=0.5,0.45"])
     seeds = [0, 1]
@@ -241,7 +241,7 @@ def test_ray_engine_needs_ray(monkeypatch):
     """Without Ray installed the engine is refused in one line, naming the extra."""
     import builtins
 
-    from jaxmanip import engines
+    from jaxmanip.study import engines
 
     real_import = builtins.__import__
 
@@ -262,7 +262,7 @@ def test_ray_engine_needs_ray(monkeypatch):
 
 @given(st.integers(0, 200), st.integers(1, 200))
 def test_wilson_interval(k, n):
-    from jaxmanip.study import wilson
+    from jaxmanip.study.points import wilson
 
     k = min(k, n)
     lo, hi = wilson(k, n)
@@ -309,7 +309,7 @@ def test_wilson_interval_known_values(k, n):
     """The interval's numbers: the published ones to their 4 decimals, and the definition's
     (z = the 97.5 % normal quantile, 1.959963985) to 1e-7 (a z rounded to 1.96 moves them by
     ~5e-6); the ends exactly 0 and 1 at k = 0 and k = n."""
-    from jaxmanip.study import wilson
+    from jaxmanip.study.points import wilson
 
     lo, hi = wilson(k, n)
     want_lo, want_hi = WILSON_PUBLISHED[k, n]
@@ -323,7 +323,7 @@ def test_wilson_interval_known_values(k, n):
 def test_wilson_interval_agrees_with_scipy():
     """A third implementation: SciPy's Wilson interval (exact normal quantile), to 1e-7."""
     stats = pytest.importorskip("scipy.stats")
-    from jaxmanip.study import wilson
+    from jaxmanip.study.points import wilson
 
     for k, n in [*WILSON_PUBLISHED, (3, 7), (199, 200), (1, 1)]:
         ci = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
@@ -333,7 +333,7 @@ def test_wilson_interval_agrees_with_scipy():
 
 def test_wilson_interval_other_levels():
     """``z`` sets the level: z = 1.644854 (90 %) and 2.575829 (99 %) give the definition's."""
-    from jaxmanip.study import wilson
+    from jaxmanip.study.points import wilson
 
     for conf, z in ((0.90, 1.644854), (0.99, 2.575829)):
         for k, n in ((8, 10), (3, 50), (81, 263)):
@@ -374,7 +374,7 @@ def _synthetic_records(rng_seed=0):
 
 
 def test_report_groups_and_reasons():
-    from jaxmanip.study import summarise
+    from jaxmanip.study.points import summarise
 
     recs = _synthetic_records()
     rows = summarise(recs)

@@ -9,8 +9,9 @@ import pytest
 from _planner_cases import CFG, CHECK_NAMES, MODEL, lowered_during
 
 from jaxmanip.check import check_plan
-from jaxmanip.planfile import KEYS, model_meta, plan_arrays, read_plan, write_plan
-from jaxmanip.tree import EDGE_KEYS, Planner
+from jaxmanip.io.planfile import KEYS, model_meta, plan_arrays, read_plan, write_plan
+from jaxmanip.path import SAMPLE_FIELDS
+from jaxmanip.tree import Planner
 
 pytestmark = pytest.mark.slow
 SEED = 1
@@ -56,12 +57,12 @@ def test_seed_succeeds(result):
     assert result.edges == len(result.path) == len(seq)
     assert result.switches == sum(a != b for a, b in zip(seq[:-1], seq[1:], strict=True))
     # the path is connected: each edge starts where the previous ended, from the root to the goal
-    np.testing.assert_allclose(result.path[0]["object_pos"][0], result.nodes_pos[0])
+    np.testing.assert_allclose(result.path[0].object_pos[0], result.nodes_pos[0])
     for a, b in zip(result.path[:-1], result.path[1:], strict=True):
         for k in ("q", "object_pos", "object_rot"):
-            np.testing.assert_allclose(a[k][-1], b[k][0], atol=1e-12)
-    np.testing.assert_allclose(result.path[-1]["object_pos"][-1], result.goal_pos, atol=1e-12)
-    np.testing.assert_allclose(result.path[-1]["object_rot"][-1], result.goal_rot, atol=1e-12)
+            np.testing.assert_allclose(getattr(a, k)[-1], getattr(b, k)[0], atol=1e-12)
+    np.testing.assert_allclose(result.path[-1].object_pos[-1], result.goal_pos, atol=1e-12)
+    np.testing.assert_allclose(result.path[-1].object_rot[-1], result.goal_rot, atol=1e-12)
     # tree invariants: parents precede children; every candidate's verdict is in the log
     assert all(result.parent[k] < k for k in range(1, len(result.parent)))
     assert sum(c.reachable for c in result.candidate_log) == result.subgoals
@@ -71,8 +72,9 @@ def test_same_seed_same_plan(planner, result):
     (again,) = planner.run([SEED])
     assert again.counts() | {"time_s": 0} == result.counts() | {"time_s": 0}
     for a, b in zip(again.path, result.path, strict=True):
-        for k in EDGE_KEYS:
-            np.testing.assert_array_equal(a[k], b[k])
+        assert a.mode_name == b.mode_name and a.dT == b.dT
+        for k in SAMPLE_FIELDS:
+            np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
 
 
 def test_seed_independent_of_batch(result):
@@ -83,15 +85,15 @@ def test_seed_independent_of_batch(result):
     keys = ("candidates", "subgoals", "switches", "edges", "mode_sequence", "iterations")
     assert {k: r.counts()[k] for k in keys} == {k: result.counts()[k] for k in keys}
     for a, b in zip(r.path, result.path, strict=True):
-        for k in EDGE_KEYS:
-            np.testing.assert_allclose(a[k], b[k], atol=1e-9)
+        for k in SAMPLE_FIELDS:
+            np.testing.assert_allclose(getattr(a, k), getattr(b, k), atol=1e-9)
     assert len({x.seed for x in batch}) == 4
 
 
 def test_plan_file_format(plan_file, result):
     plan = read_plan(plan_file)
     assert set(KEYS) <= set(plan)
-    K = sum(e["t"].shape[0] for e in result.path)
+    K = sum(e.t.shape[0] for e in result.path)
     E, F, J = len(result.path), MODEL.n_fingers, MODEL.n_joints
     assert (
         plan["t"].shape == (K,)

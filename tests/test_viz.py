@@ -21,7 +21,7 @@ import pytest
 from jaxmanip.cli import main
 from jaxmanip.config import load_config
 from jaxmanip.hand import forward_kinematics, load_hand, plate_frames
-from jaxmanip.planfile import read_plan, write_plan
+from jaxmanip.io.planfile import read_plan, write_plan
 from jaxmanip.viz import (
     MAX_SNAPSHOTS,
     as_plan,
@@ -350,7 +350,7 @@ def test_recording_time_series(recording, plan_file):
 def test_record_from_arrays_and_without_tree(tmp_path, plan_file):
     arrays = synthetic_arrays()  # meta as the JSON string plan_arrays makes (the `plan` path)
     plan = read_plan(plan_file)
-    from jaxmanip.planfile import plan_model
+    from jaxmanip.io.planfile import plan_model
 
     cfg, model = plan_model(plan)
     counts = record_plan(arrays, tmp_path / "a.rrd", cfg=cfg, model=model)

@@ -4,7 +4,7 @@ static figures. Host-only code for finished results; nothing here is traced. ``r
 package costs none of them.
 
 Three views of a plan, as in the paper's figures, from a plan file (or its arrays,
-:func:`~jaxmanip.planfile.read_plan`):
+:func:`~jaxmanip.io.planfile.read_plan`):
 
 * the explored tree over object positions (Fig. 8): every tree node labelled ``"k MODE"`` (``k``
   the order in which it was added, node 0 the initial pose; ``MODE`` the contact mode of the edge
@@ -31,7 +31,7 @@ The rooms, data flowing down (views -> the drawing modules):
                    entity-path table is there), and the atomic recording stream all use
 ``figures.py``     :func:`write_figures`, the plan's PNGs (``jaxmanip figures``): tree, Gauss
                    map, hand snapshots, time series; the matplotlib check and sizes
-``replay.py``      a MuJoCo replay (:mod:`jaxmanip.replay`) over its plan: :func:`record_replay`
+``replay.py``      a MuJoCo replay (:mod:`jaxmanip.sim`) over its plan: :func:`record_replay`
                    (application ``jaxmanip-replay``, entities ``world/sim/*``, ``world/plan/*``,
                    ``plots/*``, listed there) and :func:`replay_figure` (one PNG)
 ``study.py``       a sweep's study (``jaxmanip report --out``): :func:`write_study_figures`
@@ -41,7 +41,7 @@ The rooms, data flowing down (views -> the drawing modules):
 
 from __future__ import annotations
 
-from ..planfile import as_plan
+from ..io.planfile import as_plan
 from .figures import figure_size, parse_size, require_matplotlib, write_figures
 from .recording import ViewerUnavailable, record_plan
 from .replay import record_replay, replay_figure, replay_frames

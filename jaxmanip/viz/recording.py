@@ -38,18 +38,20 @@ plots.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 
 import numpy as np
 
 from ..errors import JaxmanipError
-from ..files import atomic_path
-from ..planfile import as_plan
+from ..io.files import atomic_path
+from ..io.planfile import as_plan
 from .views import (
     AXIS_COLORS,
     GOAL_COLOR,
     LINK_COLOR,
     MODE_COLORS,
     PATH_COLOR,
+    HandTrack,
     TreeView,
     finger_color,
     finger_names,
@@ -64,6 +66,8 @@ from .views import (
     summary_lines,
     tree_view,
 )
+
+OBJECT_RGB = (200, 170, 120)  # the object's wireframe
 
 
 class ViewerUnavailable(JaxmanipError):
@@ -91,19 +95,15 @@ def recording_stream(application_id: str, path=None, *, blueprint=None, label=No
     rec = rr.RecordingStream(application_id, send_properties=False)
     rec.set_log_time_enabled(False)
     rec.set_log_tick_enabled(False)
-    if path is None:
-        try:
-            rec.spawn(default_blueprint=blueprint)
-        except Exception as e:  # the viewer binary missing, no display, ...
-            raise ViewerUnavailable(str(e)) from None
-        try:
-            yield rec
-            rec.flush()
-        finally:
-            rec.disconnect()
-        return
-    with atomic_path(path, label=label) as tmp:
-        rec.save(str(tmp), default_blueprint=blueprint)
+    with contextlib.ExitStack() as stack:
+        if path is None:
+            try:
+                rec.spawn(default_blueprint=blueprint)
+            except Exception as e:  # the viewer binary missing, no display, ...
+                raise ViewerUnavailable(str(e)) from None
+        else:
+            tmp = stack.enter_context(atomic_path(path, label=label))
+            rec.save(str(tmp), default_blueprint=blueprint)
         try:
             yield rec
             rec.flush()
@@ -154,14 +154,14 @@ def record_plan(
     """Write the rerun recording of a plan to ``rrd_path`` (atomically), or stream it to a newly
     spawned viewer (``spawn=True``).
 
-    ``plan``: a plan file path or the arrays dict (:func:`~jaxmanip.planfile.read_plan`,
-    :func:`~jaxmanip.planfile.plan_arrays`); or pass ``result`` (a successful
+    ``plan``: a plan file path or the arrays dict (:func:`~jaxmanip.io.planfile.read_plan`,
+    :func:`~jaxmanip.io.planfile.plan_arrays`); or pass ``result`` (a successful
     :class:`~jaxmanip.tree.PlanResult`) with ``cfg`` and ``model`` to record one just planned.
     Returns counts: ``nodes``, ``tree_edges``, ``rejected``, ``frames`` (samples), ``times``
     (distinct time points), ``path`` (the recording's path or None).
     """
     if result is not None:
-        from ..planfile import plan_arrays
+        from ..io.planfile import plan_arrays
 
         if cfg is None or model is None:
             raise ValueError("record_plan(result=...) needs cfg and model")
@@ -184,26 +184,77 @@ def record_plan(
     return counts
 
 
-def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht) -> dict:
-    t = np.asarray(plan["t"], dtype=np.float64)
-    K = len(t)
-    F = plan["contact_point"].shape[1]
-    fingers = finger_names(F)
-    mode_k = sample_modes(plan)  # (K, F)
-    letters = mode_names(mode_k)  # (K,) e.g. "RSR"
-    radii = np.asarray(cfg.object.radii, dtype=np.float64)
-    scale = force_scale(plan["contact_force"])
+@dataclasses.dataclass(frozen=True)
+class _PlanScene:
+    """What the steps of a plan's recording share (K samples, F fingers).
 
-    # --- text
-    reasons = tv.reasons()
+    ``t (K,)`` [s]; ``R_k (K, 3, 3)`` the object's rotation at every sample; ``mode_k (K, F)``
+    (0 rolling, 1 sliding) and ``letters`` (K,) its names (e.g. ``"RSR"``); ``fingers``
+    ``f1, f2, ...``; ``radii (3,)`` the object's semi-axes [m]; ``scale`` the force arrows'
+    length per newton [m/N] (:func:`~.views.force_scale`).
+    """
+
+    plan: dict
+    tv: TreeView
+    ht: HandTrack
+    t: np.ndarray
+    R_k: np.ndarray
+    mode_k: np.ndarray
+    letters: list[str]
+    fingers: list[str]
+    radii: np.ndarray
+    scale: float
+
+
+def _plan_scene(plan, cfg, tv: TreeView, ht: HandTrack) -> _PlanScene:
+    mode_k = sample_modes(plan)
+    return _PlanScene(
+        plan=plan,
+        tv=tv,
+        ht=ht,
+        t=np.asarray(plan["t"], dtype=np.float64),
+        R_k=np.asarray(plan["object_rot"], dtype=np.float64),
+        mode_k=mode_k,
+        letters=mode_names(mode_k),
+        fingers=finger_names(plan["contact_point"].shape[1]),
+        radii=np.asarray(cfg.object.radii, dtype=np.float64),
+        scale=force_scale(plan["contact_force"]),
+    )
+
+
+def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht: HandTrack) -> dict:
+    s = _plan_scene(plan, cfg, tv, ht)
+    log_info(rr, rec, _plan_text(s))
+    _log_tree(rr, rec, tv)
+    _log_gauss(rr, rec, tv, s.R_k)
+    rec.log(
+        "world/object/trail",
+        rr.LineStrips3D([plan["object_pos"]], radii=0.001, colors=rgb(PATH_COLOR)),
+        static=True,
+    )
+    log_palm(rr, rec)
+    _log_plan_frames(rr, rec, s)
+    _log_plan_series(rr, rec, s, model)
+    return dict(
+        nodes=tv.n,
+        tree_edges=len(tv.edges),
+        rejected=len(tv.rejected),
+        frames=len(s.t),
+        times=len(np.unique(s.t)),
+        force_scale=s.scale,
+    )
+
+
+def _plan_text(s: _PlanScene) -> str:
+    """``info``: the summary, what each view shows, the rejection reasons' colour legend."""
     legend = "\n".join(
         f"- <span style='color:{reason_color(r, '#000')}'>&#9679;</span> {r}: {len(v)}"
-        for r, v in reasons.items()
+        for r, v in s.tv.reasons().items()
     )
-    text = "\n\n".join(
+    return "\n\n".join(
         [
             "# jaxmanip plan",
-            "\n".join(f"- {s}" for s in summary_lines(plan, tv)),
+            "\n".join(f"- {line}" for line in summary_lines(s.plan, s.tv)),
             "## Tree (Fig. 8)\nNodes labelled *k MODE* (k: order added, MODE: contact mode of the "
             "edge into the node); the path in red, the goal in yellow. Rejected candidates "
             "(reason of the most advanced mode, the one that got furthest):\n"
@@ -211,13 +262,14 @@ def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht) -> dict:
             "## Gauss map (Fig. 9)\nObject x, y, z axes in the palm frame: red, green, blue; "
             "the path's axes traced along the plan.",
             f"## Hand (Fig. 10)\nContacts blue rolling, orange sliding; force arrows end at the "
-            f"contact point, {scale * 100:g} cm per N.",
+            f"contact point, {s.scale * 100:g} cm per N.",
         ]
     )
-    rec.log("info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
 
-    # --- tree (Fig. 8)
+
+def _log_tree(rr, rec, tv: TreeView) -> None:
+    """``world/tree/*`` (Fig. 8), static: nodes, tree edges, the path, the goal, the rejected
+    candidates by reason."""
     on_path = set(tv.path)
     rec.log(
         "world/tree/nodes",
@@ -257,7 +309,7 @@ def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht) -> dict:
         ),
         static=True,
     )
-    for reason, rs in reasons.items():
+    for reason, rs in tv.reasons().items():
         rec.log(
             f"world/tree/rejected/{entity(reason)}",
             rr.Points3D(
@@ -270,7 +322,10 @@ def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht) -> dict:
             static=True,
         )
 
-    # --- Gauss map (Fig. 9)
+
+def _log_gauss(rr, rec, tv: TreeView, R_k: np.ndarray) -> None:
+    """``world/gauss/*`` (Fig. 9), static: the unit sphere, every node's axes, the path's axes
+    (traced over the plan's rotations ``R_k (K, 3, 3)``, its nodes labelled)."""
     rec.log(
         "world/gauss/sphere",
         rr.Ellipsoids3D(
@@ -282,7 +337,6 @@ def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht) -> dict:
         static=True,
     )
     path_rot = np.concatenate([tv.rot[tv.path], tv.goal_rot[None]])
-    R_k = np.asarray(plan["object_rot"], dtype=np.float64)
     for i, ax in enumerate("xyz"):
         rec.log(
             f"world/gauss/nodes/{ax}",
@@ -307,81 +361,90 @@ def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht) -> dict:
             ),
             static=True,
         )
-    rec.log(
-        "world/object/trail",
-        rr.LineStrips3D([plan["object_pos"]], radii=0.001, colors=rgb(PATH_COLOR)),
-        static=True,
-    )
-    log_palm(rr, rec)
 
-    # --- animation (Fig. 10)
-    q_obj = quat_xyzw(R_k)
+
+def _log_plan_frames(rr, rec, s: _PlanScene) -> None:
+    """The animation (Fig. 10), at every sample on both timelines: the object, its axes on the
+    Gauss map, the hand, the contacts and forces."""
+    plan, F = s.plan, len(s.fingers)
+    q_obj = quat_xyzw(s.R_k)
     c, f = plan["contact_point"], plan["contact_force"]
-    for k in range(K):
+    for k in range(len(s.t)):
         rec.set_time("sample", sequence=k)
-        rec.set_time("time", duration=float(t[k]))
-        rec.log(
-            "world/object",
-            rr.Ellipsoids3D(
-                half_sizes=[radii],
-                centers=[plan["object_pos"][k]],
-                quaternions=[rr.Quaternion(xyzw=q_obj[k])],
-                colors=[[200, 170, 120]],
-                line_radii=0.0008,
-                fill_mode=rr.components.FillMode.MajorWireframe,
-            ),
-        )
+        rec.set_time("time", duration=float(s.t[k]))
+        log_object(rr, rec, "world/object", s.radii, plan["object_pos"][k], q_obj[k])
         rec.log(
             "world/gauss/current",
             rr.Arrows3D(
-                vectors=R_k[k].T,
+                vectors=s.R_k[k].T,
                 origins=np.zeros((3, 3)),
                 radii=0.008,
                 colors=[rgb(col) for col in AXIS_COLORS],
             ),
         )
-        log_hand(rr, rec, "world/hand", ht, k, fingers)
+        log_hand(rr, rec, "world/hand", s.ht, k, s.fingers)
         log_contacts(
             rr,
             rec,
             "world/contacts",
             c[k],
-            scale * f[k],
-            [rgb(MODE_COLORS[ch]) for ch in letters[k]],
-            [f"{fingers[i]} {letters[k][i]}" for i in range(F)],
+            s.scale * f[k],
+            [rgb(MODE_COLORS[ch]) for ch in s.letters[k]],
+            [f"{s.fingers[i]} {s.letters[k][i]}" for i in range(F)],
             [f"{np.linalg.norm(f[k, i]):.2f} N" for i in range(F)],
         )
 
-    # --- time series
-    fn, ft = normal_tangential(f, plan["contact_normal"])
-    times = [rr.TimeColumn("sample", sequence=np.arange(K)), rr.TimeColumn("time", duration=t)]
+
+def _log_plan_series(rr, rec, s: _PlanScene, model) -> None:
+    """``plots/*`` on both timelines: joint torques, normal and tangential forces, modes, the
+    number of sliding contacts."""
+    plan, K = s.plan, len(s.t)
+    fn, ft = normal_tangential(plan["contact_force"], plan["contact_normal"])
+    times = [rr.TimeColumn("sample", sequence=np.arange(K)), rr.TimeColumn("time", duration=s.t)]
     tau = np.asarray(plan["tau"], dtype=np.float64)
     finger_of = {j: i for i, ch in enumerate(model.finger_joints) for j in ch}
-
-    def send(path, name, color, vals):
-        rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
-        rec.send_columns(path, indexes=times, columns=rr.Scalars.columns(scalars=vals))
-
     for j, name in enumerate(model.joint_names):
-        send(f"plots/tau/{entity(name)}", name, rgb(finger_color(finger_of.get(j, 0))), tau[:, j])
-    for i, fname in enumerate(fingers):
+        color = rgb(finger_color(finger_of.get(j, 0)))
+        log_series(rr, rec, f"plots/tau/{entity(name)}", times, tau[:, j], name, color)
+    for i, fname in enumerate(s.fingers):
         col = rgb(finger_color(i))
-        send(f"plots/normal_force/{fname}", fname, col, fn[:, i])
-        send(f"plots/tangential_force/{fname}", fname, col, ft[:, i])
-        send(f"plots/mode/{fname}", fname, col, mode_k[:, i].astype(np.float64))
-    rec.log("plots/sliding", rr.SeriesLines(names="sliding contacts"), static=True)
-    rec.send_columns(
-        "plots/sliding",
-        indexes=times,
-        columns=rr.Scalars.columns(scalars=mode_k.sum(axis=1).astype(np.float64)),
-    )
-    return dict(
-        nodes=tv.n,
-        tree_edges=len(edges),
-        rejected=len(tv.rejected),
-        frames=K,
-        times=len(np.unique(t)),
-        force_scale=scale,
+        log_series(rr, rec, f"plots/normal_force/{fname}", times, fn[:, i], fname, col)
+        log_series(rr, rec, f"plots/tangential_force/{fname}", times, ft[:, i], fname, col)
+        mode = s.mode_k[:, i].astype(np.float64)
+        log_series(rr, rec, f"plots/mode/{fname}", times, mode, fname, col)
+    sliding = s.mode_k.sum(axis=1).astype(np.float64)
+    log_series(rr, rec, "plots/sliding", times, sliding, "sliding contacts")
+
+
+def log_info(rr, rec, text: str) -> None:
+    """``info`` (a markdown TextDocument) and ``world`` (RIGHT_HAND_Z_UP), static."""
+    rec.log("info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
+    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+
+
+def log_series(rr, rec, path: str, indexes, values, name: str, color=None) -> None:
+    """A time series at ``path``: its line style (``name``, ``color``), static, and ``values``
+    (N,) as Scalars at the time columns ``indexes`` (each N long; none when N is 0)."""
+    rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
+    if len(values):
+        rec.send_columns(path, indexes=indexes, columns=rr.Scalars.columns(scalars=values))
+
+
+def log_object(
+    rr, rec, path: str, radii, center, q_xyzw, color=OBJECT_RGB, line_radius: float = 0.0008
+) -> None:
+    """``path``: the object, an ellipsoid of semi-axes ``radii (3,)`` at ``center (3,)`` turned
+    by the quaternion ``q_xyzw (4,)`` (x, y, z, w), as a wireframe of ``color``."""
+    rec.log(
+        path,
+        rr.Ellipsoids3D(
+            half_sizes=[radii],
+            centers=[center],
+            quaternions=[rr.Quaternion(xyzw=q_xyzw)],
+            colors=[color],
+            line_radii=line_radius,
+            fill_mode=rr.components.FillMode.MajorWireframe,
+        ),
     )
 
 
@@ -437,32 +500,32 @@ def log_hand(rr, rec, root: str, ht, k: int, fingers, ghost=None) -> None:
     RGBA colour) as translucent wireframes of that colour."""
     fill = rr.components.FillMode.MajorWireframe if ghost else rr.components.FillMode.Solid
     if ht.box_half.size:
-        rec.log(
-            f"{root}/links",
-            rr.Boxes3D(
-                half_sizes=ht.box_half,
-                centers=ht.box_center[k],
-                quaternions=[rr.Quaternion(xyzw=v) for v in ht.box_quat[k]],
-                colors=[ghost or rgb(LINK_COLOR)],
-                fill_mode=fill,
-            ),
-        )
-    rec.log(
-        f"{root}/plates",
-        rr.Boxes3D(
-            half_sizes=ht.plate_half,
-            centers=ht.plate_center[k],
-            quaternions=[rr.Quaternion(xyzw=v) for v in ht.plate_quat[k]],
-            colors=[ghost] if ghost else [rgb(finger_color(i)) for i in range(len(fingers))],
-            fill_mode=fill,
-            labels=None if ghost else fingers,
-        ),
-    )
+        links = (ht.box_half, ht.box_center[k], ht.box_quat[k])
+        _log_boxes(rr, rec, f"{root}/links", *links, [ghost or rgb(LINK_COLOR)], fill)
+    plates = (ht.plate_half, ht.plate_center[k], ht.plate_quat[k])
+    colors = [ghost] if ghost else [rgb(finger_color(i)) for i in range(len(fingers))]
+    _log_boxes(rr, rec, f"{root}/plates", *plates, colors, fill, None if ghost else fingers)
     rec.log(
         f"{root}/skeleton",
         rr.LineStrips3D(
             list(ht.skeleton[k]),
             radii=0.001 if ghost else 0.002,
             colors=[ghost or [50, 50, 50]],
+        ),
+    )
+
+
+def _log_boxes(rr, rec, path: str, half, center, quat, colors, fill, labels=None) -> None:
+    """``path``: boxes of half sizes ``half (B, 3)`` at ``center (B, 3)``, turned by ``quat
+    (B, 4)`` (x, y, z, w)."""
+    rec.log(
+        path,
+        rr.Boxes3D(
+            half_sizes=half,
+            centers=center,
+            quaternions=[rr.Quaternion(xyzw=v) for v in quat],
+            colors=colors,
+            fill_mode=fill,
+            labels=labels,
         ),
     )

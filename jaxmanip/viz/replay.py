@@ -1,24 +1,45 @@
-"""The visual record of a MuJoCo replay (:mod:`jaxmanip.replay`) over its plan: a rerun
+"""The visual record of a MuJoCo replay (:mod:`jaxmanip.sim`) over its plan: a rerun
 recording (:func:`record_replay`, ``jaxmanip replay --rerun``) and one PNG
 (:func:`replay_figure`, from the report's ``series``, so from a saved JSON report too)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from ..errors import JaxmanipError, writable_file
-from ..planfile import as_plan
-from .figures import figure_rc, new_figure, plot_per_edge, require_matplotlib, save_png
-from .recording import log_contacts, log_hand, log_palm, recording_stream, rgb
+from ..io.planfile import as_plan
+from .figures import (
+    SIDE_LEGEND,
+    edge_spans,
+    figure_rc,
+    finger_handles,
+    new_figure,
+    plot_per_edge,
+    require_matplotlib,
+    save_png,
+)
+from .recording import (
+    log_contacts,
+    log_hand,
+    log_info,
+    log_object,
+    log_palm,
+    log_series,
+    recording_stream,
+    rgb,
+)
 from .views import (
     DEFAULT_DPI,
     DEFAULT_SIZE,
     MODE_COLORS,
     PATH_COLOR,
+    HandTrack,
     finger_color,
     finger_names,
     force_scale,
@@ -88,7 +109,7 @@ def replay_frames(plan: dict, trace) -> tuple[np.ndarray, np.ndarray]:
 def record_replay(
     plan: dict, trace, report: dict, path, *, application_id: str = "jaxmanip-replay"
 ) -> None:
-    """Write the rerun recording of a replay (:func:`jaxmanip.replay.replay`'s ``trace`` and
+    """Write the rerun recording of a replay (:func:`jaxmanip.sim.replay`'s ``trace`` and
     ``report``) over its plan to ``path`` (atomically).
 
     The simulated hand and object are drawn solid, the plan's translucent blue (wireframes), at
@@ -120,42 +141,93 @@ def record_replay(
     states, alive = replay_frames(plan, trace)
     ht_plan = hand_track(model, plan["q"], urdf_xml)
     ht_sim = hand_track(model, np.asarray(trace.q)[states], urdf_xml)
+    scene = _replay_scene(plan, trace, report, cfg, ht_plan, ht_sim, states, alive)
     with recording_stream(application_id, path, blueprint=_replay_blueprint()) as rec:
-        _log_replay(rr, rec, plan, trace, report, cfg, ht_plan, ht_sim, states, alive)
+        _log_replay(rr, rec, scene)
 
 
-def _log_replay(rr, rec, plan, trace, report, cfg, ht_plan, ht_sim, states, alive) -> None:
-    from ..replay import format_edges, format_report
-    from ..replay import series as replay_series
+@dataclasses.dataclass(frozen=True)
+class _ReplayScene:
+    """What the steps of a replay's recording share: the plan (K samples, E edges, F fingers),
+    the replay's ``trace`` and ``report``, and what is drawn.
 
-    t = np.asarray(plan["t"], dtype=np.float64)
-    K = len(t)
-    c, f = plan["contact_point"], plan["contact_force"]
-    F = c.shape[1]
-    fingers = finger_names(F)
-    edge_modes = mode_names(plan["mode"])  # (E,) e.g. "RSR"
-    letters = [edge_modes[e] for e in np.asarray(plan["edge"])]  # (K,)
+    ``edge_modes`` (E,) the plan's mode names (e.g. ``"RSR"``), ``letters`` (K,) per sample;
+    ``radii_plan``, ``radii_sim`` (3,) the object's semi-axes, planned and simulated (the
+    perturbation's); ``scale`` the force arrows' length per newton [m/N], the plan's for both;
+    ``states`` and ``alive`` from :func:`replay_frames`; ``ht_plan`` the hand at the plan's
+    samples, ``ht_sim`` at the drawn ``states``; ``ghost`` the plan's RGBA colour.
+    """
+
+    plan: dict
+    trace: Any
+    report: dict
+    fingers: list[str]
+    edge_modes: list[str]
+    letters: list[str]
+    radii_plan: np.ndarray
+    radii_sim: np.ndarray
+    scale: float
+    states: np.ndarray
+    alive: np.ndarray
+    ht_plan: HandTrack
+    ht_sim: HandTrack
+    ghost: list[int]
+
+
+def _replay_scene(plan, trace, report, cfg, ht_plan, ht_sim, states, alive) -> _ReplayScene:
+    edge_modes = mode_names(plan["mode"])
     pert = report.get("perturbation") or {}
     radii_plan = np.asarray(cfg.object.radii, dtype=np.float64)
-    radii_sim = radii_plan * float(pert.get("radii", 1.0))
-    scale = force_scale(f)
-    time_s = np.asarray(trace.time, dtype=np.float64)
-    pos_s = np.asarray(trace.object_pos, dtype=np.float64)
-    rot_s = np.asarray(trace.object_rot, dtype=np.float64)
-    force_s = np.asarray(trace.force, dtype=np.float64)
-    cpt_s = np.asarray(trace.contact_point, dtype=np.float64)
-    edge_s = np.asarray(trace.edge)
-    n_steps = force_s.shape[0]
-    dropped_at = trace.dropped_at
-    ghost = _rgba(PLAN_GHOST, PLAN_ALPHA)
+    return _ReplayScene(
+        plan=plan,
+        trace=trace,
+        report=report,
+        fingers=finger_names(plan["contact_point"].shape[1]),
+        edge_modes=edge_modes,
+        letters=[edge_modes[e] for e in np.asarray(plan["edge"])],
+        radii_plan=radii_plan,
+        radii_sim=radii_plan * float(pert.get("radii", 1.0)),
+        scale=force_scale(plan["contact_force"]),
+        states=states,
+        alive=alive,
+        ht_plan=ht_plan,
+        ht_sim=ht_sim,
+        ghost=_rgba(PLAN_GHOST, PLAN_ALPHA),
+    )
 
-    # --- text
+
+def _log_replay(rr, rec, s: _ReplayScene) -> None:
+    log_info(rr, rec, _replay_text(s))
+    log_palm(rr, rec)
+    rec.log(
+        "world/plan/trail",
+        rr.LineStrips3D([s.plan["object_pos"]], radii=0.0008, colors=s.ghost),
+        static=True,
+    )
+    pos_s = np.asarray(s.trace.object_pos, dtype=np.float64)
+    rec.log(
+        "world/sim/trail",
+        rr.LineStrips3D([pos_s[s.states]], radii=0.001, colors=rgb(PATH_COLOR)),
+        static=True,
+    )
+    _log_plan_ghost(rr, rec, s)
+    _log_sim_states(rr, rec, s)
+    if s.trace.dropped_at is not None:
+        _log_drop(rr, rec, s.trace)
+    _log_replay_series(rr, rec, s)
+
+
+def _replay_text(s: _ReplayScene) -> str:
+    """``info``: the report's summary and per-edge table, the perturbation, the legend."""
+    from ..sim import format_edges, format_report
+
     try:
-        summary = format_report(report)
-        table = format_edges(report)
+        summary = format_report(s.report)
+        table = format_edges(s.report)
     except (KeyError, TypeError, ValueError):  # a partial report: the figures it has not
         summary, table = "replay", ""
-    spec = _perturbation_spec(pert)
+    spec = _perturbation_spec(s.report.get("perturbation") or {})
+    dropped_at = s.trace.dropped_at
     lines = [
         "# jaxmanip replay (MuJoCo)",
         summary,
@@ -165,121 +237,111 @@ def _log_replay(rr, rec, plan, trace, report, cfg, ht_plan, ht_sim, states, aliv
         else "",
         "## Legend\nSimulated hand and object solid (plates in finger colours), the plan's "
         "translucent blue. Contacts blue rolling, orange sliding (the planned mode); force arrows "
-        f"end at the contact point, {scale * 100:g} cm per N, simulated ones where a plate "
-        f"touches. {len(states)} simulated states drawn, of {len(time_s)}.",
+        f"end at the contact point, {s.scale * 100:g} cm per N, simulated ones where a plate "
+        f"touches. {len(s.states)} simulated states drawn, of {len(s.trace.time)}.",
         f"## Per edge\n```\n{table}\n```" if table else "",
     ]
-    text = "\n\n".join(s for s in lines if s)
-    rec.log("info", rr.TextDocument(text, media_type=rr.MediaType.MARKDOWN), static=True)
-    rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    log_palm(rr, rec)
-    rec.log(
-        "world/plan/trail",
-        rr.LineStrips3D([plan["object_pos"]], radii=0.0008, colors=ghost),
-        static=True,
-    )
-    rec.log(
-        "world/sim/trail",
-        rr.LineStrips3D([pos_s[states]], radii=0.001, colors=rgb(PATH_COLOR)),
-        static=True,
-    )
+    return "\n\n".join(line for line in lines if line)
 
-    # --- the plan, at every sample
+
+def _log_plan_ghost(rr, rec, s: _ReplayScene) -> None:
+    """``world/plan/*`` at every plan sample: the object, the hand and the contacts, in the
+    ghost colour."""
+    plan, F = s.plan, len(s.fingers)
+    t = np.asarray(plan["t"], dtype=np.float64)
+    c, f = plan["contact_point"], plan["contact_force"]
     q_obj = quat_xyzw(np.asarray(plan["object_rot"], dtype=np.float64))
-    for k in range(K):
+    for k in range(len(t)):
         rec.set_time("time", duration=float(t[k]))
-        rec.log(
-            "world/plan/object",
-            rr.Ellipsoids3D(
-                half_sizes=[radii_plan],
-                centers=[plan["object_pos"][k]],
-                quaternions=[rr.Quaternion(xyzw=q_obj[k])],
-                colors=[ghost],
-                line_radii=0.0006,
-                fill_mode=rr.components.FillMode.MajorWireframe,
-            ),
-        )
-        log_hand(rr, rec, "world/plan/hand", ht_plan, k, fingers, ghost=ghost)
+        center = plan["object_pos"][k]
+        log_object(rr, rec, "world/plan/object", s.radii_plan, center, q_obj[k], s.ghost, 0.0006)
+        log_hand(rr, rec, "world/plan/hand", s.ht_plan, k, s.fingers, ghost=s.ghost)
         log_contacts(
             rr,
             rec,
             "world/plan/contacts",
             c[k],
-            scale * f[k],
-            [ghost],
-            [f"{fingers[i]} {letters[k][i]} plan" for i in range(F)],
-            [f"{fingers[i]} plan {np.linalg.norm(f[k, i]):.2f} N" for i in range(F)],
+            s.scale * f[k],
+            [s.ghost],
+            [f"{s.fingers[i]} {s.letters[k][i]} plan" for i in range(F)],
+            [f"{s.fingers[i]} plan {np.linalg.norm(f[k, i]):.2f} N" for i in range(F)],
             radii=(0.004, 0.0015),
             show_labels=False,
         )
 
-    # --- the simulation, at the states drawn
-    q_sim = quat_xyzw(rot_s[states])
-    for row, s in enumerate(states):
-        rec.set_time("time", duration=float(time_s[s]))
-        rec.log(
-            "world/sim/object",
-            rr.Ellipsoids3D(
-                half_sizes=[radii_sim],
-                centers=[pos_s[s]],
-                quaternions=[rr.Quaternion(xyzw=q_sim[row])],
-                colors=[[200, 170, 120]],
-                line_radii=0.0008,
-                fill_mode=rr.components.FillMode.MajorWireframe,
-            ),
-        )
-        log_hand(rr, rec, "world/sim/hand", ht_sim, row, fingers)
+
+def _log_sim_states(rr, rec, s: _ReplayScene) -> None:
+    """``world/sim/*`` at the drawn states: the object, the hand, and the contacts of the plates
+    that touch (the last state has no step: its step's contacts)."""
+    tr = s.trace
+    time_s = np.asarray(tr.time, dtype=np.float64)
+    pos_s = np.asarray(tr.object_pos, dtype=np.float64)
+    force_s = np.asarray(tr.force, dtype=np.float64)
+    cpt_s = np.asarray(tr.contact_point, dtype=np.float64)
+    edge_s = np.asarray(tr.edge)
+    n_steps = force_s.shape[0]
+    q_sim = quat_xyzw(np.asarray(tr.object_rot, dtype=np.float64)[s.states])
+    for row, st in enumerate(s.states):
+        rec.set_time("time", duration=float(time_s[st]))
+        log_object(rr, rec, "world/sim/object", s.radii_sim, pos_s[st], q_sim[row])
+        log_hand(rr, rec, "world/sim/hand", s.ht_sim, row, s.fingers)
         if n_steps == 0:
             continue
-        j = min(int(s), n_steps - 1)  # the last state has no step: its step's contacts
+        j = min(int(st), n_steps - 1)
         on = np.nonzero(np.all(np.isfinite(cpt_s[j]), axis=1))[0]
-        mj = edge_modes[int(edge_s[j])]
+        mj = s.edge_modes[int(edge_s[j])]
         log_contacts(
             rr,
             rec,
             "world/sim/contacts",
             cpt_s[j, on].reshape(-1, 3),
-            scale * force_s[j, on].reshape(-1, 3),
+            s.scale * force_s[j, on].reshape(-1, 3),
             [rgb(MODE_COLORS[mj[i]]) for i in on],
-            [f"{fingers[i]} {mj[i]}" for i in on],
-            [f"{fingers[i]} {np.linalg.norm(force_s[j, i]):.2f} N" for i in on],
-        )
-    if dropped_at is not None:
-        rec.set_time("time", duration=float(time_s[-1]))
-        rec.log(
-            "world/sim/dropped",
-            rr.Points3D(
-                pos_s[-1:],
-                radii=0.01,
-                colors=rgb(DROP_COLOR),
-                labels=[f"dropped at t = {dropped_at:.3f} s"],
-                show_labels=True,
-            ),
+            [f"{s.fingers[i]} {mj[i]}" for i in on],
+            [f"{s.fingers[i]} {np.linalg.norm(force_s[j, i]):.2f} N" for i in on],
         )
 
-    # --- time series: errors at the plan samples reached, forces and slip at every step
-    ser = report.get("series") or replay_series(plan, trace)
+
+def _log_drop(rr, rec, trace) -> None:
+    """``world/sim/dropped``: a marker at the last state of a dropped replay."""
+    rec.set_time("time", duration=float(np.asarray(trace.time, dtype=np.float64)[-1]))
+    rec.log(
+        "world/sim/dropped",
+        rr.Points3D(
+            np.asarray(trace.object_pos, dtype=np.float64)[-1:],
+            radii=0.01,
+            colors=rgb(DROP_COLOR),
+            labels=[f"dropped at t = {trace.dropped_at:.3f} s"],
+            show_labels=True,
+        ),
+    )
+
+
+def _log_replay_series(rr, rec, s: _ReplayScene) -> None:
+    """``plots/*``: the errors at the plan samples reached, the normal forces (simulated at
+    every step, planned at every sample) and the slip at every step."""
+    from ..sim import series as replay_series
+
+    plan, tr, F = s.plan, s.trace, len(s.fingers)
+    t = np.asarray(plan["t"], dtype=np.float64)
+    ser = s.report.get("series") or replay_series(plan, tr)
     col = lambda key: np.asarray(ser[key], dtype=np.float64)  # noqa: E731 (None -> NaN)
 
-    def send(path, when, vals, name, color):
-        rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
+    def send(path, when, vals, name, color):  # the finite values only
         ok = np.isfinite(vals)
-        if ok.any():
-            rec.send_columns(
-                path,
-                indexes=[rr.TimeColumn("time", duration=when[ok])],
-                columns=rr.Scalars.columns(scalars=vals[ok]),
-            )
+        indexes = [rr.TimeColumn("time", duration=when[ok])]
+        log_series(rr, rec, path, indexes, vals[ok], name, color)
 
-    pos_err = np.where(alive, col("pos_err") * 1e3, np.nan)
-    rot_err = np.where(alive, col("rot_err_deg"), np.nan)
+    pos_err = np.where(s.alive, col("pos_err") * 1e3, np.nan)
+    rot_err = np.where(s.alive, col("rot_err_deg"), np.nan)
     send("plots/position_error", t, pos_err, "position error", rgb(PATH_COLOR))
     send("plots/orientation_error", t, rot_err, "orientation error", rgb(PATH_COLOR))
-    fn_plan = np.einsum("kfx,kfx->kf", f, plan["contact_normal"])
-    fn_sim = np.asarray(trace.normal_force, dtype=np.float64).reshape(n_steps, F)
-    slip = np.asarray(trace.slip, dtype=np.float64).reshape(n_steps, F) * 1e3
-    t_steps = time_s[:n_steps]
-    for i, fname in enumerate(fingers):
+    n_steps = np.asarray(tr.force).shape[0]
+    fn_plan = np.einsum("kfx,kfx->kf", plan["contact_force"], plan["contact_normal"])
+    fn_sim = np.asarray(tr.normal_force, dtype=np.float64).reshape(n_steps, F)
+    slip = np.asarray(tr.slip, dtype=np.float64).reshape(n_steps, F) * 1e3
+    t_steps = np.asarray(tr.time, dtype=np.float64)[:n_steps]
+    for i, fname in enumerate(s.fingers):
         fc = finger_color(i)
         send(f"plots/normal_force/{fname}/sim", t_steps, fn_sim[:, i], f"{fname} sim", rgb(fc))
         send(f"plots/normal_force/{fname}/plan", t, fn_plan[:, i], f"{fname} plan", _lighter(fc))
@@ -288,7 +350,7 @@ def _log_replay(rr, rec, plan, trace, report, cfg, ht_plan, ht_sim, states, aliv
 
 def _perturbation_spec(pert) -> str:
     """``"friction=0.8,..."`` for a report's perturbation, ``""`` when nominal or absent."""
-    from ..replay import Perturbation
+    from ..sim import Perturbation
 
     try:
         p = Perturbation(**(pert or {}))
@@ -326,72 +388,125 @@ def replay_figure(
     path = Path(path)
     rc, (w, h) = figure_rc(size, dpi)
     writable_file(path, "figure")
+    ser = _report_series(report)
+    mode = np.asarray(plan["mode"])
+    E, F = mode.shape
+    K, edge = len(ser.t), ser.edge
+    if (
+        K != len(plan["t"])
+        or ser.fn_sim.shape[1] != F
+        or (K and not 0 <= edge.min() <= edge.max() < E)
+    ):
+        raise JaxmanipError(
+            f"replay report does not match the plan: {K} samples of {ser.fn_sim.shape[1]} fingers, "
+            f"the plan has {len(plan['t'])} of {F} in {E} edges"
+        )
+    with matplotlib.rc_context(rc):
+        _replay_figure(plan, report, ser, (w, h), dpi, path)
+
+
+@dataclasses.dataclass(frozen=True)
+class _ReplaySeries:
+    """A replay report's ``series`` at the plan's K samples (F fingers), NaN where missing:
+    ``t (K,)`` [s], ``edge (K,)``, ``pos (K,)`` the object's position error [mm], ``rot (K,)``
+    its orientation error [deg], ``fn_sim (K, F)`` and ``fn_plan (K, F)`` the normal forces
+    simulated and planned [N], ``slip (K, F)`` the slip speed [mm/s]."""
+
+    t: np.ndarray
+    edge: np.ndarray
+    pos: np.ndarray
+    rot: np.ndarray
+    fn_sim: np.ndarray
+    fn_plan: np.ndarray
+    slip: np.ndarray
+
+
+def _report_series(report: dict) -> _ReplaySeries:
+    """``report["series"]`` as arrays; :class:`JaxmanipError` when it is missing or malformed."""
     try:
         ser = report["series"]
         t = np.asarray(ser["t"], dtype=np.float64)
-        edge = np.asarray(ser["edge"], dtype=np.int64)
         K = t.shape[0]
-        pos = np.asarray(ser["pos_err"], dtype=np.float64).reshape(K) * 1e3
-        rot = np.asarray(ser["rot_err_deg"], dtype=np.float64).reshape(K)
-        fn_sim = np.asarray(ser["fn_sim"], dtype=np.float64).reshape(K, -1)
-        fn_plan = np.asarray(ser["fn_plan"], dtype=np.float64).reshape(K, -1)
-        slip = np.asarray(ser["slip"], dtype=np.float64).reshape(K, -1) * 1e3
+        return _ReplaySeries(
+            t=t,
+            edge=np.asarray(ser["edge"], dtype=np.int64),
+            pos=np.asarray(ser["pos_err"], dtype=np.float64).reshape(K) * 1e3,
+            rot=np.asarray(ser["rot_err_deg"], dtype=np.float64).reshape(K),
+            fn_sim=np.asarray(ser["fn_sim"], dtype=np.float64).reshape(K, -1),
+            fn_plan=np.asarray(ser["fn_plan"], dtype=np.float64).reshape(K, -1),
+            slip=np.asarray(ser["slip"], dtype=np.float64).reshape(K, -1) * 1e3,
+        )
     except (KeyError, TypeError, ValueError) as e:
         raise JaxmanipError(
             f"replay report has no usable series: {type(e).__name__}: {e}"
         ) from None
+
+
+def _replay_figure(plan, report, ser: _ReplaySeries, size, dpi, path) -> None:
     mode = np.asarray(plan["mode"])
-    E, F = mode.shape
-    if K != len(plan["t"]) or fn_sim.shape[1] != F or (K and not 0 <= edge.min() <= edge.max() < E):
-        raise JaxmanipError(
-            f"replay report does not match the plan: {K} samples of {fn_sim.shape[1]} fingers, "
-            f"the plan has {len(plan['t'])} of {F} in {E} edges"
-        )
-    with matplotlib.rc_context(rc):
-        _replay_figure(plan, report, t, edge, pos, rot, fn_sim, fn_plan, slip, (w, h), dpi, path)
-
-
-def _replay_figure(plan, report, t, edge, pos, rot, fn_sim, fn_plan, slip, size, dpi, path):
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
-    mode = np.asarray(plan["mode"])
-    E, F = mode.shape
-    names = mode_names(mode)
     fig = new_figure(size, dpi)
     axs = fig.subplots(4, 1, sharex=True, gridspec_kw=dict(height_ratios=[2, 2, 3, 3]))
     fig.subplots_adjust(left=0.08, right=0.8, top=0.9, bottom=0.07, hspace=0.12)
-    spans = {}  # edge -> (t first, t last)
-    for e in range(E):
-        idx = np.nonzero(edge == e)[0]
-        if len(idx):
-            spans[e] = (float(t[idx[0]]), float(t[idx[-1]]))
-
-    legend = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small", frameon=False)
-    plot_per_edge(axs[0], t, edge, pos, color=PATH_COLOR, lw=1.5, label="simulated - plan")
+    spans = edge_spans(ser.t, ser.edge, mode.shape[0])
+    plot_per_edge(
+        axs[0], ser.t, ser.edge, ser.pos, color=PATH_COLOR, lw=1.5, label="simulated - plan"
+    )
     axs[0].set_ylabel("position err. [mm]")
-    plot_per_edge(axs[1], t, edge, rot, color=PATH_COLOR, lw=1.5, label="simulated vs plan")
+    plot_per_edge(
+        axs[1], ser.t, ser.edge, ser.rot, color=PATH_COLOR, lw=1.5, label="simulated vs plan"
+    )
     axs[1].set_ylabel("orientation err. [deg]")
+    _plot_normal_forces(axs[2], ser)
+    _plot_slip(axs[3], ser, mode, spans)
+    _mark_edges(axs, spans, mode_names(mode))
+    dropped_at = report.get("dropped_at")
+    if dropped_at is not None:
+        for a in axs:
+            a.axvline(float(dropped_at), color=DROP_COLOR, lw=1.2)
+        axs[0].plot([], [], color=DROP_COLOR, lw=1.2, label=f"dropped, t = {dropped_at:.3f} s")
+    axs[0].legend(**SIDE_LEGEND)
+    axs[1].legend(**SIDE_LEGEND)
+    for a in axs:
+        a.grid(True, lw=0.3, alpha=0.5)
+    if len(ser.t):
+        axs[-1].set_xlim(ser.t[0], ser.t[-1])
+    _replay_title(fig, report, size)
+    save_png(fig, path, dpi)
+
+
+def _plot_normal_forces(ax, ser: _ReplaySeries) -> None:
+    """Per finger, the simulated normal force (solid) and the planned one (dashed)."""
+    from matplotlib.lines import Line2D
+
+    F = ser.fn_sim.shape[1]
     for i in range(F):
         col = finger_color(i)
-        plot_per_edge(axs[2], t, edge, fn_sim[:, i], color=col, lw=1.5, label=f"finger {i + 1}")
-        plot_per_edge(axs[2], t, edge, fn_plan[:, i], color=col, lw=1.2, ls="--")
-    axs[2].set_ylabel("normal force [N]")
-    handles = [
-        Line2D([], [], color=finger_color(i), lw=3, label=f"finger {i + 1}") for i in range(F)
-    ]
+        plot_per_edge(
+            ax, ser.t, ser.edge, ser.fn_sim[:, i], color=col, lw=1.5, label=f"finger {i + 1}"
+        )
+        plot_per_edge(ax, ser.t, ser.edge, ser.fn_plan[:, i], color=col, lw=1.2, ls="--")
+    ax.set_ylabel("normal force [N]")
+    handles = finger_handles(F, lw=3)
     handles += [
         Line2D([], [], color="k", lw=1.5, label="simulated"),
         Line2D([], [], color="k", lw=1.2, ls="--", label="plan"),
     ]
-    axs[2].legend(handles=handles, **legend)
-    # slip: log scale (rolling slip is orders of magnitude below planned sliding); zeros and
-    # NaN are gaps. Planned sliding: a light band over the panel and a strip per finger on top.
-    ax = axs[3]
-    positive = np.where(slip > 0, slip, np.nan)
+    ax.legend(handles=handles, **SIDE_LEGEND)
+
+
+def _plot_slip(ax, ser: _ReplaySeries, mode: np.ndarray, spans: dict) -> None:
+    """The slip speed per finger on a log scale (rolling slip is orders of magnitude below
+    planned sliding; zeros and NaN are gaps). Planned sliding (``mode (E, F)``): a light band
+    over the panel and a strip per finger on top."""
+    from matplotlib.patches import Patch
+
+    F = mode.shape[1]
+    positive = np.where(ser.slip > 0, ser.slip, np.nan)
     for i in range(F):
         col = finger_color(i)
-        plot_per_edge(ax, t, edge, positive[:, i], color=col, lw=1.3, label=f"finger {i + 1}")
+        plot_per_edge(
+            ax, ser.t, ser.edge, positive[:, i], color=col, lw=1.3, label=f"finger {i + 1}"
+        )
         for e, (t0, t1) in spans.items():
             if mode[e, i]:
                 ax.axvspan(t0, t1, color=col, alpha=0.08, lw=0)
@@ -403,11 +518,13 @@ def _replay_figure(plan, report, t, edge, pos, rot, fn_sim, fn_plan, slip, size,
         ax.set_ylim(top=10 ** (lo + (hi - lo) / (1 - 0.04 * F - 0.03)))
     ax.set_ylabel("slip speed [mm/s]")
     ax.set_xlabel("t [s]")
-    handles = [
-        Line2D([], [], color=finger_color(i), lw=1.3, label=f"finger {i + 1}") for i in range(F)
-    ]
+    handles = finger_handles(F, lw=1.3)
     handles.append(Patch(color="#bbbbbb", label="planned sliding\n(strip: which finger)"))
-    ax.legend(handles=handles, **legend)
+    ax.legend(handles=handles, **SIDE_LEGEND)
+
+
+def _mark_edges(axs, spans: dict, names: list[str]) -> None:
+    """Each edge's mode name above the first panel, its start dotted on every panel."""
     for e, (t0, t1) in spans.items():
         axs[0].text(
             (t0 + t1) / 2,
@@ -421,17 +538,11 @@ def _replay_figure(plan, report, t, edge, pos, rot, fn_sim, fn_plan, slip, size,
         if e > 0:
             for a in axs:
                 a.axvline(t0, color="#bbbbbb", lw=0.8, ls=":")
-    dropped_at = report.get("dropped_at")
-    if dropped_at is not None:
-        for a in axs:
-            a.axvline(float(dropped_at), color=DROP_COLOR, lw=1.2)
-        axs[0].plot([], [], color=DROP_COLOR, lw=1.2, label=f"dropped, t = {dropped_at:.3f} s")
-    axs[0].legend(**legend)
-    axs[1].legend(**legend)
-    for a in axs:
-        a.grid(True, lw=0.3, alpha=0.5)
-    if len(t):
-        axs[-1].set_xlim(t[0], t[-1])
+
+
+def _replay_title(fig, report: dict, size) -> None:
+    """The title (the perturbation, the verdict, the goal and force errors), wrapped to the
+    figure's width, and the axes moved below it."""
     within = report.get("within")
     verdict = (
         "within tolerance"
@@ -461,7 +572,6 @@ def _replay_figure(plan, report, t, edge, pos, rot, fn_sim, fn_plan, slip, size,
     fig.suptitle(title, fontsize="medium", y=1 - 0.6 * font_px / size[1], va="top")
     # the axes below the title's lines and the mode labels above the first panel
     fig.subplots_adjust(top=1 - (1.25 * (title.count("\n") + 1) + 2.2) * font_px / size[1])
-    save_png(fig, path, dpi)
 
 
 def _font_points() -> float:

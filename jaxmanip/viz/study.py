@@ -1,6 +1,6 @@
 """Figures of a study (``jaxmanip report --out DIR``; host only, lazy imports).
 
-From sweep records alone (:mod:`jaxmanip.study` reads and tabulates them): the capability map
+From sweep records alone (:mod:`jaxmanip.study.points` reads and tabulates them): the capability map
 (success over goal angle and translation, one marker per grid point), the distribution of
 planning times, and the reasons failed tasks stopped; as PNGs (matplotlib, the ``viz`` extra)
 and as a rerun recording.
@@ -43,7 +43,7 @@ def task_goal(rec: dict, base) -> tuple[float, float]:
 
 def capability(records: list[dict], base=None) -> list[dict]:
     """Per grid point: goal angle [deg], |translation| [m], tasks, successes."""
-    from ..study import point_key
+    from ..study.points import point_key
 
     base = base or _base_config(records)
     pts: dict[str, dict] = {}
@@ -57,7 +57,7 @@ def capability(records: list[dict], base=None) -> list[dict]:
 
 
 def _reason_totals(records: list[dict]) -> dict:
-    from ..study import reasons
+    from ..study.points import reasons
 
     tot: dict = {}
     for r in records:

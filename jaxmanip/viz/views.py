@@ -343,10 +343,10 @@ def plan_hand_track(plan: dict, model) -> HandTrack:
 
 
 def model_and_cfg(plan: dict, model=None, cfg=None):
-    """``(cfg, model)``: those given, else the plan's own (:func:`~jaxmanip.planfile.plan_model`)."""
+    """``(cfg, model)``: those given, else the plan's own (:func:`~jaxmanip.io.planfile.plan_model`)."""
     if model is not None and cfg is not None:
         return cfg, model
-    from ..planfile import plan_model
+    from ..io.planfile import plan_model
 
     try:
         c, m = plan_model(plan)

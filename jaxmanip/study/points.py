@@ -3,7 +3,7 @@
 A study is a list of grid points, each a mapping of config overrides ``{"section.key": value}``
 (the empty mapping: the config as it is), crossed with a list of seeds. Grid points come from
 ``--set KEY=V1,V2,...`` (the cartesian product of every ``--set``) and from ``--tasks
-random:N[:SEED]`` (N random goals, :func:`jaxmanip.tasks.random_goals`, drawn from the config's
+random:N[:SEED]`` (N random goals, :func:`jaxmanip.study.tasks.random_goals`, drawn from the config's
 ``[tasks]`` ranges), crossed with each other. Every point is resolved and validated before any
 planning (a bad key or value is a ConfigError naming it). A (point, seed) pair is one task; its
 sweep record carries the point's ``overrides`` and ``config_hash``, a hash of the resolved
@@ -23,8 +23,8 @@ import json
 import tomllib
 from collections.abc import Sequence
 
-from .config import Config
-from .errors import ConfigError, JaxmanipError
+from ..config import Config
+from ..errors import ConfigError, JaxmanipError
 
 
 def _split_values(text: str) -> list[str]:

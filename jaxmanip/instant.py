@@ -1,0 +1,427 @@
+"""The local planner at one instant (paper Fig. 5): its parameters, the edge, the joint velocity
+field and the checks of one step (INVERSE_PROBLEM), for one mode; :mod:`jaxmanip.local_planner`
+batches them over edges, modes and steps (REACHABLE) and re-exports every name here.
+
+Joint velocities (one instant, one mode; DESIGN section 2): the active rows of eq. (5),
+``J_A qd = G_A^T V_O`` with Baumgarte feedback ``+ k_b gap`` on every normal row, solved for the
+minimum-norm ``qd``; a sliding finger's remaining freedom (null space of the active rows) tracks
+the object tangentially and moves its contact toward the plate centre,
+``J_t qd ~ G_t^T V_O + k(t) uv`` (damped least squares, gain ``k(t)`` scaled with the
+trajectory's speed profile d'(t) so that it vanishes at both ends). Accelerations: fourth-order
+differences of the sampled velocities (:func:`sample_accelerations`).
+
+Jitted at their boundary (inlined when called from jitted code): :func:`velocity_field`
+(:func:`joint_velocity`), :func:`geometric_checks` and :func:`check_instant`;
+:func:`force_problem`, :func:`step_verdict` and :func:`sample_accelerations` are pure functions
+for jitted callers. The clearance check's distances are :mod:`jaxmanip.collision`'s.
+"""
+
+from __future__ import annotations
+
+import enum
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import dynamics, ellipsoid, friction
+from ._pytree import pytree_dataclass, static
+from .collision import plate_distances
+from .contact import (
+    SLIDING,
+    ContactState,
+    contact_state,
+    grasp_map,
+    hand_jacobian,
+    plate_coordinate_rates,
+    rank_margins,
+    row_mask,
+)
+from .geometry import ObjectState, edge_trajectory, smoothstep
+from .hand import HandModel
+from .linalg import spd_solve
+
+
+class Reason(enum.IntEnum):
+    """Why a step fails, in the order checked (the first that applies is reported)."""
+
+    OK = 0
+    NONFINITE = 1  # a NaN or infinity in the state, forces or torques
+    RANK = 2  # G_A not of rank 6 (eq. 8) or J_A not of full row rank (eq. 9)
+    OFF_PLATE = 3  # the contact point left the plate rectangle
+    JOINT_LIMIT = 4  # a joint angle outside its URDF limits
+    CONTACT_LOST = 5  # |plate-object distance| above gap_tol (integration drift)
+    COLLISION = 6  # a link inside the object, or two fingers closer than the clearance
+    FORCE = 7  # no contact forces in the cones/rays balance the object (eqs. 6, 7, 10)
+    TORQUE = 8  # |tau| above a URDF effort limit
+
+
+REASON_NAMES = {r.value: r.name.lower().replace("_", " ") for r in Reason}
+
+
+@pytree_dataclass
+class LocalPlannerParams:
+    """Numbers of the local planner; floats are traced (a change never recompiles). Built on
+    the host by :func:`jaxmanip.params.params_from_config`.
+
+    Attributes (shape):
+      radii (3,), mass (), inertia (3, 3): the ellipsoid; gravity (3,) in {U}
+      W (J,) torque weights of the cost (eq. 20)
+      gap_tol, plate_margin, clearance, rank_tol: check tolerances [m, m, m, -]
+      effort_scale: the torque check's limit, ``(1 - hand.effort_margin)`` times the efforts
+      baumgarte [1/s], recentre_gain [1/s], recentre_damping [m^2]
+      solver: friction.SolverSettings
+      body_points (P, 3): sample points on the links, in their link frames
+    Static:
+      steps: samples per edge T; chunk: samples checked per chunk C (>= 3; REACHABLE stops
+      after the first chunk in which every (edge, mode) of the batch has failed); modes:
+      (N, F) admissible modes (eq. 19)
+      body_link (P,): link of each body point; object_pairs: indices of points checked against
+      the object; finger_pairs (K, 2): point pairs on different fingers checked for clearance
+    """
+
+    radii: jnp.ndarray
+    mass: jnp.ndarray
+    inertia: jnp.ndarray
+    gravity: jnp.ndarray
+    W: jnp.ndarray
+    gap_tol: jnp.ndarray
+    plate_margin: jnp.ndarray
+    clearance: jnp.ndarray
+    rank_tol: jnp.ndarray
+    effort_scale: jnp.ndarray
+    baumgarte: jnp.ndarray
+    recentre_gain: jnp.ndarray
+    recentre_damping: jnp.ndarray
+    solver: friction.SolverSettings
+    body_points: jnp.ndarray
+    steps: int = static()
+    chunk: int = static()
+    modes: tuple = static()
+    body_link: tuple = static()
+    object_points: tuple = static()
+    finger_pairs: tuple = static()
+
+
+@pytree_dataclass
+class Edge:
+    """One local-planning problem (batched by a leading axis E).
+
+    p_A, p_B (3,), R_A, R_B (3, 3): object poses in {U}; q_A (J,): hand at X_A; dT (): duration.
+    jax arrays, or numpy ones straight into a compiled REACHABLE (the planner's loop).
+    """
+
+    p_A: jnp.ndarray
+    R_A: jnp.ndarray
+    p_B: jnp.ndarray
+    R_B: jnp.ndarray
+    q_A: jnp.ndarray
+    dT: jnp.ndarray
+
+
+# ----------------------------------------------------------------------------- one instant
+
+
+@pytree_dataclass
+class Instant:
+    """What the velocity field computes at one (q, t) and the step's checks reuse.
+
+    cs: ContactState; G (6, 3F) grasp map; J (3F, J) hand Jacobian; X: ObjectState at t.
+    """
+
+    cs: ContactState
+    G: jnp.ndarray
+    J: jnp.ndarray
+    X: ObjectState
+
+
+# The step kernels' answers: NamedTuples, pytrees with named fields that older callers may
+# still unpack or index in order (check_instant's 6-tuple, geometric_checks' 5-tuple).
+class GeometricChecks(NamedTuple):
+    """:func:`geometric_checks`' answer, in :class:`Reason` order, () bool each (or the
+    caller's batch axes): rank_ok (eqs. 8, 9), on_plate, in_limits, touching, clear."""
+
+    rank_ok: jnp.ndarray
+    on_plate: jnp.ndarray
+    in_limits: jnp.ndarray
+    touching: jnp.ndarray
+    clear: jnp.ndarray
+
+    def passed(self):
+        """Every check passed (the batch axes kept)."""
+        return jnp.all(jnp.stack(self), axis=0)
+
+
+class ForceProblem(NamedTuple):
+    """:func:`force_problem`'s force-distribution problem (eqs. 6, 7, 10, 11), the arguments of
+    :func:`jaxmanip.friction.solve_forces` before its settings, in order: G (6, 3F), w (6,),
+    Jc (3F, J), tau0 (J,), W (J,), sliding (F,) bool, slip (F, 2)."""
+
+    G: jnp.ndarray
+    w: jnp.ndarray
+    Jc: jnp.ndarray
+    tau0: jnp.ndarray
+    W: jnp.ndarray
+    sliding: jnp.ndarray
+    slip: jnp.ndarray
+
+
+class StepVerdict(NamedTuple):
+    """:func:`check_instant`'s answer for one step: reason () int32 (:class:`Reason`), L () the
+    cost integrand of eq. (20), tau (J,), contact_point (F, 3), contact_normal (F, 3) into the
+    object, force (F, 3) finger-on-object in {U}; floats in q's dtype."""
+
+    reason: jnp.ndarray
+    L: jnp.ndarray
+    tau: jnp.ndarray
+    contact_point: jnp.ndarray
+    contact_normal: jnp.ndarray
+    force: jnp.ndarray
+
+
+@jax.jit
+def velocity_field(
+    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t, xi=None
+) -> tuple[jnp.ndarray, Instant]:
+    """The joint velocity field of one mode along one edge: qd = v(q, t) (eqs. 3-5).
+
+    The active rows of eq. (5), ``J_A qd = G_A^T V_O`` with Baumgarte feedback on the normal
+    rows, solved for the minimum-norm qd, plus the sliding fingers' re-centring in the null
+    space (module docstring; DESIGN section 2). The object's pose and twist at t follow eqs.
+    (13)-(16).
+
+    Args:
+      model: the hand; params: :class:`LocalPlannerParams`; edge: one :class:`Edge` (no batch
+      axis); mode (F,) int (0 rolling, 1 sliding); q (J,) float; t () float in [0, dT]; xi
+      (3,) or None: the edge's rotation vector (:func:`jaxmanip.geometry.edge_rotation`),
+      computed here when None (:func:`integrate_and_check` computes it once per edge).
+    Returns:
+      (qd (J,) of q's dtype, :class:`Instant`: the contacts, G_A (6, 3F), J_A (3F, J) and the
+      object state at t, which :func:`check_instant` reuses).
+
+    Jitted at its own boundary (inlined when called from jitted code); one instant and one
+    mode: :func:`integrate_and_check` vmaps it over instances.
+    """
+    X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT, xi)
+    cs = contact_state(model, params.radii, q, X.pos, X.rot)
+    G = grasp_map(cs.point, cs.frame, X.pos)
+    J = hand_jacobian(model, cs)
+    dt = q.dtype
+    n = G.shape[1]
+    F = n // 3
+    mask = row_mask(mode).astype(dt)
+    V = jnp.concatenate([X.vel, X.omega])
+    normal_rows = jnp.tile(jnp.array([0.0, 0.0, 1.0], dt), F)
+    _, d_s, _ = smoothstep(t / edge.dT)
+    profile = d_s / 1.5  # the trajectory's speed profile, peak 1 at mid-edge, 0 at the ends
+    # Baumgarte feedback on the normal rows keeps the contacts at the position level; scaled by
+    # the speed profile so the hand is at rest at both ends of the edge, as the object is
+    b = G.T @ V + params.baumgarte * profile * normal_rows * jnp.repeat(cs.gap, 3)
+    A = J * mask[:, None]
+    eye_n = jnp.eye(n, dtype=dt)
+    K = A @ A.T + jnp.diag(1.0 - mask) + 1e-12 * eye_n
+    Kinv_bA = spd_solve(K, jnp.concatenate([(mask * b)[:, None], A], axis=1))  # K^-1 [mask b|A]
+    AtKinv_bA = A.T @ Kinv_bA  # one product for both: A^T K^-1 [mask b | A]
+    qd0 = AtKinv_bA[:, 0]
+    P = jnp.eye(q.shape[0], dtype=dt) - AtKinv_bA[:, 1:]  # null-space projector
+    # secondary task, sliding fingers only: move the contact on the plate toward its centre,
+    # d(uv)/dt = -k(t) uv, with the exact plate-coordinate kinematics (the contact also moves
+    # across the plate as the object turns relative to it: feed that forward)
+    sliding = (jnp.asarray(mode) == SLIDING).astype(dt)
+    s2 = jnp.repeat(sliding, 2)
+
+    # (2F, J) and (2F,), in closed form from the kinematics at hand (contact.py)
+    J_uv, duv_dt = plate_coordinate_rates(model, params.radii, cs, X.pos, X.rot, X.vel, X.omega)
+    gain = params.recentre_gain * profile
+    b2 = s2 * (-gain * cs.uv.reshape(-1) - duv_dt - J_uv @ qd0)
+    JN = (J_uv * s2[:, None]) @ P
+    K2 = JN @ JN.T + params.recentre_damping * jnp.eye(2 * F, dtype=dt)
+    qd = qd0 + JN.T @ spd_solve(K2, b2)
+    return qd, Instant(cs=cs, G=G, J=J, X=X)
+
+
+@jax.jit
+def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t):
+    """qd (J,) at time t () of one edge, one mode (F,): :func:`velocity_field` without its
+    kinematics (eqs. 3-5 with Baumgarte and re-centring). Jitted at its own boundary."""
+    return velocity_field(model, params, edge, mode, q, t)[0]
+
+
+@functools.partial(jax.jit, static_argnames="plates")
+def geometric_checks(
+    model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant, plates: bool = True
+) -> GeometricChecks:
+    """The checks of one step that need no forces, in :class:`Reason` order.
+
+    Rank: G_A of rank 6 and J_A of full row rank (eqs. 8, 9, singular values above
+    ``rank_tol``); the contact inside the plate (less ``plate_margin``); q within the URDF
+    limits; every contact touching (|gap| <= ``gap_tol``); link points clear of the object and
+    fingers clear of each other (``clearance``).
+
+    Args:
+      model, params; mode (F,) int; q (J,); inst: :class:`Instant` at (q, t) from
+      :func:`velocity_field`; plates (static): include the exact plate-to-plate distances in
+      ``clear`` (False: the caller checks them batched, :func:`plates_clear`).
+    Returns:
+      :class:`GeometricChecks` (rank_ok, on_plate, in_limits, touching, clear), () bool each.
+
+    Jitted at its own boundary (inlined when called from jitted code; vmapped by
+    :func:`batch_geometric_checks`; :mod:`jaxmanip.goal` calls it at rest).
+    """
+    dt = q.dtype
+    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
+    mask = row_mask(mode)
+    sigma_G, sigma_J = rank_margins(G, J, mask)
+    rank_ok = (sigma_G > params.rank_tol) & (sigma_J > params.rank_tol)
+    half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
+    on_plate = jnp.all(jnp.abs(cs.uv) <= half)
+    in_limits = jnp.all((q >= jnp.asarray(model.lower, dt)) & (q <= jnp.asarray(model.upper, dt)))
+    touching = jnp.all(jnp.abs(cs.gap) <= params.gap_tol)
+    # clearance: link points vs the object, and points of different fingers
+    links = np.asarray(params.body_link)
+    pts = cs.link_p[links] + jnp.einsum("pab,pb->pa", cs.link_R[links], params.body_points)
+    obj = np.asarray(params.object_points)
+    local = jnp.einsum("ba,pb->pa", X.rot, pts[obj] - X.pos)
+    lvl = ellipsoid.level(params.radii, local)
+    clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii))
+    pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
+    dist = jnp.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=-1)
+    clear_fingers = jnp.all(dist >= params.clearance)
+    if plates:
+        d_plates = plate_distances(model, cs.link_R, cs.link_p)
+        clear_fingers = clear_fingers & jnp.all(d_plates >= params.clearance)
+    return GeometricChecks(rank_ok, on_plate, in_limits, touching, clear_obj & clear_fingers)
+
+
+@jax.jit
+def check_instant(
+    model: HandModel,
+    params: LocalPlannerParams,
+    mode,
+    q,
+    qd,
+    qdd,
+    inst: Instant,
+    active=True,
+    geometric=None,
+) -> StepVerdict:
+    """Every check of one step, one mode: INVERSE_PROBLEM of Fig. 5 at one instant.
+
+    Finite state, the :func:`geometric_checks` (eqs. 8, 9 and the contact and clearance
+    checks), a force distribution in the friction cones (sliding contacts on their rays) that
+    balances the object (eqs. 6, 7, 10) with the hand's dynamics (eq. 11), and the torque
+    limits; the first failing check is the reason.
+
+    Args:
+      model, params; mode (F,) int; q, qd, qdd (J,); inst: :class:`Instant` at (q, t) from
+      :func:`velocity_field`; active () bool: run the force solve (it runs only where
+      ``active`` and the geometric checks pass: its verdict matters nowhere else);
+      geometric: the :class:`GeometricChecks` (or its 5 fields in order) at this instant, when
+      the caller has them.
+    Returns:
+      :class:`StepVerdict` (reason () int32 :class:`Reason`, L () the cost integrand of eq.
+      (20), tau (J,), contact point (F, 3), contact normal (F, 3) into the object,
+      finger-on-object force (F, 3) in {U}), floats in q's dtype.
+
+    Jitted at its own boundary (inlined when called from jitted code). The chunk loop runs its
+    parts batched: :func:`force_problem`, the solve, :func:`step_verdict`.
+    """
+    if geometric is None:
+        geometric = geometric_checks(model, params, mode, q, inst)
+    geometric = GeometricChecks(*geometric)
+    problem, needed = force_problem(model, params, mode, q, qd, qdd, inst, active, geometric)
+    sol = friction.solve_forces(*problem, params.solver, active=needed)
+    return step_verdict(model, params, q, qd, qdd, inst, geometric, sol)
+
+
+def force_problem(
+    model: HandModel, params: LocalPlannerParams, mode, q, qd, qdd, inst, active, geometric
+) -> tuple[ForceProblem, jnp.ndarray]:
+    """The force-distribution problem of one step (eqs. 6, 7, 10, 11), a :class:`ForceProblem`,
+    and whether its solve is needed, () bool: ``active`` and every check of ``geometric`` (a
+    :class:`GeometricChecks`) passed. Pure; for jitted callers."""
+    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
+    F = cs.point.shape[0]
+    needed = jnp.asarray(active, bool) & geometric.passed()
+    V = jnp.concatenate([X.vel, X.omega])
+    v_rel = (G.T @ V - J @ qd).reshape(F, 3)
+    sliding = jnp.asarray(mode) == SLIDING
+    w = dynamics.object_wrench(
+        params.mass, params.inertia, X.rot, X.acc, X.omega, X.alpha, params.gravity
+    )
+    tau0 = dynamics.inverse_dynamics(model, q, qd, qdd, params.gravity)
+    # a sliding contact's rows: only z is constrained, so its tangential force follows eq. (7)
+    return ForceProblem(G, w, J, tau0, params.W, sliding, v_rel[:, :2]), needed
+
+
+def step_verdict(
+    model: HandModel, params: LocalPlannerParams, q, qd, qdd, inst, geometric, sol
+) -> StepVerdict:
+    """:func:`check_instant`'s answer, a :class:`StepVerdict`, from the step's
+    :class:`GeometricChecks` and its :class:`jaxmanip.friction.ForceSolution` ``sol``: the
+    first failing check in :class:`Reason` order. Pure; for jitted callers."""
+    dt = q.dtype
+    cs = inst.cs
+    F = cs.point.shape[0]
+    torque_ok = jnp.all(jnp.abs(sol.tau) <= params.effort_scale * jnp.asarray(model.effort, dt))
+    f = sol.f.reshape(F, 3)
+    f_world = jnp.einsum("fab,fb->fa", cs.frame, f)
+    finite = (
+        jnp.all(jnp.isfinite(q))
+        & jnp.all(jnp.isfinite(qd))
+        & jnp.all(jnp.isfinite(qdd))
+        & jnp.all(jnp.isfinite(sol.tau))
+        & jnp.all(jnp.isfinite(f))
+    )
+    checks = [finite, *geometric, sol.feasible, torque_ok]
+    reason = jnp.int32(0)
+    for code, ok in reversed(list(enumerate(checks, start=1))):
+        reason = jnp.where(ok, reason, jnp.int32(code))
+    return StepVerdict(reason, sol.cost, sol.tau, cs.point, cs.frame[:, :, 2], f_world)
+
+
+# First-derivative weights of the five-sample Lagrange stencils (fourth order), times 12 h:
+# row r is the stencil for a sample r - 2 places from the nearest edge end it may not pass;
+# offsets -4 .. 4 around the sample (rows 0, 1 at the first two samples of an edge, 2 inside,
+# 3, 4 at the last two).
+_STENCILS = np.array(
+    [
+        [0, 0, 0, 0, -25, 48, -36, 16, -3],  # s = 0: samples s .. s + 4
+        [0, 0, 0, -3, -10, 18, -6, 1, 0],  # s = 1: samples s - 1 .. s + 3
+        [0, 0, 1, -8, 0, 8, -1, 0, 0],  # inside: samples s - 2 .. s + 2
+        [0, -1, 6, -18, 10, 3, 0, 0, 0],  # s = T - 2: samples s - 3 .. s + 1
+        [3, -16, 36, -48, 25, 0, 0, 0, 0],  # s = T - 1: samples s - 4 .. s
+    ]
+)
+
+
+def sample_accelerations(qd_window, h, idx, T: int):
+    """qdd at C consecutive samples ``idx = s0 .. s0 + C - 1`` of an edge of T samples, from qd
+    at samples ``s0 - 4 .. s0 + C + 3``: the derivative of the quartic through the five samples
+    nearest to s inside the edge (central ``(qd[s-2] - 8 qd[s-1] + 8 qd[s+1] - qd[s+2]) / 12h``,
+    shifted windows at the first and last two samples), fourth order everywhere.
+
+    Fourth order, not second: an independent check differentiates the plan's samples, and at a
+    short edge's ends second-order differences put eq. (11)'s torques 3e-3 off (issue 20).
+    Each sample's qdd reads only the five samples of its stencil, and rows of the window outside
+    the edge (samples < 0 or >= T) are zeroed first: a non-finite value anywhere else cannot
+    reach it.
+
+    qd_window (C + 8, J); h: the step (); idx (C,) int; -> (C, J). qdd enters eq. (11).
+    Traceable, not jitted here.
+    """
+    W = qd_window
+    C = W.shape[0] - 8
+    sample = idx[0] - 4 + jnp.arange(C + 8, dtype=idx.dtype)
+    W = jnp.where(((sample >= 0) & (sample < T))[:, None], W, 0)
+    shifted = [W[o : o + C] for o in range(9)]  # (C, J) each: offsets -4 .. 4
+
+    def stencil(r):  # only the offsets a stencil weighs are read: a NaN elsewhere stays there
+        return sum(int(c) * shifted[o] for o, c in enumerate(_STENCILS[r]) if c != 0)
+
+    out = stencil(2)
+    for r, at in ((0, 0), (1, 1), (3, T - 2), (4, T - 1)):
+        out = jnp.where((idx == at)[:, None], stencil(r), out)
+    return out / (12 * h)

@@ -1,0 +1,248 @@
+"""Plan files (``.npz``, DESIGN section 6): write atomically, read with validation (host-side).
+
+K samples along the path (edges concatenated, each edge's samples including both its ends), E
+edges, F fingers, J joints; {U} components, SI units, float64:
+
+  t (K,) [s]            time from the start          edge (K,) int    the edge of each sample
+  object_pos (K, 3)     object mass centre           object_rot (K, 3, 3)  object rotation
+  q, qd, tau (K, J)     joints, their rates, the actuator torques of eq. 11
+  contact_point, contact_normal, contact_force (K, F, 3)  contacts (normal into the object),
+                        the force each finger exerts on the object (eqs. 6, 7)
+  mode (E, F) int       each edge's contact mode (0 rolling, 1 sliding; OPTIMAL_CM's choice)
+  nodes_pos (E + 1, 3), nodes_rot (E + 1, 3, 3)  the subgoals X_0 ... X_E of the path
+  meta                  a JSON string: config, model (URDF text), seed, counts, solver, tree
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import PlanFileError
+from ..path import SAMPLE_FIELDS
+
+FORMAT_VERSION = 1
+SAMPLE_KEYS = ("t", "edge", *SAMPLE_FIELDS[1:])  # t, edge, object_pos, ..., contact_force
+KEYS = SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot", "meta")
+
+
+def plan_arrays(result, cfg, model) -> dict:
+    """The plan file's arrays (module docstring: names and shapes) and ``meta`` (a JSON
+    string) for a successful :class:`~jaxmanip.tree.PlanResult` made with ``cfg`` and
+    ``model``; ValueError for an unsuccessful one. Host-side."""
+    from .. import __version__
+    from ..params import solver_settings
+
+    if not result.success:
+        raise ValueError("plan_arrays needs a successful plan")
+    out = path_arrays(result.path)
+    nodes = result.path_nodes
+    out["nodes_pos"] = np.concatenate([result.nodes_pos[nodes], result.goal_pos[None]])
+    out["nodes_rot"] = np.concatenate([result.nodes_rot[nodes], result.goal_rot[None]])
+    s = solver_settings(cfg)
+    meta = {
+        "config": cfg.to_dict(),
+        "model": model_meta(cfg, model),
+        "seed": result.seed,
+        **{k: v for k, v in result.counts().items() if k != "seed"},
+        "solver": {
+            "outer_iterations": s.outer_iterations,
+            "inner_iterations": s.inner_iterations,
+            "eps": float(s.eps),
+            "rho": float(s.rho),
+            "res_tol": float(s.res_tol),
+            "step_tol": float(s.step_tol),
+            "slip_tol": float(s.slip_tol),
+            "f_min": float(s.f_min),
+            "f_max": float(s.f_max),
+            "gap_tol": cfg.contact.gap_tol,
+            "rank_tol": cfg.contact.rank_tol,
+        },
+        "tree": tree_meta(result),
+        "version": __version__,
+        "format": FORMAT_VERSION,
+    }
+    out["meta"] = np.array(json.dumps(meta))
+    return out
+
+
+def path_arrays(path: list) -> dict:
+    """The per-sample arrays (:data:`SAMPLE_KEYS`) and ``mode`` (E, F) of a path: its edges
+    (:class:`~jaxmanip.path.PathEdge`, as :attr:`tree.PlanResult.path` and refinement hold
+    them) in order, each edge's times offset by the durations before it."""
+    cols: dict[str, list[np.ndarray]] = {k: [] for k in SAMPLE_KEYS}
+    t0 = 0.0
+    for e, edge in enumerate(path):
+        cols["t"].append(t0 + edge.t)
+        t0 += float(edge.t[-1])
+        cols["edge"].append(np.full(edge.t.shape[0], e, dtype=np.int64))
+        for k in SAMPLE_FIELDS[1:]:
+            cols[k].append(np.asarray(getattr(edge, k), dtype=np.float64))
+    out = {k: np.concatenate(v) for k, v in cols.items()}
+    out["mode"] = np.stack([np.asarray(e.mode, dtype=np.int64) for e in path])
+    return out
+
+
+def model_meta(cfg, model) -> dict:
+    """``meta.model``: what a plan was made against (the hand's URDF path and text, the
+    object's radii and mass, friction, gravity), so that it can be checked and replayed
+    anywhere."""
+    return {
+        "urdf": model.urdf_path,
+        "urdf_xml": Path(model.urdf_path).read_text(),
+        "object_radii": list(cfg.object.radii),
+        "object_mass": cfg.object.mass,
+        "friction": cfg.contact.friction,
+        "gravity": list(cfg.world.gravity),
+    }
+
+
+def tree_meta(result) -> dict:
+    """The explored tree as JSON-ready lists (for the figures of Figs. 8 and 9): nodes (palm-frame
+    positions, w-x-y-z quaternions, parent, mode of the edge into each node), and every sampled
+    candidate with the node it was tried from and the per-mode reason names."""
+    from ..contact import mode_name
+    from ..geometry import quat_wxyz_from_matrix
+    from ..local_planner import reason_name
+
+    quat = lambda R: [float(v) for v in np.asarray(quat_wxyz_from_matrix(np.asarray(R)))]  # noqa: E731
+    return {
+        "nodes_pos": np.asarray(result.nodes_pos).tolist(),
+        "nodes_quat": [quat(R) for R in result.nodes_rot],
+        "parent": [int(p) for p in result.parent],
+        "node_mode": [mode_name(result.modes[m]) if m >= 0 else None for m in result.node_mode],
+        "path_nodes": [int(k) for k in result.path_nodes],
+        "modes": [mode_name(m) for m in result.modes],
+        "candidates": [
+            {
+                "pos": np.asarray(c.pos).tolist(),
+                "quat": quat(c.rot),
+                "near": int(c.near),
+                "reachable": bool(c.reachable),
+                "reasons": [reason_name(r) for r in c.reason],
+                "first_fail": [int(v) for v in c.first_fail],
+                "to_goal": bool(getattr(c, "to_goal", False)),
+            }
+            for c in result.candidate_log
+        ],
+    }
+
+
+def write_plan(path: str | Path, arrays: dict) -> None:
+    """Write a plan file (the dict :func:`plan_arrays` makes) atomically (host-side): an existing
+    file is never left half-written; :class:`PlanFileError` when it cannot be written."""
+    from .files import atomic_open
+
+    with atomic_open(path, "wb", error=PlanFileError) as f:
+        np.savez(f, **arrays)
+
+
+def as_plan(plan) -> dict:
+    """A plan as :func:`~jaxmanip.io.planfile.read_plan` returns it, from a path or an arrays dict
+    (``meta`` a dict, or the JSON string :func:`~jaxmanip.io.planfile.plan_arrays` makes)."""
+    if isinstance(plan, (str, os.PathLike)):
+        return read_plan(plan)
+    if not isinstance(plan, dict):
+        raise PlanFileError(f"expected a plan file path or a plan dict, got {type(plan).__name__}")
+    out = dict(plan)
+    meta = out.get("meta")
+    if isinstance(meta, np.ndarray):
+        meta = str(meta)
+    if isinstance(meta, str):
+        try:
+            meta = json.loads(meta)
+        except ValueError as e:
+            raise PlanFileError(f"plan meta is not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise PlanFileError("plan meta must be a mapping")
+    out["meta"] = meta
+    return out
+
+
+def plan_model(plan: dict):
+    """(config, hand model) a read plan was made with, from its meta alone.
+
+    The hand is the file ``meta.model.urdf`` when it still holds the text the plan recorded,
+    else ``meta.model.urdf_xml`` parsed through a temporary file that is removed again (the
+    model's ``urdf_path`` then names that removed file).
+
+    Host-side (numpy and Python; not traceable).
+    """
+    from ..config import parse_config
+    from ..hand import load_hand
+
+    meta = plan["meta"]
+    cfg = parse_config(meta["config"], "<plan meta>", base=Path("."))
+    urdf, xml = meta["model"].get("urdf"), meta["model"].get("urdf_xml")
+    if urdf and Path(urdf).is_file() and (xml is None or Path(urdf).read_text() == xml):
+        return cfg, load_hand(urdf)
+    with tempfile.TemporaryDirectory(prefix="jaxmanip-plan-") as d:
+        p = Path(d) / "hand.urdf"
+        p.write_text(xml)
+        return cfg, load_hand(p)
+
+
+def read_plan(path: str | os.PathLike) -> dict:
+    """Read and validate a plan file (host-side); :class:`PlanFileError` on anything malformed
+    (a missing key, a wrong shape, meta that is not JSON), naming the file and the key.
+
+    Returns the arrays of the module docstring (numpy, shapes checked against each other) plus
+    ``meta`` decoded to a dict.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise PlanFileError(f"{path}: plan file not found")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as e:
+        raise PlanFileError(
+            f"{path}: not a readable .npz plan file ({type(e).__name__}: {e})"
+        ) from None
+    missing = [k for k in KEYS if k not in data]
+    if missing:
+        raise PlanFileError(f"{path}: not a jaxmanip plan file: missing keys {', '.join(missing)}")
+    try:
+        meta = json.loads(str(data["meta"]))
+    except (ValueError, TypeError) as e:
+        raise PlanFileError(f"{path}: meta is not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise PlanFileError(f"{path}: meta must be a JSON object")
+    for k in ("config", "model", "seed", "mode_sequence", "switches", "edges", "solver"):
+        if k not in meta:
+            raise PlanFileError(f"{path}: meta lacks {k!r}")
+    K = data["t"].shape[0] if data["t"].ndim == 1 else -1
+    if K < 2:
+        raise PlanFileError(f"{path}: t must be a 1-D array of at least 2 samples")
+    J = data["q"].shape[-1] if data["q"].ndim == 2 else -1
+    F = data["contact_point"].shape[1] if data["contact_point"].ndim == 3 else -1
+    E = data["mode"].shape[0] if data["mode"].ndim == 2 else -1
+    want = {
+        "edge": (K,),
+        "object_pos": (K, 3),
+        "object_rot": (K, 3, 3),
+        "q": (K, J),
+        "qd": (K, J),
+        "tau": (K, J),
+        "contact_point": (K, F, 3),
+        "contact_normal": (K, F, 3),
+        "contact_force": (K, F, 3),
+        "mode": (E, F),
+        "nodes_pos": (E + 1, 3),
+        "nodes_rot": (E + 1, 3, 3),
+    }
+    if min(J, F, E) < 1:
+        raise PlanFileError(f"{path}: q, contact_point or mode has the wrong rank")
+    for k, shape in want.items():
+        if data[k].shape != shape:
+            raise PlanFileError(f"{path}: {k} has shape {data[k].shape}, expected {shape}")
+    for k in SAMPLE_KEYS + ("nodes_pos", "nodes_rot"):
+        if k != "edge" and data[k].dtype != np.float64:
+            raise PlanFileError(f"{path}: {k} must be float64, got {data[k].dtype}")
+    data["meta"] = meta
+    return data

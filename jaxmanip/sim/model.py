@@ -1,0 +1,212 @@
+"""The MuJoCo model of a plan's hand and object (host only; needs the ``sim`` extra).
+
+:func:`build_model` builds it from the plan's own model (``meta.model``: the hand's URDF text,
+the object's radii and mass, friction, gravity) in named steps: the URDF and the solver options
+(:func:`_load_spec`), the plates (:func:`_configure_plates`), the object (:func:`_add_object`),
+the actuators (:func:`_add_actuators`), and after compiling the gains (:func:`_set_gains`). See
+:mod:`jaxmanip.sim` for the controller and the contact model.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from ..errors import JaxmanipError
+from .perturbation import NOMINAL, Perturbation
+
+
+def require_mujoco():
+    """The ``mujoco`` module; a JaxmanipError naming the ``sim`` extra when it is missing."""
+    try:
+        import mujoco
+    except ImportError:
+        raise JaxmanipError(
+            "replay needs MuJoCo: pip install 'jaxmanip[sim]' (or pip install mujoco)"
+        ) from None
+    return mujoco
+
+
+@dataclasses.dataclass
+class SimModel:
+    """The compiled MuJoCo model and the indices replay needs (F fingers, J joints)."""
+
+    m: Any  # mujoco.MjModel (mujoco ships no type information)
+    plate_geom: np.ndarray  # (F,) geom ids of the plates, in finger order
+    finger_body: np.ndarray  # (F,) body ids of the plates' links
+    object_body: int
+    object_geom: int
+    hand_qpos: np.ndarray  # (J,) qpos addresses of the hand joints, in the plan's joint order
+    hand_dof: np.ndarray  # (J,) dof addresses
+    object_qpos: int  # free joint: pos (3), quat w x y z (4)
+    object_dof: int  # free joint: v (3, world), omega (3, body frame)
+    effort: np.ndarray  # (J,)
+    kp: np.ndarray  # (J,)
+    kd: np.ndarray  # (J,)
+    radii: np.ndarray  # (3,) simulated semi-axes
+    mass: float
+    mu: float
+
+
+def _inertia64(radii: np.ndarray, mass: float) -> np.ndarray:
+    """(3, 3) :func:`jaxmanip.ellipsoid.inertia` of the object in float64 whatever the process's
+    x64 setting, back as numpy."""
+    import jax
+    import jax.numpy as jnp
+
+    from .. import ellipsoid
+
+    with jax.enable_x64(True):
+        return np.asarray(ellipsoid.inertia(jnp.asarray(radii, jnp.float64), mass))
+
+
+def _geometry64(name: str, *args) -> np.ndarray:
+    """``jaxmanip.geometry.<name>(*args)`` on host arrays, in float64 whatever the process's x64
+    setting (as check_plan does), back as numpy."""
+    import jax
+
+    from .. import geometry
+
+    with jax.enable_x64(True):
+        return np.asarray(getattr(geometry, name)(*(np.asarray(a, np.float64) for a in args)))
+
+
+def build_model(plan: dict, settings, perturbation: Perturbation = NOMINAL) -> SimModel:
+    """The MuJoCo model of the plan's hand and object under ``perturbation``."""
+    mujoco = require_mujoco()
+    from ..io.planfile import plan_model
+
+    _, hand = plan_model(plan)
+    mm = plan["meta"]["model"]
+    radii = np.asarray(mm["object_radii"], float) * perturbation.radii
+    mass = float(mm["object_mass"]) * perturbation.mass
+    mu = float(mm["friction"]) * perturbation.friction
+    s = settings
+    spec = _load_spec(mujoco, mm, s)
+    contact = {
+        "solref": [s.solref_timeconst, 1.0],
+        "solimp": [s.solimp_dmin, s.solimp_dmax, s.solimp_width, 0.5, 2.0],
+    }
+    leaf_names = [hand.link_names[k] for k in hand.leaf]
+    _configure_plates(spec, leaf_names, mu, contact)
+    _add_object(mujoco, spec, radii, mass, mu, contact)
+    _add_actuators(mujoco, spec, hand.joint_names)
+    m = spec.compile()
+
+    jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in hand.joint_names]
+    hand_qpos = np.asarray([m.jnt_qposadr[j] for j in jid])
+    hand_dof = np.asarray([m.jnt_dofadr[j] for j in jid])
+    kp, kd = _set_gains(mujoco, m, hand_qpos, hand_dof, plan["q"][0], s.kp)
+    obj_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+    ojnt = m.body_jntadr[obj_body]
+    return SimModel(
+        m=m,
+        plate_geom=np.asarray(
+            [
+                mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"plate{k}")
+                for k in range(len(leaf_names))
+            ]
+        ),
+        finger_body=np.asarray(
+            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in leaf_names]
+        ),
+        object_body=obj_body,
+        object_geom=mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "object_geom"),
+        hand_qpos=hand_qpos,
+        hand_dof=hand_dof,
+        object_qpos=int(m.jnt_qposadr[ojnt]),
+        object_dof=int(m.jnt_dofadr[ojnt]),
+        effort=np.asarray(hand.effort, float),
+        kp=kp,
+        kd=kd,
+        radii=radii,
+        mass=mass,
+        mu=mu,
+    )
+
+
+def _load_spec(mujoco, mm: dict, s):
+    """The MjSpec of the plan's URDF (``mm``: the plan's ``meta.model``) with the ``[replay]``
+    solver options ``s``: timestep, implicitfast, elliptic cones, tolerances, gravity."""
+    try:
+        spec = mujoco.MjSpec.from_string(mm["urdf_xml"])
+    except Exception as e:  # noqa: BLE001 - MuJoCo raises plain ValueError/Exception
+        raise JaxmanipError(f"replay: MuJoCo cannot load the plan's URDF: {e}") from None
+    spec.option.timestep = s.timestep
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    spec.option.impratio = s.impratio
+    spec.option.tolerance = s.solver_tolerance
+    spec.option.iterations = s.solver_iterations
+    spec.option.ccd_tolerance = s.ccd_tolerance
+    spec.option.gravity = np.asarray(mm["gravity"], float)
+    return spec
+
+
+def _configure_plates(spec, leaf_names: list[str], mu: float, contact: dict) -> None:
+    """Every URDF collision geom becomes a plate that touches the object only (friction ``mu``,
+    ``contact``'s solref and solimp); the one on leaf link k is named ``plate{k}``."""
+    plates: dict[str, list[Any]] = {}  # leaf link name -> its mujoco geom specs
+    for g in spec.geoms:
+        g.contype, g.conaffinity = 2, 0  # plates touch the object only, never each other
+        g.condim = 3
+        g.priority = 1  # a plate's condim decides its contacts (MuJoCo mixes by max otherwise)
+        g.friction = [mu, 0.0, 0.0]
+        g.solref, g.solimp = contact["solref"], contact["solimp"]
+        plates.setdefault(g.parent.name, []).append(g)
+    for k, name in enumerate(leaf_names):
+        if len(plates.get(name, [])) != 1:
+            raise JaxmanipError(f"replay: leaf link {name!r} must carry exactly one collision box")
+        plates[name][0].name = f"plate{k}"
+
+
+def _add_object(mujoco, spec, radii: np.ndarray, mass: float, mu: float, contact: dict) -> None:
+    """The object: a free body with a solid-ellipsoid geom of semi-axes ``radii`` (3,) and its
+    inertia (:func:`_inertia64`), colliding with the plates only."""
+    body = spec.worldbody.add_body(name="object")
+    body.add_freejoint(name="object_free")
+    body.explicitinertial = True
+    body.mass = mass
+    body.inertia = np.diag(_inertia64(radii, mass))
+    body.ipos = [0.0, 0.0, 0.0]
+    og = body.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=radii)
+    og.contype, og.conaffinity = 0, 2
+    og.condim = 3
+    og.friction = [mu, 0.0, 0.0]
+    og.solref, og.solimp = contact["solref"], contact["solimp"]
+    og.density = 0.0
+
+
+def _add_actuators(mujoco, spec, joint_names: list[str]) -> None:
+    """Two actuators per joint: the motors ``ff_<joint>`` (actuators 0..J-1, carrying
+    ``tau_plan + kd qd*``), then the position servos ``pd_<joint>`` (J..2J-1, gains set after
+    compiling by :func:`_set_gains`)."""
+    for name in joint_names:
+        spec.add_actuator(name=f"ff_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+    for name in joint_names:
+        act = spec.add_actuator(name=f"pd_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
+        act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
+
+
+def _set_gains(
+    mujoco, m, hand_qpos: np.ndarray, hand_dof: np.ndarray, q0: np.ndarray, kp_value: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(kp, kd)`` (J,) each, written into the servos of the compiled model ``m``: kp per joint,
+    kd = 2 sqrt(kp M_ii) from the hand's mass matrix at the joint angles ``q0`` (J,) (critical
+    damping of each joint's own inertia)."""
+    J = len(hand_qpos)
+    d = mujoco.MjData(m)
+    d.qpos[hand_qpos] = q0
+    mujoco.mj_forward(m, d)
+    M = np.zeros((m.nv, m.nv))
+    mujoco.mj_fullM(m, d, M)
+    kp = np.full(J, kp_value)
+    kd = 2.0 * np.sqrt(kp * np.diag(M)[hand_dof])
+    for j in range(J):
+        i = J + j
+        m.actuator_gainprm[i, 0] = kp[j]
+        m.actuator_biasprm[i, :3] = [0.0, -kp[j], -kd[j]]
+    return kp, kd

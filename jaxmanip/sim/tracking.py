@@ -1,0 +1,339 @@
+"""A plan tracked in MuJoCo: the references, the initial state and :func:`simulate` (host only).
+
+:func:`simulate` runs in named steps: the controls of every step (:func:`_controls`), the
+contacts of the current state with the explicit friction of sliding plates
+(:func:`_contacts`), the step loop with its drop test (:func:`_step_loop`); :class:`_Record`
+holds the buffers and turns them into the :class:`Trace`. The controller and the contact model
+are those of :mod:`jaxmanip.sim`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+from .model import SimModel, _geometry64, require_mujoco
+from .perturbation import NOMINAL, Perturbation
+
+# --------------------------------------------------------------------------------------------
+# Reference trajectory and initial state
+# --------------------------------------------------------------------------------------------
+
+
+def reference(plan: dict, times: np.ndarray):
+    """The tracked references at ``times`` (N,): ``q*``, ``qd*`` (N, J) cubic Hermite from the
+    plan's q and qd, ``tau`` (N, J) linear, ``edge`` (N,) int. Between two samples of one edge;
+    at an edge boundary (its node appears twice) the next edge's samples; after the end, the
+    last sample held."""
+    t, q, qd, tau = plan["t"], plan["q"], plan["qd"], plan["tau"]
+    K = t.shape[0]
+    k = np.clip(np.searchsorted(t, times, side="right") - 1, 0, K - 2)
+    h = t[k + 1] - t[k]
+    h = np.where(h > 0, h, 1.0)
+    u = np.clip((times - t[k]) / h, 0.0, 1.0)[:, None]
+    hh = h[:, None]
+    h00, h10, h01, h11 = (
+        2 * u**3 - 3 * u**2 + 1,
+        u**3 - 2 * u**2 + u,
+        -2 * u**3 + 3 * u**2,
+        u**3 - u**2,
+    )
+    q_ref = h00 * q[k] + h10 * hh * qd[k] + h01 * q[k + 1] + h11 * hh * qd[k + 1]
+    d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
+    qd_ref = (d00 * q[k] + d01 * q[k + 1]) / hh + d10 * qd[k] + d11 * qd[k + 1]
+    tau_ref = (1 - u) * tau[k] + u * tau[k + 1]
+    return q_ref, qd_ref, tau_ref, plan["edge"][k]
+
+
+def _seat(sim: SimModel, d, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """The object position nearest ``pos`` (least squares) at which every plate's face plane
+    touches the ellipsoid of orientation ``R``: each face gives one linear equation
+    ``z_i . x = z_i . c_i + h_i``, ``h_i = |A R^T z_i|`` the support distance."""
+    mujoco = require_mujoco()
+    mujoco.mj_kinematics(sim.m, d)
+    rows, rhs = [], []
+    A = np.diag(sim.radii)
+    for g in sim.plate_geom:
+        Rg = d.geom_xmat[g].reshape(3, 3)
+        z = Rg[:, 2]
+        c = d.geom_xpos[g] + z * sim.m.geom_size[g][2]
+        rows.append(z)
+        rhs.append(z @ c + np.linalg.norm(A @ R.T @ z))
+    N, b = np.asarray(rows), np.asarray(rhs)
+    # minimise |x - pos| subject to N x = b (minimum-norm correction)
+    return pos + np.linalg.lstsq(N, b - N @ pos, rcond=None)[0]
+
+
+def initial_state(sim: SimModel, plan: dict, perturbation: Perturbation, rng) -> tuple:
+    """(qpos, qvel) at the plan's first sample; under a radii or pose perturbation the object is
+    offset (pose) and re-seated so that every plate touches it (hand unchanged)."""
+    mujoco = require_mujoco()
+    m = sim.m
+    d = mujoco.MjData(m)
+    d.qpos[sim.hand_qpos] = plan["q"][0]
+    pos = np.array(plan["object_pos"][0], float)
+    R = np.array(plan["object_rot"][0], float)
+    if perturbation.pose > 0:
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        ang = perturbation.pose / float(np.mean(sim.radii))
+        R = _geometry64("so3_exp", axis * ang) @ R
+        off = rng.normal(size=3)
+        pos = pos + perturbation.pose * off / np.linalg.norm(off)
+    if perturbation.pose > 0 or perturbation.radii != 1.0:
+        pos = _seat(sim, d, pos, R)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, R.reshape(-1))
+    d.qpos[sim.object_qpos : sim.object_qpos + 3] = pos
+    d.qpos[sim.object_qpos + 3 : sim.object_qpos + 7] = quat
+    d.qvel[:] = 0.0
+    d.qvel[sim.hand_dof] = plan["qd"][0]
+    return d.qpos.copy(), d.qvel.copy()
+
+
+# --------------------------------------------------------------------------------------------
+# Simulation
+# --------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Trace:
+    """What one replay recorded, N+1 states at ``time`` (0, dt, ..., N dt); F fingers, J joints.
+
+    object_pos (N+1, 3), object_rot (N+1, 3, 3), q (N+1, J); per step (N,): normal_force
+    (N, F) [N] and force (N, F, 3) of each plate on the object (MuJoCo's, summed over the pair's
+    contacts; for a sliding plate with the explicit friction added), contact_point (N, F, 3)
+    (the pair's last contact; NaN without contact), touching (N, F) bool, slip (N, F) tangential slip speed of the object relative to
+    the finger at the contact [m/s], torque (N, J) the torque the controller asked for (before
+    MuJoCo's effort clamp), edge (N,); and sample (K,) the state index of each plan sample
+    (clipped to the last state after a drop: mask samples with ``t > time[-1]``). Step n's
+    forces act between states n and n + 1, so the final state has none of its own.
+    """
+
+    time: np.ndarray
+    object_pos: np.ndarray
+    object_rot: np.ndarray
+    q: np.ndarray
+    normal_force: np.ndarray
+    force: np.ndarray
+    contact_point: np.ndarray
+    touching: np.ndarray
+    slip: np.ndarray
+    torque: np.ndarray
+    edge: np.ndarray
+    sample: np.ndarray
+    dropped_at: float | None
+    wall_s: float
+
+
+@dataclasses.dataclass
+class _Record:
+    """The buffers of one replay of N steps (F fingers, J joints), filled in place: the fields
+    of :class:`Trace` of the same names, with the object's orientation as quaternions ``quat``
+    (N+1, 4) (w x y z) until :meth:`trace`."""
+
+    pos: np.ndarray  # (N+1, 3)
+    quat: np.ndarray  # (N+1, 4)
+    q: np.ndarray  # (N+1, J)
+    normal_force: np.ndarray  # (N, F)
+    force: np.ndarray  # (N, F, 3)
+    contact_point: np.ndarray  # (N, F, 3), NaN without contact
+    touching: np.ndarray  # (N, F) bool
+    slip: np.ndarray  # (N, F)
+    torque: np.ndarray  # (N, J)
+
+    @classmethod
+    def empty(cls, N: int, F: int, J: int) -> _Record:
+        return cls(
+            pos=np.zeros((N + 1, 3)),
+            quat=np.zeros((N + 1, 4)),
+            q=np.zeros((N + 1, J)),
+            normal_force=np.zeros((N, F)),
+            force=np.zeros((N, F, 3)),
+            contact_point=np.full((N, F, 3), np.nan),
+            touching=np.zeros((N, F), bool),
+            slip=np.zeros((N, F)),
+            torque=np.zeros((N, J)),
+        )
+
+    def state(self, k: int, sim: SimModel, d) -> None:
+        """Record state ``k``: the object's position and quaternion and the joint angles."""
+        oq = sim.object_qpos
+        self.pos[k], self.quat[k] = d.qpos[oq : oq + 3], d.qpos[oq + 3 : oq + 7]
+        self.q[k] = d.qpos[sim.hand_qpos]
+
+    def trace(self, mujoco, n_done: int, times, edge, sample, dropped_at, wall: float) -> Trace:
+        """The :class:`Trace` of the first ``n_done`` steps (and ``n_done + 1`` states)."""
+        rot = np.zeros((n_done + 1, 9))
+        for k in range(n_done + 1):
+            mujoco.mju_quat2Mat(rot[k], self.quat[k])
+        return Trace(
+            time=times[: n_done + 1],
+            object_pos=self.pos[: n_done + 1],
+            object_rot=rot.reshape(-1, 3, 3),
+            q=self.q[: n_done + 1],
+            normal_force=self.normal_force[:n_done],
+            force=self.force[:n_done],
+            contact_point=self.contact_point[:n_done],
+            touching=self.touching[:n_done],
+            slip=self.slip[:n_done],
+            torque=self.torque[:n_done],
+            edge=edge[:n_done],
+            sample=sample,
+            dropped_at=dropped_at,
+            wall_s=wall,
+        )
+
+
+def simulate(
+    sim: SimModel, plan: dict, settings, perturbation: Perturbation = NOMINAL, seed: int = 0
+) -> Trace:
+    """Run the plan in ``sim`` under ``perturbation`` (deterministic for a seed)."""
+    mujoco = require_mujoco()
+    m = sim.m
+    rng = np.random.default_rng(seed)
+    t_end = float(plan["t"][-1])
+    dt = float(m.opt.timestep)
+    N = int(math.ceil(t_end / dt - 1e-9))
+    times = np.arange(N + 1) * dt
+    ctrl, edge = _controls(sim, plan, times, perturbation, rng)
+    x_plan = _interp_positions(plan, times)
+
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = initial_state(sim, plan, perturbation, rng)
+    mujoco.mj_forward(m, d)
+
+    rec = _Record.empty(N, len(sim.plate_geom), len(sim.hand_dof))
+    rec.state(0, sim, d)
+    t0 = time.perf_counter()
+    try:
+        n_done, dropped_at = _step_loop(mujoco, sim, d, plan, ctrl, edge, x_plan, rec, settings)
+    finally:
+        for i in range(len(sim.plate_geom)):  # leave the model as built
+            m.geom_condim[sim.plate_geom[i]] = 3
+    wall = time.perf_counter() - t0
+    sample = np.minimum(np.rint(plan["t"] / dt).astype(int), n_done)
+    return rec.trace(mujoco, n_done, times, edge, sample, dropped_at, wall)
+
+
+def _controls(
+    sim: SimModel, plan: dict, times: np.ndarray, perturbation: Perturbation, rng
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(ctrl, edge)``: the actuator controls (N+1, 2J) at ``times`` (N+1,), the motors'
+    ``tau_plan (1 + s xi) + s |tau_plan| eta + kd qd*`` (``s`` the torque noise, ``xi`` (J,) and
+    ``eta`` (N+1, J) standard normal, drawn in that order from ``rng``) beside the servos'
+    ``q*``; and the edge (N+1,) of each time."""
+    q_ref, qd_ref, tau_ref, edge = reference(plan, times)
+    J = len(sim.hand_dof)
+    gain = 1.0 + perturbation.torque_noise * rng.normal(size=J)
+    ff = tau_ref * gain + perturbation.torque_noise * np.abs(tau_ref) * rng.normal(
+        size=tau_ref.shape
+    )
+    return np.concatenate([ff + sim.kd * qd_ref, q_ref], axis=1), edge
+
+
+def _step_loop(mujoco, sim: SimModel, d, plan, ctrl, edge, x_plan, rec: _Record, s):
+    """Step ``d`` through the N steps of ``ctrl`` (N+1, 2J), recording into ``rec``; at each
+    change of edge the plates planned to slide are made frictionless (condim 1). Stops when the
+    object is not finite or farther than ``s.drop_distance`` from the plan's position
+    ``x_plan`` (N+1, 3). Returns ``(n_done, dropped_at)``: the steps done and the drop time
+    (None: no drop). Leaves the plates' condim as the last edge set them."""
+    m = sim.m
+    dt = float(m.opt.timestep)
+    N = ctrl.shape[0] - 1
+    J, F = len(sim.hand_dof), len(sim.plate_geom)
+    sliding_mode = np.asarray(plan["mode"], bool)  # (E, F)
+    scratch = _Scratch.empty(sim)
+    last_fn = np.zeros(F)
+    cur_edge = -1
+    slides = np.zeros(F, bool)
+    for n in range(N):
+        e = int(edge[n])
+        if e != cur_edge:
+            cur_edge = e
+            slides = sliding_mode[e]
+            for i in range(F):
+                m.geom_condim[sim.plate_geom[i]] = 1 if slides[i] else 3
+        _contacts(mujoco, sim, d, rec, n, slides, last_fn, s.slip_regularisation, scratch)
+        last_fn = rec.normal_force[n].copy()
+        d.ctrl[:] = ctrl[n]
+        mujoco.mj_step(m, d)
+        rec.torque[n] = d.actuator_force[:J] + d.actuator_force[J:]
+        rec.state(n + 1, sim, d)
+        if (
+            not np.all(np.isfinite(rec.pos[n + 1]))
+            or np.linalg.norm(rec.pos[n + 1] - x_plan[n + 1]) > s.drop_distance
+        ):
+            return n + 1, (n + 1) * dt
+    return N, None
+
+
+@dataclasses.dataclass
+class _Scratch:
+    """Work arrays of :func:`_contacts`, allocated once per replay: the finger of each plate
+    geom, point Jacobians (3, nv) on the object and on a finger, MuJoCo's contact force (6,)."""
+
+    finger_of_geom: dict[int, int]
+    jac_o: np.ndarray
+    jac_f: np.ndarray
+    f6: np.ndarray
+
+    @classmethod
+    def empty(cls, sim: SimModel) -> _Scratch:
+        nv = sim.m.nv
+        return cls(
+            finger_of_geom={int(g): i for i, g in enumerate(sim.plate_geom)},
+            jac_o=np.zeros((3, nv)),
+            jac_f=np.zeros((3, nv)),
+            f6=np.zeros(6),
+        )
+
+
+def _contacts(
+    mujoco, sim: SimModel, d, rec: _Record, n: int, slides, last_fn, v_eps: float, w: _Scratch
+) -> None:
+    """The plate-object contacts of the current state into step ``n`` of ``rec`` (forces,
+    points, slip speeds), and the explicit Coulomb friction of the sliding plates (``slides``
+    (F,) bool) on ``d.qfrc_applied``: ``f_t = -mu f_n v_t / sqrt(|v_t|^2 + v_eps^2)``, ``f_n``
+    the previous step's normal force ``last_fn`` (F,), as an equal and opposite pair on the
+    object and the finger."""
+    m = sim.m
+    ogeom, obody = sim.object_geom, sim.object_body
+    d.qfrc_applied[:] = 0.0
+    for ci in range(d.ncon):
+        con = d.contact[ci]
+        g1, g2 = int(con.geom1), int(con.geom2)
+        if g1 == ogeom and g2 in w.finger_of_geom:
+            i, sign = w.finger_of_geom[g2], -1.0
+        elif g2 == ogeom and g1 in w.finger_of_geom:
+            i, sign = w.finger_of_geom[g1], 1.0
+        else:
+            continue
+        mujoco.mj_contactForce(m, d, ci, w.f6)
+        frame = con.frame.reshape(3, 3)
+        f_obj = sign * (frame.T @ w.f6[:3])  # force of the plate on the object
+        normal = sign * frame[0]  # into the object
+        p = con.pos.copy()
+        mujoco.mj_jac(m, d, w.jac_o, None, p, obody)
+        mujoco.mj_jac(m, d, w.jac_f, None, p, sim.finger_body[i])
+        v = (w.jac_o - w.jac_f) @ d.qvel
+        vt = v - (v @ normal) * normal
+        speed = float(np.linalg.norm(vt))
+        rec.touching[n, i] = True
+        rec.normal_force[n, i] += w.f6[0]
+        rec.force[n, i] += f_obj
+        rec.contact_point[n, i] = p
+        rec.slip[n, i] = max(rec.slip[n, i], speed)
+        if slides[i] and last_fn[i] > 0:
+            ft = -sim.mu * last_fn[i] * vt / math.sqrt(speed * speed + v_eps * v_eps)
+            rec.force[n, i] += ft
+            mujoco.mj_applyFT(m, d, ft, np.zeros(3), p, obody, d.qfrc_applied)
+            mujoco.mj_applyFT(m, d, -ft, np.zeros(3), p, int(sim.finger_body[i]), d.qfrc_applied)
+
+
+def _interp_positions(plan: dict, times: np.ndarray) -> np.ndarray:
+    t, x = plan["t"], plan["object_pos"]
+    return np.stack([np.interp(times, t, x[:, a]) for a in range(3)], axis=1)
