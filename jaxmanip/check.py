@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import dynamics, ellipsoid
+from .collision import plate_distances
 from .contact import ROLLING, SLIDING, mode_name
 from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
 from .io.planfile import plan_model
@@ -193,6 +194,48 @@ def _finger_jacobians(model: HandModel, Rk, pk, ck) -> list[jax.Array]:
     ]
 
 
+# The per-sample kernels of the checks, jitted once for the module: the hand model is an
+# argument (a pytree: its arrays traced, its static fields in the cache key), so checking a
+# second plan of the same hand compiles nothing again.
+
+
+@jax.jit
+def _link_frames(model: HandModel, q):
+    """(K, J) -> the link frames (K, L, 3, 3), (K, L, 3) and the plate frames of each sample."""
+    Rl, pl = jax.vmap(lambda qq: forward_kinematics(model, qq))(q)
+    frame, face = jax.vmap(lambda a, b: plate_frames(model, a, b))(Rl, pl)
+    return Rl, pl, frame, face
+
+
+@jax.jit
+def _finger_velocities(model: HandModel, Rl, pl, c, qd):
+    """(K, F, 3) the velocity of each finger's point at its contact, ``J_i qd``."""
+
+    def one(Rk, pk, ck, qdk):
+        return jnp.stack([J @ qdk for J in _finger_jacobians(model, Rk, pk, ck)])
+
+    return jax.vmap(one)(Rl, pl, c, qd)
+
+
+@jax.jit
+def _hand_torque(model: HandModel, g, q, qd, qdd, Rl, pl, c, f):
+    """(K, J) ``M qdd + C qd + g_H + sum J_i^T f_i`` per sample."""
+
+    def one(qk, qdk, qddk, Rk, pk, ck, fk_):
+        tau0 = dynamics.inverse_dynamics(model, qk, qdk, qddk, g)
+        for i, J in enumerate(_finger_jacobians(model, Rk, pk, ck)):
+            tau0 = tau0 + J.T @ fk_[i]
+        return tau0
+
+    return jax.vmap(one)(q, qd, qdd, Rl, pl, c, f)
+
+
+@jax.jit
+def _plate_distances(model: HandModel, Rl, pl):
+    """(K, P) the distances between the plates of different fingers, per sample."""
+    return jax.vmap(lambda a, b: plate_distances(model, a, b))(Rl, pl)
+
+
 def _plan_samples(plan: dict) -> PlanSamples:
     """The shared samples of ``plan`` (call inside ``jax.enable_x64``)."""
     cfg, model = plan_model(plan)
@@ -201,12 +244,7 @@ def _plan_samples(plan: dict) -> PlanSamples:
     c, n, f = plan["contact_point"], plan["contact_normal"], plan["contact_force"]
     qd = plan["qd"]
     radii = np.asarray(cfg.object.radii)
-    fk = jax.jit(jax.vmap(lambda qq: forward_kinematics(model, qq)))
-    Rl, pl = (np.asarray(a) for a in fk(jnp.asarray(plan["q"])))
-    frame, face = (
-        np.asarray(a)
-        for a in jax.vmap(lambda a, b: plate_frames(model, a, b))(jnp.asarray(Rl), jnp.asarray(pl))
-    )
+    Rl, pl, frame, face = (np.asarray(a) for a in _link_frames(model, jnp.asarray(plan["q"])))
     r = c - x[:, None, :]
     fn = np.einsum("kfa,kfa->kf", f, n)
     ft = f - fn[..., None] * n
@@ -214,14 +252,7 @@ def _plan_samples(plan: dict) -> PlanSamples:
     w_obj = angular_velocity(R, t, edge)
     v_o = v_obj[:, None, :] + np.cross(w_obj[:, None, :], r)
 
-    def finger_vel(Rk, pk, ck, qdk):
-        return jnp.stack([J @ qdk for J in _finger_jacobians(model, Rk, pk, ck)])
-
-    v_rel = v_o - np.asarray(
-        jax.jit(jax.vmap(finger_vel))(
-            jnp.asarray(Rl), jnp.asarray(pl), jnp.asarray(c), jnp.asarray(qd)
-        )
-    )
+    v_rel = v_o - np.asarray(_finger_velocities(model, *(jnp.asarray(a) for a in (Rl, pl, c, qd))))
     v_n = np.einsum("kfa,kfa->kf", v_rel, n)
     return PlanSamples(
         plan=plan,
@@ -432,19 +463,11 @@ def _check_object_newton_euler(s: PlanSamples) -> Check:
 
 def _hand_torques(s: PlanSamples, qdd_list) -> list[np.ndarray]:
     """(K, J) ``M qdd + C qd + g_H + sum J_i^T f_i`` for each qdd (K, J) of ``qdd_list``."""
-    model, g = s.model, jnp.asarray(s.g)
-
-    def hand_tau(qk, qdk, qddk, Rk, pk, ck, fk_):
-        tau0 = dynamics.inverse_dynamics(model, qk, qdk, qddk, g)
-        for i, J in enumerate(_finger_jacobians(model, Rk, pk, ck)):
-            tau0 = tau0 + J.T @ fk_[i]
-        return tau0
-
-    hand_tau_k = jax.jit(jax.vmap(hand_tau))
+    g = jnp.asarray(s.g)
+    q, qd = jnp.asarray(s.q), jnp.asarray(s.qd)
     others = tuple(jnp.asarray(v) for v in (s.Rl, s.pl, s.c, s.f))
     return [
-        np.asarray(hand_tau_k(jnp.asarray(s.q), jnp.asarray(s.qd), jnp.asarray(a_), *others))
-        for a_ in qdd_list
+        np.asarray(_hand_torque(s.model, g, q, qd, jnp.asarray(a_), *others)) for a_ in qdd_list
     ]
 
 
@@ -475,16 +498,13 @@ def _check_hand_dynamics(s: PlanSamples) -> Check:
 def _check_clearance(s: PlanSamples) -> Check:
     """DESIGN section 4: plates of different fingers (exact face distances), the point samples
     of the links between fingers and against the object, as the planner checks."""
-    from .collision import plate_distances
     from .params import body_points
 
     model, Rl, pl = s.model, s.Rl, s.pl
     clr = s.cfg.contact.clearance
-    d_plates = np.asarray(
-        jax.jit(jax.vmap(lambda a, b: plate_distances(model, a, b)))(
-            jnp.asarray(Rl), jnp.asarray(pl)
-        )
-    ).reshape(len(s.t), -1)
+    d_plates = np.asarray(_plate_distances(model, jnp.asarray(Rl), jnp.asarray(pl))).reshape(
+        len(s.t), -1
+    )
     links, pts_local, finger, on_obj, between = body_points(model)
     pts = np.einsum("kpab,pb->kpa", Rl[:, links], pts_local) + pl[:, links]
     ia, ib = np.nonzero(
