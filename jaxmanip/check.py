@@ -6,7 +6,8 @@ sampled poses and joint velocities inside each edge (:func:`sample_derivative`; 
 uses five-sample ones), and the physics is re-evaluated from them (contact on both surfaces and
 inside the plate, cones, no slip for rolling, slip-opposing friction for sliding, Newton-Euler
 of the object, eq. 11 for the hand, clearance between fingers and of the links from the object,
-limits, continuity at subgoals, counts). One line per check; any failure -> exit 1.
+limits, continuity at subgoals, the config's start and goal, counts). One line per check; any
+failure -> exit 1.
 
 Eq. (11) is checked relative to the torques, per sample: ``|tau - tau_ref| <= hand_dynamics_rtol
 |tau_ref| + 2 u``, where tau_ref takes qdd from the seven-sample differences and u, the
@@ -341,6 +342,40 @@ def _check_continuity(s: PlanSamples) -> Check:
     )
 
 
+def _check_start_and_goal(s: PlanSamples) -> Check:
+    """The path's first node is the config's X_init and its last X_goal, or a pose inside
+    ``planner.goal_tolerance`` of it (mm and deg, both). X_goal from the config's goal keys
+    (:func:`jaxmanip.task.goal_pose`), relative to ``task.init_position`` or, where the config
+    leaves that to the grasp solve, to the plan's first node."""
+    import dataclasses as dc
+
+    from .task import goal_pose, initial_pose
+
+    cfg, tol = s.cfg, TOL["continuity"]
+    nodes_pos, nodes_rot = s.plan["nodes_pos"], s.plan["nodes_rot"]
+    if cfg.task.init_position is None:
+        init = tuple(float(v) for v in nodes_pos[0])
+        cfg = dc.replace(cfg, task=dc.replace(cfg.task, init_position=init))
+    x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
+    xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
+    bad = []
+    if not (np.allclose(nodes_pos[0], x0, atol=tol) and np.allclose(nodes_rot[0], R0, atol=tol)):
+        bad.append("the path does not start at X_init")
+    d = float(np.linalg.norm(nodes_pos[-1] - xg))
+    cos = np.clip((np.trace(Rg.T @ nodes_rot[-1]) - 1.0) / 2.0, -1.0, 1.0)
+    ang = float(np.degrees(np.arccos(cos)))
+    mm, deg = cfg.planner.goal_tolerance
+    exact = np.allclose(nodes_pos[-1], xg, atol=tol) and np.allclose(nodes_rot[-1], Rg, atol=tol)
+    region = (mm > 0 or deg > 0) and d <= 1e-3 * mm and ang <= deg
+    if not (exact or region):
+        bad.append(
+            f"the path ends {1e3 * d:.3g} mm, {ang:.3g} deg from X_goal "
+            f"(planner.goal_tolerance {mm:g} mm, {deg:g} deg)"
+        )
+    where = "X_goal" if exact else f"{1e3 * d:.2f} mm, {ang:.2f} deg from X_goal"
+    return _result("start and goal", not bad, "; ".join(bad) or f"from X_init to {where}")
+
+
 def _check_contact_on_object(s: PlanSamples) -> Check:
     lvl = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(s.c_local)))
     return _result(
@@ -554,6 +589,7 @@ def _check_torque_limits(s: PlanSamples) -> Check:
 _CHECKS: tuple[Callable[[PlanSamples], Check], ...] = (
     _check_counts,
     _check_continuity,
+    _check_start_and_goal,
     _check_contact_on_object,
     _check_contact_on_plate,
     _check_contact_inside_plate,

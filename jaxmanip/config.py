@@ -137,6 +137,11 @@ class PlannerSection:
     sampling: str = _field("choice", choices=("paper", "geodesic"), default="paper")
     # try X_new -> X_goal only from subgoals within this rho of the goal; 0: from every one
     connect_radius: float = _nonneg(default=0.0)
+    # stop once the tree's node nearest to X_goal (by rho) has not improved over this many
+    # candidates (stop reason "stalled"); 0: never
+    stall_candidates: int = _field("int", lo=0, default=0)
+    # [mm, deg]: a subgoal this close to X_goal (both) ends the search there; 0, 0: X_goal exactly
+    goal_tolerance: tuple = _nonneg("floats", n=2, default=(0.0, 0.0))
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

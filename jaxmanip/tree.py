@@ -49,7 +49,10 @@ STOP_REASONS = {
     "goal": "the goal was reached",
     "max_iterations": "planner.max_iterations candidates were tried",
     "capacity": "the tree is full (planner.capacity nodes)",
+    "stalled": "the tree came no closer to X_goal over planner.stall_candidates candidates",
 }
+# the goal regions success is also reported at (PlanResult.diagnosis: "within"), beside exact
+TOLERANCES = {"2 mm / 2 deg": (0.002, 2.0), "5 mm / 5 deg": (0.005, 5.0)}
 STAGES = ("near -> rand", "-> goal")  # candidate edges; edges to X_goal (Fig. 4 lines 1, 6)
 
 
@@ -85,7 +88,10 @@ class PlanResult:
     ``parent (n,)`` (-1 for the root), ``node_mode (n,)`` (mode index of the edge into the node).
     ``path``: the solution's edges in order (:class:`~jaxmanip.path.PathEdge`: the chosen
     mode's trajectories, T samples including both ends, its ``mode`` (F,) and ``dT``);
-    ``path_nodes``: node indices from the root to the last subgoal (then the goal).
+    ``path_nodes``: node indices from the root to the last subgoal (then the goal);
+    ``goal_node``: with ``planner.goal_tolerance``, the subgoal inside the goal region that
+    ended the search (the path's last node: ``path_nodes[-1]``); None when the path ends at
+    X_goal itself.
     """
 
     seed: int
@@ -110,6 +116,20 @@ class PlanResult:
     goal_log: list = dataclasses.field(default_factory=list)  # GoalTry, in order
     closest: dict = dataclasses.field(default_factory=dict)  # the node nearest to X_goal
     goal_grasp: dict | None = None  # jaxmanip.goal's static check, attached on failure
+    # per goal region of TOLERANCES (and "exact"): whether the tree reached it (a plan, or a
+    # node within that distance and angle of X_goal)
+    within: dict = dataclasses.field(default_factory=dict)
+    goal_node: int | None = None
+
+    @property
+    def end_pos(self) -> np.ndarray:
+        """(3,) where the path ends: X_goal, or the goal region's subgoal (``goal_node``)."""
+        return self.goal_pos if self.goal_node is None else self.nodes_pos[self.goal_node]
+
+    @property
+    def end_rot(self) -> np.ndarray:
+        """(3, 3) the orientation the path ends at (see :attr:`end_pos`)."""
+        return self.goal_rot if self.goal_node is None else self.nodes_rot[self.goal_node]
 
     @property
     def mode_sequence(self) -> list[str]:
@@ -169,13 +189,15 @@ class PlanResult:
         """Why the run stopped and what stood in its way, as plain values: ``stop`` (a key of
         :data:`STOP_REASONS`), ``rejections`` (:meth:`rejections`), ``closest`` (the tree node
         nearest to X_goal by rho, eq. 12: ``node``, ``rho``, ``distance_m``, ``angle_deg``),
-        ``goal_edges`` (edges tried to the goal) and, on failure, ``goal_grasp`` (whether X_goal
-        admits a static grasp, :func:`jaxmanip.goal.goal_grasp`)."""
+        ``goal_edges`` (edges tried to the goal), ``within`` (per goal region, "exact" and those
+        of :data:`TOLERANCES`: whether the tree reached it) and, on failure, ``goal_grasp``
+        (whether X_goal admits a static grasp, :func:`jaxmanip.goal.goal_grasp`)."""
         d = dict(
             stop=self.stop,
             rejections=self.rejections(),
             closest=dict(self.closest),
             goal_edges=len(self.goal_log) + sum(c.to_goal for c in self.candidate_log),
+            within=dict(self.within),
         )
         if self.goal_grasp is not None:
             d["goal_grasp"] = self.goal_grasp
@@ -260,6 +282,7 @@ class _Tree:
         self.goal_parts = np.zeros((capacity, 3))
         self.goal_parts[0] = parts0
         self.goal_blocked = np.zeros(capacity, bool)  # nodes already extended toward X_goal
+        self.improved_at = 0  # candidates tried when the nearest node to X_goal last improved
         self.n = 1
         self.edge_traj: dict[int, PathEdge] = {}  # node -> the edge into it
         self.candidates = 0
@@ -267,6 +290,7 @@ class _Tree:
         self.pending_goal: int | None = 0  # Fig. 4 line 1: try X_init -> X_goal first
         self.goal_edge: PathEdge | None = None
         self.goal_from: int | None = None
+        self.goal_node: int | None = None  # a subgoal inside planner.goal_tolerance
         self.log: list[Candidate] = []
         self.goal_log: list[GoalTry] = []
         self.started = time.perf_counter()
@@ -410,6 +434,17 @@ def nearest_and_steer(
         ]
     )
     return near.astype(jnp.int32), p_new, R_new, goal, reached, goal_parts
+
+
+def _within(goal_parts: np.ndarray, success: bool) -> dict:
+    """Per goal region: "exact" (a plan reached X_goal) and each of :data:`TOLERANCES`
+    (a plan, or a node whose distance and angle to X_goal are both within it); ``goal_parts``
+    (n, 3): the nodes' distance [m], angle [rad] and rho to X_goal."""
+    out = {"exact": bool(success)}
+    for name, (m, deg) in TOLERANCES.items():
+        near = (goal_parts[:, 0] <= m) & (goal_parts[:, 1] <= np.radians(deg))
+        out[name] = bool(success or near.any())
+    return out
 
 
 def _rho_parts(dist, angle, rho) -> dict:
@@ -659,11 +694,29 @@ class Planner:
                 tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.node
         else:
             self._absorb_candidate(tr, e, answer, i)
-        cfg = self.cfg.planner
-        idle = tr.pending_goal is None
-        return tr.goal_edge is not None or (
-            idle and (tr.candidates >= cfg.max_iterations or tr.n >= cfg.capacity)
-        )
+        if tr.goal_edge is not None or tr.goal_node is not None:
+            return True
+        return tr.pending_goal is None and self._stop(tr) != ""
+
+    def _in_goal_region(self, goal_parts) -> bool:
+        """Whether a pose at ``goal_parts`` (distance [m], angle [rad], rho to X_goal) is inside
+        ``planner.goal_tolerance`` (never with the default 0, 0: X_goal exactly)."""
+        mm, deg = self.cfg.planner.goal_tolerance
+        if mm <= 0 and deg <= 0:
+            return False
+        return bool(goal_parts[0] <= 1e-3 * mm and goal_parts[1] <= math.radians(deg))
+
+    def _stop(self, tr: _Tree) -> str:
+        """Why a tree with no edge to X_goal pending stops now (a key of STOP_REASONS), or ""
+        while it goes on."""
+        p = self.cfg.planner
+        if tr.n >= p.capacity:
+            return "capacity"
+        if tr.candidates >= p.max_iterations:
+            return "max_iterations"
+        if p.stall_candidates > 0 and tr.candidates - tr.improved_at >= p.stall_candidates:
+            return "stalled"
+        return ""
 
     def _absorb_candidate(self, tr: _Tree, e: CandidateEdge, answer: _BatchAnswer, i: int):
         """A candidate edge's verdict (row ``i``): logged; if reachable, the goal edge (when
@@ -684,8 +737,13 @@ class Planner:
             tr.q[k] = np.asarray(answer.res.q_B)[i]
             tr.parent[k], tr.mode[k] = e.near, answer.best[i]
             tr.edge_traj[k] = self._path_edge(answer, i, e.dT)
+            if e.goal_parts[2] < tr.goal_parts[: tr.n, 2].min():
+                tr.improved_at = tr.candidates
             tr.goal_parts[k] = e.goal_parts
             tr.n += 1
+            if self._in_goal_region(e.goal_parts):
+                tr.goal_node = k  # the search is done at this subgoal
+                return
             radius = self.cfg.planner.connect_radius
             if radius <= 0 or e.goal_parts[2] <= radius:
                 tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
@@ -719,9 +777,9 @@ class Planner:
         path: list[PathEdge] = []
         nodes: list[int] = []
         goal_edge = tr.goal_edge
-        success = goal_edge is not None
-        if goal_edge is not None:
-            k = tr.goal_from
+        success = goal_edge is not None or tr.goal_node is not None
+        if success:
+            k = tr.goal_from if goal_edge is not None else tr.goal_node
             if k is None:  # set with goal_edge
                 raise RuntimeError(f"seed {tr.seed}: a goal edge from no node (planner bug)")
             while k > 0:
@@ -729,7 +787,9 @@ class Planner:
                 k = int(tr.parent[k])
             nodes.append(0)
             nodes.reverse()
-            path = [tr.edge_traj[k] for k in nodes[1:]] + [goal_edge]
+            path = [tr.edge_traj[k] for k in nodes[1:]]
+            if goal_edge is not None:
+                path.append(goal_edge)
         n = tr.n
         return PlanResult(
             seed=tr.seed,
@@ -750,13 +810,11 @@ class Planner:
             path_nodes=nodes,
             goal_pos=self.xg,
             goal_rot=self.Rg,
-            stop=(
-                "goal"
-                if success
-                else ("capacity" if tr.n >= self.cfg.planner.capacity else "max_iterations")
-            ),
+            stop="goal" if success else (self._stop(tr) or "max_iterations"),
             goal_log=tr.goal_log,
             closest=self._closest(tr),
+            within=_within(tr.goal_parts[: tr.n], goal_edge is not None),
+            goal_node=tr.goal_node,
         )
 
 

@@ -177,7 +177,9 @@ def test_search_options_default_to_the_paper(tmp_path):
     kept = [
         ln
         for ln in text
-        if not ln.startswith(("steer_step", "goal_bias", "sampling", "connect_radius"))
+        if not ln.startswith(
+            ("steer_step", "goal_bias", "sampling", "connect_radius", "stall_candidates")
+        )
     ]
     kept = [
         ln.replace('urdf = "hands/', f'urdf = "{CFG.hand.urdf.rsplit("/hands/", 1)[0]}/hands/')
@@ -188,3 +190,4 @@ def test_search_options_default_to_the_paper(tmp_path):
     cfg = load_config(p)
     assert (cfg.planner.steer_step, cfg.planner.goal_bias) == (0.0, 0.0)
     assert (cfg.planner.sampling, cfg.planner.connect_radius) == ("paper", 0.0)
+    assert cfg.planner.stall_candidates == 0

@@ -15,7 +15,7 @@ from jaxmanip.check import check_plan
 from jaxmanip.cli import main
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.study.tasks import random_goals, with_overrides
-from jaxmanip.tree import STAGES, Planner
+from jaxmanip.tree import STAGES, TOLERANCES, Planner
 
 pytestmark = pytest.mark.slow
 
@@ -51,6 +51,43 @@ def test_failure_explained(planner):
     assert d["goal_grasp"]["feasible"] in (True, False) and d["goal_grasp"]["starts"] >= 1
     rec = r.record()
     assert rec["stop"] == "max_iterations" and rec["diagnosis"]["rejections"] == rej
+    # the goal regions, from the nodes' own poses
+    dist = np.linalg.norm(r.nodes_pos - r.goal_pos, axis=-1)
+    ang = np.degrees(np.asarray(geometry.rotation_angle(r.nodes_rot, r.goal_rot)))
+    assert d["within"]["exact"] is False
+    for name, (m, deg) in TOLERANCES.items():
+        assert d["within"][name] == bool(np.any((dist <= m) & (ang <= deg)))
+
+
+def _improvements(r) -> list[int]:
+    """The candidate counts (1-based) at which a new node came nearer to X_goal by rho than
+    every node before it, from the run's log and nodes alone (node k is the k-th reachable
+    candidate that was not X_goal itself)."""
+    rho = np.asarray(geometry.rho(r.nodes_pos, r.nodes_rot, r.goal_pos, r.goal_rot,
+                                  CFG.planner.w_p, CFG.planner.w_phi))  # fmt: skip
+    added = [i + 1 for i, c in enumerate(r.candidate_log) if c.reachable and not c.to_goal]
+    return [added[k - 1] for k in range(1, len(rho)) if rho[k] < rho[:k].min()]
+
+
+def test_a_stalled_search_stops_early(planner):
+    """planner.stall_candidates: the run stops ("stalled") exactly that many candidates after
+    its nearest node to X_goal last improved, long before max_iterations; without the key the
+    same seed draws the same candidates and goes on."""
+    over = {"planner.angle_range_deg": 180.0, "planner.max_iterations": 400}
+    stall = 12
+    planner.set_task(with_overrides(CFG, {**over, "planner.stall_candidates": stall}))
+    (r,) = planner.run([0], explain=False)
+    assert not r.success and r.stop == "stalled", (r.stop, r.candidates)
+    last = max([0, *_improvements(r)])
+    assert r.candidates - last == stall and r.candidates < 400
+    planner.set_task(with_overrides(CFG, over))
+    (full,) = planner.run([0], explain=False)
+    assert full.candidates > r.candidates
+    for a, b in zip(r.candidate_log, full.candidate_log, strict=False):
+        np.testing.assert_array_equal(a.pos, b.pos)
+        assert a.reachable == b.reachable and a.near == b.near
+    assert all(i <= last for i in _improvements(full) if i <= r.candidates)
+    planner.set_task(CFG)
 
 
 def test_full_tree_says_so():
@@ -104,6 +141,43 @@ def test_steered_plan_passes_check(planner, tmp_path):
     assert plan["meta"]["config"]["planner"]["steer_step"] == step
     failed = [c.line() for c in check_plan(plan) if not c.ok]
     assert failed == []
+
+
+def test_goal_region_ends_the_search_at_a_subgoal(planner, tmp_path):
+    """planner.goal_tolerance: the search ends at the first subgoal within it of X_goal (both
+    distance and angle), the path's last node; the plan passes check with its config and fails
+    "start and goal" alone once the tolerance is taken out of its meta."""
+    import json
+
+    mm, deg = 40.0, 15.0  # a region the paper's task reaches within a few subgoals
+    cfg = with_overrides(CFG, {"planner.goal_tolerance": [mm, deg]})
+    planner.set_task(cfg)
+    (r,) = planner.run([1], explain=False)
+    planner.set_task(CFG)
+    assert r.success and r.goal_node is not None, r.diagnosis()
+    k = r.goal_node
+    assert r.path_nodes[-1] == k and len(r.path) == len(r.path_nodes) - 1
+    dist = float(np.linalg.norm(r.nodes_pos[k] - r.goal_pos))
+    ang = float(np.degrees(geometry.rotation_angle(r.nodes_rot[k], r.goal_rot)))
+    assert dist <= 1e-3 * mm and ang <= deg
+    np.testing.assert_array_equal(r.path[-1].object_pos[-1], r.nodes_pos[k])
+    # the first subgoal inside: no node added before k is inside the region
+    d_all = np.linalg.norm(r.nodes_pos[:k] - r.goal_pos, axis=-1)
+    a_all = np.degrees(np.asarray(geometry.rotation_angle(r.nodes_rot[:k], r.goal_rot)))
+    assert not np.any((d_all <= 1e-3 * mm) & (a_all <= deg))
+    assert r.diagnosis()["within"]["exact"] is False
+    arrays = plan_arrays(r, cfg, MODEL)
+    np.testing.assert_array_equal(arrays["nodes_pos"][-1], r.nodes_pos[k])
+    path = tmp_path / "region.npz"
+    write_plan(path, arrays)
+    failed = [c.line() for c in check_plan(read_plan(path)) if not c.ok]
+    assert failed == []
+    meta = json.loads(str(arrays["meta"]))
+    meta["config"]["planner"]["goal_tolerance"] = [0.0, 0.0]
+    exact = tmp_path / "exact.npz"
+    write_plan(exact, {**arrays, "meta": np.array(json.dumps(meta))})
+    failed = [c.name for c in check_plan(read_plan(exact)) if not c.ok]
+    assert failed == ["start and goal"]
 
 
 def test_goal_bias_alone_is_the_papers_search(planner):

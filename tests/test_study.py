@@ -425,3 +425,24 @@ def test_report_cli(tmp_path):
         r = run_cli(["report", *args])
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert needle in r.stderr
+
+
+def test_diagnosis_says_stalled_and_the_regions_reached():
+    """A stalled run's diagnosis names the key and its value, and the goal regions the tree
+    reached (only those)."""
+    from jaxmanip.study.report import format_diagnosis
+    from jaxmanip.study.tasks import with_overrides
+
+    cfg = with_overrides(CFG, {"planner.stall_candidates": 40})
+    d = {
+        "stop": "stalled",
+        "closest": {"node": 3, "rho": 0.01, "distance_m": 0.004, "angle_deg": 3.0},
+        "within": {"exact": False, "2 mm / 2 deg": False, "5 mm / 5 deg": True},
+        "rejections": {},
+    }
+    text = format_diagnosis(d, cfg)
+    assert (
+        "no plan found: the tree came no closer to the goal over planner.stall_candidates = 40"
+        in (text)
+    )
+    assert "goal regions the tree reached: 5 mm / 5 deg" in text and "2 mm" not in text

@@ -42,8 +42,11 @@ def plan_arrays(result, cfg, model) -> dict:
         raise ValueError("plan_arrays needs a successful plan")
     out = path_arrays(result.path)
     nodes = result.path_nodes
-    out["nodes_pos"] = np.concatenate([result.nodes_pos[nodes], result.goal_pos[None]])
-    out["nodes_rot"] = np.concatenate([result.nodes_rot[nodes], result.goal_rot[None]])
+    # the path's nodes: the subgoals, then X_goal (or, inside planner.goal_tolerance, the
+    # subgoal that ended the search, the last of path_nodes already)
+    end = [] if result.goal_node is not None else [0]
+    out["nodes_pos"] = np.concatenate([result.nodes_pos[nodes], result.goal_pos[None][end]])
+    out["nodes_rot"] = np.concatenate([result.nodes_rot[nodes], result.goal_rot[None][end]])
     s = solver_settings(cfg)
     meta = {
         "config": cfg.to_dict(),

@@ -102,6 +102,8 @@ def format_diagnosis(d: dict, cfg) -> str:
     stop = {
         "max_iterations": f"planner.max_iterations = {p.max_iterations} candidates were tried",
         "capacity": f"the tree is full: planner.capacity = {p.capacity} nodes",
+        "stalled": f"the tree came no closer to the goal over planner.stall_candidates = "
+        f"{p.stall_candidates} candidates",
     }.get(d["stop"], STOP_REASONS.get(d["stop"], d["stop"]))
     c = d["closest"]
     lines = [
@@ -109,6 +111,9 @@ def format_diagnosis(d: dict, cfg) -> str:
         f"closest node to the goal: node {c['node']}, rho {c['rho']:.4f} "
         f"({1e3 * c['distance_m']:.1f} mm, {c['angle_deg']:.1f} deg)",
     ]
+    regions = [k for k, v in d.get("within", {}).items() if v]
+    if regions:
+        lines.append("goal regions the tree reached: " + ", ".join(regions))
     for stage, modes in d["rejections"].items():
         total = max((sum(h.values()) for h in modes.values()), default=0)
         lines.append(f"edges {stage} ({total}), per mode, by first failing check:")
