@@ -142,6 +142,12 @@ class PlannerSection:
     stall_candidates: int = _field("int", lo=0, default=0)
     # [mm, deg]: a subgoal this close to X_goal (both) ends the search there; 0, 0: X_goal exactly
     goal_tolerance: tuple = _nonneg("floats", n=2, default=(0.0, 0.0))
+    # K targets a sliding finger's re-centring may move its contact toward, each (mode, target)
+    # one more instance of REACHABLE's batch (OPTIMAL_CM keeps the cheapest feasible): the plate
+    # centre, and K - 1 points on a circle of slip_target_radius (fraction of the plate's half
+    # size less contact.plate_margin) around it; 1: the centre alone (the paper's re-centring)
+    slip_targets: int = _field("int", lo=1, default=1)
+    slip_target_radius: float = _field("float", lo=0.0, hi=1.0, default=0.5)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -242,7 +248,7 @@ class Config:
 
 # The keys that decide the compiled programs' shapes: configs differing in one need another
 # planner (Planner.set_task refuses them; a study starts a planner per value).
-SHAPE_KEYS = ("trajectory.steps", "planner.capacity", "hand.urdf")
+SHAPE_KEYS = ("trajectory.steps", "planner.capacity", "planner.slip_targets", "hand.urdf")
 
 
 def config_value(cfg: Config, key: str) -> Any:

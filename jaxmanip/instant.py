@@ -72,6 +72,8 @@ class LocalPlannerParams:
       gap_tol, plate_margin, clearance, rank_tol: check tolerances [m, m, m, -]
       effort_scale: the torque check's limit, ``(1 - hand.effort_margin)`` times the efforts
       baumgarte [1/s], recentre_gain [1/s], recentre_damping [m^2]
+      slip_targets (K, F, 2) [m]: where a sliding finger's re-centring moves its contact, in
+      plate coordinates (row 0 the plate centre; ``planner.slip_targets`` K)
       solver: friction.SolverSettings
       body_points (P, 3): sample points on the links, in their link frames
     Static:
@@ -95,6 +97,7 @@ class LocalPlannerParams:
     baumgarte: jnp.ndarray
     recentre_gain: jnp.ndarray
     recentre_damping: jnp.ndarray
+    slip_targets: jnp.ndarray
     solver: friction.SolverSettings
     body_points: jnp.ndarray
     steps: int = static()
@@ -183,7 +186,7 @@ class StepVerdict(NamedTuple):
 
 @jax.jit
 def velocity_field(
-    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t, xi=None
+    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t, xi=None, target=None
 ) -> tuple[jnp.ndarray, Instant]:
     """The joint velocity field of one mode along one edge: qd = v(q, t) (eqs. 3-5).
 
@@ -196,7 +199,9 @@ def velocity_field(
       model: the hand; params: :class:`LocalPlannerParams`; edge: one :class:`Edge` (no batch
       axis); mode (F,) int (0 rolling, 1 sliding); q (J,) float; t () float in [0, dT]; xi
       (3,) or None: the edge's rotation vector (:func:`jaxmanip.geometry.edge_rotation`),
-      computed here when None (:func:`integrate_and_check` computes it once per edge).
+      computed here when None (:func:`integrate_and_check` computes it once per edge); target
+      (F, 2) or None: where the sliding fingers' re-centring moves their contacts on the plates
+      (a row of ``params.slip_targets``; None: the plate centres).
     Returns:
       (qd (J,) of q's dtype, :class:`Instant`: the contacts, G_A (6, 3F), J_A (3F, J) and the
       object state at t, which :func:`check_instant` reuses).
@@ -226,8 +231,8 @@ def velocity_field(
     AtKinv_bA = A.T @ Kinv_bA  # one product for both: A^T K^-1 [mask b | A]
     qd0 = AtKinv_bA[:, 0]
     P = jnp.eye(q.shape[0], dtype=dt) - AtKinv_bA[:, 1:]  # null-space projector
-    # secondary task, sliding fingers only: move the contact on the plate toward its centre,
-    # d(uv)/dt = -k(t) uv, with the exact plate-coordinate kinematics (the contact also moves
+    # secondary task, sliding fingers only: move the contact on the plate toward its centre
+    # (or its slip target), d(uv)/dt = -k(t) (uv - target), with the exact plate-coordinate kinematics (the contact also moves
     # across the plate as the object turns relative to it: feed that forward)
     sliding = (jnp.asarray(mode) == SLIDING).astype(dt)
     s2 = jnp.repeat(sliding, 2)
@@ -235,7 +240,8 @@ def velocity_field(
     # (2F, J) and (2F,), in closed form from the kinematics at hand (contact.py)
     J_uv, duv_dt = plate_coordinate_rates(model, params.radii, cs, X.pos, X.rot, X.vel, X.omega)
     gain = params.recentre_gain * profile
-    b2 = s2 * (-gain * cs.uv.reshape(-1) - duv_dt - J_uv @ qd0)
+    uv = cs.uv if target is None else cs.uv - target
+    b2 = s2 * (-gain * uv.reshape(-1) - duv_dt - J_uv @ qd0)
     JN = (J_uv * s2[:, None]) @ P
     K2 = JN @ JN.T + params.recentre_damping * jnp.eye(2 * F, dtype=dt)
     qd = qd0 + JN.T @ spd_solve(K2, b2)

@@ -46,6 +46,7 @@ from . import friction
 from ._pytree import pytree_dataclass
 from ._pytree import replace as _replace
 from .collision import plates_clear
+from .contact import SLIDING
 from .geometry import edge_rotation, edge_times, edge_trajectory
 from .hand import HandModel
 
@@ -136,6 +137,50 @@ def _pairs(params, edges: Edge):
     return jax.tree.map(rep, edges), jnp.tile(modes, (E, 1))
 
 
+def slip_choices(params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (mode, slip target) choices of one edge, host-side and static: a mode with a
+    sliding finger once per target of ``params.slip_targets`` (K), an all-rolling mode once.
+    Returns ``(mode_of (P,), target_of (P,), of_mode (N, K))``: each choice's mode and target
+    index, and each mode's choices (padded with its first)."""
+    K = params.slip_targets.shape[0]
+    mode_of: list[int] = []
+    target_of: list[int] = []
+    of_mode: list[list[int]] = []
+    for m, mode in enumerate(params.modes):
+        n = K if any(int(x) == SLIDING for x in mode) else 1
+        first = len(mode_of)
+        mode_of += [m] * n
+        target_of += list(range(n))
+        of_mode.append([first + k for k in range(n)] + [first] * (K - n))
+    return np.array(mode_of), np.array(target_of), np.array(of_mode)
+
+
+def _choices(params, edges: Edge):
+    """Flatten (E edges) x (P choices, :func:`slip_choices`) into B = E P instances:
+    (edge (B,), mode (B, F), target (B, F, 2))."""
+    mode_of, target_of, _ = slip_choices(params)
+    P, E = len(mode_of), edges.q_A.shape[0]
+    modes = jnp.asarray(np.array(params.modes, dtype=np.int32)[mode_of])
+    rep = lambda a: jnp.repeat(a, P, axis=0)  # noqa: E731
+    target = jnp.tile(params.slip_targets[target_of], (E, 1, 1))
+    return jax.tree.map(rep, edges), jnp.tile(modes, (E, 1)), target
+
+
+def _best_choice(params, per: InstanceResult, E: int) -> InstanceResult:
+    """Per mode, its best (mode, slip target) choice of ``per`` (leading axis E P): the
+    cheapest feasible, else the one that failed last (the first of those). Leading axis E N."""
+    _, _, of_mode = slip_choices(params)
+    per = jax.tree.map(lambda a: a.reshape(E, -1, *a.shape[1:]), per)  # (E, P, ...)
+    idx = jnp.asarray(of_mode)  # (N, K)
+    cost, ff = per.cost[:, idx], per.first_fail[:, idx]  # (E, N, K)
+    late = jnp.argmax(ff, axis=-1)
+    k = jnp.where(jnp.any(per.feasible[:, idx], axis=-1), jnp.argmin(cost, axis=-1), late)
+    sel = idx[jnp.arange(idx.shape[0])[None, :], k]  # (E, N) choice index
+    pick = jax.vmap(lambda a, s: a[s])  # per edge: (P, ...) at (N,)
+    out = jax.tree.map(lambda a: pick(a, sel), per)
+    return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), out)
+
+
 @pytree_dataclass
 class SampleBuffers:
     """Per-sample trajectories of B instances, Tp padded samples (sample s at index s + LAG).
@@ -203,13 +248,15 @@ class InstanceResult:
 class Instances:
     """The B instances and what stays fixed along their edges: edge :class:`Edge` (B,); mode
     (B, F) int; denom () T - 1 in the edges' dtype (sample i at ``t = dT (i / denom)``); h (B,)
-    the step dT / (T - 1); xi (B, 3) the edges' rotation vectors."""
+    the step dT / (T - 1); xi (B, 3) the edges' rotation vectors; target (B, F, 2) the slip
+    targets of the sliding fingers' re-centring, or None (the plate centres: one target)."""
 
     edge: Edge
     mode: jnp.ndarray
     denom: jnp.ndarray
     h: jnp.ndarray
     xi: jnp.ndarray
+    target: jnp.ndarray | None = None
 
 
 @pytree_dataclass
@@ -265,12 +312,13 @@ class ChunkTrace:
     active: jnp.ndarray
 
 
-def instances(params: LocalPlannerParams, edge: Edge, mode) -> Instances:
-    """The :class:`Instances` of edge :class:`Edge` (B,) and mode (B, F)."""
+def instances(params: LocalPlannerParams, edge: Edge, mode, target=None) -> Instances:
+    """The :class:`Instances` of edge :class:`Edge` (B,), mode (B, F) and slip target
+    (B, F, 2) or None."""
     denom = jnp.asarray(params.steps - 1, edge.q_A.dtype)
     h = edge.dT * (1 / denom)  # = t[1] - t[0]
     xi = edge_rotation(edge.R_A, edge.R_B)
-    return Instances(edge=edge, mode=mode, denom=denom, h=h, xi=xi)
+    return Instances(edge=edge, mode=mode, denom=denom, h=h, xi=xi, target=target)
 
 
 def initial_state(model: HandModel, params: LocalPlannerParams, b: Instances) -> ChunkLoopState:
@@ -302,7 +350,11 @@ def integrate_chunk(model, params: LocalPlannerParams, b: Instances, q, i0) -> I
     from sample i0 () int32 at q (B, J) to i0 + C, a scan over the C samples, keeping qd =
     v(q, t) and the kinematics at every sample."""
     e, h, dt = b.edge, b.h, b.edge.q_A.dtype
-    vel = jax.vmap(lambda e, m, q, t, xi: velocity_field(model, params, e, m, q, t, xi))
+    if b.target is None:  # the plate centres: the program of one target
+        vel = jax.vmap(lambda e, m, q, t, xi: velocity_field(model, params, e, m, q, t, xi))
+    else:
+        field = jax.vmap(lambda e, m, q, t, xi, g: velocity_field(model, params, e, m, q, t, xi, g))
+        vel = lambda e, m, q, t, xi: field(e, m, q, t, xi, b.target)  # noqa: E731
 
     def step(q, i):
         t = e.dT * (i.astype(dt) / b.denom)  # (B,): edge_times' t[i]
@@ -412,7 +464,7 @@ def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: Ch
 
 
 def integrate_and_check(
-    model: HandModel, params: LocalPlannerParams, edge: Edge, mode
+    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, target=None
 ) -> InstanceResult:
     """Every (edge, mode) instance at once (leading axis B), chunk by chunk.
 
@@ -425,7 +477,8 @@ def integrate_and_check(
     sample s at index s + LAG.
 
     Args:
-      model, params; edge: :class:`Edge` with leading axis B; mode (B, F) int.
+      model, params; edge: :class:`Edge` with leading axis B; mode (B, F) int; target
+      (B, F, 2) the sliding fingers' slip targets, or None (the plate centres).
     Returns:
       :class:`InstanceResult` with leading axis B: the verdict of every instance (Fig. 5's
       INVERSE_PROBLEM over its T steps), its cost (eq. 20) and trajectories.
@@ -435,7 +488,7 @@ def integrate_and_check(
     answer: :func:`instance_result`.
     """
     K = _chunks(params)[1]
-    b = instances(params, edge, mode)
+    b = instances(params, edge, mode, target)
     s = jax.lax.while_loop(
         lambda s: jnp.any(s.alive) & (s.k < K),
         lambda s: chunk_step(model, params, b, s)[0],
@@ -481,8 +534,11 @@ def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> Reac
     """
     E = edges.q_A.shape[0]
     N = len(params.modes)
-    edge_b, mode_b = _pairs(params, edges)
-    per = integrate_and_check(model, params, edge_b, mode_b)
+    if params.slip_targets.shape[0] == 1:  # the plate centres: one instance per mode
+        edge_b, mode_b = _pairs(params, edges)
+        per = integrate_and_check(model, params, edge_b, mode_b)
+    else:  # every (mode, slip target), then each mode's best
+        per = _best_choice(params, integrate_and_check(model, params, *_choices(params, edges)), E)
     per = jax.tree.map(lambda a: a.reshape(E, N, *a.shape[1:]), per)
     reachable_ = jnp.any(per.feasible, axis=1)
     best = jnp.where(reachable_, jnp.argmin(per.cost, axis=1), 0)

@@ -112,6 +112,7 @@ def params_from_config(
         baumgarte=f(20.0),
         recentre_gain=f(cfg.planner.recentre_gain),
         recentre_damping=f(1e-3),
+        slip_targets=f(slip_targets(cfg, model)),
         solver=solver_settings(cfg, dtype),
         body_points=f(local),
         steps=T,
@@ -121,6 +122,20 @@ def params_from_config(
         object_points=tuple(int(i) for i in np.nonzero(on_obj)[0]),
         finger_pairs=tuple(pairs),
     )
+
+
+def slip_targets(cfg, model: HandModel) -> np.ndarray:
+    """(K, F, 2) [m] the slip targets of ``planner.slip_targets`` K and
+    ``planner.slip_target_radius`` r: row 0 every plate's centre, row k >= 1 the point at angle
+    2 pi (k - 1) / (K - 1) on the ellipse r (plate half size less ``contact.plate_margin``)
+    around it, in each finger's plate coordinates (u, v). Host-side (numpy float64)."""
+    K, r = cfg.planner.slip_targets, cfg.planner.slip_target_radius
+    half = np.asarray(model.plate_size, np.float64)[:, :2] / 2 - cfg.contact.plate_margin
+    out = np.zeros((K, model.n_fingers, 2))
+    for k in range(1, K):
+        a = 2 * np.pi * (k - 1) / (K - 1)
+        out[k] = r * half * np.array([np.cos(a), np.sin(a)])
+    return out
 
 
 def solver_settings(cfg, dtype=jnp.float64) -> friction.SolverSettings:

@@ -178,7 +178,15 @@ def test_search_options_default_to_the_paper(tmp_path):
         ln
         for ln in text
         if not ln.startswith(
-            ("steer_step", "goal_bias", "sampling", "connect_radius", "stall_candidates")
+            (
+                "steer_step",
+                "goal_bias",
+                "sampling",
+                "connect_radius",
+                "stall_candidates",
+                "slip_targets",
+                "slip_target_radius",
+            )
         )
     ]
     kept = [
@@ -190,4 +198,4 @@ def test_search_options_default_to_the_paper(tmp_path):
     cfg = load_config(p)
     assert (cfg.planner.steer_step, cfg.planner.goal_bias) == (0.0, 0.0)
     assert (cfg.planner.sampling, cfg.planner.connect_radius) == ("paper", 0.0)
-    assert cfg.planner.stall_candidates == 0
+    assert cfg.planner.stall_candidates == 0 and cfg.planner.slip_targets == 1
