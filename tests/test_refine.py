@@ -29,6 +29,7 @@ from jaxmanip.io.planfile import (
 )
 from jaxmanip.path import switches
 from jaxmanip.refine import Refiner, RefineSettings, margins, path_of_plan, refined_arrays
+from jaxmanip.study.tasks import with_overrides
 
 E = 4
 SPLIT = 3
@@ -39,9 +40,10 @@ def refiner():
     return Refiner(CFG, MODEL, batch=E)
 
 
-def _plan(refiner, nodes_pos, nodes_rot, q0):
+def _plan(refiner, nodes_pos, nodes_rot, q0, cfg=CFG):
     """A plan file's arrays (meta as plan_arrays writes it, without the tree) for the path
-    through the given nodes, 1 s per edge, each edge from the hand state the last reached."""
+    through the given nodes, 1 s per edge, each edge from the hand state the last reached;
+    ``cfg``: the task in its meta (its goal the path's last node)."""
     m = len(nodes_pos) - 1
     dT = np.ones((1, m))
     cost, outs = refiner.evaluate(nodes_pos[None], nodes_rot[None], dT, q0)
@@ -51,8 +53,8 @@ def _plan(refiner, nodes_pos, nodes_rot, q0):
     arrays["nodes_pos"], arrays["nodes_rot"] = path.nodes_pos, path.nodes_rot
     seq = path.mode_sequence
     meta = dict(
-        config=CFG.to_dict(),
-        model=model_meta(CFG, MODEL),
+        config=cfg.to_dict(),
+        model=model_meta(cfg, MODEL),
         seed=0,
         edges=m,
         mode_sequence=seq,
@@ -75,7 +77,14 @@ def split_plan(refiner):
     f = np.linspace(0.0, 1.0, SPLIT + 1)
     pos = x0 + f[:, None] * dp
     rot = np.stack([R0 @ np.asarray(geometry.so3_exp(jnp.asarray(s * rotvec))) for s in f])
-    plan, path = _plan(refiner, pos, rot, np.asarray(g.q))
+    # the task of the plan's meta: its goal is where the split path ends (jaxmanip check holds a
+    # plan to its config's goal)
+    goal = {
+        "task.goal_axis": list(k),
+        "task.goal_angle_deg": 5.0,
+        "task.goal_translation": list(dp),
+    }
+    plan, path = _plan(refiner, pos, rot, np.asarray(g.q), with_overrides(CFG, goal))
     return plan, path
 
 
