@@ -69,8 +69,8 @@ from jaxmanip import friction  # noqa: E402
 from jaxmanip.collision import plate_pairs  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.local_planner import (  # noqa: E402
+    _choices,
     _chunks,
-    _pairs,
     batch_force_problems,
     batch_geometric_checks,
     check_instant,
@@ -105,7 +105,7 @@ def capture(model, params, edges):
     chunk's ``ChunkTrace`` (leading axis K) and the verdicts of the last state. The chunks it
     runs while some instance is alive see exactly the real call's values (after that every
     instance keeps its state, as in the real loop)."""
-    edge, mode = _pairs(params, edges)
+    edge, mode, _ = _choices(params, edges)
     b = instances(params, edge, mode)
     K = _chunks(params)[1]
     step = lambda s, _: chunk_step(model, params, b, s)  # noqa: E731
@@ -309,7 +309,7 @@ def stage_programs(model, params, edges, rec, with_checks, row: dict):
     """Every stage as its own compiled program on the recorded inputs ``rec`` (K' chunks):
     (facts per stage, a timed call per stage, the outputs the flop count needs)."""
     kf, C_ = row["chunks_run"], params.chunk
-    bi = instances(params, *_pairs(params, edges))
+    bi = instances(params, *_choices(params, edges)[:2])
     B, S = bi.h.shape[0], kf * C_  # instances, samples integrated
     per_sample = lambda a: jnp.swapaxes(a, 1, 2).reshape(S, B, -1)  # noqa: E731  (K', B, C, J)
     q_s, qd_s = per_sample(rec.chunk.q), per_sample(rec.chunk.qd)  # (S, B, J)

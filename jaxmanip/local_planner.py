@@ -128,15 +128,6 @@ def _chunks(params):
     return C, K, K * C
 
 
-def _pairs(params, edges: Edge):
-    """Flatten (E edges) x (N modes) into B = E N instances: (edge (B,), mode (B, F))."""
-    modes = jnp.asarray(np.array(params.modes, dtype=np.int32))
-    N = modes.shape[0]
-    E = edges.q_A.shape[0]
-    rep = lambda a: jnp.repeat(a, N, axis=0)  # noqa: E731
-    return jax.tree.map(rep, edges), jnp.tile(modes, (E, 1))
-
-
 def slip_choices(params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The (mode, slip target) choices of one edge, host-side and static: a mode with a
     sliding finger once per target of ``params.slip_targets`` (K), an all-rolling mode once.
@@ -157,7 +148,8 @@ def slip_choices(params) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _choices(params, edges: Edge):
     """Flatten (E edges) x (P choices, :func:`slip_choices`) into B = E P instances:
-    (edge (B,), mode (B, F), target (B, F, 2))."""
+    (edge (B,), mode (B, F), target (B, F, 2)); with one slip target, P = N: (edge, mode)
+    pairs in mode order."""
     mode_of, target_of, _ = slip_choices(params)
     P, E = len(mode_of), edges.q_A.shape[0]
     modes = jnp.asarray(np.array(params.modes, dtype=np.int32)[mode_of])
@@ -534,11 +526,11 @@ def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> Reac
     """
     E = edges.q_A.shape[0]
     N = len(params.modes)
-    if params.slip_targets.shape[0] == 1:  # the plate centres: one instance per mode
-        edge_b, mode_b = _pairs(params, edges)
+    edge_b, mode_b, target_b = _choices(params, edges)
+    if params.slip_targets.shape[0] == 1:  # the plate centres: no target, one choice per mode
         per = integrate_and_check(model, params, edge_b, mode_b)
     else:  # every (mode, slip target), then each mode's best
-        per = _best_choice(params, integrate_and_check(model, params, *_choices(params, edges)), E)
+        per = _best_choice(params, integrate_and_check(model, params, edge_b, mode_b, target_b), E)
     per = jax.tree.map(lambda a: a.reshape(E, N, *a.shape[1:]), per)
     reachable_ = jnp.any(per.feasible, axis=1)
     best = jnp.where(reachable_, jnp.argmin(per.cost, axis=1), 0)

@@ -122,16 +122,6 @@ class PlanResult:
     goal_node: int | None = None
 
     @property
-    def end_pos(self) -> np.ndarray:
-        """(3,) where the path ends: X_goal, or the goal region's subgoal (``goal_node``)."""
-        return self.goal_pos if self.goal_node is None else self.nodes_pos[self.goal_node]
-
-    @property
-    def end_rot(self) -> np.ndarray:
-        """(3, 3) the orientation the path ends at (see :attr:`end_pos`)."""
-        return self.goal_rot if self.goal_node is None else self.nodes_rot[self.goal_node]
-
-    @property
     def mode_sequence(self) -> list[str]:
         """The chosen mode of each edge of the path (OPTIMAL_CM, Fig. 5), e.g. "RRR"."""
         return [e.mode_name for e in self.path]
@@ -442,9 +432,14 @@ def _within(goal_parts: np.ndarray, success: bool) -> dict:
     (n, 3): the nodes' distance [m], angle [rad] and rho to X_goal."""
     out = {"exact": bool(success)}
     for name, (m, deg) in TOLERANCES.items():
-        near = (goal_parts[:, 0] <= m) & (goal_parts[:, 1] <= np.radians(deg))
-        out[name] = bool(success or near.any())
+        out[name] = bool(success or _inside(goal_parts, m, deg).any())
     return out
+
+
+def _inside(goal_parts: np.ndarray, metres: float, degrees: float) -> np.ndarray:
+    """Whether poses at ``goal_parts`` (..., 3: distance [m], angle [rad], rho to X_goal) lie
+    within ``metres`` and ``degrees`` of X_goal, both: (...,) bool."""
+    return (goal_parts[..., 0] <= metres) & (goal_parts[..., 1] <= np.radians(degrees))
 
 
 def _rho_parts(dist, angle, rho) -> dict:
@@ -702,9 +697,7 @@ class Planner:
         """Whether a pose at ``goal_parts`` (distance [m], angle [rad], rho to X_goal) is inside
         ``planner.goal_tolerance`` (never with the default 0, 0: X_goal exactly)."""
         mm, deg = self.cfg.planner.goal_tolerance
-        if mm <= 0 and deg <= 0:
-            return False
-        return bool(goal_parts[0] <= 1e-3 * mm and goal_parts[1] <= math.radians(deg))
+        return (mm > 0 or deg > 0) and bool(_inside(np.asarray(goal_parts), 1e-3 * mm, deg))
 
     def _stop(self, tr: _Tree) -> str:
         """Why a tree with no edge to X_goal pending stops now (a key of STOP_REASONS), or ""
