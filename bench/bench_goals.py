@@ -40,7 +40,39 @@ VARIANTS = {
         "planner.sampling": "geodesic",
         "planner.angle_range_deg": 45.0,
     },
+    "partial 0.3": {"planner.partial_extension": 0.3},
+    "partial 0.3 + bias 0.2": {"planner.partial_extension": 0.3, "planner.goal_bias": 0.2},
+    "partial 0.3 + steer 0.04 + bias 0.2": {
+        "planner.partial_extension": 0.3,
+        "planner.steer_step": 0.04,
+        "planner.goal_bias": 0.2,
+    },
+    "partial 0.3 + slip 5": {"planner.partial_extension": 0.3, "planner.slip_targets": 5},
+    "partial 0.3 + slip 5 + margin 0.02": {
+        "planner.partial_extension": 0.3,
+        "planner.slip_targets": 5,
+        "planner.margin_weight": 0.02,
+    },
+    "margin 0.02": {"planner.margin_weight": 0.02},
+    "partial 0.3 + margin 0.02": {"planner.partial_extension": 0.3, "planner.margin_weight": 0.02},
 }
+# "defaults": what a config that leaves the search keys out gets (PlannerSection's defaults)
+VARIANTS["defaults"] = {}
+
+
+def overrides(variant: str) -> dict:
+    """The config overrides of a variant; "defaults" sets every search key (SEARCH_KEYS) to
+    its default, as a config that leaves them out has it."""
+    if variant != "defaults":
+        return VARIANTS[variant]
+    import dataclasses
+
+    from jaxmanip.config import SEARCH_KEYS, PlannerSection
+
+    fields = {f.name: f.default for f in dataclasses.fields(PlannerSection)}
+    return {k: fields[k.split(".")[1]] for k in SEARCH_KEYS}
+
+
 QUICK_VARIANTS = ("paper", "bias 0.2")
 OUT = C.RESULTS_DIR / "goals.jsonl"
 
@@ -48,7 +80,7 @@ OUT = C.RESULTS_DIR / "goals.jsonl"
 def _worker(tasks, results, max_iterations):
     C.setup_jax()
     from jaxmanip.check import check_plan
-    from jaxmanip.config import load_config, load_model
+    from jaxmanip.config import load_config, load_model, shape_key
     from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
     from jaxmanip.study.tasks import goal_task, with_overrides
     from jaxmanip.tree import Planner
@@ -57,8 +89,7 @@ def _worker(tasks, results, max_iterations):
     if max_iterations:
         base = with_overrides(base, {"planner.max_iterations": max_iterations})
     model = load_model(base)
-    planner = Planner(base, model, batch=1)
-    results.put(("compiled", planner.compile_s))
+    planners: dict = {}  # one compiled planner per shape key (planner.slip_targets, ...)
     tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
     while True:
         item = tasks.get()
@@ -66,9 +97,14 @@ def _worker(tasks, results, max_iterations):
             break
         variant, index, goal = item
         if goal is None:  # the paper's own task, seed = index
-            cfg = with_overrides(base, VARIANTS[variant])
+            cfg = with_overrides(base, overrides(variant))
         else:
-            cfg = goal_task(with_overrides(base, VARIANTS[variant]), goal)
+            cfg = goal_task(with_overrides(base, overrides(variant)), goal)
+        key = shape_key(cfg)
+        if key not in planners:
+            planners[key] = Planner(cfg, model, batch=1)
+            results.put(("compiled", planners[key].compile_s))
+        planner = planners[key]
         planner.set_task(cfg)
         (r,) = planner.run([index])
         rec = dict(variant=variant, goal_index=index, goal=goal, **r.record())
@@ -245,7 +281,7 @@ def render(out: dict) -> str:
     lines.append(
         "Overrides per variant: "
         + "; ".join(
-            f"`{v}`: " + (", ".join(f"{k} = {x}" for k, x in VARIANTS[v].items()) or "none")
+            f"`{v}`: " + (", ".join(f"{k} = {x}" for k, x in overrides(v).items()) or "none")
             for v in out["variants"]
         )
     )
@@ -263,6 +299,12 @@ def main() -> int:
     ap.add_argument("--max-iterations", type=int, default=None, help="override (exploration only)")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument(
+        "--only-failed",
+        default=None,
+        metavar="VARIANT",
+        help="plan only the goals VARIANT failed (its records in --out; for the ceiling)",
+    )
     ap.add_argument("--no-md", action="store_true", help="do not write RESULTS.md")
     ap.add_argument(
         "--report", action="store_true", help="plan nothing: summarise the records in --out"
@@ -289,6 +331,10 @@ def main() -> int:
     done = _read_done(out_path)
     # goal-major order: a run cut short has every variant on the same first goals
     items = [(v, i, g) for i, g in enumerate(goals) for v in variants]
+    if args.only_failed:
+        failed = {i for (v, i, paper), r in done.items()
+                  if v == args.only_failed and not paper and not r["success"]}  # fmt: skip
+        items = [it for it in items if it[1] in failed]
     items += [(v, s, None) for s in range(args.paper_seeds) for v in variants]
     todo = [] if args.report else [it for it in items if (it[0], it[1], it[2] is None) not in done]
     print(f"{len(todo)} runs to do ({len(items) - len(todo)} already in {out_path})", flush=True)

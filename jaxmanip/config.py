@@ -148,6 +148,14 @@ class PlannerSection:
     # size less contact.plate_margin) around it; 1: the centre alone (the paper's re-centring)
     slip_targets: int = _field("int", lo=1, default=1)
     slip_target_radius: float = _field("float", lo=0.0, hi=1.0, default=0.5)
+    # partial extension: an edge that fails (every mode) after at least this fraction of its
+    # samples leaves its feasible prefix as a candidate subgoal (the pose at its last passing
+    # sample, reached at rest in the same dT), checked in the next batched call; 0: off
+    partial_extension: float = _field("float", lo=0.0, hi=1.0, default=0.0)
+    # node selection by the hand state: X_near minimises rho + margin_weight (1 - m), m in [0, 1]
+    # the node's least margin (joints to their limits, contacts to their plate's edges,
+    # normalised: 1 at mid-range and at the plate centre); 0: rho alone (paper)
+    margin_weight: float = _nonneg(default=0.0)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -249,6 +257,14 @@ class Config:
 # The keys that decide the compiled programs' shapes: configs differing in one need another
 # planner (Planner.set_task refuses them; a study starts a planner per value).
 SHAPE_KEYS = ("trajectory.steps", "planner.capacity", "planner.slip_targets", "hand.urdf")
+
+# The search beyond the paper: [planner] keys a config may leave out (then their defaults,
+# PlannerSection's, are used); configs/yashima2004.toml names the paper's value of each.
+SEARCH_KEYS = tuple(
+    f"planner.{f.name}"
+    for f in dataclasses.fields(PlannerSection)
+    if f.default is not dataclasses.MISSING and f.name != "goal_tolerance"
+)
 
 
 def config_value(cfg: Config, key: str) -> Any:

@@ -37,7 +37,7 @@ import numpy as np
 from . import geometry
 from ._pytree import pytree_dataclass
 from .config import SHAPE_KEYS, Config, shape_key
-from .contact import mode_name
+from .contact import contact_state, mode_name
 from .errors import JaxmanipError
 from .hand import HandModel
 from .local_planner import REASON_NAMES, Edge, ReachResult, reachable
@@ -53,7 +53,8 @@ STOP_REASONS = {
 }
 # the goal regions success is also reported at (PlanResult.diagnosis: "within"), beside exact
 TOLERANCES = {"2 mm / 2 deg": (0.002, 2.0), "5 mm / 5 deg": (0.005, 5.0)}
-STAGES = ("near -> rand", "-> goal")  # candidate edges; edges to X_goal (Fig. 4 lines 1, 6)
+# candidate edges; edges to X_goal (Fig. 4 lines 1, 6); partial extensions (planner.partial_extension)
+STAGES = ("near -> rand", "-> goal", "partial")
 
 
 @dataclasses.dataclass
@@ -68,6 +69,7 @@ class Candidate:
     reason: np.ndarray  # (N,) per-mode Reason codes
     first_fail: np.ndarray  # (N,) first failing step per mode (T when none)
     to_goal: bool = False  # the candidate was X_goal itself (goal_bias), reached in this edge
+    partial: bool = False  # the feasible prefix of a failed edge (planner.partial_extension)
 
 
 @dataclasses.dataclass
@@ -120,6 +122,7 @@ class PlanResult:
     # node within that distance and angle of X_goal)
     within: dict = dataclasses.field(default_factory=dict)
     goal_node: int | None = None
+    partial_log: list = dataclasses.field(default_factory=list)  # Candidate (partial), in order
 
     @property
     def mode_sequence(self) -> list[str]:
@@ -166,7 +169,8 @@ class PlanResult:
         out: dict[str, dict[str, dict[str, int]]] = {
             st: {mode_name(m): {} for m in self.modes} for st in STAGES
         }
-        for stage, log in ((STAGES[0], self.candidate_log), (STAGES[1], self.goal_log)):
+        logs = zip(STAGES, (self.candidate_log, self.goal_log, self.partial_log), strict=True)
+        for stage, log in logs:
             for c in log:
                 stage_c = STAGES[1] if getattr(c, "to_goal", False) else stage
                 for m, r in zip(self.modes, c.reason, strict=True):
@@ -213,7 +217,8 @@ class CandidateEdge:
     ``rot (3, 3)`` (X_rand, or the steered pose), lasting ``dT`` [s]. ``goal_target``: the
     candidate is X_goal (drawn so by the goal bias, from a node not extended toward it
     before: :func:`nearest_and_steer`); ``to_goal``: and the pose is X_goal itself (not a
-    steered pose short of it);
+    steered pose short of it); ``partial``: the edge is the feasible prefix of a failed one
+    (``planner.partial_extension``), not a candidate drawn;
     ``goal_parts (3,)``: the pose's distance [m], angle [rad] and rho (eq. 12) to X_goal."""
 
     near: int
@@ -223,6 +228,7 @@ class CandidateEdge:
     goal_target: bool
     to_goal: bool
     goal_parts: np.ndarray
+    partial: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -272,6 +278,8 @@ class _Tree:
         self.goal_parts = np.zeros((capacity, 3))
         self.goal_parts[0] = parts0
         self.goal_blocked = np.zeros(capacity, bool)  # nodes already extended toward X_goal
+        # node selection's penalty (planner.margin_weight (1 - the node's least margin))
+        self.penalty = np.zeros(capacity)
         self.improved_at = 0  # candidates tried when the nearest node to X_goal last improved
         self.n = 1
         self.edge_traj: dict[int, PathEdge] = {}  # node -> the edge into it
@@ -283,6 +291,9 @@ class _Tree:
         self.goal_node: int | None = None  # a subgoal inside planner.goal_tolerance
         self.log: list[Candidate] = []
         self.goal_log: list[GoalTry] = []
+        self.partial_log: list[Candidate] = []
+        # the feasible prefix of the last failed edge, tried in the next batched call
+        self.pending_partial: CandidateEdge | None = None
         self.started = time.perf_counter()
         self.in_flight: GoalEdge | CandidateEdge | None = None  # the edge REACHABLE checks
 
@@ -380,14 +391,23 @@ def sample_candidate(seed, index, task: SearchTask):
 
 
 def nearest_and_steer(
-    nodes_pos, nodes_rot, n, pos, rot, task: SearchTask, goal_biased=False, blocked=None
+    nodes_pos,
+    nodes_rot,
+    n,
+    pos,
+    rot,
+    task: SearchTask,
+    goal_biased=False,
+    blocked=None,
+    penalty=None,
 ):
     """X_near and the pose the edge goes to, for the candidate X_rand = (pos, rot).
 
     ``goal_biased`` (goal bias): X_rand is X_goal instead, and X_near the node nearest to it
     among those not ``blocked`` (P,) bool (already extended toward the goal); when every node
     is blocked the candidate stays the random one. X_near is the node of least rho to X_rand
-    (eq. 12) among the first ``n``. The edge goes to X_rand or, with ``steer_step > 0`` and
+    (eq. 12) among the first ``n``, plus its ``penalty`` (P,) when given (node selection by
+    the hand state: :func:`node_margins`). The edge goes to X_rand or, with ``steer_step > 0`` and
     X_rand farther than that, to the point of the X_near -> X_rand edge (straight line,
     geodesic rotation: the trajectory of eqs. 13-14) at rho = steer_step from X_near.
 
@@ -408,6 +428,8 @@ def nearest_and_steer(
         goal = jnp.asarray(goal_biased, bool)
     pos, rot = jnp.where(goal, task.xg, pos), jnp.where(goal, task.Rg, rot)
     r = geometry.rho(nodes_pos, nodes_rot, pos, rot, task.w_p, task.w_phi)
+    if penalty is not None:
+        r = r + penalty
     r = jnp.where(live, r, jnp.inf)
     near = jnp.argmin(r)
     d = r[near]
@@ -426,6 +448,26 @@ def nearest_and_steer(
     return near.astype(jnp.int32), p_new, R_new, goal, reached, goal_parts
 
 
+@jax.jit
+def node_margins(model: HandModel, params, q, pos, rot):
+    """How far a node's hand state is from the checks that end edges: ``(joints (), plates
+    ())``, each in [0, 1]. ``joints``: the least of ``2 min(q - lower, upper - q) / (upper -
+    lower)`` over the joints with finite limits (1 at mid-range, 0 at a limit); ``plates``:
+    the least of ``1 - |u| / h_u`` and ``1 - |v| / h_v`` over the contacts (their plate
+    coordinates, :func:`jaxmanip.contact.contact_state`; h the plate's half size less
+    ``contact.plate_margin``: 1 at the centre, 0 at an edge). Shapes: ``q (J,), pos (3,), rot
+    (3, 3) -> 2 x ()``. Jitted at its own boundary."""
+    dt = q.dtype
+    lo, hi = jnp.asarray(model.lower, dt), jnp.asarray(model.upper, dt)
+    finite = jnp.isfinite(lo) & jnp.isfinite(hi) & (hi > lo)
+    span = jnp.where(finite, hi - lo, 1.0)
+    mq = jnp.where(finite, 2.0 * jnp.minimum(q - lo, hi - q) / span, 1.0)
+    cs = contact_state(model, params.radii, q, pos, rot)
+    half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
+    mp = 1.0 - jnp.abs(cs.uv) / half
+    return jnp.clip(jnp.min(mq), 0.0, 1.0), jnp.clip(jnp.min(mp), 0.0, 1.0)
+
+
 def _within(goal_parts: np.ndarray, success: bool) -> dict:
     """Per goal region: "exact" (a plan reached X_goal) and each of :data:`TOLERANCES`
     (a plan, or a node whose distance and angle to X_goal are both within it); ``goal_parts``
@@ -440,6 +482,13 @@ def _inside(goal_parts: np.ndarray, metres: float, degrees: float) -> np.ndarray
     """Whether poses at ``goal_parts`` (..., 3: distance [m], angle [rad], rho to X_goal) lie
     within ``metres`` and ``degrees`` of X_goal, both: (...,) bool."""
     return (goal_parts[..., 0] <= metres) & (goal_parts[..., 1] <= np.radians(degrees))
+
+
+def _angle(R_A: np.ndarray, R_B: np.ndarray) -> float:
+    """:func:`jaxmanip.geometry.rotation_angle` on the host (numpy, one pair (3, 3))."""
+    M = R_A.T @ R_B
+    skew = np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+    return float(np.arctan2(0.5 * np.linalg.norm(skew), 0.5 * (np.trace(M) - 1.0)))
 
 
 def _rho_parts(dist, angle, rho) -> dict:
@@ -468,7 +517,7 @@ class Planner:
         self._slots: list[_Tree | None] = []  # the trees growing in run()
         self._set(cfg)
         self._sampler = jax.jit(jax.vmap(sample_candidate, in_axes=(0, 0, None)))
-        self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, 0, 0, 0, None, 0, 0)))
+        self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, 0, 0, 0, None, 0, 0, 0)))
         t0 = time.perf_counter()
         dummy = self._dummy_edges()
         self._reach = reachable.lower(model, self.params, dummy).compile()
@@ -478,6 +527,7 @@ class Planner:
         self._select_c = self._select.lower(
             jnp.zeros((B, cap, 3)), jnp.zeros((B, cap, 3, 3)), i32, jnp.zeros((B, 3)),
             jnp.zeros((B, 3, 3)), self.search, jnp.zeros(B, bool), jnp.zeros((B, cap), bool),
+            jnp.zeros((B, cap)),
         ).compile()  # fmt: skip
         self.compile_s = time.perf_counter() - t0
 
@@ -596,13 +646,14 @@ class Planner:
         J, cap = self.model.n_joints, self.cfg.planner.capacity
         for i in range(self.batch):
             if self._slots[i] is None and queue:
-                self._slots[i] = _Tree(
-                    queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts
-                )
+                tr = _Tree(queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts)
+                tr.penalty[0] = self._penalty(self.grasp.q, self.x0, self.R0)
+                self._slots[i] = tr
 
     def _next_edges(self, live, task_dev) -> list[GoalEdge | CandidateEdge]:
         """The edge each live tree tries next: its pending edge to X_goal (Fig. 4 lines 1, 6),
-        else a candidate X_near -> X_rand (lines 2-4), counted in the tree's ``candidates``.
+        else its pending partial extension (:meth:`_partial`), else a candidate X_near ->
+        X_rand (lines 2-4), counted in the tree's ``candidates``.
         Candidates are sampled and their X_near found for every slot in one vectorised call
         each (slots that do not use theirs waste nothing: the shapes are fixed)."""
         B, cap = self.batch, self.cfg.planner.capacity
@@ -611,14 +662,18 @@ class Planner:
         # a goal-biased candidate extends the nearest node toward X_goal not extended so
         # before: from the same node, the same edge would give the same verdict again
         blocked = np.zeros((B, cap), bool)
+        penalty = np.zeros((B, cap))
         for i, tr in live:
             seeds[i], index[i], n[i] = tr.seed, tr.candidates, tr.n
             tree_pos[i], tree_rot[i], blocked[i] = tr.pos, tr.rot, tr.goal_blocked
+            penalty[i] = tr.penalty
         spos, srot, sdT, sbias = self._sampler_c(seeds, index, task_dev)
         sdT = np.asarray(sdT)
         near, pos, rot, is_goal, reached, parts = (
             np.asarray(a)
-            for a in self._select_c(tree_pos, tree_rot, n, spos, srot, task_dev, sbias, blocked)
+            for a in self._select_c(
+                tree_pos, tree_rot, n, spos, srot, task_dev, sbias, blocked, penalty
+            )
         )
         tr_cfg = self.cfg.trajectory
         edges: list[GoalEdge | CandidateEdge] = []
@@ -627,6 +682,10 @@ class Planner:
             if k is not None:
                 fixed = k == 0 or not tr_cfg.random_dT  # X_init -> X_goal lasts trajectory.dT
                 edges.append(GoalEdge(node=k, dT=float(tr_cfg.dT if fixed else sdT[i])))
+                continue
+            if tr.pending_partial is not None:
+                edges.append(tr.pending_partial)
+                tr.pending_partial = None
                 continue
             tr.candidates += 1
             edges.append(
@@ -687,11 +746,14 @@ class Planner:
             )
             if ok:
                 tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.node
+            else:
+                tr.pending_partial = self._partial(e.node, e.dT, answer, i)
         else:
             self._absorb_candidate(tr, e, answer, i)
         if tr.goal_edge is not None or tr.goal_node is not None:
             return True
-        return tr.pending_goal is None and self._stop(tr) != ""
+        idle = tr.pending_goal is None and tr.pending_partial is None
+        return idle and self._stop(tr) != ""
 
     def _in_goal_region(self, goal_parts) -> bool:
         """Whether a pose at ``goal_parts`` (distance [m], angle [rad], rho to X_goal) is inside
@@ -717,11 +779,13 @@ class Planner:
         ok = bool(answer.ok[i])
         if e.goal_target:
             tr.goal_blocked[e.near] = True
-        tr.log.append(
+        (tr.partial_log if e.partial else tr.log).append(
             Candidate(pos=e.pos.copy(), rot=e.rot.copy(), near=e.near, reachable=ok,
                       reason=answer.reason[i].copy(), first_fail=answer.first_fail[i].copy(),
-                      to_goal=e.to_goal)
+                      to_goal=e.to_goal, partial=e.partial)
         )  # fmt: skip
+        if not ok and not e.partial:
+            tr.pending_partial = self._partial(e.near, e.dT, answer, i)
         if ok and e.to_goal:  # the edge went to X_goal itself
             tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.near
         elif ok and tr.n < self.cfg.planner.capacity:
@@ -733,6 +797,7 @@ class Planner:
             if e.goal_parts[2] < tr.goal_parts[: tr.n, 2].min():
                 tr.improved_at = tr.candidates
             tr.goal_parts[k] = e.goal_parts
+            tr.penalty[k] = self._penalty(tr.q[k], e.pos, e.rot)
             tr.n += 1
             if self._in_goal_region(e.goal_parts):
                 tr.goal_node = k  # the search is done at this subgoal
@@ -740,6 +805,40 @@ class Planner:
             radius = self.cfg.planner.connect_radius
             if radius <= 0 or e.goal_parts[2] <= radius:
                 tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
+
+    def _penalty(self, q, pos, rot) -> float:
+        """Node selection's penalty of a node (``planner.margin_weight`` w): w (1 - its least
+        margin, :func:`node_margins`); 0 when w is 0 (rho alone, the paper)."""
+        w = self.cfg.planner.margin_weight
+        if w <= 0:
+            return 0.0
+        mq, mp = node_margins(self.model, self.params, q, pos, rot)
+        return w * (1.0 - min(float(mq), float(mp)))
+
+    def _partial(self, near: int, dT: float, answer: _BatchAnswer, i: int):
+        """Partial extension (``planner.partial_extension`` = f > 0): the failed edge of row
+        ``i`` from node ``near``, every mode of which failed, leaves its feasible prefix as a
+        candidate edge: node ``near`` to the object pose at the last sample any mode passed
+        (sample s - 1 for the latest first failing step s), if that is at least f of the
+        edge's T - 1 intervals from the start. The prefix is the same straight-line /
+        geodesic path, so it is re-timed to end at rest at that pose in the same dT, and
+        re-checked as an edge of its own (every mode, from the node's hand state): the
+        failed edge's samples are not reused, its hand state at s - 1 need not be reachable
+        at rest. None when off or when the prefix is shorter. A prefix's own failure leaves
+        no further prefix (the depth is one)."""
+        f = self.cfg.planner.partial_extension
+        T = self.cfg.trajectory.steps
+        last = int(answer.first_fail[i].max()) - 1
+        if f <= 0 or last < 1 or last >= T - 1 or last < f * (T - 1):
+            return None
+        pos = np.asarray(answer.res.object_pos, dtype=np.float64)[i, last]
+        rot = np.asarray(answer.res.object_rot, dtype=np.float64)[i, last]
+        t = self.search
+        dist = float(np.linalg.norm(pos - t.xg))
+        angle = _angle(rot, t.Rg)
+        parts = np.array([dist, angle, t.w_p * dist + t.w_phi * angle])
+        return CandidateEdge(near=near, pos=pos, rot=rot, dT=dT, goal_target=False,
+                             to_goal=False, goal_parts=parts, partial=True)  # fmt: skip
 
     def live(self) -> list[dict]:
         """The trees growing now (call from ``on_step``): a list of dicts, per tree its
@@ -808,6 +907,7 @@ class Planner:
             closest=self._closest(tr),
             within=_within(tr.goal_parts[: tr.n], goal_edge is not None),
             goal_node=tr.goal_node,
+            partial_log=tr.partial_log,
         )
 
 

@@ -142,6 +142,24 @@ def test_nearest_and_steer(seed, n, step):
     np.testing.assert_allclose(goal_parts, want, atol=1e-12)
 
 
+@given(st.integers(0, 2**31 - 1), st.integers(1, 16), st.floats(0.0, 0.1))
+def test_nearest_node_weighs_the_penalty(seed, n, weight):
+    """Node selection by the hand state: X_near is the argmin of rho + penalty among the first
+    n nodes; a zero penalty picks rho's argmin, the paper's X_near."""
+    rng = np.random.default_rng(seed)
+    pos, rot = _nodes(rng, n)
+    p = rng.normal(scale=0.05, size=3)
+    R = np.asarray(geometry.so3_exp(jnp.asarray(rng.normal(scale=1.0, size=3))))
+    task = _task()
+    penalty = weight * rng.uniform(size=pos.shape[0])
+    near = int(steer(pos, rot, n, p, R, task, False, None, penalty)[0])
+    rho = np.asarray(geometry.rho(pos[:n], rot[:n], p, R, task.w_p, task.w_phi))
+    score = rho + penalty[:n]
+    assert score[near] <= score.min() + 1e-15
+    zero = int(steer(pos, rot, n, p, R, task, False, None, np.zeros(pos.shape[0]))[0])
+    assert zero == int(steer(pos, rot, n, p, R, task)[0]) == int(np.argmin(rho))
+
+
 def test_random_goals_deterministic_and_in_range():
     a, b = random_goals(40, seed=5), random_goals(40, seed=5)
     assert a == b and random_goals(40, seed=6) != a
@@ -186,6 +204,8 @@ def test_search_options_default_to_the_paper(tmp_path):
                 "stall_candidates",
                 "slip_targets",
                 "slip_target_radius",
+                "partial_extension",
+                "margin_weight",
             )
         )
     ]
@@ -199,3 +219,4 @@ def test_search_options_default_to_the_paper(tmp_path):
     assert (cfg.planner.steer_step, cfg.planner.goal_bias) == (0.0, 0.0)
     assert (cfg.planner.sampling, cfg.planner.connect_radius) == ("paper", 0.0)
     assert cfg.planner.stall_candidates == 0 and cfg.planner.slip_targets == 1
+    assert cfg.planner.partial_extension == 0.0 and cfg.planner.margin_weight == 0.0

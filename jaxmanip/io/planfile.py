@@ -108,20 +108,16 @@ def model_meta(cfg, model) -> dict:
 def tree_meta(result) -> dict:
     """The explored tree as JSON-ready lists (for the figures of Figs. 8 and 9): nodes (palm-frame
     positions, w-x-y-z quaternions, parent, mode of the edge into each node), and every sampled
-    candidate with the node it was tried from and the per-mode reason names."""
+    candidate (and partial extension) with the node it was tried from and the per-mode reason
+    names."""
     from ..contact import mode_name
     from ..geometry import quat_wxyz_from_matrix
     from ..local_planner import reason_name
 
     quat = lambda R: [float(v) for v in np.asarray(quat_wxyz_from_matrix(np.asarray(R)))]  # noqa: E731
-    return {
-        "nodes_pos": np.asarray(result.nodes_pos).tolist(),
-        "nodes_quat": [quat(R) for R in result.nodes_rot],
-        "parent": [int(p) for p in result.parent],
-        "node_mode": [mode_name(result.modes[m]) if m >= 0 else None for m in result.node_mode],
-        "path_nodes": [int(k) for k in result.path_nodes],
-        "modes": [mode_name(m) for m in result.modes],
-        "candidates": [
+
+    def entries(log) -> list[dict]:
+        return [
             {
                 "pos": np.asarray(c.pos).tolist(),
                 "quat": quat(c.rot),
@@ -131,8 +127,19 @@ def tree_meta(result) -> dict:
                 "first_fail": [int(v) for v in c.first_fail],
                 "to_goal": bool(getattr(c, "to_goal", False)),
             }
-            for c in result.candidate_log
-        ],
+            for c in log
+        ]
+
+    return {
+        "nodes_pos": np.asarray(result.nodes_pos).tolist(),
+        "nodes_quat": [quat(R) for R in result.nodes_rot],
+        "parent": [int(p) for p in result.parent],
+        "node_mode": [mode_name(result.modes[m]) if m >= 0 else None for m in result.node_mode],
+        "path_nodes": [int(k) for k in result.path_nodes],
+        "modes": [mode_name(m) for m in result.modes],
+        "candidates": entries(result.candidate_log),
+        # the feasible prefixes of failed edges tried as edges (planner.partial_extension)
+        "partial_edges": entries(getattr(result, "partial_log", [])),
     }
 
 

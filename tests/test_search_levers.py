@@ -1,0 +1,161 @@
+"""Partial extension (planner.partial_extension; slow: compiles a planner): a failed edge's
+feasible prefix is tried as an edge of its own, from the same node to the pose at its last
+passing sample, and becomes a subgoal when REACHABLE passes it; off, the search is the paper's.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from _planner_cases import CFG, MODEL
+
+from jaxmanip import geometry
+from jaxmanip.check import check_plan
+from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
+from jaxmanip.tree import Planner
+
+pytestmark = pytest.mark.slow
+
+FRACTION = 0.3
+
+
+@pytest.fixture(scope="module")
+def planner():
+    return Planner(CFG, MODEL, batch=1)
+
+
+def _sample_poses(pA, RA, pB, RB):
+    """The object's pose at every sample of the edge A -> B (eqs. 13-16): (T, 3), (T, 3, 3)."""
+    T, dT = CFG.trajectory.steps, CFG.trajectory.dT
+    t = geometry.edge_times(T, dT)
+    X = geometry.edge_trajectory(pA, RA, pB, RB, t, dT)
+    return np.asarray(X.pos), np.asarray(X.rot)
+
+
+def _failed_edges(r):
+    """Every failed edge of a run as (node, target pos, target rot, latest first failing
+    step): the candidates and the edges to X_goal."""
+    out = [(c.near, c.pos, c.rot, int(c.first_fail.max())) for c in r.candidate_log
+           if not c.reachable]  # fmt: skip
+    out += [(g.node, r.goal_pos, r.goal_rot, int(g.first_fail.max())) for g in r.goal_log
+            if not g.reachable]  # fmt: skip
+    return out
+
+
+def test_prefixes_lie_on_their_failed_edges(planner):
+    """On a random goal the paper's search misses, every partial edge starts at a node of the
+    tree and ends at the pose of the last passing sample (the latest first failing step less
+    one, at least FRACTION of the way) of a failed edge from that node: the same straight line
+    and geodesic, eqs. 13-16. Each one REACHABLE passed is a subgoal whose parent is its
+    node; the rest of the search (candidates drawn) is the same sequence of draws."""
+    goal = random_goals(2, 0)[1]  # 51 deg: the paper's search does not plan it
+    over = {"planner.max_iterations": 40, "planner.angle_range_deg": 180.0}
+    cfg = goal_task(with_overrides(CFG, {**over, "planner.partial_extension": FRACTION}), goal)
+    planner.set_task(cfg)
+    (r,) = planner.run([1], explain=False)
+    T = CFG.trajectory.steps
+    assert r.partial_log, "no failed edge left a prefix: the test exercises nothing"
+    failed = _failed_edges(r)
+    for c in r.partial_log:
+        assert 0 <= c.near < len(r.nodes_pos)
+        pA, RA = r.nodes_pos[c.near], r.nodes_rot[c.near]
+        matches = []
+        for node, pB, RB, s in failed:
+            if node != c.near or s - 1 < FRACTION * (T - 1):
+                continue
+            pos, rot = _sample_poses(pA, RA, pB, RB)
+            if np.allclose(pos[s - 1], c.pos, atol=1e-12) and np.allclose(
+                rot[s - 1], c.rot, atol=1e-12
+            ):
+                matches.append(s)
+        assert matches, f"partial edge from node {c.near} lies on no failed edge from it"
+    # subgoals: the reachable candidates and the reachable partial edges, each at its pose
+    reached = [c for c in r.partial_log if c.reachable]
+    assert r.subgoals == sum(c.reachable and not c.to_goal for c in r.candidate_log) + len(reached)
+    for c in reached:
+        k = int(np.flatnonzero(np.all(np.isclose(r.nodes_pos, c.pos, atol=0), axis=1))[0])
+        assert r.parent[k] == c.near
+        np.testing.assert_array_equal(r.nodes_rot[k], c.rot)
+    # the candidates drawn are the paper search's draws (a prefix takes no draw)
+    planner.set_task(goal_task(with_overrides(CFG, over), goal))
+    (off,) = planner.run([1], explain=False)
+    assert off.partial_log == [] and off.candidates == 40
+    for a, b in zip(r.candidate_log, off.candidate_log, strict=False):
+        np.testing.assert_array_equal(a.pos, b.pos)  # X_rand (no steering)
+    d = r.diagnosis()["rejections"]["partial"]
+    assert all(sum(h.values()) == len(r.partial_log) for h in d.values())
+    planner.set_task(CFG)
+
+
+def test_plans_through_prefixes_pass_check(planner, tmp_path):
+    """With partial extension on, plans of the paper task pass every check of `jaxmanip
+    check`, and at least one of them runs through a subgoal a prefix made."""
+    planner.set_task(with_overrides(CFG, {"planner.partial_extension": FRACTION}))
+    through = 0
+    for seed in range(4):
+        (r,) = planner.run([seed], explain=False)
+        if not r.success:
+            continue
+        prefixes = {tuple(c.pos) for c in r.partial_log if c.reachable}
+        through += sum(tuple(r.nodes_pos[k]) in prefixes for k in r.path_nodes)
+        path = tmp_path / f"plan{seed}.npz"
+        write_plan(path, plan_arrays(r, planner.cfg, MODEL))
+        failed = [c.name for c in check_plan(read_plan(path)) if not c.ok]
+        assert failed == [], (seed, failed)
+    assert through > 0, "no plan went through a prefix: the test exercises nothing"
+    planner.set_task(CFG)
+
+
+def test_node_margins_at_their_bounds(planner):
+    """node_margins: joints at mid-range give 1, one joint at a limit gives 0 (either side),
+    and the contacts' plate margin is 1 - |u|/h, 1 - |v|/h of contact_state's plate
+    coordinates, the least of them."""
+    from jaxmanip.contact import contact_state
+    from jaxmanip.tree import node_margins
+
+    params, q0, x0, R0 = planner.params, planner.grasp.q, planner.x0, planner.R0
+    lo, hi = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
+    mid = 0.5 * (lo + hi)
+    mq, _ = node_margins(MODEL, params, mid, x0, R0)
+    assert abs(float(mq) - 1.0) < 1e-12
+    for j in (0, len(q0) - 1):
+        for limit in (lo, hi):
+            q = mid.copy()
+            q[j] = limit[j]
+            assert abs(float(node_margins(MODEL, params, q, x0, R0)[0])) < 1e-12
+    q = q0.copy()
+    assert float(node_margins(MODEL, params, q, x0, R0)[0]) == pytest.approx(
+        float(np.min(2 * np.minimum(q - lo, hi - q) / (hi - lo)))
+    )
+    uv = np.asarray(contact_state(MODEL, params.radii, q0, x0, R0).uv)
+    half = np.asarray(MODEL.plate_size)[:, :2] / 2 - CFG.contact.plate_margin
+    _, mp = node_margins(MODEL, params, q0, x0, R0)
+    assert float(mp) == pytest.approx(float(np.clip(np.min(1 - np.abs(uv) / half), 0, 1)))
+
+
+def test_margin_weight_selects_by_the_hand_state(planner, tmp_path):
+    """planner.margin_weight: X_near of every candidate minimises rho + w (1 - margin) over
+    the tree as it stood (nodes in order of insertion), and the plans found pass check."""
+    from jaxmanip.tree import node_margins
+
+    w = 0.02
+    planner.set_task(with_overrides(CFG, {"planner.margin_weight": w}))
+    (r,) = planner.run([0], explain=False)
+    pen = np.array([
+        w * (1 - min(float(v) for v in node_margins(MODEL, planner.params, r.nodes_q[k],
+                                                    r.nodes_pos[k], r.nodes_rot[k])))
+        for k in range(len(r.nodes_q))
+    ])  # fmt: skip
+    n = 1
+    for c in r.candidate_log:
+        rho = np.asarray(geometry.rho(r.nodes_pos[:n], r.nodes_rot[:n], c.pos, c.rot,
+                                      CFG.planner.w_p, CFG.planner.w_phi))  # fmt: skip
+        score = rho + pen[:n]
+        assert score[c.near] <= score.min() + 1e-12
+        n += bool(c.reachable and not c.to_goal)
+    assert r.success
+    path = tmp_path / "plan.npz"
+    write_plan(path, plan_arrays(r, planner.cfg, MODEL))
+    assert [c.name for c in check_plan(read_plan(path)) if not c.ok] == []
+    planner.set_task(CFG)
