@@ -53,6 +53,20 @@ VARIANTS = {
         "planner.slip_targets": 5,
         "planner.margin_weight": 0.02,
     },
+    "partial 0.1 + slip 5": {"planner.partial_extension": 0.1, "planner.slip_targets": 5},
+    "partial 0.3 + slip 9": {"planner.partial_extension": 0.3, "planner.slip_targets": 9},
+    "partial 0.3 + slip 5 at 0.8": {
+        "planner.partial_extension": 0.3,
+        "planner.slip_targets": 5,
+        "planner.slip_target_radius": 0.8,
+    },
+    "partial 0.3 + slip 5 + recentre 0.3": {
+        "planner.partial_extension": 0.3,
+        "planner.slip_targets": 5,
+        "planner.recentre_margin": 0.3,
+    },
+    # what a far larger budget reaches: the defaults with 5x the candidates and 4x the capacity
+    "ceiling": {"planner.max_iterations": 5000, "planner.capacity": 2048},
     "margin 0.02": {"planner.margin_weight": 0.02},
     "partial 0.3 + margin 0.02": {"planner.partial_extension": 0.3, "planner.margin_weight": 0.02},
 }
@@ -62,15 +76,13 @@ VARIANTS["defaults"] = {}
 
 def overrides(variant: str) -> dict:
     """The config overrides of a variant; "defaults" sets every search key (SEARCH_KEYS) to
-    its default, as a config that leaves them out has it."""
-    if variant != "defaults":
+    its default, as a config that leaves them out has it; "ceiling" is the defaults with its
+    budget raised."""
+    if variant not in ("defaults", "ceiling"):
         return VARIANTS[variant]
-    import dataclasses
+    from jaxmanip.config import search_defaults
 
-    from jaxmanip.config import SEARCH_KEYS, PlannerSection
-
-    fields = {f.name: f.default for f in dataclasses.fields(PlannerSection)}
-    return {k: fields[k.split(".")[1]] for k in SEARCH_KEYS}
+    return {**search_defaults(), **VARIANTS[variant]}
 
 
 QUICK_VARIANTS = ("paper", "bias 0.2")
@@ -183,14 +195,20 @@ def _top(hist_by_mode: dict, k: int = 3) -> str:
     return ", ".join(f"{a} {b}" for a, b in sorted(total.items(), key=lambda kv: -kv[1])[:k])
 
 
+def explained(variants) -> str:
+    """The variant whose failures the per-goal table explains: "defaults" when run."""
+    return "defaults" if "defaults" in variants else variants[0]
+
+
 def per_goal(records: list[dict], variants, goals) -> list[list]:
     by = {(r["variant"], r["goal_index"]): r for r in records if r["goal"] is not None}
+    who = explained(variants)
     rows = []
     for i, g in enumerate(goals):
         marks = "".join(
             "?" if (v, i) not in by else ("Y" if by[(v, i)]["success"] else "-") for v in variants
         )
-        p = by.get(("paper", i))
+        p = by.get((who, i))
         row = [i, f"{g['goal_angle_deg']:.1f} deg",
                f"{1e3 * sum(x * x for x in g['goal_translation']) ** 0.5:.0f} mm", marks]  # fmt: skip
         if p is not None and not p["success"]:
@@ -266,15 +284,16 @@ def render(out: dict) -> str:
     lines.append("")
     lines.append(
         "Per goal: planned (Y) or not (-) per variant in the order above; for the goals the "
-        "paper's algorithm does not plan, whether the goal admits a static grasp (start "
+        f"`{explained(out['variants'])}` search does not plan, whether the goal admits a static grasp (start "
         "postures that hold it, of those tried), how close its tree came, and the first failing "
         "checks most often met, over every mode, on the edges to the goal and on the candidate "
         "edges."
     )
     lines.append("")
+    who = explained(out["variants"])
     lines.append(C.md_table(
-        ["goal", "angle", "translation", "planned", "static grasp", "closest (paper)",
-         "edges -> goal (paper)", "candidate edges (paper)"],
+        ["goal", "angle", "translation", "planned", "static grasp", f"closest ({who})",
+         f"edges -> goal ({who})", f"candidate edges ({who})"],
         out["per_goal"],
     ))  # fmt: skip
     lines.append("")
@@ -299,6 +318,7 @@ def main() -> int:
     ap.add_argument("--max-iterations", type=int, default=None, help="override (exploration only)")
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--first", type=int, default=None, help="with --only-failed: its first N")
     ap.add_argument(
         "--only-failed",
         default=None,
@@ -334,6 +354,8 @@ def main() -> int:
     if args.only_failed:
         failed = {i for (v, i, paper), r in done.items()
                   if v == args.only_failed and not paper and not r["success"]}  # fmt: skip
+        if args.first:
+            failed = set(sorted(failed)[: args.first])
         items = [it for it in items if it[1] in failed]
     items += [(v, s, None) for s in range(args.paper_seeds) for v in variants]
     todo = [] if args.report else [it for it in items if (it[0], it[1], it[2] is None) not in done]

@@ -131,7 +131,9 @@ class PlannerSection:
     max_iterations: int = _field("int", lo=0)
     capacity: int = _field("int", lo=2)
     recentre_gain: float = _nonneg()
-    # the search beyond the paper (defaults: the paper's algorithm; bench/bench_goals.py)
+    # the search beyond the paper (SEARCH_KEYS): a config that leaves one out gets the best
+    # search measured on random goals (bench/bench_goals.py: partial_extension 0.3 and 5 slip
+    # targets, the rest the paper's); configs/yashima2004.toml names the paper's value of each
     steer_step: float = _nonneg(default=0.0)  # extend toward X_rand by at most this rho; 0: off
     goal_bias: float = _field("float", lo=0.0, hi=1.0, default=0.0)  # P(X_rand = X_goal)
     sampling: str = _field("choice", choices=("paper", "geodesic"), default="paper")
@@ -146,16 +148,22 @@ class PlannerSection:
     # one more instance of REACHABLE's batch (OPTIMAL_CM keeps the cheapest feasible): the plate
     # centre, and K - 1 points on a circle of slip_target_radius (fraction of the plate's half
     # size less contact.plate_margin) around it; 1: the centre alone (the paper's re-centring)
-    slip_targets: int = _field("int", lo=1, default=1)
+    slip_targets: int = _field("int", lo=1, default=5)
     slip_target_radius: float = _field("float", lo=0.0, hi=1.0, default=0.5)
     # partial extension: an edge that fails (every mode) after at least this fraction of its
     # samples leaves its feasible prefix as a candidate subgoal (the pose at its last passing
     # sample, reached at rest in the same dT), checked in the next batched call; 0: off
-    partial_extension: float = _field("float", lo=0.0, hi=1.0, default=0.0)
+    partial_extension: float = _field("float", lo=0.0, hi=1.0, default=0.3)
     # node selection by the hand state: X_near minimises rho + margin_weight (1 - m), m in [0, 1]
     # the node's least margin (joints to their limits, contacts to their plate's edges,
     # normalised: 1 at mid-range and at the plate centre); 0: rho alone (paper)
     margin_weight: float = _nonneg(default=0.0)
+    # re-centring in place: a new subgoal whose plate margin (node_margins: 1 at the plate
+    # centre, 0 at an edge) is below this is followed by the edge from it to its own pose, the
+    # object at rest and only modes with a sliding finger allowed (each sliding contact moves
+    # toward its plate's centre or a slip target); when feasible, the hand state reached is a
+    # new subgoal at the same pose; 0: off (paper)
+    recentre_margin: float = _field("float", lo=0.0, hi=1.0, default=0.0)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -265,6 +273,14 @@ SEARCH_KEYS = tuple(
     for f in dataclasses.fields(PlannerSection)
     if f.default is not dataclasses.MISSING and f.name != "goal_tolerance"
 )
+
+
+def search_defaults() -> dict[str, Any]:
+    """Every search key (:data:`SEARCH_KEYS`) and its default: what a config that leaves them
+    out gets (``jaxmanip plan --search defaults`` and ``sweep --search defaults`` apply it over
+    a config that names them)."""
+    fields = {f.name: f.default for f in dataclasses.fields(PlannerSection)}
+    return {k: fields[k.split(".")[1]] for k in SEARCH_KEYS}
 
 
 def config_value(cfg: Config, key: str) -> Any:

@@ -504,7 +504,9 @@ def instance_result(params: LocalPlannerParams, edge: Edge, s: ChunkLoopState) -
 
 
 @jax.jit
-def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> ReachResult:
+def reachable(
+    model: HandModel, params: LocalPlannerParams, edges: Edge, allowed=None
+) -> ReachResult:
     """REACHABLE + OPTIMAL_CM for a batch of edges (paper Fig. 5).
 
     Axes: ``edges`` has a leading axis E; every (edge, mode) pair, modes N all admissible ones
@@ -516,7 +518,10 @@ def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> Reac
     Args:
       model: the hand; params: :class:`LocalPlannerParams`
       (:func:`jaxmanip.params.params_from_config`); edges: :class:`Edge` with leading axis E,
-      floats of params' dtype.
+      floats of params' dtype; allowed (E, N) bool or None: the modes each edge may take
+      (None: every one); a mode not allowed is checked as the rest but reported infeasible at
+      cost inf (its first_fail and reason are what its checks found), so OPTIMAL_CM never
+      picks it.
     Returns:
       :class:`ReachResult`, leading axis E: REACHABLE's verdict (reachable (E,) bool), every
       mode's verdict, first failing step, reason and cost (eq. 20), and OPTIMAL_CM's choice
@@ -532,17 +537,21 @@ def reachable(model: HandModel, params: LocalPlannerParams, edges: Edge) -> Reac
     else:  # every (mode, slip target), then each mode's best
         per = _best_choice(params, integrate_and_check(model, params, edge_b, mode_b, target_b), E)
     per = jax.tree.map(lambda a: a.reshape(E, N, *a.shape[1:]), per)
-    reachable_ = jnp.any(per.feasible, axis=1)
-    best = jnp.where(reachable_, jnp.argmin(per.cost, axis=1), 0)
+    feasible, cost = per.feasible, per.cost
+    if allowed is not None:
+        feasible = feasible & allowed
+        cost = jnp.where(allowed, cost, jnp.inf)
+    reachable_ = jnp.any(feasible, axis=1)
+    best = jnp.where(reachable_, jnp.argmin(cost, axis=1), 0)
     pick = lambda x: jax.vmap(lambda a, b: a[b])(x, best)  # noqa: E731
     t = pick(per.t)
     X = jax.vmap(edge_trajectory)(edges.p_A, edges.R_A, edges.p_B, edges.R_B, t, edges.dT)
     q = pick(per.samples.q)
     return ReachResult(
-        feasible=per.feasible,
+        feasible=feasible,
         first_fail=per.first_fail,
         reason=per.reason,
-        cost=per.cost,
+        cost=cost,
         reachable=reachable_,
         best=best,
         t=t,

@@ -12,12 +12,18 @@ Trees live in fixed-capacity arrays (``planner.capacity`` nodes); the nearest ne
 vectorised reduction of rho (eq. 12) over them. The hand state reached at a subgoal is stored
 with it, so the next edge starts from it and modes can switch at subgoals.
 
-Beyond the paper, each an option of ``[planner]`` whose default is the paper's algorithm:
+Beyond the paper, each an option of ``[planner]`` (config.SEARCH_KEYS):
 ``steer_step`` (RRT-style: the edge goes from X_near toward X_rand by at most that rho, and the
 pose reached becomes the subgoal), ``goal_bias`` (a candidate is X_goal itself with that
 probability), ``sampling = "geodesic"`` (orientations about a random point of the init -> goal
-geodesic rather than about R_init) and ``connect_radius`` (X_new -> X_goal is tried only from
-subgoals within that rho of the goal). Every run also says why it stopped and, when it failed,
+geodesic rather than about R_init), ``connect_radius`` (X_new -> X_goal is tried only from
+subgoals within that rho of the goal), ``partial_extension`` (a failed edge's feasible prefix
+is tried as an edge of its own in the next call: :meth:`Planner._partial`), ``margin_weight``
+(X_near by rho and the node's joint and plate margins: :func:`node_margins`),
+``stall_candidates`` and ``goal_tolerance``; ``slip_targets`` is REACHABLE's. A config that
+leaves them out gets config.search_defaults() (partial extension and slip targets on, the
+best search bench_goals measured); the shipped configs name the paper's values. Every run also
+says why it stopped and, when it failed,
 why (:meth:`PlanResult.diagnosis`): the rejection reasons per stage and mode, and how close the
 tree came to the goal.
 """
@@ -37,7 +43,7 @@ import numpy as np
 from . import geometry
 from ._pytree import pytree_dataclass
 from .config import SHAPE_KEYS, Config, shape_key
-from .contact import contact_state, mode_name
+from .contact import SLIDING, contact_state, mode_name
 from .errors import JaxmanipError
 from .hand import HandModel
 from .local_planner import REASON_NAMES, Edge, ReachResult, reachable
@@ -53,8 +59,9 @@ STOP_REASONS = {
 }
 # the goal regions success is also reported at (PlanResult.diagnosis: "within"), beside exact
 TOLERANCES = {"2 mm / 2 deg": (0.002, 2.0), "5 mm / 5 deg": (0.005, 5.0)}
-# candidate edges; edges to X_goal (Fig. 4 lines 1, 6); partial extensions (planner.partial_extension)
-STAGES = ("near -> rand", "-> goal", "partial")
+# candidate edges; edges to X_goal (Fig. 4 lines 1, 6); partial extensions
+# (planner.partial_extension); re-centring in place (planner.recentre_margin)
+STAGES = ("near -> rand", "-> goal", "partial", "re-centre")
 
 
 @dataclasses.dataclass
@@ -70,6 +77,7 @@ class Candidate:
     first_fail: np.ndarray  # (N,) first failing step per mode (T when none)
     to_goal: bool = False  # the candidate was X_goal itself (goal_bias), reached in this edge
     partial: bool = False  # the feasible prefix of a failed edge (planner.partial_extension)
+    recentre: bool = False  # re-centring in place (planner.recentre_margin)
 
 
 @dataclasses.dataclass
@@ -123,6 +131,7 @@ class PlanResult:
     within: dict = dataclasses.field(default_factory=dict)
     goal_node: int | None = None
     partial_log: list = dataclasses.field(default_factory=list)  # Candidate (partial), in order
+    recentre_log: list = dataclasses.field(default_factory=list)  # Candidate (re-centring)
 
     @property
     def mode_sequence(self) -> list[str]:
@@ -169,7 +178,11 @@ class PlanResult:
         out: dict[str, dict[str, dict[str, int]]] = {
             st: {mode_name(m): {} for m in self.modes} for st in STAGES
         }
-        logs = zip(STAGES, (self.candidate_log, self.goal_log, self.partial_log), strict=True)
+        logs = zip(
+            STAGES,
+            (self.candidate_log, self.goal_log, self.partial_log, self.recentre_log),
+            strict=True,
+        )
         for stage, log in logs:
             for c in log:
                 stage_c = STAGES[1] if getattr(c, "to_goal", False) else stage
@@ -218,7 +231,8 @@ class CandidateEdge:
     candidate is X_goal (drawn so by the goal bias, from a node not extended toward it
     before: :func:`nearest_and_steer`); ``to_goal``: and the pose is X_goal itself (not a
     steered pose short of it); ``partial``: the edge is the feasible prefix of a failed one
-    (``planner.partial_extension``), not a candidate drawn;
+    (``planner.partial_extension``), not a candidate drawn; ``recentre``: the edge from node
+    ``near`` to its own pose that re-centres the sliding contacts (``planner.recentre_margin``);
     ``goal_parts (3,)``: the pose's distance [m], angle [rad] and rho (eq. 12) to X_goal."""
 
     near: int
@@ -229,6 +243,7 @@ class CandidateEdge:
     to_goal: bool
     goal_parts: np.ndarray
     partial: bool = False
+    recentre: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -292,6 +307,8 @@ class _Tree:
         self.log: list[Candidate] = []
         self.goal_log: list[GoalTry] = []
         self.partial_log: list[Candidate] = []
+        self.recentre_log: list[Candidate] = []
+        self.pending_recentre: list[int] = []  # nodes to re-centre in place, in order
         # the feasible prefix of the last failed edge, tried in the next batched call
         self.pending_partial: CandidateEdge | None = None
         self.started = time.perf_counter()
@@ -484,6 +501,10 @@ def _inside(goal_parts: np.ndarray, metres: float, degrees: float) -> np.ndarray
     return (goal_parts[..., 0] <= metres) & (goal_parts[..., 1] <= np.radians(degrees))
 
 
+# added to the penalty of a node re-centred in place: its child at the same pose wins rho's ties
+_SUPERSEDED = 1e-9
+
+
 def _angle(R_A: np.ndarray, R_B: np.ndarray) -> float:
     """:func:`jaxmanip.geometry.rotation_angle` on the host (numpy, one pair (3, 3))."""
     M = R_A.T @ R_B
@@ -520,7 +541,8 @@ class Planner:
         self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, 0, 0, 0, None, 0, 0, 0)))
         t0 = time.perf_counter()
         dummy = self._dummy_edges()
-        self._reach = reachable.lower(model, self.params, dummy).compile()
+        allowed = np.ones((self.batch, len(self.params.modes)), bool)
+        self._reach = reachable.lower(model, self.params, dummy, allowed).compile()
         B, cap = self.batch, self.cfg.planner.capacity
         i32 = jnp.zeros(B, jnp.int32)
         self._sampler_c = self._sampler.lower(i32, i32, self.search).compile()
@@ -624,7 +646,7 @@ class Planner:
                 break
             for (_, tr), edge in zip(live, self._next_edges(live, task_dev), strict=True):
                 tr.in_flight = edge
-            res = self._reach(self.model, self.params, self._edge_batch(live))
+            res = self._reach(self.model, self.params, self._edge_batch(live), self._allowed(live))
             answer = _BatchAnswer.of(res)
             for i, tr in live:
                 if self._absorb(tr, answer, i):
@@ -687,6 +709,14 @@ class Planner:
                 edges.append(tr.pending_partial)
                 tr.pending_partial = None
                 continue
+            if tr.pending_recentre:
+                k = tr.pending_recentre.pop(0)
+                edges.append(
+                    CandidateEdge(near=k, pos=tr.pos[k].copy(), rot=tr.rot[k].copy(), dT=tr_cfg.dT,
+                                  goal_target=False, to_goal=False,
+                                  goal_parts=tr.goal_parts[k].copy(), recentre=True)
+                )  # fmt: skip
+                continue
             tr.candidates += 1
             edges.append(
                 CandidateEdge(
@@ -700,6 +730,17 @@ class Planner:
                 )
             )
         return edges
+
+    def _allowed(self, live) -> np.ndarray:
+        """The modes each row of the batch may take, (B, N) bool: every mode, but for an edge
+        re-centring in place the modes with a sliding finger only."""
+        allowed = np.ones((self.batch, len(self.modes)), bool)
+        sliding = np.any(self.modes == SLIDING, axis=1)
+        for i, tr in live:
+            e = tr.in_flight
+            if isinstance(e, CandidateEdge) and e.recentre:
+                allowed[i] = sliding
+        return allowed
 
     def _edge_batch(self, live) -> Edge:
         """The batch's :class:`~jaxmanip.local_planner.Edge` (numpy, (B, ...)): each live
@@ -752,7 +793,7 @@ class Planner:
             self._absorb_candidate(tr, e, answer, i)
         if tr.goal_edge is not None or tr.goal_node is not None:
             return True
-        idle = tr.pending_goal is None and tr.pending_partial is None
+        idle = tr.pending_goal is None and tr.pending_partial is None and not tr.pending_recentre
         return idle and self._stop(tr) != ""
 
     def _in_goal_region(self, goal_parts) -> bool:
@@ -779,12 +820,13 @@ class Planner:
         ok = bool(answer.ok[i])
         if e.goal_target:
             tr.goal_blocked[e.near] = True
-        (tr.partial_log if e.partial else tr.log).append(
+        log = tr.recentre_log if e.recentre else tr.partial_log if e.partial else tr.log
+        log.append(
             Candidate(pos=e.pos.copy(), rot=e.rot.copy(), near=e.near, reachable=ok,
                       reason=answer.reason[i].copy(), first_fail=answer.first_fail[i].copy(),
-                      to_goal=e.to_goal, partial=e.partial)
+                      to_goal=e.to_goal, partial=e.partial, recentre=e.recentre)
         )  # fmt: skip
-        if not ok and not e.partial:
+        if not ok and not (e.partial or e.recentre):
             tr.pending_partial = self._partial(e.near, e.dT, answer, i)
         if ok and e.to_goal:  # the edge went to X_goal itself
             tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.near
@@ -799,12 +841,22 @@ class Planner:
             tr.goal_parts[k] = e.goal_parts
             tr.penalty[k] = self._penalty(tr.q[k], e.pos, e.rot)
             tr.n += 1
+            if e.recentre:  # the same pose: X_near's ties go to the re-centred hand state
+                tr.penalty[e.near] += _SUPERSEDED
+            elif self._needs_recentring(tr.q[k], e.pos, e.rot):
+                tr.pending_recentre.append(k)
             if self._in_goal_region(e.goal_parts):
                 tr.goal_node = k  # the search is done at this subgoal
                 return
             radius = self.cfg.planner.connect_radius
             if radius <= 0 or e.goal_parts[2] <= radius:
                 tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
+
+    def _needs_recentring(self, q, pos, rot) -> bool:
+        """Whether a new subgoal's contacts lie nearer a plate edge than
+        ``planner.recentre_margin`` (its plate margin, :func:`node_margins`); never when 0."""
+        m = self.cfg.planner.recentre_margin
+        return m > 0 and float(node_margins(self.model, self.params, q, pos, rot)[1]) < m
 
     def _penalty(self, q, pos, rot) -> float:
         """Node selection's penalty of a node (``planner.margin_weight`` w): w (1 - its least
@@ -908,6 +960,7 @@ class Planner:
             within=_within(tr.goal_parts[: tr.n], goal_edge is not None),
             goal_node=tr.goal_node,
             partial_log=tr.partial_log,
+            recentre_log=tr.recentre_log,
         )
 
 

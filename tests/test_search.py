@@ -189,26 +189,17 @@ def test_overrides_validated(overrides, key):
     assert key in str(e.value)
 
 
-def test_search_options_default_to_the_paper(tmp_path):
-    """A config without the search keys loads with the paper's algorithm."""
+def test_search_options_left_out_get_the_measured_defaults(tmp_path):
+    """A config without the search keys (SEARCH_KEYS) loads with PlannerSection's defaults:
+    partial extension at 0.3 and 5 slip targets (the best search bench_goals measured), the
+    rest the paper's algorithm; the shipped paper config names the paper's value of each."""
+    from jaxmanip.config import SEARCH_KEYS
+
+    names = tuple(k.split(".")[1] for k in SEARCH_KEYS)
+    assert {"steer_step", "goal_bias", "partial_extension", "slip_targets"} <= set(names)
     text = (CFG.path and open(CFG.path).read()).splitlines()
-    kept = [
-        ln
-        for ln in text
-        if not ln.startswith(
-            (
-                "steer_step",
-                "goal_bias",
-                "sampling",
-                "connect_radius",
-                "stall_candidates",
-                "slip_targets",
-                "slip_target_radius",
-                "partial_extension",
-                "margin_weight",
-            )
-        )
-    ]
+    kept = [ln for ln in text if not ln.startswith(tuple(n + " " for n in names))]
+    assert len(text) - len(kept) == len(names)  # the paper config names every one
     kept = [
         ln.replace('urdf = "hands/', f'urdf = "{CFG.hand.urdf.rsplit("/hands/", 1)[0]}/hands/')
         for ln in kept
@@ -216,7 +207,39 @@ def test_search_options_default_to_the_paper(tmp_path):
     p = tmp_path / "old.toml"
     p.write_text("\n".join(kept) + "\n")
     cfg = load_config(p)
+    assert (cfg.planner.partial_extension, cfg.planner.slip_targets) == (0.3, 5)
     assert (cfg.planner.steer_step, cfg.planner.goal_bias) == (0.0, 0.0)
     assert (cfg.planner.sampling, cfg.planner.connect_radius) == ("paper", 0.0)
-    assert cfg.planner.stall_candidates == 0 and cfg.planner.slip_targets == 1
-    assert cfg.planner.partial_extension == 0.0 and cfg.planner.margin_weight == 0.0
+    assert cfg.planner.stall_candidates == 0 and cfg.planner.margin_weight == 0.0
+    # the paper's config: the paper's algorithm, explicitly
+    paper = CFG.planner
+    assert (paper.partial_extension, paper.slip_targets, paper.margin_weight) == (0.0, 1, 0.0)
+    assert (paper.steer_step, paper.goal_bias, paper.stall_candidates) == (0.0, 0.0, 0)
+
+
+def test_search_defaults_from_the_command_line():
+    """`--search defaults`: plan gets every search key at its default over the config's other
+    values; a sweep gets one single-valued axis per search key not set, so each point (and
+    each worker) plans with them, and a key given by --set keeps its values."""
+    from jaxmanip.cli import build_parser
+    from jaxmanip.cli.plan import load_task
+    from jaxmanip.cli.sweep import grid_sets
+    from jaxmanip.config import SEARCH_KEYS, search_defaults
+    from jaxmanip.study.points import grid
+
+    args = build_parser().parse_args(["plan", "--search", "defaults"])
+    cfg, _ = load_task(args)
+    assert (cfg.planner.partial_extension, cfg.planner.slip_targets) == (0.3, 5)
+    assert dataclasses.replace(cfg, planner=CFG.planner) == CFG
+    plain, _ = load_task(build_parser().parse_args(["plan"]))
+    assert plain == CFG
+    sw = build_parser().parse_args(
+        ["sweep", "--seeds", "2", "--out", "x.jsonl", "--search", "defaults",
+         "--set", "planner.slip_targets=1,3"]
+    )  # fmt: skip
+    pts = grid(CFG, grid_sets(sw))
+    assert [p["planner.slip_targets"] for p in pts] == [1, 3]
+    for p in pts:
+        assert set(p) == set(SEARCH_KEYS)
+        assert all(p[k] == v for k, v in search_defaults().items() if k != "planner.slip_targets")
+    assert grid_sets(build_parser().parse_args(["sweep", "--seeds", "2", "--out", "x"])) == []

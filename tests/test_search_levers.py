@@ -159,3 +159,71 @@ def test_margin_weight_selects_by_the_hand_state(planner, tmp_path):
     write_plan(path, plan_arrays(r, planner.cfg, MODEL))
     assert [c.name for c in check_plan(read_plan(path)) if not c.ok] == []
     planner.set_task(CFG)
+
+
+def test_allowed_modes_mask_optimal_cm(planner):
+    """reachable(..., allowed): all True gives the unmasked answer field for field; a mask
+    without the chosen mode makes REACHABLE pick the cheapest feasible mode among the rest,
+    the masked modes reported infeasible at cost inf with their checks' first_fail kept."""
+    import jax.numpy as jnp
+
+    from jaxmanip.local_planner import Edge, reachable
+
+    x0, R0, q0 = planner.x0, planner.R0, planner.grasp.q
+    R1 = R0 @ np.asarray(geometry.so3_exp(jnp.array([0.0, 0.12, 0.05])))
+    edges = Edge(
+        p_A=np.stack([x0, x0]), R_A=np.stack([R0, R0]), p_B=np.stack([x0 + 0.004, x0]),
+        R_B=np.stack([R1, R0]), q_A=np.stack([q0, q0]), dT=np.array([1.0, 1.0]),
+    )  # fmt: skip
+    params = planner.params
+    N = len(params.modes)
+    free = reachable(MODEL, params, edges)
+    ones = reachable(MODEL, params, edges, np.ones((2, N), bool))
+    for name in free.__dataclass_fields__:
+        np.testing.assert_array_equal(np.asarray(getattr(free, name)),
+                                      np.asarray(getattr(ones, name)), err_msg=name)  # fmt: skip
+    feas = np.asarray(free.feasible)
+    assert feas.any(axis=1).all(), "both edges should be reachable unmasked"
+    mask = np.ones((2, N), bool)
+    mask[np.arange(2), np.asarray(free.best)] = False
+    res = reachable(MODEL, params, edges, mask)
+    cost = np.asarray(free.cost)
+    for e in range(2):
+        rest = feas[e] & mask[e]
+        assert bool(res.reachable[e]) == bool(rest.any())
+        if rest.any():
+            assert int(res.best[e]) == int(np.argmin(np.where(rest, cost[e], np.inf)))
+        assert not np.asarray(res.feasible)[e, ~mask[e]].any()
+        assert np.isinf(np.asarray(res.cost)[e, ~mask[e]]).all()
+    np.testing.assert_array_equal(np.asarray(res.first_fail), np.asarray(free.first_fail))
+
+
+def test_recentring_in_place(planner, tmp_path):
+    """planner.recentre_margin: every re-centring edge goes from a node to its own pose in a
+    mode with a sliding finger; each that passed is a subgoal at that pose, child of the node,
+    whose edge holds the object still; the plans found pass check."""
+    from jaxmanip.contact import SLIDING
+
+    over = {"planner.recentre_margin": 0.4, "planner.partial_extension": FRACTION}
+    planner.set_task(with_overrides(CFG, over))
+    seen = through = 0
+    for seed in range(3):
+        (r,) = planner.run([seed], explain=False)
+        for c in r.recentre_log:
+            seen += 1
+            np.testing.assert_array_equal(c.pos, r.nodes_pos[c.near])
+            np.testing.assert_array_equal(c.rot, r.nodes_rot[c.near])
+        kids = [k for k in range(1, len(r.parent))
+                if np.array_equal(r.nodes_pos[k], r.nodes_pos[r.parent[k]])
+                and np.array_equal(r.nodes_rot[k], r.nodes_rot[r.parent[k]])]  # fmt: skip
+        assert len(kids) == sum(c.reachable for c in r.recentre_log)
+        for k in kids:
+            assert (r.modes[r.node_mode[k]] == SLIDING).any()
+        if r.success:
+            through += len(set(kids) & set(r.path_nodes))
+            path = tmp_path / f"plan{seed}.npz"
+            write_plan(path, plan_arrays(r, planner.cfg, MODEL))
+            assert [c.name for c in check_plan(read_plan(path)) if not c.ok] == [], seed
+    assert seen > 0, "no node was re-centred: the test exercises nothing"
+    assert through > 0, "no plan went through a re-centred node: its check exercises nothing"
+    planner.set_task(CFG)

@@ -47,6 +47,18 @@ def _config_option(p, help: str = TASK_CONFIG) -> None:
     p.add_argument("--config", default=None, help=help)
 
 
+def _search_option(p) -> None:
+    """``--search``: the config's search, or the measured defaults over it."""
+    p.add_argument(
+        "--search",
+        choices=("config", "defaults"),
+        default="config",
+        help="'config': the search keys as the config names them (the shipped configs: the "
+        "paper's algorithm); 'defaults': every search key at its default, the search measured "
+        "best on random goals (README, 'Goals other than the paper's')",
+    )
+
+
 def _refine_options(p, prefix: str = "") -> None:
     """The refinement options shared by refine, plan --refine and sweep --refine."""
     p.add_argument(
@@ -95,6 +107,7 @@ def _add_plan(sub) -> None:
     help = "plan one seed on a task (default: the paper's) and print its Table II row"
     p = _command(sub, "plan", help, cmd_plan, True, validate_plan)
     _config_option(p)
+    _search_option(p)
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--out", default=None, help="write the plan file (.npz) here")
     p.add_argument("--rerun", default=None, help="write a rerun recording (.rrd) here")
@@ -110,6 +123,7 @@ def _add_sweep(sub) -> None:
     help = "plan many seeds, over a grid of config overrides too; one JSON line per task"
     sw = _command(sub, "sweep", help, cmd_sweep, True, validate_sweep)
     _config_option(sw)
+    _search_option(sw)
     sw.add_argument("--seeds", required=True, help="START:STOP, N, or N,M,...")
     sw.add_argument(
         "--batch",

@@ -12,10 +12,15 @@ from ..errors import JaxmanipError, writable_file
 
 
 def load_task(args):
-    """(config, hand model) of ``--config`` (the paper's task without it)."""
-    from ..config import load_config, load_model
+    """(config, hand model) of ``--config`` (the paper's task without it), with every search
+    key at its default under ``--search defaults``."""
+    from ..config import load_config, load_model, search_defaults
 
     cfg = load_config(args.config)
+    if getattr(args, "search", "config") == "defaults":
+        from ..study.tasks import with_overrides
+
+        cfg = with_overrides(cfg, search_defaults())
     return cfg, load_model(cfg)
 
 

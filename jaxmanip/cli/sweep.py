@@ -127,6 +127,18 @@ def validate_sweep(args) -> None:
         )
 
 
+def grid_sets(args) -> list[str]:
+    """The grid's ``--set`` axes; with ``--search defaults``, one more single-valued axis per
+    search key not given (each worker applies a point's overrides to the config it loads)."""
+    sets = list(args.set or [])
+    if args.search == "defaults":
+        from ..config import search_defaults
+
+        given = {t.partition("=")[0].strip() for t in sets}
+        sets += [f"{k}={v}" for k, v in search_defaults().items() if k not in given]
+    return sets
+
+
 def cmd_sweep(args) -> int:
     from pathlib import Path
 
@@ -134,7 +146,7 @@ def cmd_sweep(args) -> int:
     cfg, model = load_task(args)
     from ..study.points import grid, point_key, task_groups
 
-    points = grid(cfg, args.set or [], args.tasks)  # every point validated before planning
+    points = grid(cfg, grid_sets(args), args.tasks)  # every point validated before planning
     done: dict = {}
     if out.exists() and out.stat().st_size > 0:
         from ..study.sweep import read_results

@@ -140,6 +140,8 @@ def tree_meta(result) -> dict:
         "candidates": entries(result.candidate_log),
         # the feasible prefixes of failed edges tried as edges (planner.partial_extension)
         "partial_edges": entries(getattr(result, "partial_log", [])),
+        # the edges that re-centred sliding contacts in place (planner.recentre_margin)
+        "recentre_edges": entries(getattr(result, "recentre_log", [])),
     }
 
 

@@ -116,7 +116,7 @@ def format_diagnosis(d: dict, cfg) -> str:
         lines.append("goal regions the tree reached: " + ", ".join(regions))
     for stage, modes in d["rejections"].items():
         total = max((sum(h.values()) for h in modes.values()), default=0)
-        if stage == "partial" and not total:  # planner.partial_extension off
+        if stage in ("partial", "re-centre") and not total:  # those options off
             continue
         lines.append(f"edges {stage} ({total}), per mode, by first failing check:")
         for m, h in modes.items():
