@@ -152,7 +152,8 @@ class PlannerSection:
     slip_target_radius: float = _field("float", lo=0.0, hi=1.0, default=0.5)
     # partial extension: an edge that fails (every mode) after at least this fraction of its
     # samples leaves its feasible prefix as a candidate subgoal (the pose at its last passing
-    # sample, reached at rest in the same dT), checked in the next batched call; 0: off
+    # sample, reached at rest in the same dT), checked in the next batched call; 0: off (1:
+    # never either: the last passing sample of a failed edge is short of its end)
     partial_extension: float = _field("float", lo=0.0, hi=1.0, default=0.3)
     # node selection by the hand state: X_near minimises rho + margin_weight (1 - m), m in [0, 1]
     # the node's least margin (joints to their limits, contacts to their plate's edges,
@@ -273,6 +274,21 @@ SEARCH_KEYS = tuple(
     for f in dataclasses.fields(PlannerSection)
     if f.default is not dataclasses.MISSING and f.name != "goal_tolerance"
 )
+
+# The paper's algorithm in those keys (what configs/yashima2004.toml names; a plan file written
+# before a key existed was made with its value here).
+PAPER_SEARCH: dict[str, Any] = {
+    "planner.steer_step": 0.0,
+    "planner.goal_bias": 0.0,
+    "planner.sampling": "paper",
+    "planner.connect_radius": 0.0,
+    "planner.stall_candidates": 0,
+    "planner.slip_targets": 1,
+    "planner.slip_target_radius": 0.5,
+    "planner.partial_extension": 0.0,
+    "planner.margin_weight": 0.0,
+    "planner.recentre_margin": 0.0,
+}
 
 
 def search_defaults() -> dict[str, Any]:

@@ -56,6 +56,7 @@ class Reason(enum.IntEnum):
     COLLISION = 6  # a link inside the object, or two fingers closer than the clearance
     FORCE = 7  # no contact forces in the cones/rays balance the object (eqs. 6, 7, 10)
     TORQUE = 8  # |tau| above a URDF effort limit
+    NOT_ALLOWED = 9  # the mode was not allowed for this edge (reachable's ``allowed``)
 
 
 REASON_NAMES = {r.value: r.name.lower().replace("_", " ") for r in Reason}

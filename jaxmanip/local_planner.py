@@ -520,8 +520,8 @@ def reachable(
       (:func:`jaxmanip.params.params_from_config`); edges: :class:`Edge` with leading axis E,
       floats of params' dtype; allowed (E, N) bool or None: the modes each edge may take
       (None: every one); a mode not allowed is checked as the rest but reported infeasible at
-      cost inf (its first_fail and reason are what its checks found), so OPTIMAL_CM never
-      picks it.
+      cost inf with reason NOT_ALLOWED (its first_fail is what its checks found), so
+      OPTIMAL_CM never picks it.
     Returns:
       :class:`ReachResult`, leading axis E: REACHABLE's verdict (reachable (E,) bool), every
       mode's verdict, first failing step, reason and cost (eq. 20), and OPTIMAL_CM's choice
@@ -537,10 +537,12 @@ def reachable(
     else:  # every (mode, slip target), then each mode's best
         per = _best_choice(params, integrate_and_check(model, params, edge_b, mode_b, target_b), E)
     per = jax.tree.map(lambda a: a.reshape(E, N, *a.shape[1:]), per)
-    feasible, cost = per.feasible, per.cost
+    feasible, cost, reason = per.feasible, per.cost, per.reason
     if allowed is not None:
+        allowed = jnp.asarray(allowed, bool)
         feasible = feasible & allowed
         cost = jnp.where(allowed, cost, jnp.inf)
+        reason = jnp.where(allowed, reason, jnp.asarray(Reason.NOT_ALLOWED, reason.dtype))
     reachable_ = jnp.any(feasible, axis=1)
     best = jnp.where(reachable_, jnp.argmin(cost, axis=1), 0)
     pick = lambda x: jax.vmap(lambda a, b: a[b])(x, best)  # noqa: E731
@@ -550,7 +552,7 @@ def reachable(
     return ReachResult(
         feasible=feasible,
         first_fail=per.first_fail,
-        reason=per.reason,
+        reason=reason,
         cost=cost,
         reachable=reachable_,
         best=best,

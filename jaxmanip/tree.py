@@ -20,7 +20,8 @@ geodesic rather than about R_init), ``connect_radius`` (X_new -> X_goal is tried
 subgoals within that rho of the goal), ``partial_extension`` (a failed edge's feasible prefix
 is tried as an edge of its own in the next call: :meth:`Planner._partial`), ``margin_weight``
 (X_near by rho and the node's joint and plate margins: :func:`node_margins`),
-``stall_candidates`` and ``goal_tolerance``; ``slip_targets`` is REACHABLE's. A config that
+``recentre_margin`` (a subgoal whose contacts near a plate edge is followed by an in-place edge
+that re-centres its sliding contacts), ``stall_candidates`` and ``goal_tolerance``; ``slip_targets`` is REACHABLE's. A config that
 leaves them out gets config.search_defaults() (partial extension and slip targets on, the
 best search bench_goals measured); the shipped configs name the paper's values. Every run also
 says why it stopped and, when it failed,
@@ -151,7 +152,9 @@ class PlanResult:
 
     @property
     def ratio(self) -> float:
-        """Candidates (X_rand) per subgoal (X_i), Table II's ratio; inf without subgoals."""
+        """Candidates (X_rand) per subgoal (X_i), Table II's ratio; inf without subgoals.
+        The subgoals include those partial extensions and re-centring edges made (options
+        off in the paper's config)."""
         return self.candidates / self.subgoals if self.subgoals else math.inf
 
     def counts(self) -> dict:
@@ -551,6 +554,8 @@ class Planner:
             jnp.zeros((B, 3, 3)), self.search, jnp.zeros(B, bool), jnp.zeros((B, cap), bool),
             jnp.zeros((B, cap)),
         ).compile()  # fmt: skip
+        # node selection's margins (planner.margin_weight, recentre_margin): compiled here too
+        node_margins(model, self.params, self.grasp.q, self.x0, self.R0)
         self.compile_s = time.perf_counter() - t0
 
     def _set(self, cfg: Config, params=None) -> None:
@@ -674,8 +679,11 @@ class Planner:
 
     def _next_edges(self, live, task_dev) -> list[GoalEdge | CandidateEdge]:
         """The edge each live tree tries next: its pending edge to X_goal (Fig. 4 lines 1, 6),
-        else its pending partial extension (:meth:`_partial`), else a candidate X_near ->
-        X_rand (lines 2-4), counted in the tree's ``candidates``.
+        else its pending partial extension (:meth:`_partial`), else its next node to re-centre
+        in place, else a candidate X_near -> X_rand (lines 2-4), counted in the tree's
+        ``candidates`` (planner.max_iterations and stall_candidates count these alone; the
+        edges of the first three kinds follow a failed edge or a new node, so capacity bounds
+        them).
         Candidates are sampled and their X_near found for every slot in one vectorised call
         each (slots that do not use theirs waste nothing: the shapes are fixed)."""
         B, cap = self.batch, self.cfg.planner.capacity
@@ -793,6 +801,8 @@ class Planner:
             self._absorb_candidate(tr, e, answer, i)
         if tr.goal_edge is not None or tr.goal_node is not None:
             return True
+        if tr.n >= self.cfg.planner.capacity:  # a prefix or re-centring could add no node
+            tr.pending_partial, tr.pending_recentre = None, []
         idle = tr.pending_goal is None and tr.pending_partial is None and not tr.pending_recentre
         return idle and self._stop(tr) != ""
 

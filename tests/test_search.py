@@ -193,7 +193,7 @@ def test_search_options_left_out_get_the_measured_defaults(tmp_path):
     """A config without the search keys (SEARCH_KEYS) loads with PlannerSection's defaults:
     partial extension at 0.3 and 5 slip targets (the best search bench_goals measured), the
     rest the paper's algorithm; the shipped paper config names the paper's value of each."""
-    from jaxmanip.config import SEARCH_KEYS
+    from jaxmanip.config import SEARCH_KEYS, search_defaults
 
     names = tuple(k.split(".")[1] for k in SEARCH_KEYS)
     assert {"steer_step", "goal_bias", "partial_extension", "slip_targets"} <= set(names)
@@ -211,10 +211,25 @@ def test_search_options_left_out_get_the_measured_defaults(tmp_path):
     assert (cfg.planner.steer_step, cfg.planner.goal_bias) == (0.0, 0.0)
     assert (cfg.planner.sampling, cfg.planner.connect_radius) == ("paper", 0.0)
     assert cfg.planner.stall_candidates == 0 and cfg.planner.margin_weight == 0.0
-    # the paper's config: the paper's algorithm, explicitly
-    paper = CFG.planner
-    assert (paper.partial_extension, paper.slip_targets, paper.margin_weight) == (0.0, 1, 0.0)
-    assert (paper.steer_step, paper.goal_bias, paper.stall_candidates) == (0.0, 0.0, 0)
+    # the paper's config: the paper's algorithm, explicitly, in every search key
+    from jaxmanip.config import PAPER_SEARCH, config_value
+
+    assert set(PAPER_SEARCH) == set(SEARCH_KEYS)
+    assert {k: config_value(CFG, k) for k in SEARCH_KEYS} == PAPER_SEARCH
+    assert any(search_defaults()[k] != v for k, v in PAPER_SEARCH.items())
+
+
+def test_old_plan_files_keep_the_papers_search():
+    """A plan file whose meta config predates the search keys was planned with the paper's
+    search: reading its config gives PAPER_SEARCH, not the new defaults."""
+    from jaxmanip.config import PAPER_SEARCH, SEARCH_KEYS, config_value
+    from jaxmanip.io.planfile import plan_model
+
+    data = CFG.to_dict()
+    for k in SEARCH_KEYS:
+        data["planner"].pop(k.split(".")[1])
+    cfg, _ = plan_model({"meta": {"config": data, "model": {"urdf": CFG.hand.urdf}}})
+    assert {k: config_value(cfg, k) for k in SEARCH_KEYS} == PAPER_SEARCH
 
 
 def test_search_defaults_from_the_command_line():

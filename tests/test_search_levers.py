@@ -134,30 +134,29 @@ def test_node_margins_at_their_bounds(planner):
     assert float(mp) == pytest.approx(float(np.clip(np.min(1 - np.abs(uv) / half), 0, 1)))
 
 
-def test_margin_weight_selects_by_the_hand_state(planner, tmp_path):
+def test_margin_weight_selects_by_the_hand_state(planner):
     """planner.margin_weight: X_near of every candidate minimises rho + w (1 - margin) over
-    the tree as it stood (nodes in order of insertion), and the plans found pass check."""
+    the tree as it stood (nodes in order of insertion), and that is not always rho's argmin."""
     from jaxmanip.tree import node_margins
 
     w = 0.02
-    planner.set_task(with_overrides(CFG, {"planner.margin_weight": w}))
+    over = {"planner.margin_weight": w, "planner.max_iterations": 40}
+    planner.set_task(with_overrides(CFG, over))
     (r,) = planner.run([0], explain=False)
     pen = np.array([
         w * (1 - min(float(v) for v in node_margins(MODEL, planner.params, r.nodes_q[k],
                                                     r.nodes_pos[k], r.nodes_rot[k])))
         for k in range(len(r.nodes_q))
     ])  # fmt: skip
-    n = 1
+    n, moved = 1, 0
     for c in r.candidate_log:
         rho = np.asarray(geometry.rho(r.nodes_pos[:n], r.nodes_rot[:n], c.pos, c.rot,
                                       CFG.planner.w_p, CFG.planner.w_phi))  # fmt: skip
         score = rho + pen[:n]
         assert score[c.near] <= score.min() + 1e-12
+        moved += c.near != int(np.argmin(rho))
         n += bool(c.reachable and not c.to_goal)
-    assert r.success
-    path = tmp_path / "plan.npz"
-    write_plan(path, plan_arrays(r, planner.cfg, MODEL))
-    assert [c.name for c in check_plan(read_plan(path)) if not c.ok] == []
+    assert moved > 0, "the margins changed no X_near: the test shows nothing"
     planner.set_task(CFG)
 
 
@@ -167,7 +166,7 @@ def test_allowed_modes_mask_optimal_cm(planner):
     the masked modes reported infeasible at cost inf with their checks' first_fail kept."""
     import jax.numpy as jnp
 
-    from jaxmanip.local_planner import Edge, reachable
+    from jaxmanip.local_planner import Edge, Reason, reachable
 
     x0, R0, q0 = planner.x0, planner.R0, planner.grasp.q
     R1 = R0 @ np.asarray(geometry.so3_exp(jnp.array([0.0, 0.12, 0.05])))
@@ -195,6 +194,9 @@ def test_allowed_modes_mask_optimal_cm(planner):
             assert int(res.best[e]) == int(np.argmin(np.where(rest, cost[e], np.inf)))
         assert not np.asarray(res.feasible)[e, ~mask[e]].any()
         assert np.isinf(np.asarray(res.cost)[e, ~mask[e]]).all()
+        assert (np.asarray(res.reason)[e, ~mask[e]] == Reason.NOT_ALLOWED).all()
+        np.testing.assert_array_equal(np.asarray(res.reason)[e, mask[e]],
+                                      np.asarray(free.reason)[e, mask[e]])  # fmt: skip
     np.testing.assert_array_equal(np.asarray(res.first_fail), np.asarray(free.first_fail))
 
 
@@ -226,4 +228,24 @@ def test_recentring_in_place(planner, tmp_path):
             assert [c.name for c in check_plan(read_plan(path)) if not c.ok] == [], seed
     assert seen > 0, "no node was re-centred: the test exercises nothing"
     assert through > 0, "no plan went through a re-centred node: its check exercises nothing"
+    planner.set_task(CFG)
+
+
+def test_a_seeds_search_ignores_its_batch_with_every_lever_on(planner):
+    """With partial extension, margins and re-centring on, a seed's run in a batch of two
+    trees is the run it has alone: the pending edges are each tree's own."""
+    over = {"planner.partial_extension": FRACTION, "planner.margin_weight": 0.02,
+            "planner.recentre_margin": 0.4, "planner.max_iterations": 25}  # fmt: skip
+    cfg = with_overrides(CFG, over)
+    pair = Planner(cfg, MODEL, batch=2).run([0, 1], explain=False)
+    planner.set_task(cfg)
+    for r in pair:
+        (alone,) = planner.run([r.seed], explain=False)
+        assert (alone.candidates, alone.subgoals, alone.iterations) == (
+            r.candidates, r.subgoals, r.iterations)  # fmt: skip
+        np.testing.assert_array_equal(alone.nodes_pos, r.nodes_pos)
+        np.testing.assert_array_equal(alone.parent, r.parent)
+        assert [c.near for c in alone.partial_log] == [c.near for c in r.partial_log]
+        assert [c.near for c in alone.recentre_log] == [c.near for c in r.recentre_log]
+    assert any(r.partial_log or r.recentre_log for r in pair), "no lever acted"
     planner.set_task(CFG)

@@ -185,11 +185,17 @@ def plan_model(plan: dict):
 
     Host-side (numpy and Python; not traceable).
     """
-    from ..config import parse_config
+    from ..config import PAPER_SEARCH, parse_config
     from ..hand import load_hand
 
     meta = plan["meta"]
-    cfg = parse_config(meta["config"], "<plan meta>", base=Path("."))
+    data = {**meta["config"]}
+    # a search key the plan's version did not have: the paper's value, which that version used
+    planner = dict(data.get("planner", {}))
+    for key, value in PAPER_SEARCH.items():
+        planner.setdefault(key.split(".")[1], value)
+    data["planner"] = planner
+    cfg = parse_config(data, "<plan meta>", base=Path("."))
     urdf, xml = meta["model"].get("urdf"), meta["model"].get("urdf_xml")
     if urdf and Path(urdf).is_file() and (xml is None or Path(urdf).read_text() == xml):
         return cfg, load_hand(urdf)
