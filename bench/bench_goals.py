@@ -1,14 +1,16 @@
 """The search on goals other than the paper's: success and time per search option.
 
-    python bench/bench_goals.py --quick            # 8 goals, 2 variants
-    python bench/bench_goals.py                    # 32 goals, every variant
-    python bench/bench_goals.py --goals 64 --variants paper,steer+bias --workers 2
+    python bench/bench_goals.py --quick            # 8 goals: paper, defaults
+    python bench/bench_goals.py                    # 64 goals: paper, defaults (issue 22's suite)
+    python bench/bench_goals.py --variants "paper,partial 0.3" --goals 12 --suite-seed 7
+    python bench/bench_goals.py --variants ceiling --only-failed defaults --first 6 --resume
 
 A suite of random goals (:func:`jaxmanip.study.tasks.random_goals`, suite seed 0: axis uniform on the
 sphere, angle 10-60 deg, each translation component within +-3 cm; everything else the paper's
 config) is planned once per variant, a variant being a set of ``[planner]`` / ``[trajectory]``
 overrides (:data:`VARIANTS`); planner seed = goal index. Each process compiles one planner and
-moves it from task to task with ``Planner.set_task`` (nothing recompiles). Every plan found is
+moves it from task to task with ``Planner.set_task`` (a planner per shape key: a variant that
+changes ``planner.slip_targets`` or ``planner.capacity`` compiles its own). Every plan found is
 written and checked by ``jaxmanip.check.check_plan``; every failure keeps its diagnosis (why
 the run stopped, the closest node, the static grasp at the goal). Records go to
 ``bench/results/goals.jsonl`` as they finish (``--resume`` skips those already there); the
@@ -20,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import signal
 import statistics
 import sys
 import tempfile
@@ -85,7 +88,7 @@ def overrides(variant: str) -> dict:
     return {**search_defaults(), **VARIANTS[variant]}
 
 
-QUICK_VARIANTS = ("paper", "bias 0.2")
+QUICK_VARIANTS = FULL_VARIANTS = ("paper", "defaults")
 OUT = C.RESULTS_DIR / "goals.jsonl"
 
 
@@ -330,11 +333,13 @@ def main() -> int:
         "--report", action="store_true", help="plan nothing: summarise the records in --out"
     )
     args = ap.parse_args()
-    n_goals = args.goals or (8 if args.quick else 32)
+    # a SIGTERM runs the finally below (the workers stopped), as Ctrl-C does
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    n_goals = args.goals or (8 if args.quick else 64)
     variants = (
         args.variants.split(",")
         if args.variants
-        else list(QUICK_VARIANTS if args.quick else VARIANTS)
+        else list(QUICK_VARIANTS if args.quick else FULL_VARIANTS)
     )
     for v in variants:
         if v not in VARIANTS:
