@@ -32,6 +32,7 @@ tree came to the goal.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from collections.abc import Callable, Iterable
@@ -260,6 +261,16 @@ class _BatchAnswer:
     reason: np.ndarray
     first_fail: np.ndarray
     res: ReachResult
+
+    @functools.cached_property
+    def object_pos(self) -> np.ndarray:
+        """(B, T, 3) the object's positions at the samples, on the host (copied once)."""
+        return np.asarray(self.res.object_pos, dtype=np.float64)
+
+    @functools.cached_property
+    def object_rot(self) -> np.ndarray:
+        """(B, T, 3, 3) its orientations, on the host (copied once)."""
+        return np.asarray(self.res.object_rot, dtype=np.float64)
 
     @classmethod
     def of(cls, res: ReachResult) -> _BatchAnswer:
@@ -508,13 +519,6 @@ def _inside(goal_parts: np.ndarray, metres: float, degrees: float) -> np.ndarray
 _SUPERSEDED = 1e-9
 
 
-def _angle(R_A: np.ndarray, R_B: np.ndarray) -> float:
-    """:func:`jaxmanip.geometry.rotation_angle` on the host (numpy, one pair (3, 3))."""
-    M = R_A.T @ R_B
-    skew = np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
-    return float(np.arctan2(0.5 * np.linalg.norm(skew), 0.5 * (np.trace(M) - 1.0)))
-
-
 def _rho_parts(dist, angle, rho) -> dict:
     """A node's (distance [m], angle [rad], rho) to X_goal as plain values."""
     return dict(rho=float(rho), distance_m=float(dist), angle_deg=math.degrees(float(angle)))
@@ -570,6 +574,7 @@ class Planner:
         self.cfg, self.params, self.grasp = task.cfg, task.params, task.grasp
         self.search = search_task(task)
         self.modes = np.array(self.params.modes)
+        self._sliding_modes = np.any(self.modes == SLIDING, axis=1)  # (N,) a finger slides
         self.x0, self.R0, self.xg, self.Rg = task.x0, task.R0, task.xg, task.Rg
         self._goal_grasp = None
         t = self.search
@@ -674,7 +679,7 @@ class Planner:
         for i in range(self.batch):
             if self._slots[i] is None and queue:
                 tr = _Tree(queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts)
-                tr.penalty[0] = self._penalty(self.grasp.q, self.x0, self.R0)
+                tr.penalty[0] = self._penalty(self._margins(self.grasp.q, self.x0, self.R0))
                 self._slots[i] = tr
 
     def _next_edges(self, live, task_dev) -> list[GoalEdge | CandidateEdge]:
@@ -743,11 +748,10 @@ class Planner:
         """The modes each row of the batch may take, (B, N) bool: every mode, but for an edge
         re-centring in place the modes with a sliding finger only."""
         allowed = np.ones((self.batch, len(self.modes)), bool)
-        sliding = np.any(self.modes == SLIDING, axis=1)
         for i, tr in live:
             e = tr.in_flight
             if isinstance(e, CandidateEdge) and e.recentre:
-                allowed[i] = sliding
+                allowed[i] = self._sliding_modes
         return allowed
 
     def _edge_batch(self, live) -> Edge:
@@ -849,11 +853,12 @@ class Planner:
             if e.goal_parts[2] < tr.goal_parts[: tr.n, 2].min():
                 tr.improved_at = tr.candidates
             tr.goal_parts[k] = e.goal_parts
-            tr.penalty[k] = self._penalty(tr.q[k], e.pos, e.rot)
+            margins = self._margins(tr.q[k], e.pos, e.rot)
+            tr.penalty[k] = self._penalty(margins)
             tr.n += 1
             if e.recentre:  # the same pose: X_near's ties go to the re-centred hand state
                 tr.penalty[e.near] += _SUPERSEDED
-            elif self._needs_recentring(tr.q[k], e.pos, e.rot):
+            elif self._needs_recentring(margins):
                 tr.pending_recentre.append(k)
             if self._in_goal_region(e.goal_parts):
                 tr.goal_node = k  # the search is done at this subgoal
@@ -862,20 +867,28 @@ class Planner:
             if radius <= 0 or e.goal_parts[2] <= radius:
                 tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
 
-    def _needs_recentring(self, q, pos, rot) -> bool:
-        """Whether a new subgoal's contacts lie nearer a plate edge than
-        ``planner.recentre_margin`` (its plate margin, :func:`node_margins`); never when 0."""
-        m = self.cfg.planner.recentre_margin
-        return m > 0 and float(node_margins(self.model, self.params, q, pos, rot)[1]) < m
-
-    def _penalty(self, q, pos, rot) -> float:
-        """Node selection's penalty of a node (``planner.margin_weight`` w): w (1 - its least
-        margin, :func:`node_margins`); 0 when w is 0 (rho alone, the paper)."""
-        w = self.cfg.planner.margin_weight
-        if w <= 0:
-            return 0.0
+    def _margins(self, q, pos, rot) -> tuple[float, float] | None:
+        """A node's (joint, plate) margins (:func:`node_margins`), computed once per node and
+        only when an option reads them (``planner.margin_weight``, ``recentre_margin``)."""
+        p = self.cfg.planner
+        if p.margin_weight <= 0 and p.recentre_margin <= 0:
+            return None
         mq, mp = node_margins(self.model, self.params, q, pos, rot)
-        return w * (1.0 - min(float(mq), float(mp)))
+        return float(mq), float(mp)
+
+    def _needs_recentring(self, margins) -> bool:
+        """Whether a new subgoal's contacts lie nearer a plate edge than
+        ``planner.recentre_margin`` (its plate margin, ``margins[1]``); never when 0."""
+        m = self.cfg.planner.recentre_margin
+        return m > 0 and margins is not None and margins[1] < m
+
+    def _penalty(self, margins) -> float:
+        """Node selection's penalty of a node (``planner.margin_weight`` w): w (1 - its least
+        margin, of :meth:`_margins`); 0 when w is 0 (rho alone, the paper)."""
+        w = self.cfg.planner.margin_weight
+        if w <= 0 or margins is None:
+            return 0.0
+        return w * (1.0 - min(margins))
 
     def _partial(self, near: int, dT: float, answer: _BatchAnswer, i: int):
         """Partial extension (``planner.partial_extension`` = f > 0): the failed edge of row
@@ -893,12 +906,13 @@ class Planner:
         last = int(answer.first_fail[i].max()) - 1
         if f <= 0 or last < 1 or last >= T - 1 or last < f * (T - 1):
             return None
-        pos = np.asarray(answer.res.object_pos, dtype=np.float64)[i, last]
-        rot = np.asarray(answer.res.object_rot, dtype=np.float64)[i, last]
+        pos, rot = answer.object_pos[i, last], answer.object_rot[i, last]
         t = self.search
-        dist = float(np.linalg.norm(pos - t.xg))
-        angle = _angle(rot, t.Rg)
-        parts = np.array([dist, angle, t.w_p * dist + t.w_phi * angle])
+        parts = np.array([
+            np.linalg.norm(pos - t.xg),
+            float(geometry.rotation_angle(rot, t.Rg)),
+            float(geometry.rho(pos, rot, t.xg, t.Rg, t.w_p, t.w_phi)),
+        ])  # fmt: skip
         return CandidateEdge(near=near, pos=pos, rot=rot, dT=dT, goal_target=False,
                              to_goal=False, goal_parts=parts, partial=True)  # fmt: skip
 
