@@ -9,6 +9,15 @@ of the object, eq. 11 for the hand, clearance between fingers and of the links f
 limits, continuity at subgoals, the config's start and goal, counts). One line per check; any
 failure -> exit 1.
 
+Regrasp edges (finger gaiting, DESIGN section 6): on an edge whose mode lifts a finger (code
+:data:`~jaxmanip.contact.LIFTED`) that finger has no contact at the edge's interior samples (its
+contact point and normal are NaN there, and every per-sample contact check leaves it out) and no
+force at any of its samples (the friction-cone check asks for zero; Newton-Euler and eq. 11 count
+nothing for it); its first and last samples are contacts like any other (the old contact and the
+touchdown: on the object, on the plate, inside it). Its own check ("regrasp edges") asks for one
+lifted finger, the others rolling, the object at rest and the lifted finger at rest at both
+ends; "clearance" asks that the lifted plate stays out of the object between.
+
 Eq. (11) is checked relative to the torques, per sample: ``|tau - tau_ref| <= hand_dynamics_rtol
 |tau_ref| + 2 u``, where tau_ref takes qdd from the seven-sample differences and u, the
 differences' own uncertainty at that sample, is the largest gap between tau_ref and the torques
@@ -29,8 +38,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import dynamics, ellipsoid
-from .collision import plate_distances
-from .contact import ROLLING, SLIDING, mode_name
+from .collision import plate_distances, plate_object_gap
+from .contact import LIFTED, ROLLING, SLIDING, mode_name
 from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
 from .io.planfile import plan_model
 from .path import switches
@@ -58,6 +67,8 @@ TOL = dict(
     hand_dynamics_spread=1e-2,
     continuity=1e-9,
     rest=1e-6,  # rad/s, |qd| at the ends of an edge
+    lifted_force=1e-9,  # N, |f| of a lifted finger (zero, as the planner writes it)
+    object_rest=1e-9,  # m and rotation-matrix entries: the object's motion over a regrasp edge
 )
 POINTS = 7  # samples of the check's differences (sixth order); POINTS + 2 for the uncertainty
 
@@ -141,11 +152,18 @@ class PlanSamples:
     q: np.ndarray  # (K, J)
     qd: np.ndarray  # (K, J)
     tau: np.ndarray  # (K, J)
+    # contact points and normals: the plan's, except where ``touching`` is False (a lifted
+    # finger between its edge's ends, NaN in the plan): there the plate's face centre and normal,
+    # finite stand-ins that no contact check reads
     c: np.ndarray  # (K, F, 3) contact points
     n: np.ndarray  # (K, F, 3) contact normals (the plates')
-    f: np.ndarray  # (K, F, 3) contact forces on the object
-    mode: np.ndarray  # (E, F) each edge's contact modes (ROLLING / SLIDING)
+    f: np.ndarray  # (K, F, 3) contact forces on the object (the plan's)
+    f_load: np.ndarray  # (K, F, 3) the forces the object and the hand feel: f, 0 where lifted
+    mode: np.ndarray  # (E, F) each edge's contact modes (ROLLING / SLIDING / LIFTED)
     mode_kf: np.ndarray  # (K, F) the mode of each sample's edge
+    lifted: np.ndarray  # (K, F) bool, the sample's edge lifts the finger (mode_kf == LIFTED)
+    interior: np.ndarray  # (K,) bool, neither the first nor the last sample of its edge
+    touching: np.ndarray  # (K, F) bool, a contact to check: not (lifted and interior)
     radii: np.ndarray  # (3,) object semi-axes
     g: np.ndarray  # (3,) gravity
     Rl: np.ndarray  # (K, L, 3, 3) link rotations (forward kinematics)
@@ -172,6 +190,11 @@ class PlanSamples:
     @property
     def n_edges(self) -> int:
         return len(self.mode)
+
+    @property
+    def loaded(self) -> np.ndarray:
+        """(K, F) bool: the finger may carry force there (not lifted)."""
+        return ~self.lifted
 
 
 def check_plan(plan: dict) -> list[Check]:
@@ -237,15 +260,33 @@ def _plate_distances(model: HandModel, Rl, pl):
     return jax.vmap(lambda a, b: plate_distances(model, a, b))(Rl, pl)
 
 
+@jax.jit
+def _plate_object_gaps(model: HandModel, radii, x, R, Rl, pl):
+    """(K, F) the separating-axis lower bounds of each plate's distance to the object."""
+    return jax.vmap(lambda a, b, c, d: plate_object_gap(model, radii, a, b, c, d))(x, R, Rl, pl)
+
+
+def _interior(edge) -> np.ndarray:
+    """(K,) bool: the samples that are neither the first nor the last of their edge."""
+    edge = np.asarray(edge)
+    new = np.r_[True, edge[1:] != edge[:-1]]
+    return ~new & ~np.r_[new[1:], True]
+
+
 def _plan_samples(plan: dict) -> PlanSamples:
     """The shared samples of ``plan`` (call inside ``jax.enable_x64``)."""
     cfg, model = plan_model(plan)
     t, edge = plan["t"], plan["edge"]
     x, R = plan["object_pos"], plan["object_rot"]
-    c, n, f = plan["contact_point"], plan["contact_normal"], plan["contact_force"]
-    qd = plan["qd"]
+    f, qd = plan["contact_force"], plan["qd"]
+    mode_kf = plan["mode"][edge]
+    lifted = mode_kf == LIFTED
+    interior = _interior(edge)
+    touching = ~(lifted & interior[:, None])
     radii = np.asarray(cfg.object.radii)
     Rl, pl, frame, face = (np.asarray(a) for a in _link_frames(model, jnp.asarray(plan["q"])))
+    c = np.where(touching[..., None], plan["contact_point"], face)
+    n = np.where(touching[..., None], plan["contact_normal"], frame[:, :, :, 2])
     r = c - x[:, None, :]
     fn = np.einsum("kfa,kfa->kf", f, n)
     ft = f - fn[..., None] * n
@@ -269,8 +310,12 @@ def _plan_samples(plan: dict) -> PlanSamples:
         c=c,
         n=n,
         f=f,
+        f_load=np.where(lifted[..., None], 0.0, f),
         mode=plan["mode"],
-        mode_kf=plan["mode"][edge],
+        mode_kf=mode_kf,
+        lifted=lifted,
+        interior=interior,
+        touching=touching,
         radii=radii,
         g=np.asarray(cfg.world.gravity),
         Rl=Rl,
@@ -333,13 +378,100 @@ def _check_continuity(s: PlanSamples) -> Check:
             for k_, arr in (("q", s.q), ("object_pos", x), ("object_rot", R)):
                 if not np.allclose(arr[prev], arr[idx[0]], atol=tol):
                     bad.append(f"{k_} jumps between edges {e - 1} and {e}")
+            bad += _contact_jumps(s.plan, prev, idx[0], f"edges {e - 1} and {e}")
         if np.max(np.abs(s.qd[idx[[0, -1]]])) > TOL["rest"]:
             bad.append(f"hand not at rest at the ends of edge {e}")
     return _result(
         "continuity",
         not bad,
-        "; ".join(bad) or f"{E} edges join at their subgoals, hand at rest there",
+        "; ".join(bad)
+        or f"{E} edges join at their subgoals (pose, joints, contacts), hand at rest there",
     )
+
+
+def _contact_jumps(plan: dict, k0: int, k1: int, where: str) -> list[str]:
+    """The contacts (the plan's points and normals, a touchdown included) that differ between
+    samples k0 and k1 by more than ``TOL["continuity"]``, NaN counting as a jump."""
+    bad = []
+    for key in ("contact_point", "contact_normal"):
+        a, b = plan[key][k0], plan[key][k1]
+        jumps = np.nonzero(~np.all(np.isclose(a, b, rtol=0.0, atol=TOL["continuity"]), -1))[0]
+        if len(jumps):
+            bad.append(f"{key} of finger(s) {jumps.tolist()} jumps between {where}")
+    return bad
+
+
+def _check_regrasp_edges(s: PlanSamples) -> Check:
+    """DESIGN section 6: every edge that lifts a finger lifts exactly one, the others rolling,
+    with the object at rest; the lifted finger at rest at both ends, in contact there and at
+    no sample between (NaN contact point and normal)."""
+    edges = [e for e in range(s.n_edges) if np.any(s.mode[e] == LIFTED)]
+    if not edges:
+        return _result("regrasp edges", True, "no regrasp edges")
+    bad = [m for e in edges for m in _regrasp_problems(s, e)]
+    which = ", ".join(
+        f"edge {e} {mode_name(s.mode[e])} lifts finger {int(np.argmax(s.mode[e] == LIFTED))}"
+        for e in edges
+    )
+    return _result(
+        "regrasp edges",
+        not bad,
+        "; ".join(bad)
+        or f"{len(edges)} of {s.n_edges} edges ({which}): the others rolling, the object at rest (within "
+        f"{TOL['object_rest']:g} m and rotation entries), the lifted finger at rest at both ends "
+        f"(|qd| <= {TOL['rest']:g} rad/s) and off the object between (contact NaN)",
+    )
+
+
+def _regrasp_problems(s: PlanSamples, e: int) -> list[str]:
+    """What regrasp edge e breaks of DESIGN section 6 (one message each)."""
+    idx = np.nonzero(s.edge == e)[0]
+    mode = s.mode[e]
+    lifted = np.nonzero(mode == LIFTED)[0]
+    bad = []
+    if len(lifted) != 1:
+        bad.append(f"edge {e} lifts fingers {lifted.tolist()}: a regrasp edge lifts one")
+    if np.any(mode[mode != LIFTED] != ROLLING):
+        bad.append(f"edge {e} ({mode_name(mode)}): the fingers it does not lift must roll")
+    dx = np.abs(s.x[idx] - s.x[idx[0]]).max(1)
+    dR = np.abs(s.R[idx] - s.R[idx[0]]).max((1, 2))
+    moved = np.maximum(dx, dR)  # (samples of the edge,), NaN where a pose is not finite
+    if not np.max(moved) <= TOL["object_rest"]:
+        k = int(np.argmax(np.where(np.isnan(moved), np.inf, moved)))
+        bad.append(
+            f"edge {e}: the object moves during the regrasp (at sample {int(idx[k])} by "
+            f"{dx[k]:.1e} m, rotation entries by {dR[k]:.1e}; at rest within "
+            f"{TOL['object_rest']:g})"
+        )
+    for i in lifted:
+        bad += _lifted_finger_problems(s, e, idx, int(i))
+    return bad
+
+
+def _lifted_finger_problems(s: PlanSamples, e: int, idx, i: int) -> list[str]:
+    """What finger i, lifted on edge e (samples idx), breaks: rest and a contact at both
+    ends, no contact (NaN) between."""
+    joints = list(s.model.finger_joints[i])
+    c, n = s.plan["contact_point"], s.plan["contact_normal"]
+    bad = []
+    for end, k in (("first", int(idx[0])), ("last", int(idx[-1]))):
+        v = float(np.max(np.abs(s.qd[k, joints])))
+        if not v <= TOL["rest"]:
+            bad.append(
+                f"edge {e}: lifted finger {i} not at rest at its {end} sample {k} "
+                f"(max |qd| of its joints {v:.1e} rad/s > {TOL['rest']:g})"
+            )
+        if not (np.all(np.isfinite(c[k, i])) and np.all(np.isfinite(n[k, i]))):
+            bad.append(f"edge {e}: lifted finger {i} has no contact at its {end} sample {k}")
+    inner = idx[1:-1]
+    for key, a in (("contact_point", c), ("contact_normal", n)):
+        set_ = inner[~np.all(np.isnan(a[inner, i]), -1)]
+        if len(set_):
+            bad.append(
+                f"edge {e}: lifted finger {i}'s {key} is not NaN at {len(set_)} samples "
+                f"between the ends (first {int(set_[0])})"
+            )
+    return bad
 
 
 def _check_start_and_goal(s: PlanSamples) -> Check:
@@ -376,47 +508,64 @@ def _check_start_and_goal(s: PlanSamples) -> Check:
     return _result("start and goal", not bad, "; ".join(bad) or f"from X_init to {where}")
 
 
+def _worst_at(s: PlanSamples, err, ok) -> str:
+    """Where the largest entry of ``err`` (K, F) is, as words for a failing check's line ("" when
+    ``ok``): finger, sample, edge."""
+    if ok:
+        return ""
+    k, i = np.unravel_index(np.argmax(np.where(np.isnan(err), np.inf, err)), err.shape)
+    return f"; worst: finger {int(i)} at sample {int(k)} of edge {int(s.edge[k])}"
+
+
 def _check_contact_on_object(s: PlanSamples) -> Check:
     lvl = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(s.c_local)))
+    err = np.where(s.touching, np.abs(lvl - 1), 0.0)  # lifted between its edge's ends: no contact
+    ok = np.max(err) <= TOL["surface"]
     return _result(
         "contact on object",
-        np.max(np.abs(lvl - 1)) <= TOL["surface"],
-        f"max |level - 1| = {np.max(np.abs(lvl - 1)):.1e}",
+        ok,
+        f"max |level - 1| = {np.max(err):.1e}" + _worst_at(s, err, ok),
     )
 
 
 def _check_contact_on_plate(s: PlanSamples) -> Check:
     gap = np.einsum("kfa,kfa->kf", s.c - s.face, s.frame[:, :, :, 2])
+    gap = np.where(s.touching, np.abs(gap), 0.0)
     gap_tol = s.cfg.contact.gap_tol
+    ok = np.max(gap) <= gap_tol
     return _result(
         "contact on plate",
-        np.max(np.abs(gap)) <= gap_tol,
-        f"max plate distance {np.max(np.abs(gap)):.1e} m (tol {gap_tol:g})",
+        ok,
+        f"max plate distance {np.max(gap):.1e} m (tol {gap_tol:g})" + _worst_at(s, gap, ok),
     )
 
 
 def _check_contact_inside_plate(s: PlanSamples) -> Check:
     uv = np.stack([np.einsum("kfa,kfa->kf", s.c - s.face, s.frame[:, :, :, i]) for i in (0, 1)], -1)
+    uv = np.where(s.touching[..., None], uv, 0.0)
     half = np.asarray(s.model.plate_size)[:, :2] / 2
     inside = np.all(np.abs(uv) <= half[None] + 1e-9)
     return _result(
         "contact inside plate",
         inside,
         f"max |u|/half {np.max(np.abs(uv[..., 0]) / half[None, :, 0]):.3f}, "
-        f"max |v|/half {np.max(np.abs(uv[..., 1]) / half[None, :, 1]):.3f}",
+        f"max |v|/half {np.max(np.abs(uv[..., 1]) / half[None, :, 1]):.3f}"
+        + _worst_at(s, np.max(np.abs(uv) / half[None], -1), inside),
         1.0 - np.max(np.abs(uv) / half[None]),
     )
 
 
 def _check_contact_normals(s: PlanSamples) -> Check:
-    nerr = np.max(np.abs(s.frame[:, :, :, 2] - s.n))
     n_out = s.c_local / s.radii**2
     n_out = np.einsum("kab,kfb->kfa", s.R, n_out / np.linalg.norm(n_out, axis=-1, keepdims=True))
-    nerr = max(nerr, np.max(np.abs(n_out + s.n)))
+    err = np.maximum(np.abs(s.frame[:, :, :, 2] - s.n), np.abs(n_out + s.n)).max(-1)
+    err = np.where(s.touching, err, 0.0)
+    ok = np.max(err) <= TOL["normal"]
     return _result(
         "contact normals",
-        nerr <= TOL["normal"],
-        f"max error {nerr:.1e} (plate normal = -object normal = contact_normal)",
+        ok,
+        f"max error {np.max(err):.1e} (plate normal = -object normal = contact_normal)"
+        + _worst_at(s, err, ok),
     )
 
 
@@ -424,26 +573,48 @@ def _check_friction_cones(s: PlanSamples) -> Check:
     contact = s.cfg.contact
     mu, f_min, margin = contact.friction, contact.f_min, contact.friction_margin
     mu_cone = mu * (1.0 - margin)  # rolling cones with the plan's margin
-    fn, ftn = s.fn, s.ftn
-    slack = np.min(mu * fn - ftn)
+    loaded = s.loaded  # a lifted finger's set is {0}: _lifted_forces
+    fn, ftn = np.where(loaded, s.fn, np.inf), np.where(loaded, s.ftn, 0.0)
+    slack = np.min(np.where(loaded, mu * fn - ftn, np.inf))
     rolling = s.mode_kf == ROLLING
     roll_slack = np.min((mu_cone * fn - ftn)[rolling]) if rolling.any() else 0.0
+    lifted_ok, lifted_detail = _lifted_forces(s)
     return _result(
         "friction cones",
-        slack >= -TOL["cone"] and roll_slack >= -TOL["cone"] and np.min(fn) >= f_min - TOL["cone"],
+        slack >= -TOL["cone"]
+        and roll_slack >= -TOL["cone"]
+        and np.min(fn) >= f_min - TOL["cone"]
+        and lifted_ok,
         f"min mu f_n - |f_t| = {slack:.2e} N"
         + (
             f", rolling: min mu (1 - m) f_n - |f_t| = {roll_slack:.2e} N (m = {margin:g})"
             if margin > 0
             else ""
         )
-        + f", min f_n = {np.min(fn):.3f} N (f_min {f_min:g})",
+        + f", min f_n = {np.min(fn):.3f} N (f_min {f_min:g})"
+        + lifted_detail,
         slack,
     )
 
 
+def _lifted_forces(s: PlanSamples) -> tuple[bool, str]:
+    """Whether every lifted finger's force is zero (within ``TOL["lifted_force"]``) at every
+    sample of its regrasp edge, and the friction-cone line's words on it ("" with none)."""
+    if not s.lifted.any():
+        return True, ""
+    size = np.where(s.lifted, np.linalg.norm(s.f, axis=-1), 0.0)
+    k, i = np.unravel_index(np.argmax(np.where(np.isnan(size), np.inf, size)), size.shape)
+    worst, tol = size[k, i], TOL["lifted_force"]
+    if worst <= tol:
+        return True, f", lifted fingers: max |f| = {worst:.1e} N (must be 0, tol {tol:g})"
+    return False, (
+        f", lifted finger {int(i)} of edge {int(s.edge[k])} pushes with |f| = {worst:.2e} N at "
+        f"sample {int(k)} (a lifted finger's force must be 0, tol {tol:g})"
+    )
+
+
 def _check_no_slip(s: PlanSamples) -> Check:
-    rolling = s.mode_kf != SLIDING
+    rolling = (s.mode_kf != SLIDING) & s.touching  # a lifted finger: at its edge's ends only
     worst = np.max(np.linalg.norm(s.v_rel, axis=-1)[rolling]) if rolling.any() else 0.0
     return _result(
         "no slip (rolling)", worst <= TOL["slip_rolling"], f"max |v_rel| = {worst:.2e} m/s"
@@ -451,7 +622,7 @@ def _check_no_slip(s: PlanSamples) -> Check:
 
 
 def _check_normal_velocity(s: PlanSamples) -> Check:
-    v_n = s.v_n
+    v_n = np.where(s.touching, s.v_n, 0.0)
     return _result(
         "normal velocity",
         np.max(np.abs(v_n)) <= TOL["slip_normal"],
@@ -484,8 +655,9 @@ def _check_object_newton_euler(s: PlanSamples) -> Check:
     m, w = s.cfg.object.mass, s.w_obj
     I_body = np.asarray(ellipsoid.inertia(jnp.asarray(s.radii), m))
     Iw = np.einsum("kab,bc,kdc->kad", s.R, I_body, s.R)
-    res_f = s.f.sum(1) + m * s.g - m * s.a_obj
-    res_m = np.cross(s.r, s.f).sum(1) - (
+    f = s.f_load  # a lifted finger pushes with nothing
+    res_f = f.sum(1) + m * s.g - m * s.a_obj
+    res_m = np.cross(s.r, f).sum(1) - (
         np.einsum("kab,kb->ka", Iw, s.alpha_obj) + np.cross(w, np.einsum("kab,kb->ka", Iw, w))
     )
     return _result(
@@ -500,7 +672,7 @@ def _hand_torques(s: PlanSamples, qdd_list) -> list[np.ndarray]:
     """(K, J) ``M qdd + C qd + g_H + sum J_i^T f_i`` for each qdd (K, J) of ``qdd_list``."""
     g = jnp.asarray(s.g)
     q, qd = jnp.asarray(s.q), jnp.asarray(s.qd)
-    others = tuple(jnp.asarray(v) for v in (s.Rl, s.pl, s.c, s.f))
+    others = tuple(jnp.asarray(v) for v in (s.Rl, s.pl, s.c, s.f_load))  # lifted: J^T 0
     return [
         np.asarray(_hand_torque(s.model, g, q, qd, jnp.asarray(a_), *others)) for a_ in qdd_list
     ]
@@ -554,11 +726,34 @@ def _check_clearance(s: PlanSamples) -> Check:
     obj_local = np.einsum("kba,kpb->kpa", s.R, pts[:, on_obj] - s.x[:, None, :])
     lvl_links = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(obj_local)))
     lvl_min = np.min(lvl_links, initial=np.inf)
+    lifted_ok, lifted_detail = _lifted_plates_clear(s)
     return _result(
         "clearance",
-        d_fingers >= clr - 1e-9 and lvl_min >= 1.0 + clr / np.max(s.radii) - 1e-9,
+        d_fingers >= clr - 1e-9 and lvl_min >= 1.0 + clr / np.max(s.radii) - 1e-9 and lifted_ok,
         f"min finger-finger distance {d_fingers * 1000:.1f} mm (plates {d_plates_min * 1000:.1f} mm), "
-        f"links vs object: min level {lvl_min:.4f} (clearance {clr * 1000:g} mm)",
+        f"links vs object: min level {lvl_min:.4f} (clearance {clr * 1000:g} mm)" + lifted_detail,
+    )
+
+
+def _lifted_plates_clear(s: PlanSamples) -> tuple[bool, str]:
+    """Whether each lifted plate stays out of the object between its regrasp edge's ends:
+    :func:`~jaxmanip.collision.plate_object_gap` >= -``contact.gap_tol`` (a lower bound of the
+    distance, 0 touching; a contact's own tolerance), and the clearance line's words on it ("" with
+    no such sample). The lifted plate's start and touchdown are contacts, checked as such."""
+    free = ~s.touching
+    if not free.any():
+        return True, ""
+    gap_tol = s.cfg.contact.gap_tol
+    gap = np.asarray(
+        _plate_object_gaps(s.model, *(jnp.asarray(a) for a in (s.radii, s.x, s.R, s.Rl, s.pl)))
+    )
+    gap = np.where(free, gap, np.inf)
+    k, i = np.unravel_index(np.argmin(np.where(np.isnan(gap), -np.inf, gap)), gap.shape)
+    worst = gap[k, i]
+    where = f"finger {int(i)}, sample {int(k)} of edge {int(s.edge[k])}"
+    return bool(worst >= -gap_tol), (
+        f", lifted plates vs object: min gap bound {worst * 1000:.3g} mm at {where} (must be >= "
+        f"-gap_tol = {-gap_tol * 1000:g} mm)"
     )
 
 
@@ -589,6 +784,7 @@ def _check_torque_limits(s: PlanSamples) -> Check:
 _CHECKS: tuple[Callable[[PlanSamples], Check], ...] = (
     _check_counts,
     _check_continuity,
+    _check_regrasp_edges,
     _check_start_and_goal,
     _check_contact_on_object,
     _check_contact_on_plate,

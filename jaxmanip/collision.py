@@ -176,3 +176,31 @@ def plates_clear(model: HandModel, clearance, link_R, link_p, live=None):
         return ok.at[idx].set(jnp.where(need[idx], jnp.all(d >= clearance, -1), ok[idx]))
 
     return jax.lax.fori_loop(0, rounds, round_, jnp.ones((B,), bool))
+
+
+def plate_object_gap(model: HandModel, radii, x_O, R_O, link_R, link_p):
+    """Lower bounds (F,) on each plate's distance to the object (the ellipsoid of semi-axes
+    ``radii`` (3,) posed at ``x_O`` (3,), ``R_O`` (3, 3)), at link frames ``link_R`` (J, 3, 3),
+    ``link_p`` (J, 3): the separating-axis gap of the plate box and the ellipsoid, the most over
+    four axes (the plate's three axes, and the line from the object's centre to the box's), for
+    a unit axis d from the object toward the box ``min_box d.x - max_ellipsoid d.x``, the
+    ellipsoid's support ``d.x_O + |A R_O^T d|``. Along the face normal this is the plate's
+    signed gap (:func:`jaxmanip.ellipsoid.distance_to_plane`) whenever the face is the box's
+    nearest side, so a plate touching the object gives 0; a positive bound proves the plate
+    clear of the object, a negative one proves nothing (the plate may still be clear). For a
+    lifted finger (finger gaiting, :mod:`jaxmanip.regrasp`), whose plate the link-point checks
+    leave out. Traceable."""
+    dt = link_p.dtype
+    Rb, centre = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
+    half = jnp.asarray(model.plate_size, dt) / 2  # (F, 3)
+    line = safe_normalize(centre - x_O)[:, None, :]  # (F, 1, 3)
+    axes = jnp.concatenate([line, jnp.swapaxes(Rb, 1, 2)], 1)  # (F, 4, 3) rows
+    s = jnp.sign(jnp.einsum("fkx,fx->fk", axes, centre - x_O))  # point each from object to box
+    d = axes * jnp.where(s == 0, 1.0, s)[..., None]
+    box_lo = jnp.einsum("fkx,fx->fk", d, centre) - jnp.sum(
+        jnp.abs(jnp.einsum("fkx,fxi->fki", d, Rb)) * half[:, None, :], -1
+    )
+    local = jnp.einsum("xa,fkx->fka", R_O, d)  # the axes in the object frame
+    reach = jnp.sqrt(jnp.sum(jnp.square(jnp.asarray(radii, dt) * local), -1))
+    ell_hi = jnp.einsum("fkx,x->fk", d, x_O) + reach
+    return jnp.max(box_lo - ell_hi, axis=-1)

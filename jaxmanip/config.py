@@ -165,6 +165,12 @@ class PlannerSection:
     # toward its plate's centre or a slip target); when feasible, the hand state reached is a
     # new subgoal at the same pose; 0: off (paper)
     recentre_margin: float = _field("float", lo=0.0, hi=1.0, default=0.0)
+    # finger gaiting (jaxmanip.regrasp): a new subgoal whose least margin (node_margins' joint
+    # and plate margins) is below regrasp_margin is followed by a regrasp edge, one finger
+    # lifted, moved through free space and put down elsewhere while the others hold the object
+    # still (needs a hand of four fingers or more); a hand capability, not a search key
+    gaiting: bool = _field("bool", default=False)
+    regrasp_margin: float = _field("float", lo=0.0, hi=1.0, default=0.3)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -265,14 +271,21 @@ class Config:
 
 # The keys that decide the compiled programs' shapes: configs differing in one need another
 # planner (Planner.set_task refuses them; a study starts a planner per value).
-SHAPE_KEYS = ("trajectory.steps", "planner.capacity", "planner.slip_targets", "hand.urdf")
+SHAPE_KEYS = (
+    "trajectory.steps",
+    "planner.capacity",
+    "planner.slip_targets",
+    "hand.urdf",
+    "planner.gaiting",
+)
 
 # The search beyond the paper: [planner] keys a config may leave out (then their defaults,
 # PlannerSection's, are used); configs/yashima2004.toml names the paper's value of each.
 SEARCH_KEYS = tuple(
     f"planner.{f.name}"
     for f in dataclasses.fields(PlannerSection)
-    if f.default is not dataclasses.MISSING and f.name != "goal_tolerance"
+    if f.default is not dataclasses.MISSING
+    and f.name not in ("goal_tolerance", "gaiting", "regrasp_margin")
 )
 
 # The paper's algorithm in those keys (what configs/yashima2004.toml names; a plan file written

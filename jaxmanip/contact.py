@@ -35,6 +35,10 @@ from .hand import (
 from .linalg import lambda_min_lower
 
 ROLLING, SLIDING = 0, 1
+# a lifted (free) finger: off the object during a regrasp edge (finger gaiting, DESIGN section 6);
+# never in the admissible modes of eq. (19), whose fingers all touch
+LIFTED = 2
+MODE_LETTERS = {ROLLING: "R", SLIDING: "S", LIFTED: "F"}
 
 
 @pytree_dataclass
@@ -180,15 +184,20 @@ def admissible_modes(n_fingers: int, n_theta: int) -> np.ndarray:
 
 
 def mode_name(mode) -> str:
-    """(F,) mode -> e.g. 'RSR'.
+    """(F,) mode -> e.g. 'RSR', or 'RRFR' with a lifted finger (code 2, :data:`LIFTED`).
 
     Host-side (numpy and Python; not traceable).
     """
-    return "".join("S" if int(m) == SLIDING else "R" for m in np.asarray(mode))
+    return "".join(MODE_LETTERS.get(int(m), "?") for m in np.asarray(mode))
 
 
 def mode_from_name(name: str) -> np.ndarray:
-    return np.array([SLIDING if ch == "S" else ROLLING for ch in name.upper()], dtype=np.int32)
+    """'RSR' / 'RRFR' -> (F,) int32 mode (R 0, S 1, F 2); ValueError for another letter."""
+    codes = {v: k for k, v in MODE_LETTERS.items()}
+    bad = sorted(set(name.upper()) - set(codes))
+    if bad:
+        raise ValueError(f"mode name {name!r}: letters {bad} are not R, S or F")
+    return np.array([codes[ch] for ch in name.upper()], dtype=np.int32)
 
 
 def row_mask(mode: jnp.ndarray) -> jnp.ndarray:

@@ -30,6 +30,21 @@ is feasible by the planner's own verdicts and never costlier than its input:
    perturbed paths add no calls (they share the centre's batched call); on the CPU a call's time
    still grows with the batch, less than in proportion (bench/bench_refine.py).
 
+Regrasp edges (finger gaiting, DESIGN section 6: an edge with a lifted finger, mode code 2)
+are fixed: REACHABLE cannot re-check them (its modes are those of eq. 19, every finger
+touching), so they are never shortcut, re-timed, moved or merged, and they reach the output
+bit-identical (every sample array; their times shifted by the durations before them). The path
+is split at them into runs (the edges between two regrasp edges, or before the first, or after
+the last), and each run is refined on its own by the two steps above, from the hand state the
+segment before it ends in (the plan's first sample, or the regrasp edge's touchdown) to its own
+last node; no edge of the result spans a regrasp edge. A run that ends at a regrasp edge must
+also end in the hand state that edge starts from (rolling is non-holonomic: a new path to the
+same node arrives with other contacts, from which the fixed regrasp edge would not start), so
+its refinement is kept only where its last hand state is that one within
+:data:`jaxmanip.check.TOL` ``continuity`` (in practice re-timing alone); else the run stays as it
+was (``info.kept_runs``). Only the run ending at the goal is free. Each run gets the whole
+budget (``max_shortcut_calls``, ``iterations``); its cost never exceeds its input's.
+
 Every REACHABLE call has the same batch size E (unused rows carry an edge that fails at its
 first sample), so the local planner compiles once per :class:`Refiner`; the small helpers
 (perturbed poses, the Adam step) compile once per path length. Keys: ``fold_in(PRNGKey(seed),
@@ -54,6 +69,7 @@ import optax
 
 from . import geometry
 from ._pytree import replace
+from .contact import LIFTED
 from .errors import JaxmanipError
 from .hand import HandModel
 from .local_planner import Edge, LocalPlannerParams, reachable
@@ -126,6 +142,50 @@ def edge_cost(t, tau, W) -> float:
     ``tau^T W tau``, as REACHABLE integrates it."""
     L = np.einsum("kj,j,kj->k", tau, np.asarray(W, np.float64), tau)
     return float(np.sum(0.5 * (L[1:] + L[:-1]) * np.diff(t)))
+
+
+def is_regrasp(edge: PathEdge) -> bool:
+    """Whether an edge is a regrasp edge (a finger lifted: mode code 2), fixed in refinement."""
+    return bool(np.any(np.asarray(edge.mode) == LIFTED))
+
+
+def sub_path(path: Path, a: int, b: int) -> Path:
+    """Edges ``a .. b - 1`` of ``path`` as a :class:`Path` (nodes ``a .. b``; the same arrays)."""
+    return Path(
+        nodes_pos=path.nodes_pos[a : b + 1],
+        nodes_rot=path.nodes_rot[a : b + 1],
+        dT=path.dT[a:b],
+        costs=path.costs[a:b],
+        edges=path.edges[a:b],
+    )
+
+
+def join_paths(parts: list[Path]) -> Path:
+    """Consecutive paths, each starting at the node the one before ends at, as one path (the
+    shared nodes once)."""
+    return Path(
+        nodes_pos=np.concatenate([parts[0].nodes_pos[:1]] + [p.nodes_pos[1:] for p in parts]),
+        nodes_rot=np.concatenate([parts[0].nodes_rot[:1]] + [p.nodes_rot[1:] for p in parts]),
+        dT=np.concatenate([p.dT for p in parts]),
+        costs=np.concatenate([p.costs for p in parts]),
+        edges=[e for p in parts for e in p.edges],
+    )
+
+
+def segments(path: Path) -> list[tuple[int, int, bool]]:
+    """``path``'s edges as consecutive segments ``(a, b, fixed)``, edges ``a .. b - 1``: each
+    regrasp edge alone (``fixed``), the runs of other edges between them."""
+    out: list[tuple[int, int, bool]] = []
+    a = 0
+    for e, edge in enumerate(path.edges):
+        if is_regrasp(edge):
+            if e > a:
+                out.append((a, e, False))
+            out.append((e, e + 1, True))
+            a = e + 1
+    if a < path.n_edges:
+        out.append((a, path.n_edges, False))
+    return out
 
 
 def path_of_plan(plan: dict, W) -> Path:
@@ -462,10 +522,12 @@ class Refiner:
         check: bool = True,
         source: str | None = None,
     ) -> Refinement:
-        """Refine a read plan (:func:`jaxmanip.io.planfile.as_plan`): shortcut, then optimise,
-        then (``check``) the policy every caller shares: both plans go through
-        :func:`jaxmanip.check.check_plan`, and a refined plan that fails where its input
-        passed is dropped for the input's path (``info.rejected_by_check`` names the checks).
+        """Refine a read plan (:func:`jaxmanip.io.planfile.as_plan`): shortcut, then optimise
+        (each run between regrasp edges on its own, ``on_iteration(it, best cost of the whole
+        path)`` after each of a run's iterations), then (``check``) the policy every caller
+        shares: both plans go through :func:`jaxmanip.check.check_plan`, and a refined plan
+        that fails where its input passed is dropped for the input's path
+        (``info.rejected_by_check`` names the checks).
 
         Returns a :class:`Refinement`: the path kept (the plan's own when nothing beat it or
         the check rejected it; ``info.changed`` says which), :class:`RefineInfo` and the plan
@@ -480,27 +542,50 @@ class Refiner:
         return Refinement(path, info, refined_arrays(plan, path, info, source))
 
     def _search(self, plan, s: RefineSettings, on_iteration, params) -> tuple[Path, RefineInfo]:
-        """Shortcut, then optimise (module docstring); the cheapest path, never costlier than
-        the input's."""
+        """Shortcut, then optimise (module docstring), each run between regrasp edges on its
+        own (:func:`segments`; the regrasp edges as they are); the cheapest path, never costlier
+        than the input's."""
         t0 = time.perf_counter()
         calls0 = self.calls
         original = path_of_plan(plan, self.W)
-        q0 = np.asarray(plan["q"][0], np.float64)
-        stages = {"input": original.cost}
-        current = original
-        if s.shortcut and original.n_edges > 1:
-            short = self.shortcut(original, q0, s.max_shortcut_calls, params)
-            if short is not None:
-                stages["shortcut"] = short.cost
-                if short.n_edges < original.n_edges or short.cost < original.cost:
-                    current = short
-        t_short = time.perf_counter() - t0
+        segs = segments(original)
+        fixed = [a for a, _, is_fixed in segs if is_fixed]
+        stages: dict[str, float] = {"input": original.cost}
+        # per stage, the path's cost after it (a run that did not run it: as it entered it; a
+        # run kept as it was: its own cost)
+        totals = {"shortcut": 0.0, "optimised": 0.0}
+        ran: set[str] = set()
+        parts: list[Path] = []
         history: list[dict] = []
-        if s.iterations > 0:
-            opt, history = self.optimise(current, q0, s, on_iteration, params)
-            stages["optimised"] = opt.cost
-            if opt.cost < current.cost:
-                current = opt
+        kept: list[list[int]] = []
+        t_short, changed = 0.0, False
+        q = np.asarray(plan["q"][0], np.float64)  # the hand state the next segment starts from
+        for a, b, is_fixed in segs:
+            run = sub_path(original, a, b)
+            if is_fixed:
+                for k in totals:
+                    totals[k] += run.cost
+            else:
+                report = on_iteration
+                if on_iteration is not None and fixed:  # the whole path's cost, not the run's
+                    rest = sum(p.cost for p in parts) + float(np.sum(original.costs[b:]))
+                    report = lambda it, cost, rest=rest: on_iteration(it, cost + rest)  # noqa: E731
+                refined, run_stages, run_history, dt = self._refine_run(run, q, s, report, params)
+                t_short += dt
+                history += run_history
+                ran |= run_stages.keys() & totals.keys()
+                if refined is not run and b < original.n_edges and not self._same_end(refined, run):
+                    kept.append([a, b - 1])  # the regrasp edge after it would not start there
+                    refined = run
+                    run_stages = {"before_" + k: run.cost for k in totals}
+                for k in totals:
+                    totals[k] += run_stages.get(k, run_stages["before_" + k])
+                changed |= refined is not run
+                run = refined
+            parts.append(run)
+            q = np.asarray(run.edges[-1].q_B, np.float64)
+        stages.update({k: v for k, v in totals.items() if k in ran})
+        current = join_paths(parts) if changed else original
         # never worse in cost than the input; a shortcut with fewer edges is kept at equal cost
         if current.cost > original.cost:
             current = original
@@ -521,8 +606,51 @@ class Refiner:
             shortcut_s=t_short,
             compile_s=self.compile_s,
             settings=dataclasses.asdict(s),
+            fixed_edges=fixed or None,
+            kept_runs=kept or None,
         )
         return current, info
+
+    def _refine_run(self, run: Path, q0, s: RefineSettings, on_iteration, params):
+        """One run (a path without regrasp edges) from hand state ``q0``: shortcut, then
+        optimise. Returns ``(path, stages, history, shortcut_s)``: the cheapest path found (the
+        run itself, the same object, when nothing beat it), the cost after each stage run (and
+        ``before_shortcut`` / ``before_optimised``: the cost each stage started from),
+        :meth:`optimise`'s history and the shortcut's time [s]. ``on_iteration`` as
+        :meth:`optimise`'s."""
+        t0 = time.perf_counter()
+        stages = {"before_shortcut": run.cost}
+        current = run
+        if s.shortcut and run.n_edges > 1:
+            short = self.shortcut(run, q0, s.max_shortcut_calls, params)
+            if short is not None:
+                stages["shortcut"] = short.cost
+                if short.n_edges < run.n_edges or short.cost < run.cost:
+                    current = short
+        t_short = time.perf_counter() - t0
+        history: list[dict] = []
+        stages["before_optimised"] = current.cost
+        if s.iterations > 0:
+            opt, history = self.optimise(current, q0, s, on_iteration, params)
+            stages["optimised"] = opt.cost
+            if opt.cost < current.cost:
+                current = opt
+        if current.cost > run.cost:  # never worse than the run's input
+            current = run
+        return current, stages, history, t_short
+
+    @staticmethod
+    def _same_end(path: Path, run: Path) -> bool:
+        """Whether ``path`` ends in ``run``'s last hand state (and at rest), within the plan
+        check's continuity tolerance: what a fixed regrasp edge after the run starts from."""
+        from .check import TOL
+
+        tol = TOL["continuity"]
+        end, want = path.edges[-1], run.edges[-1]
+        return bool(
+            np.allclose(end.q[-1], want.q[-1], rtol=0.0, atol=tol)
+            and np.allclose(end.qd[-1], want.qd[-1], rtol=0.0, atol=tol)
+        )
 
     def _check(self, plan, path: Path, info: RefineInfo, source) -> tuple[Path, RefineInfo]:
         """check_plan on the input and on the plan file the refinement writes; the input's
@@ -552,12 +680,17 @@ class Refiner:
 class RefineInfo:
     """What a refinement did, the plan file's ``meta.refine`` (:meth:`record`): cost (eq. 20),
     edges and duration [s] ``_before`` and ``_after``; ``changed``: a new path was kept;
-    ``stages``: the cost after each stage run (``input``, ``shortcut``, ``optimised``);
-    ``iterations`` run and their ``history`` (per iteration: best cost, centre cost, step,
+    ``stages``: the cost after each stage run (``input``, ``shortcut``, ``optimised``; with
+    regrasp edges the whole path's, each run as that stage left it, or as it was where it is in
+    ``kept_runs``); ``iterations`` run (over all runs) and their ``history`` (per iteration: best cost, centre cost, step,
     pairs); REACHABLE ``calls`` of ``batch`` edges; ``time_s``, ``shortcut_s``, ``compile_s``
     [s]; ``settings`` (:class:`RefineSettings` as a dict); from the check
     (:meth:`Refiner.refine`): ``margins_before`` / ``margins_after`` (:func:`margins`) and
-    ``rejected_by_check`` (the failed checks' names when the refined path was dropped)."""
+    ``rejected_by_check`` (the failed checks' names when the refined path was dropped); for a
+    path with regrasp edges (module docstring): ``fixed_edges`` (the input's regrasp edges,
+    kept as they are) and ``kept_runs`` (``[first, last]`` input edges of each run whose
+    refinement was dropped because it did not end in the hand state the next regrasp edge
+    starts from)."""
 
     changed: bool
     cost_before: float
@@ -578,12 +711,20 @@ class RefineInfo:
     rejected_by_check: list[str] | None = None
     margins_before: dict | None = None
     margins_after: dict | None = None
+    fixed_edges: list[int] | None = None
+    kept_runs: list[list[int]] | None = None
 
     def record(self) -> dict:
         """The JSON-ready ``meta.refine`` fields: every field (the history as its best costs;
         the check's fields only when the check ran)."""
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "history"}
-        optional = ("rejected_by_check", "margins_before", "margins_after")
+        optional = (
+            "rejected_by_check",
+            "margins_before",
+            "margins_after",
+            "fixed_edges",
+            "kept_runs",
+        )
         d = {k: v for k, v in d.items() if not (k in optional and v is None)}
         d["history"] = [h["best"] for h in self.history]  # last, as the dicts of before
         return _jsonable(d)

@@ -45,12 +45,14 @@ import numpy as np
 from . import geometry
 from ._pytree import pytree_dataclass
 from .config import SHAPE_KEYS, Config, shape_key
-from .contact import SLIDING, contact_state, mode_name
+from .contact import LIFTED, SLIDING, contact_state, mode_name
 from .errors import JaxmanipError
 from .hand import HandModel
+from .local_planner import EDGE_KEYS as REACH_EDGE_KEYS
 from .local_planner import REASON_NAMES, Edge, ReachResult, reachable
 from .params import params_from_config
 from .path import PathEdge, switches
+from .regrasp import LIFTS_M, lifted_mode, regrasp, touchdown_starts
 from .task import Task, goal_pose, initial_pose, task_from_config
 
 STOP_REASONS = {
@@ -80,6 +82,22 @@ class Candidate:
     to_goal: bool = False  # the candidate was X_goal itself (goal_bias), reached in this edge
     partial: bool = False  # the feasible prefix of a failed edge (planner.partial_extension)
     recentre: bool = False  # re-centring in place (planner.recentre_margin)
+
+
+@dataclasses.dataclass
+class RegraspTry:
+    """A regrasp tried at a tree node (``planner.gaiting``, :func:`jaxmanip.regrasp.regrasp`):
+    whether some candidate was feasible, and per lifted finger whether the others hold the
+    object (``holds (F,)``) and the reasons its candidates failed (``reasons``: per finger a
+    {reason name: count} dict); ``finger`` the finger relocated (-1: none), ``node`` the new
+    node (-1: none)."""
+
+    near: int
+    reachable: bool
+    holds: np.ndarray
+    reasons: list
+    finger: int = -1
+    node: int = -1
 
 
 @dataclasses.dataclass
@@ -134,6 +152,7 @@ class PlanResult:
     goal_node: int | None = None
     partial_log: list = dataclasses.field(default_factory=list)  # Candidate (partial), in order
     recentre_log: list = dataclasses.field(default_factory=list)  # Candidate (re-centring)
+    regrasp_log: list = dataclasses.field(default_factory=list)  # RegraspTry (planner.gaiting)
 
     @property
     def mode_sequence(self) -> list[str]:
@@ -144,6 +163,18 @@ class PlanResult:
     def edges(self) -> int:
         """Edges of the path (0 when it failed)."""
         return len(self.path)
+
+    @property
+    def all_modes(self) -> np.ndarray:
+        """(N + F, F) the modes ``node_mode`` indexes: the admissible ones (``modes``), then one
+        regrasp mode per finger (that finger lifted, :func:`jaxmanip.regrasp.lifted_mode`)."""
+        F = self.modes.shape[1]
+        return np.concatenate([self.modes, [lifted_mode(F, f) for f in range(F)]])
+
+    @property
+    def relocations(self) -> int:
+        """Regrasp edges of the path (finger gaiting: one finger lifted and put down)."""
+        return sum(bool(np.any(np.asarray(e.mode) == LIFTED)) for e in self.path)
 
     @property
     def switches(self) -> int:
@@ -170,6 +201,7 @@ class PlanResult:
             ratio=(self.ratio if self.subgoals else None),
             switches=self.switches,
             edges=self.edges,
+            relocations=self.relocations,
             iterations=self.iterations,
             mode_sequence=self.mode_sequence,
             stop=self.stop,
@@ -210,6 +242,11 @@ class PlanResult:
             goal_edges=len(self.goal_log) + sum(c.to_goal for c in self.candidate_log),
             within=dict(self.within),
         )
+        if self.regrasp_log:
+            d["regrasps"] = dict(
+                tried=len(self.regrasp_log),
+                made=sum(r.reachable for r in self.regrasp_log),
+            )
         if self.goal_grasp is not None:
             d["goal_grasp"] = self.goal_grasp
         return d
@@ -322,6 +359,7 @@ class _Tree:
         self.goal_log: list[GoalTry] = []
         self.partial_log: list[Candidate] = []
         self.recentre_log: list[Candidate] = []
+        self.regrasp_log: list[RegraspTry] = []
         self.pending_recentre: list[int] = []  # nodes to re-centre in place, in order
         # the feasible prefix of the last failed edge, tried in the next batched call
         self.pending_partial: CandidateEdge | None = None
@@ -515,6 +553,23 @@ def _inside(goal_parts: np.ndarray, metres: float, degrees: float) -> np.ndarray
     return (goal_parts[..., 0] <= metres) & (goal_parts[..., 1] <= np.radians(degrees))
 
 
+def _regrasp_reasons(res, F: int) -> list[dict]:
+    """Per lifted finger, how its regrasp candidates ended ({reason name: count}): the
+    touchdowns that failed at rest by their reason, and the paths checked by theirs."""
+    out: list[dict] = [{} for _ in range(F)]
+    pairs = [
+        (res.touchdown_finger, res.touchdown_reason, lambda r: r != 0),
+        (res.finger, res.reason, None),
+    ]
+    for fingers, reasons, keep in pairs:
+        fingers, reasons = np.asarray(fingers), np.asarray(reasons)
+        for f, r in zip(fingers, reasons, strict=True):
+            if keep is None or keep(r):
+                name = REASON_NAMES.get(int(r), str(int(r)))
+                out[int(f)][name] = out[int(f)].get(name, 0) + 1
+    return out
+
+
 # added to the penalty of a node re-centred in place: its child at the same pose wins rho's ties
 _SUPERSEDED = 1e-9
 
@@ -560,12 +615,26 @@ class Planner:
         ).compile()  # fmt: skip
         # node selection's margins (planner.margin_weight, recentre_margin): compiled here too
         node_margins(model, self.params, self.grasp.q, self.x0, self.R0)
+        self._regrasp = None
+        if self.cfg.planner.gaiting:  # finger gaiting: the regrasp edges' kernel
+            starts = touchdown_starts(model, self.grasp.q, self.grasp.q)
+            self._regrasp = regrasp.lower(
+                model, self.params, self.grasp.q, self.x0, self.R0, np.float64(1.0), starts,
+                np.asarray(LIFTS_M), np.ones(model.n_fingers, bool),
+            ).compile()  # fmt: skip
         self.compile_s = time.perf_counter() - t0
 
     def _set(self, cfg: Config, params=None) -> None:
         """Resolve ``cfg`` into the planner's task (once: :func:`jaxmanip.task.task_from_config`)
         and the search's traced numbers."""
         task = task_from_config(cfg, self.model, params)
+        if cfg.planner.gaiting and self.model.n_fingers < 4:
+            raise JaxmanipError(
+                f"{cfg.path}: planner.gaiting = true, but gaiting admits no regrasp with this "
+                f"hand: with one of its {self.model.n_fingers} fingers lifted, the contacts "
+                "left cannot hold the object (two point contacts cannot resist a moment about "
+                "the line through them); gaiting needs four fingers or more"
+            )
         if not task.grasp.feasible:
             raise JaxmanipError(
                 f"{cfg.path}: the initial grasp cannot hold the object (see `jaxmanip grasp`)"
@@ -863,15 +932,63 @@ class Planner:
             if self._in_goal_region(e.goal_parts):
                 tr.goal_node = k  # the search is done at this subgoal
                 return
+            k = self._gait(tr, k, margins)
             radius = self.cfg.planner.connect_radius
             if radius <= 0 or e.goal_parts[2] <= radius:
                 tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
+
+    def _gait(self, tr: _Tree, k: int, margins) -> int:
+        """Finger gaiting (``planner.gaiting``): while node ``k``'s least margin is below
+        ``planner.regrasp_margin``, try a regrasp edge there (:func:`jaxmanip.regrasp.regrasp`,
+        every finger lifted in turn) and, when one is feasible, add the hand state it reaches
+        as a new node at the same pose (its parent ``k``, which then loses rho's ties to it);
+        each finger at most once in a row (a finger just put down is not lifted again), each
+        regrasp raising the margin. Returns the last node
+        (``k`` when none was added), from which the edge to X_goal is tried."""
+        p = self.cfg.planner
+        if self._regrasp is None or margins is None:
+            return k
+        F = self.model.n_fingers
+        N = len(self.modes)
+        allowed = np.ones(F, bool)
+        if tr.mode[k] >= N:  # node k was reached by a regrasp: not that finger again
+            allowed[tr.mode[k] - N] = False
+        while allowed.any():
+            least = min(margins)
+            if least >= p.regrasp_margin or tr.n >= p.capacity:
+                break
+            starts = touchdown_starts(self.model, tr.q[k], self.grasp.q)
+            dT = np.float64(self.cfg.trajectory.dT)
+            res = self._regrasp(self.model, self.params, tr.q[k], tr.pos[k], tr.rot[k], dT,
+                                starts, np.asarray(LIFTS_M), allowed)  # fmt: skip
+            ok, best = bool(res.reachable), int(res.best)
+            finger = np.asarray(res.finger)
+            reasons = _regrasp_reasons(res, F)
+            log = RegraspTry(near=k, reachable=ok, holds=np.asarray(res.holds), reasons=reasons)
+            tr.regrasp_log.append(log)
+            if not ok or float(np.asarray(res.margin)[best]) <= least:
+                break
+            f = int(finger[best])
+            allowed[f] = False
+            arrays = {key: np.asarray(getattr(res, key))[None] for key in REACH_EDGE_KEYS}
+            j = tr.n
+            tr.pos[j], tr.rot[j], tr.q[j] = tr.pos[k], tr.rot[k], np.asarray(res.q_B)
+            tr.parent[j], tr.mode[j] = k, N + f
+            tr.edge_traj[j] = PathEdge.from_reach(arrays, 0, lifted_mode(F, f), float(dT))
+            tr.goal_parts[j] = tr.goal_parts[k]
+            margins = self._margins(tr.q[j], tr.pos[j], tr.rot[j])
+            tr.penalty[j] = self._penalty(margins)
+            tr.penalty[k] += _SUPERSEDED  # the same pose: ties go to the regrasped hand state
+            log.finger, log.node = f, j
+            tr.n += 1
+            k = j
+        return k
 
     def _margins(self, q, pos, rot) -> tuple[float, float] | None:
         """A node's (joint, plate) margins (:func:`node_margins`), computed once per node and
         only when an option reads them (``planner.margin_weight``, ``recentre_margin``)."""
         p = self.cfg.planner
-        if p.margin_weight <= 0 and p.recentre_margin <= 0:
+        if p.margin_weight <= 0 and p.recentre_margin <= 0 and not p.gaiting:
             return None
         mq, mp = node_margins(self.model, self.params, q, pos, rot)
         return float(mq), float(mp)
@@ -985,6 +1102,7 @@ class Planner:
             goal_node=tr.goal_node,
             partial_log=tr.partial_log,
             recentre_log=tr.recentre_log,
+            regrasp_log=tr.regrasp_log,
         )
 
 

@@ -23,6 +23,7 @@ MODEL = load_model(CFG)
 CHECK_NAMES = [
     "counts",
     "continuity",
+    "regrasp edges",
     "start and goal",
     "contact on object",
     "contact on plate",

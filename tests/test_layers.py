@@ -15,7 +15,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxmanip"
 # the leaves and the kernels: pure functions of arrays and static models
 KERNELS = (
     "_pytree", "errors", "linalg", "geometry", "ellipsoid", "hand", "dynamics", "contact",
-    "friction", "collision", "instant", "local_planner",
+    "friction", "collision", "instant", "local_planner", "regrasp",
 )  # fmt: skip
 LEAVES = ("_pytree", "errors", "linalg", "geometry")
 

@@ -78,6 +78,12 @@ def cmd_plan(args) -> int:
         print(format_diagnosis(res.diagnosis(), cfg), file=sys.stderr)
         return 1
     print("mode sequence: " + " -> ".join(res.mode_sequence))
+    if cfg.planner.gaiting:
+        made = sum(r.reachable for r in res.regrasp_log)
+        print(
+            f"finger gaiting: {res.relocations} relocations on the path (F: the finger lifted); "
+            f"{made} of {len(res.regrasp_log)} regrasps tried were made in the tree"
+        )
     if args.out or args.rerun or args.refine:
         from ..io.planfile import plan_arrays, write_plan
 

@@ -8,7 +8,8 @@ edges, F fingers, J joints; {U} components, SI units, float64:
   q, qd, tau (K, J)     joints, their rates, the actuator torques of eq. 11
   contact_point, contact_normal, contact_force (K, F, 3)  contacts (normal into the object),
                         the force each finger exerts on the object (eqs. 6, 7)
-  mode (E, F) int       each edge's contact mode (0 rolling, 1 sliding; OPTIMAL_CM's choice)
+  mode (E, F) int       each edge's contact mode (0 rolling, 1 sliding; OPTIMAL_CM's choice;
+                        2 lifted: a regrasp edge, one finger off the object, DESIGN section 6)
   nodes_pos (E + 1, 3), nodes_rot (E + 1, 3, 3)  the subgoals X_0 ... X_E of the path
   meta                  a JSON string: config, model (URDF text), seed, counts, solver, tree
 """
@@ -130,11 +131,13 @@ def tree_meta(result) -> dict:
             for c in log
         ]
 
+    # the modes node_mode indexes: the admissible ones, then a regrasp mode per finger
+    all_modes = getattr(result, "all_modes", result.modes)
     return {
         "nodes_pos": np.asarray(result.nodes_pos).tolist(),
         "nodes_quat": [quat(R) for R in result.nodes_rot],
         "parent": [int(p) for p in result.parent],
-        "node_mode": [mode_name(result.modes[m]) if m >= 0 else None for m in result.node_mode],
+        "node_mode": [mode_name(all_modes[m]) if m >= 0 else None for m in result.node_mode],
         "path_nodes": [int(k) for k in result.path_nodes],
         "modes": [mode_name(m) for m in result.modes],
         "candidates": entries(result.candidate_log),
@@ -142,6 +145,20 @@ def tree_meta(result) -> dict:
         "partial_edges": entries(getattr(result, "partial_log", [])),
         # the edges that re-centred sliding contacts in place (planner.recentre_margin)
         "recentre_edges": entries(getattr(result, "recentre_log", [])),
+        # the regrasps tried (planner.gaiting): node, whether one was made, the finger moved
+        # and the node it made, per lifted finger whether the others hold the object and the
+        # reasons its candidates failed
+        "regrasps": [
+            {
+                "near": int(r.near),
+                "reachable": bool(r.reachable),
+                "finger": int(r.finger),
+                "node": int(r.node),
+                "holds": [bool(h) for h in r.holds],
+                "reasons": r.reasons,
+            }
+            for r in getattr(result, "regrasp_log", [])
+        ],
     }
 
 

@@ -27,6 +27,15 @@ opposite pair on the object and the finger at the contact point (``mj_applyFT``)
 regularised Coulomb law of eq. 7; with ``v_eps`` small against the planned slip speeds it is
 the plan's model. Rolling contacts use MuJoCo's own elliptic-cone friction.
 
+Lifted fingers (finger gaiting, DESIGN section 6). During a regrasp edge the lifted finger's
+plate has no contact with the object (its geom's contype is 0 for the edge, set again as built
+when the next edge starts, from which MuJoCo makes the new contact); its joints are tracked
+like every other, and it never gets the sliding friction above. The metrics leave it out of
+every comparison with the plan's contacts on that edge (its planned force is 0, its points
+NaN), and report instead how far its plate stayed from the object (MuJoCo's distance of the
+recorded states; negative: it would have gone into the object) and whether it touched the
+object again once the next edge started (``touchdowns`` of ``regrasps``).
+
 Settings (``[replay]``): timestep, gains, contact softness and tolerances; ``ccd_tolerance``
 must be tight (1e-10): at MuJoCo's default the normal of a near-zero-penetration
 plate-ellipsoid contact was 24 deg off (NOTES.md).
@@ -60,6 +69,7 @@ from .perturbation import parse_perturbation as parse_perturbation
 from .runner import replay as replay
 from .runner import robustness as robustness
 from .tracking import Trace as Trace
+from .tracking import contact_modes as contact_modes
 from .tracking import initial_state as initial_state
 from .tracking import reference as reference
 from .tracking import simulate as simulate
@@ -72,6 +82,7 @@ __all__ = [
     "SimModel",
     "build_model",
     "reference",
+    "contact_modes",
     "initial_state",
     "Trace",
     "simulate",

@@ -2,9 +2,11 @@
 
 :func:`simulate` runs in named steps: the controls of every step (:func:`_controls`), the
 contacts of the current state with the explicit friction of sliding plates
-(:func:`_contacts`), the step loop with its drop test (:func:`_step_loop`); :class:`_Record`
-holds the buffers and turns them into the :class:`Trace`. The controller and the contact model
-are those of :mod:`jaxmanip.sim`.
+(:func:`_contacts`), the step loop with its drop test and the plates' contact settings per edge
+(:func:`_step_loop`, :func:`_set_plate_contacts`); :class:`_Record` holds the buffers and turns
+them into the :class:`Trace`. The controller and the contact model are those of
+:mod:`jaxmanip.sim`; :func:`contact_modes` reads the plan's per-edge modes (rolling, sliding,
+lifted).
 """
 
 from __future__ import annotations
@@ -21,6 +23,16 @@ from .perturbation import NOMINAL, Perturbation
 # --------------------------------------------------------------------------------------------
 # Reference trajectory and initial state
 # --------------------------------------------------------------------------------------------
+
+
+def contact_modes(plan: dict) -> tuple[np.ndarray, np.ndarray]:
+    """``(sliding, lifted)``, (E, F) bool each: where the plan's ``mode`` (E, F) has a finger
+    sliding (code 1) and lifted (code 2, a regrasp edge: DESIGN section 6); the codes are
+    :mod:`jaxmanip.contact`'s."""
+    from ..contact import LIFTED, SLIDING
+
+    mode = np.asarray(plan["mode"])
+    return mode == SLIDING, mode == LIFTED
 
 
 def reference(plan: dict, times: np.ndarray):
@@ -208,12 +220,12 @@ def simulate(
 
     rec = _Record.empty(N, len(sim.plate_geom), len(sim.hand_dof))
     rec.state(0, sim, d)
+    built = (m.geom_condim[sim.plate_geom].copy(), m.geom_contype[sim.plate_geom].copy())
     t0 = time.perf_counter()
     try:
         n_done, dropped_at = _step_loop(mujoco, sim, d, plan, ctrl, edge, x_plan, rec, settings)
-    finally:
-        for i in range(len(sim.plate_geom)):  # leave the model as built
-            m.geom_condim[sim.plate_geom[i]] = 3
+    finally:  # leave the model as built
+        m.geom_condim[sim.plate_geom], m.geom_contype[sim.plate_geom] = built
     wall = time.perf_counter() - t0
     sample = np.minimum(np.rint(plan["t"] / dt).astype(int), n_done)
     return rec.trace(mujoco, n_done, times, edge, sample, dropped_at, wall)
@@ -235,29 +247,44 @@ def _controls(
     return np.concatenate([ff + sim.kd * qd_ref, q_ref], axis=1), edge
 
 
+def _set_plate_contacts(sim: SimModel, slides, lifted, contype) -> None:
+    """The plates' contact settings for one edge: a plate planned to slide (``slides`` (F,)
+    bool) frictionless (condim 1, its friction applied by :func:`_contacts`); a lifted plate
+    (``lifted`` (F,) bool, a regrasp edge) without contacts (contype 0: MuJoCo's collision
+    filter then skips its pairs with the object, so the finger moves through free space as
+    planned even where its plate would brush the object); every other plate as built (condim
+    3, ``contype`` (F,) its built contype)."""
+    m = sim.m
+    for i, g in enumerate(sim.plate_geom):
+        m.geom_condim[g] = 1 if slides[i] else 3
+        m.geom_contype[g] = 0 if lifted[i] else contype[i]
+
+
 def _step_loop(mujoco, sim: SimModel, d, plan, ctrl, edge, x_plan, rec: _Record, s):
     """Step ``d`` through the N steps of ``ctrl`` (N+1, 2J), recording into ``rec``; at each
-    change of edge the plates planned to slide are made frictionless (condim 1). Stops when the
-    object is not finite or farther than ``s.drop_distance`` from the plan's position
-    ``x_plan`` (N+1, 3). Returns ``(n_done, dropped_at)``: the steps done and the drop time
-    (None: no drop). Leaves the plates' condim as the last edge set them."""
+    change of edge the plates get that edge's contact settings (:func:`_set_plate_contacts`:
+    sliding plates frictionless, lifted plates without contact, the others as built; so a
+    lifted plate's contact is on again from the next edge). Stops when the object is not
+    finite or farther than ``s.drop_distance`` from the plan's position ``x_plan`` (N+1, 3).
+    Returns ``(n_done, dropped_at)``: the steps done and the drop time (None: no drop). Leaves
+    the plates as the last edge set them."""
     m = sim.m
     dt = float(m.opt.timestep)
     N = ctrl.shape[0] - 1
     J, F = len(sim.hand_dof), len(sim.plate_geom)
-    sliding_mode = np.asarray(plan["mode"], bool)  # (E, F)
+    sliding_mode, lifted_mode = contact_modes(plan)  # (E, F) each
+    contype = m.geom_contype[sim.plate_geom].copy()  # as built
     scratch = _Scratch.empty(sim)
     last_fn = np.zeros(F)
     cur_edge = -1
-    slides = np.zeros(F, bool)
+    slides = lifted = np.zeros(F, bool)
     for n in range(N):
         e = int(edge[n])
         if e != cur_edge:
             cur_edge = e
-            slides = sliding_mode[e]
-            for i in range(F):
-                m.geom_condim[sim.plate_geom[i]] = 1 if slides[i] else 3
-        _contacts(mujoco, sim, d, rec, n, slides, last_fn, s.slip_regularisation, scratch)
+            slides, lifted = sliding_mode[e], lifted_mode[e]
+            _set_plate_contacts(sim, slides, lifted, contype)
+        _contacts(mujoco, sim, d, rec, n, slides, lifted, last_fn, s.slip_regularisation, scratch)
         last_fn = rec.normal_force[n].copy()
         d.ctrl[:] = ctrl[n]
         mujoco.mj_step(m, d)
@@ -293,13 +320,25 @@ class _Scratch:
 
 
 def _contacts(
-    mujoco, sim: SimModel, d, rec: _Record, n: int, slides, last_fn, v_eps: float, w: _Scratch
+    mujoco,
+    sim: SimModel,
+    d,
+    rec: _Record,
+    n: int,
+    slides,
+    lifted,
+    last_fn,
+    v_eps: float,
+    w: _Scratch,
 ) -> None:
     """The plate-object contacts of the current state into step ``n`` of ``rec`` (forces,
     points, slip speeds), and the explicit Coulomb friction of the sliding plates (``slides``
     (F,) bool) on ``d.qfrc_applied``: ``f_t = -mu f_n v_t / sqrt(|v_t|^2 + v_eps^2)``, ``f_n``
     the previous step's normal force ``last_fn`` (F,), as an equal and opposite pair on the
-    object and the finger."""
+    object and the finger. A lifted plate (``lifted`` (F,) bool) is neither recorded nor given
+    friction: ``d.contact`` is the last step's, so at the first step of a regrasp edge it may
+    still hold the contact the plate had before its contact was turned off, which does not act
+    in this step; after that MuJoCo makes none."""
     m = sim.m
     ogeom, obody = sim.object_geom, sim.object_body
     d.qfrc_applied[:] = 0.0
@@ -311,6 +350,8 @@ def _contacts(
         elif g2 == ogeom and g1 in w.finger_of_geom:
             i, sign = w.finger_of_geom[g1], 1.0
         else:
+            continue
+        if lifted[i]:
             continue
         mujoco.mj_contactForce(m, d, ci, w.f6)
         frame = con.frame.reshape(3, 3)

@@ -114,6 +114,9 @@ def format_diagnosis(d: dict, cfg) -> str:
     regions = [k for k, v in d.get("within", {}).items() if v]
     if regions:
         lines.append("goal regions the tree reached: " + ", ".join(regions))
+    if "regrasps" in d:  # planner.gaiting
+        g = d["regrasps"]
+        lines.append(f"finger gaiting: {g['made']} of {g['tried']} regrasps tried were made")
     for stage, modes in d["rejections"].items():
         total = max((sum(h.values()) for h in modes.values()), default=0)
         if stage in ("partial", "re-centre") and not total:  # those options off

@@ -1,7 +1,11 @@
 """The static figures of a plan (``jaxmanip figures``; matplotlib, Agg, imported when drawing):
 ``tree.png`` (Fig. 8), ``gauss.png`` (Fig. 9), ``hand.png`` (Fig. 10: snapshots at the start,
 each subgoal on the path and the goal) and ``timeseries.png``; and what every figure of the
-package shares (the matplotlib check, sizes, atomic PNG writes, the per-edge plot)."""
+package shares (the matplotlib check, sizes, atomic PNG writes, the per-edge plot).
+
+A finger lifted on a regrasp edge (mode letter F) is drawn as such: its plate translucent, its
+contact (at the edge's ends only: NaN in between) grey and without a force arrow, its mode bar
+grey, its normal and tangential forces 0 on that edge."""
 
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ from .views import (
     GOAL_COLOR,
     LINK_COLOR,
     MODE_COLORS,
+    MODE_LABELS,
     PATH_COLOR,
     TREE_MODE_COLORS,
     HandTrack,
@@ -33,7 +38,9 @@ from .views import (
     normal_tangential,
     plan_hand_track,
     reason_color,
+    sample_lifted,
     sample_modes,
+    shown_contacts,
     snapshot_nodes,
     summary_lines,
     tree_view,
@@ -455,7 +462,8 @@ class _Snapshots:
     edges' mode names, ``ks`` (E + 1,) the sample of each node on the path (start, subgoals,
     goal), ``sel`` the nodes shown (:func:`~.views.snapshot_nodes`), ``names`` (E + 1,) their
     titles; ``letters`` (K,) the mode names per sample, ``radii (3,)`` the object's semi-axes,
-    ``scale`` the force arrows' length per newton [m/N]."""
+    ``scale`` the force arrows' length per newton [m/N]; ``lifted (K, F)`` bool, the fingers
+    lifted per sample."""
 
     plan: dict
     ht: HandTrack
@@ -466,6 +474,7 @@ class _Snapshots:
     letters: list[str]
     radii: np.ndarray
     scale: float
+    lifted: np.ndarray
 
 
 def _snapshots(plan, tv: TreeView, ht: HandTrack, radii) -> _Snapshots:
@@ -485,6 +494,7 @@ def _snapshots(plan, tv: TreeView, ht: HandTrack, radii) -> _Snapshots:
         letters=mode_names(sample_modes(plan)),
         radii=radii,
         scale=force_scale(plan["contact_force"]),
+        lifted=sample_lifted(plan),
     )
 
 
@@ -505,7 +515,7 @@ def _hand_figure(plan, tv, ht: HandTrack, radii, size, dpi, path: Path) -> None:
         _snapshot_title(ax, s, node)
     # legend panel
     ax = fig.add_subplot(gs[n // ncols, n % ncols]) if n < nrows * ncols else None
-    handles = _hand_handles(plan["contact_point"].shape[1], s.scale)
+    handles = _hand_handles(plan["contact_point"].shape[1], s.scale, bool(s.lifted.any()))
     if ax is not None:
         ax.set_axis_off()
         ax.legend(handles=handles, loc="center", fontsize="small", frameon=False)
@@ -534,13 +544,16 @@ def _snapshot_extent(s: _Snapshots) -> np.ndarray:
     for k in ks_sel:
         parts.append(plan["object_pos"][k] + np.diag(s.radii) @ plan["object_rot"][k].T)
         parts.append(plan["object_pos"][k] - np.diag(s.radii) @ plan["object_rot"][k].T)
-        parts.append(c[k] - s.scale * f[k])
+        tails = c[k] - s.scale * f[k]
+        parts.append(tails[np.all(np.isfinite(tails), axis=1)])  # not a lifted finger's NaN
     return np.concatenate(parts + [np.zeros((1, 3))])
 
 
 def _draw_snapshot(ax, s: _Snapshots, k: int, pts: np.ndarray) -> None:
-    """Sample ``k``: links and plates, each finger's skeleton, the object, the contacts coloured
-    by mode with the forces on the object, the palm origin; limits holding ``pts``."""
+    """Sample ``k``: links and plates (a lifted finger's translucent), each finger's skeleton,
+    the object, the contacts coloured by mode with the forces on the object (a lifted finger's
+    contact only where it is finite, never an arrow), the palm origin; limits holding ``pts``."""
+    from matplotlib.colors import to_rgba
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     plan, ht = s.plan, s.ht
@@ -550,20 +563,26 @@ def _draw_snapshot(ax, s: _Snapshots, k: int, pts: np.ndarray) -> None:
     polys, cols = [], []
     for b in range(ht.box_half.shape[0]):
         polys += _box_faces(ht.box_center[k, b], ht.box_rot[k, b], ht.box_half[b])
-        cols += [LINK_COLOR] * 6
+        cols += [to_rgba(LINK_COLOR, 0.9)] * 6
     for i in range(F):
         polys += _box_faces(ht.plate_center[k, i], ht.plate_rot[k, i], ht.plate_half[i])
-        cols += [finger_color(i)] * 6
+        cols += [to_rgba(finger_color(i), 0.25 if s.lifted[k, i] else 0.9)] * 6
     ax.add_collection3d(
-        Poly3DCollection(polys, facecolors=cols, edgecolors="#333333", linewidths=0.3, alpha=0.9)
+        Poly3DCollection(polys, facecolors=cols, edgecolors="#333333", linewidths=0.3)
     )
     for i in range(F):
         ax.plot(*ht.skeleton[k, i].T, color="#333333", lw=0.8)
     _ellipsoid_wire(ax, plan["object_pos"][k], plan["object_rot"][k], s.radii)
-    mc = [MODE_COLORS[ch] for ch in s.letters[k]]
-    ax.scatter(*c[k].T, s=28, color=mc, edgecolors="k", linewidths=0.5, depthshade=False, zorder=6)
-    o = c[k] - s.scale * f[k]
-    ax.quiver(*o.T, *(s.scale * f[k]).T, color=mc, lw=1.6, arrow_length_ratio=0.25)
+    dot, arrow = shown_contacts(c[k], s.lifted[k])
+    mc = np.array([MODE_COLORS[ch] for ch in s.letters[k]])
+    if dot.any():
+        pts_k = c[k, dot].T
+        style = dict(edgecolors="k", linewidths=0.5, depthshade=False, zorder=6)
+        ax.scatter(*pts_k, s=28, color=mc[dot], **style)
+    if arrow.any():
+        v = s.scale * f[k, arrow]
+        o = c[k, arrow] - v
+        ax.quiver(*o.T, *v.T, color=list(mc[arrow]), lw=1.6, arrow_length_ratio=0.25)
     ax.scatter([0], [0], [0], s=20, color="k", marker="s", depthshade=False)
     _equal_3d(ax, pts, pad=0.0)
     ax.set_box_aspect((1, 1, 1), zoom=1.45)
@@ -589,9 +608,27 @@ def _snapshot_title(ax, s: _Snapshots, node: int) -> None:
     )
 
 
-def _hand_handles(F: int, scale: float) -> list:
+def _hand_handles(F: int, scale: float, lifted: bool = False) -> list:
+    """The hand figure's legend; ``lifted``: the plan lifts a finger (its entries too)."""
     from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
+    extra = []
+    if lifted:
+        extra = [
+            Patch(
+                facecolor="#bbbbbb", alpha=0.35, edgecolor="#333333", label="lifted finger's plate"
+            ),
+            Line2D(
+                [],
+                [],
+                marker="o",
+                ls="",
+                color=MODE_COLORS["F"],
+                mec="k",
+                label="lifted finger: where it leaves, touches down",
+            ),
+        ]
     return [
         Line2D([], [], color=LINK_COLOR, lw=6, label="links (URDF visual boxes)"),
         *[
@@ -607,6 +644,7 @@ def _hand_handles(F: int, scale: float) -> list:
         Line2D([], [], color="#c8a060", lw=1, label="object (ellipsoid)"),
         Line2D([], [], marker="o", ls="", color=MODE_COLORS["R"], mec="k", label="rolling contact"),
         Line2D([], [], marker="o", ls="", color=MODE_COLORS["S"], mec="k", label="sliding contact"),
+        *extra,
         Line2D(
             [], [], color="k", lw=1.6, label=f"finger force on object, {scale * 100:g} cm per N"
         ),
@@ -690,11 +728,9 @@ def _plot_modes(ax, spans: dict, names: list[str], F: int) -> None:
     ax.set_ylim(0, F + 0.9)
     ax.set_yticks(np.arange(F) + 0.5, [f"finger {i + 1}" for i in range(F)], fontsize="x-small")
     ax.set_xlabel("t [s]")
+    shown = ["R", "S"] + (["F"] if any("F" in name for name in names) else [])
     ax.legend(
-        handles=[
-            Patch(color=MODE_COLORS["R"], label="rolling"),
-            Patch(color=MODE_COLORS["S"], label="sliding"),
-        ],
+        handles=[Patch(color=MODE_COLORS[ch], label=MODE_LABELS[ch]) for ch in shown],
         **SIDE_LEGEND,
     )
 

@@ -19,17 +19,26 @@ node between two edges has two samples at one ``time``)::
   world/gauss/current               Arrows3D, the object's axes now                      animated
   world/hand/palm                   Points3D, the palm origin                            static
   world/hand/links                  Boxes3D, the URDF visual boxes of the non-plate links animated
-  world/hand/plates                 Boxes3D, one plate per finger                        animated
+  world/hand/plates                 Boxes3D, one plate per finger, labels "f1"; a lifted animated
+                                    finger's translucent, labelled "f2 lifted"
   world/hand/skeleton               LineStrips3D, joint origins to plate tip per finger  animated
   world/object                      Ellipsoids3D, the object (half_sizes, quaternion)    animated
   world/object/trail                LineStrips3D, the object centre over the plan        static
-  world/contacts/points             Points3D, labels "f1 R" (R rolling / S sliding)      animated
-  world/contacts/forces             Arrows3D, force of each finger on the object         animated
+  world/contacts/points             Points3D, labels "f1 R" (R rolling / S sliding), a   animated
+                                    lifted finger's "f2 lifted" at its edge's ends only
+  world/contacts/forces             Arrows3D, force of each finger on the object (none   animated
+                                    for a lifted finger)
   plots/tau/<joint>                 Scalars [N m], URDF joint names
   plots/normal_force/<finger>       Scalars [N], f . n (n into the object); fingers f1, f2, ...
   plots/tangential_force/<finger>   Scalars [N], |f - (f . n) n|
-  plots/mode/<finger>               Scalars, 0 rolling, 1 sliding
+  plots/mode/<finger>               Scalars, 0 rolling, 1 sliding, 2 lifted
   plots/sliding                     Scalars, the number of sliding contacts
+  plots/lifted                      Scalars, the number of lifted fingers
+
+A lifted finger (a regrasp edge, DESIGN section 6: mode letter F) has no contact between its
+edge's ends, where its contact point is NaN: its plate is drawn translucent and labelled
+"lifted", its contact point only at the edge's ends (the old contact, the new one), never a
+force arrow; its normal and tangential forces are 0 there.
 
 The recording carries a default blueprint: the hand view, the tree and Gauss views, and the
 plots.
@@ -48,8 +57,10 @@ from ..io.planfile import as_plan
 from .views import (
     AXIS_COLORS,
     GOAL_COLOR,
+    LIFTED_ALPHA,
     LINK_COLOR,
     MODE_COLORS,
+    MODE_LABELS,
     PATH_COLOR,
     HandTrack,
     TreeView,
@@ -62,7 +73,9 @@ from .views import (
     plan_hand_track,
     quat_xyzw,
     reason_color,
+    sample_lifted,
     sample_modes,
+    shown_contacts,
     summary_lines,
     tree_view,
 )
@@ -133,7 +146,7 @@ def _blueprint():
                 rrb.TimeSeriesView(name="Joint torques [N m]", origin="/plots/tau"),
                 rrb.TimeSeriesView(name="Normal forces [N]", origin="/plots/normal_force"),
                 rrb.TimeSeriesView(name="Tangential forces [N]", origin="/plots/tangential_force"),
-                rrb.TimeSeriesView(name="Mode (1 = sliding)", origin="/plots/mode"),
+                rrb.TimeSeriesView(name="Mode (1 = sliding, 2 = lifted)", origin="/plots/mode"),
             ),
             column_shares=[3, 2, 2],
         ),
@@ -189,9 +202,10 @@ class _PlanScene:
     """What the steps of a plan's recording share (K samples, F fingers).
 
     ``t (K,)`` [s]; ``R_k (K, 3, 3)`` the object's rotation at every sample; ``mode_k (K, F)``
-    (0 rolling, 1 sliding) and ``letters`` (K,) its names (e.g. ``"RSR"``); ``fingers``
-    ``f1, f2, ...``; ``radii (3,)`` the object's semi-axes [m]; ``scale`` the force arrows'
-    length per newton [m/N] (:func:`~.views.force_scale`).
+    (0 rolling, 1 sliding, 2 lifted), ``lifted (K, F)`` bool, and ``letters`` (K,) its names
+    (e.g. ``"RSR"``, ``"RRFR"``); ``fingers`` ``f1, f2, ...``; ``radii (3,)`` the object's
+    semi-axes [m]; ``scale`` the force arrows' length per newton [m/N]
+    (:func:`~.views.force_scale`).
     """
 
     plan: dict
@@ -200,6 +214,7 @@ class _PlanScene:
     t: np.ndarray
     R_k: np.ndarray
     mode_k: np.ndarray
+    lifted: np.ndarray
     letters: list[str]
     fingers: list[str]
     radii: np.ndarray
@@ -215,6 +230,7 @@ def _plan_scene(plan, cfg, tv: TreeView, ht: HandTrack) -> _PlanScene:
         t=np.asarray(plan["t"], dtype=np.float64),
         R_k=np.asarray(plan["object_rot"], dtype=np.float64),
         mode_k=mode_k,
+        lifted=sample_lifted(plan),
         letters=mode_names(mode_k),
         fingers=finger_names(plan["contact_point"].shape[1]),
         radii=np.asarray(cfg.object.radii, dtype=np.float64),
@@ -262,7 +278,9 @@ def _plan_text(s: _PlanScene) -> str:
             "## Gauss map (Fig. 9)\nObject x, y, z axes in the palm frame: red, green, blue; "
             "the path's axes traced along the plan.",
             f"## Hand (Fig. 10)\nContacts blue rolling, orange sliding; force arrows end at the "
-            f"contact point, {s.scale * 100:g} cm per N.",
+            f"contact point, {s.scale * 100:g} cm per N. A lifted finger (regrasp edge, mode "
+            "letter F): plate translucent and labelled *lifted*, no force arrow, its contact "
+            "(grey) only where it leaves and where it touches down.",
         ]
     )
 
@@ -366,9 +384,10 @@ def _log_gauss(rr, rec, tv: TreeView, R_k: np.ndarray) -> None:
 def _log_plan_frames(rr, rec, s: _PlanScene) -> None:
     """The animation (Fig. 10), at every sample on both timelines: the object, its axes on the
     Gauss map, the hand, the contacts and forces."""
-    plan, F = s.plan, len(s.fingers)
+    plan = s.plan
     q_obj = quat_xyzw(s.R_k)
     c, f = plan["contact_point"], plan["contact_force"]
+    dot, arrow = shown_contacts(c, s.lifted)
     for k in range(len(s.t)):
         rec.set_time("sample", sequence=k)
         rec.set_time("time", duration=float(s.t[k]))
@@ -382,16 +401,18 @@ def _log_plan_frames(rr, rec, s: _PlanScene) -> None:
                 colors=[rgb(col) for col in AXIS_COLORS],
             ),
         )
-        log_hand(rr, rec, "world/hand", s.ht, k, s.fingers)
+        log_hand(rr, rec, "world/hand", s.ht, k, s.fingers, lifted=s.lifted[k])
+        on = np.nonzero(dot[k])[0]
         log_contacts(
             rr,
             rec,
             "world/contacts",
-            c[k],
-            s.scale * f[k],
-            [rgb(MODE_COLORS[ch]) for ch in s.letters[k]],
-            [f"{s.fingers[i]} {s.letters[k][i]}" for i in range(F)],
-            [f"{np.linalg.norm(f[k, i]):.2f} N" for i in range(F)],
+            c[k, on],
+            s.scale * f[k, on],
+            [rgb(MODE_COLORS[s.letters[k][i]]) for i in on],
+            [contact_label(s.fingers[i], s.letters[k][i]) for i in on],
+            [f"{np.linalg.norm(f[k, i]):.2f} N" for i in on],
+            arrow=arrow[k, on],
         )
 
 
@@ -412,8 +433,16 @@ def _log_plan_series(rr, rec, s: _PlanScene, model) -> None:
         log_series(rr, rec, f"plots/tangential_force/{fname}", times, ft[:, i], fname, col)
         mode = s.mode_k[:, i].astype(np.float64)
         log_series(rr, rec, f"plots/mode/{fname}", times, mode, fname, col)
-    sliding = s.mode_k.sum(axis=1).astype(np.float64)
+    sliding = np.sum(s.mode_k == 1, axis=1).astype(np.float64)
     log_series(rr, rec, "plots/sliding", times, sliding, "sliding contacts")
+    lifted = np.sum(s.lifted, axis=1).astype(np.float64)
+    log_series(rr, rec, "plots/lifted", times, lifted, "lifted fingers")
+
+
+def contact_label(finger: str, letter: str) -> str:
+    """A contact's label: ``"f1 R"`` (the finger and its mode letter), ``"f2 lifted"`` for a
+    lifted finger (letter F)."""
+    return f"{finger} {MODE_LABELS['F']}" if letter == "F" else f"{finger} {letter}"
 
 
 def log_info(rr, rec, text: str) -> None:
@@ -468,9 +497,20 @@ def log_contacts(
     arrow_labels,
     radii=(0.006, 0.002),
     show_labels: bool = True,
+    arrow=None,
 ) -> None:
     """``{root}/points`` (Points3D) and ``{root}/forces``: the force ``arrows`` (scaled to
-    metres) ending at the points (Arrows3D, labels hidden); ``radii`` of points and arrows."""
+    metres) ending at the points (Arrows3D, labels hidden); ``radii`` of points and arrows;
+    ``arrow`` (n,) bool: the points that get an arrow (default all; a lifted finger none).
+    ``colors``: one per point, or one for all."""
+    if arrow is not None:
+        arrow = np.asarray(arrow, bool)
+        pick = lambda xs: [x for x, a in zip(xs, arrow, strict=True) if a]  # noqa: E731
+        arrow_colors = pick(colors) if len(colors) == len(arrow) else colors
+        a_points, arrows = np.asarray(points)[arrow], np.asarray(arrows)[arrow]
+        arrow_labels = pick(arrow_labels)
+    else:
+        arrow_colors, a_points = colors, points
     rec.log(
         f"{root}/points",
         rr.Points3D(
@@ -484,27 +524,39 @@ def log_contacts(
     rec.log(
         f"{root}/forces",
         rr.Arrows3D(
-            origins=points - arrows,
+            origins=a_points - arrows,
             vectors=arrows,
             radii=radii[1],
-            colors=colors,
+            colors=arrow_colors,
             labels=arrow_labels,
             show_labels=False,
         ),
     )
 
 
-def log_hand(rr, rec, root: str, ht, k: int, fingers, ghost=None) -> None:
+def log_hand(rr, rec, root: str, ht, k: int, fingers, ghost=None, lifted=None) -> None:
     """``{root}/links``, ``{root}/plates``, ``{root}/skeleton`` at sample ``k`` of a
     :class:`~.views.HandTrack`: solid, in the link and finger colours, or with ``ghost`` (an
-    RGBA colour) as translucent wireframes of that colour."""
+    RGBA colour) as translucent wireframes of that colour. ``lifted`` (F,) bool: the fingers
+    lifted now, whose plates are translucent (alpha :data:`~.views.LIFTED_ALPHA`) and labelled
+    ``"f2 lifted"`` (the ghost's are labelled so too, the others not)."""
     fill = rr.components.FillMode.MajorWireframe if ghost else rr.components.FillMode.Solid
     if ht.box_half.size:
         links = (ht.box_half, ht.box_center[k], ht.box_quat[k])
         _log_boxes(rr, rec, f"{root}/links", *links, [ghost or rgb(LINK_COLOR)], fill)
     plates = (ht.plate_half, ht.plate_center[k], ht.plate_quat[k])
-    colors = [ghost] if ghost else [rgb(finger_color(i)) for i in range(len(fingers))]
-    _log_boxes(rr, rec, f"{root}/plates", *plates, colors, fill, None if ghost else fingers)
+    up = np.zeros(len(fingers), bool) if lifted is None else np.asarray(lifted, bool)
+    names = [contact_label(f, "F") if up[i] else f for i, f in enumerate(fingers)]
+    labels: list[str] | None = names
+    if ghost:  # only a lifted finger's label
+        colors = [ghost]
+        labels = [n if u else "" for n, u in zip(names, up, strict=True)] if up.any() else None
+    elif up.any():
+        alpha = [LIFTED_ALPHA if u else 255 for u in up]
+        colors = [rgb(finger_color(i)) + [alpha[i]] for i in range(len(fingers))]
+    else:
+        colors = [rgb(finger_color(i)) for i in range(len(fingers))]
+    _log_boxes(rr, rec, f"{root}/plates", *plates, colors, fill, labels)
     rec.log(
         f"{root}/skeleton",
         rr.LineStrips3D(

@@ -25,6 +25,7 @@ from .figures import (
     save_png,
 )
 from .recording import (
+    contact_label,
     log_contacts,
     log_hand,
     log_info,
@@ -40,13 +41,17 @@ from .views import (
     MODE_COLORS,
     PATH_COLOR,
     HandTrack,
+    edge_lifted,
     finger_color,
     finger_names,
     force_scale,
     hand_track,
     mode_names,
     model_and_cfg,
+    normal_tangential,
     quat_xyzw,
+    sample_lifted,
+    shown_contacts,
 )
 
 PLAN_GHOST = "#3a7bd5"  # the plan, drawn under the simulated hand and object
@@ -116,7 +121,10 @@ def record_replay(
     the state of every plan sample the replay reached and at its last state (a dropped replay
     stops there; the plan goes on); contact forces of both as arrows ending at their contact
     points (the simulated ones of the plates that touch, the plan's scale for both). One
-    timeline, ``time`` [s]. Entity paths (palm frame {U}, metres)::
+    timeline, ``time`` [s]. A finger lifted on a regrasp edge is drawn as in
+    :func:`~.recording.record_plan`: its plates (simulated and planned) labelled "lifted", the
+    simulated one translucent, no planned contact between the edge's ends and no force arrow.
+    Entity paths (palm frame {U}, metres)::
 
       info                              TextDocument: summary, per-edge table, legend   static
       world/hand/palm                   Points3D, the palm origin                       static
@@ -151,7 +159,9 @@ class _ReplayScene:
     """What the steps of a replay's recording share: the plan (K samples, E edges, F fingers),
     the replay's ``trace`` and ``report``, and what is drawn.
 
-    ``edge_modes`` (E,) the plan's mode names (e.g. ``"RSR"``), ``letters`` (K,) per sample;
+    ``edge_modes`` (E,) the plan's mode names (e.g. ``"RSR"``, ``"RRFR"``), ``letters`` (K,) per
+    sample; ``lifted`` (K, F) and ``edge_lifted`` (E, F) bool, the fingers lifted per sample and
+    per edge;
     ``radii_plan``, ``radii_sim`` (3,) the object's semi-axes, planned and simulated (the
     perturbation's); ``scale`` the force arrows' length per newton [m/N], the plan's for both;
     ``states`` and ``alive`` from :func:`replay_frames`; ``ht_plan`` the hand at the plan's
@@ -164,6 +174,8 @@ class _ReplayScene:
     fingers: list[str]
     edge_modes: list[str]
     letters: list[str]
+    lifted: np.ndarray
+    edge_lifted: np.ndarray
     radii_plan: np.ndarray
     radii_sim: np.ndarray
     scale: float
@@ -185,6 +197,8 @@ def _replay_scene(plan, trace, report, cfg, ht_plan, ht_sim, states, alive) -> _
         fingers=finger_names(plan["contact_point"].shape[1]),
         edge_modes=edge_modes,
         letters=[edge_modes[e] for e in np.asarray(plan["edge"])],
+        lifted=sample_lifted(plan),
+        edge_lifted=edge_lifted(plan),
         radii_plan=radii_plan,
         radii_sim=radii_plan * float(pert.get("radii", 1.0)),
         scale=force_scale(plan["contact_force"]),
@@ -238,7 +252,9 @@ def _replay_text(s: _ReplayScene) -> str:
         "## Legend\nSimulated hand and object solid (plates in finger colours), the plan's "
         "translucent blue. Contacts blue rolling, orange sliding (the planned mode); force arrows "
         f"end at the contact point, {s.scale * 100:g} cm per N, simulated ones where a plate "
-        f"touches. {len(s.states)} simulated states drawn, of {len(s.trace.time)}.",
+        "touches. A lifted finger (regrasp edge): plates labelled *lifted*, the simulated one "
+        "translucent (its contact is off), no force arrow. "
+        f"{len(s.states)} simulated states drawn, of {len(s.trace.time)}.",
         f"## Per edge\n```\n{table}\n```" if table else "",
     ]
     return "\n\n".join(line for line in lines if line)
@@ -247,26 +263,30 @@ def _replay_text(s: _ReplayScene) -> str:
 def _log_plan_ghost(rr, rec, s: _ReplayScene) -> None:
     """``world/plan/*`` at every plan sample: the object, the hand and the contacts, in the
     ghost colour."""
-    plan, F = s.plan, len(s.fingers)
+    plan = s.plan
     t = np.asarray(plan["t"], dtype=np.float64)
     c, f = plan["contact_point"], plan["contact_force"]
+    dot, arrow = shown_contacts(c, s.lifted)
     q_obj = quat_xyzw(np.asarray(plan["object_rot"], dtype=np.float64))
     for k in range(len(t)):
         rec.set_time("time", duration=float(t[k]))
         center = plan["object_pos"][k]
         log_object(rr, rec, "world/plan/object", s.radii_plan, center, q_obj[k], s.ghost, 0.0006)
-        log_hand(rr, rec, "world/plan/hand", s.ht_plan, k, s.fingers, ghost=s.ghost)
+        up = s.lifted[k]
+        log_hand(rr, rec, "world/plan/hand", s.ht_plan, k, s.fingers, ghost=s.ghost, lifted=up)
+        on = np.nonzero(dot[k])[0]
         log_contacts(
             rr,
             rec,
             "world/plan/contacts",
-            c[k],
-            s.scale * f[k],
+            c[k, on],
+            s.scale * f[k, on],
             [s.ghost],
-            [f"{s.fingers[i]} {s.letters[k][i]} plan" for i in range(F)],
-            [f"{s.fingers[i]} plan {np.linalg.norm(f[k, i]):.2f} N" for i in range(F)],
+            [f"{contact_label(s.fingers[i], s.letters[k][i])} plan" for i in on],
+            [f"{s.fingers[i]} plan {np.linalg.norm(f[k, i]):.2f} N" for i in on],
             radii=(0.004, 0.0015),
             show_labels=False,
+            arrow=arrow[k, on],
         )
 
 
@@ -284,10 +304,11 @@ def _log_sim_states(rr, rec, s: _ReplayScene) -> None:
     for row, st in enumerate(s.states):
         rec.set_time("time", duration=float(time_s[st]))
         log_object(rr, rec, "world/sim/object", s.radii_sim, pos_s[st], q_sim[row])
-        log_hand(rr, rec, "world/sim/hand", s.ht_sim, row, s.fingers)
+        j = min(int(st), n_steps - 1)
+        up = s.edge_lifted[int(edge_s[j])] if n_steps else None
+        log_hand(rr, rec, "world/sim/hand", s.ht_sim, row, s.fingers, lifted=up)
         if n_steps == 0:
             continue
-        j = min(int(st), n_steps - 1)
         on = np.nonzero(np.all(np.isfinite(cpt_s[j]), axis=1))[0]
         mj = s.edge_modes[int(edge_s[j])]
         log_contacts(
@@ -337,7 +358,7 @@ def _log_replay_series(rr, rec, s: _ReplayScene) -> None:
     send("plots/position_error", t, pos_err, "position error", rgb(PATH_COLOR))
     send("plots/orientation_error", t, rot_err, "orientation error", rgb(PATH_COLOR))
     n_steps = np.asarray(tr.force).shape[0]
-    fn_plan = np.einsum("kfx,kfx->kf", plan["contact_force"], plan["contact_normal"])
+    fn_plan = normal_tangential(plan["contact_force"], plan["contact_normal"])[0]
     fn_sim = np.asarray(tr.normal_force, dtype=np.float64).reshape(n_steps, F)
     slip = np.asarray(tr.slip, dtype=np.float64).reshape(n_steps, F) * 1e3
     t_steps = np.asarray(tr.time, dtype=np.float64)[:n_steps]
@@ -496,9 +517,12 @@ def _plot_normal_forces(ax, ser: _ReplaySeries) -> None:
 
 def _plot_slip(ax, ser: _ReplaySeries, mode: np.ndarray, spans: dict) -> None:
     """The slip speed per finger on a log scale (rolling slip is orders of magnitude below
-    planned sliding; zeros and NaN are gaps). Planned sliding (``mode (E, F)``): a light band
-    over the panel and a strip per finger on top."""
+    planned sliding; zeros and NaN are gaps). Planned sliding (``mode (E, F)``, code 1): a
+    light band over the panel and a strip per finger on top; a lifted finger (code 2): a
+    hatched strip."""
     from matplotlib.patches import Patch
+
+    from ..contact import LIFTED, SLIDING
 
     F = mode.shape[1]
     positive = np.where(ser.slip > 0, ser.slip, np.nan)
@@ -508,9 +532,12 @@ def _plot_slip(ax, ser: _ReplaySeries, mode: np.ndarray, spans: dict) -> None:
             ax, ser.t, ser.edge, positive[:, i], color=col, lw=1.3, label=f"finger {i + 1}"
         )
         for e, (t0, t1) in spans.items():
-            if mode[e, i]:
+            strip = dict(ymin=1 - 0.04 * (i + 1), ymax=1 - 0.04 * i)
+            if mode[e, i] == SLIDING:
                 ax.axvspan(t0, t1, color=col, alpha=0.08, lw=0)
-                ax.axvspan(t0, t1, ymin=1 - 0.04 * (i + 1), ymax=1 - 0.04 * i, color=col, lw=0)
+                ax.axvspan(t0, t1, **strip, color=col, lw=0)
+            elif mode[e, i] == LIFTED:
+                ax.axvspan(t0, t1, **strip, facecolor="none", edgecolor=col, hatch="////", lw=0)
     if np.isfinite(positive).any():
         ax.set_yscale("log")
         # headroom: the data below the strips
@@ -520,6 +547,10 @@ def _plot_slip(ax, ser: _ReplaySeries, mode: np.ndarray, spans: dict) -> None:
     ax.set_xlabel("t [s]")
     handles = finger_handles(F, lw=1.3)
     handles.append(Patch(color="#bbbbbb", label="planned sliding\n(strip: which finger)"))
+    if (mode == LIFTED).any():
+        handles.append(
+            Patch(facecolor="none", edgecolor="#777777", hatch="////", label="lifted (strip)")
+        )
     ax.legend(handles=handles, **SIDE_LEGEND)
 
 

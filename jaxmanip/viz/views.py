@@ -23,7 +23,10 @@ DEFAULT_SIZE = (1200, 900)  # figure size in pixels (width, height)
 DEFAULT_DPI = 100
 
 AXIS_COLORS = ("#d62728", "#2ca02c", "#1f77b4")  # object x, y, z axes
-MODE_COLORS = {"R": "#1f77b4", "S": "#ff7f0e"}  # rolling, sliding (contact.mode_name's letters)
+# rolling, sliding, lifted (contact.mode_name's letters; "F": a finger lifted on a regrasp edge)
+MODE_COLORS = {"R": "#1f77b4", "S": "#ff7f0e", "F": "#7f7f7f"}
+MODE_LABELS = {"R": "rolling", "S": "sliding", "F": "lifted"}
+LIFTED_ALPHA = 90  # of 255: a lifted finger's plate, translucent
 FINGER_COLORS = ("#8c564b", "#9467bd", "#17becf", "#bcbd22", "#e377c2", "#7f7f7f")
 PATH_COLOR = "#d62728"
 GOAL_COLOR = "#ffbf00"
@@ -366,15 +369,41 @@ def sample_modes(plan: dict) -> np.ndarray:
     return np.asarray(plan["mode"])[np.asarray(plan["edge"])]
 
 
+def edge_lifted(plan: dict) -> np.ndarray:
+    """(E, F) bool: the finger is lifted on the edge (mode code 2, a regrasp edge: DESIGN
+    section 6; its force is 0 there and its contact point NaN between the edge's ends)."""
+    from ..contact import LIFTED
+
+    return np.asarray(plan["mode"]) == LIFTED
+
+
+def sample_lifted(plan: dict) -> np.ndarray:
+    """(K, F) bool: the finger is lifted on the sample's edge (:func:`edge_lifted`)."""
+    return edge_lifted(plan)[np.asarray(plan["edge"])]
+
+
+def shown_contacts(points: np.ndarray, lifted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(dot, arrow)`` (..., F) bool: which contacts of ``points (..., F, 3)`` are drawn as a
+    point (those with a finite point: not a lifted finger in the air) and which with a force
+    arrow (those, less the lifted fingers ``lifted (..., F)``, whose force is 0)."""
+    dot = np.all(np.isfinite(points), axis=-1)
+    return dot, dot & ~np.asarray(lifted, bool)
+
+
 def normal_tangential(force: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(f . n, |f - (f . n) n|)`` per contact, ``(..., F, 3) -> (..., F)`` each."""
+    """``(f . n, |f - (f . n) n|)`` per contact, ``(..., F, 3) -> (..., F)`` each; a normal that
+    is not finite (a lifted finger in the air, whose force is 0) counts as 0, so both are 0
+    there."""
+    normal = np.where(np.isfinite(normal), normal, 0.0)
     fn = np.einsum("...fx,...fx->...f", force, normal)
     return fn, np.linalg.norm(force - fn[..., None] * normal, axis=-1)
 
 
 def force_scale(forces: np.ndarray, length: float = 0.15) -> float:
-    """Metres per newton so that the largest force is drawn about ``length`` long (1-2-5 steps)."""
-    fmax = float(np.max(np.linalg.norm(forces, axis=-1), initial=0.0))
+    """Metres per newton so that the largest force is drawn about ``length`` long (1-2-5 steps;
+    forces that are not finite are left out)."""
+    norms = np.linalg.norm(forces, axis=-1)
+    fmax = float(np.max(norms[np.isfinite(norms)], initial=0.0))
     if not fmax > 0:
         return 0.01
     raw = length / fmax
