@@ -210,7 +210,11 @@ def main() -> int:
     ap.add_argument("--out", default=str(OUT))
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--no-md", action="store_true", help="do not write RESULTS.md")
-    ap.add_argument("--report", action="store_true", help="plan nothing: summarise --out")
+    ap.add_argument(
+        "--report",
+        action="store_true",
+        help="plan nothing: summarise --out (pass the run's --max-iterations and --workers)",
+    )
     args = ap.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the finally stops the workers
     n_goals = args.goals or (4 if args.quick else 24)
@@ -235,7 +239,7 @@ def main() -> int:
     tasks, results = ctx.Queue(), ctx.Queue()
     for it in todo:
         tasks.put(it)
-    workers = max(1, min(args.workers, len(todo)))
+    workers = args.workers if args.report else max(1, min(args.workers, len(todo)))
     for _ in range(workers):
         tasks.put(None)
     procs = [

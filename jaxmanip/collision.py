@@ -186,8 +186,10 @@ def plate_object_gap(model: HandModel, radii, x_O, R_O, link_R, link_p):
     a unit axis d from the object toward the box ``min_box d.x - max_ellipsoid d.x``, the
     ellipsoid's support ``d.x_O + |A R_O^T d|``. Along the face normal this is the plate's
     signed gap (:func:`jaxmanip.ellipsoid.distance_to_plane`) whenever the face is the box's
-    nearest side, so a plate touching the object gives 0; a positive bound proves the plate
-    clear of the object, a negative one proves nothing (the plate may still be clear). For a
+    nearest side, so a plate touching the object gives 0. Every axis's value is at most the
+    signed distance (the distance when apart, minus the penetration depth when overlapping): a
+    bound g >= -eps proves the plate at most eps into the object, g > 0 proves it clear by g;
+    a low bound proves nothing (the plate may still be clear). For a
     lifted finger (finger gaiting, :mod:`jaxmanip.regrasp`), whose plate the link-point checks
     leave out. Traceable."""
     dt = link_p.dtype
@@ -203,4 +205,8 @@ def plate_object_gap(model: HandModel, radii, x_O, R_O, link_R, link_p):
     local = jnp.einsum("xa,fkx->fka", R_O, d)  # the axes in the object frame
     reach = jnp.sqrt(jnp.sum(jnp.square(jnp.asarray(radii, dt) * local), -1))
     ell_hi = jnp.einsum("fkx,x->fk", d, x_O) + reach
-    return jnp.max(box_lo - ell_hi, axis=-1)
+    gap = box_lo - ell_hi
+    # the centre line is no axis when the box's centre is the object's (it proves nothing there)
+    degenerate = jnp.sum(jnp.square(centre - x_O), -1) == 0
+    gap = gap.at[:, 0].set(jnp.where(degenerate, -jnp.inf, gap[:, 0]))
+    return jnp.max(gap, axis=-1)

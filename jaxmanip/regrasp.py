@@ -11,9 +11,10 @@ lifted one, S touchdown start postures (the IK of the plate onto the object star
 and H lift heights. For each candidate:
 
 - touchdown: damped Gauss-Newton on finger f's own joints (those that move its leaf and no
-  other) for ``(1e3 gap_f, uv_f - target, 1e-2 (q_f - q_start))``: its plate touches the
-  ellipsoid with the contact at the plate's centre (or ``target``), near the start posture,
-  projected onto the joint limits (as :func:`jaxmanip.goal.touch_ik`, one finger);
+  other) for ``(1e3 gap_f, uv_f, 1e-2 (q_f - q_start))``: its plate touches the ellipsoid with
+  the contact at the plate's centre, near the start posture, projected onto the joint limits
+  (as :func:`jaxmanip.goal.touch_ik`, one finger). Several starts may land on one posture: of
+  touchdowns within MIN_MOVE_M of each other only the best gets a path;
 - path: a cubic Bezier curve in joint space, control points ``q_A, q_A + dq_A, q_B + dq_B,
   q_B``, ``dq`` the least-norm joint step that moves the contact's material point by ``-h n``
   (``n`` the plate normal into the object): the plate leaves along its normal and approaches
@@ -32,8 +33,9 @@ and H lift heights. For each candidate:
   sample) touching and inside the plate; joint limits; clearance: link points against the object
   and between fingers, plate against plate (the checks REACHABLE has,
   :func:`jaxmanip.instant.geometric_checks`), and the lifted plate against the object
-  (:func:`jaxmanip.collision.plate_object_gap` >= -gap_tol at every sample: a lower bound of
-  the distance, so a pass is a proof); the holding forces feasible; torques within the efforts.
+  (:func:`jaxmanip.collision.plate_object_gap`, a lower bound of the signed distance, so a pass
+  is a proof: at least ``-gap_tol`` at the ends, where it touches, rising with the lift to the
+  full ``contact.clearance``); the holding forces feasible; torques within the efforts.
 
 A candidate is feasible when every sample passes. The one kept (``best``) is, among the
 feasible, the one whose hand state at touchdown has the largest least margin
@@ -76,7 +78,7 @@ class RegraspResult:
     Per touchdown: touchdown_finger (F S,) int; touchdown_reason (F S,) int (the checks at rest
     at the touchdown; NOT_ALLOWED for a finger not allowed or a touchdown whose contact moves by
     less than MIN_MOVE_M on the object and on the plate); touchdown_margin (F S,).
-    Per candidate: finger (C,) int the lifted finger; feasible (C,) bool; first_fail (C,) int
+    Per candidate: touchdown (C,) int its touchdown's index; finger (C,) int the lifted finger; feasible (C,) bool; first_fail (C,) int
     (T when none); reason (C,) int (:class:`~jaxmanip.instant.Reason` at first_fail); cost
     (C,) J of eq. (20) (inf when infeasible); margin (C,) the touchdown hand state's least
     margin (joints, plates; 1 best, 0 at a limit or plate edge).
@@ -91,6 +93,7 @@ class RegraspResult:
     touchdown_finger: jnp.ndarray
     touchdown_reason: jnp.ndarray
     touchdown_margin: jnp.ndarray
+    touchdown: jnp.ndarray
     finger: jnp.ndarray
     feasible: jnp.ndarray
     first_fail: jnp.ndarray
@@ -238,9 +241,10 @@ def _margin(model, params, q, cs):
     return jnp.clip(jnp.minimum(jnp.min(mq), jnp.min(mp)), 0.0, 1.0)
 
 
-def _sample_reasons(model, params, finger, q, qd, qdd, pos, rot, f_hold, holds, last):
+def _sample_reasons(model, params, finger, q, qd, qdd, pos, rot, f_hold, holds, last, need):
     """The checks of one candidate's samples (leading axis T', ``last`` (T',) bool: the
-    touchdown sample, where the lifted finger's contact is checked): (reason (T',) int32
+    touchdown sample, where the lifted finger's contact is checked; ``need`` (T',) the least
+    plate-object gap the lifted plate must keep there [m]): (reason (T',) int32
     without the plate-to-plate check, L (T',), tau (T', J), contact point and normal
     (T', F, 3), the hand state's margin (T',), link frames ((T', J, 3, 3), (T', J, 3)))."""
     dt = q.dtype
@@ -249,7 +253,7 @@ def _sample_reasons(model, params, finger, q, qd, qdd, pos, rot, f_hold, holds, 
     mode = jnp.zeros(F, jnp.int32)
     half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
 
-    def one(qk, qdk, qddk, is_last):
+    def one(qk, qdk, qddk, is_last, need_k):
         inst = _static_instant(model, params, qk, pos, rot)
         cs = inst.cs
         geo = geometric_checks(model, params, mode, qk, inst, plates=False)
@@ -257,7 +261,7 @@ def _sample_reasons(model, params, finger, q, qd, qdd, pos, rot, f_hold, holds, 
         on_plate = jnp.all(jnp.where(judged[:, None], jnp.abs(cs.uv) <= half, True))
         touching = jnp.all(jnp.where(judged, jnp.abs(cs.gap) <= params.gap_tol, True))
         gap = plate_object_gap(model, params.radii, pos, rot, cs.link_R, cs.link_p)
-        clear = geo.clear & (gap[finger] >= -params.gap_tol)
+        clear = geo.clear & (gap[finger] >= need_k)
         tau = dynamics.inverse_dynamics(model, qk, qdk, qddk, params.gravity) + inst.J.T @ f_hold
         torque_ok = jnp.all(jnp.abs(tau) <= params.effort_scale * jnp.asarray(model.effort, dt))
         finite = jnp.all(jnp.isfinite(qk)) & jnp.all(jnp.isfinite(qdk)) & jnp.all(jnp.isfinite(tau))
@@ -277,7 +281,7 @@ def _sample_reasons(model, params, finger, q, qd, qdd, pos, rot, f_hold, holds, 
         margin = _margin(model, params, qk, cs)
         return reason, L, tau, cs.point, cs.frame[:, :, 2], margin, (cs.link_R, cs.link_p)
 
-    return jax.vmap(one)(q, qd, qdd, last)
+    return jax.vmap(one)(q, qd, qdd, last, need)
 
 
 def _with_plates(model, params, reason, link_R, link_p):
@@ -331,7 +335,7 @@ def regrasp(
     zero = jnp.zeros_like(q_B[:, None])
     at_rest = jax.vmap(
         lambda f, q: _sample_reasons(model, params, f, q, zero[0], zero[0], pos, rot, f_hold[f],
-                                     holds[f], jnp.ones(1, bool))
+                                     holds[f], jnp.ones(1, bool), -params.gap_tol[None])
     )(tf, q_B[:, None])  # fmt: skip
     td_reason = _with_plates(model, params, at_rest[0][:, 0], at_rest[6][0], at_rest[6][1])
     # a relocation: the finger allowed, its contact moved by at least MIN_MOVE_M on the object
@@ -349,6 +353,22 @@ def regrasp(
     score = jnp.where(
         td_reason == 0, td_margin, -1.0 - td_reason.astype(dt)
     )  # the valid first, by margin
+    # one path per distinct touchdown: one whose contact lies within MIN_MOVE_M (on the object
+    # and on the plate) of a better one of the same finger yields its slot (IK from several
+    # starts often lands on the same posture)
+    pt = new_point
+    uv = new_uv[jnp.arange(F * S), tf]
+    near = (
+        (tf[:, None] == tf[None, :])
+        & (jnp.linalg.norm(pt[:, None] - pt[None], axis=-1) < MIN_MOVE_M)
+        & (jnp.linalg.norm(uv[:, None] - uv[None], axis=-1) < MIN_MOVE_M)
+    )
+    idx = jnp.arange(F * S)
+    better = (score[None, :] > score[:, None]) | (
+        (score[None, :] == score[:, None]) & (idx[None, :] < idx[:, None])
+    )
+    copy = jnp.any(near & better, axis=1) & (td_reason == 0)
+    score = jnp.where(copy, -0.5, score)  # after every distinct valid one, before the invalid
 
     # stage 2: the best PATHS touchdowns, each at every lift height
     K = min(PATHS, F * S)
@@ -356,6 +376,8 @@ def regrasp(
     ck = jnp.repeat(pick, H)  # touchdown index of each candidate
     ch = jnp.tile(jnp.arange(H), K)
     cf = tf[ck]
+
+    unit = jnp.asarray([[0.0], [0.0], [1.0], [1.0]], dt)  # the curve's timing u(t) alone
 
     def candidate(k, f, h):
         qb = q_B[k]
@@ -367,7 +389,14 @@ def regrasp(
         mine = own[f][None, :]
         q, qd, qdd = jnp.where(mine, q, q_A), jnp.where(mine, qd, 0.0), jnp.where(mine, qdd, 0.0)
         last = jnp.arange(T) == T - 1
-        out = _sample_reasons(model, params, f, q, qd, qdd, pos, rot, f_hold[f], holds[f], last)
+        # the lifted plate's clearance: none needed at the ends (it touches there), the full
+        # contact.clearance once it is half its lift height off along the normal (the path's
+        # first-order lift 3 u (1 - u) h), no penetration beyond gap_tol anywhere
+        u = candidate_path(unit, t, dT)[0][:, 0]
+        need = jnp.minimum(params.clearance, 1.5 * u * (1.0 - u) * lifts[h]) - params.gap_tol
+        out = _sample_reasons(
+            model, params, f, q, qd, qdd, pos, rot, f_hold[f], holds[f], last, need
+        )
         return out, q, qd, qdd
 
     (reason, L, tau, point, normal, _, (link_R, link_p)), q, qd, qdd = jax.vmap(candidate)(
@@ -403,6 +432,7 @@ def regrasp(
         touchdown_finger=tf,
         touchdown_reason=td_reason,
         touchdown_margin=td_margin,
+        touchdown=ck,
         finger=cf,
         feasible=feasible,
         first_fail=first_fail,

@@ -90,7 +90,8 @@ class RegraspTry:
     whether some candidate was feasible, and per lifted finger whether the others hold the
     object (``holds (F,)``) and the reasons its candidates failed (``reasons``: per finger a
     {reason name: count} dict); ``finger`` the finger relocated (-1: none), ``node`` the new
-    node (-1: none)."""
+    node (-1: none, also when the feasible regrasp's hand state has no larger margin than the
+    node's, :meth:`Planner._gait`)."""
 
     near: int
     reachable: bool
@@ -245,7 +246,8 @@ class PlanResult:
         if self.regrasp_log:
             d["regrasps"] = dict(
                 tried=len(self.regrasp_log),
-                made=sum(r.reachable for r in self.regrasp_log),
+                feasible=sum(r.reachable for r in self.regrasp_log),
+                made=sum(r.node >= 0 for r in self.regrasp_log),
             )
         if self.goal_grasp is not None:
             d["goal_grasp"] = self.goal_grasp
@@ -557,16 +559,16 @@ def _regrasp_reasons(res, F: int) -> list[dict]:
     """Per lifted finger, how its regrasp candidates ended ({reason name: count}): the
     touchdowns that failed at rest by their reason, and the paths checked by theirs."""
     out: list[dict] = [{} for _ in range(F)]
+    td_ok = np.asarray(res.touchdown_reason) == 0
+    path_checked = td_ok[np.asarray(res.touchdown)]  # the candidates whose touchdown passed
     pairs = [
-        (res.touchdown_finger, res.touchdown_reason, lambda r: r != 0),
-        (res.finger, res.reason, None),
+        (res.touchdown_finger, res.touchdown_reason, ~td_ok),  # failed at rest
+        (res.finger, res.reason, path_checked),  # paths checked
     ]
     for fingers, reasons, keep in pairs:
-        fingers, reasons = np.asarray(fingers), np.asarray(reasons)
-        for f, r in zip(fingers, reasons, strict=True):
-            if keep is None or keep(r):
-                name = REASON_NAMES.get(int(r), str(int(r)))
-                out[int(f)][name] = out[int(f)].get(name, 0) + 1
+        for f, r in zip(np.asarray(fingers)[keep], np.asarray(reasons)[keep], strict=True):
+            name = REASON_NAMES.get(int(r), str(int(r)))
+            out[int(f)][name] = out[int(f)].get(name, 0) + 1
     return out
 
 
@@ -925,14 +927,18 @@ class Planner:
             margins = self._margins(tr.q[k], e.pos, e.rot)
             tr.penalty[k] = self._penalty(margins)
             tr.n += 1
-            if e.recentre:  # the same pose: X_near's ties go to the re-centred hand state
-                tr.penalty[e.near] += _SUPERSEDED
-            elif self._needs_recentring(margins):
-                tr.pending_recentre.append(k)
             if self._in_goal_region(e.goal_parts):
                 tr.goal_node = k  # the search is done at this subgoal
                 return
-            k = self._gait(tr, k, margins)
+            if e.recentre:  # the same pose: X_near's ties go to the re-centred hand state
+                tr.penalty[e.near] += _SUPERSEDED
+            else:
+                # finger gaiting first; re-centring then starts from the hand state it leaves
+                j = self._gait(tr, k, margins)
+                if j != k:
+                    k, margins = j, self._margins(tr.q[j], tr.pos[j], tr.rot[j])
+                if self._needs_recentring(margins):
+                    tr.pending_recentre.append(k)
             radius = self.cfg.planner.connect_radius
             if radius <= 0 or e.goal_parts[2] <= radius:
                 tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
@@ -942,8 +948,8 @@ class Planner:
         ``planner.regrasp_margin``, try a regrasp edge there (:func:`jaxmanip.regrasp.regrasp`,
         every finger lifted in turn) and, when one is feasible, add the hand state it reaches
         as a new node at the same pose (its parent ``k``, which then loses rho's ties to it);
-        each finger at most once in a row (a finger just put down is not lifted again), each
-        regrasp raising the margin. Returns the last node
+        each finger at most once per chain, each regrasp raising the margin. Returns the last
+        node
         (``k`` when none was added), from which the edge to X_goal is tried."""
         p = self.cfg.planner
         if self._regrasp is None or margins is None:
@@ -951,8 +957,6 @@ class Planner:
         F = self.model.n_fingers
         N = len(self.modes)
         allowed = np.ones(F, bool)
-        if tr.mode[k] >= N:  # node k was reached by a regrasp: not that finger again
-            allowed[tr.mode[k] - N] = False
         while allowed.any():
             least = min(margins)
             if least >= p.regrasp_margin or tr.n >= p.capacity:

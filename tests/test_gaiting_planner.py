@@ -57,8 +57,9 @@ def test_with_regrasps_the_goal_is_reached(runs):
     for e in regrasp_edges:
         assert np.sum(e.mode == LIFTED) == 1 and np.all(e.mode[e.mode != LIFTED] == 0)
     assert any("F" in name for name in r.mode_sequence)
-    made = [t for t in r.regrasp_log if t.reachable]
-    assert made and all(t.node >= 0 and t.finger >= 0 for t in made)
+    made = [t for t in r.regrasp_log if t.node >= 0]  # a feasible regrasp that raised the margin
+    assert made and all(t.reachable and t.finger >= 0 for t in made)
+    assert {int(k) for k in r.path_nodes} & {t.node for t in made}  # the path goes through them
 
 
 def test_the_plan_passes_check_and_replays(runs, tmp_path):

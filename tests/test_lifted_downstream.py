@@ -378,6 +378,8 @@ def test_a_lifted_plate_goes_through_the_object_without_moving_it(hold):
     assert ed["lifted_penetration"][finger] > 2e-3, ed
     assert not trace.touching[steps, finger].any()
     assert ed["pos_err_max"] < CFG4.replay.pos_tol, ed
+    # and holds it against the position tolerance: a replay failure
+    assert not rep["within"] and any("lifted plate went" in f for f in rep["failures"])
 
 
 def test_a_regrasp_without_touchdown_fails(hold):

@@ -308,7 +308,9 @@ def test_regrasp_edge_moves_one_finger_through_free_space(four, edges):
             Rb, centre = Rb_all[k, f], centre_all[k, f]
             pts = centre + (Rb @ (u * half[f]).T).T
             local = (pts - x) @ R
-            assert np.all(np.asarray(ellipsoid.level(radii, local)) >= 1.0 - 1e-9), k
+            # outside, up to the kernel's gap_tol (a level below 1 by 2 d / a is a depth ~d)
+            depth_tol = 2 * cfg.contact.gap_tol / radii.min()
+            assert np.all(np.asarray(ellipsoid.level(radii, local)) >= 1.0 - depth_tol), k
             # exact, every plate pair
             assert np.all(d_all[k] >= cfg.contact.clearance - 1e-12), k
         # the touchdown: on the surface, the plate touching, inside the plate
@@ -340,11 +342,14 @@ def test_regrasp_edge_statics_and_dynamics(four, edges):
     for _, x, _, res in edges:
         f = int(res.finger[res.best])
         force = res.force[0]
-        np.testing.assert_allclose(force.sum(0), -mass * g, atol=2e-3 * mass * np.linalg.norm(g))
+        # the solver's certificate (SolverSettings.res_tol): |S (G f - w)| <= res_tol (|S w| +
+        # F f_min), moment rows scaled by the grasp's length l (< the object's largest radius)
+        tol = float(s.res_tol) * (mass * np.linalg.norm(g) + model.n_fingers * float(s.f_min))
+        np.testing.assert_allclose(force.sum(0), -mass * g, atol=tol)
         holding = [i for i in range(model.n_fingers) if i != f]
         c = res.contact_point[0]
         moment = sum(np.cross(c[i] - x, force[i]) for i in holding)
-        np.testing.assert_allclose(moment, 0.0, atol=2e-3 * mass * np.linalg.norm(g) * 0.3)
+        np.testing.assert_allclose(moment, 0.0, atol=tol * max(cfg.object.radii))
         for i in holding:
             n = res.contact_normal[0, i]
             fn = force[i] @ n

@@ -79,7 +79,7 @@ def cmd_plan(args) -> int:
         return 1
     print("mode sequence: " + " -> ".join(res.mode_sequence))
     if cfg.planner.gaiting:
-        made = sum(r.reachable for r in res.regrasp_log)
+        made = sum(r.node >= 0 for r in res.regrasp_log)
         print(
             f"finger gaiting: {res.relocations} relocations on the path (F: the finger lifted); "
             f"{made} of {len(res.regrasp_log)} regrasps tried were made in the tree"

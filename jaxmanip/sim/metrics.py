@@ -344,7 +344,8 @@ def _plan_figures(
 
 def _failures(out: dict, trace: Trace, s) -> list[str]:
     """The ``[replay]`` tolerances ``s`` that the figures ``out`` exceed, one line each: a drop
-    (else the final position), the final orientation, the normal forces, the torques."""
+    (else the final position), the final orientation, the normal forces, the torques, a missed
+    touchdown, a lifted plate deeper in the object than the position tolerance."""
     failures = []
     if out["dropped"]:
         failures.append(f"dropped at t = {trace.dropped_at:.3f} s")
@@ -364,6 +365,13 @@ def _failures(out: dict, trace: Trace, s) -> list[str]:
         failures.append(f"torque {out['torque_ratio_max']:.2f} x effort > {s.effort_tol:g}")
     for e, i in out["touchdowns_missed"]:
         failures.append(f"finger {i + 1} made no contact again after regrasp edge {e}")
+    # a lifted plate has no contact in the simulation, so going into the object costs nothing
+    # there: held to the position tolerance instead
+    if not out.get("lifted_penetration_max", 0.0) <= s.pos_tol:
+        failures.append(
+            f"a lifted plate went {out['lifted_penetration_max'] * 1e3:.2f} mm into the object "
+            f"> {s.pos_tol * 1e3:g} mm"
+        )
     return failures
 
 

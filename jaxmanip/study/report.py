@@ -116,7 +116,10 @@ def format_diagnosis(d: dict, cfg) -> str:
         lines.append("goal regions the tree reached: " + ", ".join(regions))
     if "regrasps" in d:  # planner.gaiting
         g = d["regrasps"]
-        lines.append(f"finger gaiting: {g['made']} of {g['tried']} regrasps tried were made")
+        lines.append(
+            f"finger gaiting: {g['made']} of {g['tried']} regrasps tried were made "
+            f"({g.get('feasible', g['made'])} feasible; one that raises no margin is not kept)"
+        )
     for stage, modes in d["rejections"].items():
         total = max((sum(h.values()) for h in modes.values()), default=0)
         if stage in ("partial", "re-centre") and not total:  # those options off
