@@ -77,8 +77,11 @@ class RegraspResult:
 
     Per touchdown: touchdown_finger (F S,) int; touchdown_reason (F S,) int (the checks at rest
     at the touchdown; NOT_ALLOWED for a finger not allowed or a touchdown whose contact moves by
-    less than MIN_MOVE_M on the object and on the plate); touchdown_margin (F S,).
-    Per candidate: touchdown (C,) int its touchdown's index; finger (C,) int the lifted finger; feasible (C,) bool; first_fail (C,) int
+    less than MIN_MOVE_M on the object and on the plate, or as little from a better touchdown
+    of the same finger); touchdown_margin (F S,); touchdown_q
+    (F S, J) the IK's posture.
+    Per candidate: touchdown (C,) int its touchdown's index; finger (C,) int the lifted finger;
+    feasible (C,) bool; first_fail (C,) int
     (T when none); reason (C,) int (:class:`~jaxmanip.instant.Reason` at first_fail); cost
     (C,) J of eq. (20) (inf when infeasible); margin (C,) the touchdown hand state's least
     margin (joints, plates; 1 best, 0 at a limit or plate edge).
@@ -93,6 +96,7 @@ class RegraspResult:
     touchdown_finger: jnp.ndarray
     touchdown_reason: jnp.ndarray
     touchdown_margin: jnp.ndarray
+    touchdown_q: jnp.ndarray
     touchdown: jnp.ndarray
     finger: jnp.ndarray
     feasible: jnp.ndarray
@@ -368,7 +372,8 @@ def regrasp(
         (score[None, :] == score[:, None]) & (idx[None, :] < idx[:, None])
     )
     copy = jnp.any(near & better, axis=1) & (td_reason == 0)
-    score = jnp.where(copy, -0.5, score)  # after every distinct valid one, before the invalid
+    td_reason = jnp.where(copy, Reason.NOT_ALLOWED, td_reason)  # no relocation beyond that one
+    score = jnp.where(copy, -1.0 - Reason.NOT_ALLOWED, score)
 
     # stage 2: the best PATHS touchdowns, each at every lift height
     K = min(PATHS, F * S)
@@ -432,6 +437,7 @@ def regrasp(
         touchdown_finger=tf,
         touchdown_reason=td_reason,
         touchdown_margin=td_margin,
+        touchdown_q=q_B,
         touchdown=ck,
         finger=cf,
         feasible=feasible,

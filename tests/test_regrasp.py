@@ -379,3 +379,48 @@ def test_not_allowed_fingers_are_never_lifted(four, nodes):
     assert allowed[fingers].all()
     td = np.asarray(second.touchdown_finger)
     assert (np.asarray(second.touchdown_reason)[~allowed[td]] == 9).all()  # Reason.NOT_ALLOWED
+
+
+@pytest.mark.slow
+def test_touchdowns_relocate_and_paths_go_to_distinct_ones(four, nodes):
+    """A valid touchdown moves its contact by MIN_MOVE_M at least (on the object or the plate);
+    of the valid touchdowns given a path, no two of one finger lie within MIN_MOVE_M of each
+    other on both; the kept regrasp is the feasible candidate of largest margin, then least cost."""
+    cfg, model, task = four
+    radii = jnp.asarray(cfg.object.radii)
+    lifts = jnp.asarray(regrasp.LIFTS_M)
+    checked = 0
+    for q, x, R in list(zip(nodes["q"], nodes["pos"], nodes["rot"], strict=True))[1:5]:
+        starts = jnp.asarray(regrasp.touchdown_starts(model, q, task.grasp.q))
+        res = jax.tree.map(np.asarray, regrasp.regrasp(
+            model, task.params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R), 1.0, starts,
+            lifts, jnp.ones(model.n_fingers, bool),
+        ))  # fmt: skip
+        old = contact_state(model, radii, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
+        pts, uvs = [], []
+        for qb in res.touchdown_q:
+            cs = contact_state(model, radii, jnp.asarray(qb), jnp.asarray(x), jnp.asarray(R))
+            pts.append(np.asarray(cs.point))
+            uvs.append(np.asarray(cs.uv))
+        for k, f in enumerate(res.touchdown_finger):
+            moved = max(
+                np.linalg.norm(pts[k][f] - np.asarray(old.point[f])),
+                np.linalg.norm(uvs[k][f] - np.asarray(old.uv[f])),
+            )
+            if res.touchdown_reason[k] == 0:
+                assert moved >= regrasp.MIN_MOVE_M
+        given = sorted({int(k) for k in res.touchdown if res.touchdown_reason[k] == 0})
+        for a in given:
+            for b in given:
+                fa, fb = res.touchdown_finger[a], res.touchdown_finger[b]
+                if a < b and fa == fb:
+                    d_pt = np.linalg.norm(pts[a][fa] - pts[b][fb])
+                    d_uv = np.linalg.norm(uvs[a][fa] - uvs[b][fb])
+                    assert max(d_pt, d_uv) >= regrasp.MIN_MOVE_M, (a, b)
+                    checked += 1
+        if res.reachable:
+            ok = res.feasible
+            top = np.max(res.margin[ok])
+            want = np.argmin(np.where(ok & (res.margin == top), res.cost, np.inf))
+            assert res.best == want
+    assert checked > 0  # some finger had two distinct touchdowns with paths
