@@ -47,3 +47,19 @@ settings.load_profile("ci" if os.environ.get("CI") else "default")
 def _strict_promotion():
     with jax.numpy_dtype_promotion("strict"):
         yield
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_compiled_programs():
+    """After each test module, drop JAX's in-memory caches of traced and compiled programs (the
+    persistent compilation cache on disk stays). One pytest process compiles hundreds of XLA
+    programs (planners of two hands, with and without gaiting, the regrasp kernel, ...); kept all
+    at once, the suite's process aborted (SIGABRT, no Python traceback) in tests/test_tree.py,
+    twice at the same test, after every module before it had run; the likely cause is the code
+    mappings of every compiled program held at once against the per-process map limit
+    (vm.max_map_count, 65530 here)."""
+    yield
+    import gc
+
+    jax.clear_caches()
+    gc.collect()
