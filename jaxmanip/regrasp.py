@@ -233,8 +233,12 @@ def candidate_path(P, t, dT):
     return q, dB * u_t[:, None], d2B * u_t[:, None] ** 2 + dB * u_tt[:, None]
 
 
-def _margin(model, params, q, cs):
-    """The least of node_margins' joint and plate margins of a hand state (q, its contacts)."""
+def hand_margins(model: HandModel, params, q, cs):
+    """How far a hand state is from the checks that end edges: ``(joints (), plates ())``, each
+    in [0, 1] (:func:`jaxmanip.tree.node_margins`' definition): ``joints`` the least of
+    ``2 min(q - lower, upper - q) / (upper - lower)`` over the joints with finite limits,
+    ``plates`` the least of ``1 - |u| / h_u``, ``1 - |v| / h_v`` over the contacts ``cs`` (h the
+    plate's half size less ``contact.plate_margin``). Pure; for jitted callers."""
     dt = q.dtype
     lo, hi = jnp.asarray(model.lower, dt), jnp.asarray(model.upper, dt)
     finite = jnp.isfinite(lo) & jnp.isfinite(hi) & (hi > lo)
@@ -242,7 +246,12 @@ def _margin(model, params, q, cs):
     mq = jnp.where(finite, 2.0 * jnp.minimum(q - lo, hi - q) / span, 1.0)
     half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
     mp = 1.0 - jnp.abs(cs.uv) / half
-    return jnp.clip(jnp.minimum(jnp.min(mq), jnp.min(mp)), 0.0, 1.0)
+    return jnp.clip(jnp.min(mq), 0.0, 1.0), jnp.clip(jnp.min(mp), 0.0, 1.0)
+
+
+def _margin(model, params, q, cs):
+    """The least of :func:`hand_margins`' two."""
+    return jnp.minimum(*hand_margins(model, params, q, cs))
 
 
 def _sample_reasons(model, params, finger, q, qd, qdd, pos, rot, f_hold, holds, last, need):
@@ -329,6 +338,7 @@ def regrasp(
     own = jnp.asarray(own_joints(model))  # (F, J)
     fingers = jnp.arange(F)
     f_hold, holds = jax.vmap(lambda f: holding_forces(model, params, q_A, pos, rot, f))(fingers)
+    node = _static_instant(model, params, q_A, pos, rot)  # the node's contacts
     t = edge_times(T, dT, dtype=dt)
 
     # stage 1: every touchdown (f, s), checked at rest as the last sample of its edge
@@ -344,7 +354,7 @@ def regrasp(
     td_reason = _with_plates(model, params, at_rest[0][:, 0], at_rest[6][0], at_rest[6][1])
     # a relocation: the finger allowed, its contact moved by at least MIN_MOVE_M on the object
     # or on the plate (a plate re-centred under the same object point is one too)
-    old = _static_instant(model, params, q_A, pos, rot).cs
+    old = node.cs
     new_point = at_rest[3][:, 0][jnp.arange(F * S), tf]
     new_uv = jax.vmap(lambda q: contact_state(model, params.radii, q, pos, rot).uv)(q_B)
     moved = jnp.maximum(
@@ -430,7 +440,7 @@ def regrasp(
     nan = jnp.asarray(jnp.nan, dt)
     # the holding forces in {U} (the holding contacts do not move; the lifted finger's are 0)
     f_local = f_hold[fb].reshape(F, 3)
-    frames = _static_instant(model, params, q_A, pos, rot).cs.frame
+    frames = node.cs.frame
     f_world = jnp.einsum("fab,fb->fa", frames, f_local)
     mode = jnp.where(lifted, LIFTED, ROLLING).astype(jnp.int32)
     return RegraspResult(

@@ -52,7 +52,7 @@ from .local_planner import EDGE_KEYS as REACH_EDGE_KEYS
 from .local_planner import REASON_NAMES, Edge, ReachResult, reachable
 from .params import params_from_config
 from .path import PathEdge, switches
-from .regrasp import LIFTS_M, lifted_mode, regrasp, touchdown_starts
+from .regrasp import LIFTS_M, hand_margins, lifted_mode, regrasp, touchdown_starts
 from .task import Task, goal_pose, initial_pose, task_from_config
 
 STOP_REASONS = {
@@ -528,15 +528,7 @@ def node_margins(model: HandModel, params, q, pos, rot):
     coordinates, :func:`jaxmanip.contact.contact_state`; h the plate's half size less
     ``contact.plate_margin``: 1 at the centre, 0 at an edge). Shapes: ``q (J,), pos (3,), rot
     (3, 3) -> 2 x ()``. Jitted at its own boundary."""
-    dt = q.dtype
-    lo, hi = jnp.asarray(model.lower, dt), jnp.asarray(model.upper, dt)
-    finite = jnp.isfinite(lo) & jnp.isfinite(hi) & (hi > lo)
-    span = jnp.where(finite, hi - lo, 1.0)
-    mq = jnp.where(finite, 2.0 * jnp.minimum(q - lo, hi - q) / span, 1.0)
-    cs = contact_state(model, params.radii, q, pos, rot)
-    half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
-    mp = 1.0 - jnp.abs(cs.uv) / half
-    return jnp.clip(jnp.min(mq), 0.0, 1.0), jnp.clip(jnp.min(mp), 0.0, 1.0)
+    return hand_margins(model, params, q, contact_state(model, params.radii, q, pos, rot))
 
 
 def _within(goal_parts: np.ndarray, success: bool) -> dict:
