@@ -23,7 +23,7 @@ stages it is made of), as its own jitted program on the inputs the real call giv
   distances only for the lanes read), chunk by chunk;
 - solve inputs: ``batch_force_problems``: the object wrench (eq. 10), the free-hand inverse
   dynamics (eq. 11) and the relative contact velocities of each sample;
-- force solve: ``friction.solve_forces_batch`` over the B C samples of a chunk with the real
+- force solve: ``friction_batch.solve_forces_batch`` over the B C samples of a chunk with the real
   call's ``active`` mask and ``params.solver``;
 - bookkeeping: the whole call less integration, geometric checks, solve inputs and force solve
   (the window and accelerations, the verdicts, the buffers, the cost, OPTIMAL_CM's pick);
@@ -65,7 +65,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_reachable import make_edges  # noqa: E402
 
-from jaxmanip import friction  # noqa: E402
+from jaxmanip import friction, friction_batch  # noqa: E402
 from jaxmanip.collision import plate_pairs  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.local_planner import (  # noqa: E402
@@ -153,8 +153,8 @@ def st_solve_inputs(model, params, steps_k, needed_k, geo_k):
 
 
 def st_solve(params, problem_k, active_k):
-    """``friction.solve_forces_batch`` of every chunk's B C force problems."""
-    f = lambda p, a: friction.solve_forces_batch(*p, params.solver, a)  # noqa: E731
+    """``friction_batch.solve_forces_batch`` of every chunk's B C force problems."""
+    f = lambda p, a: friction_batch.solve_forces_batch(*p, params.solver, a)  # noqa: E731
     return lax.map(lambda x: f(*x), (problem_k, active_k))
 
 
@@ -254,11 +254,11 @@ def round_robin(calls: dict, reps: int, budget: float) -> dict:
 
 
 def solve_schedule(blocks, active, settings) -> tuple[float, float, list]:
-    """What ``friction.solve_forces_batch`` runs for one chunk of L lanes, from the blocks each
+    """What ``friction_batch.solve_forces_batch`` runs for one chunk of L lanes, from the blocks each
     lane ran (``iterations // inner``, (L,)) and the active mask (L,): (lane-blocks run, lane
     setups run, the blocks of each round: the head's first, then the undecided lanes' rounds;
     every lane of a round computes every block of it)."""
-    L, head = blocks.shape[0], friction.HEAD_BLOCKS
+    L, head = blocks.shape[0], friction_batch.HEAD_BLOCKS
     most = int(blocks[active].max()) if active.any() else 0
     if not settings.early_exit or settings.outer_iterations <= head or L <= 8:
         return float(L * most), float(L), [most]

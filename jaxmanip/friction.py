@@ -37,6 +37,7 @@ import jax.numpy as jnp
 from jax import lax
 
 from ._pytree import pytree_dataclass, static
+from .batch_minor import spd_inverse as _bm_spd_inverse
 from .linalg import safe_div as _safe_div
 from .linalg import safe_norm as _safe_norm
 
@@ -284,22 +285,7 @@ def _spd_inverse(a: jax.Array) -> jax.Array:
     ``m * machine eps * max|diag|``: exact for well-conditioned matrices, finite (and then
     useless, which the verdict detects) for singular ones.
     """
-    m = a.shape[-1]
-    dt = a.dtype
-    floor = m * jnp.finfo(dt).eps * jnp.max(jnp.abs(jnp.diagonal(a)))
-    floor = jnp.where(floor > 0, floor, jnp.asarray(jnp.finfo(dt).tiny, dt))
-    idx = jnp.arange(m)
-    for k in range(m):
-        row_k = (idx == k)[:, None]
-        col_k = (idx == k)[None, :]
-        p = jnp.maximum(a[k, k], floor)
-        r = a[k] / p
-        c = a[:, k]
-        b = a - c[:, None] * r[None, :]
-        b = jnp.where(row_k, r[None, :], b)
-        b = jnp.where(col_k, -c[:, None] / p, b)
-        a = jnp.where(row_k & col_k, 1 / p, b)
-    return a
+    return _bm_spd_inverse(a)  # one elimination for both layouts (a (m, m): no batch axis)
 
 
 def _null_basis(proj: jax.Array, k: int) -> jax.Array:
@@ -738,59 +724,3 @@ def _answer(p: _Problem, st: _AdmmState, active: jax.Array, inner: int) -> Force
         converged=converged & finite_out, iterations=st.k * inner,
         certified_infeasible=st.infeasible & finite_in & finite_out,
     )  # fmt: skip
-
-
-HEAD_BLOCKS = 4  # blocks every lane of a batch runs before the undecided ones are set apart
-
-
-@jax.jit
-def solve_forces_batch(
-    G: jax.Array,
-    w: jax.Array,
-    Jc: jax.Array,
-    tau0: jax.Array,
-    W: jax.Array,
-    sliding: jax.Array,
-    slip: jax.Array,
-    settings: SolverSettings,
-    active: jax.Array,
-) -> ForceSolution:
-    """:func:`solve_forces` over a leading batch axis B (every array argument (B, ...), active
-    (B,) bool), lane by lane the same answer as ``vmap(solve_forces)``, without its lockstep.
-
-    Under vmap a while loop runs every lane until the slowest is decided, so one hard instance
-    made a whole batch run all ``outer_iterations`` blocks (bench_stages: 11-26 % of those flops
-    were needed). Here every lane runs at most :data:`HEAD_BLOCKS` blocks; the lanes not decided
-    by then are gathered, ``max(8, B // 8)`` at a time, solved again from the start with the full
-    budget (the same steps, so the same answer), and scattered back. Without ``early_exit`` it is
-    ``vmap(solve_forces)``. Jitted at its own boundary.
-    """
-    from ._pytree import replace
-
-    full = jax.vmap(solve_forces, in_axes=(0,) * 7 + (None, 0))
-    s = settings
-    B = G.shape[0]
-    if not s.early_exit or s.outer_iterations <= HEAD_BLOCKS or B <= 8:
-        return full(G, w, Jc, tau0, W, sliding, slip, s, active)
-    args = (G, w, Jc, tau0, W, sliding, slip)
-    head = full(*args, replace(s, outer_iterations=HEAD_BLOCKS), active)
-    # a lane that ran all its head blocks may not be decided (or was decided in the last one:
-    # solved again, the same answer)
-    undecided = active & (head.iterations >= HEAD_BLOCKS * s.inner_iterations)
-    cap = max(8, B // 8)
-    order = jnp.argsort(~undecided, stable=True)  # undecided lanes first
-    rounds = (jnp.sum(undecided) + cap - 1) // cap
-
-    def round_(r, sol):
-        start = jnp.minimum(r * cap, B - cap)
-        idx = lax.dynamic_slice(order, (start,), (cap,))
-        todo = undecided[idx]
-        part = full(*(a[idx] for a in args), s, todo)
-
-        def put(a, b):
-            mask = todo.reshape(-1, *([1] * (a.ndim - 1)))
-            return a.at[idx].set(jnp.where(mask, b, a[idx]))
-
-        return jax.tree.map(put, sol, part)
-
-    return lax.fori_loop(0, rounds, round_, head)

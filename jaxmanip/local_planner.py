@@ -14,8 +14,8 @@ chunk (C steps: integrate, then check), and the loop ends after the first chunk 
 instance has met a failing step. The velocity field's kinematics at each sample (contacts,
 grasp map, hand Jacobian) serve the checks too, and the force solves run only where the
 geometric checks passed and stop once their verdict is decided, each lane for itself
-(friction.solve_forces_batch: the undecided lanes set apart after a few blocks, so one hard
-solve no longer paces the whole batch).
+(friction_batch.solve_forces_batch: the ADMM loop batch-minor, the undecided lanes gathered
+after a few blocks and carried on apart, so one hard solve no longer paces the whole batch).
 
 One instant of one mode (the joint velocity field of eq. 5, the step's checks and force
 problem) is :mod:`jaxmanip.instant`'s, whose names this module re-exports. Integration:
@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import friction
+from . import friction_batch
 from ._pytree import pytree_dataclass
 from ._pytree import replace as _replace
 from .collision import plates_clear
@@ -440,7 +440,7 @@ def advance(s: ChunkLoopState, c: IntegratedChunk, w: ChunkWindow, v: StepVerdic
 def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: ChunkLoopState):
     """One chunk of :func:`integrate_and_check`'s loop: integrate C samples, the window behind
     them, its steps' geometric checks, force problems and solves where needed
-    (:func:`jaxmanip.friction.solve_forces_batch`: each lane stops once its verdict is decided)
+    (:func:`jaxmanip.friction_batch.solve_forces_batch`: each lane stops once its verdict is decided)
     and verdicts, the next state. -> (:class:`ChunkLoopState`, :class:`ChunkTrace`)."""
     c = integrate_chunk(model, params, b, s.q, s.k * params.chunk)
     w = chunk_window(params, s, c, b)
@@ -448,7 +448,7 @@ def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: Ch
     geo = batch_geometric_checks(model, params, w.steps, read)
     needed = solves_needed(s.alive, w, geo).reshape(-1)
     problem, active = batch_force_problems(model, params, w.steps, needed, geo)
-    sol = friction.solve_forces_batch(*problem, params.solver, active)
+    sol = friction_batch.solve_forces_batch(*problem, params.solver, active)
     v = batch_step_verdicts(model, params, w.steps, geo, sol)
     v = jax.tree.map(lambda a: a.reshape(-1, params.chunk, *a.shape[1:]), v)  # (B, C, ...)
     trace = ChunkTrace(s.alive, _replace(c, inst=None), w, read, geo, needed, problem, active)

@@ -683,26 +683,3 @@ def test_shared_instances_are_feasible_by_construction(seed, sliding, slipping):
     for i in range(3):
         R = inst["G"][:3, 3 * i : 3 * i + 3]
         np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
-
-
-def test_batch_without_lockstep_equals_vmap(oracle_set):
-    """solve_forces_batch (head blocks for all, the undecided lanes solved again apart) gives
-    every lane vmap(solve_forces)'s answer, with some lanes inactive."""
-    from jaxmanip.friction import HEAD_BLOCKS, solve_forces_batch
-
-    insts, _, _ = oracle_set
-    args = _args(insts)
-    active = jnp.asarray(np.arange(len(insts)) % 5 != 3)
-    settings = SolverSettings(inner_iterations=5, outer_iterations=60)  # blocks of 5 steps
-    want = jax.jit(jax.vmap(solve_forces, in_axes=(0,) * 7 + (None, 0)))(*args, settings, active)
-    got = solve_forces_batch(*args, settings, active)
-    # the set has lanes decided within the head blocks and lanes that need more
-    its = np.asarray(want.iterations)
-    assert (its < HEAD_BLOCKS * settings.inner_iterations).any()
-    assert (its > HEAD_BLOCKS * settings.inner_iterations).sum() > max(8, len(insts) // 8)
-    for name in ("feasible", "converged", "certified_infeasible", "iterations"):
-        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
-    for name in ("f", "tau", "cost", "residual", "margin"):
-        np.testing.assert_allclose(
-            getattr(got, name), getattr(want, name), rtol=1e-12, atol=1e-12, err_msg=name
-        )

@@ -14,10 +14,10 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxmanip"
 
 # the leaves and the kernels: pure functions of arrays and static models
 KERNELS = (
-    "_pytree", "errors", "linalg", "geometry", "ellipsoid", "hand", "dynamics", "contact",
-    "friction", "collision", "instant", "local_planner", "regrasp",
+    "_pytree", "errors", "linalg", "batch_minor", "geometry", "ellipsoid", "hand", "dynamics",
+    "contact", "friction", "friction_batch", "collision", "instant", "local_planner", "regrasp",
 )  # fmt: skip
-LEAVES = ("_pytree", "errors", "linalg", "geometry")
+LEAVES = ("_pytree", "errors", "linalg", "batch_minor", "geometry")
 
 
 def imported_modules(name: str) -> set[str]:
@@ -44,7 +44,7 @@ def imported_modules(name: str) -> set[str]:
 def test_the_import_reader_sees_every_form():
     """The reader itself: every import form in local_planner and check is found (a reader that
     found nothing would pass the layer test below)."""
-    assert {"friction", "collision", "hand", "instant"} <= imported_modules("local_planner")
+    assert {"friction_batch", "collision", "hand", "instant"} <= imported_modules("local_planner")
     assert {"dynamics", "ellipsoid", "collision", "contact", "hand"} <= imported_modules("instant")
     assert {"io", "dynamics", "ellipsoid", "hand", "params", "collision"} <= (
         imported_modules("check")

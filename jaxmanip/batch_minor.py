@@ -1,0 +1,89 @@
+"""The batch-minor layout: small matrices and vectors of a batch with the batch as LAST axis.
+
+Why (issue 24): a batch of small matrices vmapped in the usual batch-major layout, ``(B, m, n)``,
+gives XLA:CPU loops whose innermost axis is 3 to 12 long, and batched products it executes
+instance by instance, so a batch of B costs about B single instances. With the batch last,
+``(m, n, B)``, every elementwise operation and every term of a small product is one loop over
+the B instances that the compiler vectorises, and the products below (reductions over their small inner
+dimension) and the elementwise work around them compile to a few kernels per step.
+
+Conventions: an array ``(..., B)`` holds one ``(...)``-shaped value per lane ``b``; ``B`` may be
+any trailing shape as long as the operands agree on it. Plain ``jnp``, no custom calls, any float
+dtype. :func:`minor` / :func:`major` move the batch axis between the layouts.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .linalg import safe_sqrt
+
+__all__ = ["major", "matmul", "matvec", "minor", "norm", "spd_inverse", "transpose"]
+
+
+def minor(a: jax.Array) -> jax.Array:
+    """``(B, ...) -> (..., B)``: the leading batch axis moved last."""
+    return jnp.moveaxis(a, 0, -1)
+
+
+def major(a: jax.Array) -> jax.Array:
+    """``(..., B) -> (B, ...)``: the trailing batch axis moved first (inverse of :func:`minor`)."""
+    return jnp.moveaxis(a, -1, 0)
+
+
+def matvec(A: jax.Array, x: jax.Array) -> jax.Array:
+    """``A x`` per lane: A (m, n, B), x (n, B) -> (m, B).
+
+    Written as a reduction over n, not as n unrolled products: XLA:CPU fuses elementwise
+    producers into every consumer, so an unrolled sum was recomputed by each of the kernels
+    reading it (3x slower in the ADMM step, issue 24); a reduction is computed once."""
+    return jnp.sum(A * x[None], axis=1)
+
+
+def matmul(A: jax.Array, C: jax.Array) -> jax.Array:
+    """``A C`` per lane: A (m, k, B), C (k, n, B) -> (m, n, B) (a reduction over k)."""
+    return jnp.sum(A[:, :, None] * C[None], axis=1)
+
+
+def transpose(A: jax.Array) -> jax.Array:
+    """``A^T`` per lane: (m, n, B) -> (n, m, B)."""
+    return jnp.swapaxes(A, 0, 1)
+
+
+def dot(x: jax.Array, y: jax.Array) -> jax.Array:
+    """``x . y`` per lane: (n, B), (n, B) -> (B,)."""
+    return jnp.sum(x * y, axis=0)
+
+
+def norm(x: jax.Array) -> jax.Array:
+    """``|x|`` per lane, (n, B) -> (B,); 0 with gradient 0 at 0, NaN stays NaN
+    (:func:`jaxmanip.linalg.safe_norm` over the leading axis)."""
+    return safe_sqrt(dot(x, x))
+
+
+def spd_inverse(a: jax.Array) -> jax.Array:
+    """Inverse of a small symmetric positive definite matrix per lane, (m, m, B) -> (m, m, B).
+
+    :func:`jaxmanip.friction._spd_inverse`'s Gauss-Jordan elimination without pivoting, lane by
+    lane the same operations (pivots floored at ``m * machine eps * max|diag|``), on the
+    batch-minor layout: each pivot one rank-1 update and masked writes of the whole array.
+    """
+    m = a.shape[0]
+    dt = a.dtype
+    diag = jnp.stack([a[i, i] for i in range(m)])  # (m, B)
+    floor = m * jnp.finfo(dt).eps * jnp.max(jnp.abs(diag), axis=0)
+    floor = jnp.where(floor > 0, floor, jnp.asarray(jnp.finfo(dt).tiny, dt))
+    idx = jnp.arange(m)
+    extra = (1,) * (a.ndim - 2)
+    for k in range(m):
+        row_k = (idx == k).reshape(m, 1, *extra)
+        col_k = (idx == k).reshape(1, m, *extra)
+        p = jnp.maximum(a[k, k], floor)
+        r = a[k] / p
+        c = a[:, k]
+        b = a - c[:, None] * r[None, :]
+        b = jnp.where(row_k, r[None, :], b)
+        b = jnp.where(col_k, -c[:, None] / p, b)
+        a = jnp.where(row_k & col_k, 1 / p, b)
+    return a
