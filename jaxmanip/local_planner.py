@@ -412,17 +412,28 @@ def advance(s: ChunkLoopState, c: IntegratedChunk, w: ChunkWindow, v: StepVerdic
     """The next :class:`ChunkLoopState` from chunk c, its window w and the window's verdicts v
     (B, C, ...): first failing samples and reasons; for the instances alive before the chunk
     (the others keep theirs) the state and the buffers (sample i0 - LAG at index i0)."""
-    reason = jnp.where(w.valid[None], v.reason, 0)  # (B, C)
-    bad = reason != 0
-    fails = jnp.any(bad, axis=1)
-    j = jnp.argmax(bad, axis=1).astype(jnp.int32)
     live = s.alive
-    new = SampleBuffers(w.q, w.qd, v.tau, v.L, v.force, v.contact_point, v.contact_normal)
+    new = window_samples(w, v)
 
     def write(buf, x):
         upd = jax.lax.dynamic_update_slice_in_dim(buf, x, c.i0, axis=1)
         return jnp.where(live.reshape(-1, *([1] * (buf.ndim - 1))), upd, buf)
 
+    return _replace(next_state(s, c, w, v), buf=jax.tree.map(write, s.buf, new))
+
+
+def window_samples(w: ChunkWindow, v: StepVerdict) -> SampleBuffers:
+    """The window's samples as buffer rows, (B, C, ...): what :func:`advance` writes at i0."""
+    return SampleBuffers(w.q, w.qd, v.tau, v.L, v.force, v.contact_point, v.contact_normal)
+
+
+def next_state(s: ChunkLoopState, c: IntegratedChunk, w: ChunkWindow, v: StepVerdict):
+    """:func:`advance` but for the buffers (``buf`` None in the answer)."""
+    reason = jnp.where(w.valid[None], v.reason, 0)  # (B, C)
+    bad = reason != 0
+    fails = jnp.any(bad, axis=1)
+    j = jnp.argmax(bad, axis=1).astype(jnp.int32)
+    live = s.alive
     keep = lambda a, b: jnp.where(live.reshape(-1, *([1] * (a.ndim - 1))), a, b)  # noqa: E731
     return ChunkLoopState(
         k=s.k + 1,
@@ -433,15 +444,16 @@ def advance(s: ChunkLoopState, c: IntegratedChunk, w: ChunkWindow, v: StepVerdic
         q_prev=keep(c.q[:, -LAG:], s.q_prev),
         qd_prev=keep(jnp.concatenate([s.qd_prev, c.qd], axis=1)[:, -(LAG + 4) :], s.qd_prev),
         inst_prev=jax.tree.map(lambda a, b: keep(a[:, -LAG:], b), c.inst, s.inst_prev),
-        buf=jax.tree.map(write, s.buf, new),
+        buf=None,
     )
 
 
-def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: ChunkLoopState):
-    """One chunk of :func:`integrate_and_check`'s loop: integrate C samples, the window behind
-    them, its steps' geometric checks, force problems and solves where needed
-    (:func:`jaxmanip.friction_batch.solve_forces_batch`: each lane stops once its verdict is decided)
-    and verdicts, the next state. -> (:class:`ChunkLoopState`, :class:`ChunkTrace`)."""
+def chunk_verdicts(model: HandModel, params: LocalPlannerParams, b: Instances, s: ChunkLoopState):
+    """One chunk's work without the state update: integrate C samples, the window behind them,
+    its steps' geometric checks, force problems and solves where needed
+    (:func:`jaxmanip.friction_batch.solve_forces_batch`: each lane stops once its verdict is
+    decided) and verdicts -> (:class:`IntegratedChunk`, :class:`ChunkWindow`, :class:`StepVerdict`
+    (B, C, ...), :class:`ChunkTrace`). Reads of s all but its buffers."""
     c = integrate_chunk(model, params, b, s.q, s.k * params.chunk)
     w = chunk_window(params, s, c, b)
     read = (s.alive[:, None] & w.valid[None]).reshape(-1)  # valid samples of live instances
@@ -452,7 +464,70 @@ def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: Ch
     v = batch_step_verdicts(model, params, w.steps, geo, sol)
     v = jax.tree.map(lambda a: a.reshape(-1, params.chunk, *a.shape[1:]), v)  # (B, C, ...)
     trace = ChunkTrace(s.alive, _replace(c, inst=None), w, read, geo, needed, problem, active)
+    return c, w, v, trace
+
+
+def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: ChunkLoopState):
+    """One chunk of :func:`integrate_and_check`'s loop over all B instances
+    (:func:`chunk_verdicts`, then :func:`advance`) -> (:class:`ChunkLoopState`,
+    :class:`ChunkTrace`)."""
+    c, w, v, trace = chunk_verdicts(model, params, b, s)
     return advance(s, c, w, v), trace
+
+
+def group_size(B: int) -> int:
+    """How many instances one pass of a chunk runs (static): B up to 16 instances (the
+    program's kernel count, not its width, is then the cost), else B / 4 from 64 instances on
+    and B / 2 between. A chunk runs as many passes as its live instances need."""
+    if B <= 16:
+        return B
+    return B // 4 if B >= 64 else B // 2
+
+
+def grouped_chunk(model, params: LocalPlannerParams, b: Instances, s: ChunkLoopState, cap: int):
+    """:func:`chunk_step`'s next state, computed only for the live instances: they are gathered
+    ``cap`` at a time (live first, in index order), each group's chunk run by
+    :func:`chunk_verdicts` and :func:`next_state`, and the answers scattered back (the window's
+    samples into the buffers at i0). Instance by instance the same as :func:`chunk_step`; the
+    instances that failed before this chunk cost nothing."""
+    B = s.alive.shape[0]
+    order = jnp.argsort(~s.alive, stable=True)
+    live_count = jnp.sum(s.alive)
+    cols = s.k * params.chunk + jnp.arange(params.chunk, dtype=jnp.int32)
+
+    def one(g, carry):
+        start = jnp.minimum(g * cap, B - cap)
+        idx = jax.lax.dynamic_slice(order, (start,), (cap,))
+        # a group that overlaps the one before (the last, clamped) runs those again masked
+        todo = s.alive[idx] & (start + jnp.arange(cap) >= g * cap)
+        at = lambda a: a[idx]  # noqa: E731
+        sub_b = Instances(
+            edge=jax.tree.map(at, b.edge), mode=at(b.mode), denom=b.denom, h=at(b.h),
+            xi=at(b.xi), target=None if b.target is None else at(b.target),
+        )  # fmt: skip
+        sub_s = ChunkLoopState(
+            k=s.k, alive=todo, first_fail=at(s.first_fail), reason=at(s.reason), q=at(s.q),
+            q_prev=at(s.q_prev), qd_prev=at(s.qd_prev),
+            inst_prev=jax.tree.map(at, s.inst_prev), buf=None,
+        )  # fmt: skip
+        c, w, v, _ = chunk_verdicts(model, params, sub_b, sub_s)
+        nxt = next_state(sub_s, c, w, v)
+        rows = jnp.where(todo, idx, B)  # out of range: dropped
+        state, buf = carry
+        put = lambda a, x: a.at[rows].set(x, mode="drop")  # noqa: E731
+        fields = dict(
+            alive=put(state.alive, nxt.alive), first_fail=put(state.first_fail, nxt.first_fail),
+            reason=put(state.reason, nxt.reason), q=put(state.q, nxt.q),
+            q_prev=put(state.q_prev, nxt.q_prev), qd_prev=put(state.qd_prev, nxt.qd_prev),
+            inst_prev=jax.tree.map(put, state.inst_prev, nxt.inst_prev),
+        )  # fmt: skip
+        window = window_samples(w, v)
+        put2 = lambda a, x: a.at[rows[:, None], cols[None, :]].set(x, mode="drop")  # noqa: E731
+        return _replace(state, **fields), jax.tree.map(put2, buf, window)
+
+    groups = (live_count + cap - 1) // cap
+    state, buf = jax.lax.fori_loop(0, groups, one, (_replace(s, buf=None), s.buf))
+    return _replace(state, k=s.k + 1, buf=buf)
 
 
 def integrate_and_check(
@@ -481,10 +556,13 @@ def integrate_and_check(
     """
     K = _chunks(params)[1]
     b = instances(params, edge, mode, target)
+    B, cap = mode.shape[0], group_size(mode.shape[0])
+    if cap == B:  # one pass over every instance
+        body = lambda s: chunk_step(model, params, b, s)[0]  # noqa: E731
+    else:  # passes over the live instances only
+        body = lambda s: grouped_chunk(model, params, b, s, cap)  # noqa: E731
     s = jax.lax.while_loop(
-        lambda s: jnp.any(s.alive) & (s.k < K),
-        lambda s: chunk_step(model, params, b, s)[0],
-        initial_state(model, params, b),
+        lambda s: jnp.any(s.alive) & (s.k < K), body, initial_state(model, params, b)
     )
     return instance_result(params, edge, s)
 

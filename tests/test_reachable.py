@@ -878,3 +878,48 @@ def test_force_verdicts_agree_with_clarabel(S):
     print("\nFORCE verdicts checked:\n" + "\n".join(checked))
     assert checked
     assert not false, "FORCE reported where Clarabel finds forces:\n" + "\n".join(false)
+
+
+def test_grouped_chunks_equal_one_pass(S):
+    """From 17 instances on, a chunk runs only its live instances, gathered into groups
+    (local_planner.grouped_chunk): every instance's verdict, first failing step, reason, cost
+    and samples are those of the one pass over all instances (the main batch's). Groups of 12
+    of 32 instances: three groups in the first chunk, the last overlapping the one before (its
+    repeated instances masked), fewer later as instances fail."""
+    perm = np.array([2, 0, 3, 1])
+    main = jax.tree.map(jnp.asarray, S["main_edges"])
+    edges = jax.tree.map(lambda a: jnp.concatenate([a, a[perm]]), main)  # E = 8, B = 32
+    model, params = S["model"], S["params"]
+    N = len(params.modes)
+
+    @jax.jit
+    def grouped(edges):
+        edge_b, mode_b, _ = R._choices(params, edges)
+        b = R.instances(params, edge_b, mode_b)
+        K = R._chunks(params)[1]
+        s = jax.lax.while_loop(
+            lambda s: jnp.any(s.alive) & (s.k < K),
+            lambda s: R.grouped_chunk(model, params, b, s, 12),
+            R.initial_state(model, params, b),
+        )
+        return R.instance_result(params, edge_b, s)
+
+    got = _np(grouped(edges))
+    want = S["main"]
+    rows = np.concatenate([np.arange(E), perm])
+    shape = lambda a: a.reshape(2 * E, N, *a.shape[1:])  # noqa: E731
+    for name in ("feasible", "first_fail", "reason"):
+        np.testing.assert_array_equal(shape(getattr(got, name)), getattr(want, name)[rows], name)
+    np.testing.assert_allclose(shape(got.cost), want.cost[rows], rtol=1e-12)
+    assert 0 < want.feasible.sum() < want.feasible.size  # modes that fail and modes that pass
+    for e in range(2 * E):
+        if want.reachable[rows[e]]:
+            m = int(want.best[rows[e]])
+            for name in ("q", "qd", "tau", "force"):
+                np.testing.assert_allclose(
+                    shape(getattr(got.samples, name))[e, m],
+                    getattr(want, name)[rows[e]],
+                    rtol=1e-12,
+                    atol=1e-12,
+                    err_msg=name,
+                )
