@@ -3,11 +3,18 @@ over modes and steps of the single-instant kernels (the same computation, checke
 verdict).
 
     python bench/bench_reachable.py --quick   # E = 1, 16
-    python bench/bench_reachable.py           # E = 1, 16, 64, 256
+    python bench/bench_reachable.py           # E = 1, 16, 64, 256, 1024
+    python bench/bench_reachable.py --baseline 5a0d4f7   # and that revision's, side by side
 
 Batched: ``reachable.lower(model, params, edges).compile()`` once per E (lowering and compile
 timed apart from the run), then the compiled call, median of a few runs. Memory: the compiled
 program's ``memory_analysis()`` (arguments, outputs, temporaries) and the process's peak RSS.
+
+Per instance: ``per (mode, step)`` is the call's time over E N T, and ``/ E = 1`` the time per
+edge against the E = 1 row of the same run: below 1 the batch pays. ``--baseline REV``: the
+package and config of git revision REV (imported as another package, bench_ablation's
+``baseline_package``) compiled on the same edges and timed interleaved with this one, call for
+call; its verdicts, first failing steps, reasons and costs compared with this one's.
 
 Loop: the jitted kernels for one instant and one mode that the batched kernel is made of,
 ``velocity_field`` (qd and the contact kinematics) and ``check_instant`` (with qdd from the
@@ -192,14 +199,66 @@ def memory(compiled) -> dict:
     return {k: int(getattr(ma, k, -1)) for k in keys}
 
 
+class Baseline:
+    """REACHABLE of git revision ``rev`` (its package and config), for side-by-side timing."""
+
+    def __init__(self, rev: str, angle: float):
+        import tempfile
+        from pathlib import Path
+
+        from bench_ablation import baseline_package
+
+        mods, cfg = baseline_package(rev, Path(tempfile.mkdtemp(prefix="bench_reachable_")))
+        cfg = dataclasses.replace(
+            cfg, planner=dataclasses.replace(cfg.planner, angle_range_deg=angle)
+        )
+        self.mods, self.model = mods, mods["config"].load_model(cfg)
+        self.params = mods["params"].params_from_config(cfg, self.model)
+
+    def compare(self, edges, res, run, reps: int) -> dict:
+        """Compile the baseline on ``edges``, time it interleaved with ``run`` (this revision's
+        call), compare its answer with ``res``: {"this": timing, per_edge_s, speedup, ...}."""
+        lp = self.mods["reachable"]
+        e = lp.make_edges(*(getattr(edges, k) for k in ("p_A", "R_A", "p_B", "R_B", "q_A", "dT")))
+        t0 = time.perf_counter()
+        compiled = lp.reachable.lower(self.model, self.params, e).compile()
+        compile_s = time.perf_counter() - t0
+        other = jax.block_until_ready(compiled(self.model, self.params, e))
+        this_t, base_t = [], []
+        for _ in range(reps):
+            for fn, ts in ((run, this_t), (lambda: compiled(self.model, self.params, e), base_t)):
+                t0 = time.perf_counter()
+                jax.block_until_ready(fn())
+                ts.append(time.perf_counter() - t0)
+        E = edges.q_A.shape[0]
+        a, b = (np.asarray(res.cost), np.asarray(other.cost))
+        fin = np.isfinite(b) & np.isfinite(a)
+        rel = np.abs(a[fin] - b[fin]) / np.maximum(np.abs(b[fin]), 1e-300)
+        med = lambda ts: float(np.median(ts))  # noqa: E731
+        return dict(
+            this=dict(median=med(this_t), min=min(this_t), reps=reps),
+            compile_s=compile_s, per_edge_s=med(base_t) / E, per_edge_min_s=min(base_t) / E,
+            speedup=med(base_t) / med(this_t),
+            feasible_differ=int(np.sum(np.asarray(res.feasible) != np.asarray(other.feasible))),
+            first_fail_differ=int(np.sum(np.asarray(res.first_fail) != np.asarray(other.first_fail))),
+            reason_differ=int(np.sum(np.asarray(res.reason) != np.asarray(other.reason))),
+            cost_rel_max=float(rel.max()) if rel.size else 0.0,
+        )  # fmt: skip
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
     ap.add_argument("--angle", type=float, default=45.0, help="subgoal rotations within +-deg")
+    ap.add_argument("--sizes", default=None, help="comma-separated E (default 1,16,64,256,1024)")
+    ap.add_argument("--baseline", default="", help="git revision timed side by side ('': none)")
     ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
-    sizes = (1, 16) if args.quick else (1, 16, 64, 256)
+    if args.sizes:
+        sizes = tuple(int(e) for e in args.sizes.split(","))
+    else:
+        sizes = (1, 16) if args.quick else (1, 16, 64, 256, 1024)
     loop_edges = 8 if args.quick else 32
     reps = 3 if args.quick else 5
     base = load_config()
@@ -213,6 +272,7 @@ def main(argv=None):
     print(C.machine_line(info, mode), flush=True)
 
     edges_all = make_edges(cfg, model, max(sizes))
+    baseline = Baseline(args.baseline, args.angle) if args.baseline else None
     rows, results = [], {}
     for E in sizes:
         edges = jax.tree.map(lambda a: a[:E], edges_all)  # noqa: B023
@@ -227,7 +287,9 @@ def main(argv=None):
         t0 = time.perf_counter()
         res = jax.block_until_ready(compiled(model, params, edges))
         first_s = time.perf_counter() - t0
-        tm = C.timeit(lambda: jax.block_until_ready(compiled(model, params, edges)), reps, 0, 60)  # noqa: B023
+        run = lambda: jax.block_until_ready(compiled(model, params, edges))  # noqa: B023, E731
+        side = baseline.compare(edges, res, run, reps) if baseline else None
+        tm = side.pop("this") if side else C.timeit(run, reps, 0, 60)
         results[E] = res
         row = dict(
             E=E, lower_s=lower_s, compile_s=compile_s, first_call_s=first_s, call_s=tm["median"],
@@ -235,9 +297,15 @@ def main(argv=None):
             per_instant_s=tm["median"] / (E * N * T), reps=tm["reps"],
             reachable=int(np.sum(np.asarray(res.reachable))),
             feasible_modes=int(np.sum(np.asarray(res.feasible))), memory=mem,
-            maxrss_mib=C.maxrss_mib(), stablehlo_lines=hlo_lines,
+            maxrss_mib=C.maxrss_mib(), stablehlo_lines=hlo_lines, baseline=side,
         )  # fmt: skip
+        row["over_E1"] = row["per_edge_s"] / (rows[0]["per_edge_s"] if rows else row["per_edge_s"])
         rows.append(row)
+        if side:
+            print(f"  baseline {args.baseline}: {C.fmt_time(side['per_edge_s'])}/edge, this "
+                  f"{side['speedup']:.2f}x faster; verdicts / first fails / reasons differ "
+                  f"{side['feasible_differ']} / {side['first_fail_differ']} / "
+                  f"{side['reason_differ']}, cost rel. max {side['cost_rel_max']:.1e}", flush=True)  # fmt: skip
         print(f"batched E={E}: {C.fmt_time(row['per_edge_s'])}/edge (call {C.fmt_time(row['call_s'])}), "
               f"lower {lower_s:.2f} s, compile {compile_s:.2f} s, temp "
               f"{mem.get('temp_size_in_bytes', -1) / 2**20:.1f} MiB", flush=True)  # fmt: skip
@@ -291,6 +359,7 @@ def main(argv=None):
     reasons = np.asarray(ref.reason)
     out = dict(
         mode=mode, machine=info, angle_deg=args.angle, N=N, T=T, batched=rows,
+        baseline=args.baseline or None,
         loop=dict(compile_s=sum(warm_s.values()), compile_parts_s=warm_s, **variants),
         reason_histogram={int(k): int(v) for k, v in zip(*np.unique(reasons, return_counts=True), strict=True)},
         maxrss_mib=C.maxrss_mib(),
@@ -319,6 +388,7 @@ def render(o) -> str:
                 "per call",
                 "per edge, median (min)",
                 "per (mode, step)",
+                "/ E = 1",
                 "loop / batched",
                 "early-exit loop / batched",
                 "temp + args + out",
@@ -333,6 +403,7 @@ def render(o) -> str:
                     C.fmt_time(r["call_s"]),
                     f"{C.fmt_time(r['per_edge_s'])} (min {C.fmt_time(r['per_edge_min_s'])})",
                     C.fmt_time(r["per_instant_s"]),
+                    f"{r['over_E1']:.2f}",
                     f"{r['loop_over_batched']:.1f}x",
                     f"{r['early_exit_loop_over_batched']:.1f}x",
                     _mib(r["memory"]),
@@ -341,6 +412,7 @@ def render(o) -> str:
                 for r in o["batched"]
             ],
         ),  # fmt: skip
+        *_baseline_lines(o),
         "",
         f"Python loop (jitted `velocity_field` and `check_instant`, one instant and one mode per "
         f"call; compiled apart: {lp['compile_parts_s']['vel_s']:.1f} s the velocity kernels, "
@@ -380,6 +452,33 @@ def render(o) -> str:
         + ".",
     ]
     return "\n".join(lines)
+
+
+def _baseline_lines(o) -> list[str]:
+    if not o.get("baseline"):
+        return []
+    rows = [
+        [
+            r["E"],
+            C.fmt_time(r["per_edge_s"]),
+            C.fmt_time(r["baseline"]["per_edge_s"]),
+            f"{r['baseline']['speedup']:.2f}x",
+            f"{r['baseline']['compile_s']:.1f} s",
+            f"{r['baseline']['feasible_differ']} / {r['baseline']['first_fail_differ']} / "
+            f"{r['baseline']['reason_differ']} of {r['E'] * o['N']}",
+            f"{r['baseline']['cost_rel_max']:.1e}",
+        ]
+        for r in o["batched"]
+    ]
+    head = ["E", "per edge (this)", f"per edge ({o['baseline']})", "speedup", "its compile"]
+    return [
+        "",
+        f"Side by side with revision `{o['baseline']}` on the same edges (calls interleaved; "
+        "verdicts / first failing steps / reasons differing, of E x N; costs' largest relative "
+        "difference where both are finite):",
+        "",
+        C.md_table([*head, "differ", "cost rel. max"], rows),
+    ]
 
 
 def _mib(mem):

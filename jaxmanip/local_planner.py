@@ -211,7 +211,7 @@ class ChunkLoopState:
     q_prev: jnp.ndarray
     qd_prev: jnp.ndarray
     inst_prev: Instant
-    buf: SampleBuffers
+    buf: SampleBuffers | None  # None in the states of grouped_chunk's groups
 
 
 @pytree_dataclass
