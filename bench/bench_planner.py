@@ -81,12 +81,21 @@ def main(argv=None):
     ap.add_argument(
         "--workers", type=str, default=None, help="comma-separated process counts (batch 1 each)"
     )
+    ap.add_argument(
+        "--worker-batches",
+        type=str,
+        default=None,
+        help="comma-separated lockstep batches of each process (default 1, full run: 1 and 16)",
+    )
     ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
     worker_counts = [int(w) for w in (args.workers or ("" if args.quick else "2")).split(",") if w]
-    n_seeds = args.seeds or (4 if args.quick else 8)
-    batches = [int(b) for b in (args.batches or ("1,4" if args.quick else "1,8")).split(",")]
+    n_seeds = args.seeds or (4 if args.quick else 16)
+    batches = [int(b) for b in (args.batches or ("1,4" if args.quick else "1,4,16")).split(",")]
+    worker_batches = [
+        int(b) for b in (args.worker_batches or ("1" if args.quick else "1,16")).split(",")
+    ]
     cfg, label = task(args.quick)
     model = load_model(cfg)
     seeds = list(range(n_seeds))
@@ -129,7 +138,7 @@ def main(argv=None):
                   f"{'-'.join(r['mode_sequence'])}", flush=True)  # fmt: skip
         del planner
 
-    parallel = [run_parallel(cfg, seeds, W) for W in worker_counts]
+    parallel = [run_parallel(cfg, seeds, W, b) for W in worker_counts for b in worker_batches]
     info["load_after"] = [round(x, 2) for x in C.load_average()]
     out = dict(
         mode=mode, machine=info, task=label, seeds=seeds, sweeps=sweeps, paper=PAPER_TABLE_II,
@@ -139,8 +148,8 @@ def main(argv=None):
     return out
 
 
-def run_parallel(cfg, seeds, workers) -> dict:
-    """``jaxmanip sweep --workers W`` (jaxmanip.study.sweep.run_workers, batch 1 per process): wall
+def run_parallel(cfg, seeds, workers, batch: int = 1) -> dict:
+    """``jaxmanip sweep --workers W --batch b`` (jaxmanip.study.sweep.run_workers): wall
     time from the start of the processes, and from the moment the last one had compiled (the
     sweep proper; workers that compiled earlier had already started planning)."""
     from jaxmanip.study.sweep import run_workers
@@ -152,7 +161,7 @@ def run_parallel(cfg, seeds, workers) -> dict:
     run_workers(
         cfg.path,
         seeds,
-        1,
+        batch,
         workers,
         on_result=rows.append,
         on_compiled=lambda s: compiled.append((time.perf_counter(), s)),
@@ -160,12 +169,12 @@ def run_parallel(cfg, seeds, workers) -> dict:
     end = time.perf_counter()
     last = max(t for t, _ in compiled)
     res = dict(
-        workers=workers, seeds=len(seeds), total_s=end - t0, sweep_s=end - last,
+        workers=workers, batch=batch, seeds=len(seeds), total_s=end - t0, sweep_s=end - last,
         compile_s=[s for _, s in compiled], plans_per_min=60 * len(seeds) / (end - last),
         successes=sum(r["success"] for r in rows),
         candidates=sorted((r["seed"], r["candidates"]) for r in rows),
     )  # fmt: skip
-    print(f"{workers} workers: {res['sweep_s']:.1f} s after the last compile "
+    print(f"{workers} workers, batch {batch}: {res['sweep_s']:.1f} s after the last compile "
           f"({res['total_s']:.1f} s in all) = {res['plans_per_min']:.2f} plans/min; compile "
           f"{', '.join(f'{c:.1f}' for c in res['compile_s'])} s", flush=True)  # fmt: skip
     return res
@@ -238,19 +247,30 @@ def render(o) -> str:
     ]
     if o.get("parallel"):
         lines += [
-            "Processes (`jaxmanip sweep --workers W`, batch 1 each, seeds from a shared queue; "
+            "Processes (`jaxmanip sweep --workers W --batch b`, seeds from a shared queue; "
             "throughput from the moment the last process had compiled; compiling in parallel "
             "on the shared cores takes longer than alone):",
             "",
             C.md_table(
-                ["workers", "compile (each)", "sweep wall", "in all", "plans / min", "success"],
+                [
+                    "workers",
+                    "batch",
+                    "compile (each)",
+                    "sweep wall",
+                    "in all",
+                    "plans / min",
+                    "wall / plan",
+                    "success",
+                ],
                 [
                     [
                         p["workers"],
+                        p.get("batch", 1),
                         ", ".join(f"{c:.1f} s" for c in p["compile_s"]),
                         f"{p['sweep_s']:.1f} s",
                         f"{p['total_s']:.1f} s",
                         f"{p['plans_per_min']:.2f}",
+                        f"{60 / p['plans_per_min']:.2f} s",
                         f"{p['successes']}/{p['seeds']}",
                     ]
                     for p in o["parallel"]

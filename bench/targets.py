@@ -58,7 +58,8 @@ def main():
         )
         if par:
             msg += (
-                f"; {par_plan:.2f} s with {par['workers']} processes (`--workers`, from the "
+                f"; {par_plan:.2f} s with {par['workers']} processes at batch "
+                f"{par.get('batch', 1)} (`--workers`, `--batch`, from the "
                 "last compile on)"
             )
         rows.append(["time per plan in a sweep <= 1 s", msg, src, status(per_plan <= 1)])
@@ -108,6 +109,18 @@ def main():
                 status(best["loop_over_batched"] >= 50),
             ]
         )
+        by_E = {r["E"]: r for r in rc["batched"]}
+        if 1 in by_E and 64 in by_E:
+            ratio = by_E[64]["per_edge_s"] / by_E[1]["per_edge_s"]
+            rows.append(
+                [
+                    "per edge at E = 64 <= 1/4 of E = 1 (issue 24)",
+                    f"{ratio:.2f} ({C.fmt_time(by_E[64]['per_edge_s'])} against "
+                    f"{C.fmt_time(by_E[1]['per_edge_s'])}, one run)",
+                    f"bench_reachable ({rc['mode']})",
+                    status(ratio <= 0.25),
+                ]
+            )
         comp = max(r["lower_s"] + r["compile_s"] for r in rc["batched"])
         rows.append(
             [

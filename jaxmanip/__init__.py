@@ -9,7 +9,9 @@ line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU w
   :func:`grasp_map`, :func:`hand_jacobian` (G and J of eq. 5);
 - dynamics: :func:`mass_matrix`, :func:`inverse_dynamics`, :func:`gravity_torques` (eq. 11),
   :func:`object_wrench` (eq. 10);
-- the force solver: :func:`solve_forces` with :class:`SolverSettings` (eqs. 6, 7);
+- the force solver: :func:`solve_forces` with :class:`SolverSettings` (eqs. 6, 7), one
+  instance (vmap it); :func:`solve_forces_batch`, a whole batch with the ADMM loop batch-minor,
+  lane by lane the same answer (what REACHABLE calls);
 - the local planner: :func:`reachable` on a batch of :class:`Edge` (REACHABLE + OPTIMAL_CM,
   Fig. 5), answering a :class:`ReachResult` with :class:`Reason` codes; its parameters from a
   config, :func:`params_from_config` and :func:`solver_settings` (``jaxmanip.params``);
@@ -54,6 +56,7 @@ _API = {
     "gravity_torques": "dynamics",
     "object_wrench": "dynamics",
     "solve_forces": "friction",
+    "solve_forces_batch": "friction_batch",
     "SolverSettings": "friction",
     "ForceSolution": "friction",
     "reachable": "local_planner",

@@ -11,7 +11,9 @@ passes; OPTIMAL_CM picks the feasible mode of least cost J (eq. 20).
 The axes, in one place (:func:`reachable`): every (edge, mode) pair of E edges and N modes is
 one instance of a flat batch B = E N; the T steps of all instances advance together, chunk by
 chunk (C steps: integrate, then check), and the loop ends after the first chunk in which every
-instance has met a failing step. The velocity field's kinematics at each sample (contacts,
+instance has met a failing step. From 17 instances on, a chunk runs only the instances still
+alive, gathered into groups of B / 2 or B / 4 (:func:`grouped_chunk`): on the paper's edges
+(+-180 deg) two instances in three have failed by the second chunk. The velocity field's kinematics at each sample (contacts,
 grasp map, hand Jacobian) serve the checks too, and the force solves run only where the
 geometric checks passed and stop once their verdict is decided, each lane for itself
 (friction_batch.solve_forces_batch: the ADMM loop batch-minor, the undecided lanes gathered
@@ -27,9 +29,10 @@ The parameters (:class:`LocalPlannerParams`) come from a config on the host,
 jitted code): :func:`reachable`, and the kernels for one instant and one mode it is made of,
 :func:`velocity_field` (:func:`joint_velocity`), :func:`geometric_checks` and
 :func:`check_instant` (:mod:`jaxmanip.instant`). :func:`integrate_and_check`, :func:`sample_accelerations` and the stages
-of one chunk (:func:`chunk_step`: :func:`integrate_chunk`, :func:`chunk_window`,
-:func:`batch_geometric_checks`, :func:`batch_force_problems` and the solves,
-:func:`batch_step_verdicts`, :func:`advance`; bench/bench_stages.py times them one by one) are
+of one chunk (:func:`chunk_step` = :func:`chunk_verdicts` (:func:`integrate_chunk`,
+:func:`chunk_window`, :func:`batch_geometric_checks`, :func:`batch_force_problems` and the
+solves, :func:`batch_step_verdicts`) and :func:`advance`, or :func:`grouped_chunk` over the live
+instances; bench/bench_stages.py times them one by one) are
 pure functions of pytrees for jitted callers; :func:`reason_name` and :func:`make_edges` are
 host-side. The clearance check's distances are :mod:`jaxmanip.collision`'s.
 """

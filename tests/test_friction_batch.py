@@ -102,33 +102,29 @@ def test_default_settings_and_without_early_exit(early_exit):
     _assert_lanes_agree(solve_forces_batch(*args, s, active), _vmapped(*args, s, active))
 
 
-def test_small_batches_and_float32():
-    """A batch of one lane (no head/tail split) and float32 inputs: float32 answers, the
-    verdicts of the float32 vmapped solver."""
-    insts = _instances(11, 12)
-    for B in (1, 12):
-        args = force_arguments(insts[:B], np.float32)
-        active = jnp.ones(B, bool)
-        got = solve_forces_batch(*args, SolverSettings(), active)
-        want = _vmapped(*args, SolverSettings(), active)
-        assert got.f.dtype == jnp.float32 and got.cost.dtype == jnp.float32
-        np.testing.assert_array_equal(got.feasible, want.feasible)
-        np.testing.assert_allclose(got.f, want.f, atol=1e-3)
+def test_float32():
+    """float32 inputs: float32 answers, the verdicts of the float32 vmapped solver."""
+    args = force_arguments(_instances(7, 40), np.float32)
+    active = jnp.ones(40, bool)
+    got = solve_forces_batch(*args, SolverSettings(), active)
+    want = _vmapped(*args, SolverSettings(), active)
+    assert got.f.dtype == jnp.float32 and got.cost.dtype == jnp.float32
+    np.testing.assert_array_equal(got.feasible, want.feasible)
+    np.testing.assert_allclose(got.f, want.f, atol=1e-3)
 
 
 def test_a_nan_lane_is_infeasible_and_leaves_the_others():
     """A lane with a NaN in its grasp map is never feasible; the other lanes' answers are those
     of the batch without it."""
-    insts = _instances(3, 24)
-    args = force_arguments(insts)
-    bad = [a for a in args]
-    bad[0] = args[0].at[5, 2, 4].set(jnp.nan)
-    active = jnp.ones(len(insts), bool)
+    args = force_arguments(_instances(7, 40))
+    bad = list(args)
+    bad[0] = args[0].at[4, 2, 4].set(jnp.nan)
+    active = jnp.ones(40, bool)
     s = SolverSettings()
     clean = solve_forces_batch(*args, s, active)
     got = solve_forces_batch(*bad, s, active)
-    assert not bool(got.feasible[5])
-    keep = np.arange(len(insts)) != 5
+    assert not bool(got.feasible[4]) and bool(clean.feasible[4])
+    keep = np.arange(40) != 4
     np.testing.assert_array_equal(np.asarray(got.feasible)[keep], np.asarray(clean.feasible)[keep])
     np.testing.assert_array_equal(np.asarray(got.f)[keep], np.asarray(clean.f)[keep])
 
