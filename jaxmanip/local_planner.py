@@ -480,11 +480,12 @@ def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: Ch
 
 def group_size(B: int) -> int:
     """How many instances one pass of a chunk runs (static): B up to 16 instances (the
-    program's kernel count, not its width, is then the cost), else B / 4 from 64 instances on
-    and B / 2 between. A chunk runs as many passes as its live instances need."""
+    program's kernel count, not its width, is then the cost), B / 2 up to 63, else B / 4 but
+    at most 256 (a pass's force solves then have at most 256 C lanes, whose iterates stay in
+    the caches). A chunk runs as many passes as its live instances need."""
     if B <= 16:
         return B
-    return B // 4 if B >= 64 else B // 2
+    return min(B // 4, 256) if B >= 64 else B // 2
 
 
 def grouped_chunk(model, params: LocalPlannerParams, b: Instances, s: ChunkLoopState, cap: int):
