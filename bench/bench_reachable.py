@@ -49,6 +49,7 @@ import numpy as np  # noqa: E402
 from jaxmanip import geometry  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose  # noqa: E402
+from jaxmanip.instant import _STENCILS  # noqa: E402
 from jaxmanip.local_planner import Edge, check_instant, reachable, velocity_field  # noqa: E402
 from jaxmanip.params import params_from_config  # noqa: E402
 
@@ -99,6 +100,23 @@ def _check(model, params, mode, q, qd, qdd, inst):
     return reason, L
 
 
+def stencil_end(k: int, T: int) -> int:
+    """The last sample whose qd the qdd of sample k reads (:func:`loop_qdd`)."""
+    return T - 1 if k >= T - 2 else max(k + 2, 4)
+
+
+def loop_qdd(qds, k: int, T: int, h: float) -> np.ndarray:
+    """qdd at sample k from the sampled qd, in numpy: the kernel's stencils
+    (``instant.sample_accelerations``: the derivative of the quartic through the five samples
+    nearest to k inside the edge), so that the loop checks what the kernel checks."""
+    row = {0: 0, 1: 1, T - 2: 3, T - 1: 4}.get(k, 2)
+    out = np.zeros_like(qds[k])
+    for o, c in zip(range(-4, 5), _STENCILS[row], strict=True):
+        if c != 0:
+            out = out + int(c) * qds[k + o]
+    return out / (12 * h)
+
+
 class Loop:
     """The per-instant kernels, jitted once, driven from Python."""
 
@@ -138,12 +156,7 @@ class Loop:
         qs, qds, insts, reasons, Ls = [], [], [], [], []
 
         def check(k):
-            if k == 0:
-                qdd = (-3 * qds[0] + 4 * qds[1] - qds[2]) / (2 * h)
-            elif k == T - 1:
-                qdd = (3 * qds[k] - 4 * qds[k - 1] + qds[k - 2]) / (2 * h)
-            else:
-                qdd = (qds[k + 1] - qds[k - 1]) / (2 * h)
+            qdd = loop_qdd(qds, k, T, h)
             r, L = self.check(m, p, mode, qs[k], qds[k], qdd, insts[k])
             self.calls += 1
             reasons.append(int(r))
@@ -157,8 +170,8 @@ class Loop:
             qs.append(q)
             qds.append(np.asarray(qd))
             insts.append(inst)
-            if early_exit:  # check each sample as soon as qd[j + 1] (for j = 0: qd[2]) is known
-                while not failed and len(reasons) <= k - 1 and (reasons or k >= 2):
+            if early_exit:  # check each sample as soon as its stencil's qd samples are known
+                while not failed and len(reasons) < T and k >= stencil_end(len(reasons), T):
                     failed = check(len(reasons))
                 if failed:
                     break

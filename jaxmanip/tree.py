@@ -819,13 +819,15 @@ class Planner:
 
     def _edge_batch(self, live) -> Edge:
         """The batch's :class:`~jaxmanip.local_planner.Edge` (numpy, (B, ...)): each live
-        tree's edge in flight; free slots carry X_init -> X_init."""
+        tree's edge in flight; free slots carry X_init -> X_init with a NaN duration, which
+        fails at its first sample (non-finite), so REACHABLE drops it after one chunk (held
+        still, the hand would pass every check of every chunk: the costliest edge there is)."""
         B, J = self.batch, self.model.n_joints
         pA = np.broadcast_to(self.x0, (B, 3)).copy()
         RA = np.broadcast_to(self.R0, (B, 3, 3)).copy()
         pB, RB = pA.copy(), RA.copy()
         qA = np.broadcast_to(self.grasp.q, (B, J)).copy()
-        dT = np.full(B, self.cfg.trajectory.dT)
+        dT = np.full(B, np.nan)
         for i, tr in live:
             e = tr.in_flight
             a = e.node if isinstance(e, GoalEdge) else e.near
