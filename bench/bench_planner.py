@@ -16,7 +16,8 @@ Caveats: in a batch, ``time_s`` is the wall time a seed's tree was in its slot, 
 the other trees of the batch, so it is not the time the seed would take alone (the batch-1
 rows give that); the sweep's throughput is the figure to compare across batch sizes. Empty
 slots (fewer live trees than the batch, at the end of a sweep or when seeds < batch) carry
-a dummy edge that costs as much as a real one. The paper's times are minutes of MATLAB on a
+a dummy edge of NaN duration, which fails at its first sample: REACHABLE drops it after one
+chunk. The paper's times are minutes of MATLAB on a
 Pentium IV 1.4 GHz; our candidates/subgoals come from our own sampler and seeds.
 """
 
@@ -336,7 +337,8 @@ def render(o) -> str:
         + ".",
         "Caveats: in a batch, `time_s` is the wall time a tree held its slot, shared with the "
         "other trees, so only the batch-1 rows are per-seed times alone; empty slots (end of the "
-        "sweep, or seeds < batch) carry a dummy edge that costs as much as a real one.",
+        "sweep, or seeds < batch) carry a dummy edge (NaN duration) that REACHABLE drops after "
+        "its first chunk.",
     ]
     return "\n".join(lines)
 
