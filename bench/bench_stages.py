@@ -41,9 +41,9 @@ count: each stage program's loop body (one sample or one chunk of the batch) tim
 count (the geometric checks' round of exact plate distances counted once per chunk), and for
 the force solve ``solve_forces`` vmapped over 8 lanes and traced with its loops unrolled
 (``early_exit`` off, 1 and 2 blocks): per lane setup + blocks x (one block), with the blocks
-``solve_forces_batch`` runs (every lane of the chunk the first ``HEAD_BLOCKS``, or fewer if
-all are decided sooner, then the undecided lanes again from the start in rounds of ``cap``
-lanes, as many blocks as the round's slowest; under vmap every lane computes every block); the
+``solve_forces_batch`` runs (its visits: groups of pending lanes, each at most
+``VISIT_BLOCKS`` blocks from where it stopped, as many blocks as the group's slowest; every lane
+of a group computes every block, see ``solve_schedule``); the
 share of those flops that active lanes need is shown too.
 """
 
@@ -256,19 +256,25 @@ def round_robin(calls: dict, reps: int, budget: float) -> dict:
 def solve_schedule(blocks, active, settings) -> tuple[float, float, list]:
     """What ``friction_batch.solve_forces_batch`` runs for one chunk of L lanes, from the blocks each
     lane ran (``iterations // inner``, (L,)) and the active mask (L,): (lane-blocks run, lane
-    setups run, the blocks of each round: the head's first, then the undecided lanes' rounds;
-    every lane of a round computes every block of it)."""
-    L, head = blocks.shape[0], friction_batch.HEAD_BLOCKS
-    most = int(blocks[active].max()) if active.any() else 0
-    if not settings.early_exit or settings.outer_iterations <= head or L <= 8:
+    setups run, the blocks of each visit; every lane of a visit's group computes every block of
+    it). Up to ``LOCKSTEP_LANES`` lanes (or without the early exit) one lockstep run; else the
+    visits of ``friction_batch._visits``: the pending lanes, first in index order, gathered into
+    the smallest group of ``group_sizes(L)`` that holds them all (else the largest), each at most
+    ``VISIT_BLOCKS`` blocks from where it stopped."""
+    L = blocks.shape[0]
+    need = np.where(active, blocks, 0)
+    most = int(need.max()) if need.size else 0
+    if not settings.early_exit or L <= friction_batch.LOCKSTEP_LANES:
         return float(L * most), float(L), [most]
-    undecided = active & (blocks >= head)
-    runs, cap = [min(most, head)], max(8, L // 8)
-    order = np.argsort(~undecided, kind="stable")
-    for r in range(-(-int(undecided.sum()) // cap)):
-        idx = order[min(r * cap, L - cap) :][:cap]
-        runs.append(int(blocks[idx][undecided[idx]].max()))
-    return float(L * runs[0] + cap * sum(runs[1:])), float(L + cap * (len(runs) - 1)), runs
+    sizes, done, runs, work = friction_batch.group_sizes(L), np.zeros(L, int), [], 0.0
+    while (pending := np.flatnonzero(done < need)).size:
+        cap = next((c for c in sizes if c >= pending.size), sizes[-1])
+        idx = pending[:cap]
+        step = np.minimum(need[idx] - done[idx], friction_batch.VISIT_BLOCKS)
+        done[idx] += step
+        runs.append(int(step.max()))
+        work += cap * runs[-1]
+    return work, float(L), runs
 
 
 def _same(x, y) -> bool:
@@ -532,8 +538,8 @@ def render(o) -> str:
         "shared), per (mode, step) = time / (E N T). "
         "Flops: XLA `cost_analysis()` of each stage program's loop body (one sample or one "
         "chunk; XLA counts a loop body once) times its trip count; the force solve: setup + "
-        "the blocks `solve_forces_batch` runs (every lane the head's, then the undecided lanes "
-        "in rounds; every lane of a round computes every block of it), per lane from the "
+        "the blocks `solve_forces_batch` runs (its visits of gathered pending lanes "
+        "; every lane of a group computes every block of its visit), per lane from the "
         "solver vmapped with its loops unrolled. GFLOP/s = flops / time.",
         "",
         C.md_table(head, body),
@@ -579,7 +585,7 @@ def _solve_text(o, r) -> str:
     return (
         f"E = {r['E']}: {d['solves_active']} active solves of {d['lanes']} lanes, median "
         f"{d['blocks_active_median']} blocks of {o['solver']['inner']} steps, blocks run per "
-        f"chunk (the head, then each round) {d['blocks_run_per_chunk']} ({d['lanes_at_cap']} "
+        f"chunk (each visit) {d['blocks_run_per_chunk']} ({d['lanes_at_cap']} "
         f"active solves ran all {o['solver']['outer']} blocks), active lanes' share of the "
         f"solve's flops {share}"
     )
