@@ -19,6 +19,16 @@ CFG = dataclasses.replace(
 )
 MODEL = load_model(CFG)
 
+# The four-finger hand (configs/yashima4f.toml) on the same +-45 deg task, and the seed its
+# plan is made with (tests/conftest.py's four_finger_run: tests/test_hands.py and
+# tests/test_check_lifted.py).
+CONFIG4 = Path(__file__).resolve().parents[1] / "configs" / "yashima4f.toml"
+BASE4 = load_config(CONFIG4)
+CFG4 = dataclasses.replace(
+    BASE4, planner=dataclasses.replace(BASE4.planner, angle_range_deg=45.0, max_iterations=150)
+)
+SEED4 = 0
+
 # The checks of jaxmanip check (jaxmanip/check.py), one each, in this order.
 CHECK_NAMES = [
     "counts",

@@ -43,6 +43,47 @@ settings.register_profile(
 settings.load_profile("ci" if os.environ.get("CI") else "default")
 
 
+# ------------------------------------------------------------------------------------------
+# Runs that several test modules need, each made once per session (planning the same task
+# twice compiled, or loaded, the same programs twice). Only results are kept, never a
+# compiled planner: its programs go with the module's caches (_release_compiled_programs).
+# ------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="session")
+def four_finger_run():
+    """(model, PlanResult): the four-finger hand's plan of the +-45 deg task
+    (``_planner_cases.CFG4``, seed ``SEED4``, batch 1), for tests/test_hands.py and
+    tests/test_check_lifted.py, which each planned exactly this (a run that succeeds is the
+    same with or without ``explain``)."""
+    from _planner_cases import CFG4, SEED4
+
+    from jaxmanip.config import load_model
+    from jaxmanip.tree import Planner
+
+    model = load_model(CFG4)
+    (result,) = Planner(CFG4, model, batch=1).run([SEED4])
+    return model, result
+
+
+@pytest.fixture(scope="session")
+def sweep_1to4(tmp_path_factory):
+    """(config path, CompletedProcess, results path): ``jaxmanip sweep`` of seeds 1:4 of the
+    +-45 deg task at batch 1 (the CPU's default), undisturbed: the reference records of
+    tests/test_cli_planner.py's killed-and-resumed sweep and of tests/test_ray_faults.py's Ray
+    sweep, which each ran this same sweep. Records name their config file: sweeps compared
+    with it use this config path."""
+    from _planner_cases import run_cli, write_config
+
+    folder = tmp_path_factory.mktemp("sweep_1to4")
+    cfg = write_config(folder)
+    out = folder / "full.jsonl"
+    r = run_cli(
+        ["sweep", "--config", str(cfg), "--seeds", "1:4", "--batch", "1", "--out", str(out)]
+    )
+    return cfg, r, out
+
+
 @pytest.fixture(autouse=True)
 def _strict_promotion():
     with jax.numpy_dtype_promotion("strict"):

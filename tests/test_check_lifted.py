@@ -13,35 +13,28 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _planner_cases import CFG4
 
 from jaxmanip import dynamics, ellipsoid
 from jaxmanip.check import TOL, check_plan
 from jaxmanip.collision import plate_object_gap
-from jaxmanip.config import load_config, load_model
 from jaxmanip.contact import LIFTED, contact_state, grasp_map, hand_jacobian, mode_name
 from jaxmanip.friction import solve_forces
 from jaxmanip.io.planfile import as_plan, plan_arrays, plan_model
 from jaxmanip.params import solver_settings
 from jaxmanip.path import switches
-from jaxmanip.tree import Planner
 
 pytestmark = pytest.mark.slow
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "yashima4f.toml"
-SEED = 0
 LIFT_RAD = 0.1  # the lifted finger's second joint's excursion: its plate ~1 cm off the object
 DURATION = 1.0  # [s] of the regrasp edge
 STEPS = 51
 
-BASE = load_config(CONFIG)
-CFG = dataclasses.replace(
-    BASE, planner=dataclasses.replace(BASE.planner, angle_range_deg=45.0, max_iterations=150)
-)
+CFG = CFG4
 
 
 # ----------------------------------------------------------------------------- the regrasp edge
@@ -186,10 +179,10 @@ def insert_regrasp(plan: dict, at: int, finger: int) -> tuple[dict, dict]:
 
 
 @pytest.fixture(scope="module")
-def base_plan():
-    """The four-finger hand's plan (tests/test_hands.py's task and seed), as read."""
-    model = load_model(CFG)
-    (r,) = Planner(CFG, model, batch=1).run([SEED], explain=False)
+def base_plan(four_finger_run):
+    """The four-finger hand's plan (tests/test_hands.py's task and seed, planned once per
+    session: tests/conftest.py), as read."""
+    model, r = four_finger_run
     assert r.success
     return as_plan(plan_arrays(r, CFG, model))
 

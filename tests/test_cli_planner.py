@@ -161,14 +161,11 @@ def test_plan_then_check(tmp_path):
 
 
 @pytest.mark.slow
-def test_sweep_killed_then_resumed(tmp_path):
+def test_sweep_killed_then_resumed(tmp_path, sweep_1to4):
     """A sweep of 3 seeds killed after the first line is written, then resumed, ends with the
-    same 3 results as an uninterrupted sweep."""
-    cfg = write_config(tmp_path)
-    full = tmp_path / "full.jsonl"
-    r = run_cli(
-        ["sweep", "--config", str(cfg), "--seeds", "1:4", "--batch", "1", "--out", str(full)]
-    )
+    same 3 results as an uninterrupted sweep (tests/conftest.py's sweep_1to4, made once per
+    session: test_ray_faults compares with it too; its config path, which records name)."""
+    cfg, r, full = sweep_1to4
     assert r.returncode == 0, r.stderr
     assert "paper, Table II" in r.stdout and "ave." in r.stdout
     want = _records(full)

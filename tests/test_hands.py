@@ -5,33 +5,26 @@ clearance between neighbouring plates (90 deg apart) included."""
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _planner_cases import CFG4, SEED4
 
 from jaxmanip.check import check_plan
 from jaxmanip.collision import rect_distance
-from jaxmanip.config import load_config, load_model
+from jaxmanip.config import load_model
 from jaxmanip.contact import admissible_modes, mode_name
 from jaxmanip.geometry import so3_exp
 from jaxmanip.grasp import initial_grasp
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
-from jaxmanip.tree import Planner
 
 pytestmark = pytest.mark.slow
-CONFIG = Path(__file__).resolve().parents[1] / "configs" / "yashima4f.toml"
-SEED = 0
+SEED = SEED4
 ROUNDING = 1e-12  # [N] float64 rounding of sums of a few forces of a few N (~1e-15), 1000x
-
-BASE = load_config(CONFIG)
-CFG = dataclasses.replace(
-    BASE, planner=dataclasses.replace(BASE.planner, angle_range_deg=45.0, max_iterations=150)
-)
+CFG = CFG4
 
 
 @pytest.fixture(scope="module")
@@ -95,9 +88,10 @@ def test_rect_distance_against_dense_samples():
 
 
 @pytest.fixture(scope="module")
-def result(model):
-    (r,) = Planner(CFG, model, batch=1).run([SEED])
-    return r
+def result(four_finger_run):
+    """The plan of seed SEED (Planner(CFG, model, batch=1).run([SEED])): made once per session
+    (tests/conftest.py), tests/test_check_lifted.py plans on it too."""
+    return four_finger_run[1]
 
 
 def test_plans(result, model):

@@ -18,7 +18,7 @@ import sys
 import time
 
 import pytest
-from _planner_cases import CFG, write_config
+from _planner_cases import CFG
 
 from jaxmanip.errors import JaxmanipError
 from jaxmanip.study import engines
@@ -79,21 +79,18 @@ def _records(path) -> dict[int, dict]:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not os.path.isdir("/proc"), reason="finds the Ray workers in /proc (Linux)")
-def test_a_ray_sweep_outlives_a_worker_killed_mid_way(tmp_path):
+def test_a_ray_sweep_outlives_a_worker_killed_mid_way(tmp_path, sweep_1to4):
     """``jaxmanip sweep --engine ray --workers 2`` over 3 seeds; after the first record, a worker
     planning the next is SIGKILLed. The sweep exits 0 with each seed recorded once, the
-    records equal to an undisturbed sweep's (the local engine's, run beside it), wall times
-    aside."""
-    cfg = write_config(tmp_path)
+    records equal to an undisturbed sweep's (the local engine's at the CPU's default batch 1:
+    tests/conftest.py's sweep_1to4, made once per session, test_cli_planner's reference too;
+    run beside the Ray one before), wall times aside."""
+    cfg, r_calm, calm = sweep_1to4  # its config path: records name it
+    assert r_calm.returncode == 0, r_calm.stderr[-3000:]
     env = {**os.environ, "JAX_PLATFORMS": "cpu"}
     sweep = [sys.executable, "-m", "jaxmanip", "sweep", "--config", str(cfg), "--seeds", "1:4"]
-    calm, out = tmp_path / "local.jsonl", tmp_path / "ray.jsonl"
-    calm_log, log = tmp_path / "local.txt", tmp_path / "ray.txt"
-    with open(calm_log, "w") as calm_err, open(log, "w") as err:
-        # the undisturbed sweep beside the Ray one: one core is enough while Ray starts
-        local = subprocess.Popen(
-            [*sweep, "--out", str(calm)], stdout=subprocess.DEVNULL, stderr=calm_err, env=env
-        )
+    out, log = tmp_path / "ray.jsonl", tmp_path / "ray.txt"
+    with open(log, "w") as err:
         ray_argv = [*sweep, "--engine", "ray", "--workers", "2", "--out", str(out)]
         proc = subprocess.Popen(ray_argv, stdout=subprocess.DEVNULL, stderr=err, env=env)
         try:
@@ -106,12 +103,10 @@ def test_a_ray_sweep_outlives_a_worker_killed_mid_way(tmp_path):
                     killed = victims[0]
                 time.sleep(0.05)
             assert killed is not None, "no worker was found planning after the first record"
-            rc, rc_local = proc.wait(timeout=600), local.wait(timeout=600)
+            rc = proc.wait(timeout=600)
         finally:
-            for p in (proc, local):
-                if p.poll() is None:
-                    p.kill()
-    assert rc_local == 0, calm_log.read_text()[-3000:]
+            if proc.poll() is None:
+                proc.kill()
     assert rc == 0, log.read_text()[-3000:]
     assert n_before < 3, "the sweep had finished before the kill"
     assert "a Ray worker was lost" in log.read_text(), log.read_text()[-3000:]

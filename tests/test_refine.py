@@ -356,7 +356,11 @@ def test_plan_and_sweep_refine_end_to_end(tmp_path):
     info = ref["meta"]["refine"]
     assert info["cost_after"] <= info["cost_before"] and info["margins_after"]["ok"]
     assert info["settings"]["seed"] == 1 and info["source"] is None
-    assert run_cli(["check", str(out)], 300).returncode == 0
+    # what `jaxmanip check` exits 0 on (jaxmanip/cli/plan.py: every check of check_plan on the
+    # file read back), in this process: the command itself is test_cli_planner's
+    # test_plan_then_check (a CLI process more cost ~10 s on 2 cores)
+    failed = [c.line() for c in check_plan(read_plan(out)) if not c.ok]
+    assert failed == [], failed
     res = tmp_path / "r.jsonl"
     r = run_cli(["sweep", "--config", str(cfg), "--seeds", "1", *opts, "--out", str(res)], 1200)
     assert r.returncode == 0, r.stderr
@@ -368,5 +372,10 @@ def test_plan_and_sweep_refine_end_to_end(tmp_path):
         import mujoco  # noqa: F401
     except ImportError:
         return
-    rp = run_cli(["replay", str(out)], 600)
-    assert rp.returncode == 0, rp.stdout + rp.stderr
+    # what `jaxmanip replay` exits 0 on (jaxmanip/cli/view.py: the nominal replay with the
+    # plan's own [replay] settings within tolerance), in this process: the command itself is
+    # test_replay's test_cli_replays_and_writes_json
+    from jaxmanip import sim
+
+    rep, _ = sim.replay(read_plan(out))  # settings: the plan's config's, as the command's
+    assert rep["within"], sim.format_report(rep)

@@ -47,6 +47,11 @@ from jaxmanip.task import task_from_config
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = Path(__file__).parent / "data" / "gait_nodes.npz"
+# The regrasp edge's duration dT as the planner passes it (jaxmanip/tree.py: np.float64, not a
+# weakly typed Python float): the kernel's calls here are then the program the four-finger
+# planner compiled (tests/test_check_lifted.py, test_hands.py), loaded from the persistent
+# compilation cache, not a second compilation of the same kernel (~30 s on 2 cores).
+DT = np.float64(1.0)
 
 
 @pytest.fixture(scope="module")
@@ -259,7 +264,7 @@ def edges(four, nodes):
     for q, x, R in list(zip(nodes["q"], nodes["pos"], nodes["rot"], strict=True))[1:9]:
         starts = jnp.asarray(regrasp.touchdown_starts(model, q, task.grasp.q))
         res = regrasp.regrasp(
-            model, task.params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R), 1.0, starts, lifts,
+            model, task.params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R), DT, starts, lifts,
             jnp.ones(model.n_fingers, bool),
         )  # fmt: skip
         if bool(res.reachable):
@@ -370,7 +375,7 @@ def test_not_allowed_fingers_are_never_lifted(four, nodes):
     starts = jnp.asarray(regrasp.touchdown_starts(model, q, task.grasp.q))
     allowed = np.ones(model.n_fingers, bool)
     lifts = jnp.asarray(regrasp.LIFTS_M)
-    args = (model, task.params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R), 1.0, starts, lifts)
+    args = (model, task.params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R), DT, starts, lifts)
     first = regrasp.regrasp(*args, jnp.ones(model.n_fingers, bool))
     assert bool(first.reachable)
     allowed[int(first.finger[first.best])] = False
@@ -393,7 +398,7 @@ def test_touchdowns_relocate_and_paths_go_to_distinct_ones(four, nodes):
     for q, x, R in list(zip(nodes["q"], nodes["pos"], nodes["rot"], strict=True))[1:5]:
         starts = jnp.asarray(regrasp.touchdown_starts(model, q, task.grasp.q))
         res = jax.tree.map(np.asarray, regrasp.regrasp(
-            model, task.params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R), 1.0, starts,
+            model, task.params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R), DT, starts,
             lifts, jnp.ones(model.n_fingers, bool),
         ))  # fmt: skip
         old = contact_state(model, radii, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))

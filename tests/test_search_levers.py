@@ -170,24 +170,30 @@ def test_allowed_modes_mask_optimal_cm(planner):
 
     x0, R0, q0 = planner.x0, planner.R0, planner.grasp.q
     R1 = R0 @ np.asarray(geometry.so3_exp(jnp.array([0.0, 0.12, 0.05])))
+    # two edges, each twice: a batch of E = 4, the one of tests/test_reachable.py and of
+    # Refiner(batch=4) (the unmasked program loaded from the persistent compilation cache) and
+    # of tests/test_tree.py's batch-4 planner (the masked one, which that planner then loads);
+    # at E = 2 both were compilations of their own (~40 s each on 2 cores)
+    E = 4
     edges = Edge(
-        p_A=np.stack([x0, x0]), R_A=np.stack([R0, R0]), p_B=np.stack([x0 + 0.004, x0]),
-        R_B=np.stack([R1, R0]), q_A=np.stack([q0, q0]), dT=np.array([1.0, 1.0]),
+        p_A=np.stack([x0, x0] * 2), R_A=np.stack([R0, R0] * 2), p_B=np.stack([x0 + 0.004, x0] * 2),
+        R_B=np.stack([R1, R0] * 2), q_A=np.stack([q0, q0] * 2), dT=np.ones(E),
     )  # fmt: skip
     params = planner.params
     N = len(params.modes)
     free = reachable(MODEL, params, edges)
-    ones = reachable(MODEL, params, edges, np.ones((2, N), bool))
+    ones = reachable(MODEL, params, edges, np.ones((E, N), bool))
     for name in free.__dataclass_fields__:
         np.testing.assert_array_equal(np.asarray(getattr(free, name)),
                                       np.asarray(getattr(ones, name)), err_msg=name)  # fmt: skip
     feas = np.asarray(free.feasible)
     assert feas.any(axis=1).all(), "both edges should be reachable unmasked"
-    mask = np.ones((2, N), bool)
-    mask[np.arange(2), np.asarray(free.best)] = False
+    mask = np.ones((E, N), bool)
+    mask[np.arange(E), np.asarray(free.best)] = False
+    mask[3] = True  # the last row all allowed: a masked batch leaves an unmasked row alone
     res = reachable(MODEL, params, edges, mask)
     cost = np.asarray(free.cost)
-    for e in range(2):
+    for e in range(E):
         rest = feas[e] & mask[e]
         assert bool(res.reachable[e]) == bool(rest.any())
         if rest.any():

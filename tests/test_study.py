@@ -174,14 +174,16 @@ def test_cli_grid_resumes_per_point(tmp_path):
     larger grid it plans only the new points."""
     cfg = write_config(tmp_path)
     out = tmp_path / "r.jsonl"
-    cache = tmp_path / "cache"
+    # no --cache of its own: the session's persistent compilation cache (tests/conftest.py,
+    # inherited by the CLI) serves the planner; a fresh --cache folder compiled it cold once
+    # more (~40 s on 2 cores). --cache with a fresh folder: test_cli_planner's worker sweep.
     r = run_cli([
-        "sweep", "--config", cfg, "--seeds", "0", "--out", out, "--cache", cache,
+        "sweep", "--config", cfg, "--seeds", "0", "--out", out,
         "--set", "planner.goal_bias=0",
     ])  # fmt: skip
     assert r.returncode == 0, r.stderr
     r = run_cli([
-        "sweep", "--config", cfg, "--seeds", "0", "--out", out, "--cache", cache, "--resume",
+        "sweep", "--config", cfg, "--seeds", "0", "--out", out, "--resume",
         "--set", "planner.goal_bias=0,0.3",
     ])  # fmt: skip
     assert r.returncode == 0, r.stderr
