@@ -35,7 +35,7 @@ import dataclasses
 import functools
 import math
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sized
 from typing import Any
 
 import jax
@@ -573,6 +573,35 @@ def _rho_parts(dist, angle, rho) -> dict:
     return dict(rho=float(rho), distance_m=float(dist), angle_deg=math.degrees(float(angle)))
 
 
+class _SeedQueue:
+    """The seeds of a :meth:`Planner.run`, taken one at a time as its slots free up: from a
+    list (its length known) or from any iterable, drawn lazily (an iterator over a queue
+    shared by processes is read only when a slot is free). ``taken``: the seeds taken so far,
+    in order."""
+
+    def __init__(self, seeds: Iterable[int]):
+        self._rest = [int(s) for s in seeds][::-1] if isinstance(seeds, Sized) else None
+        self._it = iter(seeds) if self._rest is None else None
+        self.taken: list[int] = []
+
+    def take(self) -> int | None:
+        """The next seed, None once there is none."""
+        if self._rest is not None:
+            seed = self._rest.pop() if self._rest else None
+        else:
+            assert self._it is not None
+            seed = next(self._it, None)
+            self._it = self._it if seed is not None else iter(())
+        if seed is not None:
+            seed = int(seed)
+            self.taken.append(seed)
+        return seed
+
+    def __len__(self) -> int:
+        """Seeds still waiting (0 for an iterable without length)."""
+        return len(self._rest) if self._rest is not None else 0
+
+
 class Planner:
     """EXTEND_RANDOM_TREE (paper Fig. 4) for one config: compiled once, reused for every seed
     and batch, and for every task that differs only in traced numbers (:meth:`set_task`).
@@ -696,19 +725,21 @@ class Planner:
         """EXTEND_RANDOM_TREE (Fig. 4) for every seed, ``batch`` trees at a time in lockstep.
 
         Args:
-          seeds: int seeds (each tree's draws depend on its seed alone); on_done(result):
-          called as each seed finishes (in finishing order); on_step(live, queued): after
-          every batched call (ints: trees growing, seeds waiting); explain: attach the goal's
-          static-grasp check (:meth:`goal_grasp`) to failed runs.
+          seeds: int seeds (each tree's draws depend on its seed alone), taken one at a time
+          as slots free up: a list, or any iterable (an iterator is drawn from only when a slot
+          is free, so a shared queue of seeds keeps every slot of the run busy until it is
+          empty); on_done(result): called as each seed finishes (in finishing order);
+          on_step(live, queued): after every batched call (ints: trees growing, seeds waiting,
+          0 when ``seeds`` has no length); explain: attach the goal's static-grasp check
+          (:meth:`goal_grasp`) to failed runs.
         Returns:
-          a :class:`PlanResult` per seed, in seed order (numpy float64 arrays).
+          a :class:`PlanResult` per seed, in the order the seeds were given (numpy float64
+          arrays).
 
         Host-side: one call of each compiled program per batched iteration: refill the free
         slots, sample an edge for every live tree, REACHABLE on the batch, absorb its answers.
         """
-        queue = [int(s) for s in seeds]
-        order = list(queue)
-        queue.reverse()
+        queue = _SeedQueue(seeds)
         self._slots = [None] * self.batch  # read by live()
         results: dict[int, PlanResult] = {}
         task_dev = jax.device_put(self.search)
@@ -732,16 +763,16 @@ class Planner:
                         on_done(r)
             if on_step is not None:
                 on_step(sum(s is not None for s in self._slots), len(queue))
-        return [results[s] for s in order]
+        return [results[s] for s in queue.taken]
 
     # -- the steps of one batched iteration ---------------------------------------------------
 
-    def _refill(self, queue: list[int]) -> None:
-        """Free slots take the next seeds (``queue`` is popped from its end)."""
+    def _refill(self, queue: _SeedQueue) -> None:
+        """Free slots take the next seeds, one each, while ``queue`` has any."""
         J, cap = self.model.n_joints, self.cfg.planner.capacity
         for i in range(self.batch):
-            if self._slots[i] is None and queue:
-                tr = _Tree(queue.pop(), cap, self.x0, self.R0, self.grasp.q, J, self._init_parts)
+            if self._slots[i] is None and (seed := queue.take()) is not None:
+                tr = _Tree(seed, cap, self.x0, self.R0, self.grasp.q, J, self._init_parts)
                 tr.penalty[0] = self._penalty(self._margins(self.grasp.q, self.x0, self.R0))
                 self._slots[i] = tr
 

@@ -45,6 +45,27 @@ def test_bad_workers(tmp_path, capsys):
     assert not (tmp_path / "r.jsonl").exists()
 
 
+@pytest.mark.parametrize(
+    "backend, workers, engine, seeds, want",
+    [
+        ("cpu", 1, "local", 64, 1),  # one process: lockstep bought 1.1x for more compile
+        ("cpu", 2, "local", 64, 8),  # a pool of processes: 8 trees each (bench/RESULTS.md)
+        ("cpu", 2, "local", 5, 3),  # never more than a process's share: both get seeds
+        ("cpu", 3, "local", 2, 1),
+        ("cpu", 2, "ray", 64, 1),  # a Ray task plans its group to its slowest seed
+        ("gpu", 1, "local", 64, 16),
+        ("gpu", 1, "local", 4, 4),
+    ],
+)
+def test_sweep_default_batch(backend, workers, engine, seeds, want):
+    from jaxmanip.cli.sweep import default_batch
+
+    got = default_batch(backend, workers, engine, seeds)
+    assert got == want
+    # every process gets seeds: groups of `got` seeds number at least the processes asked for
+    assert -(-seeds // got) >= min(workers, seeds) or engine == "ray" or backend != "cpu"
+
+
 def test_bad_cache_folder(tmp_path, capsys):
     (tmp_path / "a-file").write_text("")
     bad = tmp_path / "a-file" / "xla"

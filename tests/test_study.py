@@ -20,6 +20,7 @@ from jaxmanip.study.points import (
     parse_set,
     parse_tasks,
     point_key,
+    point_runs,
     resolve,
     task_groups,
 )
@@ -126,6 +127,85 @@ def test_point_keys_identify_points():
 # --------------------------------------------------------------------------------------------
 # One compiled planner for every grid point
 # --------------------------------------------------------------------------------------------
+
+
+@given(
+    st.lists(st.integers(0, 3), max_size=12),
+    st.integers(1, 5),
+    st.sets(st.tuples(st.integers(0, 3), st.integers(0, 6)), max_size=8),
+)
+def test_point_runs_join_a_points_groups_in_order(which, batch, skip):
+    """One run per grid point, its seeds those of the point's groups in their order: what
+    task_groups deals out, nothing lost, duplicated or moved to another point."""
+    points = [{"planner.goal_bias": 0.1 * i} for i in sorted(set(which))] or [{}]
+    seeds = list(range(7))
+    done = {(point_key(points[i]), s) for i, s in skip if i < len(points)}
+    groups = task_groups(points, seeds, batch, done)
+    runs = point_runs(groups)
+    assert [i for i, _ in runs] == sorted({i for i, _ in groups})  # point-major, one run each
+    for i, run in runs:
+        assert run == [s for j, g in groups if j == i for s in g]
+        assert run == [s for s in seeds if (point_key(points[i]), s) not in done]
+    assert all(run for _, run in runs)
+
+
+def test_a_worker_takes_its_points_seeds_one_task_at_a_time():
+    """A sweep worker's seeds of one grid point (_point_seeds): the first task's, then each
+    next task of the same point read from the shared queue only when asked for; the first task
+    of another point (or the stop mark) is left for the next run, not lost."""
+    import queue
+
+    from jaxmanip.study.sweep import _point_seeds
+
+    tasks: queue.Queue = queue.Queue()
+    for t in [(0, [5]), (0, [6]), (1, [7]), (1, [8]), None]:
+        tasks.put(t)
+    stash: list = []
+    seeds = _point_seeds(tasks, (0, [3, 4]), stash)
+    assert [next(seeds), next(seeds)] == [3, 4] and tasks.qsize() == 5  # nothing read yet
+    assert next(seeds) == 5 and tasks.qsize() == 4  # one task read, when asked for
+    assert list(seeds) == [6] and stash == [(1, [7])] and tasks.qsize() == 2
+    stash2: list = []
+    assert list(_point_seeds(tasks, stash[0], stash2)) == [7, 8] and stash2 == [None]
+
+
+def test_a_runs_seed_queue_draws_an_iterator_only_when_asked():
+    """Planner.run's seeds (tree._SeedQueue): a list's in order with its length; an iterator
+    drawn one seed per take, never again once it is exhausted (a worker's queue would block)."""
+    from jaxmanip.tree import _SeedQueue
+
+    q = _SeedQueue([4, 2, 9])
+    assert len(q) == 3 and [q.take(), q.take()] == [4, 2] and len(q) == 1
+    assert [q.take(), q.take(), q.take()] == [9, None, None] and q.taken == [4, 2, 9]
+
+    drawn = []
+
+    def seeds():
+        for s in (7, 1):
+            drawn.append(s)
+            yield s
+        drawn.append("end")
+
+    class Once:  # an iterator that fails if read again after its end
+        def __init__(self):
+            self.it, self.ended = seeds(), False
+
+        def __iter__(self):
+            return self
+
+        def __next__(self):
+            assert not self.ended, "read again after its end"
+            try:
+                return next(self.it)
+            except StopIteration:
+                self.ended = True
+                raise
+
+    q = _SeedQueue(Once())
+    assert len(q) == 0 and drawn == []
+    assert q.take() == 7 and drawn == [7]
+    assert q.take() == 1 and q.take() is None and q.take() is None
+    assert drawn == [7, 1, "end"] and q.taken == [7, 1]
 
 
 @pytest.mark.slow

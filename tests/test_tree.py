@@ -78,8 +78,25 @@ def test_same_seed_same_plan(planner, result):
 
 
 def test_seed_independent_of_batch(result):
-    """A seed gives the same plan alone and in a batch of 4 (its draws are its own)."""
-    batch = Planner(CFG, MODEL, batch=4).run([3, SEED, 2, 0])
+    """A seed gives the same plan alone and in a batch of 4 (its draws are its own). The batch
+    takes its 5 seeds from an iterator, one each time a slot is free: the fifth only once a
+    tree has finished, never more trees than slots; results in the order given."""
+    planner = Planner(CFG, MODEL, batch=4)
+    finished: list[int] = []
+    growing: list[int] = []  # trees started and not finished, at each draw
+
+    def seeds():
+        for s in (3, SEED, 2, 0, 5):
+            growing.append(len(drawn) - len(finished))
+            drawn.append(s)
+            yield s
+
+    drawn: list[int] = []
+    batch = planner.run(seeds(), on_done=lambda r: finished.append(r.seed))
+    assert [x.seed for x in batch] == drawn == [3, SEED, 2, 0, 5]
+    assert sorted(finished) == sorted(drawn)
+    assert growing[:4] == [0, 1, 2, 3] and growing[4] <= 3, growing  # the fifth waited
+    assert all(x.candidates > 0 for x in batch)
     r = batch[1]
     assert r.seed == SEED and r.success
     keys = ("candidates", "subgoals", "switches", "edges", "mode_sequence", "iterations")
@@ -87,7 +104,7 @@ def test_seed_independent_of_batch(result):
     for a, b in zip(r.path, result.path, strict=True):
         for k in SAMPLE_FIELDS:
             np.testing.assert_allclose(getattr(a, k), getattr(b, k), atol=1e-9)
-    assert len({x.seed for x in batch}) == 4
+    assert len({x.seed for x in batch}) == 5
 
 
 def test_plan_file_format(plan_file, result):

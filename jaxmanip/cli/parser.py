@@ -129,7 +129,8 @@ def _add_sweep(sub) -> None:
         "--batch",
         type=int,
         default=None,
-        help="trees grown in lockstep per process (default 1 on a CPU, 16 on a GPU)",
+        help="trees grown in lockstep per process (default on a CPU: 8 with --workers 2 or "
+        "more, else 1; 16 on a GPU)",
     )
     sw.add_argument(
         "--workers",

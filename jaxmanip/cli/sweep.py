@@ -139,6 +139,23 @@ def grid_sets(args) -> list[str]:
     return sets
 
 
+def default_batch(backend: str, workers: int, engine: str, n_seeds: int) -> int:
+    """``--batch``'s default: the trees each process grows in lockstep.
+
+    16 on a GPU. On a CPU, 8 for a pool of ``workers`` >= 2 local processes and 1 otherwise:
+    the paper task's 64 seeds on 2 cores (bench/RESULTS.md, "Planner", side by side in one run)
+    took 53 s at 2 x 8 against 66 s at 2 x 1 from the last compile on, while in one process
+    batch 8 bought 1.1x for 9 s more compile (77 s at 1, 70 s at 8, 86 s at 16), and a Ray
+    task plans its group of seeds to its slowest (no slot takes another group's seed). Never
+    more than a process's share of the seeds (``n_seeds / workers``, rounded up), so that every
+    process gets some."""
+    if backend != "cpu":
+        return max(1, min(16, n_seeds))
+    if workers > 1 and engine == "local":
+        return max(1, min(8, -(-n_seeds // workers)))
+    return 1
+
+
 def cmd_sweep(args) -> int:
     from pathlib import Path
 
@@ -158,9 +175,10 @@ def cmd_sweep(args) -> int:
 
     from ..study.sweep import append_result
 
-    # lockstep batches pay on a GPU; on the CPU one tree at a time was fastest (bench/)
-    default_batch = 1 if jax.default_backend() == "cpu" else 16
-    batch = max(1, min(args.batch or default_batch, len(seeds)))
+    if args.batch is not None:
+        batch = max(1, min(args.batch, len(seeds)))
+    else:
+        batch = default_batch(jax.default_backend(), args.workers or 1, args.engine, len(seeds))
     groups = task_groups(points, seeds, batch, set(done))
     n_todo = sum(len(g) for _, g in groups)
     total = len(points) * len(seeds)
@@ -216,8 +234,10 @@ def _run_ray(args, cfg, model, points, groups, batch, on_result, on_compiled) ->
 
 
 def _run_local(args, cfg, model, points, groups, batch, on_result, on_compiled) -> None:
-    """The sweep's tasks on this machine: in this process, or a pool of ``--workers``
-    processes (:func:`jaxmanip.study.sweep.run_workers`) taking groups from a shared queue."""
+    """The sweep's tasks on this machine: in this process (one lockstep run per grid point),
+    or a pool of ``--workers`` processes (:func:`jaxmanip.study.sweep.run_workers`) taking
+    seeds from a shared queue as their lockstep slots free up."""
+    from ..study.points import point_runs
     from ..study.sweep import TaskRunner
 
     refine = _sweep_refine(args)
@@ -231,8 +251,8 @@ def _run_local(args, cfg, model, points, groups, batch, on_result, on_compiled) 
     )
     if workers == 1:
         runner = TaskRunner(cfg, model, points, batch, args.replay, on_compiled, refine=refine)
-        for point, group in groups:
-            runner.run(point, group, on_result)
+        for point, seeds in point_runs(groups):  # a freed slot takes the point's next seed
+            runner.run(point, seeds, on_result)
     else:
         from ..study.sweep import run_workers
 

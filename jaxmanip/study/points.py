@@ -179,6 +179,20 @@ def task_groups(points: list[dict], seeds: list[int], batch: int, done=frozenset
     return out
 
 
+def point_runs(groups: list) -> list:
+    """``(point index, [seeds])`` groups (:func:`task_groups`) joined into one run per grid
+    point: consecutive groups of the same point in one list, in order (a planner's lockstep
+    slots then take the point's next seed as soon as a tree finishes, instead of waiting
+    for the slowest tree of each group)."""
+    out: list = []
+    for point, seeds in groups:
+        if out and out[-1][0] == point:
+            out[-1][1].extend(seeds)
+        else:
+            out.append((point, list(seeds)))
+    return out
+
+
 def format_points(points: list[dict], seeds: list[int], done: dict) -> str:
     """One line per grid point: its overrides, successes over seeds, median time."""
     import statistics

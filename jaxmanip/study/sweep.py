@@ -177,6 +177,9 @@ class TaskRunner:
         return planner
 
     def run(self, point: int, seeds, on_record) -> None:
+        """Plan ``seeds`` of grid point ``point`` (a list, or an iterable drawn from only when
+        one of the planner's lockstep slots is free: :meth:`jaxmanip.tree.Planner.run`);
+        ``on_record(record)`` as each seed finishes."""
         from .points import resolve
 
         overrides = self.points[point]
@@ -189,13 +192,30 @@ class TaskRunner:
             settings = None if self.refine is None else self.refine.settings_for(r.seed)
             on_record(record(r, cfg, model, self.replay, overrides, refiner, settings))
 
-        planner.run(list(seeds), on_done=done)
+        planner.run(seeds, on_done=done)
+
+
+def _point_seeds(tasks, first, stash: list):
+    """The seeds of ``first``'s grid point: ``first``'s own, then those of the next tasks of
+    the shared ``tasks`` queue while they are of the same point, each read only when it is
+    asked for (when a lockstep slot is free); the first task of another point, or the stop
+    mark (None), is left in ``stash``."""
+    point, seeds = first
+    yield from seeds
+    while True:
+        task = tasks.get()
+        if task is None or task[0] != point:
+            stash.append(task)
+            return
+        yield from task[1]
 
 
 def _worker(config_path, points, tasks, batch, queue, replay=False, refine=None):
-    """One sweep process: plan the (point, seeds) groups it takes from the shared ``tasks``
+    """One sweep process: plan the (point, seeds) tasks it takes from the shared ``tasks``
     queue until its stop mark (None), compiling a Planner of ``batch`` trees once (per shape);
-    send each task's record."""
+    a slot freed by a finished tree takes the next task's seed while it is of the same grid
+    point (:func:`_point_seeds`), so no slot waits for the rest of a group; send each seed's
+    record."""
     try:
         from ..xla_flags import enable_float64
 
@@ -212,9 +232,13 @@ def _worker(config_path, points, tasks, batch, queue, replay=False, refine=None)
             on_compiled=lambda s: queue.put(("compiled", s)),
             refine=refine,
         )
-        while (group := tasks.get()) is not None:
-            point, seeds = group
-            runner.run(point, seeds, lambda rec: queue.put(("result", rec)))
+        task = tasks.get()
+        while task is not None:
+            stash: list = []
+            runner.run(
+                task[0], _point_seeds(tasks, task, stash), lambda rec: queue.put(("result", rec))
+            )
+            task = stash[0]  # the run drew its seeds to their end: the next point's, or None
         queue.put(("finished", None))
     except KeyboardInterrupt:  # the parent stops the sweep
         pass
@@ -255,8 +279,9 @@ def run_workers(
     ctx = mp.get_context("spawn")
     q, tasks = ctx.Queue(), ctx.Queue()
     workers = max(1, min(workers, len(groups)))
-    for g in groups:
-        tasks.put((int(g[0]), [int(s) for s in g[1]]))
+    for g in groups:  # seed by seed: a worker takes each when one of its slots is free
+        for s in g[1]:
+            tasks.put((int(g[0]), [int(s)]))
     for _ in range(workers):  # one stop mark each, behind every group (the queue is FIFO)
         tasks.put(None)
     procs = [
