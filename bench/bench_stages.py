@@ -284,6 +284,20 @@ def _same(x, y) -> bool:
     return len(lx) == len(ly) and all(eq(a, b) for a, b in zip(lx, ly, strict=True))
 
 
+def _max_rel(x, y) -> float:
+    """The largest relative difference between the finite float leaves of two pytrees of the
+    same structure (0 where both are equal, NaN at equal places counted equal)."""
+    worst = 0.0
+    for a, b in zip(jax.tree.leaves(x), jax.tree.leaves(y), strict=True):
+        a, b = np.asarray(a), np.asarray(b)
+        if a.dtype.kind != "f":
+            continue
+        both = np.isfinite(a) & np.isfinite(b)
+        d = np.abs(a - b)[both] / np.maximum(np.maximum(np.abs(a), np.abs(b))[both], 1e-300)
+        worst = max(worst, float(d.max()) if d.size else 0.0)
+    return worst
+
+
 def real_call(model, params, edges, row: dict):
     """The whole call compiled and run, and its inputs by stage (``capture``): (its timed
     call, the traces of the chunks the real while loop runs); ``row`` gets the facts and how
@@ -340,11 +354,16 @@ def stage_programs(model, params, edges, rec, with_checks, row: dict):
         geometric=not _same(out["geometric"], rec.geo),
         solve_inputs=not _same(out["solve_inputs"], (rec.problem, rec.active)),
     )
+    row["solve_inputs_max_rel"] = _max_rel(out["solve_inputs"], (rec.problem, rec.active))
     if with_checks:  # the force solves against check_instant's own (its L)
         a_np, sol = np.asarray(rec.active), out["solve"]
-        row["solve_cost_differs"] = int(
-            np.sum(np.asarray(out["checks"].L)[a_np] != np.asarray(sol.cost)[a_np])
-        )
+        L, cost = np.asarray(out["checks"].L)[a_np], np.asarray(sol.cost)[a_np]
+        row["solve_cost_differs"] = int(np.sum(L != cost))
+        # the batch-minor solve sums in another order than vmap(solve_forces): rounding only
+        both = np.isfinite(L) & np.isfinite(cost)
+        rel = np.abs(L - cost)[both] / np.maximum(np.abs(L[both]), 1e-300)
+        row["solve_cost_max_rel"] = float(rel.max()) if rel.size else 0.0
+        row["solve_cost_finite_differs"] = int(np.sum(np.isfinite(L) != np.isfinite(cost)))
     return stages, calls, out
 
 
@@ -599,9 +618,12 @@ def _run_text(r) -> str:
         f"{C.fmt_time(r['total']['median'])} median of {r['total']['reps']} rounds (compile "
         f"{r['total_compile_s']:.1f} s), inputs differ from the call's verdicts in "
         f"{sum(r['capture_differs'].values())} (edge, mode) fields, stage outputs from the "
-        f"loop's own in {', '.join(differ) or 'none'}"
+        f"loop's own in {', '.join(differ) or 'none'} (solve inputs at most "
+        f"{r.get('solve_inputs_max_rel', float('nan')):.1e} relative)"
         + (
             f", the force solves' costs from `check_instant`'s in {r['solve_cost_differs']}"
+            f" (at most {r.get('solve_cost_max_rel', float('nan')):.1e} relative; finite"
+            f" against not in {r.get('solve_cost_finite_differs', '-')})"
             if "solve_cost_differs" in r
             else ""
         )
