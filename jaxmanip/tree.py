@@ -727,8 +727,8 @@ class Planner:
         Args:
           seeds: int seeds (each tree's draws depend on its seed alone), taken one at a time
           as slots free up: a list, or any iterable (an iterator is drawn from only when a slot
-          is free, so a shared queue of seeds keeps every slot of the run busy until it is
-          empty); on_done(result): called as each seed finishes (in finishing order);
+          is free: a run over a shared queue of seeds keeps its slots busy as long as the
+          iterator yields); on_done(result): called as each seed finishes (in finishing order);
           on_step(live, queued): after every batched call (ints: trees growing, seeds waiting,
           0 when ``seeds`` has no length); explain: attach the goal's static-grasp check
           (:meth:`goal_grasp`) to failed runs.

@@ -60,10 +60,25 @@ def test_bad_workers(tmp_path, capsys):
 def test_sweep_default_batch(backend, workers, engine, seeds, want):
     from jaxmanip.cli.sweep import default_batch
 
-    got = default_batch(backend, workers, engine, seeds)
-    assert got == want
-    # every process gets seeds: groups of `got` seeds number at least the processes asked for
-    assert -(-seeds // got) >= min(workers, seeds) or engine == "ray" or backend != "cpu"
+    assert default_batch(backend, workers, engine, seeds) == want
+
+
+@pytest.mark.parametrize(
+    "workers, groups, want",
+    [
+        (2, [(0, [3, 4, 5, 6, 7, 8])], 2),  # a resumed sweep's 6 seeds in one group of 8
+        (4, [(0, [0, 1, 2]), (0, [3, 4, 5]), (0, [6, 7, 8])], 4),
+        (12, [(0, list(range(6))), (1, list(range(6)))], 12),
+        (3, [(0, [0]), (1, [0])], 2),  # never more processes than seeds
+        (2, [], 1),
+    ],
+)
+def test_a_pool_has_a_process_per_seed_at_most(workers, groups, want):
+    """The pool's size counts seeds, not groups of --batch seeds: each seed is a task of its
+    own on the shared queue, so a batch larger than a group does not idle the processes."""
+    from jaxmanip.study.sweep import pool_size
+
+    assert pool_size(workers, groups) == want
 
 
 def test_bad_cache_folder(tmp_path, capsys):

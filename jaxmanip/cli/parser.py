@@ -130,7 +130,8 @@ def _add_sweep(sub) -> None:
         type=int,
         default=None,
         help="trees grown in lockstep per process (default on a CPU: 8 with --workers 2 or "
-        "more, else 1; 16 on a GPU)",
+        "more, else 1; 16 on a GPU; never more than a process's share of the seeds left); in a "
+        "batch, a seed's time is the time its tree held a slot, shared with the others",
     )
     sw.add_argument(
         "--workers",

@@ -147,8 +147,11 @@ def default_batch(backend: str, workers: int, engine: str, n_seeds: int) -> int:
     took 53 s at 2 x 8 against 66 s at 2 x 1 from the last compile on, while in one process
     batch 8 bought 1.1x for 9 s more compile (77 s at 1, 70 s at 8, 86 s at 16), and a Ray
     task plans its group of seeds to its slowest (no slot takes another group's seed). Never
-    more than a process's share of the seeds (``n_seeds / workers``, rounded up), so that every
-    process gets some."""
+    more than a process's share of the ``n_seeds`` left to plan (``n_seeds / workers``, rounded
+    up): the first process to have compiled takes seeds for all its slots at once.
+
+    In a lockstep batch a seed's ``time_s`` is the time its tree held a slot, shared with the
+    batch's other trees: per-seed times alone are batch 1's."""
     if backend != "cpu":
         return max(1, min(16, n_seeds))
     if workers > 1 and engine == "local":
@@ -177,8 +180,9 @@ def cmd_sweep(args) -> int:
 
     if args.batch is not None:
         batch = max(1, min(args.batch, len(seeds)))
-    else:
-        batch = default_batch(jax.default_backend(), args.workers or 1, args.engine, len(seeds))
+    else:  # sized by the seeds left to plan (a resumed sweep's, not all)
+        left = sum(len(g) for _, g in task_groups(points, seeds, 1, set(done)))
+        batch = default_batch(jax.default_backend(), args.workers or 1, args.engine, left)
     groups = task_groups(points, seeds, batch, set(done))
     n_todo = sum(len(g) for _, g in groups)
     total = len(points) * len(seeds)
@@ -238,10 +242,10 @@ def _run_local(args, cfg, model, points, groups, batch, on_result, on_compiled) 
     or a pool of ``--workers`` processes (:func:`jaxmanip.study.sweep.run_workers`) taking
     seeds from a shared queue as their lockstep slots free up."""
     from ..study.points import point_runs
-    from ..study.sweep import TaskRunner
+    from ..study.sweep import TaskRunner, pool_size
 
     refine = _sweep_refine(args)
-    workers = min(args.workers or 1, len(groups))
+    workers = pool_size(args.workers or 1, groups)
     print(
         f"compiling the local planner (batch {batch}"
         + (f", in each of {workers} processes" if workers > 1 else "")

@@ -195,6 +195,13 @@ class TaskRunner:
         planner.run(seeds, on_done=done)
 
 
+def pool_size(workers: int, groups) -> int:
+    """The processes a pool of ``workers`` runs for ``groups`` (``(point index, [seeds])``):
+    at most one per seed (a seed is a task of its own on the shared queue, whatever the
+    batch), at least one."""
+    return max(1, min(workers, sum(len(g[1]) for g in groups)))
+
+
 def _point_seeds(tasks, first, stash: list):
     """The seeds of ``first``'s grid point: ``first``'s own, then those of the next tasks of
     the shared ``tasks`` queue while they are of the same point, each read only when it is
@@ -259,12 +266,13 @@ def run_workers(
 ):
     """Plan the ``groups`` (``(point index, [seeds])``, :func:`jaxmanip.study.task_groups`; or
     a plain list of seeds, for the config as it is) in ``workers`` processes (spawned, each with
-    its own compiled planner of ``batch`` trees; each takes the next group from a shared queue
-    whenever it is free, so a long task does not hold back the others' share).
-    ``on_result(record)`` runs here, in the parent, as each task finishes; a plan depends on
-    its task only, not on the process or the batch that planned it. A worker's error stops the
-    sweep (JaxmanipError); so does KeyboardInterrupt, after the workers are stopped (the results
-    already passed on stay).
+    its own compiled planner of ``batch`` trees; the groups' seeds go on a shared queue one by
+    one, and each process takes the next whenever one of its lockstep slots is free, so a long
+    task does not hold back the others' share; at most one process per seed:
+    :func:`pool_size`). ``on_result(record)`` runs here, in the parent, as each seed finishes;
+    a plan depends on its task only, not on the process or the batch that planned it. A
+    worker's error stops the sweep (JaxmanipError); so does KeyboardInterrupt, after the
+    workers are stopped (the results already passed on stay).
 
     With a persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``, which the processes
     inherit) the first process compiles alone and the others start once it has, to load its
@@ -278,11 +286,11 @@ def run_workers(
         groups = [(0, [int(s)]) for s in groups]
     ctx = mp.get_context("spawn")
     q, tasks = ctx.Queue(), ctx.Queue()
-    workers = max(1, min(workers, len(groups)))
+    workers = pool_size(workers, groups)
     for g in groups:  # seed by seed: a worker takes each when one of its slots is free
         for s in g[1]:
             tasks.put((int(g[0]), [int(s)]))
-    for _ in range(workers):  # one stop mark each, behind every group (the queue is FIFO)
+    for _ in range(workers):  # one stop mark each, behind every seed (the queue is FIFO)
         tasks.put(None)
     procs = [
         ctx.Process(
@@ -328,3 +336,7 @@ def run_workers(
                 p.terminate()
         for p in started:
             p.join(timeout=10)
+        # seeds nobody will read (a stopped sweep) must not hold this process's exit: the
+        # queue's feeder thread would wait on the full pipe forever
+        tasks.cancel_join_thread()
+        tasks.close()
