@@ -580,26 +580,22 @@ class _SeedQueue:
     in order."""
 
     def __init__(self, seeds: Iterable[int]):
-        self._rest = [int(s) for s in seeds][::-1] if isinstance(seeds, Sized) else None
-        self._it = iter(seeds) if self._rest is None else None
+        self._n = len(seeds) if isinstance(seeds, Sized) else None
+        self._it = iter(seeds)
         self.taken: list[int] = []
 
     def take(self) -> int | None:
-        """The next seed, None once there is none."""
-        if self._rest is not None:
-            seed = self._rest.pop() if self._rest else None
-        else:
-            assert self._it is not None
-            seed = next(self._it, None)
-            self._it = self._it if seed is not None else iter(())
-        if seed is not None:
-            seed = int(seed)
-            self.taken.append(seed)
-        return seed
+        """The next seed, None once there is none (the iterable is not read past its end)."""
+        seed = next(self._it, None)
+        if seed is None:
+            self._it = iter(())
+            return None
+        self.taken.append(int(seed))
+        return self.taken[-1]
 
     def __len__(self) -> int:
         """Seeds still waiting (0 for an iterable without length)."""
-        return len(self._rest) if self._rest is not None else 0
+        return 0 if self._n is None else self._n - len(self.taken)
 
 
 class Planner:

@@ -178,13 +178,12 @@ def cmd_sweep(args) -> int:
 
     from ..study.sweep import append_result
 
+    n_todo = sum(len(g) for _, g in task_groups(points, seeds, 1, set(done)))  # left to plan
     if args.batch is not None:
         batch = max(1, min(args.batch, len(seeds)))
     else:  # sized by the seeds left to plan (a resumed sweep's, not all)
-        left = sum(len(g) for _, g in task_groups(points, seeds, 1, set(done)))
-        batch = default_batch(jax.default_backend(), args.workers or 1, args.engine, left)
+        batch = default_batch(jax.default_backend(), args.workers or 1, args.engine, n_todo)
     groups = task_groups(points, seeds, batch, set(done))
-    n_todo = sum(len(g) for _, g in groups)
     total = len(points) * len(seeds)
     label = "tasks" if len(points) > 1 else "seeds"
     if done:
