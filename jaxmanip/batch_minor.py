@@ -19,7 +19,17 @@ import jax.numpy as jnp
 
 from .linalg import safe_sqrt
 
-__all__ = ["major", "matmul", "matvec", "minor", "norm", "spd_inverse", "transpose"]
+__all__ = [
+    "lambda_max_bound",
+    "lambda_min_lower",
+    "major",
+    "matmul",
+    "matvec",
+    "minor",
+    "norm",
+    "spd_inverse",
+    "transpose",
+]
 
 
 def minor(a: jax.Array) -> jax.Array:
@@ -87,3 +97,61 @@ def spd_inverse(a: jax.Array) -> jax.Array:
         b = jnp.where(col_k, -c[:, None] / p, b)
         a = jnp.where(row_k & col_k, 1 / p, b)
     return a
+
+
+def _spd_inverse_or_nan(a: jax.Array) -> jax.Array:
+    """Inverse of a small symmetric matrix per lane, (m, m, B) -> (m, m, B), NaN in the lanes
+    where a pivot is not positive (:func:`jaxmanip.linalg.spd_solve`'s contract: not positive
+    definite, or not finite). In-place Gauss-Jordan without pivoting, one reciprocal per pivot
+    and lane (a division per entry would be recomputed by every consumer of it)."""
+    m = a.shape[0]
+    idx = jnp.arange(m)
+    extra = (1,) * (a.ndim - 2)
+    for k in range(m):
+        row_k = (idx == k).reshape(m, 1, *extra)
+        col_k = (idx == k).reshape(1, m, *extra)
+        p = a[k, k]
+        p_inv = 1 / jnp.where(p > 0, p, jnp.nan)
+        r = a[k] * p_inv
+        c = a[:, k]
+        b = a - c[:, None] * r[None, :]
+        b = jnp.where(row_k, r[None, :], b)
+        b = jnp.where(col_k, -c[:, None] * p_inv, b)
+        a = jnp.where(row_k & col_k, p_inv, b)
+    return a
+
+
+def lambda_max_bound(a: jax.Array, squarings: int = 4) -> jax.Array:
+    """:func:`jaxmanip.linalg.lambda_max_bound` per lane: an upper bound on the largest
+    eigenvalue of a symmetric PSD matrix, (m, m, B) -> (B,), from ``squarings`` normalised
+    squarings (``lambda_max(a) <= |a^(2^k)|_F^(1/2^k) <= m^(1/2^(k+1)) lambda_max(a)``).
+
+    The squarings run in a ``fori_loop``: its operand is materialised once, where XLA:CPU
+    would otherwise fuse the producer of ``a`` (an inverse's last pivot) into every term of
+    the first product (issue 24: 2.5x slower)."""
+    t0 = jnp.sqrt(jnp.sum(a * a, axis=(0, 1)))
+    t0_safe = jnp.where(t0 > 0, t0, jnp.ones_like(t0))
+
+    def square(_, carry):
+        b, log_bound, w = carry
+        b = matmul(b, b)
+        tj = jnp.sqrt(jnp.sum(b * b, axis=(0, 1)))
+        tj_safe = jnp.where(tj > 0, tj, jnp.ones_like(tj))
+        return b * (1 / tj_safe), log_bound + jnp.log(tj_safe) * w, 0.5 * w
+
+    init = (a * (1 / t0_safe), jnp.log(t0_safe), jnp.asarray(0.5, a.dtype))
+    _, log_bound, _ = jax.lax.fori_loop(0, squarings, square, init)
+    return jnp.where(t0 > 0, jnp.exp(log_bound), jnp.zeros_like(t0))
+
+
+def lambda_min_lower(a: jax.Array) -> jax.Array:
+    """:func:`jaxmanip.linalg.lambda_min_lower` per lane: a lower bound (within ~7 % for
+    m <= 9) on the smallest eigenvalue of an SPD matrix, (m, m, B) -> (B,), as
+    ``1 / lambda_max_bound(a^-1)``; 0 where ``a`` is singular, indefinite or not finite."""
+    m = a.shape[0]
+    inv = _spd_inverse_or_nan(a)
+    inv = 0.5 * (inv + transpose(inv))
+    ok = jnp.all(jnp.isfinite(inv), axis=(0, 1))
+    eye = jnp.eye(m, dtype=a.dtype).reshape(m, m, *(1,) * (a.ndim - 2))
+    bound = lambda_max_bound(jnp.where(ok, inv, eye))
+    return jnp.where(ok & (bound > 0), 1.0 / jnp.where(bound > 0, bound, 1.0), 0.0)

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import ellipsoid
+from . import batch_minor, ellipsoid
 from ._pytree import pytree_dataclass
 from .hand import (
     HandModel,
@@ -222,6 +222,29 @@ def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     K = Jm @ Jm.T
     big = 1.0 + jnp.trace(K)
     sigma_J = jnp.sqrt(lambda_min_lower(K + jnp.diag((1.0 - maskf) * big)))
+    return sigma_G, sigma_J
+
+
+def rank_margins_batch(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
+    """:func:`rank_margins` of a batch: G (B, 6, m), J (B, m, n_theta), mask (B, m) bool ->
+    (sigma_G (B,), sigma_J (B,)), the same bounds lane by lane (summed in another order:
+    equal to rounding).
+
+    Computed in the batch-minor layout (:mod:`jaxmanip.batch_minor`: the Gram matrices, their
+    inverses and squarings one vector loop over the batch per entry), where ``vmap``
+    (:func:`rank_margins`) runs the 6x6 and 9x9 products instance by instance (issue 24:
+    about 2x per lane at B = 2304, and faster at B = 36 too)."""
+    maskf = batch_minor.minor(mask.astype(G.dtype))  # (m, B)
+    Gm = batch_minor.minor(G) * maskf[None]  # (6, m, B)
+    sigma_G = jnp.sqrt(
+        batch_minor.lambda_min_lower(batch_minor.matmul(Gm, batch_minor.transpose(Gm)))
+    )
+    Jm = batch_minor.minor(J) * maskf[:, None]  # (m, n_theta, B)
+    K = batch_minor.matmul(Jm, batch_minor.transpose(Jm))  # (m, m, B)
+    m = K.shape[0]
+    big = 1.0 + sum(K[i, i] for i in range(m))
+    eye = jnp.eye(m, dtype=K.dtype)[:, :, None]
+    sigma_J = jnp.sqrt(batch_minor.lambda_min_lower(K + eye * ((1.0 - maskf) * big)[None]))
     return sigma_G, sigma_J
 
 

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dynamics, ellipsoid, friction
+from . import batch_minor, dynamics, ellipsoid, friction
 from ._pytree import pytree_dataclass, static
 from .collision import plate_distances
 from .contact import (
@@ -37,6 +37,7 @@ from .contact import (
     hand_jacobian,
     plate_coordinate_rates,
     rank_margins,
+    rank_margins_batch,
     row_mask,
 )
 from .geometry import ObjectState, edge_trajectory, smoothstep
@@ -300,6 +301,52 @@ def geometric_checks(
         d_plates = plate_distances(model, cs.link_R, cs.link_p)
         clear_fingers = clear_fingers & jnp.all(d_plates >= params.clearance)
     return GeometricChecks(rank_ok, on_plate, in_limits, touching, clear_obj & clear_fingers)
+
+
+def geometric_checks_batch(
+    model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant
+) -> GeometricChecks:
+    """:func:`geometric_checks` of a batch of B steps, without the exact plate distances
+    (``plates=False``; :func:`jaxmanip.collision.plates_clear` batches those apart).
+
+    Args: mode (B, F) int; q (B, J); inst: :class:`Instant` with a leading batch axis B.
+    Returns: :class:`GeometricChecks`, (B,) bool each, lane by lane ``geometric_checks``'
+    answers (the rank margins and distances summed in another order: equal to rounding).
+
+    The rank margins (:func:`jaxmanip.contact.rank_margins_batch`) and the clearance distances
+    run in the batch-minor layout (:mod:`jaxmanip.batch_minor`), where ``vmap`` gives XLA:CPU
+    per-instance 6x6 and 9x9 products and innermost axes of length 3 (issue 24: these were
+    most of the geometric checks, about 10 us a lane at B = 2304, half that now). Traceable,
+    not jitted here (REACHABLE's chunk loop calls it)."""
+    dt = q.dtype
+    cs, X = inst.cs, inst.X
+    sigma_G, sigma_J = rank_margins_batch(inst.G, inst.J, jax.vmap(row_mask)(mode))
+    rank_ok = (sigma_G > params.rank_tol) & (sigma_J > params.rank_tol)
+    half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
+    on_plate = jnp.all(jnp.abs(cs.uv) <= half, axis=(-2, -1))
+    lower, upper = jnp.asarray(model.lower, dt), jnp.asarray(model.upper, dt)
+    in_limits = jnp.all((q >= lower) & (q <= upper), axis=-1)
+    touching = jnp.all(jnp.abs(cs.gap) <= params.gap_tol, axis=-1)
+    clear = _clearance_batch(params, cs.link_R, cs.link_p, X.pos, X.rot)
+    return GeometricChecks(rank_ok, on_plate, in_limits, touching, clear)
+
+
+def _clearance_batch(params: LocalPlannerParams, link_R, link_p, pos, rot):
+    """:func:`geometric_checks`' clearance (link points off the object, points of different
+    fingers apart) of B steps, batch-minor: link_R (B, J, 3, 3), link_p (B, J, 3), the object's
+    pos (B, 3) and rot (B, 3, 3) -> (B,) bool."""
+    links = np.asarray(params.body_link)
+    R = batch_minor.minor(link_R)[links]  # (P, 3, 3, B)
+    pts = batch_minor.minor(link_p)[links] + jnp.sum(R * params.body_points[:, None, :, None], 2)
+    obj = np.asarray(params.object_points)
+    d = pts[obj] - batch_minor.minor(pos)[None]  # (O, 3, B) in {U}
+    local = jnp.sum(batch_minor.minor(rot)[None] * d[:, :, None], axis=1)  # R^T d, (O, 3, B)
+    lvl = jnp.sqrt(jnp.sum(jnp.square(local / params.radii[None, :, None]), axis=1))
+    clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii), axis=0)
+    pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
+    diff = pts[pairs[:, 0]] - pts[pairs[:, 1]]  # (K, 3, B)
+    dist = jnp.sqrt(jnp.sum(diff * diff, axis=1))
+    return clear_obj & jnp.all(dist >= params.clearance, axis=0)
 
 
 @jax.jit

@@ -65,6 +65,7 @@ from .instant import StepVerdict as StepVerdict
 from .instant import check_instant as check_instant
 from .instant import force_problem as force_problem
 from .instant import geometric_checks as geometric_checks
+from .instant import geometric_checks_batch as geometric_checks_batch
 from .instant import joint_velocity as joint_velocity
 from .instant import sample_accelerations as sample_accelerations
 from .instant import step_verdict as step_verdict
@@ -383,9 +384,7 @@ def chunk_window(params: LocalPlannerParams, s: ChunkLoopState, c: IntegratedChu
 def batch_geometric_checks(model, params: LocalPlannerParams, x: StepBatch, read):
     """:func:`geometric_checks` of L steps -> :class:`GeometricChecks` (L,), the exact plate
     distances batched apart (:func:`plates_clear`), only for the lanes read (L,) bool."""
-    geo = jax.vmap(lambda m, q, inst: geometric_checks(model, params, m, q, inst, False))(
-        x.mode, x.q, x.inst
-    )
+    geo = geometric_checks_batch(model, params, x.mode, x.q, x.inst)
     cs = x.inst.cs
     clear = geo.clear & plates_clear(model, params.clearance, cs.link_R, cs.link_p, read)
     return geo._replace(clear=clear)

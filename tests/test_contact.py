@@ -21,6 +21,7 @@ from jaxmanip.contact import (
     mode_name,
     plate_coordinate_rates,
     rank_margins,
+    rank_margins_batch,
     relative_velocity,
     row_mask,
 )
@@ -144,6 +145,44 @@ def test_rank_margins():
     same = jnp.broadcast_to(cs.point[0], (3, 3))
     sG, _ = rank_margins(grasp_map(same, cs.frame, X0), J, row_mask(jnp.array([1, 1, 1])))
     assert sG < 1e-12
+
+
+@jax.jit
+def _rank_margins_both(q, x, R, modes, coincide):
+    """rank_margins_batch and vmap(rank_margins) of B states q (B, J), x (B, 3), R (B, 3, 3),
+    modes (B, F); where coincide (B,) the grasp map has every contact at the first one."""
+
+    def one(q, x, R, c):
+        cs = contact_state(MODEL, RADII, q, x, R)
+        point = jnp.where(c, jnp.broadcast_to(cs.point[0], cs.point.shape), cs.point)
+        return grasp_map(point, cs.frame, x), hand_jacobian(MODEL, cs)
+
+    G, J = jax.vmap(one)(q, x, R, coincide)
+    mask = jax.vmap(row_mask)(modes)
+    return rank_margins_batch(G, J, mask), jax.vmap(rank_margins)(G, J, mask)
+
+
+@given(st.integers(0, 10_000))
+def test_rank_margins_batch(seed):
+    """The batch-minor rank margins, lane by lane, equal vmap(rank_margins) to rounding, on
+    random grasps in every admissible mode; a lane whose contacts coincide (G_A of rank 3)
+    gives (near) 0 in both, and its neighbours are unaffected."""
+    rng = np.random.default_rng(seed)
+    modes = np.asarray(admissible_modes(3, 9))
+    B = 8
+    q = Q0 + 0.1 * rng.uniform(-1, 1, size=(B, Q0.shape[0]))
+    x = X0 + 0.02 * rng.uniform(-1, 1, size=(B, 3))
+    R = jax.vmap(geometry.so3_exp)(jnp.asarray(0.3 * rng.uniform(-1, 1, size=(B, 3))))
+    m = modes[rng.integers(0, len(modes), size=B)]
+    coincide = np.arange(B) == rng.integers(0, B)
+    (sG, sJ), (rG, rJ) = (np.asarray(a) for a in _rank_margins_both(q, x, R, m, coincide))
+    assert sG.shape == sJ.shape == (B,)
+    # the Gram matrices' condition is below 1e4 here: rounding stays far below 1e-9 relative
+    np.testing.assert_allclose(sG[~coincide], rG[~coincide], rtol=1e-9)
+    np.testing.assert_allclose(sJ, rJ, rtol=1e-9)
+    assert np.all(sG[~coincide] > 1e-3)
+    # singular but for rounding: lambda_min ~ eps |G|^2, sigma ~ sqrt(eps) |G| (|G| ~ 1)
+    assert sG[coincide] < 1e-6 and rG[coincide] < 1e-6
 
 
 def test_contact_state_jit_vmap():

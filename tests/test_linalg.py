@@ -6,6 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jaxmanip import batch_minor
 from jaxmanip.linalg import (
     lambda_max_bound,
     lambda_min_lower,
@@ -91,3 +92,40 @@ def test_safe_helpers_at_zero_and_nan():
     assert np.isnan(float(safe_div(jnp.float64(np.nan), jnp.float64(2))))
     assert np.all(np.isnan(np.asarray(safe_normalize(nan))))
     assert float(safe_sqrt(jnp.float64(-1e-18))) == 0.0  # round-off below zero
+
+
+@jax.jit
+def _bounds_both_layouts(A):
+    """(batch_minor's lambda_min_lower, its lambda_max_bound, vmap(linalg.lambda_min_lower)) of
+    A (B, n, n): one compilation per n."""
+    Am = batch_minor.minor(A)
+    return (
+        batch_minor.lambda_min_lower(Am),
+        batch_minor.lambda_max_bound(Am),
+        jax.vmap(lambda_min_lower)(A),
+    )
+
+
+@given(st.integers(0, 10_000), st.sampled_from((2, 3, 6, 9)), st.floats(1.0, 1e4))
+def test_batch_minor_bounds(seed, n, cond):
+    """``batch_minor``'s eigenvalue bounds, lane by lane, against numpy's eigenvalues and against
+    ``linalg``'s (the same operations summed in another order): a batch of SPD matrices of
+    condition up to ``cond``, with a singular, an indefinite and a NaN lane among them (each
+    lane's answer its own: those give 0, and their neighbours are unaffected)."""
+    rng = np.random.default_rng(seed)
+    mats = [_spd(seed + i, n, c)[0] for i, c in enumerate(rng.uniform(1.0, cond, size=5))]
+    mats.insert(1, np.diag(np.r_[np.ones(n - 1), 0.0]))  # singular
+    mats.insert(3, -np.eye(n))  # indefinite
+    mats.insert(5, np.full((n, n), np.nan))
+    A = np.stack(mats)  # (B, n, n)
+    lmin, lmax, ref = (np.asarray(a) for a in _bounds_both_layouts(jnp.asarray(A)))
+    assert lmin.shape == (A.shape[0],)
+    np.testing.assert_array_equal(lmin[[1, 3, 5]], 0.0)
+    np.testing.assert_array_equal(ref[[1, 3, 5]], 0.0)
+    spd = [0, 2, 4, 6, 7]
+    # rounding of an inverse of condition c: ~ c eps relative; 1e-9 c leaves a wide margin
+    np.testing.assert_allclose(lmin[spd], ref[spd], rtol=1e-9 * cond)
+    for i in spd:
+        ev = np.linalg.eigvalsh(A[i])
+        assert ev.min() / n ** (1 / 32) * (1 - 1e-9) <= lmin[i] <= ev.min() * (1 + 1e-9)
+        assert ev.max() * (1 - 1e-12) <= lmax[i] <= ev.max() * n ** (1 / 32) * (1 + 1e-12)

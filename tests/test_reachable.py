@@ -923,3 +923,41 @@ def test_grouped_chunks_equal_one_pass(S):
                     atol=1e-12,
                     err_msg=name,
                 )
+
+
+def test_geometric_checks_batch_equals_vmap(S):
+    """REACHABLE's batched geometric checks (``geometric_checks_batch``: the rank margins and
+    clearances in the batch-minor layout) give, lane by lane, ``geometric_checks``' answers
+    (``plates=False``) vmapped: 64 random states around the main edges' samples (joint angles
+    and object poses perturbed, every mode), under tolerances drawn per call so that each check
+    fails at some lanes and passes at others."""
+    model, params = S["model"], S["params"]
+    modes = np.asarray(params.modes)
+    rng = np.random.default_rng(7)
+    B = 64
+    edges = jax.tree.map(lambda a: jnp.asarray(a[rng.integers(0, E, size=B)]), S["main_edges"])
+    mode = jnp.asarray(modes[rng.integers(0, len(modes), size=B)], jnp.int32)
+    q = edges.q_A + 0.15 * jnp.asarray(rng.normal(size=edges.q_A.shape))
+    t = edges.dT * jnp.asarray(rng.uniform(0, 1, size=B))
+
+    @jax.jit
+    def both(params, mode, q, t):
+        inst = jax.vmap(lambda e, m, q, t: R.velocity_field(model, params, e, m, q, t)[1])(
+            edges, mode, q, t
+        )
+        one = lambda m, q, i: R.geometric_checks(model, params, m, q, i, False)  # noqa: E731
+        return R.geometric_checks_batch(model, params, mode, q, inst), jax.vmap(one)(mode, q, inst)
+
+    # tolerances at which every check fails at some of these lanes and passes at others
+    loose = replace(params, gap_tol=f64(0.03), rank_tol=f64(0.05), clearance=f64(0.01))
+    got, want = _np(both(loose, mode, q, t))
+    split = 0
+    for name, g, w in zip(got._fields, got, want, strict=True):
+        assert g.shape == (B,), name
+        np.testing.assert_array_equal(g, w, err_msg=name)
+        split += 0 < w.sum() < B
+    assert split == 5, [int(w.sum()) for w in want]
+    for p in (params, replace(params, clearance=f64(0.0), plate_margin=f64(-1.0))):
+        got, want = _np(both(p, mode, q, t))
+        for name, g, w in zip(got._fields, got, want, strict=True):
+            np.testing.assert_array_equal(g, w, err_msg=name)
