@@ -28,6 +28,7 @@ __all__ = [
     "minor",
     "norm",
     "spd_inverse",
+    "spd_solve",
     "transpose",
 ]
 
@@ -155,3 +156,18 @@ def lambda_min_lower(a: jax.Array) -> jax.Array:
     eye = jnp.eye(m, dtype=a.dtype).reshape(m, m, *(1,) * (a.ndim - 2))
     bound = lambda_max_bound(jnp.where(ok, inv, eye))
     return jnp.where(ok & (bound > 0), 1.0 / jnp.where(bound > 0, bound, 1.0), 0.0)
+
+
+def spd_solve(a: jax.Array, b: jax.Array) -> jax.Array:
+    """``x = a^-1 b`` per lane for symmetric positive definite a (m, m, B), b (m, k, B) ->
+    (m, k, B): :func:`jaxmanip.linalg.spd_solve`'s Gauss-Jordan elimination on ``[a | b]``
+    (no pivoting, NaN in the lanes where a pivot is not positive), with one reciprocal per
+    pivot and lane in place of its divisions (equal to rounding)."""
+    m = a.shape[0]
+    M = jnp.concatenate([a, b], axis=1)
+    rows = jnp.arange(m).reshape(m, 1, *(1,) * (a.ndim - 2))
+    for k in range(m):
+        p = M[k, k]
+        r = M[k] * (1 / jnp.where(p > 0, p, jnp.nan))
+        M = jnp.where(rows == k, r[None], M - M[:, k][:, None] * r[None])
+    return M[:, m:]

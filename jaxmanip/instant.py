@@ -26,7 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import batch_minor, dynamics, ellipsoid, friction
+from . import batch_minor as bm
+from . import dynamics, ellipsoid, friction
 from ._pytree import pytree_dataclass, static
 from .collision import plate_distances
 from .contact import (
@@ -211,13 +212,35 @@ def velocity_field(
     Jitted at its own boundary (inlined when called from jitted code); one instant and one
     mode: :func:`integrate_and_check` vmaps it over instances.
     """
+    task, inst = _field_task(model, params, edge, mode, q, t, xi, target)
+    return _field_solve(task), inst
+
+
+class _FieldTask(NamedTuple):
+    """What :func:`velocity_field`'s linear algebra reads at one instant (n = 3F rows, J
+    joints): A (n, J) the active rows of J_A; mask (n,) 1.0 on them; b (n,) their right-hand
+    side (``G_A^T V_O`` with the Baumgarte feedback; rows of inactive contacts as they are);
+    J_uv (2F, J) and s2 (2F,) 1.0 on the sliding fingers' rows; uv_rate (2F,) the re-centring's
+    wanted rate of uv less its feed-forward, ``-k(t) (uv - target) - duv_dt``; damping ()."""
+
+    A: jnp.ndarray
+    mask: jnp.ndarray
+    b: jnp.ndarray
+    J_uv: jnp.ndarray
+    s2: jnp.ndarray
+    uv_rate: jnp.ndarray
+    damping: jnp.ndarray
+
+
+def _field_task(model, params, edge: Edge, mode, q, t, xi, target) -> tuple[_FieldTask, Instant]:
+    """:func:`velocity_field`'s kinematics at one instant: (:class:`_FieldTask`,
+    :class:`Instant`)."""
     X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT, xi)
     cs = contact_state(model, params.radii, q, X.pos, X.rot)
     G = grasp_map(cs.point, cs.frame, X.pos)
     J = hand_jacobian(model, cs)
     dt = q.dtype
-    n = G.shape[1]
-    F = n // 3
+    F = G.shape[1] // 3
     mask = row_mask(mode).astype(dt)
     V = jnp.concatenate([X.vel, X.omega])
     normal_rows = jnp.tile(jnp.array([0.0, 0.0, 1.0], dt), F)
@@ -226,28 +249,83 @@ def velocity_field(
     # Baumgarte feedback on the normal rows keeps the contacts at the position level; scaled by
     # the speed profile so the hand is at rest at both ends of the edge, as the object is
     b = G.T @ V + params.baumgarte * profile * normal_rows * jnp.repeat(cs.gap, 3)
-    A = J * mask[:, None]
-    eye_n = jnp.eye(n, dtype=dt)
-    K = A @ A.T + jnp.diag(1.0 - mask) + 1e-12 * eye_n
-    Kinv_bA = spd_solve(K, jnp.concatenate([(mask * b)[:, None], A], axis=1))  # K^-1 [mask b|A]
-    AtKinv_bA = A.T @ Kinv_bA  # one product for both: A^T K^-1 [mask b | A]
-    qd0 = AtKinv_bA[:, 0]
-    P = jnp.eye(q.shape[0], dtype=dt) - AtKinv_bA[:, 1:]  # null-space projector
     # secondary task, sliding fingers only: move the contact on the plate toward its centre
-    # (or its slip target), d(uv)/dt = -k(t) (uv - target), with the exact plate-coordinate kinematics (the contact also moves
-    # across the plate as the object turns relative to it: feed that forward)
+    # (or its slip target), d(uv)/dt = -k(t) (uv - target), with the exact plate-coordinate
+    # kinematics (the contact also moves across the plate as the object turns relative to it:
+    # feed that forward); (2F, J) and (2F,), in closed form from the kinematics at hand
     sliding = (jnp.asarray(mode) == SLIDING).astype(dt)
     s2 = jnp.repeat(sliding, 2)
-
-    # (2F, J) and (2F,), in closed form from the kinematics at hand (contact.py)
     J_uv, duv_dt = plate_coordinate_rates(model, params.radii, cs, X.pos, X.rot, X.vel, X.omega)
     gain = params.recentre_gain * profile
     uv = cs.uv if target is None else cs.uv - target
-    b2 = s2 * (-gain * uv.reshape(-1) - duv_dt - J_uv @ qd0)
-    JN = (J_uv * s2[:, None]) @ P
-    K2 = JN @ JN.T + params.recentre_damping * jnp.eye(2 * F, dtype=dt)
-    qd = qd0 + JN.T @ spd_solve(K2, b2)
-    return qd, Instant(cs=cs, G=G, J=J, X=X)
+    task = _FieldTask(
+        A=J * mask[:, None], mask=mask, b=b, J_uv=J_uv, s2=s2,
+        uv_rate=-gain * uv.reshape(-1) - duv_dt, damping=params.recentre_damping,
+    )  # fmt: skip
+    return task, Instant(cs=cs, G=G, J=J, X=X)
+
+
+def _field_solve(task: _FieldTask) -> jnp.ndarray:
+    """qd (J,) of one instant from its :class:`_FieldTask`: the minimum-norm solution of the
+    active rows, ``qd0 = A^T K^-1 (mask b)`` with ``K = A A^T + diag(1 - mask)`` (+ 1e-12 I),
+    plus the re-centring in the null space ``P = I - A^T K^-1 A``: ``qd = qd0 + JN^T
+    (JN JN^T + damping I)^-1 s2 (uv_rate - J_uv qd0)``, ``JN = diag(s2) J_uv P``."""
+    A, mask = task.A, task.mask
+    dt = A.dtype
+    n = A.shape[0]
+    eye_n = jnp.eye(n, dtype=dt)
+    K = A @ A.T + jnp.diag(1.0 - mask) + 1e-12 * eye_n
+    Kinv_bA = spd_solve(K, jnp.concatenate([(mask * task.b)[:, None], A], axis=1))
+    AtKinv_bA = A.T @ Kinv_bA  # one product for both: A^T K^-1 [mask b | A]
+    qd0 = AtKinv_bA[:, 0]
+    P = jnp.eye(A.shape[1], dtype=dt) - AtKinv_bA[:, 1:]  # null-space projector
+    b2 = task.s2 * (task.uv_rate - task.J_uv @ qd0)
+    JN = (task.J_uv * task.s2[:, None]) @ P
+    K2 = JN @ JN.T + task.damping * jnp.eye(JN.shape[0], dtype=dt)
+    return qd0 + JN.T @ spd_solve(K2, b2)
+
+
+def _field_solve_batch(task: _FieldTask) -> jnp.ndarray:
+    """:func:`_field_solve` of a batch, every field of ``task`` with a leading batch axis B ->
+    qd (B, J), lane by lane the same operations (summed in another order, the pivots' divisions
+    as one reciprocal each: equal to rounding), in the batch-minor layout
+    (:mod:`jaxmanip.batch_minor`): under ``vmap`` XLA:CPU ran each of the field's small products
+    (9x9x9, 9x9x10, 6x9x9) as a batched dot at about 1 GFLOP/s and the eliminations with an
+    innermost axis of 10 (issue 24)."""
+    A = bm.minor(task.A)  # (n, J, B)
+    mask = bm.minor(task.mask)  # (n, B)
+    n, nq = A.shape[:2]
+    dt = A.dtype
+    eye_n = jnp.eye(n, dtype=dt)[:, :, None]
+    K = bm.matmul(A, bm.transpose(A)) + eye_n * (1.0 - mask)[None] + 1e-12 * eye_n
+    rhs = jnp.concatenate([(mask * bm.minor(task.b))[:, None], A], axis=1)  # (n, 1 + J, B)
+    AtKinv_bA = bm.matmul(bm.transpose(A), bm.spd_solve(K, rhs))  # (J, 1 + J, B)
+    qd0 = AtKinv_bA[:, 0]
+    P = jnp.eye(nq, dtype=dt)[:, :, None] - AtKinv_bA[:, 1:]
+    J_uv, s2 = bm.minor(task.J_uv), bm.minor(task.s2)  # (2F, J, B), (2F, B)
+    b2 = s2 * (bm.minor(task.uv_rate) - bm.matvec(J_uv, qd0))
+    JN = bm.matmul(J_uv * s2[:, None], P)  # (2F, J, B)
+    m = JN.shape[0]
+    K2 = bm.matmul(JN, bm.transpose(JN)) + jnp.eye(m, dtype=dt)[:, :, None] * task.damping
+    x = bm.spd_solve(K2, b2[:, None])[:, 0]  # (2F, B)
+    return bm.major(qd0 + bm.matvec(bm.transpose(JN), x))
+
+
+def velocity_field_batch(
+    model: HandModel, params: LocalPlannerParams, edge: Edge, mode, q, t, xi, target=None
+) -> tuple[jnp.ndarray, Instant]:
+    """:func:`velocity_field` of a batch: edge, mode (B, F), q (B, J), t (B,), xi (B, 3) and
+    target (B, F, 2) or None with a leading batch axis B -> (qd (B, J), :class:`Instant` (B,
+    ...)). The kinematics vmapped, the linear algebra batch-minor (:func:`_field_solve_batch`):
+    lane by lane ``velocity_field``'s answer to rounding. Traceable, not jitted here (REACHABLE's
+    integration calls it)."""
+    if target is None:
+        f = lambda e, m, q, t, xi: _field_task(model, params, e, m, q, t, xi, None)  # noqa: E731
+        task, inst = jax.vmap(f)(edge, mode, q, t, xi)
+    else:
+        g = lambda e, m, q, t, xi, y: _field_task(model, params, e, m, q, t, xi, y)  # noqa: E731
+        task, inst = jax.vmap(g)(edge, mode, q, t, xi, target)
+    return _field_solve_batch(task), inst
 
 
 @jax.jit
@@ -336,11 +414,11 @@ def _clearance_batch(params: LocalPlannerParams, link_R, link_p, pos, rot):
     fingers apart) of B steps, batch-minor: link_R (B, J, 3, 3), link_p (B, J, 3), the object's
     pos (B, 3) and rot (B, 3, 3) -> (B,) bool."""
     links = np.asarray(params.body_link)
-    R = batch_minor.minor(link_R)[links]  # (P, 3, 3, B)
-    pts = batch_minor.minor(link_p)[links] + jnp.sum(R * params.body_points[:, None, :, None], 2)
+    R = bm.minor(link_R)[links]  # (P, 3, 3, B)
+    pts = bm.minor(link_p)[links] + jnp.sum(R * params.body_points[:, None, :, None], 2)
     obj = np.asarray(params.object_points)
-    d = pts[obj] - batch_minor.minor(pos)[None]  # (O, 3, B) in {U}
-    local = jnp.sum(batch_minor.minor(rot)[None] * d[:, :, None], axis=1)  # R^T d, (O, 3, B)
+    d = pts[obj] - bm.minor(pos)[None]  # (O, 3, B) in {U}
+    local = jnp.sum(bm.minor(rot)[None] * d[:, :, None], axis=1)  # R^T d, (O, 3, B)
     lvl = jnp.sqrt(jnp.sum(jnp.square(local / params.radii[None, :, None]), axis=1))
     clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii), axis=0)
     pairs = np.asarray(params.finger_pairs).reshape(-1, 2)

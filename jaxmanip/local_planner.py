@@ -70,6 +70,7 @@ from .instant import joint_velocity as joint_velocity
 from .instant import sample_accelerations as sample_accelerations
 from .instant import step_verdict as step_verdict
 from .instant import velocity_field as velocity_field
+from .instant import velocity_field_batch as velocity_field_batch
 
 
 @pytree_dataclass
@@ -346,11 +347,9 @@ def integrate_chunk(model, params: LocalPlannerParams, b: Instances, q, i0) -> I
     from sample i0 () int32 at q (B, J) to i0 + C, a scan over the C samples, keeping qd =
     v(q, t) and the kinematics at every sample."""
     e, h, dt = b.edge, b.h, b.edge.q_A.dtype
-    if b.target is None:  # the plate centres: the program of one target
-        vel = jax.vmap(lambda e, m, q, t, xi: velocity_field(model, params, e, m, q, t, xi))
-    else:
-        field = jax.vmap(lambda e, m, q, t, xi, g: velocity_field(model, params, e, m, q, t, xi, g))
-        vel = lambda e, m, q, t, xi: field(e, m, q, t, xi, b.target)  # noqa: E731
+
+    def vel(e, m, q, t, xi):  # target None: the plate centres, the program of one target
+        return velocity_field_batch(model, params, e, m, q, t, xi, b.target)
 
     def step(q, i):
         t = e.dT * (i.astype(dt) / b.denom)  # (B,): edge_times' t[i]

@@ -129,3 +129,25 @@ def test_batch_minor_bounds(seed, n, cond):
         ev = np.linalg.eigvalsh(A[i])
         assert ev.min() / n ** (1 / 32) * (1 - 1e-9) <= lmin[i] <= ev.min() * (1 + 1e-9)
         assert ev.max() * (1 - 1e-12) <= lmax[i] <= ev.max() * n ** (1 / 32) * (1 + 1e-12)
+
+
+@given(st.integers(0, 10_000), st.sampled_from((1, 6, 9)), st.integers(1, 10), st.floats(1.0, 1e6))
+def test_batch_minor_spd_solve(seed, n, m, cond):
+    """``batch_minor.spd_solve`` lane by lane against numpy's LU solve, for m right-hand sides,
+    with a lane that is not positive definite among them: NaN there, the others unaffected."""
+    rng = np.random.default_rng(seed)
+    A = np.stack([_spd(seed + i, n, c)[0] for i, c in enumerate(rng.uniform(1, cond, size=4))])
+    A[2] = -A[2]
+    b = rng.normal(size=(4, n, m))
+    x = np.asarray(_spd_solve_minor(jnp.asarray(A), jnp.asarray(b)))
+    assert x.shape == b.shape
+    assert np.all(np.isnan(x[2]))
+    for i in (0, 1, 3):
+        want = np.linalg.solve(A[i], b[i])
+        np.testing.assert_allclose(x[i], want, rtol=1e-6 * cond, atol=1e-9 * cond)
+
+
+@jax.jit
+def _spd_solve_minor(A, b):
+    """batch_minor.spd_solve of A (B, n, n), b (B, n, m), batch-major in and out."""
+    return batch_minor.major(batch_minor.spd_solve(batch_minor.minor(A), batch_minor.minor(b)))

@@ -961,3 +961,39 @@ def test_geometric_checks_batch_equals_vmap(S):
         got, want = _np(both(p, mode, q, t))
         for name, g, w in zip(got._fields, got, want, strict=True):
             np.testing.assert_array_equal(g, w, err_msg=name)
+
+
+@pytest.mark.parametrize("targets", [False, True])
+def test_velocity_field_batch_equals_vmap(S, targets):
+    """REACHABLE's batched velocity field (the kinematics vmapped, the linear algebra
+    batch-minor) gives, lane by lane, ``velocity_field``'s qd and kinematics to rounding: 64
+    random states around the main edges' grasps, every mode, at random times, with the plate
+    centres or random slip targets as the re-centring's goal."""
+    model, params = S["model"], S["params"]
+    modes = np.asarray(params.modes)
+    rng = np.random.default_rng(11 + targets)
+    B = 64
+    edges = jax.tree.map(lambda a: jnp.asarray(a[rng.integers(0, E, size=B)]), S["main_edges"])
+    mode = jnp.asarray(modes[rng.integers(0, len(modes), size=B)], jnp.int32)
+    q = edges.q_A + 0.1 * jnp.asarray(rng.normal(size=edges.q_A.shape))
+    t = edges.dT * jnp.asarray(rng.uniform(0, 1, size=B))
+    xi = jax.vmap(geometry.edge_rotation)(edges.R_A, edges.R_B)
+    F = mode.shape[1]
+    target = jnp.asarray(rng.uniform(-0.01, 0.01, size=(B, F, 2))) if targets else None
+
+    @jax.jit
+    def both(mode, q, t, target):
+        one = lambda e, m, q, t, xi, g: R.velocity_field(model, params, e, m, q, t, xi, g)  # noqa: E731
+        axes = (0, 0, 0, 0, 0, None if target is None else 0)
+        want = jax.vmap(one, in_axes=axes)(edges, mode, q, t, xi, target)
+        return R.velocity_field_batch(model, params, edges, mode, q, t, xi, target), want
+
+    (qd, inst), (qd_ref, inst_ref) = _np(both(mode, q, t, target))
+    assert qd.shape == (B, q.shape[1])
+    scale = np.max(np.abs(qd_ref), axis=1, keepdims=True)
+    # two summation orders of a few 9x9 eliminations (condition ~1e3): far below 1e-10
+    np.testing.assert_array_less(np.abs(qd - qd_ref), np.broadcast_to(1e-10 * scale, qd.shape))
+    for a, b in zip(jax.tree.leaves(inst), jax.tree.leaves(inst_ref), strict=True):
+        np.testing.assert_array_equal(a, b)  # the same vmapped kinematics
+    assert np.mean(scale > 1e-6) > 0.9  # the hand moves (t = 0 or dT alone would be at rest)
+    assert np.any(np.asarray(mode) == 1) and np.any(np.asarray(mode) == 0)
