@@ -14,7 +14,7 @@ stages it is made of), as its own jitted program on the inputs the real call giv
   real call); the verdicts, first failing steps, reasons and costs of its last state
   (``instance_result``) are checked against ``reachable()``'s, and only the chunks the real
   while loop runs (while any instance is alive) are used;
-- velocity field: ``velocity_field`` vmapped over the B = E N (edge, mode) instances, in a
+- velocity field: ``velocity_field_batch`` over the B = E N (edge, mode) instances, in a
   ``lax.scan`` over the samples, twice per sample (at q and at the midpoint), as
   ``integrate_chunk`` calls it;
 - integration: ``integrate_chunk`` (the velocity field included), chunk by chunk from each
@@ -80,7 +80,7 @@ from jaxmanip.local_planner import (  # noqa: E402
     instances,
     integrate_chunk,
     reachable,
-    velocity_field,
+    velocity_field_batch,
 )
 from jaxmanip.params import params_from_config  # noqa: E402
 
@@ -124,8 +124,11 @@ capture_jit = jax.jit(capture)
 
 
 def st_velocity(model, params, b, q_s, qm_s, t_s, tm_s):
-    """The velocity field at every sample (S, B, ...) and its midpoint, in a scan."""
-    vel = jax.vmap(lambda e, m, q, t, xi: velocity_field(model, params, e, m, q, t, xi))
+    """The velocity field at every sample (S, B, ...) and its midpoint, in a scan, as
+    ``integrate_chunk`` calls it (``velocity_field_batch``)."""
+
+    def vel(e, m, q, t, xi):
+        return velocity_field_batch(model, params, e, m, q, t, xi)
 
     def step(_, x):
         q, qm, t, tm = x
