@@ -319,12 +319,9 @@ def velocity_field_batch(
     ...)). The kinematics vmapped, the linear algebra batch-minor (:func:`_field_solve_batch`):
     lane by lane ``velocity_field``'s answer to rounding. Traceable, not jitted here (REACHABLE's
     integration calls it)."""
-    if target is None:
-        f = lambda e, m, q, t, xi: _field_task(model, params, e, m, q, t, xi, None)  # noqa: E731
-        task, inst = jax.vmap(f)(edge, mode, q, t, xi)
-    else:
-        g = lambda e, m, q, t, xi, y: _field_task(model, params, e, m, q, t, xi, y)  # noqa: E731
-        task, inst = jax.vmap(g)(edge, mode, q, t, xi, target)
+    task, inst = jax.vmap(  # a target of None has no leaves: vmap passes it through
+        lambda e, m, q, t, xi, y: _field_task(model, params, e, m, q, t, xi, y)
+    )(edge, mode, q, t, xi, target)
     return _field_solve_batch(task), inst
 
 
