@@ -3,7 +3,8 @@
     python bench/bench_profile.py --quick   # E = 1
     python bench/bench_profile.py           # E = 1, 64
 
-One compiled ``reachable()`` call (``bench_reachable.make_edges``' edges), warmed up, timed,
+One compiled ``reachable()`` call (``bench_reachable.make_edges``' edges, subgoals within
+``--angle`` deg as bench_reachable's, default 45), warmed up, timed,
 then run once under ``jax.profiler.trace(..., create_perfetto_trace=True)``. From the trace's
 events, each kernel's own time (its duration less that of the events inside it, per thread),
 summed by kernel (an instruction of the optimized HLO) and mapped to its ``op_name`` (the jax
@@ -12,8 +13,10 @@ order): ``solve_forces_batch)/vmap`` the force solve's setup and answer (vmapped
 ``solve_forces_batch`` its ADMM loop, ``inverse_dynamics`` / ``object_wrench`` the solve's
 inputs, ``hand_jacobian`` / ``forward_kinematics`` / ``contact_state`` / ``grasp_map`` /
 ``plate_coordinate_rates`` / ``edge_trajectory`` the kinematics (velocity field and checks),
-the rest "other" (the field's and the checks' batch-minor algebra, bookkeeping), with kernels
-that carry no op_name (copies, the runtime's own events) apart.
+then the chunk's stage the kernel is in (the named scopes ``integrate``, ``geometric_checks``,
+``force_problems``, ``verdicts``, ``window``, ``advance``, ``gather`` of
+:func:`jaxmanip.local_planner.chunk_verdicts`), the rest "other", with kernels that carry no
+op_name (copies, the runtime's own events) apart.
 
 The profiler adds a cost per kernel (at E = 1 it triples the call); compare the parts' shares,
 not their sum with the call's time.
@@ -23,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import gzip
 import json
 import re
@@ -51,6 +55,15 @@ PARTS = (
     ("grasp_map", "kinematics: grasp map"),
     ("plate_coordinate_rates", "kinematics: plate-coordinate rates"),
     ("edge_trajectory", "kinematics: object trajectory"),
+    # the chunk's stages (jax.named_scope in local_planner.chunk_verdicts / grouped_chunk), what
+    # the kinematics and the solve above leave of each
+    ("/integrate/", "velocity field: batch-minor algebra, midpoint steps"),
+    ("/geometric_checks/", "geometric checks: batch-minor algebra, plate distances"),
+    ("/force_problems/", "force problems: the rest (vmapped)"),
+    ("/verdicts/", "step verdicts (vmapped)"),
+    ("/window/", "window: qdd, the steps' batch"),
+    ("/advance/", "advance: state, buffers, scatter"),
+    ("/gather/", "gather: a group's instances"),
 )
 _RUNTIME = ("ThunkExecutor", "block_until_ready", "stop_trace", "start_trace", "$")
 _INSTR = re.compile(r"^\s*(?:ROOT )?%?([\w.\-]+) = [^\n]*?op_name=\"([^\"]*)\"", re.M)
@@ -91,7 +104,7 @@ def part_of(name: str, op_name: str | None) -> str:
     for key, label in PARTS:
         if key in op_name:
             return label
-    return "other (batch-minor checks and field algebra, bookkeeping)"
+    return "other (outside the stages: the chunk loop, the answer)"
 
 
 def profile(model, params, edges, top: int) -> dict:
@@ -131,6 +144,12 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="E = 1 only")
     ap.add_argument("--sizes", default=None, help="comma-separated E (default 1,64)")
     ap.add_argument("--top", type=int, default=12, help="kernels listed per E")
+    ap.add_argument(
+        "--angle",
+        type=float,
+        default=45.0,
+        help="subgoal rotations within +-deg (bench_reachable's)",
+    )
     ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
     args = ap.parse_args(argv)
     mode = "quick" if args.quick else "full"
@@ -140,6 +159,9 @@ def main(argv=None):
     info = C.machine("float64")
     print(C.machine_line(info, mode), flush=True)
     cfg = load_config()
+    cfg = dataclasses.replace(
+        cfg, planner=dataclasses.replace(cfg.planner, angle_range_deg=args.angle)
+    )
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     edges_all = make_edges(cfg, model, max(sizes))
@@ -151,7 +173,7 @@ def main(argv=None):
         print(f"E={E}: call {row['call_s'] * 1e3:.1f} ms; " + ", ".join(
             f"{p['part']} {100 * p['share']:.0f} %" for p in row["parts"][:5]), flush=True)  # fmt: skip
     info["load_after"] = [round(x, 2) for x in C.load_average()]
-    out = dict(mode=mode, machine=info, rows=rows)
+    out = dict(mode=mode, machine=info, angle_deg=args.angle, rows=rows)
     C.publish("bench_profile", out, render, write_md=not args.no_md)
     return out
 
@@ -161,6 +183,7 @@ def render(o) -> str:
         "## One REACHABLE call, kernel by kernel (`bench/bench_profile.py`, issue 24)",
         "",
         C.machine_line(o["machine"], o["mode"]),
+        f"Edges as bench_reachable's (subgoals within +-{o.get('angle_deg', 180):g} deg). "
         "Kernels' own times in one profiled call (`jax.profiler`), by part (the op_name's first "
         "match, see the script); the profiler's cost per kernel inflates small calls.",
         "",

@@ -455,15 +455,22 @@ def chunk_verdicts(model: HandModel, params: LocalPlannerParams, b: Instances, s
     (:func:`jaxmanip.friction_batch.solve_forces_batch`: each lane stops once its verdict is
     decided) and verdicts -> (:class:`IntegratedChunk`, :class:`ChunkWindow`, :class:`StepVerdict`
     (B, C, ...), :class:`ChunkTrace`). Reads of s all but its buffers."""
-    c = integrate_chunk(model, params, b, s.q, s.k * params.chunk)
-    w = chunk_window(params, s, c, b)
-    read = (s.alive[:, None] & w.valid[None]).reshape(-1)  # valid samples of live instances
-    geo = batch_geometric_checks(model, params, w.steps, read)
-    needed = solves_needed(s.alive, w, geo).reshape(-1)
-    problem, active = batch_force_problems(model, params, w.steps, needed, geo)
+    # each stage in a named scope of its own (the op_names of its kernels name it: what
+    # bench/bench_profile.py sums by); the scopes are metadata, the program is the same
+    with jax.named_scope("integrate"):
+        c = integrate_chunk(model, params, b, s.q, s.k * params.chunk)
+    with jax.named_scope("window"):
+        w = chunk_window(params, s, c, b)
+        read = (s.alive[:, None] & w.valid[None]).reshape(-1)  # valid samples of live ones
+    with jax.named_scope("geometric_checks"):
+        geo = batch_geometric_checks(model, params, w.steps, read)
+        needed = solves_needed(s.alive, w, geo).reshape(-1)
+    with jax.named_scope("force_problems"):
+        problem, active = batch_force_problems(model, params, w.steps, needed, geo)
     sol = friction_batch.solve_forces_batch(*problem, params.solver, active)
-    v = batch_step_verdicts(model, params, w.steps, geo, sol)
-    v = jax.tree.map(lambda a: a.reshape(-1, params.chunk, *a.shape[1:]), v)  # (B, C, ...)
+    with jax.named_scope("verdicts"):
+        v = batch_step_verdicts(model, params, w.steps, geo, sol)
+        v = jax.tree.map(lambda a: a.reshape(-1, params.chunk, *a.shape[1:]), v)  # (B, C, ...)
     trace = ChunkTrace(s.alive, _replace(c, inst=None), w, read, geo, needed, problem, active)
     return c, w, v, trace
 
@@ -473,7 +480,8 @@ def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: Ch
     (:func:`chunk_verdicts`, then :func:`advance`) -> (:class:`ChunkLoopState`,
     :class:`ChunkTrace`)."""
     c, w, v, trace = chunk_verdicts(model, params, b, s)
-    return advance(s, c, w, v), trace
+    with jax.named_scope("advance"):
+        return advance(s, c, w, v), trace
 
 
 def group_size(B: int) -> int:
@@ -498,34 +506,36 @@ def grouped_chunk(model, params: LocalPlannerParams, b: Instances, s: ChunkLoopS
     cols = s.k * params.chunk + jnp.arange(params.chunk, dtype=jnp.int32)
 
     def one(g, carry):
-        start = jnp.minimum(g * cap, B - cap)
-        idx = jax.lax.dynamic_slice(order, (start,), (cap,))
-        # a group that overlaps the one before (the last, clamped) runs those again masked
-        todo = s.alive[idx] & (start + jnp.arange(cap) >= g * cap)
-        at = lambda a: a[idx]  # noqa: E731
-        sub_b = Instances(
-            edge=jax.tree.map(at, b.edge), mode=at(b.mode), denom=b.denom, h=at(b.h),
-            xi=at(b.xi), target=None if b.target is None else at(b.target),
-        )  # fmt: skip
-        sub_s = ChunkLoopState(
-            k=s.k, alive=todo, first_fail=at(s.first_fail), reason=at(s.reason), q=at(s.q),
-            q_prev=at(s.q_prev), qd_prev=at(s.qd_prev),
-            inst_prev=jax.tree.map(at, s.inst_prev), buf=None,
-        )  # fmt: skip
+        with jax.named_scope("gather"):
+            start = jnp.minimum(g * cap, B - cap)
+            idx = jax.lax.dynamic_slice(order, (start,), (cap,))
+            # a group that overlaps the one before (the last, clamped) runs those again masked
+            todo = s.alive[idx] & (start + jnp.arange(cap) >= g * cap)
+            at = lambda a: a[idx]  # noqa: E731
+            sub_b = Instances(
+                edge=jax.tree.map(at, b.edge), mode=at(b.mode), denom=b.denom, h=at(b.h),
+                xi=at(b.xi), target=None if b.target is None else at(b.target),
+            )  # fmt: skip
+            sub_s = ChunkLoopState(
+                k=s.k, alive=todo, first_fail=at(s.first_fail), reason=at(s.reason), q=at(s.q),
+                q_prev=at(s.q_prev), qd_prev=at(s.qd_prev),
+                inst_prev=jax.tree.map(at, s.inst_prev), buf=None,
+            )  # fmt: skip
         c, w, v, _ = chunk_verdicts(model, params, sub_b, sub_s)
-        nxt = next_state(sub_s, c, w, v)
-        rows = jnp.where(todo, idx, B)  # out of range: dropped
-        state, buf = carry
-        put = lambda a, x: a.at[rows].set(x, mode="drop")  # noqa: E731
-        fields = dict(
-            alive=put(state.alive, nxt.alive), first_fail=put(state.first_fail, nxt.first_fail),
-            reason=put(state.reason, nxt.reason), q=put(state.q, nxt.q),
-            q_prev=put(state.q_prev, nxt.q_prev), qd_prev=put(state.qd_prev, nxt.qd_prev),
-            inst_prev=jax.tree.map(put, state.inst_prev, nxt.inst_prev),
-        )  # fmt: skip
-        window = window_samples(w, v)
-        put2 = lambda a, x: a.at[rows[:, None], cols[None, :]].set(x, mode="drop")  # noqa: E731
-        return _replace(state, **fields), jax.tree.map(put2, buf, window)
+        with jax.named_scope("advance"):
+            nxt = next_state(sub_s, c, w, v)
+            rows = jnp.where(todo, idx, B)  # out of range: dropped
+            state, buf = carry
+            put = lambda a, x: a.at[rows].set(x, mode="drop")  # noqa: E731
+            fields = dict(
+                alive=put(state.alive, nxt.alive), first_fail=put(state.first_fail, nxt.first_fail),
+                reason=put(state.reason, nxt.reason), q=put(state.q, nxt.q),
+                q_prev=put(state.q_prev, nxt.q_prev), qd_prev=put(state.qd_prev, nxt.qd_prev),
+                inst_prev=jax.tree.map(put, state.inst_prev, nxt.inst_prev),
+            )  # fmt: skip
+            window = window_samples(w, v)
+            put2 = lambda a, x: a.at[rows[:, None], cols[None, :]].set(x, mode="drop")  # noqa: E731
+            return _replace(state, **fields), jax.tree.map(put2, buf, window)
 
     groups = (live_count + cap - 1) // cap
     state, buf = jax.lax.fori_loop(0, groups, one, (_replace(s, buf=None), s.buf))
