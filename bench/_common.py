@@ -97,6 +97,7 @@ def machine(dtype: str) -> dict:
         jax=jax.__version__,
         devices=len(jax.devices()),
         backend=jax.default_backend(),
+        device_kind=jax.devices()[0].device_kind,  # "cpu", or the accelerator's name
         dtype=dtype,
         python=platform.python_version(),
         date=_dt.datetime.now().astimezone().strftime("%Y-%m-%d %H:%M %Z"),
@@ -205,9 +206,11 @@ def machine_line(m: dict, mode: str) -> str:
         else ""
     )
     busy_text = f"{busy} cores busy with other work just before; " if busy is not None else ""
+    kind = m.get("device_kind")
+    backend = m["backend"] if kind in (None, "cpu") else f"{m['backend']}: {kind}"
     return (
         f"Mode `{mode}`; {m['cpu']}, {m['cores']} cores, {m['devices']} jax device(s) "
-        f"({m['backend']}), jax {m['jax']}, {m['dtype']}, {m['date']}, commit "
+        f"({backend}), jax {m['jax']}, {m['dtype']}, {m['date']}, commit "
         f"{m.get('commit', '?')}; {busy_text}load average "
         f"{load} before, {after} after (this run's own included)"
         + (f"; XLA_FLAGS `{m['xla_flags']}`" if m.get("xla_flags") else "")
