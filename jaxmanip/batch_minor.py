@@ -122,40 +122,58 @@ def _spd_inverse_or_nan(a: jax.Array) -> jax.Array:
     return a
 
 
+def _squarings(a: jax.Array, squarings: int) -> tuple[jax.Array, jax.Array]:
+    """``(log_bound, t0)`` per lane for (m, m, B) a: ``log_bound = sum_j 2^-j log t_j`` over
+    the norms ``t_j = |b_j|_F`` of ``b_0 = a``, ``b_{j+1} = (b_j / t_j)^2`` (a zero norm taken
+    as 1), j = 0 .. squarings, and ``t0 = |a|_F``.
+
+    Every norm, the first included, is taken inside the ``fori_loop``, whose operand XLA:CPU
+    materialises once: read by kernels outside the loop, ``a`` (an inverse's last pivots) was
+    recomputed in each of them (the norm, a finiteness check and the first normalisation; 3
+    kernels of ~0.2 us a lane at 576 lanes, issue 24)."""
+
+    def norm_f(b):
+        t = jnp.sqrt(jnp.sum(b * b, axis=(0, 1)))
+        return t, jnp.where(t > 0, t, jnp.ones_like(t))
+
+    def square(j, carry):
+        b, log_bound, w, t0 = carry
+        t, t_safe = norm_f(b)
+        x = b * (1 / t_safe)
+        return matmul(x, x), log_bound + jnp.log(t_safe) * w, 0.5 * w, jnp.where(j == 0, t, t0)
+
+    zero = jnp.zeros(a.shape[2:], a.dtype)
+    init = (a, zero, jnp.asarray(1.0, a.dtype), zero)
+    b, log_bound, w, t0 = jax.lax.fori_loop(0, squarings, square, init)
+    _, t_safe = norm_f(b)
+    if squarings == 0:
+        t0 = norm_f(a)[0]
+    return log_bound + jnp.log(t_safe) * w, t0
+
+
 def lambda_max_bound(a: jax.Array, squarings: int = 4) -> jax.Array:
     """:func:`jaxmanip.linalg.lambda_max_bound` per lane: an upper bound on the largest
     eigenvalue of a symmetric PSD matrix, (m, m, B) -> (B,), from ``squarings`` normalised
-    squarings (``lambda_max(a) <= |a^(2^k)|_F^(1/2^k) <= m^(1/2^(k+1)) lambda_max(a)``).
-
-    The squarings run in a ``fori_loop``: its operand is materialised once, where XLA:CPU
-    would otherwise fuse the producer of ``a`` (an inverse's last pivot) into every term of
-    the first product (issue 24: 2.5x slower)."""
-    t0 = jnp.sqrt(jnp.sum(a * a, axis=(0, 1)))
-    t0_safe = jnp.where(t0 > 0, t0, jnp.ones_like(t0))
-
-    def square(_, carry):
-        b, log_bound, w = carry
-        b = matmul(b, b)
-        tj = jnp.sqrt(jnp.sum(b * b, axis=(0, 1)))
-        tj_safe = jnp.where(tj > 0, tj, jnp.ones_like(tj))
-        return b * (1 / tj_safe), log_bound + jnp.log(tj_safe) * w, 0.5 * w
-
-    init = (a * (1 / t0_safe), jnp.log(t0_safe), jnp.asarray(0.5, a.dtype))
-    _, log_bound, _ = jax.lax.fori_loop(0, squarings, square, init)
+    squarings (``lambda_max(a) <= |a^(2^k)|_F^(1/2^k) <= m^(1/2^(k+1)) lambda_max(a)``); the
+    squarings and every norm in one ``fori_loop`` (:func:`_squarings`)."""
+    log_bound, t0 = _squarings(a, squarings)
     return jnp.where(t0 > 0, jnp.exp(log_bound), jnp.zeros_like(t0))
 
 
 def lambda_min_lower(a: jax.Array) -> jax.Array:
     """:func:`jaxmanip.linalg.lambda_min_lower` per lane: a lower bound (within ~7 % for
     m <= 9) on the smallest eigenvalue of an SPD matrix, (m, m, B) -> (B,), as
-    ``1 / lambda_max_bound(a^-1)``; 0 where ``a`` is singular, indefinite or not finite."""
-    m = a.shape[0]
+    ``1 / lambda_max_bound(a^-1)``; 0 where ``a`` is singular, indefinite or not finite.
+
+    Not finite: the inverse's Frobenius norm (a NaN pivot, or an entry not finite, makes it
+    NaN or inf; an inverse so large that its norm overflows has a bound of inf, and 0 here
+    either way), taken in the squarings' loop, so the inverse is computed once."""
     inv = _spd_inverse_or_nan(a)
     inv = 0.5 * (inv + transpose(inv))
-    ok = jnp.all(jnp.isfinite(inv), axis=(0, 1))
-    eye = jnp.eye(m, dtype=a.dtype).reshape(m, m, *(1,) * (a.ndim - 2))
-    bound = lambda_max_bound(jnp.where(ok, inv, eye))
-    return jnp.where(ok & (bound > 0), 1.0 / jnp.where(bound > 0, bound, 1.0), 0.0)
+    log_bound, t0 = _squarings(inv, 4)
+    bound = jnp.exp(log_bound)
+    ok = jnp.isfinite(t0) & (t0 > 0) & (bound > 0)
+    return jnp.where(ok, 1.0 / jnp.where(ok, bound, 1.0), 0.0)
 
 
 def spd_solve(a: jax.Array, b: jax.Array) -> jax.Array:

@@ -117,11 +117,12 @@ def test_batch_minor_bounds(seed, n, cond):
     mats.insert(1, np.diag(np.r_[np.ones(n - 1), 0.0]))  # singular
     mats.insert(3, -np.eye(n))  # indefinite
     mats.insert(5, np.full((n, n), np.nan))
+    mats.append(1e-170 * np.eye(n))  # SPD, but its inverse's norm overflows: 0 in both layouts
     A = np.stack(mats)  # (B, n, n)
     lmin, lmax, ref = (np.asarray(a) for a in _bounds_both_layouts(jnp.asarray(A)))
     assert lmin.shape == (A.shape[0],)
-    np.testing.assert_array_equal(lmin[[1, 3, 5]], 0.0)
-    np.testing.assert_array_equal(ref[[1, 3, 5]], 0.0)
+    np.testing.assert_array_equal(lmin[[1, 3, 5, 8]], 0.0)
+    np.testing.assert_array_equal(ref[[1, 3, 5, 8]], 0.0)
     spd = [0, 2, 4, 6, 7]
     # rounding of an inverse of condition c: ~ c eps relative; 1e-9 c leaves a wide margin
     np.testing.assert_allclose(lmin[spd], ref[spd], rtol=1e-9 * cond)
@@ -129,6 +130,15 @@ def test_batch_minor_bounds(seed, n, cond):
         ev = np.linalg.eigvalsh(A[i])
         assert ev.min() / n ** (1 / 32) * (1 - 1e-9) <= lmin[i] <= ev.min() * (1 + 1e-9)
         assert ev.max() * (1 - 1e-12) <= lmax[i] <= ev.max() * n ** (1 / 32) * (1 + 1e-12)
+
+
+def test_batch_minor_lambda_max_bound_without_squarings():
+    """With no squaring the bound is the Frobenius norm, as linalg's; a zero matrix gives 0."""
+    A = np.stack([_spd(3, 6, 50.0)[0], np.zeros((6, 6))])
+    got = np.asarray(batch_minor.lambda_max_bound(batch_minor.minor(jnp.asarray(A)), squarings=0))
+    np.testing.assert_allclose(got[0], np.linalg.norm(A[0]), rtol=1e-14)
+    np.testing.assert_allclose(got[0], float(lambda_max_bound(jnp.asarray(A[0]), 0)), rtol=1e-14)
+    assert got[1] == 0.0
 
 
 @given(st.integers(0, 10_000), st.sampled_from((1, 6, 9)), st.integers(1, 10), st.floats(1.0, 1e6))
