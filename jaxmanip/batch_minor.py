@@ -152,18 +152,20 @@ def _squarings(a: jax.Array, squarings: int) -> tuple[jax.Array, jax.Array]:
 
 
 def lambda_max_bound(a: jax.Array, squarings: int = 4) -> jax.Array:
-    """:func:`jaxmanip.linalg.lambda_max_bound` per lane: an upper bound on the largest
-    eigenvalue of a symmetric PSD matrix, (m, m, B) -> (B,), from ``squarings`` normalised
-    squarings (``lambda_max(a) <= |a^(2^k)|_F^(1/2^k) <= m^(1/2^(k+1)) lambda_max(a)``); the
-    squarings and every norm in one ``fori_loop`` (:func:`_squarings`)."""
+    """An upper bound on the largest eigenvalue of a symmetric PSD matrix per lane,
+    (m, m, *B) -> B (B may be empty: one matrix), by ``k = squarings`` normalised squarings,
+    no eigensolver: ``lambda_max(a) <= |a^(2^k)|_F^(1/2^k) <= m^(1/2^(k+1)) lambda_max(a)``
+    (for ``k = 4`` and ``m = 9`` at most 7 % above the true value). The squarings and every
+    norm in one ``fori_loop`` (:func:`_squarings`); 0 for a zero matrix."""
     log_bound, t0 = _squarings(a, squarings)
     return jnp.where(t0 > 0, jnp.exp(log_bound), jnp.zeros_like(t0))
 
 
 def lambda_min_lower(a: jax.Array) -> jax.Array:
-    """:func:`jaxmanip.linalg.lambda_min_lower` per lane: a lower bound (within ~7 % for
-    m <= 9) on the smallest eigenvalue of an SPD matrix, (m, m, B) -> (B,), as
-    ``1 / lambda_max_bound(a^-1)``; 0 where ``a`` is singular, indefinite or not finite.
+    """A lower bound (within ~7 % for m <= 9) on the smallest eigenvalue of a symmetric
+    positive definite matrix per lane, (m, m, *B) -> B (B may be empty: one matrix), as
+    ``1 / lambda_max_bound(a^-1)``; 0 where ``a`` is singular, indefinite or not finite (a
+    pivot of its inverse not positive: NaN, never a finite answer).
 
     Not finite: the inverse's Frobenius norm (a NaN pivot, or an entry not finite, makes it
     NaN or inf; an inverse so large that its norm overflows has a bound of inf, and 0 here

@@ -32,7 +32,6 @@ from .hand import (
     joint_axes_world,
     plate_frames,
 )
-from .linalg import lambda_min_lower
 
 ROLLING, SLIDING = 0, 1
 # a lifted (free) finger: off the object during a regrasp edge (finger gaiting, DESIGN section 6);
@@ -212,27 +211,22 @@ def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     Returns (sigma_G, sigma_J): the 6th singular value of G_A (6, m) (rank 6: kinematically
     determinate) and the m-th of J_A (m, n_theta) (full row rank: manipulable), m = active rows,
     each as ``sqrt(lambda_min)`` of the Gram matrix bounded from below within ~4 % (see
-    :func:`jaxmanip.linalg.lambda_min_lower`); 0 when rank-deficient. The inactive rows of J_A
-    get a unit diagonal in its Gram matrix, scaled above the active block so they never decide.
+    :func:`jaxmanip.batch_minor.lambda_min_lower`); 0 when rank-deficient. The inactive rows of
+    J_A get a unit diagonal in its Gram matrix, scaled above the active block so they never
+    decide. :func:`rank_margins_batch` of a batch of one: a single step's margins are exactly
+    those REACHABLE computes for it.
     """
-    maskf = mask.astype(G.dtype)
-    Gm = G * maskf[None, :]
-    sigma_G = jnp.sqrt(lambda_min_lower(Gm @ Gm.T))
-    Jm = J * maskf[:, None]
-    K = Jm @ Jm.T
-    big = 1.0 + jnp.trace(K)
-    sigma_J = jnp.sqrt(lambda_min_lower(K + jnp.diag((1.0 - maskf) * big)))
-    return sigma_G, sigma_J
+    sigma_G, sigma_J = rank_margins_batch(G[None], J[None], mask[None])
+    return sigma_G[0], sigma_J[0]
 
 
 def rank_margins_batch(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     """:func:`rank_margins` of a batch: G (B, 6, m), J (B, m, n_theta), mask (B, m) bool ->
-    (sigma_G (B,), sigma_J (B,)), the same bounds lane by lane (summed in another order:
-    equal to rounding).
+    (sigma_G (B,), sigma_J (B,)).
 
     Computed in the batch-minor layout (:mod:`jaxmanip.batch_minor`: the Gram matrices, their
-    inverses and squarings one vector loop over the batch per entry), where ``vmap``
-    (:func:`rank_margins`) runs the 6x6 and 9x9 products instance by instance (issue 24:
+    inverses and squarings one vector loop over the batch per entry), where a vmapped
+    single-instance program ran the 6x6 and 9x9 products instance by instance (issue 24:
     about 2x per lane at B = 2304, and faster at B = 36 too)."""
     maskf = batch_minor.minor(mask.astype(G.dtype))  # (m, B)
     Gm = batch_minor.minor(G) * maskf[None]  # (6, m, B)

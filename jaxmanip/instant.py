@@ -27,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import batch_minor as bm
-from . import dynamics, ellipsoid, friction
+from . import dynamics, friction
 from ._pytree import pytree_dataclass, static
 from .collision import plate_distances
 from .contact import (
@@ -43,7 +43,6 @@ from .contact import (
 )
 from .geometry import ObjectState, edge_trajectory, smoothstep
 from .hand import HandModel
-from .linalg import spd_solve
 
 
 class Reason(enum.IntEnum):
@@ -266,32 +265,22 @@ def _field_task(model, params, edge: Edge, mode, q, t, xi, target) -> tuple[_Fie
 
 
 def _field_solve(task: _FieldTask) -> jnp.ndarray:
-    """qd (J,) of one instant from its :class:`_FieldTask`: the minimum-norm solution of the
-    active rows, ``qd0 = A^T K^-1 (mask b)`` with ``K = A A^T + diag(1 - mask)`` (+ 1e-12 I),
-    plus the re-centring in the null space ``P = I - A^T K^-1 A``: ``qd = qd0 + JN^T
-    (JN JN^T + damping I)^-1 s2 (uv_rate - J_uv qd0)``, ``JN = diag(s2) J_uv P``."""
-    A, mask = task.A, task.mask
-    dt = A.dtype
-    n = A.shape[0]
-    eye_n = jnp.eye(n, dtype=dt)
-    K = A @ A.T + jnp.diag(1.0 - mask) + 1e-12 * eye_n
-    Kinv_bA = spd_solve(K, jnp.concatenate([(mask * task.b)[:, None], A], axis=1))
-    AtKinv_bA = A.T @ Kinv_bA  # one product for both: A^T K^-1 [mask b | A]
-    qd0 = AtKinv_bA[:, 0]
-    P = jnp.eye(A.shape[1], dtype=dt) - AtKinv_bA[:, 1:]  # null-space projector
-    b2 = task.s2 * (task.uv_rate - task.J_uv @ qd0)
-    JN = (task.J_uv * task.s2[:, None]) @ P
-    K2 = JN @ JN.T + task.damping * jnp.eye(JN.shape[0], dtype=dt)
-    return qd0 + JN.T @ spd_solve(K2, b2)
+    """qd (J,) of one instant from its :class:`_FieldTask`: :func:`_field_solve_batch` of a
+    batch of one (a single instant's field is the one REACHABLE integrates)."""
+    return _field_solve_batch(jax.tree.map(lambda a: jnp.asarray(a)[None], task))[0]
 
 
 def _field_solve_batch(task: _FieldTask) -> jnp.ndarray:
-    """:func:`_field_solve` of a batch, every field of ``task`` with a leading batch axis B ->
-    qd (B, J), lane by lane the same operations (summed in another order, the pivots' divisions
-    as one reciprocal each: equal to rounding), in the batch-minor layout
-    (:mod:`jaxmanip.batch_minor`): under ``vmap`` XLA:CPU ran each of the field's small products
-    (9x9x9, 9x9x10, 6x9x9) as a batched dot at about 1 GFLOP/s and the eliminations with an
-    innermost axis of 10 (issue 24)."""
+    """qd (B, J) of B instants, every field of ``task`` with a leading batch axis B: the
+    minimum-norm solution of the active rows, ``qd0 = A^T K^-1 (mask b)`` with
+    ``K = A A^T + diag(1 - mask)`` (+ 1e-12 I), plus the re-centring in the null space
+    ``P = I - A^T K^-1 A``: ``qd = qd0 + JN^T (JN JN^T + damping I)^-1 s2 (uv_rate - J_uv qd0)``,
+    ``JN = diag(s2) J_uv P``.
+
+    In the batch-minor layout (:mod:`jaxmanip.batch_minor`; the eliminations
+    :func:`jaxmanip.batch_minor.spd_solve`, one reciprocal per pivot): under ``vmap`` XLA:CPU ran
+    each of the field's small products (9x9x9, 9x9x10, 6x9x9) as a batched dot at about
+    1 GFLOP/s and the eliminations with an innermost axis of 10 (issue 24)."""
     A = bm.minor(task.A)  # (n, J, B)
     mask = bm.minor(task.mask)  # (n, B)
     n, nq = A.shape[:2]
@@ -316,9 +305,9 @@ def velocity_field_batch(
 ) -> tuple[jnp.ndarray, Instant]:
     """:func:`velocity_field` of a batch: edge, mode (B, F), q (B, J), t (B,), xi (B, 3) and
     target (B, F, 2) or None with a leading batch axis B -> (qd (B, J), :class:`Instant` (B,
-    ...)). The kinematics vmapped, the linear algebra batch-minor (:func:`_field_solve_batch`):
-    lane by lane ``velocity_field``'s answer to rounding. Traceable, not jitted here (REACHABLE's
-    integration calls it)."""
+    ...)). The kinematics vmapped, the linear algebra batch-minor (:func:`_field_solve_batch`,
+    which ``velocity_field`` runs on a batch of one): lane by lane ``velocity_field``'s
+    operations. Traceable, not jitted here (REACHABLE's integration calls it)."""
     task, inst = jax.vmap(  # a target of None has no leaves: vmap passes it through
         lambda e, m, q, t, xi, y: _field_task(model, params, e, m, q, t, xi, y)
     )(edge, mode, q, t, xi, target)
@@ -362,20 +351,14 @@ def geometric_checks(
     on_plate = jnp.all(jnp.abs(cs.uv) <= half)
     in_limits = jnp.all((q >= jnp.asarray(model.lower, dt)) & (q <= jnp.asarray(model.upper, dt)))
     touching = jnp.all(jnp.abs(cs.gap) <= params.gap_tol)
-    # clearance: link points vs the object, and points of different fingers
-    links = np.asarray(params.body_link)
-    pts = cs.link_p[links] + jnp.einsum("pab,pb->pa", cs.link_R[links], params.body_points)
-    obj = np.asarray(params.object_points)
-    local = jnp.einsum("ba,pb->pa", X.rot, pts[obj] - X.pos)
-    lvl = ellipsoid.level(params.radii, local)
-    clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii))
-    pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
-    dist = jnp.linalg.norm(pts[pairs[:, 0]] - pts[pairs[:, 1]], axis=-1)
-    clear_fingers = jnp.all(dist >= params.clearance)
+    # clearance: link points vs the object, and points of different fingers (REACHABLE's
+    # batch-minor program on a batch of one)
+    one = lambda a: a[None]  # noqa: E731
+    clear = _clearance_batch(params, one(cs.link_R), one(cs.link_p), one(X.pos), one(X.rot))[0]
     if plates:
         d_plates = plate_distances(model, cs.link_R, cs.link_p)
-        clear_fingers = clear_fingers & jnp.all(d_plates >= params.clearance)
-    return GeometricChecks(rank_ok, on_plate, in_limits, touching, clear_obj & clear_fingers)
+        clear = clear & jnp.all(d_plates >= params.clearance)
+    return GeometricChecks(rank_ok, on_plate, in_limits, touching, clear)
 
 
 def geometric_checks_batch(
@@ -386,7 +369,7 @@ def geometric_checks_batch(
 
     Args: mode (B, F) int; q (B, J); inst: :class:`Instant` with a leading batch axis B.
     Returns: :class:`GeometricChecks`, (B,) bool each, lane by lane ``geometric_checks``'
-    answers (the rank margins and distances summed in another order: equal to rounding).
+    answers (which runs these rank margins and clearances on a batch of one).
 
     The rank margins (:func:`jaxmanip.contact.rank_margins_batch`) and the clearance distances
     run in the batch-minor layout (:mod:`jaxmanip.batch_minor`), where ``vmap`` gives XLA:CPU

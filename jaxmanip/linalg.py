@@ -75,31 +75,5 @@ def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     return x[:, 0] if vec else x
 
 
-def lambda_max_bound(a: jnp.ndarray, squarings: int = 4) -> jnp.ndarray:
-    """Upper bound on the largest eigenvalue of a symmetric PSD matrix ``a`` (m, m).
-
-    ``lambda_max(a) <= |a^(2^k)|_F^(1/2^k) <= m^(1/2^(k+1)) lambda_max(a)``, by ``k`` normalised
-    squarings (no eigensolver); for ``k = 4`` and ``m = 9`` at most 7 % above the true value.
-    """
-    t0 = jnp.sqrt(jnp.sum(a * a))
-    t0_safe = jnp.where(t0 > 0, t0, jnp.ones_like(t0))
-    b = a / t0_safe
-    log_bound = jnp.log(t0_safe)
-    for j in range(1, squarings + 1):
-        b = b @ b
-        tj = jnp.sqrt(jnp.sum(b * b))
-        tj_safe = jnp.where(tj > 0, tj, jnp.ones_like(tj))
-        b = b / tj_safe
-        log_bound = log_bound + jnp.log(tj_safe) / (2**j)
-    return jnp.where(t0 > 0, jnp.exp(log_bound), jnp.zeros_like(t0))
-
-
-def lambda_min_lower(A: jnp.ndarray) -> jnp.ndarray:
-    """A lower bound (within ~7 % for n <= 9) on the smallest eigenvalue of an SPD matrix A:
-    ``1 / lambda_max_bound(A^-1)``. 0 when A is singular or indefinite (or not finite)."""
-    n = A.shape[-1]
-    inv = spd_solve(A, jnp.eye(n, dtype=A.dtype))
-    inv = 0.5 * (inv + inv.T)
-    ok = jnp.all(jnp.isfinite(inv))
-    bound = lambda_max_bound(jnp.where(ok, inv, jnp.eye(n, dtype=A.dtype)))
-    return jnp.where(ok & (bound > 0), 1.0 / jnp.where(bound > 0, bound, 1.0), 0.0)
+# The eigenvalue bounds (lambda_max_bound, lambda_min_lower) are jaxmanip.batch_minor's: one
+# definition for a single matrix (no batch axis) and a batch of them (batch last).

@@ -137,7 +137,7 @@ def test_rank_margins():
         act = np.asarray(mask)
         ref_G = np.linalg.svd(np.asarray(G)[:, act], compute_uv=False)[5]
         ref_J = np.linalg.svd(np.asarray(J)[act], compute_uv=False)[-1]
-        # lower bounds within the 4 % of linalg.lambda_min_lower (sqrt of its 7 %)
+        # lower bounds within the 4 % of batch_minor.lambda_min_lower (sqrt of its 7 %)
         assert ref_G * 0.96 <= sG <= ref_G * (1 + 1e-9)
         assert ref_J * 0.96 <= sJ <= ref_J * (1 + 1e-9)
         assert sG > 1e-2 and sJ > 1e-2
@@ -149,8 +149,9 @@ def test_rank_margins():
 
 @jax.jit
 def _rank_margins_both(q, x, R, modes, coincide):
-    """rank_margins_batch and vmap(rank_margins) of B states q (B, J), x (B, 3), R (B, 3, 3),
-    modes (B, F); where coincide (B,) the grasp map has every contact at the first one."""
+    """rank_margins_batch of B states q (B, J), x (B, 3), R (B, 3, 3), modes (B, F) (where
+    coincide (B,) the grasp map has every contact at the first one), vmap(rank_margins) of the
+    same, and the G_A (B, 6, 3F), J_A (B, 3F, J), masks (B, 3F) they read."""
 
     def one(q, x, R, c):
         cs = contact_state(MODEL, RADII, q, x, R)
@@ -159,14 +160,15 @@ def _rank_margins_both(q, x, R, modes, coincide):
 
     G, J = jax.vmap(one)(q, x, R, coincide)
     mask = jax.vmap(row_mask)(modes)
-    return rank_margins_batch(G, J, mask), jax.vmap(rank_margins)(G, J, mask)
+    return rank_margins_batch(G, J, mask), jax.vmap(rank_margins)(G, J, mask), (G, J, mask)
 
 
 @given(st.integers(0, 10_000))
 def test_rank_margins_batch(seed):
-    """The batch-minor rank margins, lane by lane, equal vmap(rank_margins) to rounding, on
-    random grasps in every admissible mode; a lane whose contacts coincide (G_A of rank 3)
-    gives (near) 0 in both, and its neighbours are unaffected."""
+    """The batch-minor rank margins, lane by lane, against numpy's singular values (lower bounds
+    within 4 %), on random grasps in every admissible mode; a lane whose contacts coincide (G_A
+    of rank 3) gives (near) 0, and its neighbours are unaffected. One step alone
+    (``rank_margins``, vmapped: batch-major) gives the same margins to rounding."""
     rng = np.random.default_rng(seed)
     modes = np.asarray(admissible_modes(3, 9))
     B = 8
@@ -175,8 +177,17 @@ def test_rank_margins_batch(seed):
     R = jax.vmap(geometry.so3_exp)(jnp.asarray(0.3 * rng.uniform(-1, 1, size=(B, 3))))
     m = modes[rng.integers(0, len(modes), size=B)]
     coincide = np.arange(B) == rng.integers(0, B)
-    (sG, sJ), (rG, rJ) = (np.asarray(a) for a in _rank_margins_both(q, x, R, m, coincide))
+    (sG, sJ), (rG, rJ), (G, J, mask) = jax.tree.map(
+        np.asarray, _rank_margins_both(q, x, R, m, coincide)
+    )
     assert sG.shape == sJ.shape == (B,)
+    for b in range(B):
+        act = mask[b]
+        ref_J = np.linalg.svd(J[b][act], compute_uv=False)[-1]
+        assert ref_J * 0.96 <= sJ[b] <= ref_J * (1 + 1e-9)
+        if not coincide[b]:
+            ref_G = np.linalg.svd(G[b][:, act], compute_uv=False)[5]
+            assert ref_G * 0.96 <= sG[b] <= ref_G * (1 + 1e-9)
     # the Gram matrices' condition is below 1e4 here: rounding stays far below 1e-9 relative
     np.testing.assert_allclose(sG[~coincide], rG[~coincide], rtol=1e-9)
     np.testing.assert_allclose(sJ, rJ, rtol=1e-9)

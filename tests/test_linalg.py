@@ -1,4 +1,5 @@
-"""The LAPACK-free small linear algebra against numpy."""
+"""The LAPACK-free small linear algebra (jaxmanip.linalg, jaxmanip.batch_minor) against numpy.
+The eigenvalue bounds are batch_minor's, for one matrix (no batch axis) and for a batch."""
 
 import jax
 import jax.numpy as jnp
@@ -7,9 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from jaxmanip import batch_minor
+from jaxmanip.batch_minor import lambda_max_bound, lambda_min_lower
 from jaxmanip.linalg import (
-    lambda_max_bound,
-    lambda_min_lower,
     safe_div,
     safe_norm,
     safe_normalize,
@@ -96,8 +96,9 @@ def test_safe_helpers_at_zero_and_nan():
 
 @jax.jit
 def _bounds_both_layouts(A):
-    """(batch_minor's lambda_min_lower, its lambda_max_bound, vmap(linalg.lambda_min_lower)) of
-    A (B, n, n): one compilation per n."""
+    """(lambda_min_lower, lambda_max_bound) of A (B, n, n) batch-minor, and lambda_min_lower of
+    each matrix alone (no batch axis) under vmap, which XLA runs batch-major: one compilation
+    per n."""
     Am = batch_minor.minor(A)
     return (
         batch_minor.lambda_min_lower(Am),
@@ -109,7 +110,7 @@ def _bounds_both_layouts(A):
 @given(st.integers(0, 10_000), st.sampled_from((2, 3, 6, 9)), st.floats(1.0, 1e4))
 def test_batch_minor_bounds(seed, n, cond):
     """``batch_minor``'s eigenvalue bounds, lane by lane, against numpy's eigenvalues and against
-    ``linalg``'s (the same operations summed in another order): a batch of SPD matrices of
+    the same bounds of each matrix alone, vmapped (the other layout): a batch of SPD matrices of
     condition up to ``cond``, with a singular, an indefinite and a NaN lane among them (each
     lane's answer its own: those give 0, and their neighbours are unaffected)."""
     rng = np.random.default_rng(seed)
