@@ -339,8 +339,10 @@ def geometric_checks(
     Returns:
       :class:`GeometricChecks` (rank_ok, on_plate, in_limits, touching, clear), () bool each.
 
-    Jitted at its own boundary (inlined when called from jitted code; vmapped by
-    :func:`batch_geometric_checks`; :mod:`jaxmanip.goal` calls it at rest).
+    Jitted at its own boundary (inlined when called from jitted code; :mod:`jaxmanip.goal`
+    calls it at rest, :mod:`jaxmanip.regrasp` along regrasp edges). REACHABLE checks its
+    steps with :func:`geometric_checks_batch`, whose rank margins and clearances this runs on
+    a batch of one.
     """
     dt = q.dtype
     cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
