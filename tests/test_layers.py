@@ -45,7 +45,7 @@ def test_the_import_reader_sees_every_form():
     """The reader itself: every import form in local_planner and check is found (a reader that
     found nothing would pass the layer test below)."""
     assert {"friction_batch", "collision", "hand", "instant"} <= imported_modules("local_planner")
-    assert {"dynamics", "ellipsoid", "collision", "contact", "hand"} <= imported_modules("instant")
+    assert {"dynamics", "friction", "collision", "contact", "hand"} <= imported_modules("instant")
     assert {"io", "dynamics", "ellipsoid", "hand", "params", "collision"} <= (
         imported_modules("check")
     )
