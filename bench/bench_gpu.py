@@ -1,6 +1,6 @@
 """Issue 24's GPU measurements, prepared as one device call, and their publication here.
 
-On a device machine (the `device` tool's ``run``; ~6-9 minutes on one H100 or H200):
+On a device machine (the `device` tool's ``run``; at most 9:10 by the benches' time limits below):
 
     python3 bench/bench_gpu.py run              # the benches below; their JSON into $OUT
 
@@ -48,9 +48,10 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 
-# (name, arguments, time limit [s], the JSON the bench writes): ~9 minutes in all at most
+# (name, arguments, time limit [s], the JSON the bench writes): 9:10 in all at most, inside
+# one device call's 10 minutes with the wheels' install
 FULL = (
-    ("reachable", ["bench_reachable.py", "--sizes", "1,64,256,1024,4096"], 260, "bench_reachable"),
+    ("reachable", ["bench_reachable.py", "--sizes", "1,64,256,1024,4096"], 280, "bench_reachable"),
     (
         "planner",
         ["bench_planner.py", "--quick", "--seeds", "16", "--batches", "1,16"],
@@ -60,7 +61,7 @@ FULL = (
     (
         "planner_256",
         ["bench_planner.py", "--quick", "--seeds", "256", "--batches", "256"],
-        130,
+        120,
         "bench_planner",
     ),
 )
