@@ -8,9 +8,10 @@ Here, with the folder the call's files came back to:
 
     python bench/bench_gpu.py publish DIR       # RESULTS.md sections *_gpu from DIR's JSON
 
-``run`` does, each bench in a process of its own under a time limit (a bench that runs out
-leaves the others' results): ``bench_reachable.py --sizes 1,64,256,1024,4096`` (per-edge cost
-against E, the Python loop over 32 edges, side by side) and ``bench_planner.py --quick`` twice,
+``run`` does, each bench in a process of its own under a time limit (a bench writes its JSON
+at its end: one that runs out loses its own results, not the others'):
+``bench_reachable.py --quick --sizes 1,64,256,1024,4096`` (per-edge cost against E, the Python
+loop over 8 edges, side by side) and ``bench_planner.py --quick`` twice,
 16 seeds at lockstep batches 1 and 16, then 256 seeds at batch 256 (a batch needs as many
 seeds to be full). JAX takes the GPU as its default backend; float64 as everywhere in bench/.
 ``--tiny`` runs the same at sizes a CPU does in a minute (to try the script before a device
@@ -51,7 +52,12 @@ RESULTS = HERE / "results"
 # (name, arguments, time limit [s], the JSON the bench writes): 9:10 in all at most, inside
 # one device call's 10 minutes with the wheels' install
 FULL = (
-    ("reachable", ["bench_reachable.py", "--sizes", "1,64,256,1024,4096"], 280, "bench_reachable"),
+    (
+        "reachable",
+        ["bench_reachable.py", "--quick", "--sizes", "1,64,256,1024,4096"],
+        280,
+        "bench_reachable",
+    ),
     (
         "planner",
         ["bench_planner.py", "--quick", "--seeds", "16", "--batches", "1,16"],
@@ -100,7 +106,7 @@ def run(out: Path, tiny: bool) -> int:
 
 def publish(folder: Path) -> list[str]:
     """RESULTS.md sections ``bench_reachable_gpu``, ``bench_planner_gpu`` and
-    ``bench_planner_gpu_256`` from the JSON files of :func:`run` in ``folder`` (those there)."""
+    ``bench_planner_256_gpu`` from the JSON files of :func:`run` in ``folder`` (those there)."""
     sys.path.insert(0, str(HERE))
     import _common as C
     import bench_planner
@@ -117,7 +123,8 @@ def publish(folder: Path) -> list[str]:
             continue
         data = json.loads(path.read_text())
         section = f"bench_{name}_gpu"
-        body = module.render(data).replace("\n", " (GPU run, `bench/bench_gpu.py`)\n", 1)
+        what = " at lockstep batch 256" if name == "planner_256" else ""
+        body = module.render(data).replace("\n", f" (GPU run{what}, `bench/bench_gpu.py`)\n", 1)
         C.update_section(section, body)
         done.append(section)
     return done

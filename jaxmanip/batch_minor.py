@@ -125,12 +125,14 @@ def _spd_inverse_or_nan(a: jax.Array) -> jax.Array:
 def _squarings(a: jax.Array, squarings: int) -> tuple[jax.Array, jax.Array]:
     """``(log_bound, t0)`` per lane for (m, m, B) a: ``log_bound = sum_j 2^-j log t_j`` over
     the norms ``t_j = |b_j|_F`` of ``b_0 = a``, ``b_{j+1} = (b_j / t_j)^2`` (a zero norm taken
-    as 1), j = 0 .. squarings, and ``t0 = |a|_F``.
+    as 1), j = 0 .. squarings (a static int; none below 1: ``log t0`` alone), and
+    ``t0 = |a|_F``.
 
-    Every norm, the first included, is taken inside the ``fori_loop``, whose operand XLA:CPU
-    materialises once: read by kernels outside the loop, ``a`` (an inverse's last pivots) was
-    recomputed in each of them (the norm, a finiteness check and the first normalisation; 3
-    kernels of ~0.2 us a lane at 576 lanes, issue 24)."""
+    Every norm that reads ``a`` is taken inside the ``fori_loop``, whose operand XLA:CPU
+    materialises once (the last, of the loop's output, after it): read by kernels outside the
+    loop, ``a`` (an inverse's last pivots) was recomputed in each of them (the norm, a
+    finiteness check and the first normalisation; 3 kernels of ~0.2 us a lane at 576 lanes,
+    issue 24). Under ``jit`` the same operations in the same order as the norms taken apart."""
 
     def norm_f(b):
         t = jnp.sqrt(jnp.sum(b * b, axis=(0, 1)))
@@ -146,7 +148,7 @@ def _squarings(a: jax.Array, squarings: int) -> tuple[jax.Array, jax.Array]:
     init = (a, zero, jnp.asarray(1.0, a.dtype), zero)
     b, log_bound, w, t0 = jax.lax.fori_loop(0, squarings, square, init)
     _, t_safe = norm_f(b)
-    if squarings == 0:
+    if squarings < 1:  # no trip: the loop set no t0
         t0 = norm_f(a)[0]
     return log_bound + jnp.log(t_safe) * w, t0
 

@@ -213,8 +213,8 @@ def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     each as ``sqrt(lambda_min)`` of the Gram matrix bounded from below within ~4 % (see
     :func:`jaxmanip.batch_minor.lambda_min_lower`); 0 when rank-deficient. The inactive rows of
     J_A get a unit diagonal in its Gram matrix, scaled above the active block so they never
-    decide. :func:`rank_margins_batch` of a batch of one: a single step's margins are exactly
-    those REACHABLE computes for it.
+    decide. :func:`rank_margins_batch` of a batch of one: a single step's margins are the
+    operations REACHABLE runs for it (compiled for one lane, equal to rounding).
     """
     sigma_G, sigma_J = rank_margins_batch(G[None], J[None], mask[None])
     return sigma_G[0], sigma_J[0]

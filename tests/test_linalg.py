@@ -133,13 +133,38 @@ def test_batch_minor_bounds(seed, n, cond):
         assert ev.max() * (1 - 1e-12) <= lmax[i] <= ev.max() * n ** (1 / 32) * (1 + 1e-12)
 
 
-def test_batch_minor_lambda_max_bound_without_squarings():
-    """With no squaring the bound is the Frobenius norm, as linalg's; a zero matrix gives 0."""
-    A = np.stack([_spd(3, 6, 50.0)[0], np.zeros((6, 6))])
-    got = np.asarray(batch_minor.lambda_max_bound(batch_minor.minor(jnp.asarray(A)), squarings=0))
-    np.testing.assert_allclose(got[0], np.linalg.norm(A[0]), rtol=1e-14)
-    np.testing.assert_allclose(got[0], float(lambda_max_bound(jnp.asarray(A[0]), 0)), rtol=1e-14)
-    assert got[1] == 0.0
+def _np_lambda_max_bound(a: np.ndarray, squarings: int) -> float:
+    """The normalised squarings' bound in numpy, the recursion written out: ``t0 = |a|_F``,
+    ``b = a / t0``, then ``b = b @ b`` normalised ``squarings`` times, the bound
+    ``prod_j t_j^(2^-j)``; an independent formulation of batch_minor's."""
+    t = np.linalg.norm(a)
+    if t == 0:
+        return 0.0
+    b, log_bound = a / t, np.log(t)
+    for j in range(1, squarings + 1):
+        b = b @ b
+        tj = np.linalg.norm(b)
+        b = b / tj
+        log_bound += np.log(tj) / 2**j
+    return float(np.exp(log_bound))
+
+
+@given(st.integers(0, 10_000), st.sampled_from((2, 3, 6, 9)), st.integers(-1, 5))
+def test_batch_minor_bounds_against_the_recursion(seed, n, squarings):
+    """``lambda_max_bound`` (a batch, and one matrix with no batch axis) against the recursion
+    in numpy, every number of squarings (none and a negative count: the Frobenius norm), a zero
+    matrix giving 0; ``lambda_min_lower`` as ``1 / lambda_max_bound(A^-1)`` with numpy's
+    inverse."""
+    A = np.stack([_spd(seed + i, n, 10.0 ** (i % 4))[0] for i in range(5)] + [np.zeros((n, n))])
+    got = np.asarray(batch_minor.lambda_max_bound(batch_minor.minor(jnp.asarray(A)), squarings))
+    want = np.array([_np_lambda_max_bound(a, squarings) for a in A])
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    assert got[-1] == 0.0
+    one = float(lambda_max_bound(jnp.asarray(A[0]), squarings))
+    np.testing.assert_allclose(one, want[0], rtol=1e-12)
+    lmin = np.asarray(batch_minor.lambda_min_lower(batch_minor.minor(jnp.asarray(A[:5]))))
+    ref = np.array([1 / _np_lambda_max_bound(np.linalg.inv(a), 4) for a in A[:5]])
+    np.testing.assert_allclose(lmin, ref, rtol=1e-9 * 10.0**3)
 
 
 @given(st.integers(0, 10_000), st.sampled_from((1, 6, 9)), st.integers(1, 10), st.floats(1.0, 1e6))

@@ -23,6 +23,7 @@ from jaxmanip._pytree import replace
 from jaxmanip.config import load_config, load_model
 from jaxmanip.contact import mode_name
 from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose
+from jaxmanip.instant import _field_solve, _field_solve_batch, _FieldTask
 from jaxmanip.params import params_from_config
 
 E = 4  # the one batch size of this module
@@ -928,9 +929,11 @@ def test_grouped_chunks_equal_one_pass(S):
 def test_geometric_checks_batch_equals_vmap(S):
     """REACHABLE's batched geometric checks (``geometric_checks_batch``: the rank margins and
     clearances in the batch-minor layout) give, lane by lane, ``geometric_checks``' answers
-    (``plates=False``) vmapped: 64 random states around the main edges' samples (joint angles
-    and object poses perturbed, every mode), under tolerances drawn per call so that each check
-    fails at some lanes and passes at others."""
+    (``plates=False``, which runs the same rank margins and clearances on a batch of one)
+    vmapped: 64 random states around the main edges' samples (joint angles and object poses
+    perturbed, every mode), under tolerances drawn per call so that each check fails at some
+    lanes and passes at others. The margins themselves are tested against numpy's singular
+    values (tests/test_contact.py)."""
     model, params = S["model"], S["params"]
     modes = np.asarray(params.modes)
     rng = np.random.default_rng(7)
@@ -966,9 +969,11 @@ def test_geometric_checks_batch_equals_vmap(S):
 @pytest.mark.parametrize("targets", [False, True])
 def test_velocity_field_batch_equals_vmap(S, targets):
     """REACHABLE's batched velocity field (the kinematics vmapped, the linear algebra
-    batch-minor) gives, lane by lane, ``velocity_field``'s qd and kinematics to rounding: 64
-    random states around the main edges' grasps, every mode, at random times, with the plate
-    centres or random slip targets as the re-centring's goal."""
+    batch-minor) gives, lane by lane, ``velocity_field``'s qd and kinematics to rounding (the
+    same linear algebra on a batch of one, vmapped; its own oracle is numpy's, in
+    test_field_solve_against_numpy): 64 random states around the main edges' grasps, every
+    mode, at random times, with the plate centres or random slip targets as the re-centring's
+    goal."""
     model, params = S["model"], S["params"]
     modes = np.asarray(params.modes)
     rng = np.random.default_rng(11 + targets)
@@ -991,9 +996,54 @@ def test_velocity_field_batch_equals_vmap(S, targets):
     (qd, inst), (qd_ref, inst_ref) = _np(both(mode, q, t, target))
     assert qd.shape == (B, q.shape[1])
     scale = np.max(np.abs(qd_ref), axis=1, keepdims=True)
-    # two summation orders of a few 9x9 eliminations (condition ~1e3): far below 1e-10
+    # one program compiled for B lanes and for one (vmapped): rounding of a few 9x9
+    # eliminations (condition ~1e3), far below 1e-10
     np.testing.assert_array_less(np.abs(qd - qd_ref), np.broadcast_to(1e-10 * scale, qd.shape))
     for a, b in zip(jax.tree.leaves(inst), jax.tree.leaves(inst_ref), strict=True):
         np.testing.assert_array_equal(a, b)  # the same vmapped kinematics
     assert np.mean(scale > 1e-6) > 0.9  # the hand moves (t = 0 or dT alone would be at rest)
     assert np.any(np.asarray(mode) == 1) and np.any(np.asarray(mode) == 0)
+
+
+def _np_field(A, mask, b, J_uv, s2, uv_rate, damping):
+    """The velocity field's linear algebra in numpy (LAPACK solves): the minimum-norm qd0 of
+    the active rows, then the re-centring in their null space."""
+    n = A.shape[0]
+    K = A @ A.T + np.diag(1.0 - mask) + 1e-12 * np.eye(n)
+    qd0 = A.T @ np.linalg.solve(K, mask * b)
+    P = np.eye(A.shape[1]) - A.T @ np.linalg.solve(K, A)
+    JN = (J_uv * s2[:, None]) @ P
+    K2 = JN @ JN.T + damping * np.eye(JN.shape[0])
+    return qd0 + JN.T @ np.linalg.solve(K2, s2 * (uv_rate - J_uv @ qd0)), qd0, P
+
+
+def test_field_solve_against_numpy():
+    """``_field_solve_batch`` (REACHABLE's) and ``_field_solve`` (one instant: the same on a
+    batch of one) against the formula in numpy, on random tasks of every mode (rolling rows
+    x, y, z; sliding rows z alone): qd to 1e-9 of its scale; the minimum-norm part meets the
+    active rows (A qd0 = b there) and the null-space projector annihilates them (A P = 0)."""
+    rng = np.random.default_rng(5)
+    B, F, J = 12, 3, 9
+    n = 3 * F
+    sliding = rng.integers(0, 2, size=(B, F)).astype(float)
+    mask = np.stack([np.stack([1 - sl, 1 - sl, np.ones(F)], axis=-1).reshape(n) for sl in sliding])
+    A = rng.normal(size=(B, n, J)) * mask[:, :, None]
+    task = _FieldTask(
+        A=jnp.asarray(A), mask=jnp.asarray(mask), b=jnp.asarray(rng.normal(size=(B, n))),
+        J_uv=jnp.asarray(rng.normal(size=(B, 2 * F, J))),
+        s2=jnp.asarray(np.repeat(sliding, 2, axis=1)),
+        uv_rate=jnp.asarray(rng.normal(size=(B, 2 * F))), damping=jnp.full((B,), 1e-3),
+    )  # fmt: skip
+    got = np.asarray(jax.jit(_field_solve_batch)(task))
+    one = jax.jit(_field_solve)
+    for i in range(B):
+        lane = [np.asarray(x[i]) for x in task]
+        want, qd0, P = _np_field(*lane)
+        scale = 1 + np.abs(want).max()
+        np.testing.assert_allclose(got[i], want, atol=1e-9 * scale, rtol=0)
+        single = np.asarray(one(_FieldTask(*(x[i] for x in task))))
+        np.testing.assert_allclose(single, want, atol=1e-9 * scale, rtol=0)
+        act = lane[1] > 0
+        np.testing.assert_allclose((lane[0] @ qd0)[act], lane[2][act], atol=1e-9 * scale)
+        np.testing.assert_allclose((lane[0] @ P)[act], 0.0, atol=1e-9)
+    assert sliding.any() and (~sliding.astype(bool)).any()
