@@ -33,6 +33,14 @@ def host_devices(n: int) -> None:
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
 
 
+def with_subgoal_angle(cfg, deg: float):
+    """``cfg`` with the planner's subgoal rotations sampled within +-``deg`` (the benches'
+    ``--angle``); any config dataclass with a ``planner`` field, a baseline revision's too."""
+    import dataclasses
+
+    return dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, angle_range_deg=deg))
+
+
 def setup_jax():
     """Import jax (on the default backend: a GPU where there is one) with float64 on; no
     persistent compilation cache (compile times measured here are cold ones)."""

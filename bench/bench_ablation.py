@@ -149,9 +149,7 @@ def main(argv=None):
     sizes = (1,) if args.quick else (1, 16)
     n_edges = 12 if args.quick else 48
     base = load_config()
-    cfg = dataclasses.replace(
-        base, planner=dataclasses.replace(base.planner, angle_range_deg=args.angle)
-    )
+    cfg = C.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     N = len(params.modes)
@@ -176,9 +174,7 @@ def main(argv=None):
     if args.baseline:
         tmp = Path(tempfile.mkdtemp(prefix="jaxmanip_base_"))
         mods, bcfg = baseline_package(args.baseline, tmp)
-        bcfg = dataclasses.replace(
-            bcfg, planner=dataclasses.replace(bcfg.planner, angle_range_deg=args.angle)
-        )
+        bcfg = C.with_subgoal_angle(bcfg, args.angle)
         bmodel = mods["config"].load_model(bcfg)
         variants.append(
             (

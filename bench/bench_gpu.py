@@ -38,6 +38,7 @@ then the call (``carry: [".whl"]``, ``timeout_s: 600``):
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import shutil
@@ -46,38 +47,40 @@ import sys
 import time
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "results"
+import _common as C
 
-# (name, arguments, time limit [s], the JSON the bench writes): 9:10 in all at most, inside
-# one device call's 10 minutes with the wheels' install
+HERE = Path(__file__).resolve().parent
+
+# (name, the bench and its arguments, time limit [s], the heading's note): 9:10 in all at most,
+# inside one device call's 10 minutes with the wheels' install. A bench writes
+# results/<its name>.json; publish renders it with that bench's own render().
 FULL = (
     (
         "reachable",
         ["bench_reachable.py", "--quick", "--sizes", "1,64,256,1024,4096"],
         280,
-        "bench_reachable",
+        "GPU run",
     ),
     (
         "planner",
         ["bench_planner.py", "--quick", "--seeds", "16", "--batches", "1,16"],
         150,
-        "bench_planner",
+        "GPU run",
     ),
     (
         "planner_256",
         ["bench_planner.py", "--quick", "--seeds", "256", "--batches", "256"],
         120,
-        "bench_planner",
+        "GPU run at lockstep batch 256",
     ),
 )
 TINY = (
-    ("reachable", ["bench_reachable.py", "--quick", "--sizes", "1,2"], 300, "bench_reachable"),
+    ("reachable", ["bench_reachable.py", "--quick", "--sizes", "1,2"], 300, "GPU run"),
     (
         "planner",
         ["bench_planner.py", "--quick", "--seeds", "2", "--batches", "1,2"],
         300,
-        "bench_planner",
+        "GPU run",
     ),
 )
 
@@ -87,7 +90,7 @@ def run(out: Path, tiny: bool) -> int:
     number of benches that failed or ran out of time."""
     out.mkdir(parents=True, exist_ok=True)
     failed = 0
-    for name, args, limit, json_name in TINY if tiny else FULL:
+    for name, args, limit, _ in TINY if tiny else FULL:
         t0 = time.perf_counter()
         cmd = [sys.executable, str(HERE / args[0]), *args[1:], "--no-md"]
         print(f"== {name}: {' '.join(cmd[1:])} (limit {limit} s)", flush=True)
@@ -95,7 +98,7 @@ def run(out: Path, tiny: bool) -> int:
             rc = subprocess.run(cmd, cwd=HERE.parent, timeout=limit).returncode
         except subprocess.TimeoutExpired:
             rc = "timeout"
-        src = RESULTS / f"{json_name}.json"
+        src = C.RESULTS_DIR / f"{Path(args[0]).stem}.json"
         if rc == 0 and src.exists():
             shutil.copyfile(src, out / f"{name}.json")
         else:
@@ -105,26 +108,18 @@ def run(out: Path, tiny: bool) -> int:
 
 
 def publish(folder: Path) -> list[str]:
-    """RESULTS.md sections ``bench_reachable_gpu``, ``bench_planner_gpu`` and
-    ``bench_planner_256_gpu`` from the JSON files of :func:`run` in ``folder`` (those there)."""
-    sys.path.insert(0, str(HERE))
-    import _common as C
-    import bench_planner
-    import bench_reachable
-
+    """RESULTS.md sections ``bench_<name>_gpu`` (``bench_reachable_gpu``, ``bench_planner_gpu``,
+    ``bench_planner_256_gpu``) from the JSON files of :func:`run` in ``folder`` (those there),
+    each rendered by its bench's ``render``."""
     done = []
-    for name, module in (
-        ("reachable", bench_reachable),
-        ("planner", bench_planner),
-        ("planner_256", bench_planner),
-    ):
+    for name, args, _, note in FULL:
         path = folder / f"{name}.json"
         if not path.exists():
             continue
-        data = json.loads(path.read_text())
+        module = importlib.import_module(Path(args[0]).stem)
+        body = module.render(json.loads(path.read_text()))
+        body = body.replace("\n", f" ({note}, `bench/bench_gpu.py`)\n", 1)
         section = f"bench_{name}_gpu"
-        what = " at lockstep batch 256" if name == "planner_256" else ""
-        body = module.render(data).replace("\n", f" (GPU run{what}, `bench/bench_gpu.py`)\n", 1)
         C.update_section(section, body)
         done.append(section)
     return done
@@ -134,7 +129,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run the benches (on the device machine)")
-    r.add_argument("--out", default=os.environ.get("OUT") or str(RESULTS / "gpu"))
+    r.add_argument("--out", default=os.environ.get("OUT") or str(C.RESULTS_DIR / "gpu"))
     r.add_argument("--tiny", action="store_true", help="CPU-sized, to try the script")
     p = sub.add_parser("publish", help="RESULTS.md sections from a run's JSON")
     p.add_argument("folder")

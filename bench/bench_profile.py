@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import dataclasses
 import gzip
 import json
 import re
@@ -159,9 +158,7 @@ def main(argv=None):
     info = C.machine("float64")
     print(C.machine_line(info, mode), flush=True)
     cfg = load_config()
-    cfg = dataclasses.replace(
-        cfg, planner=dataclasses.replace(cfg.planner, angle_range_deg=args.angle)
-    )
+    cfg = C.with_subgoal_angle(cfg, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     edges_all = make_edges(cfg, model, max(sizes))

@@ -34,7 +34,6 @@ planner draws them (``--angle`` deg, default 45 as in tests/_planner_cases.py; t
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 import sys
 import time
@@ -222,9 +221,7 @@ class Baseline:
         from bench_ablation import baseline_package
 
         mods, cfg = baseline_package(rev, Path(tempfile.mkdtemp(prefix="bench_reachable_")))
-        cfg = dataclasses.replace(
-            cfg, planner=dataclasses.replace(cfg.planner, angle_range_deg=angle)
-        )
+        cfg = C.with_subgoal_angle(cfg, angle)
         self.mods, self.model = mods, mods["config"].load_model(cfg)
         self.params = mods["params"].params_from_config(cfg, self.model)
 
@@ -275,9 +272,7 @@ def main(argv=None):
     loop_edges = 8 if args.quick else 32
     reps = 3 if args.quick else 5
     base = load_config()
-    cfg = dataclasses.replace(
-        base, planner=dataclasses.replace(base.planner, angle_range_deg=args.angle)
-    )
+    cfg = C.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     N, T = len(params.modes), params.steps

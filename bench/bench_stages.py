@@ -473,9 +473,7 @@ def main(argv=None):
     reps = 9
     budget = 45.0 if args.quick else 150.0  # seconds of timed rounds per E
     base = load_config()
-    cfg = dataclasses.replace(
-        base, planner=dataclasses.replace(base.planner, angle_range_deg=args.angle)
-    )
+    cfg = C.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     info = C.machine("float64")
