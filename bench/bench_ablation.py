@@ -45,10 +45,10 @@ jax = C.setup_jax()
 import numpy as np  # noqa: E402
 from bench_reachable import make_edges  # noqa: E402
 
-from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.local_planner import reachable  # noqa: E402
-from jaxmanip.params import params_from_config  # noqa: E402
+from jaxmanip.kernels._pytree import replace  # noqa: E402
+from jaxmanip.planning.local_planner import reachable  # noqa: E402
+from jaxmanip.planning.params import params_from_config  # noqa: E402
 from jaxmanip.xla_flags import YNN_OFF  # noqa: E402
 
 

@@ -35,8 +35,8 @@ from _oracles import PinOracle  # noqa: E402
 from jaxmanip.check import sample_derivative  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
 from jaxmanip.io.planfile import as_plan, plan_arrays, plan_model  # noqa: E402
-from jaxmanip.refine import Refiner, RefineSettings  # noqa: E402
-from jaxmanip.tree import Planner  # noqa: E402
+from jaxmanip.planning.refine import Refiner, RefineSettings  # noqa: E402
+from jaxmanip.planning.tree import Planner  # noqa: E402
 
 NAME = "bench_eq11"
 TARGET = 1e-4

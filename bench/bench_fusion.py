@@ -32,8 +32,8 @@ import numpy as np  # noqa: E402
 from bench_reachable import make_edges  # noqa: E402
 
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.local_planner import reachable  # noqa: E402
-from jaxmanip.params import params_from_config  # noqa: E402
+from jaxmanip.planning.local_planner import reachable  # noqa: E402
+from jaxmanip.planning.params import params_from_config  # noqa: E402
 
 COSTLY = ("sine", "cosine", "tan", "atan2", "rsqrt", "exponential", "log", "power", "erf", "cbrt")
 CHEAPER = ("divide", "sqrt")  # vectorised on XLA:CPU: reported from a factor above 4 only

@@ -41,8 +41,8 @@ def _worker(tasks, results, max_iterations):
     from jaxmanip.check import check_plan
     from jaxmanip.config import load_config, load_model, search_defaults, shape_key
     from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+    from jaxmanip.planning.tree import Planner
     from jaxmanip.study.tasks import goal_task, with_overrides
-    from jaxmanip.tree import Planner
 
     base = with_overrides(
         load_config(CONFIG), {**search_defaults(), "planner.max_iterations": max_iterations}

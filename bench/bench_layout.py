@@ -38,10 +38,10 @@ from bench_reachable import make_edges  # noqa: E402
 from bench_solver import make_instances  # noqa: E402
 from jax import lax  # noqa: E402
 
-from jaxmanip import friction, friction_batch  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.local_planner import velocity_field  # noqa: E402
-from jaxmanip.params import params_from_config  # noqa: E402
+from jaxmanip.kernels import friction, friction_batch  # noqa: E402
+from jaxmanip.planning.local_planner import velocity_field  # noqa: E402
+from jaxmanip.planning.params import params_from_config  # noqa: E402
 from jaxmanip.testing import force_arguments  # noqa: E402
 
 STEPS = 100

@@ -36,8 +36,8 @@ jax = C.setup_jax()
 from jax import monitoring  # noqa: E402
 
 from jaxmanip.config import load_config, load_model  # noqa: E402
+from jaxmanip.planning.tree import Planner  # noqa: E402
 from jaxmanip.study.report import PAPER_TABLE_II  # noqa: E402
-from jaxmanip.tree import Planner  # noqa: E402
 
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 

@@ -15,7 +15,7 @@ inputs, ``hand_jacobian`` / ``forward_kinematics`` / ``contact_state`` / ``grasp
 ``plate_coordinate_rates`` / ``edge_trajectory`` the kinematics (velocity field and checks),
 then the chunk's stage the kernel is in (the named scopes ``integrate``, ``geometric_checks``,
 ``force_problems``, ``verdicts``, ``window``, ``advance``, ``gather`` of
-:func:`jaxmanip.local_planner.chunk_verdicts`), the rest "other", with kernels that carry no
+:func:`jaxmanip.planning.local_planner.chunk_verdicts`), the rest "other", with kernels that carry no
 op_name (copies, the runtime's own events) apart.
 
 The profiler adds a cost per kernel (at E = 1 it triples the call); compare the parts' shares,
@@ -40,8 +40,8 @@ jax = C.setup_jax()
 from bench_reachable import make_edges  # noqa: E402
 
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.local_planner import reachable  # noqa: E402
-from jaxmanip.params import params_from_config  # noqa: E402
+from jaxmanip.planning.local_planner import reachable  # noqa: E402
+from jaxmanip.planning.params import params_from_config  # noqa: E402
 
 PARTS = (
     ("solve_forces_batch)/vmap", "force solve: setup and answer (vmapped)"),

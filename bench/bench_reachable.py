@@ -45,12 +45,13 @@ jax = C.setup_jax()
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxmanip import geometry  # noqa: E402
+from jaxmanip import goal_pose, initial_pose  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose  # noqa: E402
-from jaxmanip.instant import _STENCILS  # noqa: E402
-from jaxmanip.local_planner import Edge, check_instant, reachable, velocity_field  # noqa: E402
-from jaxmanip.params import params_from_config  # noqa: E402
+from jaxmanip.kernels import geometry  # noqa: E402
+from jaxmanip.planning.grasp import initial_grasp  # noqa: E402
+from jaxmanip.planning.instant import _STENCILS  # noqa: E402
+from jaxmanip.planning.local_planner import Edge, check_instant, reachable, velocity_field  # noqa: E402
+from jaxmanip.planning.params import params_from_config  # noqa: E402
 
 
 def make_edges(cfg, model, E: int, seed: int = 0):

@@ -33,8 +33,8 @@ from bench_planner import task  # noqa: E402  (the same tasks as the planner ben
 from jaxmanip.check import check_plan  # noqa: E402
 from jaxmanip.config import load_model  # noqa: E402
 from jaxmanip.io.planfile import as_plan, plan_arrays  # noqa: E402
-from jaxmanip.refine import Refiner, RefineSettings, margins  # noqa: E402
-from jaxmanip.tree import Planner  # noqa: E402
+from jaxmanip.planning.refine import Refiner, RefineSettings, margins  # noqa: E402
+from jaxmanip.planning.tree import Planner  # noqa: E402
 
 NAME = "bench_refine"
 

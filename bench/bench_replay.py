@@ -62,8 +62,8 @@ def run(seeds, variants, draws, resume: bool) -> list[dict]:
     from jaxmanip.check import check_plan
     from jaxmanip.config import load_config, load_model
     from jaxmanip.io.planfile import as_plan, plan_arrays
+    from jaxmanip.planning.tree import Planner
     from jaxmanip.study.tasks import with_overrides
-    from jaxmanip.tree import Planner
 
     done = {}
     if resume and OUT.exists():

@@ -37,10 +37,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
-from jaxmanip._pytree import replace  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.friction import solve_forces  # noqa: E402
-from jaxmanip.params import params_from_config, solver_settings  # noqa: E402
+from jaxmanip.kernels._pytree import replace  # noqa: E402
+from jaxmanip.kernels.friction import solve_forces  # noqa: E402
+from jaxmanip.planning.params import params_from_config, solver_settings  # noqa: E402
 from jaxmanip.testing import FORCE_KEYS, force_arguments, force_instance, make_infeasible  # noqa: E402
 
 CFG = load_config()

@@ -65,10 +65,10 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from bench_reachable import make_edges  # noqa: E402
 
-from jaxmanip import friction, friction_batch  # noqa: E402
-from jaxmanip.collision import plate_pairs  # noqa: E402
 from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.local_planner import (  # noqa: E402
+from jaxmanip.kernels import friction, friction_batch  # noqa: E402
+from jaxmanip.kernels.collision import plate_pairs  # noqa: E402
+from jaxmanip.planning.local_planner import (  # noqa: E402
     _choices,
     _chunks,
     batch_force_problems,
@@ -82,7 +82,7 @@ from jaxmanip.local_planner import (  # noqa: E402
     reachable,
     velocity_field_batch,
 )
-from jaxmanip.params import params_from_config  # noqa: E402
+from jaxmanip.planning.params import params_from_config  # noqa: E402
 
 lax = jax.lax
 

@@ -10,7 +10,7 @@ limits, continuity at subgoals, the config's start and goal, counts). One line p
 failure -> exit 1.
 
 Regrasp edges (finger gaiting, DESIGN section 6): on an edge whose mode lifts a finger (code
-:data:`~jaxmanip.contact.LIFTED`) that finger has no contact at the edge's interior samples (its
+:data:`~jaxmanip.kernels.contact.LIFTED`) that finger has no contact at the edge's interior samples (its
 contact point and normal are NaN there, and every per-sample contact check leaves it out) and no
 force at any of its samples (the friction-cone check asks for zero; Newton-Euler and eq. 11 count
 nothing for it); its first and last samples are contacts like any other (the old contact and the
@@ -37,16 +37,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dynamics, ellipsoid
-from .collision import plate_distances, plate_object_gap
-from .contact import LIFTED, ROLLING, SLIDING, mode_name
-from .hand import forward_kinematics, plate_frames, point_jacobian_from_frames
 from .io.planfile import plan_model
-from .path import switches
+from .kernels import dynamics, ellipsoid
+from .kernels.collision import plate_distances, plate_object_gap
+from .kernels.contact import LIFTED, ROLLING, SLIDING, mode_name
+from .kernels.hand import forward_kinematics, plate_frames, point_jacobian_from_frames
+from .planning.path import switches
 
 if TYPE_CHECKING:
     from .config import Config
-    from .hand import HandModel
+    from .kernels.hand import HandModel
 
 # Tolerances (SI). Seven-sample differences over a 51-sample edge of 0.5-2 s have errors well
 # below 1e-6 of the quantities here where the motion is resolved; the absolute bounds leave a
@@ -477,11 +477,11 @@ def _lifted_finger_problems(s: PlanSamples, e: int, idx, i: int) -> list[str]:
 def _check_start_and_goal(s: PlanSamples) -> Check:
     """The path's first node is the config's X_init and its last X_goal, or a pose inside
     ``planner.goal_tolerance`` of it (mm and deg, both). X_goal from the config's goal keys
-    (:func:`jaxmanip.task.goal_pose`), relative to ``task.init_position`` or, where the config
+    (:func:`jaxmanip.planning.task.goal_pose`), relative to ``task.init_position`` or, where the config
     leaves that to the grasp solve, to the plan's first node."""
     import dataclasses as dc
 
-    from .task import goal_pose, initial_pose
+    from .planning.poses import goal_pose, initial_pose
 
     cfg, tol = s.cfg, TOL["continuity"]
     nodes_pos, nodes_rot = s.plan["nodes_pos"], s.plan["nodes_rot"]
@@ -705,7 +705,7 @@ def _check_hand_dynamics(s: PlanSamples) -> Check:
 def _check_clearance(s: PlanSamples) -> Check:
     """DESIGN section 4: plates of different fingers (exact face distances), the point samples
     of the links between fingers and against the object, as the planner checks."""
-    from .params import body_points
+    from .planning.params import body_points
 
     model, Rl, pl = s.model, s.Rl, s.pl
     clr = s.cfg.contact.clearance
@@ -737,7 +737,7 @@ def _check_clearance(s: PlanSamples) -> Check:
 
 def _lifted_plates_clear(s: PlanSamples) -> tuple[bool, str]:
     """Whether each lifted plate stays out of the object between its regrasp edge's ends:
-    :func:`~jaxmanip.collision.plate_object_gap` >= -``contact.gap_tol`` (a lower bound of the
+    :func:`~jaxmanip.kernels.collision.plate_object_gap` >= -``contact.gap_tol`` (a lower bound of the
     distance, 0 touching; a contact's own tolerance), and the clearance line's words on it ("" with
     no such sample). The lifted plate's start and touchdown are contacts, checked as such."""
     free = ~s.touching

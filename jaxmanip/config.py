@@ -165,7 +165,7 @@ class PlannerSection:
     # toward its plate's centre or a slip target); when feasible, the hand state reached is a
     # new subgoal at the same pose; 0: off (paper)
     recentre_margin: float = _field("float", lo=0.0, hi=1.0, default=0.0)
-    # finger gaiting (jaxmanip.regrasp): a new subgoal whose least margin (node_margins' joint
+    # finger gaiting (jaxmanip.planning.regrasp): a new subgoal whose least margin (node_margins' joint
     # and plate margins) is below regrasp_margin is followed by a regrasp edge, one finger
     # lifted, moved through free space and put down elsewhere while the others hold the object
     # still (needs a hand of four fingers or more); a hand capability, not a search key
@@ -511,7 +511,7 @@ def load_model(cfg: Config):
 
     Host-side (numpy and Python; not traceable).
     """
-    from .hand import load_hand
+    from .kernels.hand import load_hand
 
     try:
         model = load_hand(cfg.hand.urdf)

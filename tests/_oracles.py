@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from jaxmanip.hand import rpy_matrix
+from jaxmanip.kernels.hand import rpy_matrix
 
 
 class PinOracle:

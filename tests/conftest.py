@@ -59,7 +59,7 @@ def four_finger_run():
     from _planner_cases import CFG4, SEED4
 
     from jaxmanip.config import load_model
-    from jaxmanip.tree import Planner
+    from jaxmanip.planning.tree import Planner
 
     model = load_model(CFG4)
     (result,) = Planner(CFG4, model, batch=1).run([SEED4])

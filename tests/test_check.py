@@ -17,12 +17,12 @@ from _planner_cases import CFG, MODEL
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from jaxmanip import dynamics
 from jaxmanip.check import TOL, angular_velocity, check_plan, sample_derivative
-from jaxmanip.geometry import so3_exp
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
-from jaxmanip.local_planner import sample_accelerations
-from jaxmanip.tree import Planner
+from jaxmanip.kernels import dynamics
+from jaxmanip.kernels.geometry import so3_exp
+from jaxmanip.planning.local_planner import sample_accelerations
+from jaxmanip.planning.tree import Planner
 
 # ----------------------------------------------------------------------------- the differences
 

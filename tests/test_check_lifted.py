@@ -20,14 +20,14 @@ import numpy as np
 import pytest
 from _planner_cases import CFG4
 
-from jaxmanip import dynamics, ellipsoid
 from jaxmanip.check import TOL, check_plan
-from jaxmanip.collision import plate_object_gap
-from jaxmanip.contact import LIFTED, contact_state, grasp_map, hand_jacobian, mode_name
-from jaxmanip.friction import solve_forces
 from jaxmanip.io.planfile import as_plan, plan_arrays, plan_model
-from jaxmanip.params import solver_settings
-from jaxmanip.path import switches
+from jaxmanip.kernels import dynamics, ellipsoid
+from jaxmanip.kernels.collision import plate_object_gap
+from jaxmanip.kernels.contact import LIFTED, contact_state, grasp_map, hand_jacobian, mode_name
+from jaxmanip.kernels.friction import solve_forces
+from jaxmanip.planning.params import solver_settings
+from jaxmanip.planning.path import switches
 
 pytestmark = pytest.mark.slow
 LIFT_RAD = 0.1  # the lifted finger's second joint's excursion: its plate ~1 cm off the object
@@ -51,7 +51,7 @@ def bump(s):
 
 def _lift_direction(model, radii, q, x, R, finger) -> float:
     """+1 or -1: the sign of the change of the finger's second joint that opens the plate's gap
-    to the object (:func:`jaxmanip.collision.plate_object_gap`)."""
+    to the object (:func:`jaxmanip.kernels.collision.plate_object_gap`)."""
     joint = model.finger_joints[finger][1]
 
     def gap(d):

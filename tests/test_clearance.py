@@ -13,14 +13,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip.collision import (
+from jaxmanip.config import load_config, load_model
+from jaxmanip.kernels.collision import (
     plate_distances,
     plate_pairs,
     plate_separation_bound,
     plates_clear,
 )
-from jaxmanip.config import load_config, load_model
-from jaxmanip.geometry import so3_exp
+from jaxmanip.kernels.geometry import so3_exp
 
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 MODELS = {

@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip import geometry
 from jaxmanip.config import load_config, load_model
-from jaxmanip.contact import (
+from jaxmanip.kernels import geometry
+from jaxmanip.kernels.contact import (
     admissible_modes,
     contact_state,
     grasp_map,
@@ -25,7 +25,7 @@ from jaxmanip.contact import (
     relative_velocity,
     row_mask,
 )
-from jaxmanip.hand import forward_kinematics
+from jaxmanip.kernels.hand import forward_kinematics
 
 CFG = load_config()
 MODEL = load_model(CFG)

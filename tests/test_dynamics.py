@@ -22,7 +22,7 @@ from _oracles import PinOracle, random_tree_urdf
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxmanip.dynamics import (
+from jaxmanip.kernels.dynamics import (
     coriolis_matrix,
     coriolis_torques,
     gravity_torques,
@@ -31,7 +31,7 @@ from jaxmanip.dynamics import (
     mass_matrix,
     object_wrench,
 )
-from jaxmanip.hand import (
+from jaxmanip.kernels.hand import (
     com_positions,
     forward_kinematics,
     load_hand,

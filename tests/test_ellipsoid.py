@@ -1,4 +1,4 @@
-"""Tests for jaxmanip.ellipsoid: support point, normal, level, inertia, plane distance.
+"""Tests for jaxmanip.kernels.ellipsoid: support point, normal, level, inertia, plane distance.
 
 Oracles: brute force over sampled surface points, the gradient of the level function,
 Monte-Carlo integration of a uniform solid ellipsoid, the sphere formula 2/5 m r^2."""
@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip import ellipsoid as el
+from jaxmanip.kernels import ellipsoid as el
 
 BATCHES = [(), (1,), (3, 2)]
 seeds = st.integers(min_value=0, max_value=2**32 - 1)

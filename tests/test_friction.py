@@ -1,4 +1,4 @@
-"""Tests of jaxmanip.friction: cone projections and the force-distribution solver.
+"""Tests of jaxmanip.kernels.friction: cone projections and the force-distribution solver.
 
 Oracles: cvxpy + Clarabel (test-only) for the projections and for the solver (eqs. 6, 7, 10,
 11, 20): same verdict on every instance, same optimum on the feasible ones. Instances are
@@ -18,7 +18,7 @@ import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from jaxmanip.friction import (
+from jaxmanip.kernels.friction import (
     ForceSolution,
     SolverSettings,
     contact_set_projection,

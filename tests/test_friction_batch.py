@@ -1,6 +1,6 @@
-"""The batch-minor force solve (jaxmanip.friction_batch) and its layout helpers
-(jaxmanip.batch_minor), against the single-instance solver vmapped, numpy and the projection of
-jaxmanip.friction.
+"""The batch-minor force solve (jaxmanip.kernels.friction_batch) and its layout helpers
+(jaxmanip.kernels.batch_minor), against the single-instance solver vmapped, numpy and the projection of
+jaxmanip.kernels.friction.
 
 The batch-minor solver runs the same algorithm lane by lane as ``vmap(solve_forces)``, only the
 order of the small sums differs: verdicts, certificates and step counts must be equal (a lane
@@ -17,9 +17,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxmanip import batch_minor as bm
-from jaxmanip.friction import SolverSettings, contact_set_projection, solve_forces
-from jaxmanip.friction_batch import VISIT_BLOCKS, cone_scale, group_sizes, solve_forces_batch
+from jaxmanip.kernels import batch_minor as bm
+from jaxmanip.kernels.friction import SolverSettings, contact_set_projection, solve_forces
+from jaxmanip.kernels.friction_batch import (
+    VISIT_BLOCKS,
+    cone_scale,
+    group_sizes,
+    solve_forces_batch,
+)
 from jaxmanip.testing import force_arguments, force_instance, make_infeasible
 
 RADII = (0.2, 0.2, 0.16)
@@ -144,7 +149,7 @@ _floats = st.floats(-50, 50, allow_nan=False, width=64)
 )
 def test_cone_scale_is_the_contact_set_projection(v, mu, f_min, span, tangent_zero):
     """cone_scale (a sqrt and one division in place of a sqrt and three) gives the projection of
-    jaxmanip.friction.contact_set_projection onto the truncated cone, to rounding, including
+    jaxmanip.kernels.friction.contact_set_projection onto the truncated cone, to rounding, including
     v_t = 0 and mu = 0 (the ray's set), with finite values; projecting again moves nothing."""
     v = np.array(v)
     if tangent_zero:

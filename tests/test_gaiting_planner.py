@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from jaxmanip.config import load_config, load_model, search_defaults
-from jaxmanip.contact import LIFTED
+from jaxmanip.kernels.contact import LIFTED
 from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,7 +25,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def runs():
-    from jaxmanip.tree import Planner
+    from jaxmanip.planning.tree import Planner
 
     base = load_config(ROOT / "configs" / "yashima4f.toml")
     assert base.planner.gaiting and base.planner.regrasp_margin == 0.3

@@ -1,4 +1,4 @@
-"""Tests for jaxmanip.geometry: SO(3) helpers, rho (eq. 12), the edge trajectory (13-18),
+"""Tests for jaxmanip.kernels.geometry: SO(3) helpers, rho (eq. 12), the edge trajectory (13-18),
 subgoal sampling. Oracles are independent numpy formulas and finite differences."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip import geometry as g
+from jaxmanip.kernels import geometry as g
 
 BATCHES = [(), (1,), (3, 2)]
 seeds = st.integers(min_value=0, max_value=2**32 - 1)

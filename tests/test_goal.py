@@ -10,12 +10,13 @@ import numpy as np
 import pytest
 from _oracles import PinOracle
 
+from jaxmanip import goal_pose
 from jaxmanip.cli import main
 from jaxmanip.config import load_config, load_model
-from jaxmanip.contact import contact_state
-from jaxmanip.goal import goal_grasp, summary
-from jaxmanip.grasp import goal_pose, initial_grasp
-from jaxmanip.local_planner import Reason
+from jaxmanip.kernels.contact import contact_state
+from jaxmanip.planning.goal import goal_grasp, summary
+from jaxmanip.planning.grasp import initial_grasp
+from jaxmanip.planning.local_planner import Reason
 
 CFG = load_config()
 MODEL = load_model(CFG)

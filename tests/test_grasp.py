@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 from _oracles import PinOracle
 
+from jaxmanip import initial_pose
 from jaxmanip.cli import main
 from jaxmanip.config import DEFAULT_CONFIG, load_config, load_model
 from jaxmanip.errors import ConfigError, JaxmanipError
-from jaxmanip.grasp import initial_grasp, initial_pose, resolve_task
+from jaxmanip.planning.grasp import initial_grasp, resolve_task
 
 ROUNDING = 1e-12  # [N] float64 rounding of sums of a few forces of a few N (~1e-15), 1000x
 

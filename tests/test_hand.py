@@ -22,7 +22,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxmanip.errors import ConfigError
-from jaxmanip.hand import (
+from jaxmanip.kernels.hand import (
     angular_jacobian_from_frames,
     com_positions,
     forward_kinematics,

@@ -14,12 +14,12 @@ import pytest
 from _planner_cases import CFG4, SEED4
 
 from jaxmanip.check import check_plan
-from jaxmanip.collision import rect_distance
 from jaxmanip.config import load_model
-from jaxmanip.contact import admissible_modes, mode_name
-from jaxmanip.geometry import so3_exp
-from jaxmanip.grasp import initial_grasp
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.kernels.collision import rect_distance
+from jaxmanip.kernels.contact import admissible_modes, mode_name
+from jaxmanip.kernels.geometry import so3_exp
+from jaxmanip.planning.grasp import initial_grasp
 
 pytestmark = pytest.mark.slow
 SEED = SEED4

@@ -1,7 +1,9 @@
-"""The package's layers, by its own imports (issue 21): data flows one way, config -> model ->
-kernels -> planner -> files and tools. The kernels import nothing of the planner or the host
-periphery (the file formats, studies, simulation, viewing, the command line), anywhere in the
-module, function-level imports included."""
+"""The package's layers, by its own imports: data flows one way, config -> kernels -> planning ->
+files and tools. The folders are the layers (docs/design.md, "Layout"): ``jaxmanip/kernels/``
+imports nothing of the planner or the host periphery, ``jaxmanip/planning/`` nothing of the
+periphery (the file formats, studies, simulation, viewing, the command line), anywhere in a
+module, function-level imports included; and no two modules import each other, even through
+others."""
 
 from __future__ import annotations
 
@@ -12,141 +14,118 @@ import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "jaxmanip"
 
-# the leaves and the kernels: pure functions of arrays and static models
-KERNELS = (
-    "_pytree", "errors", "linalg", "batch_minor", "geometry", "ellipsoid", "hand", "dynamics",
-    "contact", "friction", "friction_batch", "collision", "instant", "local_planner", "regrasp",
-)  # fmt: skip
-LEAVES = ("_pytree", "errors", "linalg", "batch_minor", "geometry")
+# the modules outside the layers' folders: the public surface, the config and its errors, the
+# plan checker and the tools around the package
+TOP_LEVEL = {"__init__", "__main__", "config", "errors", "check", "testing", "xla_flags"}
+SUBPACKAGES = {"kernels", "planning", "io", "study", "sim", "viz", "cli"}
+
+
+def module_name(path: Path) -> str:
+    """``jaxmanip/kernels/hand.py`` -> ``jaxmanip.kernels.hand`` (a package: its folder)."""
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _resolve(name: str, path: Path, level: int, module: str | None) -> str:
+    base = name.split(".")
+    if path.name != "__init__.py":
+        base = base[:-1]
+    base = base[: len(base) - (level - 1)] if level > 1 else base
+    return ".".join(base + ([module] if module else []))
 
 
 def imported_modules(name: str) -> set[str]:
-    """The jaxmanip modules (top-level names under the package) that ``jaxmanip/<name>.py``
-    imports, wherever in the file."""
-    tree = ast.parse((PACKAGE / f"{name}.py").read_text())
+    """The jaxmanip modules that module ``name`` imports, wherever in the file, as dotted names
+    (``from .kernels import hand`` gives ``jaxmanip.kernels.hand``; ``from .hand import X`` the
+    module ``hand``, not ``X``)."""
+    path = MODULES[name]
     out: set[str] = set()
-    for node in ast.walk(tree):
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
-            mod = node.module or ""
-            if node.level == 1 and not mod:  # from . import a, b
-                out |= {a.name for a in node.names}
-            elif node.level == 1:  # from .a.b import c
-                out.add(mod.split(".")[0])
-            elif mod == "jaxmanip":
-                out |= {a.name for a in node.names}
-            elif mod.startswith("jaxmanip."):
-                out.add(mod.split(".")[1])
+            mod = _resolve(name, path, node.level, node.module) if node.level else node.module
+            if not mod or not mod.startswith("jaxmanip"):
+                continue
+            for a in node.names:
+                sub = f"{mod}.{a.name}"
+                out.add(sub if sub in MODULES else mod)
         elif isinstance(node, ast.Import):
-            out |= {a.name.split(".")[1] for a in node.names if a.name.startswith("jaxmanip.")}
-    return out
+            out |= {a.name for a in node.names if a.name.startswith("jaxmanip")}
+    return {m for m in out if m in MODULES} - {name}
+
+
+def layer(name: str) -> str:
+    """``kernels``, ``planning``, or ``periphery`` (everything else)."""
+    parts = name.split(".")
+    return parts[1] if len(parts) > 2 and parts[1] in ("kernels", "planning") else "periphery"
 
 
 def test_the_import_reader_sees_every_form():
-    """The reader itself: every import form in local_planner and check is found (a reader that
-    found nothing would pass the layer test below)."""
-    assert {"friction_batch", "collision", "hand", "instant"} <= imported_modules("local_planner")
-    assert {"dynamics", "friction", "collision", "contact", "hand"} <= imported_modules("instant")
-    assert {"io", "dynamics", "ellipsoid", "hand", "params", "collision"} <= (
-        imported_modules("check")
+    """The reader itself: module-level relative imports, ``from . import a, b`` and
+    function-level imports are all found (a reader that found nothing would pass the layer
+    tests below)."""
+    lp = imported_modules("jaxmanip.planning.local_planner")
+    assert {"jaxmanip.kernels.friction_batch", "jaxmanip.planning.instant"} <= lp
+    assert {"jaxmanip.kernels.dynamics", "jaxmanip.kernels.ellipsoid"} <= imported_modules(
+        "jaxmanip.check"
     )
+    assert "jaxmanip.planning.tree" in imported_modules("jaxmanip.cli.plan")
 
 
-@pytest.mark.parametrize("name", KERNELS)
+@pytest.mark.parametrize("name", sorted(n for n in MODULES if layer(n) == "kernels"))
 def test_kernels_import_only_kernels(name):
-    allowed = set(LEAVES) if name in LEAVES else set(KERNELS)
-    bad = imported_modules(name) - allowed
-    assert not bad, f"jaxmanip/{name}.py imports {sorted(bad)}, outside its layer"
+    bad = {m for m in imported_modules(name) if layer(m) != "kernels" and m != "jaxmanip.errors"}
+    assert not bad, f"{name} imports {sorted(bad)}, outside its layer"
 
 
-PLANNER = ("params", "grasp", "goal", "tree", "path", "task")
 # refinement works on plan files (reads them, checks and writes them): the planner's one tool
-PLANNER_TOOLS = ("refine",)
-
-
-@pytest.mark.parametrize("name", PLANNER + PLANNER_TOOLS)
-def test_planner_imports_no_periphery(name):
-    """The planner imports kernels, the planner, the config and the errors; refinement also
-    the plan files and the checker it re-checks with. None of them imports studies,
-    simulation, viewing or the command line."""
-    allowed = set(KERNELS) | set(PLANNER) | {"config", "errors", "__version__"}
-    if name in PLANNER_TOOLS:
-        allowed |= {"io", "check"}
-    bad = imported_modules(name) - allowed
-    assert not bad, f"jaxmanip/{name}.py imports {sorted(bad)}, outside its layer"
-
-
-def test_every_module_is_placed():
-    """A new module joins a layer knowingly: every module of the package is a kernel or one of
-    the known planner and periphery modules, and every subpackage a known part of the
-    periphery (update these lists when adding one)."""
-    planner = set(PLANNER) | set(PLANNER_TOOLS)
-    periphery = {
-        "__init__", "__main__", "config", "check", "testing", "xla_flags",
-    }  # fmt: skip
-    shims = set(MOVED)  # deprecated names of modules now in the periphery's packages
-    modules = {p.stem for p in PACKAGE.glob("*.py")}
-    assert modules - set(KERNELS) - planner - periphery - shims == set()
-    packages = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
-    assert packages == {"io", "study", "sim", "viz", "cli"}
-
-
-# old module name -> where it lives now (issue 21: the periphery grouped by job)
-MOVED = {
-    "planfile": "io.planfile",
-    "files": "io.files",
-    "sweep": "study.sweep",
-    "tasks": "study.tasks",
-    "engines": "study.engines",
-    "report": "study.report",
-    "replay": "sim",
+PLANNER_TOOLS = {
+    "jaxmanip.planning.refine": {"jaxmanip.io", "jaxmanip.io.planfile", "jaxmanip.check"}
 }
 
 
-@pytest.mark.parametrize("old", sorted(MOVED))
-def test_moved_modules_keep_their_old_names(old):
-    """``import jaxmanip.<old>`` still works, warns that it is deprecated, and gives the names
-    of the new module; nothing inside the package imports an old name."""
-    import subprocess
-    import sys
-
-    code = (
-        "import importlib, warnings\n"
-        "warnings.simplefilter('error', DeprecationWarning)\n"
-        f"new = importlib.import_module('jaxmanip.{MOVED[old]}')\n"  # no warning: the new path
-        "warnings.simplefilter('always', DeprecationWarning)\n"
-        "with warnings.catch_warnings(record=True) as w:\n"
-        f"    mod = importlib.import_module('jaxmanip.{old}')\n"
-        "assert any(issubclass(x.category, DeprecationWarning) for x in w), w\n"
-        "public = getattr(new, '__all__', [n for n in dir(new) if not n.startswith('_')])\n"
-        "assert all(getattr(mod, n) is getattr(new, n) for n in public), public\n"
-    )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    users = [
-        str(p.relative_to(PACKAGE))
-        for p in PACKAGE.rglob("*.py")
-        if p.stem != old or p.parent != PACKAGE
-        if old in _imports_of(p)
-    ]
-    assert not users, f"{users} import the deprecated jaxmanip.{old}"
+@pytest.mark.parametrize("name", sorted(n for n in MODULES if layer(n) == "planning"))
+def test_planning_imports_no_periphery(name):
+    """The planner imports kernels, the planner, the config and the errors; refinement also
+    the plan files and the checker it re-checks with. None of them imports studies,
+    simulation, viewing or the command line."""
+    allowed = {"jaxmanip", "jaxmanip.config", "jaxmanip.errors"} | PLANNER_TOOLS.get(name, set())
+    bad = {m for m in imported_modules(name) if layer(m) == "periphery"} - allowed
+    assert not bad, f"{name} imports {sorted(bad)}, outside its layer"
 
 
-def _imports_of(path: Path) -> set[str]:
-    """The top-level jaxmanip modules (first dotted part below the package) ``path`` imports,
-    relative imports resolved against its own package."""
-    depth = len(path.relative_to(PACKAGE).parts) - 1  # 0: a top-level module
-    tree = ast.parse(path.read_text())
-    out: set[str] = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.ImportFrom):
-            mod = node.module or ""
-            if node.level == depth + 1:  # relative to the package root
-                out |= {a.name for a in node.names} if not mod else {mod.split(".")[0]}
-            elif node.level == 0 and mod.startswith("jaxmanip."):
-                out.add(mod.split(".")[1])
-            elif node.level == 0 and mod == "jaxmanip":
-                out |= {a.name for a in node.names}
-    return out
+def test_no_import_cycle():
+    """The module graph (every import, function-level ones included; a package's
+    ``__init__`` left out, since it only names the modules below it) has no cycle."""
+    graph = {
+        n: {m for m in imported_modules(n) if not MODULES[m].name == "__init__.py"}
+        for n in MODULES
+        if MODULES[n].name != "__init__.py"
+    }
+    state: dict[str, int] = {}
+
+    def visit(n: str, stack: list[str]):
+        state[n] = 1
+        for m in sorted(graph.get(n, ())):
+            if state.get(m) == 1:
+                pytest.fail("import cycle: " + " -> ".join(stack[stack.index(m) :] + [m]))
+            if m not in state:
+                visit(m, stack + [m])
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n, [n])
+
+
+def test_every_module_is_placed():
+    """A new module joins a layer knowingly: the package's top level holds only the known
+    modules, and its subpackages are the known layers and periphery (update these lists when
+    adding one)."""
+    assert {p.stem for p in PACKAGE.glob("*.py")} == TOP_LEVEL
+    assert {p.parent.name for p in PACKAGE.glob("*/__init__.py")} == SUBPACKAGES
 
 
 def test_every_subpackage_ships():
@@ -158,3 +137,11 @@ def test_every_subpackage_ships():
     listed = set(cfg["tool"]["setuptools"]["packages"])
     packages = {f"jaxmanip.{p.parent.name}" for p in PACKAGE.glob("*/__init__.py")}
     assert packages <= listed, sorted(packages - listed)
+
+
+def test_the_public_surface_resolves():
+    """Every name of ``jaxmanip.__all__`` loads from the module the lazy ``__init__`` names."""
+    import jaxmanip
+
+    for name in jaxmanip.__all__:
+        assert getattr(jaxmanip, name) is not None, name

@@ -1,13 +1,13 @@
 """Lifted fingers downstream of the planner (finger gaiting, DESIGN section 6): the MuJoCo replay
-(jaxmanip.sim), the visual record (jaxmanip.viz) and refinement (jaxmanip.refine) of plans with
+(jaxmanip.sim), the visual record (jaxmanip.viz) and refinement (jaxmanip.planning.refine) of plans with
 a regrasp edge.
 
 The plans are synthetic: :func:`insert_regrasp` puts a regrasp edge into a plan after one of
 its edges, as the planner writes one: the object at rest, one finger's second joint lifted and
 put back by a smooth bump (``q = q_A + b(t) dq``, ``b`` 0 -> 1 -> 0 with zero rate and
 acceleration at both ends, the sign of ``dq`` the one that takes the plate off the object, by
-:func:`jaxmanip.collision.plate_object_gap`), the other fingers still, their forces the
-least-torque statics of the object on them alone (:func:`jaxmanip.friction.solve_forces`),
+:func:`jaxmanip.kernels.collision.plate_object_gap`), the other fingers still, their forces the
+least-torque statics of the object on them alone (:func:`jaxmanip.kernels.friction.solve_forces`),
 ``tau`` eq. 11 of those forces and the lifted finger's own motion; the lifted finger's force 0,
 its contact point and normal NaN between the edge's ends, the old contact at both (it touches
 down where it left). The base plans: the four-finger hand holding its initial grasp still
@@ -27,12 +27,8 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL, run_cli
 
-from jaxmanip import dynamics, ellipsoid, friction, geometry
-from jaxmanip.collision import plate_object_gap
+from jaxmanip import goal_pose, initial_pose
 from jaxmanip.config import load_config, load_model
-from jaxmanip.contact import LIFTED, contact_state, grasp_map, hand_jacobian, mode_name
-from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose, statics_settings
-from jaxmanip.hand import forward_kinematics
 from jaxmanip.io.planfile import (
     SAMPLE_KEYS,
     as_plan,
@@ -42,7 +38,12 @@ from jaxmanip.io.planfile import (
     read_plan,
     write_plan,
 )
-from jaxmanip.path import switches
+from jaxmanip.kernels import dynamics, ellipsoid, friction, geometry
+from jaxmanip.kernels.collision import plate_object_gap
+from jaxmanip.kernels.contact import LIFTED, contact_state, grasp_map, hand_jacobian, mode_name
+from jaxmanip.kernels.hand import forward_kinematics
+from jaxmanip.planning.grasp import initial_grasp, statics_settings
+from jaxmanip.planning.path import switches
 from jaxmanip.study.tasks import with_overrides
 
 CONFIG4 = Path(__file__).resolve().parents[1] / "configs" / "yashima4f.toml"
@@ -528,10 +529,10 @@ def test_replay_recording_and_figure_of_a_regrasp(hold, hold_replay, tmp_path):
 
 
 # --------------------------------------------------------------------------------------------
-# Refinement (jaxmanip.refine)
+# Refinement (jaxmanip.planning.refine)
 # --------------------------------------------------------------------------------------------
 
-from jaxmanip.refine import Refiner, RefineSettings, path_of_plan, segments  # noqa: E402
+from jaxmanip.planning.refine import Refiner, RefineSettings, path_of_plan, segments  # noqa: E402
 
 SPLIT = 4  # sub-edges of the small edge; the regrasp after the second
 

@@ -1,4 +1,4 @@
-"""The LAPACK-free small linear algebra (jaxmanip.linalg, jaxmanip.batch_minor) against numpy.
+"""The LAPACK-free small linear algebra (jaxmanip.kernels.linalg, jaxmanip.kernels.batch_minor) against numpy.
 The eigenvalue bounds are batch_minor's, for one matrix (no batch axis) and for a batch."""
 
 import jax
@@ -7,9 +7,9 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip import batch_minor
-from jaxmanip.batch_minor import lambda_max_bound, lambda_min_lower
-from jaxmanip.linalg import (
+from jaxmanip.kernels import batch_minor
+from jaxmanip.kernels.batch_minor import lambda_max_bound, lambda_min_lower
+from jaxmanip.kernels.linalg import (
     safe_div,
     safe_norm,
     safe_normalize,

@@ -20,9 +20,9 @@ import pytest
 from _planner_cases import CFG, MODEL
 
 from jaxmanip.check import check_plan
-from jaxmanip.grasp import initial_grasp, resolve_task
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
-from jaxmanip.tree import Planner
+from jaxmanip.planning.grasp import initial_grasp, resolve_task
+from jaxmanip.planning.tree import Planner
 
 pytestmark = pytest.mark.slow
 

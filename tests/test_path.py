@@ -1,4 +1,4 @@
-"""Path edges (jaxmanip.path): the one type from REACHABLE's answer to the plan file and back."""
+"""Path edges (jaxmanip.planning.path): the one type from REACHABLE's answer to the plan file and back."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from jaxmanip.io.planfile import SAMPLE_KEYS, path_arrays
-from jaxmanip.path import REACH_FIELDS, SAMPLE_FIELDS, PathEdge, switches
+from jaxmanip.planning.path import REACH_FIELDS, SAMPLE_FIELDS, PathEdge, switches
 
 
 def _edge(rng, T, F=2, J=4, mode=(0, 1)) -> PathEdge:
@@ -61,7 +61,7 @@ def test_from_reach_names_the_forces_once():
 def test_reach_fields_are_reachables_trajectories():
     """REACH_FIELDS reads exactly the ReachResult fields the local planner names as a path
     edge's trajectories (local_planner.EDGE_KEYS)."""
-    from jaxmanip.local_planner import EDGE_KEYS
+    from jaxmanip.planning.local_planner import EDGE_KEYS
 
     assert sorted(REACH_FIELDS.values()) == sorted(EDGE_KEYS)
 

@@ -17,14 +17,15 @@ import pinocchio as pin
 import pytest
 from _oracles import PinOracle
 
-from jaxmanip import geometry
-from jaxmanip import local_planner as R
-from jaxmanip._pytree import replace
+from jaxmanip import goal_pose, initial_pose
 from jaxmanip.config import load_config, load_model
-from jaxmanip.contact import mode_name
-from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose
-from jaxmanip.instant import _field_solve, _field_solve_batch, _FieldTask
-from jaxmanip.params import params_from_config
+from jaxmanip.kernels import geometry
+from jaxmanip.kernels._pytree import replace
+from jaxmanip.kernels.contact import mode_name
+from jaxmanip.planning import local_planner as R
+from jaxmanip.planning.grasp import initial_grasp
+from jaxmanip.planning.instant import _field_solve, _field_solve_batch, _FieldTask
+from jaxmanip.planning.params import params_from_config
 
 E = 4  # the one batch size of this module
 Reason = R.Reason

@@ -40,7 +40,7 @@ def test_public_api_is_complete_and_light():
     code = (
         "import sys, jaxmanip as jm; assert 'jax' not in sys.modules; "
         "[getattr(jm, n) for n in jm.__all__]; "
-        "import jaxmanip.local_planner, jaxmanip.sim; "
+        "import jaxmanip.planning.local_planner, jaxmanip.sim; "
         "assert callable(jm.reachable) and callable(jm.replay_plan)"
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)

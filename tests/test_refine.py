@@ -1,4 +1,4 @@
-"""Path refinement (jaxmanip.refine, issue 14): shortcuts, subgoal refinement, plan files, CLI.
+"""Path refinement (jaxmanip.planning.refine, issue 14): shortcuts, subgoal refinement, plan files, CLI.
 
 Cheap by construction: one Refiner (REACHABLE compiled once, E = 4 as in test_reachable, so
 the persistent compilation cache can share the program), and a plan built without the tree: a
@@ -16,9 +16,8 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL, lowered_during, one_line_error, run_cli
 
-from jaxmanip import geometry
+from jaxmanip import goal_pose, initial_pose
 from jaxmanip.check import check_plan
-from jaxmanip.grasp import goal_pose, initial_grasp, initial_pose
 from jaxmanip.io.planfile import (
     SAMPLE_KEYS,
     as_plan,
@@ -27,8 +26,10 @@ from jaxmanip.io.planfile import (
     read_plan,
     write_plan,
 )
-from jaxmanip.path import switches
-from jaxmanip.refine import Refiner, RefineSettings, margins, path_of_plan, refined_arrays
+from jaxmanip.kernels import geometry
+from jaxmanip.planning.grasp import initial_grasp
+from jaxmanip.planning.path import switches
+from jaxmanip.planning.refine import Refiner, RefineSettings, margins, path_of_plan, refined_arrays
 from jaxmanip.study.tasks import with_overrides
 
 E = 4

@@ -1,4 +1,4 @@
-"""Finger gaiting's regrasp edge (jaxmanip.regrasp, issue 23) against independent oracles.
+"""Finger gaiting's regrasp edge (jaxmanip.planning.regrasp, issue 23) against independent oracles.
 
 - the holding statics with one finger lifted against cvxpy + Clarabel on the problem with that
   finger's variables removed (a second formulation: the kernel zeroes its columns instead);
@@ -30,8 +30,6 @@ from _oracles import PinOracle
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip import dynamics, ellipsoid, regrasp
-from jaxmanip.collision import plate_distances, plate_object_gap
 from jaxmanip.config import (
     PAPER_SEARCH,
     SEARCH_KEYS,
@@ -39,15 +37,18 @@ from jaxmanip.config import (
     load_config,
     load_model,
 )
-from jaxmanip.contact import LIFTED, contact_state, mode_from_name, mode_name
 from jaxmanip.errors import JaxmanipError
-from jaxmanip.geometry import so3_exp
-from jaxmanip.hand import forward_kinematics, plate_boxes
-from jaxmanip.task import task_from_config
+from jaxmanip.kernels import dynamics, ellipsoid
+from jaxmanip.kernels.collision import plate_distances, plate_object_gap
+from jaxmanip.kernels.contact import LIFTED, contact_state, mode_from_name, mode_name
+from jaxmanip.kernels.geometry import so3_exp
+from jaxmanip.kernels.hand import forward_kinematics, plate_boxes
+from jaxmanip.planning import regrasp
+from jaxmanip.planning.task import task_from_config
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = Path(__file__).parent / "data" / "gait_nodes.npz"
-# The regrasp edge's duration dT as the planner passes it (jaxmanip/tree.py: np.float64, not a
+# The regrasp edge's duration dT as the planner passes it (jaxmanip/planning/tree.py: np.float64, not a
 # weakly typed Python float): the kernel's calls here are then the program the four-finger
 # planner compiled (tests/test_check_lifted.py, test_hands.py), loaded from the persistent
 # compilation cache, not a second compilation of the same kernel (~30 s on 2 cores).
@@ -83,8 +84,8 @@ def test_gaiting_is_a_capability_not_a_search_key():
 
 
 def test_three_fingers_report_that_gaiting_admits_no_regrasp(tmp_path):
+    from jaxmanip.planning.tree import Planner
     from jaxmanip.study.tasks import with_overrides
-    from jaxmanip.tree import Planner
 
     cfg = with_overrides(
         load_config(ROOT / "configs" / "yashima2004.toml"), {"planner.gaiting": True}

@@ -22,8 +22,8 @@ mujoco = pytest.importorskip("mujoco")
 
 from jaxmanip import sim as rp  # noqa: E402
 from jaxmanip.errors import ConfigError, JaxmanipError  # noqa: E402
-from jaxmanip.hand import forward_kinematics, plate_frames  # noqa: E402
 from jaxmanip.io.planfile import model_meta, read_plan, write_plan  # noqa: E402
+from jaxmanip.kernels.hand import forward_kinematics, plate_frames  # noqa: E402
 
 SETTINGS = CFG.replay
 
@@ -38,7 +38,8 @@ def _meta(cfg=CFG, model=MODEL) -> dict:
 
 def _grasp_plan(duration: float = 2.0) -> dict:
     """A plan that holds the initial grasp still for ``duration`` (three samples, one RRR edge)."""
-    from jaxmanip.grasp import initial_grasp, initial_pose
+    from jaxmanip import initial_pose
+    from jaxmanip.planning.grasp import initial_grasp
 
     g = initial_grasp(CFG, MODEL)
     assert g.feasible
@@ -61,20 +62,6 @@ def _grasp_plan(duration: float = 2.0) -> dict:
         "nodes_rot": two(R)[:2],
         "meta": _meta(),
     }
-
-
-def test_the_old_module_name_still_imports_and_warns():
-    """``jaxmanip.replay`` (the module before ``jaxmanip.sim``) imports, warns that it is
-    deprecated, and gives the package's names and the private ones imported from it before."""
-    import importlib
-
-    with pytest.warns(DeprecationWarning, match="jaxmanip.sim"):
-        import jaxmanip.replay as old
-
-        importlib.reload(old)  # the import above warns only where nothing imported it yet
-    for name in rp.__all__:
-        assert getattr(old, name) is getattr(rp, name), name
-    assert old._mujoco is rp.require_mujoco and callable(old._inertia64)
 
 
 # --------------------------------------------------------------------------------------------
@@ -263,7 +250,7 @@ PLAN_SEEDS = range(8)  # searched for a plan with a sliding edge (seed 0 has one
 
 
 def _has_sliding_edge(res) -> bool:
-    from jaxmanip.contact import SLIDING
+    from jaxmanip.kernels.contact import SLIDING
 
     return any(np.any(np.asarray(e.mode) == SLIDING) for e in res.path)
 
@@ -272,7 +259,7 @@ def _plan_file(tmp_path_factory, cfg, name):
     """The plan of the first seed of PLAN_SEEDS that succeeds with a sliding edge (so the
     sliding checks have something to check); none: the test fails."""
     from jaxmanip.io.planfile import plan_arrays
-    from jaxmanip.tree import Planner
+    from jaxmanip.planning.tree import Planner
 
     planner = Planner(cfg, MODEL)
     tried = []

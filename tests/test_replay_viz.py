@@ -78,7 +78,7 @@ def planned(tmp_path_factory):
     """(plan, report, trace): seed SEED planned, written, read back and replayed."""
     from _planner_cases import CFG, MODEL
 
-    from jaxmanip.tree import Planner
+    from jaxmanip.planning.tree import Planner
 
     (result,) = Planner(CFG, MODEL, batch=1).run([SEED])
     assert result.success

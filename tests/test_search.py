@@ -13,11 +13,11 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip import geometry
 from jaxmanip.config import load_config
 from jaxmanip.errors import ConfigError
+from jaxmanip.kernels import geometry
+from jaxmanip.planning.tree import nearest_and_steer, sample_candidate, search_task
 from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
-from jaxmanip.tree import nearest_and_steer, sample_candidate, search_task
 
 CFG = load_config()
 sample = jax.jit(sample_candidate)

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL
 
-from jaxmanip import geometry
 from jaxmanip.check import check_plan
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.kernels import geometry
+from jaxmanip.planning.tree import Planner
 from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
-from jaxmanip.tree import Planner
 
 pytestmark = pytest.mark.slow
 
@@ -111,8 +111,8 @@ def test_node_margins_at_their_bounds(planner):
     """node_margins: joints at mid-range give 1, one joint at a limit gives 0 (either side),
     and the contacts' plate margin is 1 - |u|/h, 1 - |v|/h of contact_state's plate
     coordinates, the least of them."""
-    from jaxmanip.contact import contact_state
-    from jaxmanip.tree import node_margins
+    from jaxmanip.kernels.contact import contact_state
+    from jaxmanip.planning.tree import node_margins
 
     params, q0, x0, R0 = planner.params, planner.grasp.q, planner.x0, planner.R0
     lo, hi = np.asarray(MODEL.lower), np.asarray(MODEL.upper)
@@ -137,7 +137,7 @@ def test_node_margins_at_their_bounds(planner):
 def test_margin_weight_selects_by_the_hand_state(planner):
     """planner.margin_weight: X_near of every candidate minimises rho + w (1 - margin) over
     the tree as it stood (nodes in order of insertion), and that is not always rho's argmin."""
-    from jaxmanip.tree import node_margins
+    from jaxmanip.planning.tree import node_margins
 
     w = 0.02
     over = {"planner.margin_weight": w, "planner.max_iterations": 40}
@@ -166,7 +166,7 @@ def test_allowed_modes_mask_optimal_cm(planner):
     the masked modes reported infeasible at cost inf with their checks' first_fail kept."""
     import jax.numpy as jnp
 
-    from jaxmanip.local_planner import Edge, Reason, reachable
+    from jaxmanip.planning.local_planner import Edge, Reason, reachable
 
     x0, R0, q0 = planner.x0, planner.R0, planner.grasp.q
     R1 = R0 @ np.asarray(geometry.so3_exp(jnp.array([0.0, 0.12, 0.05])))
@@ -210,7 +210,7 @@ def test_recentring_in_place(planner, tmp_path):
     """planner.recentre_margin: every re-centring edge goes from a node to its own pose in a
     mode with a sliding finger; each that passed is a subgoal at that pose, child of the node,
     whose edge holds the object still; the plans found pass check."""
-    from jaxmanip.contact import SLIDING
+    from jaxmanip.kernels.contact import SLIDING
 
     over = {"planner.recentre_margin": 0.4, "planner.partial_extension": FRACTION}
     planner.set_task(with_overrides(CFG, over))

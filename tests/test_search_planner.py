@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL, lowered_during, write_config
 
-from jaxmanip import geometry
 from jaxmanip.check import check_plan
 from jaxmanip.cli import main
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip.kernels import geometry
+from jaxmanip.planning.tree import STAGES, TOLERANCES, Planner
 from jaxmanip.study.tasks import random_goals, with_overrides
-from jaxmanip.tree import STAGES, TOLERANCES, Planner
 
 pytestmark = pytest.mark.slow
 

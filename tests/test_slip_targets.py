@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from test_reachable import MAIN, E, setup
 
-from jaxmanip import local_planner as R
-from jaxmanip.contact import SLIDING
-from jaxmanip.params import params_from_config, slip_targets
+from jaxmanip.kernels.contact import SLIDING
+from jaxmanip.planning import local_planner as R
+from jaxmanip.planning.params import params_from_config, slip_targets
 
 pytestmark = pytest.mark.slow
 K = 3

@@ -172,7 +172,7 @@ def test_a_worker_takes_its_points_seeds_one_task_at_a_time():
 def test_a_runs_seed_queue_draws_an_iterator_only_when_asked():
     """Planner.run's seeds (tree._SeedQueue): a list's in order with its length; an iterator
     drawn one seed per take, never again once it is exhausted (a worker's queue would block)."""
-    from jaxmanip.tree import _SeedQueue
+    from jaxmanip.planning.tree import _SeedQueue
 
     q = _SeedQueue([4, 2, 9])
     assert len(q) == 3 and [q.take(), q.take()] == [4, 2] and len(q) == 1

@@ -10,8 +10,8 @@ from _planner_cases import CFG, CHECK_NAMES, MODEL, lowered_during
 
 from jaxmanip.check import check_plan
 from jaxmanip.io.planfile import KEYS, model_meta, plan_arrays, read_plan, write_plan
-from jaxmanip.path import SAMPLE_FIELDS
-from jaxmanip.tree import Planner
+from jaxmanip.planning.path import SAMPLE_FIELDS
+from jaxmanip.planning.tree import Planner
 
 pytestmark = pytest.mark.slow
 SEED = 1

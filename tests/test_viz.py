@@ -20,8 +20,8 @@ import pytest
 
 from jaxmanip.cli import main
 from jaxmanip.config import load_config
-from jaxmanip.hand import forward_kinematics, load_hand, plate_frames
 from jaxmanip.io.planfile import read_plan, write_plan
+from jaxmanip.kernels.hand import forward_kinematics, load_hand, plate_frames
 from jaxmanip.viz import (
     MAX_SNAPSHOTS,
     as_plan,

@@ -26,8 +26,8 @@ def load_task(args):
 
 def cmd_grasp(args) -> int:
     cfg, model = load_task(args)
-    from ..grasp import format_grasp
-    from ..task import task_from_config
+    from ..planning.grasp import format_grasp
+    from ..planning.task import task_from_config
 
     task = task_from_config(cfg, model)  # resolved once: the grasp and the position shown
     print(format_grasp(task.grasp, model, cfg, x0=task.x0))
@@ -36,7 +36,7 @@ def cmd_grasp(args) -> int:
 
 def cmd_goal(args) -> int:
     cfg, model = load_task(args)
-    from ..goal import format_goal, goal_grasp, summary
+    from ..planning.goal import format_goal, goal_grasp, summary
 
     s = summary(goal_grasp(cfg, model), model)
     print(f"static grasp at the goal  ({cfg.path})")
@@ -58,8 +58,8 @@ def validate_plan(args) -> None:
 
 def cmd_plan(args) -> int:
     cfg, model = load_task(args)
+    from ..planning.tree import Planner
     from ..study.report import table
-    from ..tree import Planner
 
     print(f"compiling the local planner for {cfg.path} ...", file=sys.stderr, flush=True)
     planner = Planner(cfg, model, batch=1)
@@ -148,7 +148,7 @@ class _PlanProgress:
 def refine_settings(args):
     """RefineSettings from the refinement options (:func:`jaxmanip.cli.parser.
     refine_options`), seeded by --seed."""
-    from ..refine import RefineSettings
+    from ..planning.refine import RefineSettings
 
     if args.iterations < 0:
         raise JaxmanipError(f"--iterations must be >= 0, got {args.iterations}")
@@ -168,7 +168,7 @@ def refine_settings(args):
 
 
 def _refine_line(info) -> str:
-    """One summary line of a refinement (:class:`jaxmanip.refine.RefineInfo`): cost, edges and
+    """One summary line of a refinement (:class:`jaxmanip.planning.refine.RefineInfo`): cost, edges and
     duration before -> after."""
     pct = 100.0 * (1.0 - info.cost_after / info.cost_before) if info.cost_before else 0.0
     return (
@@ -190,10 +190,10 @@ def _margin_line(name: str, m: dict) -> str:
 
 
 def _refine_and_check(plan, args, source, cfg=None, model=None):
-    """Refine a read plan with progress on stderr, checked (:meth:`jaxmanip.refine.Refiner.
+    """Refine a read plan with progress on stderr, checked (:meth:`jaxmanip.planning.refine.Refiner.
     refine`: a refined plan that fails check where the input passed is dropped); returns
     (arrays, info, margins before, margins after)."""
-    from ..refine import Refiner
+    from ..planning.refine import Refiner
 
     settings = refine_settings(args)
     if cfg is None:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import PlanFileError
-from ..path import SAMPLE_FIELDS
+from ..planning.path import SAMPLE_FIELDS
 
 FORMAT_VERSION = 1
 SAMPLE_KEYS = ("t", "edge", *SAMPLE_FIELDS[1:])  # t, edge, object_pos, ..., contact_force
@@ -34,10 +34,10 @@ KEYS = SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot", "meta")
 
 def plan_arrays(result, cfg, model) -> dict:
     """The plan file's arrays (module docstring: names and shapes) and ``meta`` (a JSON
-    string) for a successful :class:`~jaxmanip.tree.PlanResult` made with ``cfg`` and
+    string) for a successful :class:`~jaxmanip.planning.tree.PlanResult` made with ``cfg`` and
     ``model``; ValueError for an unsuccessful one. Host-side."""
     from .. import __version__
-    from ..params import solver_settings
+    from ..planning.params import solver_settings
 
     if not result.success:
         raise ValueError("plan_arrays needs a successful plan")
@@ -77,7 +77,7 @@ def plan_arrays(result, cfg, model) -> dict:
 
 def path_arrays(path: list) -> dict:
     """The per-sample arrays (:data:`SAMPLE_KEYS`) and ``mode`` (E, F) of a path: its edges
-    (:class:`~jaxmanip.path.PathEdge`, as :attr:`tree.PlanResult.path` and refinement hold
+    (:class:`~jaxmanip.planning.path.PathEdge`, as :attr:`tree.PlanResult.path` and refinement hold
     them) in order, each edge's times offset by the durations before it."""
     cols: dict[str, list[np.ndarray]] = {k: [] for k in SAMPLE_KEYS}
     t0 = 0.0
@@ -111,9 +111,9 @@ def tree_meta(result) -> dict:
     positions, w-x-y-z quaternions, parent, mode of the edge into each node), and every sampled
     candidate (and partial extension) with the node it was tried from and the per-mode reason
     names."""
-    from ..contact import mode_name
-    from ..geometry import quat_wxyz_from_matrix
-    from ..local_planner import reason_name
+    from ..kernels.contact import mode_name
+    from ..kernels.geometry import quat_wxyz_from_matrix
+    from ..planning.local_planner import reason_name
 
     quat = lambda R: [float(v) for v in np.asarray(quat_wxyz_from_matrix(np.asarray(R)))]  # noqa: E731
 
@@ -203,7 +203,7 @@ def plan_model(plan: dict):
     Host-side (numpy and Python; not traceable).
     """
     from ..config import PAPER_SEARCH, parse_config
-    from ..hand import load_hand
+    from ..kernels.hand import load_hand
 
     meta = plan["meta"]
     data = {**meta["config"]}

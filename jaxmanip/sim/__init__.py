@@ -48,8 +48,6 @@ Modules, in the order a replay runs them:
 ``tracking.py``      :func:`reference`, :func:`initial_state`, :func:`simulate` -> :class:`Trace`
 ``metrics.py``       :func:`evaluate`, :func:`series`, :func:`summary` and the report texts
 ``runner.py``        :func:`replay` (build, simulate, evaluate) and :func:`robustness`
-
-``jaxmanip.replay`` is the former single module, kept as a deprecated alias of this package.
 """
 
 from .metrics import errors as errors

@@ -239,7 +239,7 @@ def _edge_figures(
     lifted plates (:func:`_edge_lifted`). ``rel`` (K, F) from :func:`_force_errors`, ``ratio``
     (N, J) torque over effort, ``ps`` (K, F) the plan's slip speed, ``sliding`` and ``lifted``
     (E, F) the plan's modes, ``gap`` (N, F) from :func:`_lifted_gaps`."""
-    from ..contact import mode_name
+    from ..kernels.contact import mode_name
 
     F = sliding.shape[1]
     ks = np.nonzero(plan["edge"] == e)[0]

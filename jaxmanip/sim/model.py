@@ -51,23 +51,23 @@ class SimModel:
 
 
 def _inertia64(radii: np.ndarray, mass: float) -> np.ndarray:
-    """(3, 3) :func:`jaxmanip.ellipsoid.inertia` of the object in float64 whatever the process's
+    """(3, 3) :func:`jaxmanip.kernels.ellipsoid.inertia` of the object in float64 whatever the process's
     x64 setting, back as numpy."""
     import jax
     import jax.numpy as jnp
 
-    from .. import ellipsoid
+    from ..kernels import ellipsoid
 
     with jax.enable_x64(True):
         return np.asarray(ellipsoid.inertia(jnp.asarray(radii, jnp.float64), mass))
 
 
 def _geometry64(name: str, *args) -> np.ndarray:
-    """``jaxmanip.geometry.<name>(*args)`` on host arrays, in float64 whatever the process's x64
+    """``jaxmanip.kernels.geometry.<name>(*args)`` on host arrays, in float64 whatever the process's x64
     setting (as check_plan does), back as numpy."""
     import jax
 
-    from .. import geometry
+    from ..kernels import geometry
 
     with jax.enable_x64(True):
         return np.asarray(getattr(geometry, name)(*(np.asarray(a, np.float64) for a in args)))

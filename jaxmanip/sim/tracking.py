@@ -28,8 +28,8 @@ from .perturbation import NOMINAL, Perturbation
 def contact_modes(plan: dict) -> tuple[np.ndarray, np.ndarray]:
     """``(sliding, lifted)``, (E, F) bool each: where the plan's ``mode`` (E, F) has a finger
     sliding (code 1) and lifted (code 2, a regrasp edge: DESIGN section 6); the codes are
-    :mod:`jaxmanip.contact`'s."""
-    from ..contact import LIFTED, SLIDING
+    :mod:`jaxmanip.kernels.contact`'s."""
+    from ..kernels.contact import LIFTED, SLIDING
 
     mode = np.asarray(plan["mode"])
     return mode == SLIDING, mode == LIFTED

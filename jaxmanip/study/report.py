@@ -94,9 +94,9 @@ def table(counts: list[dict], paper: bool = True) -> str:
 
 
 def format_diagnosis(d: dict, cfg) -> str:
-    """Why a run found no plan (:meth:`jaxmanip.tree.PlanResult.diagnosis`), as text."""
-    from ..goal import format_goal
-    from ..tree import STOP_REASONS
+    """Why a run found no plan (:meth:`jaxmanip.planning.tree.PlanResult.diagnosis`), as text."""
+    from ..planning.goal import format_goal
+    from ..planning.tree import STOP_REASONS
 
     p = cfg.planner
     stop = {

@@ -66,8 +66,8 @@ def replay_summary(result, cfg, model) -> dict:
 
 @dataclasses.dataclass(frozen=True)
 class SweepRefine:
-    """``sweep --refine``: every successful plan refined by a :class:`jaxmanip.refine.Refiner`
-    of ``batch`` edges with ``settings`` (:class:`jaxmanip.refine.RefineSettings`), seeded by
+    """``sweep --refine``: every successful plan refined by a :class:`jaxmanip.planning.refine.Refiner`
+    of ``batch`` edges with ``settings`` (:class:`jaxmanip.planning.refine.RefineSettings`), seeded by
     the plan's own seed."""
 
     batch: int
@@ -79,7 +79,7 @@ class SweepRefine:
 
 
 def refine_summary(result, cfg, model, refiner, settings) -> dict:
-    """A successful plan refined (:meth:`jaxmanip.refine.Refiner.refine`, checked as ``plan
+    """A successful plan refined (:meth:`jaxmanip.planning.refine.Refiner.refine`, checked as ``plan
     --refine`` checks it): the figures a sweep record carries under ``refine`` (cost, edges and
     duration before and after, time, calls, whether the kept plan passes check, and the checks
     that rejected a refined path)."""
@@ -148,7 +148,7 @@ class TaskRunner:
         if self.refine is None:
             return None
         from ..config import shape_key
-        from ..refine import Refiner
+        from ..planning.refine import Refiner
 
         key = shape_key(cfg)
         if key not in self.refiners:
@@ -160,7 +160,7 @@ class TaskRunner:
 
     def planner_for(self, cfg):
         from ..config import shape_key
-        from ..tree import Planner
+        from ..planning.tree import Planner
 
         key = shape_key(cfg)
         if key not in self.planners:
@@ -179,7 +179,7 @@ class TaskRunner:
 
     def run(self, point: int, seeds, on_record) -> None:
         """Plan ``seeds`` of grid point ``point`` (a list, or an iterable drawn from only when
-        one of the planner's lockstep slots is free: :meth:`jaxmanip.tree.Planner.run`);
+        one of the planner's lockstep slots is free: :meth:`jaxmanip.planning.tree.Planner.run`);
         ``on_record(record)`` as each seed finishes."""
         from .points import resolve
 

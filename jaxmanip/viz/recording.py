@@ -169,7 +169,7 @@ def record_plan(
 
     ``plan``: a plan file path or the arrays dict (:func:`~jaxmanip.io.planfile.read_plan`,
     :func:`~jaxmanip.io.planfile.plan_arrays`); or pass ``result`` (a successful
-    :class:`~jaxmanip.tree.PlanResult`) with ``cfg`` and ``model`` to record one just planned.
+    :class:`~jaxmanip.planning.tree.PlanResult`) with ``cfg`` and ``model`` to record one just planned.
     Returns counts: ``nodes``, ``tree_edges``, ``rejected``, ``frames`` (samples), ``times``
     (distinct time points), ``path`` (the recording's path or None).
     """

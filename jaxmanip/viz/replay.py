@@ -522,7 +522,7 @@ def _plot_slip(ax, ser: _ReplaySeries, mode: np.ndarray, spans: dict) -> None:
     hatched strip."""
     from matplotlib.patches import Patch
 
-    from ..contact import LIFTED, SLIDING
+    from ..kernels.contact import LIFTED, SLIDING
 
     F = mode.shape[1]
     positive = np.where(ser.slip > 0, ser.slip, np.nan)

@@ -2,10 +2,10 @@
 sample, the shared colours, and the plan's summary lines.
 
 Nothing here draws; :mod:`.recording`, :mod:`.figures` and :mod:`.replay` draw what this
-computes. Mode names come from :func:`jaxmanip.contact.mode_name`, reason names from
-:data:`jaxmanip.local_planner.REASON_NAMES`, quaternions from :mod:`jaxmanip.geometry`, plates
-and visual boxes from the hand model (:func:`jaxmanip.hand.plate_frames`,
-:func:`jaxmanip.hand.visual_boxes`); JAX is imported by the functions that need it.
+computes. Mode names come from :func:`jaxmanip.kernels.contact.mode_name`, reason names from
+:data:`jaxmanip.planning.local_planner.REASON_NAMES`, quaternions from :mod:`jaxmanip.kernels.geometry`, plates
+and visual boxes from the hand model (:func:`jaxmanip.kernels.hand.plate_frames`,
+:func:`jaxmanip.kernels.hand.visual_boxes`); JAX is imported by the functions that need it.
 """
 
 from __future__ import annotations
@@ -54,9 +54,9 @@ TREE_MODE_COLORS = (
 
 
 def reason_color(reason: str, default: str = "#000000") -> str:
-    """The colour of a rejection reason, by its name (:data:`~jaxmanip.local_planner.REASON_NAMES`:
+    """The colour of a rejection reason, by its name (:data:`~jaxmanip.planning.local_planner.REASON_NAMES`:
     ``"joint limit"``, ...); ``default`` for any other (``"unknown"``)."""
-    from ..local_planner import REASON_NAMES, Reason
+    from ..planning.local_planner import REASON_NAMES, Reason
 
     colors = {
         Reason.NONFINITE: "#7f7f7f",
@@ -80,24 +80,24 @@ def finger_color(i: int) -> str:
 
 def rot_from_wxyz(q) -> np.ndarray:
     """(..., 4) quaternions w, x, y, z (normalised first) -> (..., 3, 3) rotation matrices
-    (:func:`jaxmanip.geometry.matrix_from_quat_wxyz`, on host arrays)."""
-    from ..geometry import matrix_from_quat_wxyz
+    (:func:`jaxmanip.kernels.geometry.matrix_from_quat_wxyz`, on host arrays)."""
+    from ..kernels.geometry import matrix_from_quat_wxyz
 
     return np.asarray(matrix_from_quat_wxyz(np.asarray(q, dtype=np.float64)), dtype=np.float64)
 
 
 def quat_xyzw(R) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions x, y, z, w (rerun's order; w >= 0,
-    :func:`jaxmanip.geometry.quat_wxyz_from_matrix`, on host arrays)."""
-    from ..geometry import quat_wxyz_from_matrix
+    :func:`jaxmanip.kernels.geometry.quat_wxyz_from_matrix`, on host arrays)."""
+    from ..kernels.geometry import quat_wxyz_from_matrix
 
     q = np.asarray(quat_wxyz_from_matrix(np.asarray(R, dtype=np.float64)), dtype=np.float64)
     return np.concatenate([q[..., 1:], q[..., :1]], axis=-1)
 
 
 def mode_names(modes) -> list[str]:
-    """(E, F) modes -> one name per row (:func:`jaxmanip.contact.mode_name`, e.g. ``"RSR"``)."""
-    from ..contact import mode_name
+    """(E, F) modes -> one name per row (:func:`jaxmanip.kernels.contact.mode_name`, e.g. ``"RSR"``)."""
+    from ..kernels.contact import mode_name
 
     return [mode_name(m) for m in np.asarray(modes)]
 
@@ -263,12 +263,12 @@ _FK: list[Any] = []  # the jitted batched kinematics, built on first use
 
 def _batched_frames():
     """Link frames and plate frames over samples, ``q (K, J) -> R, p, plate R, plate face``
-    (:func:`~jaxmanip.hand.forward_kinematics`, :func:`~jaxmanip.hand.plate_frames`), jitted once
+    (:func:`~jaxmanip.kernels.hand.forward_kinematics`, :func:`~jaxmanip.kernels.hand.plate_frames`), jitted once
     per process (the model is an argument)."""
     if not _FK:
         import jax
 
-        from ..hand import forward_kinematics, plate_frames
+        from ..kernels.hand import forward_kinematics, plate_frames
 
         def frames(model, q):
             R, p = forward_kinematics(model, q)
@@ -283,7 +283,7 @@ def hand_track(model, q, urdf_xml: str | None = None) -> HandTrack:
     of ``urdf_xml``, by default the model's file; none when there is no text)."""
     import jax.numpy as jnp
 
-    from ..hand import visual_boxes
+    from ..kernels.hand import visual_boxes
 
     q = np.asarray(q)
     R, p, plate_rot, face = (
@@ -372,7 +372,7 @@ def sample_modes(plan: dict) -> np.ndarray:
 def edge_lifted(plan: dict) -> np.ndarray:
     """(E, F) bool: the finger is lifted on the edge (mode code 2, a regrasp edge: DESIGN
     section 6; its force is 0 there and its contact point NaN between the edge's ends)."""
-    from ..contact import LIFTED
+    from ..kernels.contact import LIFTED
 
     return np.asarray(plan["mode"]) == LIFTED
 

@@ -4,7 +4,7 @@ fingers (their two large faces), a separating-axis lower bound that clears most 
 cheaply, and the batched plate check REACHABLE runs.
 
 Pure functions of arrays and the static hand model, traceable, not jitted here (their jitted
-callers: :func:`jaxmanip.local_planner.geometric_checks`, :func:`jaxmanip.local_planner.reachable`,
+callers: :func:`jaxmanip.planning.local_planner.geometric_checks`, :func:`jaxmanip.planning.local_planner.reachable`,
 and ``jaxmanip check``, which measures the plates with :func:`plate_distances`);
 :func:`plate_pairs` is host-side (it fixes shapes).
 """
@@ -97,7 +97,7 @@ def plate_distances(model: HandModel, link_R, link_p):
     """Distances (len(plate_pairs),) between the plates of every two fingers at link frames
     ``link_R`` (J, 3, 3), ``link_p`` (J, 3): exact, between each plate's two large faces (the
     contact face and the one behind it, each a rectangle), the least of the four face pairs.
-    The point samples of :func:`jaxmanip.params.body_points` alone missed plates of
+    The point samples of :func:`jaxmanip.planning.params.body_points` alone missed plates of
     neighbouring fingers coming within a millimetre of each other between the samples. Part of
     the clearance check (Reason.COLLISION; DESIGN section 1, not in the paper). Traceable, not
     jitted here."""
@@ -185,12 +185,12 @@ def plate_object_gap(model: HandModel, radii, x_O, R_O, link_R, link_p):
     four axes (the plate's three axes, and the line from the object's centre to the box's), for
     a unit axis d from the object toward the box ``min_box d.x - max_ellipsoid d.x``, the
     ellipsoid's support ``d.x_O + |A R_O^T d|``. Along the face normal this is the plate's
-    signed gap (:func:`jaxmanip.ellipsoid.distance_to_plane`) whenever the face is the box's
+    signed gap (:func:`jaxmanip.kernels.ellipsoid.distance_to_plane`) whenever the face is the box's
     nearest side, so a plate touching the object gives 0. Every axis's value is at most the
     signed distance (the distance when apart, minus the penetration depth when overlapping): a
     bound g >= -eps proves the plate at most eps into the object, g > 0 proves it clear by g;
     a low bound proves nothing (the plate may still be clear). For a
-    lifted finger (finger gaiting, :mod:`jaxmanip.regrasp`), whose plate the link-point checks
+    lifted finger (finger gaiting, :mod:`jaxmanip.planning.regrasp`), whose plate the link-point checks
     leave out. Traceable."""
     dt = link_p.dtype
     Rb, centre = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)

@@ -59,7 +59,7 @@ class PathEdge:
     @classmethod
     def from_reach(cls, res, i: int, mode, dT) -> PathEdge:
         """Edge ``i`` of a REACHABLE answer: ``res`` a
-        :class:`~jaxmanip.local_planner.ReachResult` or a mapping of its field names to host
+        :class:`~jaxmanip.planning.local_planner.ReachResult` or a mapping of its field names to host
         arrays (E, T, ...); ``mode`` (F,) the chosen mode. The arrays are copies (a view
         would keep the whole batch alive); indexing happens on the host (indexing a device
         array compiles eager slices)."""
@@ -98,7 +98,7 @@ class PathEdge:
     @property
     def mode_name(self) -> str:
         """The mode's name, e.g. "RRS"."""
-        from .contact import mode_name  # jax's import only where a name is asked for
+        from ..kernels.contact import mode_name  # jax's import only where a name is asked for
 
         return mode_name(self.mode)
 

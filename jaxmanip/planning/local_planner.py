@@ -20,21 +20,21 @@ geometric checks passed and stop once their verdict is decided, each lane for it
 after a few blocks and carried on apart, so one hard solve no longer paces the whole batch).
 
 One instant of one mode (the joint velocity field of eq. 5, the step's checks and force
-problem) is :mod:`jaxmanip.instant`'s, whose names this module re-exports. Integration:
+problem) is :mod:`jaxmanip.planning.instant`'s, whose names this module re-exports. Integration:
 explicit midpoint (second order); accelerations by fourth-order differences of the sampled
 velocities (the five samples nearest inside the edge; see :func:`sample_accelerations`).
 
 The parameters (:class:`LocalPlannerParams`) come from a config on the host,
-:func:`jaxmanip.params.params_from_config`. Jitted at their boundary (inlined when called from
+:func:`jaxmanip.planning.params.params_from_config`. Jitted at their boundary (inlined when called from
 jitted code): :func:`reachable`, and the kernels for one instant and one mode it is made of,
 :func:`velocity_field` (:func:`joint_velocity`), :func:`geometric_checks` and
-:func:`check_instant` (:mod:`jaxmanip.instant`). :func:`integrate_and_check`, :func:`sample_accelerations` and the stages
+:func:`check_instant` (:mod:`jaxmanip.planning.instant`). :func:`integrate_and_check`, :func:`sample_accelerations` and the stages
 of one chunk (:func:`chunk_step` = :func:`chunk_verdicts` (:func:`integrate_chunk`,
 :func:`chunk_window`, :func:`batch_geometric_checks`, :func:`batch_force_problems` and the
 solves, :func:`batch_step_verdicts`) and :func:`advance`, or :func:`grouped_chunk` over the live
 instances; bench/bench_stages.py times them one by one) are
 pure functions of pytrees for jitted callers; :func:`reason_name` and :func:`make_edges` are
-host-side. The clearance check's distances are :mod:`jaxmanip.collision`'s.
+host-side. The clearance check's distances are :mod:`jaxmanip.kernels.collision`'s.
 """
 
 from __future__ import annotations
@@ -45,15 +45,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import friction_batch
-from ._pytree import pytree_dataclass
-from ._pytree import replace as _replace
-from .collision import plates_clear
-from .contact import SLIDING
-from .geometry import edge_rotation, edge_times, edge_trajectory
-from .hand import HandModel
+from ..kernels import friction_batch
+from ..kernels._pytree import pytree_dataclass
+from ..kernels._pytree import replace as _replace
+from ..kernels.collision import plates_clear
+from ..kernels.contact import SLIDING
+from ..kernels.geometry import edge_rotation, edge_times, edge_trajectory
+from ..kernels.hand import HandModel
 
-# the one-instant kernels and types live in jaxmanip.instant; they are this module's API too
+# the one-instant kernels and types live in jaxmanip.planning.instant; they are this module's API too
 from .instant import REASON_NAMES as REASON_NAMES
 from .instant import Edge as Edge
 from .instant import ForceProblem as ForceProblem
@@ -105,7 +105,7 @@ class ReachResult:
 
 
 # ReachResult's fields holding the chosen mode's trajectories (T samples per edge): what a path
-# keeps of each edge (jaxmanip.path.REACH_FIELDS reads these, tests/test_path.py holds them equal)
+# keeps of each edge (jaxmanip.planning.path.REACH_FIELDS reads these, tests/test_path.py holds them equal)
 EDGE_KEYS = (
     "t",
     "q",
@@ -404,7 +404,7 @@ def batch_force_problems(model, params, x: StepBatch, needed, geo):
 
 
 def batch_step_verdicts(model, params, x: StepBatch, geo, sol) -> StepVerdict:
-    """:func:`step_verdict` of L steps, sol a :class:`jaxmanip.friction.ForceSolution` (L,)."""
+    """:func:`step_verdict` of L steps, sol a :class:`jaxmanip.kernels.friction.ForceSolution` (L,)."""
     f = functools.partial(step_verdict, model, params)
     return jax.vmap(f)(x.q, x.qd, x.qdd, x.inst, geo, sol)
 
@@ -452,7 +452,7 @@ def next_state(s: ChunkLoopState, c: IntegratedChunk, w: ChunkWindow, v: StepVer
 def chunk_verdicts(model: HandModel, params: LocalPlannerParams, b: Instances, s: ChunkLoopState):
     """One chunk's work without the state update: integrate C samples, the window behind them,
     its steps' geometric checks, force problems and solves where needed
-    (:func:`jaxmanip.friction_batch.solve_forces_batch`: each lane stops once its verdict is
+    (:func:`jaxmanip.kernels.friction_batch.solve_forces_batch`: each lane stops once its verdict is
     decided) and verdicts -> (:class:`IntegratedChunk`, :class:`ChunkWindow`, :class:`StepVerdict`
     (B, C, ...), :class:`ChunkTrace`). Reads of s all but its buffers."""
     # each stage in a named scope of its own (the op_names of its kernels name it: what
@@ -607,7 +607,7 @@ def reachable(
 
     Args:
       model: the hand; params: :class:`LocalPlannerParams`
-      (:func:`jaxmanip.params.params_from_config`); edges: :class:`Edge` with leading axis E,
+      (:func:`jaxmanip.planning.params.params_from_config`); edges: :class:`Edge` with leading axis E,
       floats of params' dtype; allowed (E, N) bool or None: the modes each edge may take
       (None: every one); a mode not allowed is checked as the rest but reported infeasible at
       cost inf with reason NOT_ALLOWED (its first_fail is what its checks found), so

@@ -23,8 +23,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..errors import ConfigError
 from ._pytree import pytree_dataclass, static
-from .errors import ConfigError
 from .linalg import take_rows
 
 

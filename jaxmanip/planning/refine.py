@@ -2,7 +2,7 @@
 
 The random tree returns whatever path its samples gave; OPTIMAL_CM (eq. 20) optimised only the
 mode of each edge. Here the whole path is improved with REACHABLE itself as the oracle, every
-candidate checked in full (all checks of :func:`jaxmanip.local_planner.reachable`), so the result
+candidate checked in full (all checks of :func:`jaxmanip.planning.local_planner.reachable`), so the result
 is feasible by the planner's own verdicts and never costlier than its input:
 
 1. Shortcut (:meth:`Refiner.shortcut`). From X_0 with the hand state q_0, ONE batched REACHABLE
@@ -67,11 +67,11 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from . import geometry
-from ._pytree import replace
-from .contact import LIFTED
-from .errors import JaxmanipError
-from .hand import HandModel
+from ..errors import JaxmanipError
+from ..kernels import geometry
+from ..kernels._pytree import replace
+from ..kernels.contact import LIFTED
+from ..kernels.hand import HandModel
 from .local_planner import Edge, LocalPlannerParams, reachable
 from .path import REACH_FIELDS, Path, PathEdge, switches
 
@@ -124,7 +124,7 @@ class RefineSettings:
 def plan_digest(plan: dict) -> str:
     """sha256 (hex) of a plan's sample and node arrays, in :data:`planfile.KEYS` order (the same
     for a plan read from a file and the arrays it was written from)."""
-    from .io.planfile import KEYS
+    from ..io.planfile import KEYS
 
     h = hashlib.sha256()
     for k in KEYS:
@@ -189,7 +189,7 @@ def segments(path: Path) -> list[tuple[int, int, bool]]:
 
 
 def path_of_plan(plan: dict, W) -> Path:
-    """The :class:`~jaxmanip.path.Path` a read plan holds (its samples, split at the edge
+    """The :class:`~jaxmanip.planning.path.Path` a read plan holds (its samples, split at the edge
     boundaries), each edge's cost by :func:`edge_cost` with weights ``W`` (J,)."""
     edge = np.asarray(plan["edge"])
     edges = []
@@ -643,7 +643,7 @@ class Refiner:
     def _same_end(path: Path, run: Path) -> bool:
         """Whether ``path`` ends in ``run``'s last hand state (and at rest), within the plan
         check's continuity tolerance: what a fixed regrasp edge after the run starts from."""
-        from .check import TOL
+        from ..check import TOL
 
         tol = TOL["continuity"]
         end, want = path.edges[-1], run.edges[-1]
@@ -656,8 +656,8 @@ class Refiner:
         """check_plan on the input and on the plan file the refinement writes; the input's
         path when the refined plan fails and the input passes. Returns the path kept and
         ``info`` with the margins (and the rejection)."""
-        from .check import check_plan
-        from .io.planfile import as_plan
+        from ..check import check_plan
+        from ..io.planfile import as_plan
 
         before = margins(check_plan(plan))
         checks = check_plan(as_plan(refined_arrays(plan, path, info, source)))
@@ -782,8 +782,8 @@ def refined_arrays(plan: dict, path: Path, info: RefineInfo, source: str | None 
     plan's arrays, :func:`plan_digest`)."""
     import json
 
-    from . import __version__
-    from .io.planfile import FORMAT_VERSION, path_arrays
+    from .. import __version__
+    from ..io.planfile import FORMAT_VERSION, path_arrays
 
     out = path_arrays(path.edges)
     out["nodes_pos"] = np.asarray(path.nodes_pos, np.float64)
@@ -827,7 +827,7 @@ def refine_plan(plan, settings: RefineSettings | None = None, batch: int = 7, re
     q (K, J), mode (E, F), ...) for :func:`~jaxmanip.io.planfile.write_plan`, and ``info``
     (:class:`RefineInfo`) with cost, edges and duration before and after. Host-side (the
     REACHABLE calls inside are jitted, compiled once per Refiner)."""
-    from .io.planfile import as_plan, plan_model
+    from ..io.planfile import as_plan, plan_model
 
     source = str(plan) if not isinstance(plan, dict) else None
     plan = as_plan(plan)

@@ -26,12 +26,7 @@ import numpy as np
 
 from . import batch_minor, ellipsoid
 from ._pytree import pytree_dataclass
-from .hand import (
-    HandModel,
-    forward_kinematics,
-    joint_axes_world,
-    plate_frames,
-)
+from .hand import HandModel, forward_kinematics, joint_axes_world, plate_frames
 
 ROLLING, SLIDING = 0, 1
 # a lifted (free) finger: off the object during a regrasp edge (finger gaiting, DESIGN section 6);
@@ -211,7 +206,7 @@ def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     Returns (sigma_G, sigma_J): the 6th singular value of G_A (6, m) (rank 6: kinematically
     determinate) and the m-th of J_A (m, n_theta) (full row rank: manipulable), m = active rows,
     each as ``sqrt(lambda_min)`` of the Gram matrix bounded from below within ~4 % (see
-    :func:`jaxmanip.batch_minor.lambda_min_lower`); 0 when rank-deficient. The inactive rows of
+    :func:`jaxmanip.kernels.batch_minor.lambda_min_lower`); 0 when rank-deficient. The inactive rows of
     J_A get a unit diagonal in its Gram matrix, scaled above the active block so they never
     decide. :func:`rank_margins_batch` of a batch of one: a single step's margins are the
     operations REACHABLE runs for it (compiled for one lane, equal to rounding).
@@ -224,7 +219,7 @@ def rank_margins_batch(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     """:func:`rank_margins` of a batch: G (B, 6, m), J (B, m, n_theta), mask (B, m) bool ->
     (sigma_G (B,), sigma_J (B,)).
 
-    Computed in the batch-minor layout (:mod:`jaxmanip.batch_minor`: the Gram matrices, their
+    Computed in the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`: the Gram matrices, their
     inverses and squarings one vector loop over the batch per entry), where a vmapped
     single-instance program ran the 6x6 and 9x9 products instance by instance (issue 24:
     about 2x per lane at B = 2304, and faster at B = 36 too)."""

@@ -13,7 +13,7 @@ Every public kernel is written for one configuration, pure, vmappable, and jitte
 boundary (inlined when called from jitted code); the caller does the batching. All vectors are in the palm frame {U}. The hand model's numpy
 constants are cast to the dtype of ``q`` (or of ``R`` for the object), so float32 in gives
 float32 out. Nothing is specific to the three-finger hand: any tree that
-:func:`jaxmanip.hand.load_hand` accepts works.
+:func:`jaxmanip.kernels.hand.load_hand` accepts works.
 
 Implementation: one forward-kinematics pass gives every link frame; all link Jacobians,
 velocities and accelerations are then dense ``(links, joints)`` contractions with the static

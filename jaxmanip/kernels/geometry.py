@@ -18,8 +18,8 @@ import jax.numpy as jnp
 import jaxlie
 from jax.typing import ArrayLike
 
-from jaxmanip._pytree import pytree_dataclass
-from jaxmanip.linalg import safe_norm as _safe_norm
+from jaxmanip.kernels._pytree import pytree_dataclass
+from jaxmanip.kernels.linalg import safe_norm as _safe_norm
 
 __all__ = [
     "ObjectState",

@@ -1,8 +1,8 @@
 """Whether the goal pose admits a static grasp: the first question when a goal is not planned.
 
 At X_goal, from each of a family of start postures, the plates are put on the object by the
-grasp's inverse kinematics (:func:`jaxmanip.grasp.solve_ik`) and the hand is checked as
-REACHABLE checks a step, at rest (:func:`jaxmanip.local_planner.check_instant` with qd = qdd =
+grasp's inverse kinematics (:func:`jaxmanip.planning.grasp.solve_ik`) and the hand is checked as
+REACHABLE checks a step, at rest (:func:`jaxmanip.planning.local_planner.check_instant` with qd = qdd =
 0 and the object still): every plate touching inside its face, joints within their limits,
 clearance between fingers and from the object, holding forces in the cones (every contact
 sticking, the all-rolling mode; eqs. 6, 10) and torques within the efforts (eq. 11). The rank
@@ -29,9 +29,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .contact import contact_state, grasp_map, hand_jacobian
-from .geometry import ObjectState
-from .linalg import spd_solve
+from ..kernels.contact import contact_state, grasp_map, hand_jacobian
+from ..kernels.geometry import ObjectState
+from ..kernels.linalg import spd_solve
 from .local_planner import REASON_NAMES, Instant, Reason, check_instant, geometric_checks
 
 JOINT1_OFFSETS_DEG = (-40.0, -20.0, 0.0, 20.0, 40.0)  # every finger's first joint
@@ -43,7 +43,7 @@ JOINT3_OFFSETS_DEG = (-15.0, 0.0, 15.0)  # every finger's third joint
 class GoalGrasp:
     """The static check at X_goal, per start posture L (host arrays).
 
-    names (L,) start posture names; reason (L,) :class:`~jaxmanip.local_planner.Reason` codes (OK: held);
+    names (L,) start posture names; reason (L,) :class:`~jaxmanip.planning.local_planner.Reason` codes (OK: held);
     q (L, J) joint angles; force (L, F, 3) finger-on-object forces in {U}; tau (L, J);
     margin (L, F) cone margins mu f_n - |f_t| [N]; cost (L,) tau^T W tau; point (L, F, 3)
     contact points in {U}; best: the held start posture of least torque cost
@@ -71,7 +71,7 @@ def starts(cfg, model, grasp, extra=()):
 
     Args:
       cfg, model: the config and its hand (J joints); grasp: the initial grasp
-      (:func:`jaxmanip.grasp.initial_grasp`, its q (J,) the posture offset); extra: (name, q
+      (:func:`jaxmanip.planning.grasp.initial_grasp`, its q (J,) the posture offset); extra: (name, q
       (J,)) pairs to add.
     Returns:
       (names: tuple of L str, q (L, J) float64 [rad], within the joint limits), L = 45 +
@@ -159,9 +159,9 @@ def goal_grasp(cfg, model, params=None, extra=(), task=None) -> GoalGrasp:
 
     Args:
       cfg: a validated config (its task resolved here); model: its hand; params: the local
-      planner's (:func:`jaxmanip.params.params_from_config`), when the caller has them;
+      planner's (:func:`jaxmanip.planning.params.params_from_config`), when the caller has them;
       extra: more (name, q (J,)) start postures; task: ``cfg`` already resolved
-      (:func:`jaxmanip.task.task_from_config`; then ``cfg`` and ``params`` are its own).
+      (:func:`jaxmanip.planning.task.task_from_config`; then ``cfg`` and ``params`` are its own).
     Returns:
       :class:`GoalGrasp` (numpy arrays with leading axis L).
     """

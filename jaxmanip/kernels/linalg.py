@@ -75,5 +75,5 @@ def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     return x[:, 0] if vec else x
 
 
-# The eigenvalue bounds (lambda_max_bound, lambda_min_lower) are jaxmanip.batch_minor's: one
+# The eigenvalue bounds (lambda_max_bound, lambda_min_lower) are jaxmanip.kernels.batch_minor's: one
 # definition for a single matrix (no batch axis) and a batch of them (batch last).

@@ -1,7 +1,7 @@
 """EXTEND_RANDOM_TREE: the global planner (paper Fig. 4), many seeds in lockstep.
 
 A thin host loop. Each live tree contributes one edge per iteration to ONE batched
-:func:`~jaxmanip.local_planner.reachable` call: its first edge is X_init -> X_goal (Fig. 4 line 1);
+:func:`~jaxmanip.planning.local_planner.reachable` call: its first edge is X_init -> X_goal (Fig. 4 line 1);
 after that, a candidate edge X_near -> X_rand (lines 2-4), and right after a candidate became
 a subgoal, the edge X_rand -> X_goal (line 6). Finished trees drop out and their slots take the
 next seeds; empty slots carry a masked dummy edge, so the batch shape (and the compiled
@@ -42,18 +42,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import geometry
-from ._pytree import pytree_dataclass
-from .config import SHAPE_KEYS, Config, shape_key
-from .contact import LIFTED, SLIDING, contact_state, mode_name
-from .errors import JaxmanipError
-from .hand import HandModel
+from ..config import SHAPE_KEYS, Config, shape_key
+from ..errors import JaxmanipError
+from ..kernels import geometry
+from ..kernels._pytree import pytree_dataclass
+from ..kernels.contact import LIFTED, SLIDING, contact_state, mode_name
+from ..kernels.hand import HandModel
 from .local_planner import EDGE_KEYS as REACH_EDGE_KEYS
 from .local_planner import REASON_NAMES, Edge, ReachResult, reachable
 from .params import params_from_config
 from .path import PathEdge, switches
+from .poses import goal_pose, initial_pose
 from .regrasp import LIFTS_M, hand_margins, lifted_mode, regrasp, touchdown_starts
-from .task import Task, goal_pose, initial_pose, task_from_config
+from .task import Task, task_from_config
 
 STOP_REASONS = {
     "goal": "the goal was reached",
@@ -86,7 +87,7 @@ class Candidate:
 
 @dataclasses.dataclass
 class RegraspTry:
-    """A regrasp tried at a tree node (``planner.gaiting``, :func:`jaxmanip.regrasp.regrasp`):
+    """A regrasp tried at a tree node (``planner.gaiting``, :func:`jaxmanip.planning.regrasp.regrasp`):
     whether some candidate was feasible, and per lifted finger whether the others hold the
     object (``holds (F,)``) and the reasons its candidates failed (``reasons``: per finger a
     {reason name: count} dict); ``finger`` the finger relocated (-1: none), ``node`` the new
@@ -117,7 +118,7 @@ class PlanResult:
 
     Tree (n nodes, node 0 = X_init): ``nodes_pos (n,3)``, ``nodes_rot (n,3,3)``, ``nodes_q (n,J)``,
     ``parent (n,)`` (-1 for the root), ``node_mode (n,)`` (mode index of the edge into the node).
-    ``path``: the solution's edges in order (:class:`~jaxmanip.path.PathEdge`: the chosen
+    ``path``: the solution's edges in order (:class:`~jaxmanip.planning.path.PathEdge`: the chosen
     mode's trajectories, T samples including both ends, its ``mode`` (F,) and ``dT``);
     ``path_nodes``: node indices from the root to the last subgoal (then the goal);
     ``goal_node``: with ``planner.goal_tolerance``, the subgoal inside the goal region that
@@ -146,7 +147,7 @@ class PlanResult:
     stop: str = "goal"  # a key of STOP_REASONS
     goal_log: list = dataclasses.field(default_factory=list)  # GoalTry, in order
     closest: dict = dataclasses.field(default_factory=dict)  # the node nearest to X_goal
-    goal_grasp: dict | None = None  # jaxmanip.goal's static check, attached on failure
+    goal_grasp: dict | None = None  # jaxmanip.planning.goal's static check, attached on failure
     # per goal region of TOLERANCES (and "exact"): whether the tree reached it (a plan, or a
     # node within that distance and angle of X_goal)
     within: dict = dataclasses.field(default_factory=dict)
@@ -168,7 +169,7 @@ class PlanResult:
     @property
     def all_modes(self) -> np.ndarray:
         """(N + F, F) the modes ``node_mode`` indexes: the admissible ones (``modes``), then one
-        regrasp mode per finger (that finger lifted, :func:`jaxmanip.regrasp.lifted_mode`)."""
+        regrasp mode per finger (that finger lifted, :func:`jaxmanip.planning.regrasp.lifted_mode`)."""
         F = self.modes.shape[1]
         return np.concatenate([self.modes, [lifted_mode(F, f) for f in range(F)]])
 
@@ -235,7 +236,7 @@ class PlanResult:
         nearest to X_goal by rho, eq. 12: ``node``, ``rho``, ``distance_m``, ``angle_deg``),
         ``goal_edges`` (edges tried to the goal), ``within`` (per goal region, "exact" and those
         of :data:`TOLERANCES`: whether the tree reached it) and, on failure, ``goal_grasp``
-        (whether X_goal admits a static grasp, :func:`jaxmanip.goal.goal_grasp`)."""
+        (whether X_goal admits a static grasp, :func:`jaxmanip.planning.goal.goal_grasp`)."""
         d = dict(
             stop=self.stop,
             rejections=self.rejections(),
@@ -292,7 +293,7 @@ class CandidateEdge:
 @dataclasses.dataclass(frozen=True)
 class _BatchAnswer:
     """REACHABLE's answer for a batch: its verdicts on the host, ok (B,), best (B,), reason
-    and first_fail (B, N), and the :class:`~jaxmanip.local_planner.ReachResult` itself
+    and first_fail (B, N), and the :class:`~jaxmanip.planning.local_planner.ReachResult` itself
     (``res``), whose trajectories are read only for the edges kept."""
 
     ok: np.ndarray
@@ -381,7 +382,7 @@ class SearchTask:
 
     Leaves are numpy on the host (:func:`search_task`: float64 arrays, and float64 / bool
     scalars for the () fields) and jax arrays inside the jitted programs, hence ``Any``: the
-    traced kernels they feed (:func:`jaxmanip.geometry.rho`, ...) are typed for the latter.
+    traced kernels they feed (:func:`jaxmanip.kernels.geometry.rho`, ...) are typed for the latter.
     """
 
     x0: Any
@@ -403,7 +404,7 @@ class SearchTask:
 
 
 def search_task(task: Task | Config) -> SearchTask:
-    """The :class:`SearchTask` of a resolved task (:func:`jaxmanip.task.task_from_config`; or
+    """The :class:`SearchTask` of a resolved task (:func:`jaxmanip.planning.task.task_from_config`; or
     a config whose ``task.init_position`` is set): numpy float64 () / (3,) / (3, 3) arrays and
     bools (the sampling ball and options of Fig. 4 lines 2-3, rho's weights of eq. 12).
     Host-side."""
@@ -525,7 +526,7 @@ def node_margins(model: HandModel, params, q, pos, rot):
     ())``, each in [0, 1]. ``joints``: the least of ``2 min(q - lower, upper - q) / (upper -
     lower)`` over the joints with finite limits (1 at mid-range, 0 at a limit); ``plates``:
     the least of ``1 - |u| / h_u`` and ``1 - |v| / h_v`` over the contacts (their plate
-    coordinates, :func:`jaxmanip.contact.contact_state`; h the plate's half size less
+    coordinates, :func:`jaxmanip.kernels.contact.contact_state`; h the plate's half size less
     ``contact.plate_margin``: 1 at the centre, 0 at an edge). Shapes: ``q (J,), pos (3,), rot
     (3, 3) -> 2 x ()``. Jitted at its own boundary."""
     return hand_margins(model, params, q, contact_state(model, params.radii, q, pos, rot))
@@ -605,8 +606,8 @@ class Planner:
     Host-side: a Python loop over batched iterations that calls three programs compiled here,
     each with fixed shapes (``batch`` trees of ``planner.capacity`` nodes): the candidate
     sampler (:func:`sample_candidate`), the nearest-node search (:func:`nearest_and_steer`,
-    rho of eq. 12 by :func:`jaxmanip.geometry.rho`) and REACHABLE
-    (:func:`jaxmanip.local_planner.reachable`, Fig. 5) on ``batch`` edges.
+    rho of eq. 12 by :func:`jaxmanip.kernels.geometry.rho`) and REACHABLE
+    (:func:`jaxmanip.planning.local_planner.reachable`, Fig. 5) on ``batch`` edges.
     """
 
     def __init__(self, cfg: Config, model: HandModel, batch: int = 1):
@@ -644,7 +645,7 @@ class Planner:
         self.compile_s = time.perf_counter() - t0
 
     def _set(self, cfg: Config, params=None) -> None:
-        """Resolve ``cfg`` into the planner's task (once: :func:`jaxmanip.task.task_from_config`)
+        """Resolve ``cfg`` into the planner's task (once: :func:`jaxmanip.planning.task.task_from_config`)
         and the search's traced numbers."""
         task = task_from_config(cfg, self.model, params)
         if cfg.planner.gaiting and self.model.n_fingers < 4:
@@ -690,8 +691,8 @@ class Planner:
         self._set(cfg, params)
 
     def goal_grasp(self) -> dict:
-        """Whether X_goal admits a static grasp: :func:`jaxmanip.goal.summary` of
-        :func:`jaxmanip.goal.goal_grasp` (a JSON-ready dict), cached per task. Host-side."""
+        """Whether X_goal admits a static grasp: :func:`jaxmanip.planning.goal.summary` of
+        :func:`jaxmanip.planning.goal.goal_grasp` (a JSON-ready dict), cached per task. Host-side."""
         if self._goal_grasp is None:
             from .goal import goal_grasp, summary
 
@@ -845,7 +846,7 @@ class Planner:
         return allowed
 
     def _edge_batch(self, live) -> Edge:
-        """The batch's :class:`~jaxmanip.local_planner.Edge` (numpy, (B, ...)): each live
+        """The batch's :class:`~jaxmanip.planning.local_planner.Edge` (numpy, (B, ...)): each live
         tree's edge in flight; free slots carry X_init -> X_init with a NaN duration, which
         fails at its first sample (non-finite), so REACHABLE drops it after one chunk (held
         still, the hand would pass every check of every chunk: the costliest edge there is)."""
@@ -966,7 +967,7 @@ class Planner:
 
     def _gait(self, tr: _Tree, k: int, margins) -> int:
         """Finger gaiting (``planner.gaiting``): while node ``k``'s least margin is below
-        ``planner.regrasp_margin``, try a regrasp edge there (:func:`jaxmanip.regrasp.regrasp`,
+        ``planner.regrasp_margin``, try a regrasp edge there (:func:`jaxmanip.planning.regrasp.regrasp`,
         every finger lifted in turn) and, when one is feasible, add the hand state it reaches
         as a new node at the same pose (its parent ``k``, which then loses rho's ties to it);
         each finger at most once per chain, each regrasp raising the margin. Returns the last

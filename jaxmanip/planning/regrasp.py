@@ -13,7 +13,7 @@ and H lift heights. For each candidate:
 - touchdown: damped Gauss-Newton on finger f's own joints (those that move its leaf and no
   other) for ``(1e3 gap_f, uv_f, 1e-2 (q_f - q_start))``: its plate touches the ellipsoid with
   the contact at the plate's centre, near the start posture, projected onto the joint limits
-  (as :func:`jaxmanip.goal.touch_ik`, one finger). Several starts may land on one posture: of
+  (as :func:`jaxmanip.planning.goal.touch_ik`, one finger). Several starts may land on one posture: of
   touchdowns within MIN_MOVE_M of each other only the best gets a path;
 - path: a cubic Bezier curve in joint space, control points ``q_A, q_A + dq_A, q_B + dq_B,
   q_B``, ``dq`` the least-norm joint step that moves the contact's material point by ``-h n``
@@ -22,24 +22,24 @@ and H lift heights. For each candidate:
   the quintic smoothstep over ``dT``, so the finger is at rest (velocity and acceleration 0)
   at both ends. Velocities and accelerations are the curve's analytic derivatives;
 - statics: the object at rest, the holding fingers' forces from one force solve per lifted
-  finger (:func:`jaxmanip.friction.solve_forces`, eqs. 6, 10, 11, every holding contact
+  finger (:func:`jaxmanip.kernels.friction.solve_forces`, eqs. 6, 10, 11, every holding contact
   sticking, the lifted finger's columns of G and rows of J_c zeroed: it carries nothing).
   Only the lifted finger's own joints move, so the holding contacts stay where they are and the
   same forces balance the object at every sample; the torques ``tau = M qdd + C qd + g +
   J_c^T f`` are exact at every sample (for a hand whose fingers share joints the forces are
   then feasible, not re-optimised per sample);
-- checks at every sample, the first failing one in :class:`~jaxmanip.instant.Reason` order:
+- checks at every sample, the first failing one in :class:`~jaxmanip.planning.instant.Reason` order:
   finite state; the holding contacts touching and inside their plates, the touchdown (last
   sample) touching and inside the plate; joint limits; clearance: link points against the object
   and between fingers, plate against plate (the checks REACHABLE has,
-  :func:`jaxmanip.instant.geometric_checks`), and the lifted plate against the object
-  (:func:`jaxmanip.collision.plate_object_gap`, a lower bound of the signed distance, so a pass
+  :func:`jaxmanip.planning.instant.geometric_checks`), and the lifted plate against the object
+  (:func:`jaxmanip.kernels.collision.plate_object_gap`, a lower bound of the signed distance, so a pass
   is a proof: at least ``-gap_tol`` at the ends, where it touches, rising with the lift to the
   full ``contact.clearance``); the holding forces feasible; torques within the efforts.
 
 A candidate is feasible when every sample passes. The one kept (``best``) is, among the
 feasible, the one whose hand state at touchdown has the largest least margin
-(:func:`jaxmanip.tree.node_margins`' joint and plate margins: what a regrasp is for), then the
+(:func:`jaxmanip.planning.tree.node_margins`' joint and plate margins: what a regrasp is for), then the
 least cost J of eq. (20). Jitted at the boundary (:func:`regrasp`); :func:`touchdown`,
 :func:`holding_forces` and :func:`candidate_path` are pure functions for jitted callers;
 :func:`touchdown_starts` and :func:`lifted_mode` are host-side.
@@ -51,14 +51,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dynamics, friction
-from ._pytree import pytree_dataclass
-from .collision import plate_object_gap, plates_clear
-from .contact import LIFTED, ROLLING, contact_state, grasp_map, hand_jacobian
-from .geometry import ObjectState, edge_times
-from .hand import HandModel, point_jacobian_from_frames
+from ..kernels import dynamics, friction
+from ..kernels._pytree import pytree_dataclass
+from ..kernels.collision import plate_object_gap, plates_clear
+from ..kernels.contact import LIFTED, ROLLING, contact_state, grasp_map, hand_jacobian
+from ..kernels.geometry import ObjectState, edge_times
+from ..kernels.hand import HandModel, point_jacobian_from_frames
+from ..kernels.linalg import spd_solve
 from .instant import Instant, LocalPlannerParams, Reason, geometric_checks
-from .linalg import spd_solve
 
 LIFTS_M = (0.02, 0.05)  # lift heights h of the candidates [m]
 # the touchdown starts besides the node's own posture: the initial grasp's posture of the
@@ -82,7 +82,7 @@ class RegraspResult:
     (F S, J) the IK's posture.
     Per candidate: touchdown (C,) int its touchdown's index; finger (C,) int the lifted finger;
     feasible (C,) bool; first_fail (C,) int
-    (T when none); reason (C,) int (:class:`~jaxmanip.instant.Reason` at first_fail); cost
+    (T when none); reason (C,) int (:class:`~jaxmanip.planning.instant.Reason` at first_fail); cost
     (C,) J of eq. (20) (inf when infeasible); margin (C,) the touchdown hand state's least
     margin (joints, plates; 1 best, 0 at a limit or plate edge).
     Per lifted finger: holds (F,) bool: the other fingers hold the object still (statics).
@@ -235,7 +235,7 @@ def candidate_path(P, t, dT):
 
 def hand_margins(model: HandModel, params, q, cs):
     """How far a hand state is from the checks that end edges: ``(joints (), plates ())``, each
-    in [0, 1] (:func:`jaxmanip.tree.node_margins`' definition): ``joints`` the least of
+    in [0, 1] (:func:`jaxmanip.planning.tree.node_margins`' definition): ``joints`` the least of
     ``2 min(q - lower, upper - q) / (upper - lower)`` over the joints with finite limits,
     ``plates`` the least of ``1 - |u| / h_u``, ``1 - |v| / h_v`` over the contacts ``cs`` (h the
     plate's half size less ``contact.plate_margin``). Pure; for jitted callers."""
@@ -300,7 +300,7 @@ def _sample_reasons(model, params, finger, q, qd, qdd, pos, rot, f_hold, holds, 
 def _with_plates(model, params, reason, link_R, link_p):
     """``reason`` (..., ) with the plate-to-plate clearance of the link frames (..., J, 3, 3),
     (..., J, 3) added (COLLISION where it fails and no earlier check did): all samples in one
-    batch, :func:`jaxmanip.collision.plates_clear`."""
+    batch, :func:`jaxmanip.kernels.collision.plates_clear`."""
     shape = reason.shape
     J = link_p.shape[-2]
     ok = plates_clear(

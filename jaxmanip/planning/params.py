@@ -1,6 +1,6 @@
 """Host-side config adapters of the local planner: a validated config and its hand model ->
-the pytrees the jitted kernels take (:class:`jaxmanip.local_planner.LocalPlannerParams`,
-:class:`jaxmanip.friction.SolverSettings`), and the link sample points of the clearance checks.
+the pytrees the jitted kernels take (:class:`jaxmanip.planning.local_planner.LocalPlannerParams`,
+:class:`jaxmanip.kernels.friction.SolverSettings`), and the link sample points of the clearance checks.
 
 Nothing here is traced: these functions run once per config on the host (numpy, Python
 loops over the hand's links) and hand their answer to jitted code. Floats become arrays of
@@ -13,9 +13,9 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from . import ellipsoid, friction
-from .contact import admissible_modes
-from .hand import HandModel
+from ..kernels import ellipsoid, friction
+from ..kernels.contact import admissible_modes
+from ..kernels.hand import HandModel
 from .local_planner import LAG, LocalPlannerParams
 
 DEFAULT_CHUNKS = 6  # chunks per edge: the early exit's granularity (bench/RESULTS.md)
@@ -79,7 +79,7 @@ def params_from_config(
       are integrated and checked in this many chunks of ``C = max(5, ceil((T + 2) / chunks))``
       samples (the last one padded; the checks run 2 samples behind the integration).
     Returns:
-      :class:`jaxmanip.local_planner.LocalPlannerParams`: object radii (3,), mass (), inertia
+      :class:`jaxmanip.planning.local_planner.LocalPlannerParams`: object radii (3,), mass (), inertia
       (3, 3) of the solid ellipsoid; gravity (3,); torque weights W (J,) of the cost (eq. 20);
       check tolerances (); the friction solver's settings (eqs. 6, 7); body points (P, 3).
       Static: steps T, chunk C, the admissible modes (N, F) of eq. (19), the clearance pairs.
@@ -146,7 +146,7 @@ def solver_settings(cfg, dtype=jnp.float64) -> friction.SolverSettings:
       cfg: a validated :class:`jaxmanip.config.Config`; dtype: the float dtype of the traced
       leaves.
     Returns:
-      :class:`jaxmanip.friction.SolverSettings`: iteration counts and ``early_exit`` static;
+      :class:`jaxmanip.kernels.friction.SolverSettings`: iteration counts and ``early_exit`` static;
       eps, rho, alpha, mu, friction_margin, f_min, f_max, res_tol, step_tol, slip_tol () arrays
       of ``dtype``.
     """

@@ -17,12 +17,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import dynamics, ellipsoid, friction, geometry
-from .config import Config
-from .contact import ContactState, contact_state, grasp_map, hand_jacobian
-from .errors import ConfigError, JaxmanipError
-from .hand import HandModel, forward_kinematics, plate_frames
-from .task import goal_pose, initial_pose  # noqa: F401  (also importable from here, as before)
+from ..config import Config
+from ..errors import ConfigError, JaxmanipError
+from ..kernels import dynamics, ellipsoid, friction, geometry
+from ..kernels.contact import ContactState, contact_state, grasp_map, hand_jacobian
+from ..kernels.hand import HandModel, forward_kinematics, plate_frames
+from .poses import initial_pose
 
 
 def grasp_targets(radii, x_O, R_O, azimuth, elevation):
@@ -334,7 +334,7 @@ def statics_settings(cfg: Config) -> friction.SolverSettings:
     """Solver settings from the config's ``contact`` and ``solver`` sections, all steps run
     (one solve: the grasp's forces are the start of every plan, so take them converged rather
     than at the first step where the verdict is decided)."""
-    from ._pytree import replace
+    from ..kernels._pytree import replace
     from .params import solver_settings
 
     return replace(solver_settings(cfg), early_exit=False)
@@ -344,14 +344,14 @@ def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
     """The initial grasp of ``cfg`` (resolved first: :func:`resolve_task`), host-side: the
     hand's q (J,) by inverse kinematics (every plate centre on the object's surface point of
     ``[grasp]``, normals opposed) and its statics, the least-torque forces holding the object at
-    rest (eqs. 6, 7, 10, 11 with zero velocities: :func:`~jaxmanip.friction.solve_forces`,
+    rest (eqs. 6, 7, 10, 11 with zero velocities: :func:`~jaxmanip.kernels.friction.solve_forces`,
     converged). Returns a :class:`Grasp`."""
     return grasp_at_init(resolve_task(cfg, model), model)
 
 
 def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
     """:func:`initial_grasp` of a resolved ``cfg`` (``task.init_position`` set: resolved once
-    by the caller, :func:`jaxmanip.task.task_from_config`). Host-side; returns a :class:`Grasp`."""
+    by the caller, :func:`jaxmanip.planning.task.task_from_config`). Host-side; returns a :class:`Grasp`."""
     dt = jnp.float64
     radii = jnp.asarray(cfg.object.radii, dt)
     x0, R0 = initial_pose(cfg, dt)
@@ -399,7 +399,7 @@ def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
 def format_grasp(g: Grasp, model: HandModel, cfg: Config, x0=None) -> str:
     """``jaxmanip grasp``'s report of the grasp ``g`` of ``cfg`` (as the user wrote it: whether
     it gives ``task.init_position`` is said); ``x0`` (3,): the object's resolved initial
-    position (:class:`jaxmanip.task.Task`'s), resolved here when not given. Host-side."""
+    position (:class:`jaxmanip.planning.task.Task`'s), resolved here when not given. Host-side."""
     deg = np.rad2deg(g.q)
     given = cfg.task.init_position is not None
     if x0 is None:

@@ -1,15 +1,15 @@
 """The force solve of a whole batch, batch-minor (issue 24): :func:`solve_forces_batch`.
 
-:func:`jaxmanip.friction.solve_forces` is written for one instance and vmapped by its callers;
+:func:`jaxmanip.kernels.friction.solve_forces` is written for one instance and vmapped by its callers;
 XLA:CPU then runs the ADMM loop on ``(B, 9)`` vectors and ``(B, 9, 9)`` matrices, element by
 element in effect, so a batch cost about as much per instance as a single solve. Here the setup
-is still :func:`jaxmanip.friction._setup` under vmap (once per call, not in the loop), and the
-loop runs on the batch-minor layout (:mod:`jaxmanip.batch_minor`): the iterates are ``(n, B)``,
+is still :func:`jaxmanip.kernels.friction._setup` under vmap (once per call, not in the loop), and the
+loop runs on the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`): the iterates are ``(n, B)``,
 the x-step map ``(n, n, B)``, and one ADMM step is a handful of fused loops over the B lanes.
 
-Lane by lane the algorithm is :func:`jaxmanip.friction.solve_forces`' (the same blocks, x-step
+Lane by lane the algorithm is :func:`jaxmanip.kernels.friction.solve_forces`' (the same blocks, x-step
 maps, projections, checks, penalty rule and stopping rule, the same answer by
-:func:`jaxmanip.friction._answer`); only the order of the sums inside the small products may
+:func:`jaxmanip.kernels.friction._answer`); only the order of the sums inside the small products may
 differ, so iterates agree to rounding (tests/test_friction_batch.py).
 
 Lanes leave the loop's work once decided (with the early exit): the lanes still pending are
@@ -40,7 +40,7 @@ LOCKSTEP_LANES = 64
 
 
 class _Minor(NamedTuple):
-    """What the loop reads of :class:`jaxmanip.friction._Problem`, batch-minor (B lanes, n = 3F,
+    """What the loop reads of :class:`jaxmanip.kernels.friction._Problem`, batch-minor (B lanes, n = 3F,
     k = n - 6): Gs, Gy (6, n, B); ws (6, B); GGinv (6, 6, B); Bf (F, 3, 3, B) the slip
     reparametrisation; x_p (n, B); N (n, k, B); Hn (k, k, B); a (k, B); mu_y (F, B) and
     inv_1pmu2 = 1 / (1 + mu_y^2) (F, B); alpha, f_min, f_max, res_tol, step_tol, w_scale, rho0
@@ -77,7 +77,7 @@ def cone_scale(x, y, z, mu, inv_1pmu2, f_min, f_max) -> tuple[jax.Array, jax.Arr
     ``{|v_t| <= mu v_z, f_min <= v_z <= f_max}`` equal to ``(k x, k y, z')``; every argument
     elementwise (any common shape), ``inv_1pmu2 = 1 / (1 + mu^2)``, ``mu >= 0``.
 
-    :func:`jaxmanip.friction.contact_set_projection`'s closed form (cone, then the planes), with
+    :func:`jaxmanip.kernels.friction.contact_set_projection`'s closed form (cone, then the planes), with
     two costly operations, ``|v_t|`` by a square root and ``1 / |v_t| = |v_t| / |v_t|^2`` by one
     division, in place of its square root and three divisions: XLA:CPU makes each costly value
     with several users a kernel of its own. Not ``lax.rsqrt`` (nor ``1 / sqrt``, which XLA
@@ -115,7 +115,7 @@ def _project(p: _Minor, y: jax.Array) -> jax.Array:
 
 
 def _x_step_map(p: _Minor, rho: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """``(M (n, n, B), c (n, B))``, :func:`jaxmanip.friction._x_step_map` per lane."""
+    """``(M (n, n, B), c (n, B))``, :func:`jaxmanip.kernels.friction._x_step_map` per lane."""
     k = p.Hn.shape[0]
     eye = jnp.eye(k, dtype=p.Hn.dtype)[:, :, None]
     NR = bm.matmul(p.N, bm.spd_inverse(p.Hn + rho * eye))
@@ -142,7 +142,7 @@ def _forces(p: _Minor, z: jax.Array) -> jax.Array:
 
 
 def _met_settled(p: _Minor, z, dz, du):
-    """The two tolerances at ``z`` per lane (:func:`jaxmanip.friction._check`): (met, settled)."""
+    """The two tolerances at ``z`` per lane (:func:`jaxmanip.kernels.friction._check`): (met, settled)."""
     F = z.shape[0] // 3
     f = _forces(p, z)
     residual = bm.norm(bm.matvec(p.Gs, f) - p.ws)
@@ -152,7 +152,7 @@ def _met_settled(p: _Minor, z, dz, du):
 
 
 def _certified_infeasible(p: _Minor, z: jax.Array) -> jax.Array:
-    """(B,) bool, :func:`jaxmanip.friction._certified_infeasible` per lane."""
+    """(B,) bool, :func:`jaxmanip.kernels.friction._certified_infeasible` per lane."""
     lam = bm.matvec(p.GGinv, p.ws - bm.matvec(p.Gy, z))
     d = bm.matvec(bm.transpose(p.Gy), lam)
     d3 = d.reshape(d.shape[0] // 3, 3, -1)
@@ -163,7 +163,7 @@ def _certified_infeasible(p: _Minor, z: jax.Array) -> jax.Array:
 
 
 def _rebalanced_penalty(p: _Minor, rho, x, z, dz, u) -> jax.Array:
-    """(B,), :func:`jaxmanip.friction._rebalanced_penalty` per lane."""
+    """(B,), :func:`jaxmanip.kernels.friction._rebalanced_penalty` per lane."""
     prim = safe_div(bm.norm(x - z), jnp.maximum(bm.norm(x), bm.norm(z)))
     dual = safe_div(dz, bm.norm(u))
     ratio = jnp.sqrt(safe_div(prim, dual))
@@ -173,7 +173,7 @@ def _rebalanced_penalty(p: _Minor, rho, x, z, dz, u) -> jax.Array:
 
 def _block(p: _Minor, inner: int, st: _AdmmState) -> _AdmmState:
     """``inner`` ADMM steps at each lane's penalty, the block end's checks and the next
-    penalty (:func:`jaxmanip.friction._admm_block` per lane; ``st`` batch-minor: k, rho, dz,
+    penalty (:func:`jaxmanip.kernels.friction._admm_block` per lane; ``st`` batch-minor: k, rho, dz,
     du, done, infeasible (B,), z, u (n, B))."""
     M, c = _x_step_map(p, st.rho)
 
@@ -276,7 +276,7 @@ def solve_forces_batch(
     settings: SolverSettings,
     active: jax.Array,
 ) -> ForceSolution:
-    """:func:`jaxmanip.friction.solve_forces` over a leading batch axis B (every array
+    """:func:`jaxmanip.kernels.friction.solve_forces` over a leading batch axis B (every array
     argument (B, ...) as ``solve_forces``' shapes, active (B,) bool) -> :class:`ForceSolution`
     (B, ...); lane by lane ``vmap(solve_forces)``'s answer up to the rounding of small sums.
 

@@ -69,14 +69,14 @@ def dot(x: jax.Array, y: jax.Array) -> jax.Array:
 
 def norm(x: jax.Array) -> jax.Array:
     """``|x|`` per lane, (n, B) -> (B,); 0 with gradient 0 at 0, NaN stays NaN
-    (:func:`jaxmanip.linalg.safe_norm` over the leading axis)."""
+    (:func:`jaxmanip.kernels.linalg.safe_norm` over the leading axis)."""
     return safe_sqrt(dot(x, x))
 
 
 def spd_inverse(a: jax.Array) -> jax.Array:
     """Inverse of a small symmetric positive definite matrix per lane, (m, m, B) -> (m, m, B).
 
-    :func:`jaxmanip.friction._spd_inverse`'s Gauss-Jordan elimination without pivoting, lane by
+    :func:`jaxmanip.kernels.friction._spd_inverse`'s Gauss-Jordan elimination without pivoting, lane by
     lane the same operations (pivots floored at ``m * machine eps * max|diag|``), on the
     batch-minor layout: each pivot one rank-1 update and masked writes of the whole array.
     """
@@ -102,7 +102,7 @@ def spd_inverse(a: jax.Array) -> jax.Array:
 
 def _spd_inverse_or_nan(a: jax.Array) -> jax.Array:
     """Inverse of a small symmetric matrix per lane, (m, m, B) -> (m, m, B), NaN in the lanes
-    where a pivot is not positive (:func:`jaxmanip.linalg.spd_solve`'s contract: not positive
+    where a pivot is not positive (:func:`jaxmanip.kernels.linalg.spd_solve`'s contract: not positive
     definite, or not finite). In-place Gauss-Jordan without pivoting, one reciprocal per pivot
     and lane (a division per entry would be recomputed by every consumer of it)."""
     m = a.shape[0]
@@ -182,7 +182,7 @@ def lambda_min_lower(a: jax.Array) -> jax.Array:
 
 def spd_solve(a: jax.Array, b: jax.Array) -> jax.Array:
     """``x = a^-1 b`` per lane for symmetric positive definite a (m, m, B), b (m, k, B) ->
-    (m, k, B): :func:`jaxmanip.linalg.spd_solve`'s Gauss-Jordan elimination on ``[a | b]``
+    (m, k, B): :func:`jaxmanip.kernels.linalg.spd_solve`'s Gauss-Jordan elimination on ``[a | b]``
     (no pivoting, NaN in the lanes where a pivot is not positive), with one reciprocal per
     pivot and lane in place of its divisions (equal to rounding)."""
     m = a.shape[0]

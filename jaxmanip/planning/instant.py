@@ -1,5 +1,5 @@
 """The local planner at one instant (paper Fig. 5): its parameters, the edge, the joint velocity
-field and the checks of one step (INVERSE_PROBLEM), for one mode; :mod:`jaxmanip.local_planner`
+field and the checks of one step (INVERSE_PROBLEM), for one mode; :mod:`jaxmanip.planning.local_planner`
 batches them over edges, modes and steps (REACHABLE) and re-exports every name here.
 
 Joint velocities (one instant, one mode; DESIGN section 2): the active rows of eq. (5),
@@ -13,7 +13,7 @@ differences of the sampled velocities (:func:`sample_accelerations`).
 Jitted at their boundary (inlined when called from jitted code): :func:`velocity_field`
 (:func:`joint_velocity`), :func:`geometric_checks` and :func:`check_instant`;
 :func:`force_problem`, :func:`step_verdict` and :func:`sample_accelerations` are pure functions
-for jitted callers. The clearance check's distances are :mod:`jaxmanip.collision`'s.
+for jitted callers. The clearance check's distances are :mod:`jaxmanip.kernels.collision`'s.
 """
 
 from __future__ import annotations
@@ -26,11 +26,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import batch_minor as bm
-from . import dynamics, friction
-from ._pytree import pytree_dataclass, static
-from .collision import plate_distances
-from .contact import (
+from ..kernels import batch_minor as bm
+from ..kernels import dynamics, friction
+from ..kernels._pytree import pytree_dataclass, static
+from ..kernels.collision import plate_distances
+from ..kernels.contact import (
     SLIDING,
     ContactState,
     contact_state,
@@ -41,8 +41,8 @@ from .contact import (
     rank_margins_batch,
     row_mask,
 )
-from .geometry import ObjectState, edge_trajectory, smoothstep
-from .hand import HandModel
+from ..kernels.geometry import ObjectState, edge_trajectory, smoothstep
+from ..kernels.hand import HandModel
 
 
 class Reason(enum.IntEnum):
@@ -66,7 +66,7 @@ REASON_NAMES = {r.value: r.name.lower().replace("_", " ") for r in Reason}
 @pytree_dataclass
 class LocalPlannerParams:
     """Numbers of the local planner; floats are traced (a change never recompiles). Built on
-    the host by :func:`jaxmanip.params.params_from_config`.
+    the host by :func:`jaxmanip.planning.params.params_from_config`.
 
     Attributes (shape):
       radii (3,), mass (), inertia (3, 3): the ellipsoid; gravity (3,) in {U}
@@ -161,7 +161,7 @@ class GeometricChecks(NamedTuple):
 
 class ForceProblem(NamedTuple):
     """:func:`force_problem`'s force-distribution problem (eqs. 6, 7, 10, 11), the arguments of
-    :func:`jaxmanip.friction.solve_forces` before its settings, in order: G (6, 3F), w (6,),
+    :func:`jaxmanip.kernels.friction.solve_forces` before its settings, in order: G (6, 3F), w (6,),
     Jc (3F, J), tau0 (J,), W (J,), sliding (F,) bool, slip (F, 2)."""
 
     G: jnp.ndarray
@@ -200,7 +200,7 @@ def velocity_field(
     Args:
       model: the hand; params: :class:`LocalPlannerParams`; edge: one :class:`Edge` (no batch
       axis); mode (F,) int (0 rolling, 1 sliding); q (J,) float; t () float in [0, dT]; xi
-      (3,) or None: the edge's rotation vector (:func:`jaxmanip.geometry.edge_rotation`),
+      (3,) or None: the edge's rotation vector (:func:`jaxmanip.kernels.geometry.edge_rotation`),
       computed here when None (:func:`integrate_and_check` computes it once per edge); target
       (F, 2) or None: where the sliding fingers' re-centring moves their contacts on the plates
       (a row of ``params.slip_targets``; None: the plate centres).
@@ -277,8 +277,8 @@ def _field_solve_batch(task: _FieldTask) -> jnp.ndarray:
     ``P = I - A^T K^-1 A``: ``qd = qd0 + JN^T (JN JN^T + damping I)^-1 s2 (uv_rate - J_uv qd0)``,
     ``JN = diag(s2) J_uv P``.
 
-    In the batch-minor layout (:mod:`jaxmanip.batch_minor`; the eliminations
-    :func:`jaxmanip.batch_minor.spd_solve`, one reciprocal per pivot): under ``vmap`` XLA:CPU ran
+    In the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`; the eliminations
+    :func:`jaxmanip.kernels.batch_minor.spd_solve`, one reciprocal per pivot): under ``vmap`` XLA:CPU ran
     each of the field's small products (9x9x9, 9x9x10, 6x9x9) as a batched dot at about
     1 GFLOP/s and the eliminations with an innermost axis of 10 (issue 24)."""
     A = bm.minor(task.A)  # (n, J, B)
@@ -339,8 +339,8 @@ def geometric_checks(
     Returns:
       :class:`GeometricChecks` (rank_ok, on_plate, in_limits, touching, clear), () bool each.
 
-    Jitted at its own boundary (inlined when called from jitted code; :mod:`jaxmanip.goal`
-    calls it at rest, :mod:`jaxmanip.regrasp` along regrasp edges). REACHABLE checks its
+    Jitted at its own boundary (inlined when called from jitted code; :mod:`jaxmanip.planning.goal`
+    calls it at rest, :mod:`jaxmanip.planning.regrasp` along regrasp edges). REACHABLE checks its
     steps with :func:`geometric_checks_batch`, whose rank margins and clearances this runs on
     a batch of one.
     """
@@ -367,14 +367,14 @@ def geometric_checks_batch(
     model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant
 ) -> GeometricChecks:
     """:func:`geometric_checks` of a batch of B steps, without the exact plate distances
-    (``plates=False``; :func:`jaxmanip.collision.plates_clear` batches those apart).
+    (``plates=False``; :func:`jaxmanip.kernels.collision.plates_clear` batches those apart).
 
     Args: mode (B, F) int; q (B, J); inst: :class:`Instant` with a leading batch axis B.
     Returns: :class:`GeometricChecks`, (B,) bool each, lane by lane ``geometric_checks``'
     answers (which runs these rank margins and clearances on a batch of one).
 
-    The rank margins (:func:`jaxmanip.contact.rank_margins_batch`) and the clearance distances
-    run in the batch-minor layout (:mod:`jaxmanip.batch_minor`), where ``vmap`` gives XLA:CPU
+    The rank margins (:func:`jaxmanip.kernels.contact.rank_margins_batch`) and the clearance distances
+    run in the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`), where ``vmap`` gives XLA:CPU
     per-instance 6x6 and 9x9 products and innermost axes of length 3 (issue 24: these were
     most of the geometric checks, about 10 us a lane at B = 2304, half that now). Traceable,
     not jitted here (REACHABLE's chunk loop calls it)."""
@@ -474,7 +474,7 @@ def step_verdict(
     model: HandModel, params: LocalPlannerParams, q, qd, qdd, inst, geometric, sol
 ) -> StepVerdict:
     """:func:`check_instant`'s answer, a :class:`StepVerdict`, from the step's
-    :class:`GeometricChecks` and its :class:`jaxmanip.friction.ForceSolution` ``sol``: the
+    :class:`GeometricChecks` and its :class:`jaxmanip.kernels.friction.ForceSolution` ``sol``: the
     first failing check in :class:`Reason` order. Pure; for jitted callers."""
     dt = q.dtype
     cs = inst.cs
