@@ -1,4 +1,5 @@
-"""Plan files (``.npz``, DESIGN section 6): write atomically, read with validation (host-side).
+"""Plan files (``.npz``, docs/design.md "Plan files"): write atomically, read with validation
+into a :class:`~jaxmanip.io.plan.Plan` (host-side).
 
 K samples along the path (edges concatenated, each edge's samples including both its ends), E
 edges, F fingers, J joints; {U} components, SI units, float64:
@@ -26,10 +27,18 @@ import numpy as np
 
 from ..errors import PlanFileError
 from ..planning.path import SAMPLE_FIELDS
+from .plan import FORMAT_VERSION, KEYS, SAMPLE_KEYS, Plan
 
-FORMAT_VERSION = 1
-SAMPLE_KEYS = ("t", "edge", *SAMPLE_FIELDS[1:])  # t, edge, object_pos, ..., contact_force
-KEYS = SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot", "meta")
+__all__ = [
+    "KEYS",
+    "SAMPLE_KEYS",
+    "Plan",
+    "as_plan",
+    "plan_arrays",
+    "plan_model",
+    "read_plan",
+    "write_plan",
+]
 
 
 def plan_arrays(result, cfg, model) -> dict:
@@ -171,29 +180,22 @@ def write_plan(path: str | Path, arrays: dict) -> None:
         np.savez(f, **arrays)
 
 
-def as_plan(plan) -> dict:
-    """A plan as :func:`~jaxmanip.io.planfile.read_plan` returns it, from a path or an arrays dict
-    (``meta`` a dict, or the JSON string :func:`~jaxmanip.io.planfile.plan_arrays` makes)."""
+def as_plan(plan) -> Plan:
+    """A :class:`~jaxmanip.io.plan.Plan` from a plan, a plan file's path, or a dict of a file's
+    arrays (``meta`` a mapping or the JSON string :func:`plan_arrays` makes), validated as
+    :func:`read_plan` validates a file."""
+    if isinstance(plan, Plan):
+        return plan
     if isinstance(plan, (str, os.PathLike)):
         return read_plan(plan)
     if not isinstance(plan, dict):
-        raise PlanFileError(f"expected a plan file path or a plan dict, got {type(plan).__name__}")
-    out = dict(plan)
-    meta = out.get("meta")
-    if isinstance(meta, np.ndarray):
-        meta = str(meta)
-    if isinstance(meta, str):
-        try:
-            meta = json.loads(meta)
-        except ValueError as e:
-            raise PlanFileError(f"plan meta is not valid JSON: {e}") from None
-    if not isinstance(meta, dict):
-        raise PlanFileError("plan meta must be a mapping")
-    out["meta"] = meta
-    return out
+        raise PlanFileError(
+            f"expected a plan, a plan file path or a plan dict, got {type(plan).__name__}"
+        )
+    return Plan.from_arrays(plan)
 
 
-def plan_model(plan: dict):
+def plan_model(plan: Plan):
     """(config, hand model) a read plan was made with, from its meta alone.
 
     The hand is the file ``meta.model.urdf`` when it still holds the text the plan recorded,
@@ -205,15 +207,14 @@ def plan_model(plan: dict):
     from ..config import PAPER_SEARCH, parse_config
     from ..kernels.hand import load_hand
 
-    meta = plan["meta"]
-    data = {**meta["config"]}
+    data = {**plan.meta.config}
     # a search key the plan's version did not have: the paper's value, which that version used
     planner = dict(data.get("planner", {}))
     for key, value in PAPER_SEARCH.items():
         planner.setdefault(key.split(".")[1], value)
     data["planner"] = planner
     cfg = parse_config(data, "<plan meta>", base=Path("."))
-    urdf, xml = meta["model"].get("urdf"), meta["model"].get("urdf_xml")
+    urdf, xml = plan.meta.model.urdf, plan.meta.model.urdf_xml
     if urdf and Path(urdf).is_file() and (xml is None or Path(urdf).read_text() == xml):
         return cfg, load_hand(urdf)
     with tempfile.TemporaryDirectory(prefix="jaxmanip-plan-") as d:
@@ -222,13 +223,10 @@ def plan_model(plan: dict):
         return cfg, load_hand(p)
 
 
-def read_plan(path: str | os.PathLike) -> dict:
-    """Read and validate a plan file (host-side); :class:`PlanFileError` on anything malformed
-    (a missing key, a wrong shape, meta that is not JSON), naming the file and the key.
-
-    Returns the arrays of the module docstring (numpy, shapes checked against each other) plus
-    ``meta`` decoded to a dict.
-    """
+def read_plan(path: str | os.PathLike) -> Plan:
+    """Read and validate a plan file (host-side) into a :class:`~jaxmanip.io.plan.Plan`;
+    :class:`PlanFileError` on anything malformed (a missing key, a wrong shape, meta that is not
+    JSON), naming the file and the key."""
     path = Path(path)
     if not path.is_file():
         raise PlanFileError(f"{path}: plan file not found")
@@ -239,45 +237,4 @@ def read_plan(path: str | os.PathLike) -> dict:
         raise PlanFileError(
             f"{path}: not a readable .npz plan file ({type(e).__name__}: {e})"
         ) from None
-    missing = [k for k in KEYS if k not in data]
-    if missing:
-        raise PlanFileError(f"{path}: not a jaxmanip plan file: missing keys {', '.join(missing)}")
-    try:
-        meta = json.loads(str(data["meta"]))
-    except (ValueError, TypeError) as e:
-        raise PlanFileError(f"{path}: meta is not valid JSON: {e}") from None
-    if not isinstance(meta, dict):
-        raise PlanFileError(f"{path}: meta must be a JSON object")
-    for k in ("config", "model", "seed", "mode_sequence", "switches", "edges", "solver"):
-        if k not in meta:
-            raise PlanFileError(f"{path}: meta lacks {k!r}")
-    K = data["t"].shape[0] if data["t"].ndim == 1 else -1
-    if K < 2:
-        raise PlanFileError(f"{path}: t must be a 1-D array of at least 2 samples")
-    J = data["q"].shape[-1] if data["q"].ndim == 2 else -1
-    F = data["contact_point"].shape[1] if data["contact_point"].ndim == 3 else -1
-    E = data["mode"].shape[0] if data["mode"].ndim == 2 else -1
-    want = {
-        "edge": (K,),
-        "object_pos": (K, 3),
-        "object_rot": (K, 3, 3),
-        "q": (K, J),
-        "qd": (K, J),
-        "tau": (K, J),
-        "contact_point": (K, F, 3),
-        "contact_normal": (K, F, 3),
-        "contact_force": (K, F, 3),
-        "mode": (E, F),
-        "nodes_pos": (E + 1, 3),
-        "nodes_rot": (E + 1, 3, 3),
-    }
-    if min(J, F, E) < 1:
-        raise PlanFileError(f"{path}: q, contact_point or mode has the wrong rank")
-    for k, shape in want.items():
-        if data[k].shape != shape:
-            raise PlanFileError(f"{path}: {k} has shape {data[k].shape}, expected {shape}")
-    for k in SAMPLE_KEYS + ("nodes_pos", "nodes_rot"):
-        if k != "edge" and data[k].dtype != np.float64:
-            raise PlanFileError(f"{path}: {k} must be float64, got {data[k].dtype}")
-    data["meta"] = meta
-    return data
+    return Plan.from_arrays(data, str(path))
