@@ -21,7 +21,7 @@ line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU w
 
 Host-side (numpy, Python): :func:`load_config`, :func:`load_model`; :class:`Planner` (one seed
 or a lockstep batch, EXTEND_RANDOM_TREE of Fig. 4) and :func:`plan`; :func:`initial_grasp`;
-plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`, :func:`plan_model`,
+the plan, a typed :class:`Plan` (samples, edges, nodes, :class:`PlanMeta`); plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`, :func:`plan_model`,
 :func:`check_plan`; path refinement :func:`refine_plan` (:class:`Refiner`,
 :class:`RefineSettings`: shortcuts and subgoals optimised with optax); the MuJoCo replay :func:`replay_plan` (``jaxmanip.sim.replay``; the ``sim`` extra).
 Random instances for tests and benchmarks of your own: ``jaxmanip.testing``.
@@ -79,6 +79,8 @@ _API = {
     "Planner": "planning.tree",
     "PlanResult": "planning.tree",
     "plan": "planning.tree",
+    "Plan": "io.plan",
+    "PlanMeta": "io.plan",
     "read_plan": "io.planfile",
     "write_plan": "io.planfile",
     "plan_arrays": "io.planfile",
