@@ -552,3 +552,13 @@ def plate_boxes(model: HandModel, R: jnp.ndarray, p: jnp.ndarray):
 def com_positions(model: HandModel, R: jnp.ndarray, p: jnp.ndarray) -> jnp.ndarray:
     """Link centres of mass in {U}: (J, 3)."""
     return p + jnp.einsum("jab,jb->ja", R, jnp.asarray(model.com, R.dtype))
+
+
+def plate_half_size(model: HandModel, margin=0.0, dtype=None):
+    """(F, 2) the usable half extents (u, v) of each plate's contact face: half the box's
+    extents less ``margin`` (``contact.plate_margin``, a float or a traced scalar). A contact
+    at plate coordinates uv is inside its plate when ``|uv| <= plate_half_size`` on both axes.
+    numpy float64 when ``dtype`` is None (host code), else a jnp array computed in ``dtype``."""
+    if dtype is None:
+        return np.asarray(model.plate_size, np.float64)[:, :2] / 2 - margin
+    return jnp.asarray(model.plate_size, dtype)[:, :2] / 2 - margin
