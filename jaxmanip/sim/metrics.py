@@ -6,10 +6,8 @@ the figures of each edge (:func:`_edge_figures`, its slips by :func:`_edge_slips
 edge's lifted plates by :func:`_edge_lifted`), the figures at the goal and over the whole plan
 (:func:`_plan_figures`), and the tolerances exceeded (:func:`_failures`).
 
-A finger lifted on a regrasp edge (mode code 2, DESIGN section 6) has no planned contact
-there: its planned force is 0 and its contact points NaN between the edge's ends, so every
-comparison with the plan's contacts (normal forces, slips, contact lost) leaves it out on that
-edge, and no figure turns NaN because of it.
+A finger lifted on a regrasp edge (mode code 2) is left out of every comparison with the
+plan's contacts on that edge (docs/replay.md, "Lifted fingers").
 """
 
 from __future__ import annotations
@@ -18,13 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from ..io.plan import Plan
 from .model import SimModel, _geometry64, require_mujoco
 from .tracking import Trace, contact_modes
 
 _GAP_CAP = 0.05  # [m] a lifted plate's distance to the object is measured up to this
 
 
-def plan_slip(sim: SimModel, plan: dict) -> np.ndarray:
+def plan_slip(sim: SimModel, plan: Plan) -> np.ndarray:
     """(K, F) the plan's own tangential slip speed of the object relative to each finger at its
     contact point [m/s], from MuJoCo's kinematics of the planned states (object velocity by
     the plan check's differences within each edge): the sliding the plan asks for; 0 for a
@@ -34,29 +33,30 @@ def plan_slip(sim: SimModel, plan: dict) -> np.ndarray:
 
     m = sim.m
     d = mujoco.MjData(m)
-    t, edge = plan["t"], plan["edge"]
-    x, R = plan["object_pos"], plan["object_rot"]
+    s = plan.samples
+    t, edge = s.t, s.edge
+    x, R = s.object_pos, s.object_rot
     v, w = sample_derivative(x, t, edge), angular_velocity(R, t, edge)
-    K, F = plan["contact_point"].shape[:2]
+    K, F = s.contact_point.shape[:2]
     lifted = lifted_samples(plan)
     out = np.zeros((K, F))
     jac_o, jac_f = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     quat = np.zeros(4)
     oq, od = sim.object_qpos, sim.object_dof
     for k in range(K):
-        d.qpos[sim.hand_qpos] = plan["q"][k]
+        d.qpos[sim.hand_qpos] = s.q[k]
         mujoco.mju_mat2Quat(quat, R[k].reshape(-1))
         d.qpos[oq : oq + 3], d.qpos[oq + 3 : oq + 7] = x[k], quat
         d.qvel[:] = 0.0
-        d.qvel[sim.hand_dof] = plan["qd"][k]
+        d.qvel[sim.hand_dof] = s.qd[k]
         d.qvel[od : od + 3], d.qvel[od + 3 : od + 6] = v[k], R[k].T @ w[k]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         for i in range(F):
             if lifted[k, i]:
                 continue
-            p = plan["contact_point"][k, i]
-            n = plan["contact_normal"][k, i]
+            p = s.contact_point[k, i]
+            n = s.contact_normal[k, i]
             mujoco.mj_jac(m, d, jac_o, None, p, sim.object_body)
             mujoco.mj_jac(m, d, jac_f, None, p, int(sim.finger_body[i]))
             vr = (jac_o - jac_f) @ d.qvel
@@ -69,28 +69,29 @@ def _angle_deg(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
     return np.degrees(_geometry64("rotation_angle", Ra, Rb))
 
 
-def lifted_samples(plan: dict) -> np.ndarray:
+def lifted_samples(plan: Plan) -> np.ndarray:
     """(K, F) bool: the finger is lifted on the sample's edge (a regrasp edge, every sample of
     it, its ends included: the planned force is 0 there)."""
-    return contact_modes(plan)[1][np.asarray(plan["edge"])]
+    return contact_modes(plan)[1][np.asarray(plan.samples.edge)]
 
 
-def errors(plan: dict, trace: Trace) -> dict:
+def errors(plan: Plan, trace: Trace) -> dict:
     """Per plan sample (K,): object position error [m] and orientation error [deg] of the
     simulated object against the plan (NaN after a drop), and per (K, F) the simulated and planned
     normal forces [N] (planned: 0 for a lifted finger, whose normal is NaN between the edge's
     ends) and ``lifted`` (:func:`lifted_samples`)."""
     k = trace.sample
     n_states = trace.object_pos.shape[0]
-    alive = plan["t"] <= trace.time[-1] + 1e-12
+    s = plan.samples
+    alive = s.t <= trace.time[-1] + 1e-12
     ks = np.minimum(k, n_states - 1)
-    pos = np.linalg.norm(trace.object_pos[ks] - plan["object_pos"], axis=1)
-    rot = _angle_deg(trace.object_rot[ks], plan["object_rot"])
+    pos = np.linalg.norm(trace.object_pos[ks] - s.object_pos, axis=1)
+    rot = _angle_deg(trace.object_rot[ks], s.object_rot)
     pos[~alive], rot[~alive] = np.nan, np.nan
     kf = np.clip(k, 0, max(trace.normal_force.shape[0] - 1, 0))
     lifted = lifted_samples(plan)
-    normal = np.where(lifted[..., None], 0.0, plan["contact_normal"])
-    fn_plan = np.einsum("kfa,kfa->kf", plan["contact_force"], normal)
+    normal = np.where(lifted[..., None], 0.0, s.contact_normal)
+    fn_plan = np.einsum("kfa,kfa->kf", s.contact_force, normal)
     fn_sim = trace.normal_force[kf] if trace.normal_force.shape[0] else np.zeros_like(fn_plan)
     return {
         "pos": pos,
@@ -114,7 +115,7 @@ def _worst_median(rel: np.ndarray) -> float:
     return float(max(med)) if med else float("nan")
 
 
-def evaluate(plan: dict, trace: Trace, sim: SimModel, settings, plan_slip_speed=None) -> dict:
+def evaluate(plan: Plan, trace: Trace, sim: SimModel, settings, plan_slip_speed=None) -> dict:
     """The replay's figures, per edge and at the goal (JSON-ready), and whether they are within
     the ``[replay]`` tolerances (``within``, with the ``failures`` named).
 
@@ -231,7 +232,7 @@ def _edge_slips(
 
 
 def _edge_figures(
-    plan, trace: Trace, err, rel, ratio, ps, sliding, lifted, gap, dt: float, e: int
+    plan: Plan, trace: Trace, err, rel, ratio, ps, sliding, lifted, gap, dt: float, e: int
 ) -> dict:
     """The figures of edge ``e`` (JSON-ready): its mode, position and orientation errors (worst
     and at its end), median force error, slips, fraction of steps each contact was lost (0 for
@@ -242,16 +243,16 @@ def _edge_figures(
     from ..kernels.contact import mode_name
 
     F = sliding.shape[1]
-    ks = np.nonzero(plan["edge"] == e)[0]
+    ks = np.arange(*plan.edges.bounds[e])  # the edge's samples
     steps = trace.edge == e
     slip_roll, slip_sim, slip_plan = _edge_slips(
-        trace, steps, ks, plan["t"][ks], ps, sliding[e], lifted[e], dt
+        trace, steps, ks, plan.samples.t[ks], ps, sliding[e], lifted[e], dt
     )
     lost = (~trace.touching[steps]).mean(axis=0) if steps.any() else np.zeros(F)
     lost = np.where(lifted[e], 0.0, lost)
     return {
         "edge": e,
-        "mode": mode_name(plan["mode"][e]),
+        "mode": mode_name(plan.edges.mode[e]),
         "pos_err_max": _finite_max(err["pos"][ks]),
         "pos_err_final": float(err["pos"][ks[-1]]),
         "rot_err_max_deg": _finite_max(err["rot"][ks]),
@@ -298,7 +299,7 @@ def _edge_lifted(trace: Trace, steps, lifted, gap, e: int) -> dict:
 
 
 def _plan_figures(
-    plan, trace: Trace, err, rel, ratio, edges: list[dict], lifted: np.ndarray
+    plan: Plan, trace: Trace, err, rel, ratio, edges: list[dict], lifted: np.ndarray
 ) -> dict[str, Any]:
     """The figures at the goal and over the whole plan (JSON-ready), with the per-edge
     ``edges`` of :func:`_edge_figures`; ``lifted`` (E, F) the plan's lifted fingers: left out
@@ -336,7 +337,7 @@ def _plan_figures(
         "dropped_at": trace.dropped_at,
         "torque_ratio_max": _finite_max(ratio),
         "saturated_steps": float(np.mean(np.any(ratio > 1.0, axis=1))) if ratio.size else 0.0,
-        "plan_duration_s": float(plan["t"][-1]),
+        "plan_duration_s": float(plan.samples.t[-1]),
         "wall_s": trace.wall_s,
         "edges": edges,
     }
@@ -375,7 +376,7 @@ def _failures(out: dict, trace: Trace, s) -> list[str]:
     return failures
 
 
-def series(plan: dict, trace: Trace) -> dict:
+def series(plan: Plan, trace: Trace) -> dict:
     """The replay at the plan's K samples, JSON-ready (for figures): ``t`` (K,), object
     position error [m] and orientation error [deg] (K,), simulated and planned normal forces
     (K, F) [N], simulated slip speed (K, F) [m/s], touching (K, F); NaN after a drop."""
@@ -390,8 +391,8 @@ def series(plan: dict, trace: Trace) -> dict:
 
     alive = err["alive"][:, None]
     return {
-        "t": plan["t"].tolist(),
-        "edge": plan["edge"].tolist(),
+        "t": plan.samples.t.tolist(),
+        "edge": plan.samples.edge.tolist(),
         "pos_err": lst(err["pos"]),
         "rot_err_deg": lst(err["rot"]),
         "fn_sim": lst(np.where(alive, err["fn_sim"], np.nan)),

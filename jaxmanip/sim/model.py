@@ -3,18 +3,20 @@
 :func:`build_model` builds it from the plan's own model (``meta.model``: the hand's URDF text,
 the object's radii and mass, friction, gravity) in named steps: the URDF and the solver options
 (:func:`_load_spec`), the plates (:func:`_configure_plates`), the object (:func:`_add_object`),
-the actuators (:func:`_add_actuators`), and after compiling the gains (:func:`_set_gains`). See
-:mod:`jaxmanip.sim` for the controller and the contact model.
+the actuators (:func:`_add_actuators`), and after compiling the gains (:func:`_set_gains`). The
+controller and the contact model: docs/replay.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from ..errors import JaxmanipError
+from ..io.plan import ModelMeta, Plan
 from .perturbation import NOMINAL, Perturbation
 
 
@@ -73,16 +75,16 @@ def _geometry64(name: str, *args) -> np.ndarray:
         return np.asarray(getattr(geometry, name)(*(np.asarray(a, np.float64) for a in args)))
 
 
-def build_model(plan: dict, settings, perturbation: Perturbation = NOMINAL) -> SimModel:
+def build_model(plan: Plan, settings, perturbation: Perturbation = NOMINAL) -> SimModel:
     """The MuJoCo model of the plan's hand and object under ``perturbation``."""
     mujoco = require_mujoco()
     from ..io.planfile import plan_model
 
     _, hand = plan_model(plan)
-    mm = plan["meta"]["model"]
-    radii = np.asarray(mm["object_radii"], float) * perturbation.radii
-    mass = float(mm["object_mass"]) * perturbation.mass
-    mu = float(mm["friction"]) * perturbation.friction
+    mm = plan.meta.model
+    radii = np.asarray(mm.object_radii, float) * perturbation.radii
+    mass = float(mm.object_mass) * perturbation.mass
+    mu = float(mm.friction) * perturbation.friction
     s = settings
     spec = _load_spec(mujoco, mm, s)
     contact = {
@@ -98,7 +100,7 @@ def build_model(plan: dict, settings, perturbation: Perturbation = NOMINAL) -> S
     jid = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n) for n in hand.joint_names]
     hand_qpos = np.asarray([m.jnt_qposadr[j] for j in jid])
     hand_dof = np.asarray([m.jnt_dofadr[j] for j in jid])
-    kp, kd = _set_gains(mujoco, m, hand_qpos, hand_dof, plan["q"][0], s.kp)
+    kp, kd = _set_gains(mujoco, m, hand_qpos, hand_dof, plan.samples.q[0], s.kp)
     obj_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
     ojnt = m.body_jntadr[obj_body]
     return SimModel(
@@ -127,11 +129,11 @@ def build_model(plan: dict, settings, perturbation: Perturbation = NOMINAL) -> S
     )
 
 
-def _load_spec(mujoco, mm: dict, s):
+def _load_spec(mujoco, mm: ModelMeta, s):
     """The MjSpec of the plan's URDF (``mm``: the plan's ``meta.model``) with the ``[replay]``
     solver options ``s``: timestep, implicitfast, elliptic cones, tolerances, gravity."""
     try:
-        spec = mujoco.MjSpec.from_string(mm["urdf_xml"])
+        spec = mujoco.MjSpec.from_string(mm.urdf_xml)
     except Exception as e:  # noqa: BLE001 - MuJoCo raises plain ValueError/Exception
         raise JaxmanipError(f"replay: MuJoCo cannot load the plan's URDF: {e}") from None
     spec.option.timestep = s.timestep
@@ -141,7 +143,7 @@ def _load_spec(mujoco, mm: dict, s):
     spec.option.tolerance = s.solver_tolerance
     spec.option.iterations = s.solver_iterations
     spec.option.ccd_tolerance = s.ccd_tolerance
-    spec.option.gravity = np.asarray(mm["gravity"], float)
+    spec.option.gravity = np.asarray(mm.gravity, float)
     return spec
 
 
@@ -179,7 +181,7 @@ def _add_object(mujoco, spec, radii: np.ndarray, mass: float, mu: float, contact
     og.density = 0.0
 
 
-def _add_actuators(mujoco, spec, joint_names: list[str]) -> None:
+def _add_actuators(mujoco, spec, joint_names: Sequence[str]) -> None:
     """Two actuators per joint: the motors ``ff_<joint>`` (actuators 0..J-1, carrying
     ``tau_plan + kd qd*``), then the position servos ``pd_<joint>`` (J..2J-1, gains set after
     compiling by :func:`_set_gains`)."""

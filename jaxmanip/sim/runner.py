@@ -7,14 +7,17 @@ import dataclasses
 
 import numpy as np
 
+from ..io.plan import Plan
+from ..io.planfile import as_plan
 from .metrics import evaluate, series, summary
 from .model import build_model
 from .perturbation import NOMINAL, Perturbation, draw_perturbation
 from .tracking import simulate
 
 
-def replay(plan: dict, settings=None, perturbation: Perturbation = NOMINAL, seed: int = 0):
-    """Replay ``plan`` (a :func:`~jaxmanip.io.planfile.read_plan` dict) in MuJoCo.
+def replay(plan: Plan, settings=None, perturbation: Perturbation = NOMINAL, seed: int = 0):
+    """Replay ``plan`` (a :class:`~jaxmanip.io.plan.Plan`, or what
+    :func:`~jaxmanip.io.planfile.as_plan` takes) in MuJoCo.
 
     ``settings``: a :class:`~jaxmanip.config.ReplaySection` (default: the plan's own config's).
     Returns ``(report, trace)``: :func:`evaluate`'s mapping (plus ``perturbation`` and ``seed``)
@@ -23,6 +26,7 @@ def replay(plan: dict, settings=None, perturbation: Perturbation = NOMINAL, seed
 
     Host-side (numpy and Python; not traceable).
     """
+    plan = as_plan(plan)
     if settings is None:
         from ..io.planfile import plan_model
 
@@ -36,10 +40,11 @@ def replay(plan: dict, settings=None, perturbation: Perturbation = NOMINAL, seed
     return report, trace
 
 
-def robustness(plan: dict, settings, n: int, seed: int = 0, on_run=None) -> dict:
+def robustness(plan: Plan, settings, n: int, seed: int = 0, on_run=None) -> dict:
     """``n`` replays under perturbations drawn from the ``[replay]`` ranges (run ``r`` uses
     ``numpy.random.default_rng([seed, r])``): the fraction within the robust tolerances and the
     worst run (largest final position error; a drop is worst)."""
+    plan = as_plan(plan)
     runs = []
     for r in range(n):
         rng = np.random.default_rng([seed, r])

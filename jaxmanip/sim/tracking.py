@@ -3,10 +3,10 @@
 :func:`simulate` runs in named steps: the controls of every step (:func:`_controls`), the
 contacts of the current state with the explicit friction of sliding plates
 (:func:`_contacts`), the step loop with its drop test and the plates' contact settings per edge
-(:func:`_step_loop`, :func:`_set_plate_contacts`); :class:`_Record` holds the buffers and turns
-them into the :class:`Trace`. The controller and the contact model are those of
-:mod:`jaxmanip.sim`; :func:`contact_modes` reads the plan's per-edge modes (rolling, sliding,
-lifted).
+(:func:`_step_loop`, :func:`set_plate_contacts`); :class:`_Record` holds the buffers and turns
+them into the :class:`Trace`. The controller and the contact model: docs/replay.md,
+"Controller", "Sliding contacts", "Lifted fingers"; :func:`contact_modes` reads the plan's
+per-edge modes (rolling, sliding, lifted).
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import time
 
 import numpy as np
 
+from ..io.plan import Plan
 from .model import SimModel, _geometry64, require_mujoco
 from .perturbation import NOMINAL, Perturbation
 
@@ -25,22 +26,23 @@ from .perturbation import NOMINAL, Perturbation
 # --------------------------------------------------------------------------------------------
 
 
-def contact_modes(plan: dict) -> tuple[np.ndarray, np.ndarray]:
-    """``(sliding, lifted)``, (E, F) bool each: where the plan's ``mode`` (E, F) has a finger
-    sliding (code 1) and lifted (code 2, a regrasp edge: DESIGN section 6); the codes are
-    :mod:`jaxmanip.kernels.contact`'s."""
+def contact_modes(plan: Plan) -> tuple[np.ndarray, np.ndarray]:
+    """``(sliding, lifted)``, (E, F) bool each: where the plan's ``edges.mode`` (E, F) has a
+    finger sliding (code 1) and lifted (code 2, a regrasp edge: docs/replay.md, "Lifted
+    fingers"); the codes are :mod:`jaxmanip.kernels.contact`'s."""
     from ..kernels.contact import LIFTED, SLIDING
 
-    mode = np.asarray(plan["mode"])
+    mode = np.asarray(plan.edges.mode)
     return mode == SLIDING, mode == LIFTED
 
 
-def reference(plan: dict, times: np.ndarray):
+def reference(plan: Plan, times: np.ndarray):
     """The tracked references at ``times`` (N,): ``q*``, ``qd*`` (N, J) cubic Hermite from the
     plan's q and qd, ``tau`` (N, J) linear, ``edge`` (N,) int. Between two samples of one edge;
     at an edge boundary (its node appears twice) the next edge's samples; after the end, the
     last sample held."""
-    t, q, qd, tau = plan["t"], plan["q"], plan["qd"], plan["tau"]
+    s = plan.samples
+    t, q, qd, tau = s.t, s.q, s.qd, s.tau
     K = t.shape[0]
     k = np.clip(np.searchsorted(t, times, side="right") - 1, 0, K - 2)
     h = t[k + 1] - t[k]
@@ -57,7 +59,7 @@ def reference(plan: dict, times: np.ndarray):
     d00, d10, d01, d11 = 6 * u**2 - 6 * u, 3 * u**2 - 4 * u + 1, -6 * u**2 + 6 * u, 3 * u**2 - 2 * u
     qd_ref = (d00 * q[k] + d01 * q[k + 1]) / hh + d10 * qd[k] + d11 * qd[k + 1]
     tau_ref = (1 - u) * tau[k] + u * tau[k + 1]
-    return q_ref, qd_ref, tau_ref, plan["edge"][k]
+    return q_ref, qd_ref, tau_ref, s.edge[k]
 
 
 def _seat(sim: SimModel, d, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -79,15 +81,15 @@ def _seat(sim: SimModel, d, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
     return pos + np.linalg.lstsq(N, b - N @ pos, rcond=None)[0]
 
 
-def initial_state(sim: SimModel, plan: dict, perturbation: Perturbation, rng) -> tuple:
+def initial_state(sim: SimModel, plan: Plan, perturbation: Perturbation, rng) -> tuple:
     """(qpos, qvel) at the plan's first sample; under a radii or pose perturbation the object is
     offset (pose) and re-seated so that every plate touches it (hand unchanged)."""
     mujoco = require_mujoco()
     m = sim.m
     d = mujoco.MjData(m)
-    d.qpos[sim.hand_qpos] = plan["q"][0]
-    pos = np.array(plan["object_pos"][0], float)
-    R = np.array(plan["object_rot"][0], float)
+    d.qpos[sim.hand_qpos] = plan.samples.q[0]
+    pos = np.array(plan.samples.object_pos[0], float)
+    R = np.array(plan.samples.object_rot[0], float)
     if perturbation.pose > 0:
         axis = rng.normal(size=3)
         axis /= np.linalg.norm(axis)
@@ -102,7 +104,7 @@ def initial_state(sim: SimModel, plan: dict, perturbation: Perturbation, rng) ->
     d.qpos[sim.object_qpos : sim.object_qpos + 3] = pos
     d.qpos[sim.object_qpos + 3 : sim.object_qpos + 7] = quat
     d.qvel[:] = 0.0
-    d.qvel[sim.hand_dof] = plan["qd"][0]
+    d.qvel[sim.hand_dof] = plan.samples.qd[0]
     return d.qpos.copy(), d.qvel.copy()
 
 
@@ -201,13 +203,13 @@ class _Record:
 
 
 def simulate(
-    sim: SimModel, plan: dict, settings, perturbation: Perturbation = NOMINAL, seed: int = 0
+    sim: SimModel, plan: Plan, settings, perturbation: Perturbation = NOMINAL, seed: int = 0
 ) -> Trace:
     """Run the plan in ``sim`` under ``perturbation`` (deterministic for a seed)."""
     mujoco = require_mujoco()
     m = sim.m
     rng = np.random.default_rng(seed)
-    t_end = float(plan["t"][-1])
+    t_end = float(plan.samples.t[-1])
     dt = float(m.opt.timestep)
     N = int(math.ceil(t_end / dt - 1e-9))
     times = np.arange(N + 1) * dt
@@ -227,12 +229,12 @@ def simulate(
     finally:  # leave the model as built
         m.geom_condim[sim.plate_geom], m.geom_contype[sim.plate_geom] = built
     wall = time.perf_counter() - t0
-    sample = np.minimum(np.rint(plan["t"] / dt).astype(int), n_done)
+    sample = np.minimum(np.rint(plan.samples.t / dt).astype(int), n_done)
     return rec.trace(mujoco, n_done, times, edge, sample, dropped_at, wall)
 
 
 def _controls(
-    sim: SimModel, plan: dict, times: np.ndarray, perturbation: Perturbation, rng
+    sim: SimModel, plan: Plan, times: np.ndarray, perturbation: Perturbation, rng
 ) -> tuple[np.ndarray, np.ndarray]:
     """``(ctrl, edge)``: the actuator controls (N+1, 2J) at ``times`` (N+1,), the motors'
     ``tau_plan (1 + s xi) + s |tau_plan| eta + kd qd*`` (``s`` the torque noise, ``xi`` (J,) and
@@ -247,7 +249,7 @@ def _controls(
     return np.concatenate([ff + sim.kd * qd_ref, q_ref], axis=1), edge
 
 
-def _set_plate_contacts(sim: SimModel, slides, lifted, contype) -> None:
+def set_plate_contacts(sim: SimModel, slides, lifted, contype) -> None:
     """The plates' contact settings for one edge: a plate planned to slide (``slides`` (F,)
     bool) frictionless (condim 1, its friction applied by :func:`_contacts`); a lifted plate
     (``lifted`` (F,) bool, a regrasp edge) without contacts (contype 0: MuJoCo's collision
@@ -262,7 +264,7 @@ def _set_plate_contacts(sim: SimModel, slides, lifted, contype) -> None:
 
 def _step_loop(mujoco, sim: SimModel, d, plan, ctrl, edge, x_plan, rec: _Record, s):
     """Step ``d`` through the N steps of ``ctrl`` (N+1, 2J), recording into ``rec``; at each
-    change of edge the plates get that edge's contact settings (:func:`_set_plate_contacts`:
+    change of edge the plates get that edge's contact settings (:func:`set_plate_contacts`:
     sliding plates frictionless, lifted plates without contact, the others as built; so a
     lifted plate's contact is on again from the next edge). Stops when the object is not
     finite or farther than ``s.drop_distance`` from the plan's position ``x_plan`` (N+1, 3).
@@ -283,7 +285,7 @@ def _step_loop(mujoco, sim: SimModel, d, plan, ctrl, edge, x_plan, rec: _Record,
         if e != cur_edge:
             cur_edge = e
             slides, lifted = sliding_mode[e], lifted_mode[e]
-            _set_plate_contacts(sim, slides, lifted, contype)
+            set_plate_contacts(sim, slides, lifted, contype)
         _contacts(mujoco, sim, d, rec, n, slides, lifted, last_fn, s.slip_regularisation, scratch)
         last_fn = rec.normal_force[n].copy()
         d.ctrl[:] = ctrl[n]
@@ -375,6 +377,7 @@ def _contacts(
             mujoco.mj_applyFT(m, d, -ft, np.zeros(3), p, int(sim.finger_body[i]), d.qfrc_applied)
 
 
-def _interp_positions(plan: dict, times: np.ndarray) -> np.ndarray:
-    t, x = plan["t"], plan["object_pos"]
+def _interp_positions(plan: Plan, times: np.ndarray) -> np.ndarray:
+    """(N+1, 3) the plan's object position at ``times``, linear between samples."""
+    t, x = plan.samples.t, plan.samples.object_pos
     return np.stack([np.interp(times, t, x[:, a]) for a in range(3)], axis=1)

@@ -1,168 +1,70 @@
 """The static figures of a plan (``jaxmanip figures``; matplotlib, Agg, imported when drawing):
-``tree.png`` (Fig. 8), ``gauss.png`` (Fig. 9), ``hand.png`` (Fig. 10: snapshots at the start,
-each subgoal on the path and the goal) and ``timeseries.png``; and what every figure of the
-package shares (the matplotlib check, sizes, atomic PNG writes, the per-edge plot).
+:func:`write_figures` writes ``tree.png`` (Fig. 8, the explored tree over object positions),
+``gauss.png`` (Fig. 9, the orientation Gauss map), ``hand.png`` (Fig. 10, drawn by
+:mod:`.hand_figure`) and ``timeseries.png`` (torques, contact forces and modes).
 
-A finger lifted on a regrasp edge (mode letter F) is drawn as such: its plate translucent, its
-contact (at the edge's ends only: NaN in between) grey and without a force arrow, its mode bar
-grey, its normal and tangential forces 0 on that edge."""
+A finger lifted on a regrasp edge (mode letter F) has its mode bar grey and its normal and
+tangential forces 0 on that edge (docs/views.md, "Lifted fingers")."""
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import JaxmanipError, writable_folder
-from ..io.files import atomic_path
+from ..errors import writable_folder
+from ..io.plan import Plan
 from ..io.planfile import as_plan
+from .hand_figure import write_hand_figure
+from .plotting import (
+    MM,
+    SIDE_LEGEND,
+    edge_spans,
+    equal_3d,
+    figure_rc,
+    new_figure,
+    plot_per_edge,
+    require_matplotlib,
+    save_png,
+)
 from .views import (
     AXIS_COLORS,
     DEFAULT_DPI,
     DEFAULT_SIZE,
     GOAL_COLOR,
-    LINK_COLOR,
     MODE_COLORS,
     MODE_LABELS,
     PATH_COLOR,
     TREE_MODE_COLORS,
-    HandTrack,
     TreeView,
     finger_color,
-    force_scale,
     mode_names,
     model_and_cfg,
     node_samples,
     normal_tangential,
     plan_hand_track,
     reason_color,
-    sample_lifted,
-    sample_modes,
-    shown_contacts,
-    snapshot_nodes,
     summary_lines,
     tree_view,
 )
 
-# ----------------------------------------------------------------------------- shared
 
-# a legend to the right of its axes, its top at theirs
-SIDE_LEGEND = dict(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="x-small", frameon=False)
-_MM = 1000.0  # m -> mm
-
-
-def require_matplotlib():
-    """The matplotlib module, or a JaxmanipError saying how to install it."""
-    try:
-        import matplotlib
-    except ImportError:
-        raise JaxmanipError(
-            "figures need matplotlib: pip install 'jaxmanip[viz]' (or matplotlib)"
-        ) from None
-    return matplotlib
-
-
-def figure_size(size) -> tuple[int, int]:
-    """``(width, height)`` in pixels as ints; JaxmanipError unless both are positive."""
-    w, h = (int(v) for v in size)
-    if w < 1 or h < 1:
-        raise JaxmanipError(f"figure size must be positive, got {w}x{h}")
-    return w, h
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    """'1200x900' -> (1200, 900); :class:`JaxmanipError` on anything else."""
-    import re
-
-    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*(?:px)?\s*", text or "")
-    if not m:
-        raise JaxmanipError(
-            f"--size: expected WIDTHxHEIGHT in pixels (e.g. 1200x900), got {text!r}"
-        )
-    w, h = int(m.group(1)), int(m.group(2))
-    if not (200 <= w <= 10000 and 200 <= h <= 10000):
-        raise JaxmanipError(f"--size: width and height must be within 200..10000 px, got {w}x{h}")
-    return w, h
-
-
-def figure_rc(size, dpi: int) -> tuple[dict, tuple[int, int]]:
-    """``(rc, (w, h))``: matplotlib rc settings whose fonts scale with the figure's size against
-    :data:`DEFAULT_SIZE`, and the size checked (:func:`figure_size`)."""
-    w, h = figure_size(size)
-    scale = min(w / DEFAULT_SIZE[0], h / DEFAULT_SIZE[1])
-    rc = {"font.size": max(5.0, 10.0 * scale), "axes.titlesize": "medium", "savefig.dpi": dpi}
-    return rc, (w, h)
-
-
-def new_figure(size, dpi):
-    from matplotlib.figure import Figure
-
-    w, h = size
-    return Figure(figsize=(w / dpi, h / dpi), dpi=dpi)
-
-
-def save_png(fig, path: Path, dpi: int) -> None:
-    """Write ``fig`` to ``path`` atomically (a temporary file beside it, then a rename)."""
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")
-
-
-def plot_per_edge(ax, t, edge, y, **kw) -> None:
-    """``y`` over ``t``, each edge's samples on their own line, so that the jumps at the nodes
-    are not joined by a slanted line; the first edge's line carries ``kw``'s label."""
-    for n, e in enumerate(np.unique(edge)):
-        idx = edge == e
-        ax.plot(t[idx], y[idx], **(kw if n == 0 else {**kw, "label": None}))
-
-
-def edge_spans(t, edge, E: int) -> dict[int, tuple[float, float]]:
-    """Edge -> (``t`` at its first sample, at its last), for the edges ``0 .. E - 1`` that have
-    samples (``edge (K,)`` the edge of each sample), in edge order."""
-    spans = {}
-    for e in range(E):
-        idx = np.nonzero(edge == e)[0]
-        if len(idx):
-            spans[e] = (float(t[idx[0]]), float(t[idx[-1]]))
-    return spans
-
-
-def finger_handles(F: int, lw: float) -> list:
-    """Legend lines ``finger 1 .. F`` in the finger colours."""
-    from matplotlib.lines import Line2D
-
-    return [Line2D([], [], color=finger_color(i), lw=lw, label=f"finger {i + 1}") for i in range(F)]
-
-
-def _equal_3d(ax, pts: np.ndarray, pad: float = 0.05) -> None:
-    lo, hi = pts.min(axis=0), pts.max(axis=0)
-    c, r = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 1e-9) * (1 + pad)
-    ax.set_xlim(c[0] - r, c[0] + r)
-    ax.set_ylim(c[1] - r, c[1] + r)
-    ax.set_zlim(c[2] - r, c[2] + r)
-    ax.set_box_aspect((1, 1, 1))
-
-
-# ----------------------------------------------------------------------------- the figures
-
-
-def _tree_figure(plan, tv: TreeView, size, dpi, path: Path) -> None:
+def _tree_figure(plan: Plan, tv: TreeView, size, dpi, path: Path) -> None:
     from matplotlib.lines import Line2D
 
     fig = new_figure(size, dpi)
     ax = fig.add_axes((-0.02, 0.06, 0.78, 0.83), projection="3d")
-    P = tv.pos * _MM
-    G = tv.goal_pos * _MM
+    P = tv.pos * MM
+    G = tv.goal_pos * MM
     _draw_tree_lines(ax, tv, P, G)
     handles = _draw_tree_nodes(ax, tv, P, G)
     handles += _draw_rejected(ax, tv)
     handles.append(Line2D([], [], color="#8a8a8a", lw=1, label="tree edge"))
     allp = np.concatenate(
-        [P, G[None]] + ([np.stack([r.pos for r in tv.rejected]) * _MM] if tv.rejected else [])
+        [P, G[None]] + ([np.stack([r.pos for r in tv.rejected]) * MM] if tv.rejected else [])
     )
     _label_tree_nodes(ax, tv, P, G, span=float(np.max(np.ptp(allp, axis=0))) or 1.0)
-    _equal_3d(ax, allp, pad=0.08)
+    equal_3d(ax, allp, pad=0.08)
     ax.set_box_aspect((1, 1, 1), zoom=1.04)
     ax.set_xlabel("x [mm]")
     ax.set_ylabel("y [mm]")
@@ -196,7 +98,7 @@ def _draw_tree_lines(ax, tv: TreeView, P, G) -> None:
         ax.plot(*np.stack([P[a], P[b]]).T, color="#8a8a8a", lw=1.0, zorder=1)
     for r in tv.rejected:
         col = reason_color(r.reason)
-        ax.plot(*np.stack([P[r.near], r.pos * _MM]).T, color=col, alpha=0.35, lw=0.7, ls=":")
+        ax.plot(*np.stack([P[r.near], r.pos * MM]).T, color=col, alpha=0.35, lw=0.7, ls=":")
     path_pts = np.concatenate([P[tv.path], G[None]])
     ax.plot(*path_pts.T, color=PATH_COLOR, lw=3.0, zorder=3)
 
@@ -241,7 +143,7 @@ def _draw_rejected(ax, tv: TreeView) -> list:
 
     handles = []
     for reason, rs in tv.reasons().items():
-        X = np.stack([r.pos for r in rs]) * _MM
+        X = np.stack([r.pos for r in rs]) * MM
         col = reason_color(reason)
         ax.scatter(*X.T, s=40, color=col, marker="x", linewidths=1.6, depthshade=False)
         handles.append(
@@ -301,9 +203,9 @@ def _sphere_wire(ax, n_lat=7, n_lon=12):
             )
 
 
-def _gauss_figure(plan, tv: TreeView, size, dpi, path: Path) -> None:
+def _gauss_figure(plan: Plan, tv: TreeView, size, dpi, path: Path) -> None:
     fig = new_figure(size, dpi)
-    R_k = np.asarray(plan["object_rot"], dtype=np.float64)
+    R_k = np.asarray(plan.samples.object_rot, dtype=np.float64)
     path_rot = np.concatenate([tv.rot[tv.path], tv.goal_rot[None]])
     labs = [str(k) for k in tv.path] + ["goal"]
     _gauss_sphere(fig, tv, R_k, path_rot)
@@ -432,231 +334,11 @@ def _gauss_handles() -> list:
     return handles
 
 
-def _box_faces(center, rot, half):
-    s = np.array(
-        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64
-    )
-    V = center + (s * half) @ rot.T
-    idx = [(0, 1, 3, 2), (4, 5, 7, 6), (0, 1, 5, 4), (2, 3, 7, 6), (0, 2, 6, 4), (1, 3, 7, 5)]
-    return [V[list(f)] for f in idx]
-
-
-def _ellipsoid_wire(ax, center, rot, radii, color="#c8a060"):
-    u = np.linspace(0, 2 * np.pi, 25)
-    v = np.linspace(0, np.pi, 13)
-    X = np.stack(
-        [
-            np.outer(np.cos(u), np.sin(v)) * radii[0],
-            np.outer(np.sin(u), np.sin(v)) * radii[1],
-            np.outer(np.ones_like(u), np.cos(v)) * radii[2],
-        ],
-        -1,
-    )
-    W = X @ rot.T + center
-    ax.plot_wireframe(W[..., 0], W[..., 1], W[..., 2], color=color, lw=0.45, alpha=0.7)
-
-
-@dataclasses.dataclass(frozen=True)
-class _Snapshots:
-    """The hand figure's snapshots of a plan (K samples, E edges, F fingers): ``seq`` (E,) the
-    edges' mode names, ``ks`` (E + 1,) the sample of each node on the path (start, subgoals,
-    goal), ``sel`` the nodes shown (:func:`~.views.snapshot_nodes`), ``names`` (E + 1,) their
-    titles; ``letters`` (K,) the mode names per sample, ``radii (3,)`` the object's semi-axes,
-    ``scale`` the force arrows' length per newton [m/N]; ``lifted (K, F)`` bool, the fingers
-    lifted per sample."""
-
-    plan: dict
-    ht: HandTrack
-    seq: list[str]
-    ks: list[int]
-    sel: list[int]
-    names: list[str]
-    letters: list[str]
-    radii: np.ndarray
-    scale: float
-    lifted: np.ndarray
-
-
-def _snapshots(plan, tv: TreeView, ht: HandTrack, radii) -> _Snapshots:
-    seq = mode_names(plan["mode"])
-    E = len(seq)
-    subgoals = [
-        f"subgoal {tv.path[e]}" if tv.from_meta and len(tv.path) == E else f"subgoal {e}"
-        for e in range(1, E)
-    ]
-    return _Snapshots(
-        plan=plan,
-        ht=ht,
-        seq=seq,
-        ks=node_samples(plan),
-        sel=snapshot_nodes(seq),
-        names=["start"] + subgoals + ["goal"],
-        letters=mode_names(sample_modes(plan)),
-        radii=radii,
-        scale=force_scale(plan["contact_force"]),
-        lifted=sample_lifted(plan),
-    )
-
-
-def _hand_figure(plan, tv, ht: HandTrack, radii, size, dpi, path: Path) -> None:
-    s = _snapshots(plan, tv, ht, radii)
-    E, n = len(s.seq), len(s.sel)
-    w, h = size
-    ncols = max(1, min(n + 1, round(math.sqrt((n + 1) * w / h))))
-    nrows = math.ceil((n + 1) / ncols)
-    fig = new_figure(size, dpi)
-    pts = _snapshot_extent(s)
-    gs = fig.add_gridspec(
-        nrows, ncols, left=0.0, right=1.0, bottom=0.0, top=0.88, wspace=0.0, hspace=0.12
-    )
-    for slot, node in enumerate(s.sel):
-        ax = fig.add_subplot(gs[slot // ncols, slot % ncols], projection="3d")
-        _draw_snapshot(ax, s, s.ks[node], pts)
-        _snapshot_title(ax, s, node)
-    # legend panel
-    ax = fig.add_subplot(gs[n // ncols, n % ncols]) if n < nrows * ncols else None
-    handles = _hand_handles(plan["contact_point"].shape[1], s.scale, bool(s.lifted.any()))
-    if ax is not None:
-        ax.set_axis_off()
-        ax.legend(handles=handles, loc="center", fontsize="small", frameon=False)
-    else:
-        fig.legend(handles=handles, loc="lower right", fontsize="x-small", frameon=False)
-    which = (
-        "each subgoal on the path"
-        if n == E + 1
-        else f"{n - 2} of the {E - 1} subgoals on the path (every switch)"
-    )
-    fig.suptitle(
-        f"Hand and object at the start, {which} and the goal (Fig. 10)\n"
-        + summary_lines(plan, tv)[1],
-        fontsize="medium",
-    )
-    save_png(fig, path, dpi)
-
-
-def _snapshot_extent(s: _Snapshots) -> np.ndarray:
-    """The points every snapshot's limits hold: the hand, the object's extremes along its axes
-    and the force arrows' tails over every snapshot, and the palm origin."""
-    plan, ht = s.plan, s.ht
-    c, f = plan["contact_point"], plan["contact_force"]
-    ks_sel = [s.ks[node] for node in s.sel]
-    parts = [ht.skeleton[ks_sel].reshape(-1, 3), ht.plate_center[ks_sel].reshape(-1, 3)]
-    for k in ks_sel:
-        parts.append(plan["object_pos"][k] + np.diag(s.radii) @ plan["object_rot"][k].T)
-        parts.append(plan["object_pos"][k] - np.diag(s.radii) @ plan["object_rot"][k].T)
-        tails = c[k] - s.scale * f[k]
-        parts.append(tails[np.all(np.isfinite(tails), axis=1)])  # not a lifted finger's NaN
-    return np.concatenate(parts + [np.zeros((1, 3))])
-
-
-def _draw_snapshot(ax, s: _Snapshots, k: int, pts: np.ndarray) -> None:
-    """Sample ``k``: links and plates (a lifted finger's translucent), each finger's skeleton,
-    the object, the contacts coloured by mode with the forces on the object (a lifted finger's
-    contact only where it is finite, never an arrow), the palm origin; limits holding ``pts``."""
-    from matplotlib.colors import to_rgba
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    plan, ht = s.plan, s.ht
-    c, f = plan["contact_point"], plan["contact_force"]
-    F = c.shape[1]
-    ax.computed_zorder = False  # draw in order: hand, object, then contacts and forces on top
-    polys, cols = [], []
-    for b in range(ht.box_half.shape[0]):
-        polys += _box_faces(ht.box_center[k, b], ht.box_rot[k, b], ht.box_half[b])
-        cols += [to_rgba(LINK_COLOR, 0.9)] * 6
-    for i in range(F):
-        polys += _box_faces(ht.plate_center[k, i], ht.plate_rot[k, i], ht.plate_half[i])
-        cols += [to_rgba(finger_color(i), 0.25 if s.lifted[k, i] else 0.9)] * 6
-    ax.add_collection3d(
-        Poly3DCollection(polys, facecolors=cols, edgecolors="#333333", linewidths=0.3)
-    )
-    for i in range(F):
-        ax.plot(*ht.skeleton[k, i].T, color="#333333", lw=0.8)
-    _ellipsoid_wire(ax, plan["object_pos"][k], plan["object_rot"][k], s.radii)
-    dot, arrow = shown_contacts(c[k], s.lifted[k])
-    mc = np.array([MODE_COLORS[ch] for ch in s.letters[k]])
-    if dot.any():
-        pts_k = c[k, dot].T
-        style = dict(edgecolors="k", linewidths=0.5, depthshade=False, zorder=6)
-        ax.scatter(*pts_k, s=28, color=mc[dot], **style)
-    if arrow.any():
-        v = s.scale * f[k, arrow]
-        o = c[k, arrow] - v
-        ax.quiver(*o.T, *v.T, color=list(mc[arrow]), lw=1.6, arrow_length_ratio=0.25)
-    ax.scatter([0], [0], [0], s=20, color="k", marker="s", depthshade=False)
-    _equal_3d(ax, pts, pad=0.0)
-    ax.set_box_aspect((1, 1, 1), zoom=1.45)
-    ax.view_init(elev=18, azim=-62)
-    ax.set_axis_off()
-
-
-def _snapshot_title(ax, s: _Snapshots, node: int) -> None:
-    """The node's name, time and the modes into and out of it (red at a switch)."""
-    E = len(s.seq)
-    into = s.seq[node - 1] if node > 0 else None
-    out = s.seq[node] if node < E else None
-    if into and out:
-        modes = f"{into} → {out}" + ("  (switch)" if into != out else "")
-    else:
-        modes = f"out by {out}" if out else f"in by {into}"
-    switch = into and out and into != out
-    ax.set_title(
-        f"{s.names[node]}, t = {float(s.plan['t'][s.ks[node]]):.2f} s\n{modes}",
-        fontsize="small",
-        color=PATH_COLOR if switch else "k",
-        pad=0,
-    )
-
-
-def _hand_handles(F: int, scale: float, lifted: bool = False) -> list:
-    """The hand figure's legend; ``lifted``: the plan lifts a finger (its entries too)."""
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-
-    extra = []
-    if lifted:
-        extra = [
-            Patch(
-                facecolor="#bbbbbb", alpha=0.35, edgecolor="#333333", label="lifted finger's plate"
-            ),
-            Line2D(
-                [],
-                [],
-                marker="o",
-                ls="",
-                color=MODE_COLORS["F"],
-                mec="k",
-                label="lifted finger: where it leaves, touches down",
-            ),
-        ]
-    return [
-        Line2D([], [], color=LINK_COLOR, lw=6, label="links (URDF visual boxes)"),
-        *[
-            Line2D(
-                [],
-                [],
-                color=finger_color(i),
-                lw=6,
-                label=f"plate of finger {i + 1}",
-            )
-            for i in range(F)
-        ],
-        Line2D([], [], color="#c8a060", lw=1, label="object (ellipsoid)"),
-        Line2D([], [], marker="o", ls="", color=MODE_COLORS["R"], mec="k", label="rolling contact"),
-        Line2D([], [], marker="o", ls="", color=MODE_COLORS["S"], mec="k", label="sliding contact"),
-        *extra,
-        Line2D(
-            [], [], color="k", lw=1.6, label=f"finger force on object, {scale * 100:g} cm per N"
-        ),
-        Line2D([], [], marker="s", ls="", color="k", label="palm origin"),
-    ]
-
-
-def _timeseries_figure(plan, tv, model, size, dpi, path: Path) -> None:
-    t = np.asarray(plan["t"], dtype=np.float64)
-    fn, ft = normal_tangential(plan["contact_force"], plan["contact_normal"])
-    mode = np.asarray(plan["mode"])
-    edge = np.asarray(plan["edge"])
+def _timeseries_figure(plan: Plan, tv, model, size, dpi, path: Path) -> None:
+    t = np.asarray(plan.samples.t, dtype=np.float64)
+    fn, ft = normal_tangential(plan.samples.contact_force, plan.samples.contact_normal)
+    mode = np.asarray(plan.edges.mode)
+    edge = np.asarray(plan.samples.edge)
     fig = new_figure(size, dpi)
     axs = fig.subplots(4, 1, sharex=True, gridspec_kw=dict(height_ratios=[3, 2, 2, 1.2]))
     fig.subplots_adjust(left=0.08, right=0.8, top=0.93, bottom=0.07, hspace=0.12)
@@ -682,10 +364,10 @@ def _timeseries_figure(plan, tv, model, size, dpi, path: Path) -> None:
     save_png(fig, path, dpi)
 
 
-def _plot_torques(ax, plan, model, t, edge) -> None:
+def _plot_torques(ax, plan: Plan, model, t, edge) -> None:
     """Every joint's torque (coloured by finger, styled by its place in the finger) and the
     effort limits."""
-    tau = np.asarray(plan["tau"], dtype=np.float64)
+    tau = np.asarray(plan.samples.tau, dtype=np.float64)
     finger_of = {j: i for i, ch in enumerate(model.finger_joints) for j in ch}
     pos_in = {j: p for ch in model.finger_joints for p, j in enumerate(ch)}
     styles = ["-", "--", ":", "-."]
@@ -759,6 +441,6 @@ def write_figures(
     with matplotlib.rc_context(rc):
         _tree_figure(plan, tv, (w, h), dpi, paths["tree"])
         _gauss_figure(plan, tv, (w, h), dpi, paths["gauss"])
-        _hand_figure(plan, tv, ht, radii, (w, h), dpi, paths["hand"])
+        write_hand_figure(plan, tv, ht, radii, (w, h), dpi, paths["hand"])
         _timeseries_figure(plan, tv, model, (w, h), dpi, paths["timeseries"])
     return paths

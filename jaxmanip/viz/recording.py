@@ -35,10 +35,9 @@ node between two edges has two samples at one ``time``)::
   plots/sliding                     Scalars, the number of sliding contacts
   plots/lifted                      Scalars, the number of lifted fingers
 
-A lifted finger (a regrasp edge, DESIGN section 6: mode letter F) has no contact between its
-edge's ends, where its contact point is NaN: its plate is drawn translucent and labelled
-"lifted", its contact point only at the edge's ends (the old contact, the new one), never a
-force arrow; its normal and tangential forces are 0 there.
+A lifted finger (a regrasp edge: mode letter F) is drawn as such: its plate translucent and
+labelled "lifted", its contact point only at the edge's ends, never a force arrow, its normal and
+tangential forces 0 (docs/views.md, "Lifted fingers").
 
 The recording carries a default blueprint: the hand view, the tree and Gauss views, and the
 plots.
@@ -53,6 +52,7 @@ import numpy as np
 
 from ..errors import JaxmanipError
 from ..io.files import atomic_path
+from ..io.plan import Plan
 from ..io.planfile import as_plan
 from .views import (
     AXIS_COLORS,
@@ -208,7 +208,7 @@ class _PlanScene:
     (:func:`~.views.force_scale`).
     """
 
-    plan: dict
+    plan: Plan
     tv: TreeView
     ht: HandTrack
     t: np.ndarray
@@ -221,31 +221,31 @@ class _PlanScene:
     scale: float
 
 
-def _plan_scene(plan, cfg, tv: TreeView, ht: HandTrack) -> _PlanScene:
+def _plan_scene(plan: Plan, cfg, tv: TreeView, ht: HandTrack) -> _PlanScene:
     mode_k = sample_modes(plan)
     return _PlanScene(
         plan=plan,
         tv=tv,
         ht=ht,
-        t=np.asarray(plan["t"], dtype=np.float64),
-        R_k=np.asarray(plan["object_rot"], dtype=np.float64),
+        t=np.asarray(plan.samples.t, dtype=np.float64),
+        R_k=np.asarray(plan.samples.object_rot, dtype=np.float64),
         mode_k=mode_k,
         lifted=sample_lifted(plan),
         letters=mode_names(mode_k),
-        fingers=finger_names(plan["contact_point"].shape[1]),
+        fingers=finger_names(plan.samples.contact_point.shape[1]),
         radii=np.asarray(cfg.object.radii, dtype=np.float64),
-        scale=force_scale(plan["contact_force"]),
+        scale=force_scale(plan.samples.contact_force),
     )
 
 
-def _log_plan(rr, rec, plan, cfg, model, tv: TreeView, ht: HandTrack) -> dict:
+def _log_plan(rr, rec, plan: Plan, cfg, model, tv: TreeView, ht: HandTrack) -> dict:
     s = _plan_scene(plan, cfg, tv, ht)
     log_info(rr, rec, _plan_text(s))
     _log_tree(rr, rec, tv)
     _log_gauss(rr, rec, tv, s.R_k)
     rec.log(
         "world/object/trail",
-        rr.LineStrips3D([plan["object_pos"]], radii=0.001, colors=rgb(PATH_COLOR)),
+        rr.LineStrips3D([plan.samples.object_pos], radii=0.001, colors=rgb(PATH_COLOR)),
         static=True,
     )
     log_palm(rr, rec)
@@ -386,12 +386,12 @@ def _log_plan_frames(rr, rec, s: _PlanScene) -> None:
     Gauss map, the hand, the contacts and forces."""
     plan = s.plan
     q_obj = quat_xyzw(s.R_k)
-    c, f = plan["contact_point"], plan["contact_force"]
+    c, f = plan.samples.contact_point, plan.samples.contact_force
     dot, arrow = shown_contacts(c, s.lifted)
     for k in range(len(s.t)):
         rec.set_time("sample", sequence=k)
         rec.set_time("time", duration=float(s.t[k]))
-        log_object(rr, rec, "world/object", s.radii, plan["object_pos"][k], q_obj[k])
+        log_object(rr, rec, "world/object", s.radii, plan.samples.object_pos[k], q_obj[k])
         rec.log(
             "world/gauss/current",
             rr.Arrows3D(
@@ -420,9 +420,9 @@ def _log_plan_series(rr, rec, s: _PlanScene, model) -> None:
     """``plots/*`` on both timelines: joint torques, normal and tangential forces, modes, the
     number of sliding contacts."""
     plan, K = s.plan, len(s.t)
-    fn, ft = normal_tangential(plan["contact_force"], plan["contact_normal"])
+    fn, ft = normal_tangential(plan.samples.contact_force, plan.samples.contact_normal)
     times = [rr.TimeColumn("sample", sequence=np.arange(K)), rr.TimeColumn("time", duration=s.t)]
-    tau = np.asarray(plan["tau"], dtype=np.float64)
+    tau = np.asarray(plan.samples.tau, dtype=np.float64)
     finger_of = {j: i for i, ch in enumerate(model.finger_joints) for j in ch}
     for j, name in enumerate(model.joint_names):
         color = rgb(finger_color(finger_of.get(j, 0)))

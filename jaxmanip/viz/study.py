@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import JaxmanipError, writable_folder
-from .figures import figure_size, require_matplotlib
+from .plotting import figure_size, require_matplotlib
 from .recording import recording_stream
 
 

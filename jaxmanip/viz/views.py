@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import PlanFileError
+from ..io.plan import Plan
 
 DEFAULT_SIZE = (1200, 900)  # figure size in pixels (width, height)
 DEFAULT_DPI = 100
@@ -31,6 +32,7 @@ FINGER_COLORS = ("#8c564b", "#9467bd", "#17becf", "#bcbd22", "#e377c2", "#7f7f7f
 PATH_COLOR = "#d62728"
 GOAL_COLOR = "#ffbf00"
 LINK_COLOR = "#9a9a9a"
+DROP_COLOR = "#d62728"  # a replay's drop
 # Node colours by the mode of the edge into the node: distinct for up to 16 modes (a four-finger
 # hand admits 15 by eq. 19; the paper's, 4), then repeating.
 TREE_MODE_COLORS = (
@@ -130,7 +132,7 @@ class TreeView:
     goal_mode: str
     rejected: list  # Rejected
     candidates: int
-    from_meta: bool  # False: no meta["tree"], the path alone
+    from_meta: bool  # False: no meta.tree, the path alone
 
     @property
     def n(self) -> int:
@@ -170,13 +172,14 @@ def shown_reason(cand: dict, modes: list[str]) -> tuple[str, str, int]:
     return str(reasons[i]), (modes[i] if i < len(modes) else ""), step
 
 
-def tree_view(plan: dict) -> TreeView:
-    """The tree of ``meta["tree"]`` (or the path alone, for plans without it)."""
-    meta = plan["meta"]
-    goal_pos = np.asarray(plan["nodes_pos"][-1], dtype=np.float64)
-    goal_rot = np.asarray(plan["nodes_rot"][-1], dtype=np.float64)
-    seq = mode_names(plan["mode"])
-    tree = meta.get("tree")
+def tree_view(plan: Plan) -> TreeView:
+    """The tree of ``plan.meta.tree`` (or the path alone, for plans without it); PlanFileError
+    when the tree is malformed."""
+    meta = plan.meta
+    goal_pos = np.asarray(plan.nodes.pos[-1], dtype=np.float64)
+    goal_rot = np.asarray(plan.nodes.rot[-1], dtype=np.float64)
+    seq = mode_names(plan.edges.mode)
+    tree = meta.tree
     if isinstance(tree, dict) and tree.get("nodes_pos"):
         try:
             pos = np.asarray(tree["nodes_pos"], dtype=np.float64).reshape(-1, 3)
@@ -218,8 +221,8 @@ def tree_view(plan: dict) -> TreeView:
         )
     E = len(seq)
     return TreeView(
-        np.asarray(plan["nodes_pos"][:-1], dtype=np.float64),
-        np.asarray(plan["nodes_rot"][:-1], dtype=np.float64),
+        np.asarray(plan.nodes.pos[:-1], dtype=np.float64),
+        np.asarray(plan.nodes.rot[:-1], dtype=np.float64),
         np.arange(-1, E - 1),
         [None] + seq[:-1],
         list(range(E)),
@@ -227,7 +230,7 @@ def tree_view(plan: dict) -> TreeView:
         goal_rot,
         seq[-1],
         [],
-        int(meta.get("candidates", 0) or 0),
+        int(meta.candidates or 0),
         False,
     )
 
@@ -337,15 +340,15 @@ def hand_track(model, q, urdf_xml: str | None = None) -> HandTrack:
     )
 
 
-def plan_hand_track(plan: dict, model) -> HandTrack:
+def plan_hand_track(plan: Plan, model) -> HandTrack:
     """:func:`hand_track` of the plan's ``q``, with the visual boxes of the URDF text in its meta."""
-    return hand_track(model, plan["q"], plan["meta"].get("model", {}).get("urdf_xml"))
+    return hand_track(model, plan.samples.q, plan.meta.model.urdf_xml)
 
 
 # ----------------------------------------------------------------------------- plan helpers
 
 
-def model_and_cfg(plan: dict, model=None, cfg=None):
+def model_and_cfg(plan: Plan, model=None, cfg=None):
     """``(cfg, model)``: those given, else the plan's own (:func:`~jaxmanip.io.planfile.plan_model`)."""
     if model is not None and cfg is not None:
         return cfg, model
@@ -364,22 +367,23 @@ def finger_names(F: int) -> list[str]:
     return [f"f{i + 1}" for i in range(F)]
 
 
-def sample_modes(plan: dict) -> np.ndarray:
+def sample_modes(plan: Plan) -> np.ndarray:
     """(K, F) the mode of every sample (its edge's)."""
-    return np.asarray(plan["mode"])[np.asarray(plan["edge"])]
+    return np.asarray(plan.edges.mode)[np.asarray(plan.samples.edge)]
 
 
-def edge_lifted(plan: dict) -> np.ndarray:
-    """(E, F) bool: the finger is lifted on the edge (mode code 2, a regrasp edge: DESIGN
-    section 6; its force is 0 there and its contact point NaN between the edge's ends)."""
+def edge_lifted(plan: Plan) -> np.ndarray:
+    """(E, F) bool: the finger is lifted on the edge (mode code 2, a regrasp edge: its force is
+    0 there and its contact point NaN between the edge's ends; docs/views.md, "Lifted
+    fingers")."""
     from ..kernels.contact import LIFTED
 
-    return np.asarray(plan["mode"]) == LIFTED
+    return np.asarray(plan.edges.mode) == LIFTED
 
 
-def sample_lifted(plan: dict) -> np.ndarray:
+def sample_lifted(plan: Plan) -> np.ndarray:
     """(K, F) bool: the finger is lifted on the sample's edge (:func:`edge_lifted`)."""
-    return edge_lifted(plan)[np.asarray(plan["edge"])]
+    return edge_lifted(plan)[np.asarray(plan.samples.edge)]
 
 
 def shown_contacts(points: np.ndarray, lifted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -431,13 +435,9 @@ def snapshot_nodes(seq: list[str], most: int = MAX_SNAPSHOTS) -> list[int]:
     return sorted(keep)
 
 
-def node_samples(plan: dict) -> list[int]:
+def node_samples(plan: Plan) -> list[int]:
     """Sample index of each path node: the first sample of every edge, then the last sample."""
-    edge = np.asarray(plan["edge"])
-    firsts = [
-        int(np.nonzero(edge == e)[0][0]) for e in range(plan["mode"].shape[0]) if np.any(edge == e)
-    ]
-    return firsts + [len(edge) - 1]
+    return [int(k) for k in plan.edges.bounds[:, 0]] + [len(plan.samples) - 1]
 
 
 def _plural(n, word: str) -> str:
@@ -445,13 +445,25 @@ def _plural(n, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}{es}"
 
 
-def summary_lines(plan: dict, tv: TreeView) -> list[str]:
+def summary_lines(plan: Plan, tv: TreeView) -> list[str]:
     """The plan in three lines: counts, the mode sequence, the plan's time and samples."""
-    meta = plan["meta"]
-    seq = mode_names(plan["mode"])
+    meta = plan.meta
+    seq = mode_names(plan.edges.mode)
+    t = plan.samples.t
     return [
-        f"seed {meta.get('seed')}: {len(seq)} edges, {_plural(meta.get('switches'), 'switch')}, "
+        f"seed {meta.seed}: {len(seq)} edges, {_plural(meta.switches, 'switch')}, "
         f"{_plural(tv.n - 1, 'subgoal')}, {_plural(tv.candidates, 'candidate')}",
         "mode sequence: " + " -> ".join(seq),
-        f"plan time {float(plan['t'][-1]):.2f} s, {len(plan['t'])} samples",
+        f"plan time {float(t[-1]):.2f} s, {len(t)} samples",
     ]
+
+
+def perturbation_spec(pert) -> str:
+    """``"friction=0.8,..."`` for a report's perturbation, ``""`` when nominal or absent."""
+    from ..sim import Perturbation
+
+    try:
+        p = Perturbation(**(pert or {}))
+    except TypeError:
+        return ""
+    return "" if p.is_nominal() else p.spec()
