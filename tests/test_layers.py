@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "jaxmanip"
 # the modules outside the layers' folders: the public surface, the config and its errors, the
 # plan checker and the tools around the package
 TOP_LEVEL = {"__init__", "__main__", "config", "errors", "check", "testing", "xla_flags"}
-SUBPACKAGES = {"kernels", "planning", "io", "study", "sim", "viz", "cli"}
+SUBPACKAGES = {"kernels", "planning", "io", "checks", "study", "sim", "viz", "cli"}
 
 
 def module_name(path: Path) -> str:

@@ -7,7 +7,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxmanip.io.planfile import SAMPLE_KEYS, path_arrays
+from jaxmanip import Plan
+from jaxmanip.io.plan import SAMPLE_KEYS
+from jaxmanip.io.planfile import path_arrays
 from jaxmanip.planning.path import REACH_FIELDS, SAMPLE_FIELDS, PathEdge, switches
 
 
@@ -36,12 +38,27 @@ def test_plan_file_arrays_give_the_edges_back(lengths, seed):
     dt = np.diff(arrays["t"])
     same_edge = np.diff(arrays["edge"]) == 0
     assert np.all(dt[same_edge] > 0) and np.all(dt[~same_edge] == 0)
+    plan = _plan_of(arrays)
     for e, edge in enumerate(edges):
-        idx = np.flatnonzero(arrays["edge"] == e)
-        back = PathEdge.from_samples(arrays, idx, arrays["mode"][e])
-        for k in SAMPLE_FIELDS:
-            np.testing.assert_allclose(getattr(back, k), getattr(edge, k), rtol=0, atol=1e-12)
-        assert back.mode_name == edge.mode_name and back.dT == pytest.approx(edge.dT, abs=1e-12)
+        idx = np.flatnonzero(plan.samples.edge == e)
+        for rows in (idx, plan.edges.samples(e)):  # an index array or the edge's slice
+            back = PathEdge.from_samples(plan, rows, plan.edges.mode[e])
+            for k in SAMPLE_FIELDS:
+                np.testing.assert_allclose(getattr(back, k), getattr(edge, k), rtol=0, atol=1e-12)
+            assert back.mode_name == edge.mode_name
+            assert back.dT == pytest.approx(edge.dT, abs=1e-12)
+        back.q[:] = np.nan  # a copy, not a view of the plan's samples
+        assert np.all(np.isfinite(plan.samples.q))
+
+
+def _plan_of(arrays: dict) -> Plan:
+    """The Plan of path_arrays' samples, with nodes and a meta that from_samples does not read."""
+    E = arrays["mode"].shape[0]
+    model = dict(urdf="", urdf_xml="", object_radii=[1, 1, 1], object_mass=1, friction=1,
+                 gravity=[0, 0, -1])  # fmt: skip
+    meta = dict(config={}, model=model, seed=0, mode_sequence=[], switches=0, edges=E, solver={})
+    nodes = dict(nodes_pos=np.zeros((E + 1, 3)), nodes_rot=np.tile(np.eye(3), (E + 1, 1, 1)))
+    return Plan.from_arrays({**arrays, **nodes, "meta": meta})
 
 
 def test_from_reach_names_the_forces_once():
@@ -71,15 +88,7 @@ def test_switches():
     assert switches(["RRR", "RRR", "RSR", "RSR", "RRR"]) == 2
 
 
-def test_path_edge_reads_as_the_dicts_of_before():
-    """A PathEdge answers the dict reads of before (REACHABLE's ``force`` included), with a
-    DeprecationWarning; an unknown key is a KeyError."""
+def test_path_edge_names():
     e = _edge(np.random.default_rng(0), 3)
-    with pytest.warns(DeprecationWarning, match="edge.contact_force"):
-        np.testing.assert_array_equal(e["force"], e.contact_force)
-    with pytest.warns(DeprecationWarning):
-        assert e["mode"] is e.mode and e["dT"] == e.dT
-    with pytest.warns(DeprecationWarning), pytest.raises(KeyError):
-        e["nothing"]
     assert e.mode_name == "RS"
     np.testing.assert_array_equal(e.q_B, e.q[-1])

@@ -1,2 +1,3 @@
-"""Files: plan files (:mod:`jaxmanip.io.planfile`, DESIGN section 6) and the atomic writes and
-JSON lines every output goes through (:mod:`jaxmanip.io.files`). Host-side."""
+"""Files: the typed plan (:mod:`jaxmanip.io.plan`), plan files (:mod:`jaxmanip.io.planfile`,
+docs/design.md "Plan files") and the atomic writes every output goes through
+(:mod:`jaxmanip.io.files`). Host-side."""

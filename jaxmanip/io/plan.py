@@ -20,27 +20,17 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from typing import Any
 
 import numpy as np
 
 from ..errors import PlanFileError
+from ..planning.path import SAMPLE_FIELDS
 
 FORMAT_VERSION = 1
 
-# the per-sample arrays, in the file's order (t and edge first)
-SAMPLE_KEYS = (
-    "t",
-    "edge",
-    "object_pos",
-    "object_rot",
-    "q",
-    "qd",
-    "tau",
-    "contact_point",
-    "contact_normal",
-    "contact_force",
-)
+# the per-sample arrays, in the file's order: an edge's sample fields (planning.path, which
+# cannot import the file format) with the edge index after t
+SAMPLE_KEYS = (SAMPLE_FIELDS[0], "edge", *SAMPLE_FIELDS[1:])
 KEYS = SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot", "meta")
 # the meta keys every plan file has (format 1)
 REQUIRED_META = ("config", "model", "seed", "mode_sequence", "switches", "edges", "solver")
@@ -124,9 +114,40 @@ class ModelMeta:
     friction: float
     gravity: tuple[float, float, float]
 
+    @classmethod
+    def from_dict(cls, m: dict, where: str = "plan") -> ModelMeta:
+        """The typed ``meta.model``; PlanFileError naming ``where`` when a key is missing or
+        malformed."""
+        try:
+            gravity = tuple(float(v) for v in m["gravity"])
+            if len(gravity) != 3:
+                raise ValueError(f"gravity has {len(gravity)} components, not 3")
+            return cls(
+                urdf=str(m.get("urdf") or ""),
+                urdf_xml=str(m["urdf_xml"]),
+                object_radii=tuple(float(v) for v in m["object_radii"]),
+                object_mass=float(m["object_mass"]),
+                friction=float(m["friction"]),
+                gravity=gravity,  # type: ignore[arg-type]
+            )
+        except (KeyError, TypeError, ValueError, AttributeError) as e:
+            raise PlanFileError(
+                f"{where}: meta.model is malformed ({type(e).__name__}: {e})"
+            ) from None
+
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         return {**d, "object_radii": list(d["object_radii"]), "gravity": list(d["gravity"])}
+
+
+# the types of the required meta keys other than model (seed: an int or null)
+_REQUIRED_TYPES = {
+    "config": (dict, "a JSON object"),
+    "solver": (dict, "a JSON object"),
+    "mode_sequence": (list, "a list of mode names"),
+    "switches": (int, "an integer"),
+    "edges": (int, "an integer"),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,7 +157,11 @@ class PlanMeta:
     mode_sequence; and success, stop, ratio, iterations, relocations, compile_s as the planner
     reports them), solver (its settings as a mapping), tree (the explored tree, None when not
     recorded: a refined plan's), refine (what a refinement did, None for a planned plan),
-    version and format; extra: any other key a file carries, kept for a round trip."""
+    version and format; extra: any other key a file carries, kept for a round trip.
+
+    An optional field that is None is left out of :meth:`to_dict`, unless the file held it as
+    null (``nulls``); the file's key order (``order``) is kept, so that a read meta writes back
+    the same JSON."""
 
     config: dict
     model: ModelMeta
@@ -159,6 +184,9 @@ class PlanMeta:
     version: str | None = None
     format: int = FORMAT_VERSION
     extra: dict = dataclasses.field(default_factory=dict)
+    # how the file held its keys: their order, and those it held as null
+    order: tuple[str, ...] = dataclasses.field(default=(), repr=False, compare=False)
+    nulls: frozenset[str] = dataclasses.field(default=frozenset(), repr=False, compare=False)
 
     @classmethod
     def from_dict(cls, meta: dict, where: str = "plan") -> PlanMeta:
@@ -169,38 +197,37 @@ class PlanMeta:
         for k in REQUIRED_META:
             if k not in meta:
                 raise PlanFileError(f"{where}: meta lacks {k!r}")
-        fields = {f.name for f in dataclasses.fields(cls)} - {"extra", "model"}
-        try:
-            m = meta["model"]
-            model = ModelMeta(
-                urdf=str(m.get("urdf") or ""),
-                urdf_xml=m["urdf_xml"],
-                object_radii=tuple(float(v) for v in m["object_radii"]),
-                object_mass=float(m["object_mass"]),
-                friction=float(m["friction"]),
-                gravity=tuple(float(v) for v in m["gravity"]),  # type: ignore[arg-type]
-            )
-        except (KeyError, TypeError, ValueError, AttributeError) as e:
-            raise PlanFileError(
-                f"{where}: meta.model is malformed ({type(e).__name__}: {e})"
-            ) from None
-        known = {k: v for k, v in meta.items() if k in fields}
-        extra = {k: v for k, v in meta.items() if k not in fields and k != "model"}
-        return cls(model=model, extra=extra, **known)
+        for k, (kind, what) in _REQUIRED_TYPES.items():
+            if not isinstance(meta[k], kind):
+                raise PlanFileError(
+                    f"{where}: meta.{k} must be {what}, got {type(meta[k]).__name__}"
+                )
+        if meta["seed"] is not None and not isinstance(meta["seed"], int):
+            raise PlanFileError(f"{where}: meta.seed must be an integer or null")
+        fields = _meta_fields()
+        return cls(
+            model=ModelMeta.from_dict(meta["model"], where),
+            **{k: v for k, v in meta.items() if k in fields and k != "model"},
+            extra={k: v for k, v in meta.items() if k not in fields},
+            order=tuple(meta),
+            nulls=frozenset(k for k, v in meta.items() if v is None),
+        )
 
     def to_dict(self) -> dict:
-        """The JSON-ready mapping of the file (keys of None values left out, extra merged)."""
-        out: dict[str, Any] = {}
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name == "extra":
-                continue
-            if f.name == "model":
-                v = v.to_dict()
-            if v is None and f.name not in ("seed",):
-                continue
-            out[f.name] = v
-        return {**out, **self.extra}
+        """The JSON-ready mapping of the file: the keys in the order read, then the fields set
+        since, then extra; None values left out unless the file held them as null (seed is
+        always written)."""
+        values = {k: getattr(self, k) for k in _meta_fields()}
+        values["model"] = self.model.to_dict()
+        values.update(self.extra)
+        keep = {k for k, v in values.items() if v is not None or k in self.nulls or k == "seed"}
+        order = [k for k in self.order if k in keep] + [k for k in values if k not in self.order]
+        return {k: values[k] for k in order if k in keep}
+
+
+def _meta_fields() -> set[str]:
+    """The meta keys :class:`PlanMeta` holds as fields (model included, its bookkeeping not)."""
+    return {f.name for f in dataclasses.fields(PlanMeta)} - {"extra", "order", "nulls"}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -269,6 +296,8 @@ class Plan:
 
 
 def _decode_meta(meta, where: str) -> dict:
+    """The meta mapping of a JSON string (a 0-d array of one) or of a mapping, whose values
+    must then be JSON too; PlanFileError naming ``where`` and the key otherwise."""
     if isinstance(meta, np.ndarray):
         meta = str(meta)
     if isinstance(meta, str):
@@ -276,6 +305,12 @@ def _decode_meta(meta, where: str) -> dict:
             meta = json.loads(meta)
         except ValueError as e:
             raise PlanFileError(f"{where}: meta is not valid JSON: {e}") from None
+    elif isinstance(meta, dict):
+        for k, v in meta.items():
+            try:
+                json.dumps(v)
+            except (TypeError, ValueError) as e:
+                raise PlanFileError(f"{where}: meta.{k} is not JSON: {e}") from None
     if not isinstance(meta, dict):
         raise PlanFileError(f"{where}: meta must be a JSON object")
     return meta
@@ -310,6 +345,9 @@ def _check_shapes(a: dict, where: str) -> None:
     for k in SAMPLE_KEYS + ("nodes_pos", "nodes_rot"):
         if k != "edge" and a[k].dtype != np.float64:
             raise PlanFileError(f"{where}: {k} must be float64, got {a[k].dtype}")
+    for k in ("edge", "mode"):
+        if not np.issubdtype(a[k].dtype, np.integer):
+            raise PlanFileError(f"{where}: {k} must be integers, got {a[k].dtype}")
 
 
 def _edge_bounds(edge: np.ndarray, E: int, where: str) -> np.ndarray:

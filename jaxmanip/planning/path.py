@@ -1,5 +1,6 @@
 """A solution path and its edges, host-side: what the tree keeps of REACHABLE's answer, what
-refinement rewrites and what a plan file stores (DESIGN section 6), in one type each.
+refinement rewrites and what a plan file stores (docs/design.md, "Plan files"), in one type
+each.
 
 :class:`PathEdge` is one edge of a path: the chosen mode's trajectories, T samples including
 both ends, under the plan file's names. It is made from REACHABLE's result
@@ -16,8 +17,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-# the per-sample fields of an edge, in the plan file's names and order (planfile.SAMPLE_KEYS
-# less t's offset and the edge index)
+# the per-sample fields of an edge, in the plan file's names and order (io.plan.SAMPLE_KEYS,
+# which derives from these, adds the edge index after t)
 SAMPLE_FIELDS = (
     "t",
     "object_pos",
@@ -68,27 +69,13 @@ class PathEdge:
         return cls(**arrays, mode=np.array(mode, copy=True), dT=float(dT))
 
     @classmethod
-    def from_samples(cls, plan: dict, idx: np.ndarray, mode) -> PathEdge:
-        """The edge whose samples are ``idx`` (its indices into a read plan's K samples, in
-        order), times shifted to start at 0, ``dT`` its last time."""
-        arrays = {k: plan[k][idx] for k in SAMPLE_FIELDS}
+    def from_samples(cls, plan, idx, mode) -> PathEdge:
+        """The edge whose samples are ``idx`` (an index array, in order, or a slice such as
+        ``plan.edges.samples(e)``) of a read plan (:class:`jaxmanip.io.plan.Plan`: its
+        ``samples``), times shifted to start at 0, ``dT`` its last time; the arrays are copies."""
+        arrays = {k: np.array(getattr(plan.samples, k)[idx]) for k in SAMPLE_FIELDS}
         arrays["t"] = arrays["t"] - arrays["t"][0]
         return cls(**arrays, mode=np.asarray(mode, np.int64), dT=float(arrays["t"][-1]))
-
-    def __getitem__(self, key: str):
-        """``edge["q"]``: the dict reads of releases before PathEdge, REACHABLE's names
-        included (``"force"`` is ``contact_force``); deprecated: read the attributes."""
-        import warnings
-
-        name = "contact_force" if key == "force" else key
-        warnings.warn(
-            f"a path edge is a PathEdge now: read edge.{name} instead of edge[{key!r}]",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        if name not in SAMPLE_FIELDS and name not in ("mode", "dT"):
-            raise KeyError(key)
-        return getattr(self, name)
 
     @property
     def q_B(self) -> np.ndarray:
