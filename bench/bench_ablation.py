@@ -17,7 +17,8 @@ the same edges (X_init to X_goal and to subgoals drawn as the planner draws them
 - ``baseline <rev>``: the package and config of git revision ``--baseline`` (default
   6af4fc8, the last commit before these levers: forward-mode qdd, a per-step vmap that
   recomputes the kinematics, nested vmaps over edges and modes, 400 solver steps always),
-  imported from a temporary copy under another package name.
+  imported from a temporary copy under another package name (``_harness.revision_package``:
+  the flat package of old revisions or the kernels/ and planning/ folders of new ones).
 
 Each row reports compile (lower + compile), the median time per edge over two passes (after a
 warm-up pass) and how its verdicts compare with ``default`` (feasible / first failing step /
@@ -26,9 +27,7 @@ reason differ, of E x N).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import importlib
 import os
 import pickle
 import shutil
@@ -38,61 +37,21 @@ import tempfile
 import time
 from pathlib import Path
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
 import numpy as np  # noqa: E402
-from bench_reachable import make_edges  # noqa: E402
 
-from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.kernels._pytree import replace  # noqa: E402
-from jaxmanip.planning.local_planner import reachable  # noqa: E402
-from jaxmanip.planning.params import params_from_config  # noqa: E402
+from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
 from jaxmanip.xla_flags import YNN_OFF  # noqa: E402
-
-
-def baseline_package(rev: str, where: Path):
-    """Import jaxmanip (and its config) as of ``rev`` as the package ``jaxmanip_base``."""
-    pkg = where / "jaxmanip_base"
-    pkg.mkdir()
-    files = subprocess.run(
-        ["git", "-C", str(C.ROOT), "ls-tree", "-r", "--name-only", rev, "jaxmanip", "configs"],
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout.split()
-    for f in files:
-        text = subprocess.run(
-            ["git", "-C", str(C.ROOT), "show", f"{rev}:{f}"],
-            check=True,
-            capture_output=True,
-            text=True,
-        ).stdout
-        dest = pkg / Path(f).relative_to("jaxmanip") if f.startswith("jaxmanip/") else where / f
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        dest.write_text(text)
-    sys.path.insert(0, str(where))
-    mods = {"config": importlib.import_module("jaxmanip_base.config")}
-    # the local planner's module: local_planner.py, reachable.py before it was renamed
-    name = "local_planner" if (pkg / "local_planner.py").exists() else "reachable"
-    mods["reachable"] = importlib.import_module(f"jaxmanip_base.{name}")
-    # the config adapters (params_from_config): params.py, in the planner's module before
-    mods["params"] = (
-        importlib.import_module("jaxmanip_base.params")
-        if (pkg / "params.py").exists()
-        else mods["reachable"]
-    )
-    cfg = mods["config"].load_config(str(where / "configs" / "yashima2004.toml"))
-    return mods, cfg
 
 
 def run_variant(fn, model, params, batches, reps=2):
     """Compile on the first batch, warm up, then the median over ``reps`` passes of the total
     time of all batches, and the results of the last pass."""
-    t0 = time.perf_counter()
-    compiled = fn.lower(model, params, batches[0]).compile()
-    compile_s = time.perf_counter() - t0
+    c = H.compile_timed(fn, model, params, batches[0])
+    compiled, compile_s = c.executable, c.total_s
     outs = [jax.block_until_ready(compiled(model, params, b)) for b in batches]
     passes = []
     for _ in range(reps):
@@ -138,33 +97,38 @@ def ynn_on_child(args) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
+    ap = H.arguments(__doc__)
     ap.add_argument("--angle", type=float, default=180.0, help="subgoal rotations within +-deg")
     ap.add_argument("--baseline", default="6af4fc8", help="git revision ('' for none)")
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    ap.add_argument("--default-only", default=None, help=argparse.SUPPRESS)  # the child run
-    args = ap.parse_args(argv)
+    ap.add_argument("--default-only", default=None, help=H.argparse.SUPPRESS)  # the child run
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     sizes = (1,) if args.quick else (1, 16)
     n_edges = 12 if args.quick else 48
     base = load_config()
-    cfg = C.with_subgoal_angle(base, args.angle)
+    cfg = H.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     N = len(params.modes)
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
-    edges = make_edges(cfg, model, n_edges)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
+    edges = H.bench_edges(cfg, model, n_edges)
 
-    no_solver = replace(params, solver=replace(params.solver, early_exit=False))
+    no_solver = dataclasses.replace(
+        params, solver=dataclasses.replace(params.solver, early_exit=False)
+    )
     variants = [
         ("default", reachable, model, params),
         ("no solver exit", reachable, model, no_solver),
         ("no step exit", reachable, model, params_from_config(cfg, model, chunks=1)),
         ("neither", reachable, model, params_from_config(cfg, model, chunks=1)),
     ]
-    variants[3] = ("neither", reachable, model, replace(variants[2][3], solver=no_solver.solver))
+    variants[3] = (
+        "neither",
+        reachable,
+        model,
+        dataclasses.replace(variants[2][3], solver=no_solver.solver),
+    )
     if args.default_only:  # child: the default variant only, under this process's XLA flags
         variants, args.baseline = variants[:1], ""
     ynn = None
@@ -173,29 +137,26 @@ def main(argv=None):
     tmp = None
     if args.baseline:
         tmp = Path(tempfile.mkdtemp(prefix="jaxmanip_base_"))
-        mods, bcfg = baseline_package(args.baseline, tmp)
-        bcfg = C.with_subgoal_angle(bcfg, args.angle)
-        bmodel = mods["config"].load_model(bcfg)
+        rev = H.revision_package(args.baseline, tmp)
+        bcfg = H.with_subgoal_angle(rev.cfg, args.angle)
+        bmodel = rev.config.load_model(bcfg)
         variants.append(
             (
                 f"baseline {args.baseline}",
-                mods["reachable"].reachable,
+                rev.local_planner.reachable,
                 bmodel,
-                mods["params"].params_from_config(bcfg, bmodel),
+                rev.params.params_from_config(bcfg, bmodel),
             )
         )
 
     rows, raws = [], {}
     for E in sizes:
-        batches = []
-        for s in range(0, n_edges, E):
-            b = jax.tree.map(lambda a: a[s : s + E], edges)  # noqa: B023
-            batches.append(b)
+        batches = [H.edges_slice(edges, s, s + E) for s in range(0, n_edges, E)]
         ref = None
         for name, fn, m, p in variants:
             if name.startswith("baseline"):
                 fields = [f.name for f in dataclasses.fields(batches[0])]
-                bt = [mods["reachable"].Edge(**{k: getattr(b, k) for k in fields}) for b in batches]
+                bt = [rev.local_planner.Edge(**{k: getattr(b, k) for k in fields}) for b in batches]
             else:
                 bt = batches
             compile_s, total_s, cat = run_variant(fn, m, p, bt)
@@ -206,7 +167,7 @@ def main(argv=None):
             row = row_of(E, name, compile_s, total_s, cat, ref, n_edges)
             rows.append(row)
             print(
-                f"E={E} {name}: {C.fmt_time(row['per_edge_s'])}/edge, compile "
+                f"E={E} {name}: {H.fmt_time(row['per_edge_s'])}/edge, compile "
                 f"{compile_s:.1f} s, verdicts differ {row['feasible_differ']}, first fail "
                 f"{row['first_fail_differ']}",
                 flush=True,
@@ -214,7 +175,7 @@ def main(argv=None):
         if ynn is not None:
             compile_s, total_s, cat = ynn[E]
             rows.append(row_of(E, YNN_ROW, compile_s, total_s, cat, ref, n_edges))
-            print(f"E={E} {YNN_ROW}: {C.fmt_time(total_s / n_edges)}/edge", flush=True)
+            print(f"E={E} {YNN_ROW}: {H.fmt_time(total_s / n_edges)}/edge", flush=True)
     if args.default_only:
         with open(args.default_only, "wb") as f:
             pickle.dump(raws, f)
@@ -224,9 +185,9 @@ def main(argv=None):
         r["over_default"] = r["per_edge_s"] / d["per_edge_s"]
     if tmp is not None:
         shutil.rmtree(tmp, ignore_errors=True)
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     out = dict(mode=mode, machine=info, angle_deg=args.angle, N=N, edges=n_edges, rows=rows)
-    C.publish("bench_ablation", out, render, write_md=not args.no_md)
+    H.publish("bench_ablation", out, render, write_md=not args.no_md)
     return out
 
 
@@ -235,13 +196,13 @@ def render(o) -> str:
         [
             "## REACHABLE, lever by lever (`bench/bench_ablation.py`)",
             "",
-            C.machine_line(o["machine"], o["mode"]),
+            H.machine_line(o["machine"], o["mode"]),
             f"{o['edges']} edges (X_init to X_goal and to subgoals within +-{o['angle_deg']:g} "
             f"deg), N = {o['N']} modes; each variant compiled once per E, time per edge the "
             "median of two passes after a warm-up; verdicts compared with `default` "
             "(of E x N instances).",
             "",
-            C.md_table(
+            H.md_table(
                 [
                     "E",
                     "variant",
@@ -257,7 +218,7 @@ def render(o) -> str:
                     [
                         r["E"],
                         r["variant"],
-                        C.fmt_time(r["per_edge_s"]),
+                        H.fmt_time(r["per_edge_s"]),
                         f"{r['over_default']:.2f}x",
                         f"{r['compile_s']:.1f} s",
                         f"{r['feasible']}/{r['instances']}",

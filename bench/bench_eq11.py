@@ -18,38 +18,43 @@ refinements, and on plans with dT at both ends of trajectory.dT_range.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
 import numpy as np  # noqa: E402
-from bench_planner import task  # noqa: E402
 
-sys.path.insert(0, str(C.ROOT / "tests"))
+sys.path.insert(0, str(H.ROOT / "tests"))
 from _oracles import PinOracle  # noqa: E402
 
+from jaxmanip import (  # noqa: E402
+    Plan,
+    Planner,
+    Refiner,
+    RefineSettings,
+    load_config,
+    load_model,
+    plan_arrays,
+    plan_model,
+)
 from jaxmanip.check import sample_derivative  # noqa: E402
-from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.io.planfile import as_plan, plan_arrays, plan_model  # noqa: E402
-from jaxmanip.planning.refine import Refiner, RefineSettings  # noqa: E402
-from jaxmanip.planning.tree import Planner  # noqa: E402
 
 NAME = "bench_eq11"
 TARGET = 1e-4
 
 
-def residuals(plan: dict, points=(5, 7)) -> list[tuple[float, int, int]]:
+def residuals(plan: Plan, points=(5, 7)) -> list[tuple[float, int, int]]:
     """For each stencil size in ``points``: (max relative eq. 11 residual, its edge, its sample
     within the edge) of a plan, with qdd by that many samples' differences and Pinocchio's
     dynamics (the tests' oracle, tests/_oracles.py)."""
     cfg, model = plan_model(plan)
     o = PinOracle(model, gravity=cfg.world.gravity)
-    t, edge, q, qd, tau = (plan[k] for k in ("t", "edge", "q", "qd", "tau"))
-    c, f = plan["contact_point"], plan["contact_force"]
+    s = plan.samples
+    t, edge, q, qd, tau = s.t, s.edge, s.q, s.qd, s.tau
+    c, f = s.contact_point, s.contact_force
     qdds = [sample_derivative(qd, t, edge, n) for n in points]
     rel = np.zeros((len(points), len(t)))
     for k in range(len(t)):
@@ -65,10 +70,11 @@ def residuals(plan: dict, points=(5, 7)) -> list[tuple[float, int, int]]:
     return out
 
 
-def row_of(kind: str, seed: int, plan: dict) -> dict:
+def row_of(kind: str, seed: int, plan: Plan) -> dict:
     (r5, e5, s5), (r7, _, _) = residuals(plan)
-    dT = [float(np.ptp(plan["t"][plan["edge"] == e])) for e in np.unique(plan["edge"])]
-    row = dict(kind=kind, seed=seed, modes=plan["meta"]["mode_sequence"], dT=dT,
+    t, edge = plan.samples.t, plan.samples.edge
+    dT = [float(np.ptp(t[edge == e])) for e in np.unique(edge)]
+    row = dict(kind=kind, seed=seed, modes=plan.meta.mode_sequence, dT=dT,
                rel5=r5, edge=e5, sample=s5, rel7=r7)  # fmt: skip
     print(f"{kind} seed {seed}: {'-'.join(row['modes'])}, dT {min(dT):.2f}-{max(dT):.2f} s: "
           f"max rel residual {r5:.1e} (edge {e5}, sample {s5}); 7-sample {r7:.1e}", flush=True)  # fmt: skip
@@ -80,16 +86,13 @@ def with_dT(cfg, dT):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="+-45 deg task, 4 seeds")
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(H.arguments(__doc__, quick="+-45 deg task, 4 seeds"), argv, render)
     mode = "quick" if args.quick else "full"
     n, n_dT, n_4f = (4, 2, 0) if args.quick else (16, 8, 4)
-    cfg, label = task(args.quick)
+    cfg, label = H.paper_task(args.quick)
     model = load_model(cfg)
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     planner = Planner(cfg, model, batch=1)
     refiner = Refiner(planner.cfg, model, batch=7)
     rows: list[dict] = []
@@ -99,27 +102,29 @@ def main(argv=None):
         if not res.success:
             print(f"plan seed {seed}: no plan", flush=True)
             continue
-        plan = as_plan(plan_arrays(res, planner.cfg, model))
+        plan = Plan.from_arrays(plan_arrays(res, planner.cfg, model))
         rows.append(row_of("plan", seed, plan))
         r = refiner.refine(plan, RefineSettings(iterations=10, seed=seed), check=False)
-        rows.append(row_of("refined", seed, as_plan(r.arrays)))
+        rows.append(row_of("refined", seed, Plan.from_arrays(r.arrays)))
     for dT in (0.5, 2.0):
         task_cfg = with_dT(cfg, dT)
         planner.set_task(task_cfg)
         for seed in range(n_dT):
             (res,) = planner.run([seed], explain=False)
             if res.success:
-                rows.append(row_of(f"dT {dT:g}", seed, as_plan(plan_arrays(res, task_cfg, model))))
+                plan = Plan.from_arrays(plan_arrays(res, task_cfg, model))
+                rows.append(row_of(f"dT {dT:g}", seed, plan))
     if n_4f:
-        cfg4 = load_config(C.ROOT / "configs" / "yashima4f.toml")
+        cfg4 = load_config(H.ROOT / "configs" / "yashima4f.toml")
         model4 = load_model(cfg4)
         p4 = Planner(cfg4, model4, batch=1)
         for seed in range(n_4f):
             (res,) = p4.run([seed], explain=False)
             if res.success:
-                rows.append(row_of("4 fingers", seed, as_plan(plan_arrays(res, p4.cfg, model4))))
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
-    C.publish(NAME, out, render, write_md=not args.no_md)
+                plan = Plan.from_arrays(plan_arrays(res, p4.cfg, model4))
+                rows.append(row_of("4 fingers", seed, plan))
+    H.finish(info)
+    H.publish(NAME, out, render, write_md=not args.no_md)
     return out
 
 
@@ -138,11 +143,11 @@ def render(o) -> str:
         ])  # fmt: skip
     return "\n".join([
         "## Eq. (11) against Pinocchio (`bench/bench_eq11.py`, issue 20)", "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         f"Task: {o['task']}. Per plan, the largest |tau - tau_id| / |tau_id| over its samples, "
         "tau_id = Pinocchio RNEA(q, qd, qdd) + J^T f with qdd from five-sample differences of the "
         "plan's qd inside each edge (seven-sample beside it); target <= 1e-4 at every sample.", "",
-        C.md_table(["plans", "n", "worst, 5-sample qdd", "worst, 7-sample qdd", "edge dT",
+        H.md_table(["plans", "n", "worst, 5-sample qdd", "worst, 7-sample qdd", "edge dT",
                     "target"], table),
     ])  # fmt: skip
 

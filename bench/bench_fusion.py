@@ -21,19 +21,15 @@ Nothing is timed; the list is a pointer where to look in a profile.
 
 from __future__ import annotations
 
-import argparse
 import re
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
 import numpy as np  # noqa: E402
-from bench_reachable import make_edges  # noqa: E402
 
-from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.planning.local_planner import reachable  # noqa: E402
-from jaxmanip.planning.params import params_from_config  # noqa: E402
+from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
 
 COSTLY = ("sine", "cosine", "tan", "atan2", "rsqrt", "exponential", "log", "power", "erf", "cbrt")
 CHEAPER = ("divide", "sqrt")  # vectorised on XLA:CPU: reported from a factor above 4 only
@@ -77,36 +73,34 @@ def recomputed(hlo: str) -> list[dict]:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="E = 1 only")
+    ap = H.arguments(__doc__, quick="E = 1 only")
     ap.add_argument("--sizes", default=None, help="comma-separated E (default 1,8,64)")
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     sizes = (
         [int(e) for e in args.sizes.split(",")]
         if args.sizes
         else ([1] if args.quick else [1, 8, 64])
     )
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     cfg = load_config()
     model = load_model(cfg)
     params = params_from_config(cfg, model)
-    edges_all = make_edges(cfg, model, max(sizes))
+    edges_all = H.bench_edges(cfg, model, max(sizes))
     rows = []
     for E in sizes:
-        edges = jax.tree.map(lambda a: a[:E], edges_all)  # noqa: B023
-        hlo = reachable.lower(model, params, edges).compile().as_text()
+        edges = H.edges_slice(edges_all, 0, E)
+        hlo = H.compile_timed(reachable, model, params, edges).executable.as_text()
         found = recomputed(hlo)
         rsqrt = len(re.findall(r" rsqrt\(", hlo))
         rows.append(dict(E=E, found=found, rsqrt_ops=rsqrt))
         print(
             f"E={E}: {len(found)} costly ops recomputed in fusions, {rsqrt} rsqrt ops", flush=True
         )
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     out = dict(mode=mode, machine=info, rows=rows)
-    C.publish("bench_fusion", out, render, write_md=not args.no_md)
+    H.publish("bench_fusion", out, render, write_md=not args.no_md)
     return out
 
 
@@ -114,7 +108,7 @@ def render(o) -> str:
     lines = [
         "## Costly values recomputed in fusions (`bench/bench_fusion.py`, issue 24)",
         "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         "REACHABLE's optimized HLO, paper task edges; factor = elements the fusion writes / "
         "elements of the op (how often each value may be recomputed; 2 on a concatenate of "
         "two operands is none).",
@@ -131,7 +125,7 @@ def render(o) -> str:
             table.append([r["E"], f["op"], f["shape"], f"{f['factor']:.1f}", "/".join(f["source"])])
         if not r["found"]:
             table.append([r["E"], "-", "-", "-", "none"])
-    lines.append(C.md_table(["E", "op", "op shape", "factor", "source (op_name, last 3)"], table))
+    lines.append(H.md_table(["E", "op", "op shape", "factor", "source (op_name, last 3)"], table))
     lines += ["", "rsqrt ops in the program: " + ", ".join(
         f"{r['rsqrt_ops']} at E = {r['E']}" for r in o["rows"]) + "."]  # fmt: skip
     return "\n".join(lines)

@@ -18,9 +18,6 @@ Each worker process compiles one planner per variant and moves it from goal to g
 
 from __future__ import annotations
 
-import argparse
-import json
-import multiprocessing as mp
 import signal
 import statistics
 import sys
@@ -28,20 +25,18 @@ import tempfile
 import time
 from pathlib import Path
 
-import _common as C
+import _harness as H
 
-CONFIG = C.ROOT / "configs" / "yashima4f.toml"
+CONFIG = H.ROOT / "configs" / "yashima4f.toml"
 VARIANTS = {"gaiting off": {"planner.gaiting": False}, "gaiting on": {"planner.gaiting": True}}
-OUT = C.RESULTS_DIR / "gaiting.jsonl"
+OUT = "gaiting.jsonl"  # in the records' folder (``_harness.results_dir``)
 ANGLES = (10.0, 180.0)
 
 
 def _worker(tasks, results, max_iterations):
-    C.setup_jax()
-    from jaxmanip.check import check_plan
-    from jaxmanip.config import load_config, load_model, search_defaults, shape_key
-    from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
-    from jaxmanip.planning.tree import Planner
+    H.setup_jax()
+    from jaxmanip import check_plan, load_config, load_model, plan_arrays, read_plan, write_plan
+    from jaxmanip.config import search_defaults
     from jaxmanip.study.tasks import goal_task, with_overrides
 
     base = with_overrides(
@@ -50,18 +45,11 @@ def _worker(tasks, results, max_iterations):
     model = load_model(base)
     planners: dict = {}
     tmp = Path(tempfile.mkdtemp(prefix="bench-gaiting-"))
-    while True:
-        item = tasks.get()
-        if item is None:
-            break
+
+    def handle(item, say) -> dict:
         variant, index, goal = item
         cfg = goal_task(with_overrides(base, VARIANTS[variant]), goal)
-        key = shape_key(cfg)
-        if key not in planners:
-            planners[key] = Planner(cfg, model, batch=1)
-            results.put(("compiled", planners[key].compile_s))
-        planner = planners[key]
-        planner.set_task(cfg)
+        planner = H.planner_for(planners, cfg, model, say)
         (r,) = planner.run([index], explain=False)
         rec = dict(variant=variant, goal_index=index, goal=goal, **r.record())
         if r.success:
@@ -83,18 +71,13 @@ def _worker(tasks, results, max_iterations):
                 )
             except Exception as e:  # noqa: BLE001 - a replay error is a record, not a crash
                 rec["replay"] = dict(within=False, failures=[f"{type(e).__name__}: {e}"])
-        results.put(("result", rec))
-    results.put(("finished", None))
+        return rec
+
+    H.serve(tasks, results, handle)
 
 
 def _read_done(path: Path) -> dict:
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                r = json.loads(line)
-                done[(r["variant"], r["goal_index"])] = r
-    return done
+    return {(r["variant"], r["goal_index"]): r for r in H.read_jsonl(path)}
 
 
 def summarise(records: list[dict], variants, n_goals: int) -> list[dict]:
@@ -130,7 +113,7 @@ def render(out: dict) -> str:
     lines = [
         "## Finger gaiting (bench_gaiting.py, issue 23)",
         "",
-        C.machine_line(m, out["mode"]),
+        H.machine_line(m, out["mode"]),
         "",
         f"{out['goals']} random goals (suite seed {out['suite_seed']}: axis on the sphere, angle "
         f"uniform in {ANGLES[0]:.0f}-{ANGLES[1]:.0f} deg, +-3 cm) for `configs/yashima4f.toml` with the "
@@ -150,13 +133,13 @@ def render(out: dict) -> str:
             "-"
             if r["relocations_median"] is None
             else f"{r['relocations_median']:g} (max {r['relocations_max']})",
-            C.fmt_time(r["time_median_s"]),
-            C.fmt_time(r["time_median_planned_s"]),
+            H.fmt_time(r["time_median_s"]),
+            H.fmt_time(r["time_median_planned_s"]),
         ]
         for r in out["rows"]
     ]
     lines.append(
-        C.md_table(
+        H.md_table(
             [
                 "variant",
                 "planned",
@@ -195,39 +178,37 @@ def render(out: dict) -> str:
             else:
                 cells.append(f"FAILED ({r['stop']})")
         body.append(cells)
-    lines.append(C.md_table(head, body))
+    lines.append(H.md_table(head, body))
     return "\n".join(lines)
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
+    ap = H.arguments(__doc__.split("\n")[0], quick="4 goals")
     ap.add_argument("--goals", type=int, default=None)
     ap.add_argument("--suite-seed", type=int, default=0)
     ap.add_argument("--variants", default=",".join(VARIANTS))
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--max-iterations", type=int, default=300)
-    ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--out", default=None, help=f"records (default: {OUT} in the records' folder)")
     ap.add_argument("--resume", action="store_true")
-    ap.add_argument("--no-md", action="store_true", help="do not write RESULTS.md")
     ap.add_argument(
         "--report",
         action="store_true",
         help="plan nothing: summarise --out (pass the run's --max-iterations and --workers)",
     )
-    args = ap.parse_args()
+    args = H.parse(ap, render=render)
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # the finally stops the workers
     n_goals = args.goals or (4 if args.quick else 24)
     variants = args.variants.split(",")
     for v in variants:
         if v not in VARIANTS:
             sys.exit(f"bench_gaiting: unknown variant {v!r} (one of {', '.join(VARIANTS)})")
-    C.setup_jax()
-    machine = C.machine("float64")
+    H.setup_jax()
+    machine = H.machine("float64")
     from jaxmanip.study.tasks import random_goals
 
     goals = random_goals(n_goals, args.suite_seed, angle_deg=ANGLES)
-    out_path = Path(args.out)
+    out_path = Path(args.out) if args.out else H.results_dir() / OUT
     out_path.parent.mkdir(parents=True, exist_ok=True)
     if out_path.exists() and not (args.resume or args.report):
         out_path.unlink()
@@ -235,52 +216,26 @@ def main() -> int:
     items = [(v, i, g) for i, g in enumerate(goals) for v in variants]  # goal-major
     todo = [] if args.report else [it for it in items if (it[0], it[1]) not in done]
     print(f"{len(todo)} runs to do ({len(items) - len(todo)} already in {out_path})", flush=True)
-    ctx = mp.get_context("spawn")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for it in todo:
-        tasks.put(it)
+
+    def on_record(n: int, val: dict, elapsed: float) -> None:
+        done[(val["variant"], val["goal_index"])] = val
+        rp = val.get("replay", {})
+        print(
+            f"[{n}/{len(todo)} {elapsed:.0f} s] {val['variant']}: goal {val['goal_index']} "
+            f"({val['goal']['goal_angle_deg']:.0f} deg) "
+            + (
+                f"planned in {val['time_s']:.1f} s, {val['relocations']} relocations, "
+                f"check failed {val.get('check_failed')}, replay within {rp.get('within')}"
+                if val["success"]
+                else f"FAILED ({val['stop']}) in {val['time_s']:.1f} s"
+            ),
+            flush=True,
+        )
+
     workers = args.workers if args.report else max(1, min(args.workers, len(todo)))
-    for _ in range(workers):
-        tasks.put(None)
-    procs = [
-        ctx.Process(target=_worker, args=(tasks, results, args.max_iterations), daemon=True)
-        for _ in range(workers)
-    ]
-    for p in procs:
-        p.start()
-    t0 = time.perf_counter()
-    finished, n = 0, 0
-    try:
-        while finished < workers and todo:
-            kind, val = results.get()
-            if kind == "result":
-                n += 1
-                with open(out_path, "a") as f:
-                    f.write(json.dumps(val, default=C._json_default) + "\n")
-                done[(val["variant"], val["goal_index"])] = val
-                rp = val.get("replay", {})
-                print(
-                    f"[{n}/{len(todo)} {time.perf_counter() - t0:.0f} s] {val['variant']}: goal "
-                    f"{val['goal_index']} ({val['goal']['goal_angle_deg']:.0f} deg) "
-                    + (
-                        f"planned in {val['time_s']:.1f} s, {val['relocations']} relocations, "
-                        f"check failed {val.get('check_failed')}, replay within {rp.get('within')}"
-                        if val["success"]
-                        else f"FAILED ({val['stop']}) in {val['time_s']:.1f} s"
-                    ),
-                    flush=True,
-                )
-            elif kind == "finished":
-                finished += 1
-            elif kind == "compiled":
-                print(f"a worker compiled a planner in {val:.1f} s", flush=True)
-    finally:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-            p.join(timeout=10)
+    wall = H.run_pool(_worker, (args.max_iterations,), todo, workers, out_path, on_record)
     records = [r for r in done.values() if r["variant"] in variants and r["goal_index"] < n_goals]
-    machine["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(machine)
     out = dict(
         mode="quick" if args.quick else "full",
         machine=machine,
@@ -289,11 +244,11 @@ def main() -> int:
         workers=workers,
         max_iterations=args.max_iterations,
         variants=variants,
-        wall_s=time.perf_counter() - t0,
+        wall_s=wall,
         rows=summarise(records, variants, n_goals),
         records=sorted(records, key=lambda r: (r["goal_index"], r["variant"])),
     )
-    C.publish("bench_gaiting", out, render, write_md=not args.no_md)
+    H.publish("bench_gaiting", out, render, write_md=not args.no_md)
     return 0
 
 

@@ -19,17 +19,13 @@ summary goes to RESULTS.md. The paper task (8 seeds) runs beside, for the time r
 
 from __future__ import annotations
 
-import argparse
-import json
-import multiprocessing as mp
 import signal
 import statistics
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-import _common as C
+import _harness as H
 
 # Each variant: config overrides on top of the paper's config. The paper's algorithm first.
 VARIANTS = {
@@ -89,15 +85,12 @@ def overrides(variant: str) -> dict:
 
 
 QUICK_VARIANTS = FULL_VARIANTS = ("paper", "defaults")
-OUT = C.RESULTS_DIR / "goals.jsonl"
+OUT = "goals.jsonl"  # in the records' folder (``_harness.results_dir``)
 
 
 def _worker(tasks, results, max_iterations):
-    C.setup_jax()
-    from jaxmanip.check import check_plan
-    from jaxmanip.config import load_config, load_model, shape_key
-    from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
-    from jaxmanip.planning.tree import Planner
+    H.setup_jax()
+    from jaxmanip import check_plan, load_config, load_model, plan_arrays, read_plan, write_plan
     from jaxmanip.study.tasks import goal_task, with_overrides
 
     base = load_config()
@@ -106,21 +99,13 @@ def _worker(tasks, results, max_iterations):
     model = load_model(base)
     planners: dict = {}  # one compiled planner per shape key (planner.slip_targets, ...)
     tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
-    while True:
-        item = tasks.get()
-        if item is None:
-            break
+
+    def handle(item, say) -> dict:
         variant, index, goal = item
-        if goal is None:  # the paper's own task, seed = index
-            cfg = with_overrides(base, overrides(variant))
-        else:
-            cfg = goal_task(with_overrides(base, overrides(variant)), goal)
-        key = shape_key(cfg)
-        if key not in planners:
-            planners[key] = Planner(cfg, model, batch=1)
-            results.put(("compiled", planners[key].compile_s))
-        planner = planners[key]
-        planner.set_task(cfg)
+        cfg = with_overrides(base, overrides(variant))
+        if goal is not None:  # else the paper's own task, seed = index
+            cfg = goal_task(cfg, goal)
+        planner = H.planner_for(planners, cfg, model, say)
         (r,) = planner.run([index])
         rec = dict(variant=variant, goal_index=index, goal=goal, **r.record())
         if r.success:
@@ -128,18 +113,17 @@ def _worker(tasks, results, max_iterations):
             write_plan(path, plan_arrays(r, planner.cfg, model))
             checks = check_plan(read_plan(path))
             rec["check_failed"] = [c.name for c in checks if not c.ok]
-        results.put(("result", rec))
-    results.put(("finished", None))
+        return rec
+
+    H.serve(tasks, results, handle)
+
+
+def _key(r: dict) -> tuple:
+    return (r["variant"], r["goal_index"], r["goal"] is None)
 
 
 def _read_done(path: Path) -> dict:
-    done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                r = json.loads(line)
-                done[(r["variant"], r["goal_index"], r["goal"] is None)] = r
-    return done
+    return {_key(r): r for r in H.read_jsonl(path)}
 
 
 def summarise(records: list[dict], variants, n_goals: int) -> list[dict]:
@@ -235,7 +219,7 @@ def render(out: dict) -> str:
     lines = [
         "## Random goals: success and time per search option",
         "",
-        C.machine_line(m, out["mode"]),
+        H.machine_line(m, out["mode"]),
         "",
         f"Suite: {out['goals']} random goals (`jaxmanip.study.tasks.random_goals`, suite seed "
         f"{out['suite_seed']}: axis uniform on the sphere, angle 10-60 deg, each translation "
@@ -255,18 +239,18 @@ def render(out: dict) -> str:
                 f"{r['success']}/{r['goals']}",
                 r["checked"],
                 r["direct"],
-                C.fmt_time(r["median_time_s"]),
-                C.fmt_time(r["median_time_ok_s"]),
+                H.fmt_time(r["median_time_s"]),
+                H.fmt_time(r["median_time_ok_s"]),
                 f"{r['total_time_s'] / 60:.1f} min",
                 r["median_candidates_ok"] if r["median_candidates_ok"] is not None else "-",
                 f"{r['failures_no_static_grasp']}",
                 ", ".join(f"{k} {v}" for k, v in r["failure_stops"].items()) or "-",
                 r["paper_task"],
-                C.fmt_time(r["paper_task_median_s"]),
+                H.fmt_time(r["paper_task_median_s"]),
             ]
         )
     lines.append(
-        C.md_table(
+        H.md_table(
             [
                 "variant",
                 "planned",
@@ -294,7 +278,7 @@ def render(out: dict) -> str:
     )
     lines.append("")
     who = explained(out["variants"])
-    lines.append(C.md_table(
+    lines.append(H.md_table(
         ["goal", "angle", "translation", "planned", "static grasp", f"closest ({who})",
          f"edges -> goal ({who})", f"candidate edges ({who})"],
         out["per_goal"],
@@ -311,15 +295,14 @@ def render(out: dict) -> str:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
+    ap = H.arguments(__doc__.split("\n")[0], quick="8 goals")
     ap.add_argument("--goals", type=int, default=None)
     ap.add_argument("--suite-seed", type=int, default=0)
     ap.add_argument("--variants", default=None, help="comma-separated names of VARIANTS")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--paper-seeds", type=int, default=8)
     ap.add_argument("--max-iterations", type=int, default=None, help="override (exploration only)")
-    ap.add_argument("--out", default=str(OUT))
+    ap.add_argument("--out", default=None, help=f"records (default: {OUT} in the records' folder)")
     ap.add_argument("--resume", action="store_true")
     ap.add_argument("--first", type=int, default=None, help="with --only-failed: its first N")
     ap.add_argument(
@@ -328,11 +311,10 @@ def main() -> int:
         metavar="VARIANT",
         help="plan only the goals VARIANT failed (its records in --out; for the ceiling)",
     )
-    ap.add_argument("--no-md", action="store_true", help="do not write RESULTS.md")
     ap.add_argument(
         "--report", action="store_true", help="plan nothing: summarise the records in --out"
     )
-    args = ap.parse_args()
+    args = H.parse(ap, render=render)
     # a SIGTERM runs the finally below (the workers stopped), as Ctrl-C does
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     n_goals = args.goals or (8 if args.quick else 64)
@@ -344,12 +326,12 @@ def main() -> int:
     for v in variants:
         if v not in VARIANTS:
             sys.exit(f"bench_goals: unknown variant {v!r} (one of {', '.join(VARIANTS)})")
-    C.setup_jax()
-    machine = C.machine("float64")
+    H.setup_jax()
+    machine = H.machine("float64")
     from jaxmanip.study.tasks import random_goals
 
     goals = random_goals(n_goals, args.suite_seed)
-    out_path = Path(args.out)
+    out_path = Path(args.out) if args.out else H.results_dir() / OUT
     out_path.parent.mkdir(parents=True, exist_ok=True)
     if out_path.exists() and not (args.resume or args.report):
         out_path.unlink()
@@ -365,47 +347,21 @@ def main() -> int:
     items += [(v, s, None) for s in range(args.paper_seeds) for v in variants]
     todo = [] if args.report else [it for it in items if (it[0], it[1], it[2] is None) not in done]
     print(f"{len(todo)} runs to do ({len(items) - len(todo)} already in {out_path})", flush=True)
-    ctx = mp.get_context("spawn")
-    tasks, results = ctx.Queue(), ctx.Queue()
-    for it in todo:
-        tasks.put(it)
+
+    def on_record(n: int, val: dict, elapsed: float) -> None:
+        done[_key(val)] = val
+        tag = "paper task" if val["goal"] is None else "goal"
+        print(
+            f"[{n}/{len(todo)} {elapsed:.0f} s] {val['variant']}: {tag} {val['goal_index']} "
+            + ("planned" if val["success"] else f"FAILED ({val['stop']})")
+            + f" in {val['time_s']:.1f} s, {val['candidates']} candidates",
+            flush=True,
+        )
+
     workers = max(1, min(args.workers, len(todo)))
-    for _ in range(workers):
-        tasks.put(None)
-    procs = [
-        ctx.Process(target=_worker, args=(tasks, results, args.max_iterations), daemon=True)
-        for _ in range(workers)
-    ]
-    for p in procs:
-        p.start()
-    t0 = time.perf_counter()
-    finished, n = 0, 0
-    try:
-        while finished < workers and todo:
-            kind, val = results.get()
-            if kind == "result":
-                n += 1
-                with open(out_path, "a") as f:
-                    f.write(json.dumps(val, default=C._json_default) + "\n")
-                done[(val["variant"], val["goal_index"], val["goal"] is None)] = val
-                tag = "paper task" if val["goal"] is None else "goal"
-                print(
-                    f"[{n}/{len(todo)} {time.perf_counter() - t0:.0f} s] {val['variant']}: {tag} "
-                    f"{val['goal_index']} {'planned' if val['success'] else 'FAILED (' + val['stop'] + ')'} "
-                    f"in {val['time_s']:.1f} s, {val['candidates']} candidates",
-                    flush=True,
-                )
-            elif kind == "finished":
-                finished += 1
-            elif kind == "compiled":
-                print(f"a worker compiled in {val:.1f} s", flush=True)
-    finally:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-            p.join(timeout=10)
+    wall = H.run_pool(_worker, (args.max_iterations,), todo, workers, out_path, on_record)
     records = [r for r in done.values() if r["variant"] in variants]
-    machine["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(machine)
     out = dict(
         mode="quick" if args.quick else "full",
         machine=machine,
@@ -414,11 +370,11 @@ def main() -> int:
         workers=workers,
         max_iterations=args.max_iterations or 1000,
         variants=variants,
-        wall_s=time.perf_counter() - t0,
+        wall_s=wall,
         rows=summarise(records, variants, n_goals),
         per_goal=per_goal(records, variants, goals),
     )
-    C.publish("bench_goals", out, render, write_md=not args.no_md)
+    H.publish("bench_goals", out, render, write_md=not args.no_md)
     return 0
 
 

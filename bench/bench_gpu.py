@@ -15,8 +15,7 @@ loop over 8 edges, side by side) and ``bench_planner.py --quick`` twice,
 16 seeds at lockstep batches 1 and 16, then 256 seeds at batch 256 (a batch needs as many
 seeds to be full). JAX takes the GPU as its default backend; float64 as everywhere in bench/.
 ``--tiny`` runs the same at sizes a CPU does in a minute (to try the script before a device
-call). The benches write bench/results/ as they always do (``git checkout bench/results``
-after a try here).
+call). The benches' records go to ``$OUT/records`` (``--results``), not bench/results/.
 
 The device's image holds jax with CUDA, numpy and optax but not jaxlie and what it needs; they
 travel as wheels (the device README's recipe). Once, here, in the repository's root:
@@ -38,8 +37,6 @@ then the call (``carry: [".whl"]``, ``timeout_s: 600``):
 from __future__ import annotations
 
 import argparse
-import importlib
-import json
 import os
 import shutil
 import subprocess
@@ -47,13 +44,13 @@ import sys
 import time
 from pathlib import Path
 
-import _common as C
+import _harness as H
 
 HERE = Path(__file__).resolve().parent
 
 # (name, the bench and its arguments, time limit [s], the heading's note): 9:10 in all at most,
-# inside one device call's 10 minutes with the wheels' install. A bench writes
-# results/<its name>.json; publish renders it with that bench's own render().
+# inside one device call's 10 minutes with the wheels' install. A bench writes the record
+# <its name>.json; publish renders it with that bench's own render() (its --render).
 FULL = (
     (
         "reachable",
@@ -86,19 +83,20 @@ TINY = (
 
 
 def run(out: Path, tiny: bool) -> int:
-    """Each bench in turn, ``--no-md``; its JSON copied to ``out/<name>.json``. Returns the
-    number of benches that failed or ran out of time."""
-    out.mkdir(parents=True, exist_ok=True)
+    """Each bench in turn, its records in ``out/records``; its JSON copied to
+    ``out/<name>.json``. Returns the number of benches that failed or ran out of time."""
+    records = out / "records"
+    records.mkdir(parents=True, exist_ok=True)
     failed = 0
     for name, args, limit, _ in TINY if tiny else FULL:
         t0 = time.perf_counter()
-        cmd = [sys.executable, str(HERE / args[0]), *args[1:], "--no-md"]
+        cmd = [sys.executable, str(HERE / args[0]), *args[1:], "--results", str(records)]
         print(f"== {name}: {' '.join(cmd[1:])} (limit {limit} s)", flush=True)
         try:
             rc = subprocess.run(cmd, cwd=HERE.parent, timeout=limit).returncode
         except subprocess.TimeoutExpired:
             rc = "timeout"
-        src = C.RESULTS_DIR / f"{Path(args[0]).stem}.json"
+        src = records / f"{Path(args[0]).stem}.json"
         if rc == 0 and src.exists():
             shutil.copyfile(src, out / f"{name}.json")
         else:
@@ -116,11 +114,11 @@ def publish(folder: Path) -> list[str]:
         path = folder / f"{name}.json"
         if not path.exists():
             continue
-        module = importlib.import_module(Path(args[0]).stem)
-        body = module.render(json.loads(path.read_text()))
+        cmd = [sys.executable, str(HERE / args[0]), "--render", str(path)]
+        body = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
         body = body.replace("\n", f" ({note}, `bench/bench_gpu.py`)\n", 1)
         section = f"bench_{name}_gpu"
-        C.update_section(section, body)
+        H.update_section(section, body)
         done.append(section)
     return done
 
@@ -129,7 +127,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run", help="run the benches (on the device machine)")
-    r.add_argument("--out", default=os.environ.get("OUT") or str(C.RESULTS_DIR / "gpu"))
+    r.add_argument("--out", default=os.environ.get("OUT") or str(H.results_dir() / "gpu"))
     r.add_argument("--tiny", action="store_true", help="CPU-sized, to try the script")
     p = sub.add_parser("publish", help="RESULTS.md sections from a run's JSON")
     p.add_argument("folder")

@@ -24,41 +24,26 @@ Every variant compiled apart from the timing; the least of a few calls, interlea
 
 from __future__ import annotations
 
-import argparse
 import sys
-import time
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_reachable import make_edges  # noqa: E402
-from bench_solver import make_instances  # noqa: E402
 from jax import lax  # noqa: E402
 
-from jaxmanip.config import load_config, load_model  # noqa: E402
+from jaxmanip import load_config, load_model, params_from_config, velocity_field  # noqa: E402
 from jaxmanip.kernels import friction, friction_batch  # noqa: E402
-from jaxmanip.planning.local_planner import velocity_field  # noqa: E402
-from jaxmanip.planning.params import params_from_config  # noqa: E402
 from jaxmanip.testing import force_arguments  # noqa: E402
 
 STEPS = 100
 
 
 def side_by_side(fns: dict, reps: int) -> dict:
-    """{name: least of ``reps`` calls [s]}, the calls of the variants interleaved (so that load
-    from elsewhere and the CPU's clock hit them alike); each called once before (compile)."""
-    for fn in fns.values():
-        jax.block_until_ready(fn())
-    ts: dict = {k: [] for k in fns}
-    for _ in range(reps):
-        for k, fn in fns.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            ts[k].append(time.perf_counter() - t0)
-    return {k: min(v) for k, v in ts.items()}
+    """{name: least of ``reps`` interleaved calls [s]} (``_harness.interleaved``)."""
+    return {k: v["min"] for k, v in H.interleaved(fns, reps).items()}
 
 
 def admm_step_rows(args, B: int, reps: int) -> dict:
@@ -119,7 +104,7 @@ def solve_rows(args, B: int, reps: int) -> dict:
 def velocity_rows(cfg, model, params, B: int, reps: int) -> dict:
     N = len(params.modes)
     E = max(1, B // (N * 9))
-    edges = make_edges(cfg, model, E)
+    edges = H.bench_edges(cfg, model, E)
     per = B // E
     eb = jax.tree.map(lambda a: jnp.repeat(a, per, axis=0), edges)
     modes = jnp.tile(jnp.asarray(np.array(params.modes, np.int32)), (B // N, 1))
@@ -136,21 +121,18 @@ def velocity_rows(cfg, model, params, B: int, reps: int) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(H.arguments(__doc__), argv, render)
     mode = "quick" if args.quick else "full"
     sizes = (36, 576) if args.quick else (36, 576, 2304, 9216)
     reps = 5 if args.quick else 10
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     cfg = load_config()
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     rows = []
     for B in sizes:
-        insts = make_instances(-(-B // 204))[:B]  # 204 instances per bench_solver edge
+        insts = H.force_instances(cfg, model, -(-B // 204))[:B]  # 204 instances per edge
         fa = force_arguments(insts, np.float64)
         row = dict(
             B=B,
@@ -164,25 +146,25 @@ def main(argv=None):
               f"{s['major_us']:.1f} -> {s['minor_us']:.1f} us/lane (verdicts differ "
               f"{s['feasible_differ']}); velocity field {v['major_us']:.1f} -> "
               f"{v['minor_us']:.1f} us/lane", flush=True)  # fmt: skip
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     out = dict(mode=mode, machine=info, rows=rows, steps=STEPS)
-    C.publish("bench_layout", out, render, write_md=not args.no_md)
+    H.publish("bench_layout", out, render, write_md=not args.no_md)
     return out
 
 
 def render(o) -> str:
     r = o["rows"]
-    ratio = lambda a, b: f"{a / b:.2f}x"  # noqa: E731
+    ratio = H.ratio
     return "\n".join(
         [
             "## Batch-major against batch-minor (`bench/bench_layout.py`, issue 24)",
             "",
-            C.machine_line(o["machine"], o["mode"]),
+            H.machine_line(o["machine"], o["mode"]),
             "B lanes = E edges x 4 modes x 9 samples (one chunk of REACHABLE); per lane, the "
             "least of a few calls; ratio = batch-major / batch-minor (above 1: batch-minor is "
             "faster).",
             "",
-            C.md_table(
+            H.md_table(
                 [
                     "B",
                     "ADMM step, major",

@@ -23,20 +23,17 @@ Pentium IV 1.4 GHz; our candidates/subgoals come from our own sampler and seeds.
 
 from __future__ import annotations
 
-import argparse
-import dataclasses
 import statistics
 import sys
 import time
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
 from jax import monitoring  # noqa: E402
 
-from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.planning.tree import Planner  # noqa: E402
+from jaxmanip import Planner, load_config, load_model  # noqa: E402
 from jaxmanip.study.report import PAPER_TABLE_II  # noqa: E402
 
 COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
@@ -63,20 +60,8 @@ class CompileCounter:
         self.active = False
 
 
-def task(quick: bool):
-    base = load_config()
-    if quick:  # tests/_planner_cases.py: the paper's task with rotations within +-45 deg
-        cfg = dataclasses.replace(
-            base,
-            planner=dataclasses.replace(base.planner, angle_range_deg=45.0, max_iterations=150),
-        )
-        return cfg, "paper task, rotations sampled within +-45 deg, max 150 candidates"
-    return base, "paper task, configs/yashima2004.toml (+-180 deg sampling)"
-
-
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
+    ap = H.arguments(__doc__)
     ap.add_argument("--seeds", type=int, default=None, help="seeds 0..n-1")
     ap.add_argument("--batches", type=str, default=None, help="comma-separated batch sizes")
     ap.add_argument(
@@ -88,8 +73,7 @@ def main(argv=None):
         default=None,
         help="comma-separated lockstep batches of each process (default 1, full run: 1 and 16)",
     )
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     worker_counts = [int(w) for w in (args.workers or ("" if args.quick else "2")).split(",") if w]
     n_seeds = args.seeds or (4 if args.quick else 16)
@@ -97,11 +81,11 @@ def main(argv=None):
     worker_batches = [
         int(b) for b in (args.worker_batches or ("1" if args.quick else "1,16")).split(",")
     ]
-    cfg, label = task(args.quick)
+    cfg, label = H.paper_task(args.quick)
     model = load_model(cfg)
     seeds = list(range(n_seeds))
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     counter = CompileCounter()
 
     sweeps = []
@@ -131,7 +115,7 @@ def main(argv=None):
         print(f"batch {B}: compile {planner.compile_s:.1f} s; sweep {wall:.1f} s for {len(seeds)} "
               f"seeds = {sweep['plans_per_min']:.2f} plans/min; median time_s "
               f"{sweep['median_time_s']:.2f} s; {calls[0]} REACHABLE calls "
-              f"({C.fmt_time(sweep['per_call_s'])} each); {counter.count} compilations during the "
+              f"({H.fmt_time(sweep['per_call_s'])} each); {counter.count} compilations during the "
               "sweep", flush=True)  # fmt: skip
         for r in rows:
             print(f"  seed {r['seed']}: {'ok' if r['success'] else 'FAIL'} {r['time_s']:.2f} s, "
@@ -140,12 +124,12 @@ def main(argv=None):
         del planner
 
     parallel = [run_parallel(cfg, seeds, W, b) for W in worker_counts for b in worker_batches]
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     out = dict(
         mode=mode, machine=info, task=label, seeds=seeds, sweeps=sweeps, paper=PAPER_TABLE_II,
         parallel=parallel,
     )  # fmt: skip
-    C.publish("bench_planner", out, render, write_md=not args.no_md)
+    H.publish("bench_planner", out, render, write_md=not args.no_md)
     return out
 
 
@@ -204,12 +188,12 @@ def render(o) -> str:
     lines = [
         "## Planner (`bench/bench_planner.py`)",
         "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         f"Task: {o['task']}; seeds {o['seeds'][0]}..{o['seeds'][-1]}.",
         "",
         "Sweeps (compile apart; throughput = seeds / wall time of `Planner.run`):",
         "",
-        C.md_table(
+        H.md_table(
             [
                 "batch",
                 "compile",
@@ -234,7 +218,7 @@ def render(o) -> str:
                     f"{s['per_plan_s']:.2f} s",
                     f"{s['median_time_s']:.2f} s",
                     s["reach_calls"],
-                    C.fmt_time(s["per_call_s"]),
+                    H.fmt_time(s["per_call_s"]),
                     f"{s['successes']}/{s['seeds']}",
                     f"{s['compiles_during_sweep']} ({s['compile_s_during_sweep']:.2f} s)",
                     f"{_slot_use(s):.0%}",
@@ -253,7 +237,7 @@ def render(o) -> str:
             "compiles, the others load its executable from the pool's compilation cache; runs "
             "before 2026-12-22 13:45 UTC compiled in every process in parallel):",
             "",
-            C.md_table(
+            H.md_table(
                 [
                     "workers",
                     "batch",
@@ -309,7 +293,7 @@ def render(o) -> str:
             f"{v['ratio']:.1f}", f"({v['switches']})", "", "",
         ])  # fmt: skip
     lines.append(
-        C.md_table(
+        H.md_table(
             [
                 "run",
                 "success",

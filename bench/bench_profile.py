@@ -3,7 +3,7 @@
     python bench/bench_profile.py --quick   # E = 1
     python bench/bench_profile.py           # E = 1, 64
 
-One compiled ``reachable()`` call (``bench_reachable.make_edges``' edges, subgoals within
+One compiled ``reachable()`` call (``_harness.bench_edges``, bench_reachable's edges, subgoals within
 ``--angle`` deg as bench_reachable's, default 45), warmed up, timed,
 then run once under ``jax.profiler.trace(..., create_perfetto_trace=True)``. From the trace's
 events, each kernel's own time (its duration less that of the events inside it, per thread),
@@ -24,7 +24,6 @@ not their sum with the call's time.
 
 from __future__ import annotations
 
-import argparse
 import collections
 import gzip
 import json
@@ -33,15 +32,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
-from bench_reachable import make_edges  # noqa: E402
-
-from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.planning.local_planner import reachable  # noqa: E402
-from jaxmanip.planning.params import params_from_config  # noqa: E402
+from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
 
 PARTS = (
     ("solve_forces_batch)/vmap", "force solve: setup and answer (vmapped)"),
@@ -108,7 +103,7 @@ def part_of(name: str, op_name: str | None) -> str:
 
 def profile(model, params, edges, top: int) -> dict:
     """One E: the call's time, the parts' own times and the top kernels."""
-    comp = reachable.lower(model, params, edges).compile()
+    comp = H.compile_timed(reachable, model, params, edges).executable
     names = op_names(comp.as_text())
     for _ in range(3):
         jax.block_until_ready(comp(model, params, edges))
@@ -139,8 +134,7 @@ def profile(model, params, edges, top: int) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="E = 1 only")
+    ap = H.arguments(__doc__, quick="E = 1 only")
     ap.add_argument("--sizes", default=None, help="comma-separated E (default 1,64)")
     ap.add_argument("--top", type=int, default=12, help="kernels listed per E")
     ap.add_argument(
@@ -149,29 +143,28 @@ def main(argv=None):
         default=45.0,
         help="subgoal rotations within +-deg (bench_reachable's)",
     )
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     sizes = (
         [int(e) for e in args.sizes.split(",")] if args.sizes else ([1] if args.quick else [1, 64])
     )
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     cfg = load_config()
-    cfg = C.with_subgoal_angle(cfg, args.angle)
+    cfg = H.with_subgoal_angle(cfg, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
-    edges_all = make_edges(cfg, model, max(sizes))
+    edges_all = H.bench_edges(cfg, model, max(sizes))
     rows = []
     for E in sizes:
-        edges = jax.tree.map(lambda a: a[:E], edges_all)  # noqa: B023
+        edges = H.edges_slice(edges_all, 0, E)
         row = profile(model, params, edges, args.top)
         rows.append(row)
         print(f"E={E}: call {row['call_s'] * 1e3:.1f} ms; " + ", ".join(
             f"{p['part']} {100 * p['share']:.0f} %" for p in row["parts"][:5]), flush=True)  # fmt: skip
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     out = dict(mode=mode, machine=info, angle_deg=args.angle, rows=rows)
-    C.publish("bench_profile", out, render, write_md=not args.no_md)
+    H.publish("bench_profile", out, render, write_md=not args.no_md)
     return out
 
 
@@ -179,7 +172,7 @@ def render(o) -> str:
     lines = [
         "## One REACHABLE call, kernel by kernel (`bench/bench_profile.py`, issue 24)",
         "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         f"Edges as bench_reachable's (subgoals within +-{o.get('angle_deg', 180):g} deg). "
         "Kernels' own times in one profiled call (`jax.profiler`), by part (the op_name's first "
         "match, see the script); the profiler's cost per kernel inflates small calls.",
@@ -194,14 +187,14 @@ def render(o) -> str:
         parts = [
             [p["part"], f"{p['us'] / 1e3:.2f} ms", f"{100 * p['share']:.1f} %"] for p in r["parts"]
         ]
-        lines += [C.md_table(["part", "own time", "share"], parts), ""]
+        lines += [H.md_table(["part", "own time", "share"], parts), ""]
         top = [
             [k["name"], k["count"], f"{k['us'] / 1e3:.2f} ms", f"{k['us'] / k['count']:.1f} us",
              "/".join(k["op_name"].split("/")[-3:])]
             for k in r["kernels"]
         ]  # fmt: skip
         lines += [
-            C.md_table(["kernel", "runs", "own time", "per run", "op_name (last 3)"], top),
+            H.md_table(["kernel", "runs", "own time", "per run", "op_name (last 3)"], top),
             "",
         ]
     return "\n".join(lines)

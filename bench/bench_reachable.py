@@ -12,8 +12,8 @@ program's ``memory_analysis()`` (arguments, outputs, temporaries) and the proces
 
 Per instance: ``per (mode, step)`` is the call's time over E N T, and ``/ E = 1`` the time per
 edge against the E = 1 row of the same run: below 1 the batch pays. ``--baseline REV``: the
-package and config of git revision REV (imported as another package, bench_ablation's
-``baseline_package``) compiled on the same edges and timed interleaved with this one, call for
+package and config of git revision REV (imported as another package,
+``_harness.revision_package``) compiled on the same edges and timed interleaved with this one, call for
 call; its verdicts, first failing steps, reasons and costs compared with this one's.
 
 Loop: the jitted kernels for one instant and one mode that the batched kernel is made of,
@@ -33,53 +33,39 @@ planner draws them (``--angle`` deg, default 45 as in tests/_planner_cases.py; t
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxmanip import goal_pose, initial_pose  # noqa: E402
-from jaxmanip.config import load_config, load_model  # noqa: E402
+from jaxmanip import (  # noqa: E402
+    check_instant,
+    load_config,
+    load_model,
+    params_from_config,
+    reachable,
+    velocity_field,
+)
 from jaxmanip.kernels import geometry  # noqa: E402
-from jaxmanip.planning.grasp import initial_grasp  # noqa: E402
-from jaxmanip.planning.instant import _STENCILS  # noqa: E402
-from jaxmanip.planning.local_planner import Edge, check_instant, reachable, velocity_field  # noqa: E402
-from jaxmanip.planning.params import params_from_config  # noqa: E402
 
-
-def make_edges(cfg, model, E: int, seed: int = 0):
-    """E edges from X_init: the first to X_goal, the others to sampled subgoals."""
-    grasp = initial_grasp(cfg, model)
-    x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
-    xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
-    mid, radius = 0.5 * (x0 + xg), cfg.planner.w_r * float(np.linalg.norm(x0 - xg))
-    angle = math.radians(cfg.planner.angle_range_deg)
-    pB, RB = [xg], [Rg]
-    for i in range(1, E):
-        key = jax.random.fold_in(jax.random.PRNGKey(seed), i)
-        p, R = geometry.sample_subgoal(key, jnp.asarray(mid), radius, jnp.asarray(R0), angle)
-        pB.append(np.asarray(p))
-        RB.append(np.asarray(R))
-    rep = lambda a: jnp.asarray(np.broadcast_to(a, (E, *np.shape(a))).copy())  # noqa: E731
-    return Edge(
-        p_A=rep(x0),
-        R_A=rep(R0),
-        p_B=jnp.asarray(np.stack(pB)),
-        R_B=jnp.asarray(np.stack(RB)),
-        q_A=rep(np.asarray(grasp.q)),
-        dT=rep(np.float64(cfg.trajectory.dT)),
-    )
-
-
-def edge_at(edges: Edge, i: int) -> Edge:
-    return jax.tree.map(lambda a: a[i], edges)
+# The fourth-order first-derivative stencils over samples s - 4 .. s + 4 (times 12 h), by the
+# sample's place in its edge: what ``instant.sample_accelerations`` applies; the loop below
+# applies them in numpy.
+STENCILS = np.array(
+    [
+        [0, 0, 0, 0, -25, 48, -36, 16, -3],  # s = 0: samples s .. s + 4
+        [0, 0, 0, -3, -10, 18, -6, 1, 0],  # s = 1: samples s - 1 .. s + 3
+        [0, 0, 1, -8, 0, 8, -1, 0, 0],  # inside: samples s - 2 .. s + 2
+        [0, -1, 6, -18, 10, 3, 0, 0, 0],  # s = T - 2: samples s - 3 .. s + 1
+        [3, -16, 36, -48, 25, 0, 0, 0, 0],  # s = T - 1: samples s - 4 .. s
+    ]
+)
 
 
 # ------------------------------------------------------------------ the Python-loop baseline
@@ -111,7 +97,7 @@ def loop_qdd(qds, k: int, T: int, h: float) -> np.ndarray:
     nearest to k inside the edge), so that the loop checks what the kernel checks."""
     row = {0: 0, 1: 1, T - 2: 3, T - 1: 4}.get(k, 2)
     out = np.zeros_like(qds[k])
-    for o, c in zip(range(-4, 5), _STENCILS[row], strict=True):
+    for o, c in zip(range(-4, 5), STENCILS[row], strict=True):
         if c != 0:
             out = out + int(c) * qds[k + o]
     return out / (12 * h)
@@ -195,23 +181,6 @@ class Loop:
 # ------------------------------------------------------------------ the bench
 
 
-def memory(compiled) -> dict:
-    try:
-        ma = compiled.memory_analysis()
-    except Exception as e:  # noqa: BLE001 - not every backend reports it
-        return dict(error=repr(e))
-    if ma is None:
-        return dict(error="None")
-    keys = (
-        "argument_size_in_bytes",
-        "output_size_in_bytes",
-        "temp_size_in_bytes",
-        "alias_size_in_bytes",
-        "generated_code_size_in_bytes",
-    )
-    return {k: int(getattr(ma, k, -1)) for k in keys}
-
-
 class Baseline:
     """REACHABLE of git revision ``rev`` (its package and config), for side-by-side timing."""
 
@@ -219,28 +188,23 @@ class Baseline:
         import tempfile
         from pathlib import Path
 
-        from bench_ablation import baseline_package
-
-        mods, cfg = baseline_package(rev, Path(tempfile.mkdtemp(prefix="bench_reachable_")))
-        cfg = C.with_subgoal_angle(cfg, angle)
-        self.mods, self.model = mods, mods["config"].load_model(cfg)
-        self.params = mods["params"].params_from_config(cfg, self.model)
+        self.rev = H.revision_package(rev, Path(tempfile.mkdtemp(prefix="bench_reachable_")))
+        cfg = H.with_subgoal_angle(self.rev.cfg, angle)
+        self.model = self.rev.config.load_model(cfg)
+        self.params = self.rev.params.params_from_config(cfg, self.model)
 
     def compare(self, edges, res, run, reps: int) -> dict:
         """Compile the baseline on ``edges``, time it interleaved with ``run`` (this revision's
         call), compare its answer with ``res``: {"this": timing, per_edge_s, speedup, ...}."""
-        lp = self.mods["reachable"]
+        lp = self.rev.local_planner
         e = lp.make_edges(*(getattr(edges, k) for k in ("p_A", "R_A", "p_B", "R_B", "q_A", "dT")))
-        t0 = time.perf_counter()
-        compiled = lp.reachable.lower(self.model, self.params, e).compile()
-        compile_s = time.perf_counter() - t0
+        c = H.compile_timed(lp.reachable, self.model, self.params, e)
+        compiled, compile_s = c.executable, c.total_s
         other = jax.block_until_ready(compiled(self.model, self.params, e))
-        this_t, base_t = [], []
-        for _ in range(reps):
-            for fn, ts in ((run, this_t), (lambda: compiled(self.model, self.params, e), base_t)):
-                t0 = time.perf_counter()
-                jax.block_until_ready(fn())
-                ts.append(time.perf_counter() - t0)
+        t = H.interleaved(
+            {"this": run, "base": lambda: compiled(self.model, self.params, e)}, reps, warmup=0
+        )
+        this_t, base_t = t["this"]["all"], t["base"]["all"]
         E = edges.q_A.shape[0]
         a, b = (np.asarray(res.cost), np.asarray(other.cost))
         fin = np.isfinite(b) & np.isfinite(a)
@@ -258,13 +222,11 @@ class Baseline:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
+    ap = H.arguments(__doc__)
     ap.add_argument("--angle", type=float, default=45.0, help="subgoal rotations within +-deg")
     ap.add_argument("--sizes", default=None, help="comma-separated E (default 1,16,64,256,1024)")
     ap.add_argument("--baseline", default="", help="git revision timed side by side ('': none)")
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     if args.sizes:
         sizes = tuple(int(e) for e in args.sizes.split(","))
@@ -273,32 +235,28 @@ def main(argv=None):
     loop_edges = 8 if args.quick else 32
     reps = 3 if args.quick else 5
     base = load_config()
-    cfg = C.with_subgoal_angle(base, args.angle)
+    cfg = H.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     N, T = len(params.modes), params.steps
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
 
-    edges_all = make_edges(cfg, model, max(sizes))
+    edges_all = H.bench_edges(cfg, model, max(sizes))
     baseline = Baseline(args.baseline, args.angle) if args.baseline else None
     rows, results = [], {}
     for E in sizes:
-        edges = jax.tree.map(lambda a: a[:E], edges_all)  # noqa: B023
-        t0 = time.perf_counter()
-        lowered = reachable.lower(model, params, edges)
-        lower_s = time.perf_counter() - t0
-        hlo_lines = len(lowered.as_text().splitlines())
-        t0 = time.perf_counter()
-        compiled = lowered.compile()
-        compile_s = time.perf_counter() - t0
-        mem = memory(compiled)
+        edges = H.edges_slice(edges_all, 0, E)
+        c = H.compile_timed(reachable, model, params, edges)
+        compiled, lower_s, compile_s = c.executable, c.lower_s, c.compile_s
+        hlo_lines = len(c.lowered.as_text().splitlines())
+        mem = H.memory(compiled)
         t0 = time.perf_counter()
         res = jax.block_until_ready(compiled(model, params, edges))
         first_s = time.perf_counter() - t0
         run = lambda: jax.block_until_ready(compiled(model, params, edges))  # noqa: B023, E731
         side = baseline.compare(edges, res, run, reps) if baseline else None
-        tm = side.pop("this") if side else C.timeit(run, reps, 0, 60)
+        tm = side.pop("this") if side else H.timeit(run, reps, 0, 60)
         results[E] = res
         row = dict(
             E=E, lower_s=lower_s, compile_s=compile_s, first_call_s=first_s, call_s=tm["median"],
@@ -306,29 +264,29 @@ def main(argv=None):
             per_instant_s=tm["median"] / (E * N * T), reps=tm["reps"],
             reachable=int(np.sum(np.asarray(res.reachable))),
             feasible_modes=int(np.sum(np.asarray(res.feasible))), memory=mem,
-            maxrss_mib=C.maxrss_mib(), stablehlo_lines=hlo_lines, baseline=side,
+            maxrss_mib=H.maxrss_mib(), stablehlo_lines=hlo_lines, baseline=side,
         )  # fmt: skip
         row["over_E1"] = row["per_edge_s"] / (rows[0]["per_edge_s"] if rows else row["per_edge_s"])
         rows.append(row)
         if side:
-            print(f"  baseline {args.baseline}: {C.fmt_time(side['per_edge_s'])}/edge, this "
+            print(f"  baseline {args.baseline}: {H.fmt_time(side['per_edge_s'])}/edge, this "
                   f"{side['speedup']:.2f}x faster; verdicts / first fails / reasons differ "
                   f"{side['feasible_differ']} / {side['first_fail_differ']} / "
                   f"{side['reason_differ']}, cost rel. max {side['cost_rel_max']:.1e}", flush=True)  # fmt: skip
-        print(f"batched E={E}: {C.fmt_time(row['per_edge_s'])}/edge (call {C.fmt_time(row['call_s'])}), "
+        print(f"batched E={E}: {H.fmt_time(row['per_edge_s'])}/edge (call {H.fmt_time(row['call_s'])}), "
               f"lower {lower_s:.2f} s, compile {compile_s:.2f} s, temp "
               f"{mem.get('temp_size_in_bytes', -1) / 2**20:.1f} MiB", flush=True)  # fmt: skip
 
     # ---- the loop on the first loop_edges edges of the largest batch; verdicts compared
     loop = Loop(model, params)
-    warm_s = loop.warm(edge_at(edges_all, 0))
+    warm_s = loop.warm(H.edges_slice(edges_all, 0))
     ref = results[max(sizes)]
     nE = min(loop_edges, max(sizes))
     variants = {}
     for early in (False, True):
         loop.calls = 0
         t0 = time.perf_counter()
-        per = [loop.edge(edge_at(edges_all, i), early_exit=early) for i in range(nE)]
+        per = [loop.edge(H.edges_slice(edges_all, i), early_exit=early) for i in range(nE)]
         dt = time.perf_counter() - t0
         feas = np.array([[m[0] for m in e] for e in per])
         first = np.array([[m[1] for m in e] for e in per])
@@ -357,23 +315,23 @@ def main(argv=None):
             reason_differ=int(np.sum(code != rc)),
             cost_rel_gap_max=float(np.max(gap)) if gap.size else None, q_max_abs_diff=qdiff,
         )  # fmt: skip
-        print(f"loop ({'early exit' if early else 'all steps'}): {C.fmt_time(dt / nE)}/edge, "
+        print(f"loop ({'early exit' if early else 'all steps'}): {H.fmt_time(dt / nE)}/edge, "
               f"{loop.calls} jitted calls; verdicts differ "
               f"{variants['early_exit' if early else 'all_steps']['feasible_differ']}", flush=True)  # fmt: skip
 
     for r in rows:
         r["loop_over_batched"] = variants["all_steps"]["per_edge_s"] / r["per_edge_s"]
         r["early_exit_loop_over_batched"] = variants["early_exit"]["per_edge_s"] / r["per_edge_s"]
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     reasons = np.asarray(ref.reason)
     out = dict(
         mode=mode, machine=info, angle_deg=args.angle, N=N, T=T, batched=rows,
         baseline=args.baseline or None,
         loop=dict(compile_s=sum(warm_s.values()), compile_parts_s=warm_s, **variants),
         reason_histogram={int(k): int(v) for k, v in zip(*np.unique(reasons, return_counts=True), strict=True)},
-        maxrss_mib=C.maxrss_mib(),
+        maxrss_mib=H.maxrss_mib(),
     )  # fmt: skip
-    C.publish("bench_reachable", out, render, write_md=not args.no_md)
+    H.publish("bench_reachable", out, render, write_md=not args.no_md)
     return out
 
 
@@ -383,12 +341,12 @@ def render(o) -> str:
     lines = [
         "## REACHABLE (`bench/bench_reachable.py`)",
         "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         f"N = {o['N']} modes x T = {o['T']} steps per edge; edges from X_init to X_goal and to "
         f"subgoals sampled within +-{o['angle_deg']:g} deg; compile and run timed apart; the "
         f"lowered program has {o['batched'][0]['stablehlo_lines']} StableHLO lines.",
         "",
-        C.md_table(
+        H.md_table(
             [
                 "E",
                 "reachable",
@@ -409,9 +367,9 @@ def render(o) -> str:
                     f"{r['reachable']}/{r['E']}",
                     f"{r['lower_s']:.2f} s",
                     f"{r['compile_s']:.2f} s",
-                    C.fmt_time(r["call_s"]),
-                    f"{C.fmt_time(r['per_edge_s'])} (min {C.fmt_time(r['per_edge_min_s'])})",
-                    C.fmt_time(r["per_instant_s"]),
+                    H.fmt_time(r["call_s"]),
+                    f"{H.fmt_time(r['per_edge_s'])} (min {H.fmt_time(r['per_edge_min_s'])})",
+                    H.fmt_time(r["per_instant_s"]),
                     f"{r['over_E1']:.2f}",
                     f"{r['loop_over_batched']:.1f}x",
                     f"{r['early_exit_loop_over_batched']:.1f}x",
@@ -428,7 +386,7 @@ def render(o) -> str:
         f"{lp['compile_parts_s']['check_s']:.1f} s the checks), over the first {a['edges']} "
         f"edges of the largest batch (q compared on the reachable ones):",
         "",
-        C.md_table(
+        H.md_table(
             [
                 "variant",
                 "per edge",
@@ -443,9 +401,9 @@ def render(o) -> str:
             [
                 [
                     name,
-                    C.fmt_time(v["per_edge_s"]),
+                    H.fmt_time(v["per_edge_s"]),
                     v["jit_calls"],
-                    C.fmt_time(v["per_call_s"]),
+                    H.fmt_time(v["per_call_s"]),
                     v["feasible_differ"],
                     v["first_fail_differ"],
                     v["reason_differ"],
@@ -469,8 +427,8 @@ def _baseline_lines(o) -> list[str]:
     rows = [
         [
             r["E"],
-            C.fmt_time(r["per_edge_s"]),
-            C.fmt_time(r["baseline"]["per_edge_s"]),
+            H.fmt_time(r["per_edge_s"]),
+            H.fmt_time(r["baseline"]["per_edge_s"]),
             f"{r['baseline']['speedup']:.2f}x",
             f"{r['baseline']['compile_s']:.1f} s",
             f"{r['baseline']['feasible_differ']} / {r['baseline']['first_fail_differ']} / "
@@ -486,7 +444,7 @@ def _baseline_lines(o) -> list[str]:
         "verdicts / first failing steps / reasons differing, of E x N; costs' largest relative "
         "difference where both are finite):",
         "",
-        C.md_table([*head, "differ", "cost rel. max"], rows),
+        H.md_table([*head, "differ", "cost rel. max"], rows),
     ]
 
 

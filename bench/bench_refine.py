@@ -19,29 +19,30 @@ passing check, refinement time <= planning time of the same seed.
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
-from bench_planner import task  # noqa: E402  (the same tasks as the planner bench)
-
-from jaxmanip.check import check_plan  # noqa: E402
-from jaxmanip.config import load_model  # noqa: E402
-from jaxmanip.io.planfile import as_plan, plan_arrays  # noqa: E402
-from jaxmanip.planning.refine import Refiner, RefineSettings, margins  # noqa: E402
-from jaxmanip.planning.tree import Planner  # noqa: E402
+from jaxmanip import (  # noqa: E402
+    Plan,
+    Planner,
+    Refiner,
+    RefineSettings,
+    check_plan,
+    load_model,
+    plan_arrays,
+)
+from jaxmanip.planning.refine import margins  # noqa: E402
 
 NAME = "bench_refine"
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="4 seeds of the +-45 deg task")
+    ap = H.arguments(__doc__, quick="4 seeds of the +-45 deg task")
     ap.add_argument("--seeds", type=int, default=None, help="seeds 0..n-1 (default 16; quick 4)")
     ap.add_argument("--batch", type=int, default=7, help="refiner batch (default 7)")
     ap.add_argument("--iterations", type=int, default=10, help="optimiser iterations at most")
@@ -52,15 +53,14 @@ def main(argv=None):
         default=None,
         help="refine with this plate margin [m]; results in bench_refine_margin",
     )
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     name = NAME if args.plate_margin is None else NAME + "_margin"
     mode = "quick" if args.quick else "full"
     n = args.seeds or (4 if args.quick else 16)
-    cfg, label = task(args.quick)
+    cfg, label = H.paper_task(args.quick)
     model = load_model(cfg)
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     planner = Planner(cfg, model, batch=1)
     refiner = Refiner(planner.cfg, model, batch=args.batch)
     print(f"compiled: planner {planner.compile_s:.1f} s, refiner {refiner.compile_s:.1f} s",
@@ -79,7 +79,7 @@ def main(argv=None):
         if not res.success:
             print(f"seed {seed}: no plan ({res.stop})", flush=True)
             continue
-        plan = as_plan(plan_arrays(res, planner.cfg, model))
+        plan = Plan.from_arrays(plan_arrays(res, planner.cfg, model))
         settings = RefineSettings(
             iterations=args.iterations,
             seed=seed,
@@ -90,7 +90,7 @@ def main(argv=None):
         ri = r.info
         t0 = time.perf_counter()
         before = margins(check_plan(plan))
-        after = margins(check_plan(as_plan(r.arrays)))
+        after = margins(check_plan(Plan.from_arrays(r.arrays)))
         row.update(
             refine_s=ri.time_s, shortcut_s=ri.shortcut_s, calls=ri.calls,
             iterations=ri.iterations, cost_before=ri.cost_before,
@@ -106,12 +106,12 @@ def main(argv=None):
               f"{ri.duration_before:.2f} -> {ri.duration_after:.2f} s; check "
               f"{'pass' if after['ok'] else 'FAIL'} (input {'pass' if before['ok'] else 'FAIL'})",
               flush=True)  # fmt: skip
-        C.write_json(name + ".partial", out)
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+        H.write_json(name + ".partial", out)
+    H.finish(info)
     out["summary"] = summary(rows)
-    C.publish(name, out, render, write_md=not args.no_md)
+    H.publish(name, out, render, write_md=not args.no_md)
     for f in (f"{name}.partial.json", f"{name}.partial.{mode}.json"):
-        (C.RESULTS_DIR / f).unlink(missing_ok=True)
+        (H.results_dir() / f).unlink(missing_ok=True)
     return out
 
 
@@ -160,7 +160,7 @@ def render(o) -> str:
         + (f" --plate-margin {o['plate_margin']:g}" if o.get("plate_margin") is not None else "")
         + ")",
         "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         f"Task: {o['task']}; seeds 0..{len(o['rows']) - 1}; refiner batch {o['batch']}, at most "
         f"{o['iterations']} iterations, durations {'optimised' if o['durations'] else 'fixed'}"
         + (
@@ -175,7 +175,7 @@ def render(o) -> str:
     ]
     if s:
         lines += [
-            C.md_table(
+            H.md_table(
                 ["target (issue 14)", "measured", "status"],
                 [
                     [
@@ -232,7 +232,7 @@ def render(o) -> str:
             + ("" if ma["ok"] else " FAIL"),
         ])  # fmt: skip
     lines.append(
-        C.md_table(
+        H.md_table(
             [
                 "seed",
                 "plan",
@@ -267,9 +267,9 @@ def rerender() -> None:
     """Rewrite the RESULTS.md section from ``results/bench_refine.json`` (no new run)."""
     import json
 
-    o = json.loads((C.RESULTS_DIR / f"{NAME}.json").read_text())
+    o = json.loads((H.results_dir() / f"{NAME}.json").read_text())
     o["summary"] = summary(o["rows"])
-    C.publish(NAME, o, render)
+    H.publish(NAME, o, render)
 
 
 if __name__ == "__main__":

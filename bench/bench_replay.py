@@ -15,14 +15,12 @@ robustness ranges. Records go to ``bench/results/replay.jsonl`` as each plan fin
 
 from __future__ import annotations
 
-import argparse
-import json
 import statistics
 import time
 
-import _common as C
+import _harness as H
 
-OUT = C.RESULTS_DIR / "replay.jsonl"
+OUT = "replay.jsonl"  # in the records' folder (``_harness.results_dir``)
 FIXED = "friction=0.8,mass=1.1,torque_noise=0.05"
 KEYS = (
     "within",
@@ -57,22 +55,16 @@ def _key(r) -> tuple:
 
 
 def run(seeds, variants, draws, resume: bool) -> list[dict]:
-    C.setup_jax()
+    H.setup_jax()
+    from jaxmanip import Plan, Planner, check_plan, load_config, load_model, plan_arrays
     from jaxmanip import sim as rp
-    from jaxmanip.check import check_plan
-    from jaxmanip.config import load_config, load_model
-    from jaxmanip.io.planfile import as_plan, plan_arrays
-    from jaxmanip.planning.tree import Planner
     from jaxmanip.study.tasks import with_overrides
 
-    done = {}
-    if resume and OUT.exists():
-        for line in OUT.read_text().splitlines():
-            if line.strip():
-                r = json.loads(line)
-                done[_key(r)] = r
-    elif OUT.exists():
-        OUT.unlink()
+    out = H.results_dir() / OUT
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not resume:
+        out.unlink()
+    done = {_key(r): r for r in H.read_jsonl(out)}
     base = load_config()
     model = load_model(base)
     planner = None
@@ -99,10 +91,10 @@ def run(seeds, variants, draws, resume: bool) -> list[dict]:
             rec |= {"success": res.success, "plan_s": res.time_s}
             if res.success:
                 arrays = plan_arrays(res, cfg, model)
-                plan = as_plan(arrays)
+                plan = Plan.from_arrays(arrays)
                 rec["check"] = all(c.ok for c in check_plan(plan))
                 rec["edges"] = len(res.path)
-                rec["duration_s"] = float(plan["t"][-1])
+                rec["duration_s"] = float(plan.samples.t[-1])
                 rec["nominal"] = _row(rp.replay(plan, cfg.replay)[0])
                 rec["fixed"] = _row(rp.replay(plan, cfg.replay, fixed, seed=seed)[0])
                 rob = rp.robustness(plan, cfg.replay, draws, seed=seed)
@@ -112,8 +104,7 @@ def run(seeds, variants, draws, resume: bool) -> list[dict]:
                     for r in rob["runs"]
                 ]
             done[_key(rec)] = rec
-            with open(OUT, "a") as f:
-                f.write(json.dumps(rec) + "\n")
+            H.append_jsonl(out, rec)
             n = rec.get("nominal", {})
             print(
                 f"margin {margin:g} f_min {f_min:g} effort margin {effort:g} seed {seed}: "
@@ -174,7 +165,7 @@ def render(out: dict) -> str:
     lines = [
         "## Replay in MuJoCo (bench_replay.py)",
         "",
-        C.machine_line(out["machine"], out["mode"]),
+        H.machine_line(out["machine"], out["mode"]),
         "",
         f"The paper task, seeds 0-{out['seeds'] - 1}, paper sampling, per friction margin "
         "(`contact.friction_margin`: rolling contacts planned inside mu (1 - m)) and squeeze "
@@ -206,7 +197,7 @@ def render(out: dict) -> str:
             ]
         )
     lines.append(
-        C.md_table(
+        H.md_table(
             [
                 "margin",
                 "f_min",
@@ -228,17 +219,16 @@ def render(out: dict) -> str:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
+    ap = H.arguments(__doc__.split("\n")[0], quick="4 seeds, 2 variants, 2 draws")
     ap.add_argument("--seeds", type=int, default=None)
     ap.add_argument("--draws", type=int, default=None)
     ap.add_argument("--resume", action="store_true")
-    ap.add_argument("--no-md", action="store_true")
-    a = ap.parse_args()
+    a = H.parse(ap, render=render)
     n = a.seeds or (4 if a.quick else 16)
     draws = a.draws or (2 if a.quick else 8)
     variants = QUICK_VARIANTS if a.quick else VARIANTS
-    mach = C.machine("float64")
+    H.setup_jax()  # before the machine's description initialises jax's backend
+    mach = H.machine("float64")
     t0 = time.perf_counter()
     records = run(list(range(n)), variants, draws, a.resume)
     from jaxmanip.config import load_config
@@ -268,8 +258,8 @@ def main() -> int:
         "rows": summarise(records, variants),
         "total_s": time.perf_counter() - t0,
     }
-    mach["load_after"] = C.load_average()
-    C.publish("bench_replay", out, render, write_md=not a.no_md)
+    H.finish(mach)
+    H.publish("bench_replay", out, render, write_md=not a.no_md)
     return 0
 
 

@@ -19,17 +19,18 @@ the wrong way). Settings: the config's solver section (configs/yashima2004.toml)
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 import warnings
 
-import _common as C
+import _harness as H
 
 _pre = argparse.ArgumentParser(add_help=False)
 _pre.add_argument("--devices", type=int, default=1)
 if _pre.parse_known_args()[0].devices > 1:
-    C.host_devices(_pre.parse_known_args()[0].devices)
-jax = C.setup_jax()
+    H.host_devices(_pre.parse_known_args()[0].devices)
+jax = H.setup_jax()
 
 import clarabel  # noqa: E402
 import cvxpy as cp  # noqa: E402
@@ -37,11 +38,14 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
-from jaxmanip.config import load_config, load_model  # noqa: E402
-from jaxmanip.kernels._pytree import replace  # noqa: E402
-from jaxmanip.kernels.friction import solve_forces  # noqa: E402
-from jaxmanip.planning.params import params_from_config, solver_settings  # noqa: E402
-from jaxmanip.testing import FORCE_KEYS, force_arguments, force_instance, make_infeasible  # noqa: E402
+from jaxmanip import (  # noqa: E402
+    load_config,
+    load_model,
+    params_from_config,
+    solve_forces,
+    solver_settings,
+)
+from jaxmanip.testing import force_arguments  # noqa: E402
 
 CFG = load_config()
 MODEL = load_model(CFG)
@@ -51,27 +55,11 @@ SET64 = solver_settings(CFG, jnp.float64)
 SET32 = solver_settings(CFG, jnp.float32)
 MU, F_MIN, F_MAX = float(CFG.contact.friction), float(CFG.contact.f_min), float(CFG.contact.f_max)
 EPS, SLIP_TOL = float(CFG.solver.eps), float(CFG.contact.slip_tol)
-RADII = tuple(CFG.object.radii)
-KEYS = FORCE_KEYS
 
 
-# ------------------------------------------------------------------ instances (jaxmanip.testing, as the tests)
-
-
-def make_instances(E: int, seed: int = 20261213, infeasible_every: int = 4) -> list[dict]:
-    """E x N x T instances in (edge, mode, step) order."""
-    rng = np.random.default_rng(seed)
-    out = []
-    k = 0
-    for _ in range(E):
-        for mode in MODES:
-            for _ in range(STEPS):
-                inst = force_instance(rng, RADII, MU, mode, block=True)
-                if k % infeasible_every == infeasible_every - 1:
-                    inst = make_infeasible(rng, inst, (k // infeasible_every) % 4)
-                out.append(inst)
-                k += 1
-    return out
+def make_instances(E: int) -> list[dict]:
+    """E x N x T instances in (edge, mode, step) order (``_harness.force_instances``)."""
+    return H.force_instances(CFG, MODEL, E)
 
 
 def stack(insts, dtype):
@@ -183,6 +171,14 @@ def clarabel_direct(inst):
 # ------------------------------------------------------------------ the bench
 
 
+def percentile(xs, q: float) -> float:
+    xs = sorted(xs)
+    if not xs:
+        return float("nan")
+    k = min(len(xs) - 1, max(0, round(q / 100 * (len(xs) - 1))))
+    return float(xs[k])
+
+
 def objective(sol, eps=EPS):
     f = np.asarray(sol.f, np.float64)
     return 0.5 * np.asarray(sol.cost, np.float64) + 0.5 * eps * np.sum(f**2, axis=-1)
@@ -203,18 +199,16 @@ def compare(name, feas, obj, ref_feas, ref_obj):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="under 3 minutes on 2 cores")
+    ap = H.arguments(__doc__)
     ap.add_argument("--devices", type=int, default=1, help="host CPU devices (shards the batch)")
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     sizes = (1, 16) if args.quick else (1, 16, 64)
     E_cmp = 1 if args.quick else 16
     reps = 5 if args.quick else 10
-    info = C.machine("float64 (and float32 for the batched call)")
+    info = H.machine("float64 (and float32 for the batched call)")
     N, T = len(MODES), STEPS
-    print(C.machine_line(info, mode), flush=True)
+    print(H.machine_line(info, mode), flush=True)
 
     single = jax.jit(solve_forces)
     batched = jax.jit(jax.vmap(solve_forces, in_axes=(0,) * 7 + (None,)))
@@ -226,23 +220,22 @@ def main(argv=None):
         B = len(insts)
         for dtype, settings in (
             ("float64", SET64),
-            ("float64, all steps", replace(SET64, early_exit=False)),
+            ("float64, all steps", dataclasses.replace(SET64, early_exit=False)),
             ("float32", SET32),
         ):
             args_ = stack(insts, np.float64 if dtype.startswith("float64") else np.float32)
-            t0 = time.perf_counter()
-            comp = batched.lower(*args_, settings).compile()
-            compile_s = time.perf_counter() - t0
+            c = H.compile_timed(batched, *args_, settings)
+            comp, compile_s = c.executable, c.total_s
             run = lambda: jax.block_until_ready(comp(*args_, settings))  # noqa: B023, E731
-            tm = C.timeit(run, reps=reps, budget_s=20)
+            tm = H.timeit(run, reps=reps, budget_s=20)
             row = dict(
                 E=E, B=B, dtype=dtype, devices=1, compile_s=compile_s,
                 call_s=tm["median"], per_solve_s=tm["median"] / B, reps=tm["reps"],
                 per_solve_min_s=tm["min"] / B,
             )  # fmt: skip
             batch_rows.append(row)
-            print(f"batched {dtype} E={E} B={B}: {C.fmt_time(row['per_solve_s'])}/solve, "
-                  f"call {C.fmt_time(row['call_s'])}, compile {compile_s:.2f} s", flush=True)  # fmt: skip
+            print(f"batched {dtype} E={E} B={B}: {H.fmt_time(row['per_solve_s'])}/solve, "
+                  f"call {H.fmt_time(row['call_s'])}, compile {compile_s:.2f} s", flush=True)  # fmt: skip
         if args.devices > 1 and B % args.devices == 0:
             from jax.sharding import AxisType, NamedSharding
             from jax.sharding import PartitionSpec as P
@@ -250,11 +243,10 @@ def main(argv=None):
             mesh = jax.make_mesh((args.devices,), ("b",), axis_types=(AxisType.Auto,))
             shard = NamedSharding(mesh, P("b"))
             args_ = [jax.device_put(a, shard) for a in stack(insts, np.float64)]
-            t0 = time.perf_counter()
-            comp = batched.lower(*args_, SET64).compile()
-            compile_s = time.perf_counter() - t0
+            c = H.compile_timed(batched, *args_, SET64)
+            comp, compile_s = c.executable, c.total_s
             run = lambda: jax.block_until_ready(comp(*args_, SET64))  # noqa: B023, E731
-            tm = C.timeit(run, reps=reps, budget_s=20)
+            tm = H.timeit(run, reps=reps, budget_s=20)
             row = dict(
                 E=E, B=B, dtype="float64", devices=args.devices, compile_s=compile_s,
                 call_s=tm["median"], per_solve_s=tm["median"] / B, reps=tm["reps"],
@@ -262,7 +254,7 @@ def main(argv=None):
             )  # fmt: skip
             batch_rows.append(row)
             print(f"batched f64 sharded x{args.devices} E={E}: "
-                  f"{C.fmt_time(row['per_solve_s'])}/solve", flush=True)  # fmt: skip
+                  f"{H.fmt_time(row['per_solve_s'])}/solve", flush=True)  # fmt: skip
 
     # ---- the comparison set: verdicts, objectives, iterations, and the per-instance timings
     insts = make_instances(E_cmp)
@@ -283,7 +275,7 @@ def main(argv=None):
         s = single(*ones[k], SET64)
         loop_feas[k] = bool(s.feasible)
     loop_s = (time.perf_counter() - t0) / B
-    print(f"python loop of jitted single solves: {C.fmt_time(loop_s)}/solve", flush=True)
+    print(f"python loop of jitted single solves: {H.fmt_time(loop_s)}/solve", flush=True)
 
     # Clarabel through cvxpy (parameters) and directly
     cvx = CvxpyParam()
@@ -295,14 +287,14 @@ def main(argv=None):
         cvx_res.append(cvx.solve(inst))
         t_cvx += time.perf_counter() - t0
     cvx_s = t_cvx / B
-    print(f"cvxpy + Clarabel (Parameters): {C.fmt_time(cvx_s)}/solve", flush=True)
+    print(f"cvxpy + Clarabel (Parameters): {H.fmt_time(cvx_s)}/solve", flush=True)
     cl_res, t_cl = [], 0.0
     for inst in insts:
         t0 = time.perf_counter()
         cl_res.append(clarabel_direct(inst))
         t_cl += time.perf_counter() - t0
     cl_s = t_cl / B
-    print(f"Clarabel API (matrices built per instance): {C.fmt_time(cl_s)}/solve", flush=True)
+    print(f"Clarabel API (matrices built per instance): {H.fmt_time(cl_s)}/solve", flush=True)
 
     ref_feas = np.array([r[0] for r in cl_res])
     ref_obj = np.array([r[1] for r in cl_res], np.float64)
@@ -321,11 +313,11 @@ def main(argv=None):
     iters = dict(
         total_steps=total,
         feasible_f64=dict(
-            median=float(np.median(it64[feas64])), p90=C.percentile(it64[feas64], 90),
-            p99=C.percentile(it64[feas64], 99), max=int(it64[feas64].max()),
+            median=float(np.median(it64[feas64])), p90=percentile(it64[feas64], 90),
+            p99=percentile(it64[feas64], 99), max=int(it64[feas64].max()),
         ),
         feasible_f32=dict(
-            median=float(np.median(it32[feas32])), p90=C.percentile(it32[feas32], 90),
+            median=float(np.median(it32[feas32])), p90=percentile(it32[feas32], 90),
             max=int(it32[feas32].max()),
         ),
         infeasible_f64=dict(
@@ -342,7 +334,7 @@ def main(argv=None):
     b_cmp = [r for r in batch_rows if r["dtype"] == "float64" and r["devices"] == 1]
     best = min(b_cmp, key=lambda r: r["per_solve_s"])
     at_cmp = next(r for r in b_cmp if r["E"] == E_cmp)
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     out = dict(
         mode=mode, machine=info, shape=dict(N=N, T=T, F=3, n=9, nq=9),
         settings=dict(outer=SET64.outer_iterations, inner=SET64.inner_iterations, eps=EPS,
@@ -362,7 +354,7 @@ def main(argv=None):
         agreement=agreement,
     )  # fmt: skip
     name = "bench_solver" + (f"_devices{args.devices}" if args.devices > 1 else "")
-    C.publish(name, out, render, write_md=not args.no_md)
+    H.publish(name, out, render, write_md=not args.no_md)
     return out
 
 
@@ -374,7 +366,7 @@ def render(o) -> str:
         + (f" --devices {m['devices']}" if m["devices"] > 1 else "")
         + ")",
         "",
-        C.machine_line(m, o["mode"]),
+        H.machine_line(m, o["mode"]),
         f"Instances: N = {o['shape']['N']} modes x T = {o['shape']['T']} steps per edge, "
         f"3 contacts (n = 9), 9 joints; at most {o['settings']['outer']} x "
         f"{o['settings']['inner']} ADMM steps, early exit at the first block end where the "
@@ -387,8 +379,8 @@ def render(o) -> str:
     rows = []
     for b in o["batched"]:
         tag = b["dtype"] + (f", sharded over {b['devices']} devices" if b["devices"] > 1 else "")
-        rows.append([b["E"], b["B"], tag, C.fmt_time(b["per_solve_s"]),
-                     C.fmt_time(b["per_solve_min_s"]), C.fmt_time(b["call_s"]),
+        rows.append([b["E"], b["B"], tag, H.fmt_time(b["per_solve_s"]),
+                     H.fmt_time(b["per_solve_min_s"]), H.fmt_time(b["call_s"]),
                      f"{b['compile_s']:.2f} s"])  # fmt: skip
     lines.append(
         md_rows(["E", "B", "dtype", "per solve", "per solve (min)", "per call", "compile"], rows)
@@ -402,20 +394,20 @@ def render(o) -> str:
         md_rows(
             ["method", "per solve", "ratio"],
             [
-                [f"batched jit+vmap, float64 (E = {pi['E']})", C.fmt_time(base), "1"],
+                [f"batched jit+vmap, float64 (E = {pi['E']})", H.fmt_time(base), "1"],
                 [
                     "Python loop of the jitted single solve",
-                    C.fmt_time(pi["python_loop_jit_s"]),
+                    H.fmt_time(pi["python_loop_jit_s"]),
                     f"{r['loop_over_batched']:.0f}x",
                 ],
                 [
                     "cvxpy + Clarabel, problem reused (Parameters)",
-                    C.fmt_time(pi["cvxpy_param_s"]),
+                    H.fmt_time(pi["cvxpy_param_s"]),
                     f"{r['cvxpy_over_batched']:.0f}x",
                 ],
                 [
                     "Clarabel's own API (matrices built per solve)",
-                    C.fmt_time(pi["clarabel_api_s"]),
+                    H.fmt_time(pi["clarabel_api_s"]),
                     f"{r['clarabel_api_over_batched']:.0f}x",
                 ],
             ],
@@ -469,7 +461,7 @@ def _g(x):
 
 
 def md_rows(header, rows):
-    return C.md_table(header, rows)
+    return H.md_table(header, rows)
 
 
 if __name__ == "__main__":

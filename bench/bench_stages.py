@@ -4,7 +4,7 @@ flops it does there.
     python bench/bench_stages.py --quick                # E = 1, 16
     python bench/bench_stages.py --sizes 1,16,64,256    # the full run (also the default)
 
-Edges: ``bench_reachable.make_edges`` (X_init -> X_goal, then X_init -> subgoals within
+Edges: ``_harness.bench_edges``, bench_reachable's (X_init -> X_goal, then X_init -> subgoals within
 ``--angle`` deg). For every E the whole ``reachable()`` call is compiled and timed, then each
 stage of its chunk loop, the planner's own functions (``local_planner.chunk_step`` and the
 stages it is made of), as its own jitted program on the inputs the real call gives it:
@@ -32,7 +32,7 @@ stages it is made of), as its own jitted program on the inputs the real call giv
   the stage's).
 
 Times: once every program of an E is compiled and has run once (the warm-up), they are timed
-in rounds, each once per round (``_common.timeit``), so that all see the same load; the least
+in rounds, each once per round (``_harness.interleaved``), so that all see the same load; the least
 of the rounds (other sessions share the cores; medians and all times are in the JSON), given
 per (mode, step): divided by E N T (T samples per edge), whatever the real call computes
 besides (padded samples, dead instances). Flops:
@@ -49,23 +49,20 @@ share of those flops that active lanes need is shown too.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import functools
-import statistics
 import sys
 import time
 import types
 
-import _common as C
+import _harness as H
 
-jax = C.setup_jax()
+jax = H.setup_jax()
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_reachable import make_edges  # noqa: E402
 
-from jaxmanip.config import load_config, load_model  # noqa: E402
+from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
 from jaxmanip.kernels import friction, friction_batch  # noqa: E402
 from jaxmanip.kernels.collision import plate_pairs  # noqa: E402
 from jaxmanip.planning.local_planner import (  # noqa: E402
@@ -79,10 +76,8 @@ from jaxmanip.planning.local_planner import (  # noqa: E402
     instance_result,
     instances,
     integrate_chunk,
-    reachable,
     velocity_field_batch,
 )
-from jaxmanip.planning.params import params_from_config  # noqa: E402
 
 lax = jax.lax
 
@@ -231,9 +226,8 @@ def solver_flops(params, args, lanes: int = 8) -> dict:
 def compiled_stage(fn, args):
     """Compile ``jit(fn)`` for ``args``, call it once (the warm-up); (its output, facts, a
     timed call)."""
-    t0 = time.perf_counter()
-    compiled = jax.jit(fn).lower(*args).compile()
-    compile_s = time.perf_counter() - t0
+    c = H.compile_timed(jax.jit(fn), *args)
+    compiled, compile_s = c.executable, c.total_s
     flops, loops = cost(compiled)
     out = jax.block_until_ready(compiled(*args))
     info = dict(compile_s=compile_s, flops_body=flops, loops=loops)
@@ -241,18 +235,11 @@ def compiled_stage(fn, args):
 
 
 def round_robin(calls: dict, reps: int, budget: float) -> dict:
-    """Every program once per round (``_common.timeit``, one run), ``reps`` rounds or until
-    ``budget`` seconds: all see the same load. Per program: least, median and all times."""
-    times = {k: [] for k in calls}
-    start = time.perf_counter()
-    for _ in range(reps):
-        for k, f in calls.items():
-            times[k].append(C.timeit(f, 1, 0)["min"])
-        if time.perf_counter() - start > budget:
-            break
+    """Every program once per round, ``reps`` rounds or until ``budget`` seconds, all warmed
+    up already (``_harness.interleaved``): per program its least (``time``), median, all."""
     return {
-        k: dict(time=min(v), min=min(v), median=statistics.median(v), reps=len(v), all=v)
-        for k, v in times.items()
+        k: dict(time=v["min"], **v)
+        for k, v in H.interleaved(calls, reps, warmup=0, budget_s=budget).items()
     }
 
 
@@ -306,9 +293,8 @@ def real_call(model, params, edges, row: dict):
     call, the traces of the chunks the real while loop runs); ``row`` gets the facts and how
     many (edge, mode) verdicts of the capture differ from the call's."""
     E, N, K = edges.q_A.shape[0], len(params.modes), _chunks(params)[1]
-    t0 = time.perf_counter()
-    comp = reachable.lower(model, params, edges).compile()
-    row["total_compile_s"] = time.perf_counter() - t0
+    c = H.compile_timed(reachable, model, params, edges)
+    comp, row["total_compile_s"] = c.executable, c.total_s
     res = jax.block_until_ready(comp(model, params, edges))
     row["reachable"] = int(np.sum(np.asarray(res.reachable)))
     t0 = time.perf_counter()
@@ -443,9 +429,9 @@ def run_size(model, params, edges, reps, budget, with_checks, cache) -> dict:
     dom = max((k for k, _ in STAGES), key=lambda k: stages[k]["time"])
     row["dominant"] = dom
     print(
-        f"E={E}: total {C.fmt_time(total / units)}/(mode, step) ({C.fmt_time(total)}/call), "
+        f"E={E}: total {H.fmt_time(total / units)}/(mode, step) ({H.fmt_time(total)}/call), "
         f"{row['chunks_run']}/{row['chunks']} chunks; "
-        + ", ".join(f"{k} {C.fmt_time(stages[k]['per_unit_s'])}" for k, _ in STAGES)
+        + ", ".join(f"{k} {H.fmt_time(stages[k]['per_unit_s'])}" for k, _ in STAGES)
         + f"; capture differs {row['capture_differs']}; stage outputs differ "
         + f"{row['stage_outputs_differ']}; dominant: {dom}; compile "
         + ", ".join(f"{k} {v['compile_s']:.1f} s" for k, v in stages.items() if "compile_s" in v)
@@ -456,15 +442,13 @@ def run_size(model, params, edges, reps, budget, with_checks, cache) -> dict:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="E = 1, 16 (about 4 minutes on 2 cores)")
+    ap = H.arguments(__doc__, quick="E = 1, 16 (about 4 minutes on 2 cores)")
     ap.add_argument("--sizes", default=None, help="comma-separated E (default 1,16,64,256)")
     ap.add_argument("--angle", type=float, default=45.0, help="subgoal rotations within +-deg")
     ap.add_argument(
         "--checks", action="store_true", help="the check_instant reference with --quick"
     )
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     if args.sizes:
         sizes = tuple(int(s) for s in args.sizes.split(","))
@@ -473,29 +457,29 @@ def main(argv=None):
     reps = 9
     budget = 45.0 if args.quick else 150.0  # seconds of timed rounds per E
     base = load_config()
-    cfg = C.with_subgoal_angle(base, args.angle)
+    cfg = H.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     t_start = time.perf_counter()
 
-    edges_all = make_edges(cfg, model, max(sizes))
+    edges_all = H.bench_edges(cfg, model, max(sizes))
     rows, cache = [], {}
     for E in sizes:
-        edges = jax.tree.map(lambda a: a[:E], edges_all)  # noqa: B023
+        edges = H.edges_slice(edges_all, 0, E)
         rows.append(
             run_size(model, params, edges, reps, budget, args.checks or not args.quick, cache)
         )
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     out = dict(
         mode=mode, machine=info, angle_deg=args.angle, N=len(params.modes), T=params.steps,
         chunk=params.chunk, solver=dict(outer=params.solver.outer_iterations,
         inner=params.solver.inner_iterations, early_exit=params.solver.early_exit),
         sizes=rows, wall_s=time.perf_counter() - t_start,
-        maxrss_mib=C.maxrss_mib(),
+        maxrss_mib=H.maxrss_mib(),
     )  # fmt: skip
-    C.publish("bench_stages", out, render, write_md=not args.no_md)
+    H.publish("bench_stages", out, render, write_md=not args.no_md)
     return out
 
 
@@ -523,7 +507,7 @@ def render(o) -> str:
         for r in rows:
             v = get(r)
             cells += [
-                C.fmt_time(v["per_unit_s"]),
+                H.fmt_time(v["per_unit_s"]),
                 f"{100 * v['share']:.0f} %" if "share" in v else "100 %",
                 _kf(v.get("flops_per_unit")),
                 _gf(v.get("gflops")),
@@ -549,7 +533,7 @@ def render(o) -> str:
     lines = [
         "## REACHABLE by stage (`bench/bench_stages.py`, issue 15)",
         "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         f"One `reachable()` call, N = {o['N']} modes x T = {o['T']} samples per edge, chunks of "
         f"{o['chunk']}, solver {o['solver']['outer']} x {o['solver']['inner']} ADMM steps with "
         f"early exit; edges as in bench_reachable (+-{o['angle_deg']:g} deg). Each stage timed as "
@@ -562,7 +546,7 @@ def render(o) -> str:
         "; every lane of a group computes every block of its visit), per lane from the "
         "solver vmapped with its loops unrolled. GFLOP/s = flops / time.",
         "",
-        C.md_table(head, body),
+        H.md_table(head, body),
         "",
         f"**Dominant stage**: {dom}.{ratio} Bookkeeping is a difference of separately timed "
         "programs: a few us per (mode, step) either way is noise.",
@@ -615,8 +599,8 @@ def _run_text(r) -> str:
     differ = [k for k, v in r.get("stage_outputs_differ", {}).items() if v]
     return (
         f"E = {r['E']}: {r['reachable']}/{r['E']} reachable, {r['chunks_run']}/{r['chunks']} "
-        f"chunks run, call {C.fmt_time(r['total']['min'])} least, "
-        f"{C.fmt_time(r['total']['median'])} median of {r['total']['reps']} rounds (compile "
+        f"chunks run, call {H.fmt_time(r['total']['min'])} least, "
+        f"{H.fmt_time(r['total']['median'])} median of {r['total']['reps']} rounds (compile "
         f"{r['total_compile_s']:.1f} s), inputs differ from the call's verdicts in "
         f"{sum(r['capture_differs'].values())} (edge, mode) fields, stage outputs from the "
         f"loop's own in {', '.join(differ) or 'none'} (solve inputs at most "

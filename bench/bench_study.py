@@ -14,7 +14,6 @@ reports the compilations per worker.
 
 from __future__ import annotations
 
-import argparse
 import json
 import subprocess
 import sys
@@ -22,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import _common as C
+import _harness as H
 
 GRID = {
     "full": ["contact.friction=0.45,0.5,0.55,0.6", "task.goal_angle_deg=20,25,30,35"],
@@ -31,7 +30,7 @@ GRID = {
 
 
 def _config(folder: Path) -> Path:
-    sys.path.insert(0, str(C.ROOT / "tests"))
+    sys.path.insert(0, str(H.ROOT / "tests"))
     from _planner_cases import write_config
 
     return write_config(folder)
@@ -57,13 +56,10 @@ def _timeless(r: dict) -> dict:
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--no-md", action="store_true")
-    a = ap.parse_args()
+    a = H.parse(H.arguments(__doc__.split("\n")[0], quick="4 points x 4 seeds"), render=render)
     mode = "quick" if a.quick else "full"
     seeds = "0:4" if a.quick else "0:16"
-    mach = C.machine("float64")
+    mach = H.machine("float64")
     with tempfile.TemporaryDirectory() as d:
         folder = Path(d)
         cfg = _config(folder)
@@ -85,8 +81,8 @@ def main() -> int:
         "compiles_local": runs["local"]["stderr_compiles"],
         "compiles_ray": runs["ray"]["stderr_compiles"],
     }
-    mach["load_after"] = C.load_average()
-    C.publish("bench_study", out, render, write_md=not a.no_md)
+    H.finish(mach)
+    H.publish("bench_study", out, render, write_md=not a.no_md)
     return 0
 
 
@@ -95,13 +91,13 @@ def render(out: dict) -> str:
         [
             "## Studies: the local pool against Ray (bench_study.py)",
             "",
-            C.machine_line(out["machine"], out["mode"]),
+            H.machine_line(out["machine"], out["mode"]),
             "",
             f"{out['tasks']} tasks (grid {' x '.join(out['grid'])}, seeds {out['seeds']}; the "
             "+-45 deg quick task), `jaxmanip sweep --workers 2 --cache DIR` per engine, each from "
             "a fresh process and an empty cache, one after the other.",
             "",
-            C.md_table(
+            H.md_table(
                 ["engine", "wall", "records", "compilations"],
                 [
                     [

@@ -15,7 +15,6 @@ a change that only makes the planner faster plans the same.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import shutil
@@ -26,7 +25,7 @@ import tempfile
 import time
 from pathlib import Path
 
-import _common as C
+import _harness as H
 
 PLAN_KEYS = ("success", "stop", "candidates", "subgoals", "iterations", "edges", "mode_sequence")
 
@@ -58,11 +57,11 @@ def run_sweep(seeds: int, workers: int, batch: int | None, out: Path, log: Path)
     cmd += ["--workers", str(workers), "--out", str(out)]
     if batch is not None:
         cmd += ["--batch", str(batch)]
-    env = dict(os.environ, PYTHONPATH=str(C.ROOT))
+    env = dict(os.environ, PYTHONPATH=str(H.ROOT))
     t0 = time.perf_counter()
     with log.open("w") as fh:
         rc = subprocess.run(
-            cmd, cwd=C.ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT
+            cmd, cwd=H.ROOT, env=env, stdout=fh, stderr=subprocess.STDOUT
         ).returncode
     wall = time.perf_counter() - t0
     if rc != 0:
@@ -71,26 +70,24 @@ def run_sweep(seeds: int, workers: int, batch: int | None, out: Path, log: Path)
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="seeds 0:64 (about 1.5 min)")
+    ap = H.arguments(__doc__, quick="seeds 0:64 (about 1.5 min)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds 0:N (default 1000; quick 64)")
     ap.add_argument("--workers", type=int, default=2, help="--workers of the sweep (default 2)")
     ap.add_argument("--batch", type=int, default=None, help="--batch (default: the CLI's)")
     ap.add_argument("--compare", type=Path, default=None, help="records of an earlier sweep")
     ap.add_argument("--keep", type=Path, default=None, help="copy the records here")
-    ap.add_argument("--no-md", action="store_true", help="do not update RESULTS.md")
-    args = ap.parse_args(argv)
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     seeds = args.seeds or (64 if args.quick else 1000)
-    info = C.machine("float64")
-    print(C.machine_line(info, mode), flush=True)
+    info = H.machine("float64")
+    print(H.machine_line(info, mode), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         out, log = Path(tmp) / "sweep.jsonl", Path(tmp) / "sweep.log"
         wall = run_sweep(seeds, args.workers, args.batch, out, log)
         recs = records(out)
         if args.keep:
             shutil.copyfile(out, args.keep)
-    info["load_after"] = [round(x, 2) for x in C.load_average()]
+    H.finish(info)
     res = dict(
         mode=mode,
         machine=info,
@@ -106,7 +103,7 @@ def main(argv=None):
     )
     if args.compare:
         res["compare"] = dict(file=str(args.compare), **compare(recs, records(args.compare)))
-    C.publish("bench_sweep", res, render, write_md=not args.no_md)
+    H.publish("bench_sweep", res, render, write_md=not args.no_md)
     return res
 
 
@@ -114,7 +111,7 @@ def render(o) -> str:
     lines = [
         "## The command-line sweep (`bench/bench_sweep.py`, issue 24)",
         "",
-        C.machine_line(o["machine"], o["mode"]),
+        H.machine_line(o["machine"], o["mode"]),
         "Task: the paper's (configs/yashima2004.toml, +-180 deg sampling); `jaxmanip sweep "
         f"--seeds 0:{o['seeds']} --workers {o['workers']}"
         + (f" --batch {o['batch']}" if o["batch"] else "")
@@ -133,7 +130,7 @@ def render(o) -> str:
         f"{o['median_time_s']:.2f} s",
     ]
     head = ["seeds", "workers", "batch", "wall (m:s)", "per plan", "success", "compile"]
-    lines.append(C.md_table(head + ["median time_s"], [row]))
+    lines.append(H.md_table(head + ["median time_s"], [row]))
     cmp_ = o.get("compare")
     if cmp_:
         n = len(cmp_["differ"])
