@@ -194,7 +194,7 @@ def main(argv=None):
 def render(o) -> str:
     return "\n".join(
         [
-            "## REACHABLE, lever by lever (`bench/bench_ablation.py`)",
+            "### REACHABLE, lever by lever (`bench/bench_ablation.py`)",
             "",
             H.machine_line(o["machine"], o["mode"]),
             f"{o['edges']} edges (X_init to X_goal and to subgoals within +-{o['angle_deg']:g} "

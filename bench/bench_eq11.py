@@ -142,7 +142,7 @@ def render(o) -> str:
             "met" if worst["rel5"] <= TARGET else "**not met**",
         ])  # fmt: skip
     return "\n".join([
-        "## Eq. (11) against Pinocchio (`bench/bench_eq11.py`, issue 20)", "",
+        "### Eq. (11) against Pinocchio (`bench/bench_eq11.py`, issue 20)", "",
         H.machine_line(o["machine"], o["mode"]),
         f"Task: {o['task']}. Per plan, the largest |tau - tau_id| / |tau_id| over its samples, "
         "tau_id = Pinocchio RNEA(q, qd, qdd) + J^T f with qdd from five-sample differences of the "

@@ -106,7 +106,7 @@ def main(argv=None):
 
 def render(o) -> str:
     lines = [
-        "## Costly values recomputed in fusions (`bench/bench_fusion.py`, issue 24)",
+        "### Costly values recomputed in fusions (`bench/bench_fusion.py`, issue 24)",
         "",
         H.machine_line(o["machine"], o["mode"]),
         "REACHABLE's optimized HLO, paper task edges; factor = elements the fusion writes / "

@@ -111,7 +111,7 @@ def summarise(records: list[dict], variants, n_goals: int) -> list[dict]:
 def render(out: dict) -> str:
     m = out["machine"]
     lines = [
-        "## Finger gaiting (bench_gaiting.py, issue 23)",
+        "### Finger gaiting (bench_gaiting.py, issue 23)",
         "",
         H.machine_line(m, out["mode"]),
         "",

@@ -217,7 +217,7 @@ def per_goal(records: list[dict], variants, goals) -> list[list]:
 def render(out: dict) -> str:
     m = out["machine"]
     lines = [
-        "## Random goals: success and time per search option",
+        "### Random goals: success and time per search option",
         "",
         H.machine_line(m, out["mode"]),
         "",

@@ -157,7 +157,7 @@ def render(o) -> str:
     ratio = H.ratio
     return "\n".join(
         [
-            "## Batch-major against batch-minor (`bench/bench_layout.py`, issue 24)",
+            "### Batch-major against batch-minor (`bench/bench_layout.py`, issue 24)",
             "",
             H.machine_line(o["machine"], o["mode"]),
             "B lanes = E edges x 4 modes x 9 samples (one chunk of REACHABLE); per lane, the "

@@ -186,7 +186,7 @@ def _edges_per_s(s) -> float:
 
 def render(o) -> str:
     lines = [
-        "## Planner (`bench/bench_planner.py`)",
+        "### Planner (`bench/bench_planner.py`)",
         "",
         H.machine_line(o["machine"], o["mode"]),
         f"Task: {o['task']}; seeds {o['seeds'][0]}..{o['seeds'][-1]}.",

@@ -170,7 +170,7 @@ def main(argv=None):
 
 def render(o) -> str:
     lines = [
-        "## One REACHABLE call, kernel by kernel (`bench/bench_profile.py`, issue 24)",
+        "### One REACHABLE call, kernel by kernel (`bench/bench_profile.py`, issue 24)",
         "",
         H.machine_line(o["machine"], o["mode"]),
         f"Edges as bench_reachable's (subgoals within +-{o.get('angle_deg', 180):g} deg). "

@@ -339,7 +339,7 @@ def render(o) -> str:
     lp = o["loop"]
     a, e = lp["all_steps"], lp["early_exit"]
     lines = [
-        "## REACHABLE (`bench/bench_reachable.py`)",
+        "### REACHABLE (`bench/bench_reachable.py`)",
         "",
         H.machine_line(o["machine"], o["mode"]),
         f"N = {o['N']} modes x T = {o['T']} steps per edge; edges from X_init to X_goal and to "

@@ -156,7 +156,7 @@ def _m(m, k, spec):
 def render(o) -> str:
     s = o.get("summary") or {}
     lines = [
-        "## Path refinement (`bench/bench_refine.py`"
+        "### Path refinement (`bench/bench_refine.py`"
         + (f" --plate-margin {o['plate_margin']:g}" if o.get("plate_margin") is not None else "")
         + ")",
         "",

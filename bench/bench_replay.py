@@ -163,7 +163,7 @@ def summarise(records, variants) -> list[dict]:
 def render(out: dict) -> str:
     t = out["tolerance"]
     lines = [
-        "## Replay in MuJoCo (bench_replay.py)",
+        "### Replay in MuJoCo (bench_replay.py)",
         "",
         H.machine_line(out["machine"], out["mode"]),
         "",

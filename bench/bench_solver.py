@@ -362,7 +362,7 @@ def render(o) -> str:
     m, pi, r = o["machine"], o["per_instance"], o["ratios"]
     at = {(b["E"], b["dtype"], b["devices"]): b for b in o["batched"]}
     lines = [
-        "## Force solver (`bench/bench_solver.py`"
+        "### Force solver (`bench/bench_solver.py`"
         + (f" --devices {m['devices']}" if m["devices"] > 1 else "")
         + ")",
         "",

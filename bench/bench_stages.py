@@ -531,7 +531,7 @@ def render(o) -> str:
     )
     ratio = _ratio_text(rows)
     lines = [
-        "## REACHABLE by stage (`bench/bench_stages.py`, issue 15)",
+        "### REACHABLE by stage (`bench/bench_stages.py`, issue 15)",
         "",
         H.machine_line(o["machine"], o["mode"]),
         f"One `reachable()` call, N = {o['N']} modes x T = {o['T']} samples per edge, chunks of "

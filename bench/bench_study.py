@@ -89,7 +89,7 @@ def main() -> int:
 def render(out: dict) -> str:
     return "\n".join(
         [
-            "## Studies: the local pool against Ray (bench_study.py)",
+            "### Studies: the local pool against Ray (bench_study.py)",
             "",
             H.machine_line(out["machine"], out["mode"]),
             "",

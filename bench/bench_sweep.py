@@ -109,7 +109,7 @@ def main(argv=None):
 
 def render(o) -> str:
     lines = [
-        "## The command-line sweep (`bench/bench_sweep.py`, issue 24)",
+        "### The command-line sweep (`bench/bench_sweep.py`, issue 24)",
         "",
         H.machine_line(o["machine"], o["mode"]),
         "Task: the paper's (configs/yashima2004.toml, +-180 deg sampling); `jaxmanip sweep "
