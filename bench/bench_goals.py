@@ -216,6 +216,8 @@ def per_goal(records: list[dict], variants, goals) -> list[list]:
 
 def render(out: dict) -> str:
     m = out["machine"]
+    # the variant the per-goal table explains (records before it was named: the first)
+    who = out.get("explained", out["variants"][0])
     lines = [
         "### Random goals: success and time per search option",
         "",
@@ -271,13 +273,12 @@ def render(out: dict) -> str:
     lines.append("")
     lines.append(
         "Per goal: planned (Y) or not (-) per variant in the order above; for the goals the "
-        f"`{explained(out['variants'])}` search does not plan, whether the goal admits a static grasp (start "
+        f"`{who}` search does not plan, whether the goal admits a static grasp (start "
         "postures that hold it, of those tried), how close its tree came, and the first failing "
         "checks most often met, over every mode, on the edges to the goal and on the candidate "
         "edges."
     )
     lines.append("")
-    who = explained(out["variants"])
     lines.append(H.md_table(
         ["goal", "angle", "translation", "planned", "static grasp", f"closest ({who})",
          f"edges -> goal ({who})", f"candidate edges ({who})"],
@@ -373,6 +374,7 @@ def main() -> int:
         wall_s=wall,
         rows=summarise(records, variants, n_goals),
         per_goal=per_goal(records, variants, goals),
+        explained=explained(variants),
     )
     H.publish("bench_goals", out, render, write_md=not args.no_md)
     return 0

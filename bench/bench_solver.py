@@ -8,8 +8,8 @@ Clarabel.
     python bench/bench_solver.py              # E = 1, 16, 64 batched; 16 x 204 compared
     python bench/bench_solver.py --devices 2  # also the batched call sharded over 2 CPU devices
 
-Instances: random grasps of three contacts on the paper's ellipsoid (the generator of
-tests/test_friction.py, copied), one per (edge, mode, step); each mode slot gets that mode's
+Instances: random grasps of three contacts on the paper's ellipsoid (``jaxmanip.testing``, the
+tests' generator, through ``_harness.force_instances``), one per (edge, mode, step); each mode slot gets that mode's
 sliding pattern (the 4 admissible modes of the paper's hand), so a batch has the mix of rolling
 and sliding problems REACHABLE solves. A quarter are made infeasible by the recipes of the
 test (too much load for f_max, a pulling wrench, a tangential load, a sliding friction pointing
