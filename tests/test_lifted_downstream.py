@@ -1,6 +1,6 @@
-"""Lifted fingers downstream of the planner (finger gaiting, DESIGN section 6): the MuJoCo replay
-(jaxmanip.sim), the visual record (jaxmanip.viz) and refinement (jaxmanip.planning.refine) of plans with
-a regrasp edge.
+"""Lifted fingers downstream of the planner (finger gaiting; docs/replay.md and docs/views.md,
+"Lifted fingers"): the MuJoCo replay (jaxmanip.sim), the visual record (jaxmanip.viz) and
+refinement (jaxmanip.planning.refine) of plans with a regrasp edge.
 
 The plans are synthetic: :func:`insert_regrasp` puts a regrasp edge into a plan after one of
 its edges, as the planner writes one: the object at rest, one finger's second joint lifted and
@@ -110,8 +110,11 @@ def insert_regrasp(
     cfg, model = plan_model(plan)
     radii = jnp.asarray(cfg.object.radii, jnp.float64)
     g = jnp.asarray(cfg.world.gravity, jnp.float64)
-    k = int(np.nonzero(plan["edge"] == after)[0][-1])  # the node: the edge's last sample
-    x, R, qA = (np.asarray(plan[n][k], np.float64) for n in ("object_pos", "object_rot", "q"))
+    k = int(np.nonzero(plan.samples.edge == after)[0][-1])  # the node: the edge's last sample
+    x, R, qA = (
+        np.asarray(getattr(plan.samples, n)[k], np.float64)
+        for n in ("object_pos", "object_rot", "q")
+    )
     F = model.n_fingers
     if finger is None:
         feasible = [i for i in range(F) if _statics_without(cfg, model, qA, x, R, i)[3]]
@@ -122,7 +125,7 @@ def insert_regrasp(
     else:
         cs = contact_state(model, radii, jnp.asarray(qA), x, R)
         Jc = np.asarray(hand_jacobian(model, cs)).reshape(F, 3, -1)[on].reshape(-1, len(qA))
-        fw = plan["contact_force"][k][on]
+        fw = plan.samples.contact_force[k][on]
         f = np.einsum("fab,fa->fb", np.asarray(cs.frame)[on], fw).reshape(-1)
 
     def gap(dq):
@@ -140,13 +143,13 @@ def insert_regrasp(
         for a in zip(q, qd, qdd, strict=True)
     ]
     tau = np.stack([np.asarray(t) for t in free]) + (Jc.T @ f)[None]  # eq. 11
-    cp = np.repeat(plan["contact_point"][k][None], T_REGRASP, 0)
-    cn = np.repeat(plan["contact_normal"][k][None], T_REGRASP, 0)
+    cp = np.repeat(plan.samples.contact_point[k][None], T_REGRASP, 0)
+    cn = np.repeat(plan.samples.contact_normal[k][None], T_REGRASP, 0)
     cf = np.zeros((T_REGRASP, F, 3))
     cf[:, on] = fw
     cp[1:-1, finger] = cn[1:-1, finger] = np.nan  # in the air; touchdown where it left
     edge = dict(
-        t=plan["t"][k] + np.linspace(0.0, dT, T_REGRASP),
+        t=plan.samples.t[k] + np.linspace(0.0, dT, T_REGRASP),
         edge=np.full(T_REGRASP, after + 1),
         object_pos=np.repeat(x[None], T_REGRASP, 0),
         object_rot=np.repeat(R[None], T_REGRASP, 0),
@@ -159,14 +162,20 @@ def insert_regrasp(
     )
     out = {}
     for key in SAMPLE_KEYS:
-        tail = plan[key][k + 1 :] + {"t": dT, "edge": 1}.get(key, 0)
-        out[key] = np.concatenate([plan[key][: k + 1], edge[key].astype(plan[key].dtype), tail])
-    row = np.where(on, 0, LIFTED)[None].astype(plan["mode"].dtype)
-    out["mode"] = np.concatenate([plan["mode"][: after + 1], row, plan["mode"][after + 1 :]])
-    out["nodes_pos"] = np.insert(plan["nodes_pos"], after + 1, x, axis=0)
-    out["nodes_rot"] = np.insert(plan["nodes_rot"], after + 1, R, axis=0)
+        old = getattr(plan.samples, key)
+        tail = old[k + 1 :] + {"t": dT, "edge": 1}.get(key, 0)
+        out[key] = np.concatenate([old[: k + 1], edge[key].astype(old.dtype), tail])
+    row = np.where(on, 0, LIFTED)[None].astype(plan.edges.mode.dtype)
+    out["mode"] = np.concatenate([plan.edges.mode[: after + 1], row, plan.edges.mode[after + 1 :]])
+    out["nodes_pos"] = np.insert(plan.nodes.pos, after + 1, x, axis=0)
+    out["nodes_rot"] = np.insert(plan.nodes.rot, after + 1, R, axis=0)
     seq = [mode_name(m) for m in out["mode"]]
-    meta = {**plan["meta"], "mode_sequence": seq, "edges": len(seq), "switches": switches(seq)}
+    meta = {
+        **plan.meta.to_dict(),
+        "mode_sequence": seq,
+        "edges": len(seq),
+        "switches": switches(seq),
+    }
     out["meta"] = np.array(json.dumps(meta))
     return out, finger
 
@@ -220,7 +229,7 @@ def hold(tmp_path_factory):
 
 def _regrasp_steps(plan, trace, finger):
     """(N,) bool: the replay's steps on the plan's regrasp edge."""
-    (e,) = np.nonzero(plan["mode"][:, finger] == LIFTED)[0]
+    (e,) = np.nonzero(plan.edges.mode[:, finger] == LIFTED)[0]
     return e, trace.edge == e
 
 
@@ -237,21 +246,21 @@ def _floats(x):
 
 
 def test_insert_regrasp_writes_the_design_format(hold):
-    """The synthetic regrasp edge is as DESIGN section 6 has it: one finger at code 2, zero
+    """The synthetic regrasp edge is as a plan file has it: one finger at code 2, zero
     force, NaN contacts between the ends, the old contact at both ends; the plate off the object
     in between; the file reads back."""
     plan, finger, path = hold
     back = read_plan(path)
-    (e,) = np.nonzero((back["mode"] == LIFTED).any(axis=1))[0]
-    assert back["mode"][e].tolist() == [LIFTED if i == finger else 0 for i in range(4)]
-    ks = np.nonzero(back["edge"] == e)[0]
-    assert np.all(back["contact_force"][ks, finger] == 0.0)
-    assert np.isnan(back["contact_point"][ks[1:-1], finger]).all()
-    assert np.isfinite(back["contact_point"][ks[[0, -1]], finger]).all()
-    assert np.isfinite(np.delete(back["contact_point"][ks], finger, axis=1)).all()
-    assert back["meta"]["mode_sequence"][e] == mode_name(back["mode"][e])
-    Rl, pl = forward_kinematics(MODEL4, jnp.asarray(back["q"][ks[len(ks) // 2]]))
-    x, R = back["object_pos"][ks[0]], back["object_rot"][ks[0]]
+    (e,) = np.nonzero((back.edges.mode == LIFTED).any(axis=1))[0]
+    assert back.edges.mode[e].tolist() == [LIFTED if i == finger else 0 for i in range(4)]
+    ks = np.nonzero(back.samples.edge == e)[0]
+    assert np.all(back.samples.contact_force[ks, finger] == 0.0)
+    assert np.isnan(back.samples.contact_point[ks[1:-1], finger]).all()
+    assert np.isfinite(back.samples.contact_point[ks[[0, -1]], finger]).all()
+    assert np.isfinite(np.delete(back.samples.contact_point[ks], finger, axis=1)).all()
+    assert back.meta.mode_sequence[e] == mode_name(back.edges.mode[e])
+    Rl, pl = forward_kinematics(MODEL4, jnp.asarray(back.samples.q[ks[len(ks) // 2]]))
+    x, R = back.samples.object_pos[ks[0]], back.samples.object_rot[ks[0]]
     gap = plate_object_gap(MODEL4, jnp.asarray(CFG4.object.radii), x, R, Rl, pl)
     assert float(gap[finger]) > 5e-3
 
@@ -264,7 +273,7 @@ def test_insert_regrasp_writes_the_design_format(hold):
 mujoco = pytest.importorskip("mujoco")
 
 from jaxmanip import sim as rp  # noqa: E402
-from jaxmanip.sim.tracking import _set_plate_contacts  # noqa: E402
+from jaxmanip.sim.tracking import set_plate_contacts  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -284,7 +293,11 @@ def test_a_lifted_plate_makes_no_contact_in_mujoco(hold):
     d.qpos[:], _ = rp.initial_state(sim, plan, rp.Perturbation(), np.random.default_rng(0))
     j = MODEL4.finger_joints[finger][1]
     # the plate into the object: the opposite of the lift that takes it off
-    sign = 1.0 if plan["q"][plan["edge"] == 1][T_REGRASP // 2, j] < plan["q"][0, j] else -1.0
+    sign = (
+        1.0
+        if plan.samples.q[plan.samples.edge == 1][T_REGRASP // 2, j] < plan.samples.q[0, j]
+        else -1.0
+    )
     d.qpos[sim.hand_qpos[j]] += sign * 0.05
     contype = m.geom_contype[sim.plate_geom].copy()
     none, up = np.zeros(4, bool), np.arange(4) == finger
@@ -299,10 +312,10 @@ def test_a_lifted_plate_makes_no_contact_in_mujoco(hold):
     assert mujoco.mj_geomDistance(m, d, int(sim.plate_geom[finger]), sim.object_geom, 1, fromto) < 0
     base = touching()
     assert base[finger]
-    _set_plate_contacts(sim, none, up, contype)
+    set_plate_contacts(sim, none, up, contype)
     assert touching() == [b and not u for b, u in zip(base, up, strict=True)]
     assert m.geom_contype[sim.plate_geom[finger]] == 0
-    _set_plate_contacts(sim, none, none, contype)
+    set_plate_contacts(sim, none, none, contype)
     assert touching() == base
     np.testing.assert_array_equal(m.geom_contype[sim.plate_geom], contype)
 
@@ -320,7 +333,7 @@ def test_replay_of_a_regrasp_leaves_the_lifted_plate_off_the_object(hold, hold_r
     for key in ("fn_plan", "fn_sim"):
         assert all(v is not None for row in rep["series"][key] for v in row), key
     ed = rep["edges"][e]
-    assert ed["mode"] == mode_name(plan["mode"][e]) and ed["mode"][finger] == "F"
+    assert ed["mode"] == mode_name(plan.edges.mode[e]) and ed["mode"][finger] == "F"
     assert ed["slip_rolling"][finger] is None and ed["slip_sliding"][finger] is None
     assert ed["contact_lost"][finger] == 0.0
     # the lifted plate: no contact, no force, off the object by about the plan's lift
@@ -333,8 +346,10 @@ def test_replay_of_a_regrasp_leaves_the_lifted_plate_off_the_object(hold, hold_r
         ed[k][i] is None for k in ("lifted_gap_max", "touchdown_s") for i in range(4) if i != finger
     )
     # its joints tracked as planned
-    ks = np.nonzero(plan["edge"] == e)[0]
-    err = np.abs(trace.q[trace.sample[ks]] - plan["q"][ks])[:, list(MODEL4.finger_joints[finger])]
+    ks = np.nonzero(plan.samples.edge == e)[0]
+    err = np.abs(trace.q[trace.sample[ks]] - plan.samples.q[ks])[
+        :, list(MODEL4.finger_joints[finger])
+    ]
     assert err.max() < 2e-3, err.max()
     # touchdown: contact again soon after the next edge starts; the other fingers touch throughout
     assert 0.0 <= ed["touchdown_s"][finger] < 0.01
@@ -402,14 +417,14 @@ def test_a_regrasp_without_touchdown_fails(hold):
 
 
 def test_a_finger_lifted_twice_in_a_row_touches_down_once(hold):
-    """Two regrasp edges of one finger in a row (valid by DESIGN: it relocates twice): its
+    """Two regrasp edges of one finger in a row (a valid plan: it relocates twice): its
     contact stays off across the node between them, where the plan has no touchdown (force 0
     at both), and the one touchdown after the second is made."""
     plan, finger, _ = hold
     once, _ = insert_regrasp(hold_plan(), 0, finger=finger)
     twice, _ = insert_regrasp(as_plan(once), 1, finger=finger)
     plan2 = as_plan(twice)
-    assert [mode_name(m)[finger] for m in plan2["mode"]] == ["R", "F", "F", "R"]
+    assert [mode_name(m)[finger] for m in plan2.edges.mode] == ["R", "F", "F", "R"]
     rep, trace = rp.replay(plan2, CFG4.replay)
     on_12 = np.isin(trace.edge, [1, 2])
     assert not trace.touching[on_12, finger].any()
@@ -456,10 +471,10 @@ def test_recording_draws_the_lifted_finger_as_lifted(hold, tmp_path):
     never with a force arrow, nothing logged is NaN, and the mode and force plots know it."""
     plan, finger, path = hold
     counts = record_plan(path, tmp_path / "lifted.rrd")
-    K = len(plan["t"])
+    K = len(plan.samples.t)
     assert counts["frames"] == K
     ents = read_rrd(tmp_path / "lifted.rrd")
-    lifted = plan["mode"][plan["edge"]][:, finger] == LIFTED
+    lifted = plan.edges.mode[plan.samples.edge][:, finger] == LIFTED
     name = f"f{finger + 1}"
     labels = _per_sample(ents, "/world/hand/plates", "Boxes3D:labels")
     colors = _per_sample(ents, "/world/hand/plates", "Boxes3D:colors")
@@ -485,7 +500,7 @@ def test_recording_draws_the_lifted_finger_as_lifted(hold, tmp_path):
     assert np.isfinite(fn).all() and np.all(fn[lifted] == 0.0)
     assert sorted(times(ents[f"/plots/normal_force/{name}"], "sample")) == list(range(K))
     (info,) = column(ents["/info"], "TextDocument:text")[0]
-    assert "lifted" in info and mode_name(plan["mode"][1]) in info
+    assert "lifted" in info and mode_name(plan.edges.mode[1]) in info
 
 
 def test_figures_of_a_regrasp_plan(hold, tmp_path):
@@ -514,11 +529,11 @@ def test_replay_recording_and_figure_of_a_regrasp(hold, hold_replay, tmp_path):
     for vec in column(ents["/world/plan/contacts/forces"], "Arrows3D:vectors"):
         assert np.isfinite(np.asarray(vec, float)).all()
     plan_fn = _scalars(ents, f"/plots/normal_force/f{finger + 1}/plan")
-    assert len(plan_fn) == len(plan["t"])  # 0 on the regrasp edge, not a gap of NaN
+    assert len(plan_fn) == len(plan.samples.t)  # 0 on the regrasp edge, not a gap of NaN
     # the simulated contacts drawn during the regrasp edge: none of the lifted plate
     e, _ = _regrasp_steps(plan, trace, finger)
-    ks = np.nonzero(plan["edge"] == e)[0]
-    t0, t1 = (round(plan["t"][ks[i]] * 1e9) for i in (0, -1))
+    ks = np.nonzero(plan.samples.edge == e)[0]
+    t0, t1 = (round(plan.samples.t[ks[i]] * 1e9) for i in (0, -1))
     labels = _per_sample(ents, "/world/sim/contacts/points", "Points3D:labels", "time")
     when = sorted(times(ents["/world/sim/contacts/points"], "time"))
     during = [lab for w, lab in zip(when, labels, strict=True) if t0 < w < t1]
@@ -603,42 +618,44 @@ def test_refine_keeps_a_regrasp_edge_bit_identical(refiner, regrasp_path_plan):
     assert info.fixed_edges == [2] and info.kept_runs == [[0, 1]]
     assert info.changed and info.edges_after < info.edges_before
     assert info.cost_after <= info.cost_before
-    lifted_rows = np.nonzero((out["mode"] == LIFTED).any(axis=1))[0]
+    lifted_rows = np.nonzero((out.edges.mode == LIFTED).any(axis=1))[0]
     assert lifted_rows.tolist() == [2]  # one regrasp edge, still the third
-    np.testing.assert_array_equal(out["mode"][2], plan["mode"][2])
-    a, b = (np.nonzero(p["edge"] == 2)[0] for p in (plan, out))
+    np.testing.assert_array_equal(out.edges.mode[2], plan.edges.mode[2])
+    a, b = (np.nonzero(p.samples.edge == 2)[0] for p in (plan, out))
     for key in SAMPLE_KEYS:
         if key not in ("t", "edge"):
-            np.testing.assert_array_equal(out[key][b], plan[key][a], err_msg=key)  # NaN == NaN
+            new, old = getattr(out.samples, key), getattr(plan.samples, key)
+            np.testing.assert_array_equal(new[b], old[a], err_msg=key)  # NaN == NaN
     np.testing.assert_allclose(
-        out["t"][b] - out["t"][b[0]], plan["t"][a] - plan["t"][a[0]], atol=1e-12
+        out.samples.t[b] - out.samples.t[b[0]], plan.samples.t[a] - plan.samples.t[a[0]], atol=1e-12
     )
     # nodes: the regrasp edge's ends, and the run before it, as they were
-    np.testing.assert_array_equal(out["nodes_pos"][:4], plan["nodes_pos"][:4])
-    np.testing.assert_array_equal(out["nodes_rot"][:4], plan["nodes_rot"][:4])
-    before = plan["edge"] < 2
+    np.testing.assert_array_equal(out.nodes.pos[:4], plan.nodes.pos[:4])
+    np.testing.assert_array_equal(out.nodes.rot[:4], plan.nodes.rot[:4])
+    before = plan.samples.edge < 2
     for key in SAMPLE_KEYS:
-        np.testing.assert_array_equal(out[key][: before.sum()], plan[key][before], err_msg=key)
+        new, old = getattr(out.samples, key), getattr(plan.samples, key)
+        np.testing.assert_array_equal(new[: before.sum()], old[before], err_msg=key)
     # after it: one edge from the touchdown to the goal, starting in the regrasp's last state
-    assert out["mode"].shape[0] == 4
-    np.testing.assert_array_equal(out["nodes_pos"][-1], plan["nodes_pos"][-1])
+    assert out.edges.mode.shape[0] == 4
+    np.testing.assert_array_equal(out.nodes.pos[-1], plan.nodes.pos[-1])
     k = b[-1]
-    np.testing.assert_allclose(out["q"][k + 1], out["q"][k], atol=1e-12)
-    assert out["meta"]["mode_sequence"][2] == mode_name(plan["mode"][2])
-    assert out["meta"]["refine"]["fixed_edges"] == [2]
+    np.testing.assert_allclose(out.samples.q[k + 1], out.samples.q[k], atol=1e-12)
+    assert out.meta.mode_sequence[2] == mode_name(plan.edges.mode[2])
+    assert out.meta.refine["fixed_edges"] == [2]
 
 
 def test_refine_of_a_plan_without_regrasps_records_nothing_new(refiner, regrasp_path_plan):
     plan = regrasp_path_plan
-    keep = plan["edge"] < 2  # the first two sub-edges: an ordinary plan
-    arrays = {k: plan[k][keep] for k in SAMPLE_KEYS}
+    keep = plan.samples.edge < 2  # the first two sub-edges: an ordinary plan
+    arrays = {k: getattr(plan.samples, k)[keep] for k in SAMPLE_KEYS}
     arrays.update(
-        mode=plan["mode"][:2], nodes_pos=plan["nodes_pos"][:3], nodes_rot=plan["nodes_rot"][:3]
+        mode=plan.edges.mode[:2], nodes_pos=plan.nodes.pos[:3], nodes_rot=plan.nodes.rot[:3]
     )
     arrays["meta"] = {
-        **plan["meta"],
+        **plan.meta.to_dict(),
         "edges": 2,
-        "mode_sequence": plan["meta"]["mode_sequence"][:2],
+        "mode_sequence": plan.meta.mode_sequence[:2],
     }
     r = refiner.refine(as_plan(arrays), RefineSettings(iterations=0), check=False)
     assert r.info.fixed_edges is None and r.info.kept_runs is None
@@ -659,8 +676,8 @@ def test_a_planned_four_finger_plan_with_a_regrasp_replays_within_tolerance(tmp_
     assert r.returncode == 0, r.stderr
     base = read_plan(out)
     arrays, finger = insert_regrasp(base, 0)
-    k = np.nonzero(base["edge"] == 0)[0][-1]
-    node = (base[key][k] for key in ("q", "object_pos", "object_rot"))
+    k = np.nonzero(base.samples.edge == 0)[0][-1]
+    node = (getattr(base.samples, key)[k] for key in ("q", "object_pos", "object_rot"))
     assert _statics_without(CFG4, MODEL4, *node, finger)[3], "no finger to lift at node 1"
     plan = as_plan(arrays)
     rep, trace = rp.replay(plan, CFG4.replay)

@@ -20,9 +20,10 @@ from hypothesis import strategies as st
 
 mujoco = pytest.importorskip("mujoco")
 
+from jaxmanip import Plan  # noqa: E402
 from jaxmanip import sim as rp  # noqa: E402
 from jaxmanip.errors import ConfigError, JaxmanipError  # noqa: E402
-from jaxmanip.io.planfile import model_meta, read_plan, write_plan  # noqa: E402
+from jaxmanip.io.planfile import as_plan, model_meta, read_plan, write_plan  # noqa: E402
 from jaxmanip.kernels.hand import forward_kinematics, plate_frames  # noqa: E402
 
 SETTINGS = CFG.replay
@@ -36,8 +37,9 @@ def _meta(cfg=CFG, model=MODEL) -> dict:
     }
 
 
-def _grasp_plan(duration: float = 2.0) -> dict:
-    """A plan that holds the initial grasp still for ``duration`` (three samples, one RRR edge)."""
+def _grasp_arrays(duration: float = 2.0) -> dict:
+    """The arrays of a plan that holds the initial grasp still for ``duration`` (three samples,
+    one RRR edge); its meta a mapping without the counts (:func:`_counts`)."""
     from jaxmanip import initial_pose
     from jaxmanip.planning.grasp import initial_grasp
 
@@ -62,6 +64,37 @@ def _grasp_plan(duration: float = 2.0) -> dict:
         "nodes_rot": two(R)[:2],
         "meta": _meta(),
     }
+
+
+def _grasp_plan(duration: float = 2.0, **arrays) -> Plan:
+    """:func:`_grasp_arrays` as a Plan, with ``arrays`` replacing some of them."""
+    arr = {**_grasp_arrays(duration), **arrays}
+    return as_plan({**arr, "meta": {**arr["meta"], **_counts()}})
+
+
+def _joint_plan(t, edge, q, qd, tau) -> Plan:
+    """A Plan of the joint samples ``q``, ``qd``, ``tau`` (K, J) at ``t`` on ``edge`` (K,), the
+    object and the contacts zero (what :func:`jaxmanip.sim.reference` reads and no more)."""
+    K, E, F = len(t), int(edge[-1]) + 1, MODEL.n_fingers
+    seq = ["RRR"] * E
+    return as_plan(
+        {
+            "t": t,
+            "edge": edge,
+            "object_pos": np.zeros((K, 3)),
+            "object_rot": np.repeat(np.eye(3)[None], K, 0),
+            "q": q,
+            "qd": qd,
+            "tau": tau,
+            **{
+                k: np.zeros((K, F, 3)) for k in ("contact_point", "contact_normal", "contact_force")
+            },
+            "mode": np.zeros((E, F), int),
+            "nodes_pos": np.zeros((E + 1, 3)),
+            "nodes_rot": np.repeat(np.eye(3)[None], E + 1, 0),
+            "meta": {**_meta(), "seed": 0, "mode_sequence": seq, "switches": 0, "edges": E},
+        }
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -141,10 +174,10 @@ def test_initial_grasp_holds_the_object_for_two_seconds():
     sim = rp.build_model(plan, SETTINGS)
     tr = rp.simulate(sim, plan, SETTINGS)
     assert tr.dropped_at is None
-    drift = np.linalg.norm(tr.object_pos - plan["object_pos"][0], axis=1)
+    drift = np.linalg.norm(tr.object_pos - plan.samples.object_pos[0], axis=1)
     assert drift.max() < 1e-3, drift.max()
     assert tr.touching[10:].all()
-    fn_plan = np.einsum("fa,fa->f", plan["contact_force"][0], plan["contact_normal"][0])
+    fn_plan = np.einsum("fa,fa->f", plan.samples.contact_force[0], plan.samples.contact_normal[0])
     np.testing.assert_allclose(np.median(tr.normal_force[200:], axis=0), fn_plan, rtol=0.02)
     # the net contact force carries the weight
     np.testing.assert_allclose(
@@ -153,8 +186,7 @@ def test_initial_grasp_holds_the_object_for_two_seconds():
 
 
 def test_without_feedforward_torques_the_grasp_is_lost():
-    plan = _grasp_plan(2.0)
-    plan["tau"] = np.zeros_like(plan["tau"])
+    plan = _grasp_plan(2.0, tau=np.zeros_like(_grasp_arrays(2.0)["tau"]))
     rep, _ = rp.replay(plan, SETTINGS)
     assert not rep["within"]
 
@@ -165,7 +197,7 @@ def test_reference_interpolates_the_plan():
     t = np.concatenate([np.linspace(0, 1, 6), np.linspace(1, 2, 6)])
     edge = np.repeat([0, 1], 6)
     q, qd, tau = rng.normal(size=(3, 12, 4))
-    plan = {"t": t, "edge": edge, "q": q, "qd": qd, "tau": tau}
+    plan = _joint_plan(t, edge, q, qd, tau)
     # at the samples (the second copy of a boundary node: the next edge's)
     ks = [0, 1, 2, 3, 4, 6, 7, 8, 9, 10]
     q_ref, qd_ref, tau_ref, e = rp.reference(plan, t[ks])
@@ -306,7 +338,7 @@ def test_a_plan_replays_within_tolerance(nominal):
                 checked += 1
     assert checked >= 1, [(ed["mode"], ed["slip_sliding_plan"]) for ed in rep["edges"]]
     json.dumps(rep)  # JSON-ready
-    assert len(rep["series"]["t"]) == plan["t"].shape[0]
+    assert len(rep["series"]["t"]) == plan.samples.t.shape[0]
 
 
 @pytest.mark.slow
@@ -381,14 +413,17 @@ TAMPERED = {
 @pytest.mark.parametrize("tamper", sorted(TAMPERED))
 def test_a_tampered_plan_fails_replay(nominal, tamper):
     plan, (rep0, _) = nominal
-    bad = {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in plan.items()}
-    bad["meta"] = json.loads(json.dumps(plan["meta"]))
+    samples, meta = plan.samples, plan.meta
     if tamper == "torques_zeroed":
-        bad["tau"][:] = 0.0
+        samples = dataclasses.replace(samples, tau=np.zeros_like(samples.tau))
     elif tamper == "finger_forces_reversed":
-        bad["contact_force"][:, 1] *= -1.0
+        force = samples.contact_force.copy()
+        force[:, 1] *= -1.0
+        samples = dataclasses.replace(samples, contact_force=force)
     else:
-        bad["meta"]["model"]["object_mass"] *= 2.0
+        model = dataclasses.replace(meta.model, object_mass=2.0 * meta.model.object_mass)
+        meta = dataclasses.replace(meta, model=model)
+    bad = dataclasses.replace(plan, samples=samples, meta=meta)
     rep, _ = rp.replay(bad, SETTINGS)
     assert not rep["within"], rep["failures"]
     assert _failure_kinds(rep) == TAMPERED[tamper], rep["failures"]
@@ -432,10 +467,10 @@ def test_margins_plan_inside_the_narrower_limits(tmp_path_factory):
         hand=dataclasses.replace(CFG.hand, effort_margin=e),
     )
     plan = read_plan(_plan_file(tmp_path_factory, cfg, "margin.npz"))
-    f, n = plan["contact_force"], plan["contact_normal"]
+    f, n = plan.samples.contact_force, plan.samples.contact_normal
     fn = np.einsum("kfa,kfa->kf", f, n)
     ft = np.linalg.norm(f - fn[..., None] * n, axis=-1)
-    rolling = plan["mode"][plan["edge"]] == 0
+    rolling = plan.edges.mode[plan.samples.edge] == 0
     mu = CFG.contact.friction
     assert np.all((ft <= mu * (1 - m) * fn + 1e-6)[rolling])
     assert np.all(ft <= mu * fn + 1e-6)
@@ -443,7 +478,7 @@ def test_margins_plan_inside_the_narrower_limits(tmp_path_factory):
     assert sliding_slack.size > 0  # the plan has a sliding edge (_plan_file)
     assert np.median(sliding_slack) < 1e-3  # on the mu ray, not inside mu (1 - m)
     assert np.any(ft[~rolling] > mu * (1 - m) * fn[~rolling] + 1e-6)  # beyond the rolling cones
-    assert np.all(np.abs(plan["tau"]) <= (1 - e) * np.asarray(MODEL.effort) + 1e-9)
+    assert np.all(np.abs(plan.samples.tau) <= (1 - e) * np.asarray(MODEL.effort) + 1e-9)
     assert all(c.ok for c in check_plan(plan)), [c.line() for c in check_plan(plan) if not c.ok]
     rep, _ = rp.replay(plan)
     assert rep["within"], rep["failures"]
@@ -465,7 +500,7 @@ def test_cli_bad_inputs(tmp_path):
     junk.write_bytes(b"not a zip")
     _one_line_error(run_cli(["replay", junk]), "not a readable .npz plan file")
     good = tmp_path / "grasp.npz"
-    arr = _grasp_plan(0.2)
+    arr = _grasp_arrays(0.2)
     arr["meta"] = np.array(json.dumps({**arr["meta"], **_counts()}))
     write_plan(good, arr)
     _one_line_error(run_cli(["replay", good, "--perturb", "mass=x"]), "--perturb: mass")
@@ -490,7 +525,7 @@ def _counts() -> dict:
 def test_cli_replays_and_writes_json(tmp_path):
     """A held grasp replays within tolerance: exit 0, the summary line, the JSON figures."""
     path = tmp_path / "grasp.npz"
-    arr = _grasp_plan(0.5)
+    arr = _grasp_arrays(0.5)
     arr["meta"] = np.array(json.dumps({**arr["meta"], **_counts()}))
     write_plan(path, arr)
     out = tmp_path / "r.json"

@@ -86,7 +86,7 @@ def planned(tmp_path_factory):
     write_plan(path, plan_arrays(result, CFG, MODEL))
     plan = read_plan(path)
     report, trace = replay(plan)
-    assert trace.dropped_at is None and np.asarray(plan["mode"]).any()
+    assert trace.dropped_at is None and np.asarray(plan.edges.mode).any()
     return plan, report, trace
 
 
@@ -97,13 +97,13 @@ def dropped(tmp_path_factory):
     write_plan(path, synthetic_arrays())
     plan = read_plan(path)
     report, trace = replay(plan)
-    assert trace.dropped_at is not None and trace.time[-1] < plan["t"][-1]
+    assert trace.dropped_at is not None and trace.time[-1] < plan.samples.t[-1]
     return plan, report, trace
 
 
 def check_recording(ents, plan, report, trace):
     """What every replay recording holds, whether or not the replay reached the end."""
-    K, F = plan["contact_point"].shape[:2]
+    K, F = plan.samples.contact_point.shape[:2]
     fingers = [f"f{i + 1}" for i in range(F)]
     states, alive = replay_frames(plan, trace)
     want = {"/info", "/world", "/world/plan/trail", "/world/sim/trail"}
@@ -141,17 +141,17 @@ def check_recording(ents, plan, report, trace):
     for p in SIM:
         assert rows(ents, f"/world/plan/{p}") == K, p
     centers = [c[0] for c in column(ents["/world/plan/object"], "Ellipsoids3D:centers")]
-    np.testing.assert_allclose(centers, plan["object_pos"], atol=1e-6)
+    np.testing.assert_allclose(centers, plan.samples.object_pos, atol=1e-6)
     assert len(column(ents["/world/plan/contacts/forces"], "Arrows3D:origins")[0]) == F
     # time series: errors at the plan samples reached, simulated forces and slip every step
     ser = report["series"]
     err = np.asarray(ser["pos_err"], float)
     ok = alive & np.isfinite(err)
-    assert sorted(times(ents["/plots/position_error"], "time")) == ns(plan["t"][ok])
+    assert sorted(times(ents["/plots/position_error"], "time")) == ns(plan.samples.t[ok])
     np.testing.assert_allclose(scalars(ents, "/plots/position_error"), err[ok] * 1e3, rtol=1e-6)
     rot = np.asarray(ser["rot_err_deg"], float)
     np.testing.assert_allclose(scalars(ents, "/plots/orientation_error"), rot[ok], rtol=1e-6)
-    fn_plan = np.einsum("kfa,kfa->kf", plan["contact_force"], plan["contact_normal"])
+    fn_plan = np.einsum("kfa,kfa->kf", plan.samples.contact_force, plan.samples.contact_normal)
     N = len(trace.normal_force)
     for i, f in enumerate(fingers):
         assert rows(ents, f"/plots/normal_force/{f}/sim") == N
@@ -180,7 +180,7 @@ def test_record_replay(planned, tmp_path):
     assert not list(tmp_path.glob(".tmp-*"))
     ents = read_rrd(path)
     check_recording(ents, plan, report, trace)
-    K, E = len(plan["t"]), plan["mode"].shape[0]
+    K, E = len(plan.samples.t), plan.edges.mode.shape[0]
     # each plan sample reached, once per state: a node's two samples (edge end, next start) share
     states, alive = replay_frames(plan, trace)
     assert alive.all() and len(states) == K - (E - 1)
@@ -201,10 +201,10 @@ def test_record_truncated_replay(planned, tmp_path):
     ents = read_rrd(path)
     check_recording(ents, plan, report, half)
     states, alive = replay_frames(plan, half)
-    assert 0 < alive.sum() < len(plan["t"]) and states[-1] == m
+    assert 0 < alive.sum() < len(plan.samples.t) and states[-1] == m
     assert max(times(ents["/world/sim/object"], "time")) == ns(trace.time[m])[0]
     assert rows(ents, "/plots/position_error") == alive.sum()
-    assert rows(ents, "/world/plan/object") == len(plan["t"])
+    assert rows(ents, "/world/plan/object") == len(plan.samples.t)
     assert times(ents["/world/sim/dropped"], "time") == ns([trace.time[m]])
     # and with the series of the cut trace, as replay would report it
     record_replay(plan, half, {**report, "series": series(plan, half)}, tmp_path / "h2.rrd")

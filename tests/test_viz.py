@@ -308,7 +308,7 @@ def test_recording_tree_counts(recording):
 def test_recording_animation_frames(recording, plan_file):
     plan = read_plan(plan_file)
     ents = read_rrd(recording[0])
-    t_ns = np.round(plan["t"] * 1e9).astype(np.int64)
+    t_ns = np.round(plan.samples.t * 1e9).astype(np.int64)
     for path in (
         "/world/object",
         "/world/hand/plates",
@@ -318,10 +318,10 @@ def test_recording_animation_frames(recording, plan_file):
         b = ents[path]
         assert sum(x.num_rows for x in b) == K, path
         assert sorted(times(b, "sample")) == list(range(K))
-        assert len(set(times(b, "time"))) == len(np.unique(plan["t"])) == K - (E - 1)
+        assert len(set(times(b, "time"))) == len(np.unique(plan.samples.t)) == K - (E - 1)
         assert np.allclose(sorted(times(b, "time")), t_ns, atol=2)
     centers = np.array([c[0] for c in column(ents["/world/object"], "Ellipsoids3D:centers")])
-    assert np.allclose(centers, plan["object_pos"], atol=1e-6)
+    assert np.allclose(centers, plan.samples.object_pos, atol=1e-6)
     (plates,) = column(ents["/world/hand/plates"], "Boxes3D:half_sizes")[:1]
     assert len(plates) == 3
 
@@ -334,9 +334,9 @@ def test_recording_time_series(recording, plan_file):
         b = ents[f"/plots/tau/{name}"]
         vals = [v[0] for v in column(b, "Scalars:scalars")]
         assert sorted(times(b, "sample")) == list(range(K))
-        assert np.allclose(vals, plan["tau"][:, j])
-    fn = np.einsum("kfx,kfx->kf", plan["contact_force"], plan["contact_normal"])
-    mode_k = plan["mode"][plan["edge"]]
+        assert np.allclose(vals, plan.samples.tau[:, j])
+    fn = np.einsum("kfx,kfx->kf", plan.samples.contact_force, plan.samples.contact_normal)
+    mode_k = plan.edges.mode[plan.samples.edge]
     for i in range(3):
         vals = [v[0] for v in column(ents[f"/plots/normal_force/f{i + 1}"], "Scalars:scalars")]
         assert np.allclose(vals, fn[:, i])
