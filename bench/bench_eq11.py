@@ -86,9 +86,13 @@ def with_dT(cfg, dT):
 
 
 def main(argv=None):
-    args = H.parse(H.arguments(__doc__, quick="+-45 deg task, 4 seeds"), argv, render)
+    ap = H.arguments(__doc__, quick="+-45 deg task, 4 seeds")
+    ap.add_argument("--seeds", type=int, default=None, help="plans per kind at most")
+    args = H.parse(ap, argv, render)
     mode = "quick" if args.quick else "full"
     n, n_dT, n_4f = (4, 2, 0) if args.quick else (16, 8, 4)
+    if args.seeds is not None:
+        n, n_dT, n_4f = (min(k, args.seeds) for k in (n, n_dT, n_4f))
     cfg, label = H.paper_task(args.quick)
     model = load_model(cfg)
     info = H.machine("float64")
