@@ -17,15 +17,13 @@ import pinocchio as pin
 import pytest
 from _oracles import PinOracle
 
-from jaxmanip import goal_pose, initial_pose
+from jaxmanip import goal_pose, initial_grasp, initial_pose, params_from_config
 from jaxmanip.config import load_config, load_model
 from jaxmanip.kernels import geometry
 from jaxmanip.kernels._pytree import replace
 from jaxmanip.kernels.contact import mode_name
 from jaxmanip.planning import local_planner as R
-from jaxmanip.planning.grasp import initial_grasp
 from jaxmanip.planning.instant import _field_solve, _field_solve_batch, _FieldTask
-from jaxmanip.planning.params import params_from_config
 
 E = 4  # the one batch size of this module
 Reason = R.Reason
@@ -569,7 +567,7 @@ def test_reason_off_plate(S):
     assert np.all(out[:k] <= 1e-12), out[:k].max()
     assert np.any(out[k] > 0), out[k]
     finger, axis = np.unravel_index(np.argmax(out[k]), out[k].shape)
-    # DESIGN section 1: finger 2's contact leaves across the plate's width at about t = 0.64 s
+    # docs/design.md, "The system": finger 2's contact leaves across the plate's width at about t = 0.64 s
     assert (finger, axis) == (1, 1), (finger, axis, out[k])
     assert 0.5 <= r.t[k] <= 0.8, r.t[k]
 
@@ -928,13 +926,13 @@ def test_grouped_chunks_equal_one_pass(S):
 
 
 def test_geometric_checks_batch_equals_vmap(S):
-    """REACHABLE's batched geometric checks (``geometric_checks_batch``: the rank margins and
-    clearances in the batch-minor layout) give, lane by lane, ``geometric_checks``' answers
-    (``plates=False``, which runs the same rank margins and clearances on a batch of one)
-    vmapped: 64 random states around the main edges' samples (joint angles and object poses
-    perturbed, every mode), under tolerances drawn per call so that each check fails at some
-    lanes and passes at others. The margins themselves are tested against numpy's singular
-    values (tests/test_contact.py)."""
+    """The geometric checks are one body for any batch shape: on a batch (B,) (what REACHABLE
+    runs: the rank margins and clearances in the batch-minor layout) they give, lane by lane,
+    their answers on single steps (a batch of one, vmapped), ``plates=False``: 64 random
+    states around the main edges' samples (joint angles and object poses perturbed, every
+    mode), under tolerances drawn per call so that each check fails at some lanes and passes
+    at others. The margins themselves are tested against numpy's singular values
+    (tests/test_contact.py)."""
     model, params = S["model"], S["params"]
     modes = np.asarray(params.modes)
     rng = np.random.default_rng(7)
@@ -950,7 +948,7 @@ def test_geometric_checks_batch_equals_vmap(S):
             edges, mode, q, t
         )
         one = lambda m, q, i: R.geometric_checks(model, params, m, q, i, False)  # noqa: E731
-        return R.geometric_checks_batch(model, params, mode, q, inst), jax.vmap(one)(mode, q, inst)
+        return one(mode, q, inst), jax.vmap(one)(mode, q, inst)
 
     # tolerances at which every check fails at some of these lanes and passes at others
     loose = replace(params, gap_tol=f64(0.03), rank_tol=f64(0.05), clearance=f64(0.01))
@@ -965,6 +963,30 @@ def test_geometric_checks_batch_equals_vmap(S):
         got, want = _np(both(p, mode, q, t))
         for name, g, w in zip(got._fields, got, want, strict=True):
             np.testing.assert_array_equal(g, w, err_msg=name)
+
+    # batch shape (8, 8) against (64,), the plates included, some contacts not judged (a
+    # judged contact alone decides on_plate and touching: all unjudged pass them)
+    judged = jnp.asarray(rng.uniform(size=(B, mode.shape[1])) < 0.6)
+
+    @jax.jit
+    def shapes(params, mode, q, t, judged):
+        inst = jax.vmap(lambda e, m, q, t: R.velocity_field(model, params, e, m, q, t)[1])(
+            edges, mode, q, t
+        )
+        sq = lambda a: a.reshape(8, 8, *a.shape[1:])  # noqa: E731
+        flat = R.geometric_checks(model, params, mode, q, inst, judged=judged)
+        square = R.geometric_checks(
+            model, params, sq(mode), sq(q), jax.tree.map(sq, inst), judged=sq(judged)
+        )
+        none = R.geometric_checks(model, params, mode, q, inst, judged=jnp.zeros_like(judged))
+        return flat, square, none
+
+    flat, square, none = _np(shapes(loose, mode, q, t, judged))
+    for name, f, g in zip(flat._fields, flat, square, strict=True):
+        assert g.shape == (8, 8), name
+        np.testing.assert_array_equal(g.reshape(B), f, err_msg=name)
+    assert none.on_plate.all() and none.touching.all()
+    assert not flat.on_plate.all() and not flat.touching.all()
 
 
 @pytest.mark.parametrize("targets", [False, True])

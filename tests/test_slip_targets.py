@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 from test_reachable import MAIN, E, setup
 
+from jaxmanip import params_from_config
 from jaxmanip.kernels.contact import SLIDING
 from jaxmanip.planning import local_planner as R
-from jaxmanip.planning.params import params_from_config, slip_targets
+from jaxmanip.planning.params import slip_targets
 
 pytestmark = pytest.mark.slow
 K = 3

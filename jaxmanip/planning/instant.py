@@ -1,19 +1,17 @@
 """The local planner at one instant (paper Fig. 5): its parameters, the edge, the joint velocity
-field and the checks of one step (INVERSE_PROBLEM), for one mode; :mod:`jaxmanip.planning.local_planner`
-batches them over edges, modes and steps (REACHABLE) and re-exports every name here.
+field and the checks of one step (INVERSE_PROBLEM), for one mode or a batch;
+:mod:`jaxmanip.planning.local_planner` runs them over edges, modes and steps (REACHABLE) and
+re-exports every name here.
 
-Joint velocities (one instant, one mode; DESIGN section 2): the active rows of eq. (5),
-``J_A qd = G_A^T V_O`` with Baumgarte feedback ``+ k_b gap`` on every normal row, solved for the
-minimum-norm ``qd``; a sliding finger's remaining freedom (null space of the active rows) tracks
-the object tangentially and moves its contact toward the plate centre,
-``J_t qd ~ G_t^T V_O + k(t) uv`` (damped least squares, gain ``k(t)`` scaled with the
-trajectory's speed profile d'(t) so that it vanishes at both ends). Accelerations: fourth-order
+Joint velocities (eq. 5): the active rows ``J_A qd = G_A^T V_O`` with Baumgarte feedback on
+the normal rows, minimum-norm, plus a sliding finger's re-centring toward its slip target in
+the null space (docs/local_planner.md, "The velocity field"). Accelerations: fourth-order
 differences of the sampled velocities (:func:`sample_accelerations`).
 
 Jitted at their boundary (inlined when called from jitted code): :func:`velocity_field`
-(:func:`joint_velocity`), :func:`geometric_checks` and :func:`check_instant`;
-:func:`force_problem`, :func:`step_verdict` and :func:`sample_accelerations` are pure functions
-for jitted callers. The clearance check's distances are :mod:`jaxmanip.kernels.collision`'s.
+(:func:`joint_velocity`), :func:`geometric_checks` (any batch shape) and
+:func:`check_instant`; :func:`velocity_field_batch`, :func:`force_problem`,
+:func:`step_verdict` and :func:`sample_accelerations` are pure functions for jitted callers.
 """
 
 from __future__ import annotations
@@ -29,7 +27,7 @@ import numpy as np
 from ..kernels import batch_minor as bm
 from ..kernels import dynamics, friction
 from ..kernels._pytree import pytree_dataclass, static
-from ..kernels.collision import plate_distances
+from ..kernels.collision import plates_clear
 from ..kernels.contact import (
     SLIDING,
     ContactState,
@@ -37,12 +35,11 @@ from ..kernels.contact import (
     grasp_map,
     hand_jacobian,
     plate_coordinate_rates,
-    rank_margins,
     rank_margins_batch,
     row_mask,
 )
 from ..kernels.geometry import ObjectState, edge_trajectory, smoothstep
-from ..kernels.hand import HandModel
+from ..kernels.hand import HandModel, plate_half_size
 
 
 class Reason(enum.IntEnum):
@@ -142,8 +139,16 @@ class Instant:
     X: ObjectState
 
 
-# The step kernels' answers: NamedTuples, pytrees with named fields that older callers may
-# still unpack or index in order (check_instant's 6-tuple, geometric_checks' 5-tuple).
+def static_instant(model: HandModel, params: LocalPlannerParams, q, pos, rot) -> Instant:
+    """The :class:`Instant` of the hand at q (J,) with the object at rest at pos (3,), rot
+    (3, 3): its contacts, G_A, J_A and a still object state. Pure; for jitted callers."""
+    cs = contact_state(model, params.radii, q, pos, rot)
+    z = jnp.zeros(3, q.dtype)
+    X = ObjectState(pos=pos, rot=rot, vel=z, omega=z, acc=z, alpha=z)
+    return Instant(cs=cs, G=grasp_map(cs.point, cs.frame, pos), J=hand_jacobian(model, cs), X=X)
+
+
+# The step kernels' answers: NamedTuples (pytrees with named fields).
 class GeometricChecks(NamedTuple):
     """:func:`geometric_checks`' answer, in :class:`Reason` order, () bool each (or the
     caller's batch axes): rank_ok (eqs. 8, 9), on_plate, in_limits, touching, clear."""
@@ -194,8 +199,8 @@ def velocity_field(
 
     The active rows of eq. (5), ``J_A qd = G_A^T V_O`` with Baumgarte feedback on the normal
     rows, solved for the minimum-norm qd, plus the sliding fingers' re-centring in the null
-    space (module docstring; DESIGN section 2). The object's pose and twist at t follow eqs.
-    (13)-(16).
+    space (docs/local_planner.md, "The velocity field"). The object's pose and twist at t
+    follow eqs. (13)-(16).
 
     Args:
       model: the hand; params: :class:`LocalPlannerParams`; edge: one :class:`Edge` (no batch
@@ -277,10 +282,8 @@ def _field_solve_batch(task: _FieldTask) -> jnp.ndarray:
     ``P = I - A^T K^-1 A``: ``qd = qd0 + JN^T (JN JN^T + damping I)^-1 s2 (uv_rate - J_uv qd0)``,
     ``JN = diag(s2) J_uv P``.
 
-    In the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`; the eliminations
-    :func:`jaxmanip.kernels.batch_minor.spd_solve`, one reciprocal per pivot): under ``vmap`` XLA:CPU ran
-    each of the field's small products (9x9x9, 9x9x10, 6x9x9) as a batched dot at about
-    1 GFLOP/s and the eliminations with an innermost axis of 10 (issue 24)."""
+    In the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`; docs/local_planner.md,
+    "The velocity field")."""
     A = bm.minor(task.A)  # (n, J, B)
     mask = bm.minor(task.mask)  # (n, B)
     n, nq = A.shape[:2]
@@ -323,72 +326,59 @@ def joint_velocity(model: HandModel, params: LocalPlannerParams, edge: Edge, mod
 
 @functools.partial(jax.jit, static_argnames="plates")
 def geometric_checks(
-    model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant, plates: bool = True
+    model: HandModel,
+    params: LocalPlannerParams,
+    mode,
+    q,
+    inst: Instant,
+    plates: bool = True,
+    live=None,
+    judged=None,
 ) -> GeometricChecks:
-    """The checks of one step that need no forces, in :class:`Reason` order.
+    """The checks of a step that need no forces, in :class:`Reason` order, for any leading
+    batch shape ``...`` (``()`` for one step).
 
-    Rank: G_A of rank 6 and J_A of full row rank (eqs. 8, 9, singular values above
-    ``rank_tol``); the contact inside the plate (less ``plate_margin``); q within the URDF
-    limits; every contact touching (|gap| <= ``gap_tol``); link points clear of the object and
-    fingers clear of each other (``clearance``).
+    Rank: G_A of rank 6 and J_A of full row rank (eqs. 8, 9, bounds of the singular values
+    above ``rank_tol``); every judged contact inside its plate (less ``plate_margin``) and
+    touching (|gap| <= ``gap_tol``); q within the URDF limits; link points clear of the
+    object and points of different fingers apart, and, with ``plates``, the plates of every
+    two fingers (``clearance``; :func:`jaxmanip.kernels.collision.plates_clear`).
 
     Args:
-      model, params; mode (F,) int; q (J,); inst: :class:`Instant` at (q, t) from
-      :func:`velocity_field`; plates (static): include the exact plate-to-plate distances in
-      ``clear`` (False: the caller checks them batched, :func:`plates_clear`).
+      model, params; mode (..., F) int; q (..., J); inst: :class:`Instant` with leading axes
+      ``...`` (:func:`velocity_field`); plates (static): include the plate-to-plate check;
+      live (...,) bool or None: the steps whose plate check is read (the others pass it
+      unchecked); judged (..., F) bool or None: the contacts whose plate and touch checks
+      count (None: all; a lifted finger's contact counts at its touchdown only).
     Returns:
-      :class:`GeometricChecks` (rank_ok, on_plate, in_limits, touching, clear), () bool each.
+      :class:`GeometricChecks`, (...,) bool each.
 
-    Jitted at its own boundary (inlined when called from jitted code; :mod:`jaxmanip.planning.goal`
-    calls it at rest, :mod:`jaxmanip.planning.regrasp` along regrasp edges). REACHABLE checks its
-    steps with :func:`geometric_checks_batch`, whose rank margins and clearances this runs on
-    a batch of one.
+    The rank margins and clearances run in the batch-minor layout on the steps flattened to
+    one axis (a single step: a batch of one; docs/local_planner.md, "One body per check").
+    Jitted at its own boundary (inlined when called from jitted code).
     """
-    dt = q.dtype
-    cs, G, J, X = inst.cs, inst.G, inst.J, inst.X
-    mask = row_mask(mode)
-    sigma_G, sigma_J = rank_margins(G, J, mask)
-    rank_ok = (sigma_G > params.rank_tol) & (sigma_J > params.rank_tol)
-    half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
-    on_plate = jnp.all(jnp.abs(cs.uv) <= half)
-    in_limits = jnp.all((q >= jnp.asarray(model.lower, dt)) & (q <= jnp.asarray(model.upper, dt)))
-    touching = jnp.all(jnp.abs(cs.gap) <= params.gap_tol)
-    # clearance: link points vs the object, and points of different fingers (REACHABLE's
-    # batch-minor program on a batch of one)
-    one = lambda a: a[None]  # noqa: E731
-    clear = _clearance_batch(params, one(cs.link_R), one(cs.link_p), one(X.pos), one(X.rot))[0]
-    if plates:
-        d_plates = plate_distances(model, cs.link_R, cs.link_p)
-        clear = clear & jnp.all(d_plates >= params.clearance)
-    return GeometricChecks(rank_ok, on_plate, in_limits, touching, clear)
-
-
-def geometric_checks_batch(
-    model: HandModel, params: LocalPlannerParams, mode, q, inst: Instant
-) -> GeometricChecks:
-    """:func:`geometric_checks` of a batch of B steps, without the exact plate distances
-    (``plates=False``; :func:`jaxmanip.kernels.collision.plates_clear` batches those apart).
-
-    Args: mode (B, F) int; q (B, J); inst: :class:`Instant` with a leading batch axis B.
-    Returns: :class:`GeometricChecks`, (B,) bool each, lane by lane ``geometric_checks``'
-    answers (which runs these rank margins and clearances on a batch of one).
-
-    The rank margins (:func:`jaxmanip.kernels.contact.rank_margins_batch`) and the clearance distances
-    run in the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`), where ``vmap`` gives XLA:CPU
-    per-instance 6x6 and 9x9 products and innermost axes of length 3 (issue 24: these were
-    most of the geometric checks, about 10 us a lane at B = 2304, half that now). Traceable,
-    not jitted here (REACHABLE's chunk loop calls it)."""
+    batch = jnp.shape(q)[:-1]
+    flat = lambda a: jnp.reshape(a, (-1, *jnp.shape(a)[len(batch) :]))  # noqa: E731
+    mode, q, inst = flat(jnp.asarray(mode)), flat(q), jax.tree.map(flat, inst)
+    live = None if live is None else flat(live)
+    judged = None if judged is None else flat(judged)
     dt = q.dtype
     cs, X = inst.cs, inst.X
     sigma_G, sigma_J = rank_margins_batch(inst.G, inst.J, jax.vmap(row_mask)(mode))
     rank_ok = (sigma_G > params.rank_tol) & (sigma_J > params.rank_tol)
-    half = jnp.asarray(model.plate_size, dt)[:, :2] / 2 - params.plate_margin
-    on_plate = jnp.all(jnp.abs(cs.uv) <= half, axis=(-2, -1))
+    inside = jnp.abs(cs.uv) <= plate_half_size(model, params.plate_margin, dt)
+    near = jnp.abs(cs.gap) <= params.gap_tol
+    if judged is not None:
+        inside, near = inside | ~judged[..., None], near | ~judged
+    on_plate = jnp.all(inside, axis=(-2, -1))
     lower, upper = jnp.asarray(model.lower, dt), jnp.asarray(model.upper, dt)
     in_limits = jnp.all((q >= lower) & (q <= upper), axis=-1)
-    touching = jnp.all(jnp.abs(cs.gap) <= params.gap_tol, axis=-1)
+    touching = jnp.all(near, axis=-1)
     clear = _clearance_batch(params, cs.link_R, cs.link_p, X.pos, X.rot)
-    return GeometricChecks(rank_ok, on_plate, in_limits, touching, clear)
+    if plates:
+        clear = clear & plates_clear(model, params.clearance, cs.link_R, cs.link_p, live)
+    checks = GeometricChecks(rank_ok, on_plate, in_limits, touching, clear)
+    return GeometricChecks(*(c.reshape(batch) for c in checks))
 
 
 def _clearance_batch(params: LocalPlannerParams, link_R, link_p, pos, rot):
@@ -517,11 +507,9 @@ def sample_accelerations(qd_window, h, idx, T: int):
     nearest to s inside the edge (central ``(qd[s-2] - 8 qd[s-1] + 8 qd[s+1] - qd[s+2]) / 12h``,
     shifted windows at the first and last two samples), fourth order everywhere.
 
-    Fourth order, not second: an independent check differentiates the plan's samples, and at a
-    short edge's ends second-order differences put eq. (11)'s torques 3e-3 off (issue 20).
-    Each sample's qdd reads only the five samples of its stencil, and rows of the window outside
-    the edge (samples < 0 or >= T) are zeroed first: a non-finite value anywhere else cannot
-    reach it.
+    Rows of the window outside the edge (samples < 0 or >= T) are zeroed first, and each
+    sample reads only its stencil's five: a non-finite value elsewhere cannot reach it
+    (docs/local_planner.md, "Integration and accelerations").
 
     qd_window (C + 8, J); h: the step (); idx (C,) int; -> (C, J). qdd enters eq. (11).
     Traceable, not jitted here.

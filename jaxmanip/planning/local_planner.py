@@ -1,40 +1,25 @@
 """REACHABLE and OPTIMAL_CM: the batched local planner (paper Fig. 5, section III.B).
 
-For an edge X_A -> X_B (object poses) and the hand state q_A at X_A, GENERATE_TRAJ gives the
-object trajectory of eqs. (13)-(16); then for every admissible contact mode at once (vmap) the
-joint trajectory is integrated from q_A (eq. 5 per step, lax.scan: rolling is non-holonomic)
-and every step is checked (vmap over steps): rank conditions (8)-(9), the contact inside the
-plate, joint limits, contact kept, no link in the object and no two fingers too close, the
-force distribution (eqs. 6, 7, 10, 11), torque limits. A mode reaches X_B only if every step
-passes; OPTIMAL_CM picks the feasible mode of least cost J (eq. 20).
+For an edge X_A -> X_B (object poses) and the hand state q_A at X_A, the object follows eqs.
+(13)-(16); for every admissible contact mode at once the joint trajectory is integrated from
+q_A (eq. 5, explicit midpoint) and every step is checked: rank conditions (8)-(9), the contact
+inside the plate, joint limits, contact kept, clearance, the force distribution (eqs. 6, 7,
+10, 11), torque limits. A mode reaches X_B only if every step passes; OPTIMAL_CM picks the
+feasible mode of least cost J (eq. 20).
 
-The axes, in one place (:func:`reachable`): every (edge, mode) pair of E edges and N modes is
-one instance of a flat batch B = E N; the T steps of all instances advance together, chunk by
-chunk (C steps: integrate, then check), and the loop ends after the first chunk in which every
-instance has met a failing step. From 17 instances on, a chunk runs only the instances still
-alive, gathered into groups of B / 2 or B / 4 (:func:`grouped_chunk`): on the paper's edges
-(+-180 deg) two instances in three have failed by the second chunk. The velocity field's kinematics at each sample (contacts,
-grasp map, hand Jacobian) serve the checks too, and the force solves run only where the
-geometric checks passed and stop once their verdict is decided, each lane for itself
-(friction_batch.solve_forces_batch: the ADMM loop batch-minor, the undecided lanes gathered
-after a few blocks and carried on apart, so one hard solve no longer paces the whole batch).
+The axes, in one place (:func:`reachable`): every (edge, mode) pair (times the slip targets)
+is one instance of a flat batch B; the T steps of all instances advance together chunk by
+chunk (C steps: integrate, then check) until every instance has met a failing step; from 17
+instances on a chunk runs only the live ones (:func:`grouped_chunk`). docs/local_planner.md,
+"Chunks". One instant of one mode is :mod:`jaxmanip.planning.instant`'s, whose names this
+module re-exports; the loop's pytrees are :mod:`jaxmanip.planning.chunk_state`'s.
 
-One instant of one mode (the joint velocity field of eq. 5, the step's checks and force
-problem) is :mod:`jaxmanip.planning.instant`'s, whose names this module re-exports. Integration:
-explicit midpoint (second order); accelerations by fourth-order differences of the sampled
-velocities (the five samples nearest inside the edge; see :func:`sample_accelerations`).
-
-The parameters (:class:`LocalPlannerParams`) come from a config on the host,
-:func:`jaxmanip.planning.params.params_from_config`. Jitted at their boundary (inlined when called from
-jitted code): :func:`reachable`, and the kernels for one instant and one mode it is made of,
-:func:`velocity_field` (:func:`joint_velocity`), :func:`geometric_checks` and
-:func:`check_instant` (:mod:`jaxmanip.planning.instant`). :func:`integrate_and_check`, :func:`sample_accelerations` and the stages
-of one chunk (:func:`chunk_step` = :func:`chunk_verdicts` (:func:`integrate_chunk`,
-:func:`chunk_window`, :func:`batch_geometric_checks`, :func:`batch_force_problems` and the
-solves, :func:`batch_step_verdicts`) and :func:`advance`, or :func:`grouped_chunk` over the live
-instances; bench/bench_stages.py times them one by one) are
-pure functions of pytrees for jitted callers; :func:`reason_name` and :func:`make_edges` are
-host-side. The clearance check's distances are :mod:`jaxmanip.kernels.collision`'s.
+Jitted at the boundary: :func:`reachable`. Pure functions of pytrees for jitted callers:
+:func:`integrate_and_check` and the stages of one chunk (:func:`chunk_step` =
+:func:`chunk_verdicts` (:func:`integrate_chunk`, :func:`chunk_window`,
+:func:`batch_geometric_checks`, :func:`batch_force_problems` and the solves,
+:func:`batch_step_verdicts`) then :func:`advance`; or :func:`grouped_chunk`). Host-side:
+:func:`reason_name`, :func:`make_edges`, :func:`slip_choices`.
 """
 
 from __future__ import annotations
@@ -48,12 +33,21 @@ import numpy as np
 from ..kernels import friction_batch
 from ..kernels._pytree import pytree_dataclass
 from ..kernels._pytree import replace as _replace
-from ..kernels.collision import plates_clear
 from ..kernels.contact import SLIDING
 from ..kernels.geometry import edge_rotation, edge_times, edge_trajectory
 from ..kernels.hand import HandModel
+from .chunk_state import (
+    ChunkLoopState,
+    ChunkTrace,
+    ChunkWindow,
+    InstanceResult,
+    Instances,
+    IntegratedChunk,
+    SampleBuffers,
+    StepBatch,
+)
 
-# the one-instant kernels and types live in jaxmanip.planning.instant; they are this module's API too
+# the one-instant kernels and types live in jaxmanip.planning.instant; this module's API too
 from .instant import REASON_NAMES as REASON_NAMES
 from .instant import Edge as Edge
 from .instant import ForceProblem as ForceProblem
@@ -65,7 +59,6 @@ from .instant import StepVerdict as StepVerdict
 from .instant import check_instant as check_instant
 from .instant import force_problem as force_problem
 from .instant import geometric_checks as geometric_checks
-from .instant import geometric_checks_batch as geometric_checks_batch
 from .instant import joint_velocity as joint_velocity
 from .instant import sample_accelerations as sample_accelerations
 from .instant import step_verdict as step_verdict
@@ -105,7 +98,7 @@ class ReachResult:
 
 
 # ReachResult's fields holding the chosen mode's trajectories (T samples per edge): what a path
-# keeps of each edge (jaxmanip.planning.path.REACH_FIELDS reads these, tests/test_path.py holds them equal)
+# keeps of each edge (jaxmanip.planning.path reads these, tests/test_path.py holds them equal)
 EDGE_KEYS = (
     "t",
     "q",
@@ -176,137 +169,6 @@ def _best_choice(params, per: InstanceResult, E: int) -> InstanceResult:
     pick = jax.vmap(lambda a, s: a[s])  # per edge: (P, ...) at (N,)
     out = jax.tree.map(lambda a: pick(a, sel), per)
     return jax.tree.map(lambda a: a.reshape(-1, *a.shape[2:]), out)
-
-
-@pytree_dataclass
-class SampleBuffers:
-    """Per-sample trajectories of B instances, Tp padded samples (sample s at index s + LAG).
-
-    q, qd, tau (B, Tp, J): joint angles, velocities, torques; L (B, Tp): the cost integrand of
-    eq. (20); force (B, Tp, F, 3): finger-on-object forces in {U}; contact_point,
-    contact_normal (B, Tp, F, 3) in {U} (normal into the object).
-    """
-
-    q: jnp.ndarray
-    qd: jnp.ndarray
-    tau: jnp.ndarray
-    L: jnp.ndarray
-    force: jnp.ndarray
-    contact_point: jnp.ndarray
-    contact_normal: jnp.ndarray
-
-
-@pytree_dataclass
-class ChunkLoopState:
-    """The state of :func:`integrate_and_check`'s loop over chunks, B instances.
-
-    k () int32: chunks done; alive (B,) bool: no failing sample yet; first_fail (B,) int32
-    (T when none) and reason (B,) int32 (:class:`Reason`) of the first failing sample;
-    q (B, J): q at sample i0 = k C; q_prev (B, LAG, J): q at samples i0 - LAG .. i0 - 1;
-    qd_prev (B, LAG + 4, J): qd at samples i0 - LAG - 4 .. i0 - 1; inst_prev: :class:`Instant`
-    with leading axes (B, LAG), the velocity field's kinematics at samples i0 - LAG .. i0 - 1;
-    buf: :class:`SampleBuffers` (B, Tp, ...), sample s at index s + LAG.
-    """
-
-    k: jnp.ndarray
-    alive: jnp.ndarray
-    first_fail: jnp.ndarray
-    reason: jnp.ndarray
-    q: jnp.ndarray
-    q_prev: jnp.ndarray
-    qd_prev: jnp.ndarray
-    inst_prev: Instant
-    buf: SampleBuffers | None  # None in the states of grouped_chunk's groups
-
-
-@pytree_dataclass
-class InstanceResult:
-    """:func:`integrate_and_check`'s answer for B (edge, mode) instances, T samples.
-
-    feasible (B,) bool; first_fail (B,) int32 (T when none); reason (B,) int32 (:class:`Reason`
-    at first_fail); cost (B,) (J of eq. 20, inf when infeasible); t (B, T); samples:
-    :class:`SampleBuffers` of the T samples, (B, T, ...) (sample s at index s).
-    """
-
-    feasible: jnp.ndarray
-    first_fail: jnp.ndarray
-    reason: jnp.ndarray
-    cost: jnp.ndarray
-    t: jnp.ndarray
-    samples: SampleBuffers
-
-
-# The chunk's stages, B instances; L = B C lanes (lane b C + c: instance b, the window's c-th
-# sample) when a chunk's steps are checked as one flat batch (one vmap level: the solvers'
-# while loops then batch once).
-
-
-@pytree_dataclass
-class Instances:
-    """The B instances and what stays fixed along their edges: edge :class:`Edge` (B,); mode
-    (B, F) int; denom () T - 1 in the edges' dtype (sample i at ``t = dT (i / denom)``); h (B,)
-    the step dT / (T - 1); xi (B, 3) the edges' rotation vectors; target (B, F, 2) the slip
-    targets of the sliding fingers' re-centring, or None (the plate centres: one target)."""
-
-    edge: Edge
-    mode: jnp.ndarray
-    denom: jnp.ndarray
-    h: jnp.ndarray
-    xi: jnp.ndarray
-    target: jnp.ndarray | None = None
-
-
-@pytree_dataclass
-class IntegratedChunk:
-    """Samples i0 .. i0 + C - 1 (i0 () int32) integrated: q, qd (B, C, J) and inst
-    :class:`Instant` (B, C, ...) there (None in a :class:`ChunkTrace`); q_end (B, J) at i0 + C."""
-
-    i0: jnp.ndarray
-    q: jnp.ndarray
-    qd: jnp.ndarray
-    inst: Instant
-    q_end: jnp.ndarray
-
-
-@pytree_dataclass
-class StepBatch:
-    """L steps to check: mode (L, F) int; q, qd, qdd (L, J); inst :class:`Instant` (L, ...)."""
-
-    mode: jnp.ndarray
-    q: jnp.ndarray
-    qd: jnp.ndarray
-    qdd: jnp.ndarray
-    inst: Instant
-
-
-@pytree_dataclass
-class ChunkWindow:
-    """The samples a chunk checks, ``idx = i0 - LAG .. i0 + C - LAG - 1`` (C,) int32: valid
-    (C,) bool (``0 <= idx < T``); q, qd (B, C, J); steps :class:`StepBatch` of their L steps."""
-
-    idx: jnp.ndarray
-    valid: jnp.ndarray
-    q: jnp.ndarray
-    qd: jnp.ndarray
-    steps: StepBatch
-
-
-@pytree_dataclass
-class ChunkTrace:
-    """What :func:`chunk_step` computed on its way (bench/bench_stages.py times the stages on
-    it): alive (B,) at the chunk's start; chunk :class:`IntegratedChunk` (its q_end the next
-    chunk's start); window :class:`ChunkWindow`; read (L,) bool the lanes whose answers are
-    read; geo :class:`GeometricChecks` (L,); needed (L,) bool the force solves asked for;
-    problem :class:`ForceProblem` (L, ...); active (L,) bool the solves run."""
-
-    alive: jnp.ndarray
-    chunk: IntegratedChunk
-    window: ChunkWindow
-    read: jnp.ndarray
-    geo: GeometricChecks
-    needed: jnp.ndarray
-    problem: ForceProblem
-    active: jnp.ndarray
 
 
 def instances(params: LocalPlannerParams, edge: Edge, mode, target=None) -> Instances:
@@ -381,12 +243,9 @@ def chunk_window(params: LocalPlannerParams, s: ChunkLoopState, c: IntegratedChu
 
 
 def batch_geometric_checks(model, params: LocalPlannerParams, x: StepBatch, read):
-    """:func:`geometric_checks` of L steps -> :class:`GeometricChecks` (L,), the exact plate
-    distances batched apart (:func:`plates_clear`), only for the lanes read (L,) bool."""
-    geo = geometric_checks_batch(model, params, x.mode, x.q, x.inst)
-    cs = x.inst.cs
-    clear = geo.clear & plates_clear(model, params.clearance, cs.link_R, cs.link_p, read)
-    return geo._replace(clear=clear)
+    """:func:`geometric_checks` of L steps -> :class:`GeometricChecks` (L,), the plates'
+    clearance checked only for the lanes read (L,) bool."""
+    return geometric_checks(model, params, x.mode, x.q, x.inst, live=read)
 
 
 def solves_needed(alive, w: ChunkWindow, geo: GeometricChecks):
@@ -404,7 +263,8 @@ def batch_force_problems(model, params, x: StepBatch, needed, geo):
 
 
 def batch_step_verdicts(model, params, x: StepBatch, geo, sol) -> StepVerdict:
-    """:func:`step_verdict` of L steps, sol a :class:`jaxmanip.kernels.friction.ForceSolution` (L,)."""
+    """:func:`step_verdict` of L steps, sol a :class:`jaxmanip.kernels.friction.ForceSolution`
+    (L,)."""
     f = functools.partial(step_verdict, model, params)
     return jax.vmap(f)(x.q, x.qd, x.qdd, x.inst, geo, sol)
 
@@ -485,10 +345,9 @@ def chunk_step(model: HandModel, params: LocalPlannerParams, b: Instances, s: Ch
 
 
 def group_size(B: int) -> int:
-    """How many instances one pass of a chunk runs (static): B up to 16 instances (the
-    program's kernel count, not its width, is then the cost), B / 2 up to 63, else B / 4 but
-    at most 256 (a pass's force solves then have at most 256 C lanes, whose iterates stay in
-    the caches). A chunk runs as many passes as its live instances need."""
+    """How many instances one pass of a chunk runs (static): B up to 16 instances, B / 2 up to
+    63, else B / 4 but at most 256 (docs/local_planner.md, "Chunks"). A chunk runs as many
+    passes as its live instances need."""
     if B <= 16:
         return B
     return min(B // 4, 256) if B >= 64 else B // 2
@@ -607,7 +466,8 @@ def reachable(
 
     Args:
       model: the hand; params: :class:`LocalPlannerParams`
-      (:func:`jaxmanip.planning.params.params_from_config`); edges: :class:`Edge` with leading axis E,
+      (:func:`jaxmanip.planning.params.params_from_config`); edges: :class:`Edge` with leading
+      axis E,
       floats of params' dtype; allowed (E, N) bool or None: the modes each edge may take
       (None: every one); a mode not allowed is checked as the rest but reported infeasible at
       cost inf with reason NOT_ALLOWED (its first_fail is what its checks found), so

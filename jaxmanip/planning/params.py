@@ -1,6 +1,7 @@
 """Host-side config adapters of the local planner: a validated config and its hand model ->
-the pytrees the jitted kernels take (:class:`jaxmanip.planning.local_planner.LocalPlannerParams`,
-:class:`jaxmanip.kernels.friction.SolverSettings`), and the link sample points of the clearance checks.
+the pytrees the jitted kernels take (:class:`jaxmanip.planning.instant.LocalPlannerParams`,
+:class:`jaxmanip.kernels.friction.SolverSettings`), and the link sample points of the
+clearance checks.
 
 Nothing here is traced: these functions run once per config on the host (numpy, Python
 loops over the hand's links) and hand their answer to jitted code. Floats become arrays of
@@ -15,7 +16,7 @@ import numpy as np
 
 from ..kernels import ellipsoid, friction
 from ..kernels.contact import admissible_modes
-from ..kernels.hand import HandModel
+from ..kernels.hand import HandModel, plate_half_size
 from .local_planner import LAG, LocalPlannerParams
 
 DEFAULT_CHUNKS = 6  # chunks per edge: the early exit's granularity (bench/RESULTS.md)
@@ -25,11 +26,9 @@ def body_points(model: HandModel, per_segment: int = 5):
     """Sample points on each finger for the clearance checks (Reason.COLLISION). Host-side.
 
     Non-leaf links: ``per_segment`` points on the segment from the link origin to each child
-    joint (checked against the object, and between fingers unless the link hangs off the palm:
-    the first links of the paper's hand share their base point by design). Plates: the face's
-    corners, edge midpoints and centre (between fingers only: a plate touching a convex object
-    at a face point lies on the far side of the tangent plane). The paper states no collision
-    model; this is DESIGN section 1's (link-object and finger-finger clearance).
+    joint (checked against the object, and between fingers unless the link hangs off the
+    palm); plates: the face's corners, edge midpoints and centre (between fingers only).
+    docs/local_planner.md, "Clearance sample points".
 
     Args:
       model: the static hand model; per_segment: points per link segment.
@@ -79,7 +78,7 @@ def params_from_config(
       are integrated and checked in this many chunks of ``C = max(5, ceil((T + 2) / chunks))``
       samples (the last one padded; the checks run 2 samples behind the integration).
     Returns:
-      :class:`jaxmanip.planning.local_planner.LocalPlannerParams`: object radii (3,), mass (), inertia
+      :class:`jaxmanip.planning.instant.LocalPlannerParams`: object radii (3,), mass (), inertia
       (3, 3) of the solid ellipsoid; gravity (3,); torque weights W (J,) of the cost (eq. 20);
       check tolerances (); the friction solver's settings (eqs. 6, 7); body points (P, 3).
       Static: steps T, chunk C, the admissible modes (N, F) of eq. (19), the clearance pairs.
@@ -130,7 +129,7 @@ def slip_targets(cfg, model: HandModel) -> np.ndarray:
     2 pi (k - 1) / (K - 1) on the ellipse r (plate half size less ``contact.plate_margin``)
     around it, in each finger's plate coordinates (u, v). Host-side (numpy float64)."""
     K, r = cfg.planner.slip_targets, cfg.planner.slip_target_radius
-    half = np.asarray(model.plate_size, np.float64)[:, :2] / 2 - cfg.contact.plate_margin
+    half = plate_half_size(model, cfg.contact.plate_margin)
     out = np.zeros((K, model.n_fingers, 2))
     for k in range(1, K):
         a = 2 * np.pi * (k - 1) / (K - 1)
