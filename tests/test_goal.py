@@ -10,13 +10,11 @@ import numpy as np
 import pytest
 from _oracles import PinOracle
 
-from jaxmanip import goal_pose
+from jaxmanip import Reason, goal_pose, initial_grasp
 from jaxmanip.cli import main
 from jaxmanip.config import load_config, load_model
 from jaxmanip.kernels.contact import contact_state
 from jaxmanip.planning.goal import goal_grasp, summary
-from jaxmanip.planning.grasp import initial_grasp
-from jaxmanip.planning.local_planner import Reason
 
 CFG = load_config()
 MODEL = load_model(CFG)

@@ -10,11 +10,10 @@ import numpy as np
 import pytest
 from _oracles import PinOracle
 
-from jaxmanip import initial_pose
+from jaxmanip import initial_grasp, initial_pose, resolve_task
 from jaxmanip.cli import main
 from jaxmanip.config import DEFAULT_CONFIG, load_config, load_model
 from jaxmanip.errors import ConfigError, JaxmanipError
-from jaxmanip.planning.grasp import initial_grasp, resolve_task
 
 ROUNDING = 1e-12  # [N] float64 rounding of sums of a few forces of a few N (~1e-15), 1000x
 
@@ -31,7 +30,7 @@ def test_plates_touch_inside(setup):
     assert g.feasible
     np.testing.assert_allclose(g.contacts.gap, 0.0, atol=1e-8)
     assert np.all(np.abs(g.contacts.uv) <= g.plate_half)
-    # near the plate centre, at the configured place (DESIGN section 1 figures)
+    # near the plate centre, at the configured place (docs/design.md, "The system")
     assert np.all(np.abs(g.contacts.uv) < 1e-3)
     r = np.hypot(g.contacts.point[:, 0], g.contacts.point[:, 1])
     np.testing.assert_allclose(r, 0.2 * np.cos(np.deg2rad(50)), atol=1e-3)
@@ -110,8 +109,8 @@ def _assert_holds(cfg, model, g):
 
 
 def test_resolve_finds_the_papers_position(setup):
-    """The paper's object position (DESIGN section 1, itself found by such a study) comes back
-    from the joint (q, x_O) solve when init_position is left out."""
+    """The paper's object position (docs/design.md, "The system"; itself found by such a study)
+    comes back from the joint (q, x_O) solve when init_position is left out."""
     cfg, model, g0 = setup
     bare = _shape(cfg)
     resolved = resolve_task(bare, model)

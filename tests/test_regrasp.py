@@ -30,6 +30,7 @@ from _oracles import PinOracle
 from hypothesis import given
 from hypothesis import strategies as st
 
+from jaxmanip import task_from_config
 from jaxmanip.config import (
     PAPER_SEARCH,
     SEARCH_KEYS,
@@ -44,7 +45,7 @@ from jaxmanip.kernels.contact import LIFTED, contact_state, mode_from_name, mode
 from jaxmanip.kernels.geometry import so3_exp
 from jaxmanip.kernels.hand import forward_kinematics, plate_boxes
 from jaxmanip.planning import regrasp
-from jaxmanip.planning.task import task_from_config
+from jaxmanip.planning.instant import static_instant
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = Path(__file__).parent / "data" / "gait_nodes.npz"
@@ -210,7 +211,7 @@ def _clarabel_holding(G, w, Jc, tau0, W, lifted, mu, f_min, f_max, eps):
 
 
 def _holding_problem(model, params, q, x, R):
-    inst = regrasp._static_instant(model, params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
+    inst = static_instant(model, params, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
     z = jnp.zeros(3)
     w = dynamics.object_wrench(params.mass, params.inertia, jnp.asarray(R), z, z, z, params.gravity)
     zq = jnp.zeros(model.n_joints)

@@ -1,21 +1,12 @@
 """Whether the goal pose admits a static grasp: the first question when a goal is not planned.
 
-At X_goal, from each of a family of start postures, the plates are put on the object by the
-grasp's inverse kinematics (:func:`jaxmanip.planning.grasp.solve_ik`) and the hand is checked as
-REACHABLE checks a step, at rest (:func:`jaxmanip.planning.local_planner.check_instant` with qd = qdd =
-0 and the object still): every plate touching inside its face, joints within their limits,
-clearance between fingers and from the object, holding forces in the cones (every contact
-sticking, the all-rolling mode; eqs. 6, 10) and torques within the efforts (eq. 11). The rank
-conditions (eqs. 8, 9) concern motion, not holding, and are left out.
-
-Layouts: with three joints a finger cannot put its plate's centre at a chosen object point
-with a chosen normal (five conditions), but it can touch (one condition) at its plate centre
-(two more) near a start posture. The starts are the initial grasp's posture with every joint 1
-turned by an offset (the contact pattern turned about the palm's z axis) and every joint 2 and
-joint 3 by others (the contacts raised or lowered, the plates tilted): a grid of 45, and, from a failed run, the hand states the tree
-reached nearest to the goal. Damped Gauss-Newton on ``1e3 gap`` and ``uv`` (the contact's plate
-coordinates) from each start, regularised toward the start and projected onto the joint limits.
-A "no" is therefore: none of these postures holds the object, not a proof that none can.
+At X_goal, from each of a family of start postures (:func:`starts`: a grid of 45 around the
+initial grasp's posture, and any extra ones), the plates are put on the object at their face
+centres by the touch IK (:func:`touch_ik`) and the hand is checked as REACHABLE checks a step,
+at rest (:func:`jaxmanip.planning.local_planner.check_instant` with qd = qdd = 0, the object
+still, every contact sticking, the rank conditions left out): eqs. 6, 10, 11. A "no" says
+that none of these postures holds the object, not that none can (docs/local_planner.md,
+"The goal's static check").
 """
 
 from __future__ import annotations
@@ -23,16 +14,20 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..kernels.contact import contact_state, grasp_map, hand_jacobian
-from ..kernels.geometry import ObjectState
-from ..kernels.linalg import spd_solve
-from .local_planner import REASON_NAMES, Instant, Reason, check_instant, geometric_checks
+from .ik import damped_gauss_newton, touch_residual
+from .instant import (
+    REASON_NAMES,
+    Reason,
+    check_instant,
+    geometric_checks,
+    static_instant,
+)
 
 JOINT1_OFFSETS_DEG = (-40.0, -20.0, 0.0, 20.0, 40.0)  # every finger's first joint
 JOINT2_OFFSETS_DEG = (-15.0, 0.0, 15.0)  # every finger's second joint
@@ -43,7 +38,8 @@ JOINT3_OFFSETS_DEG = (-15.0, 0.0, 15.0)  # every finger's third joint
 class GoalGrasp:
     """The static check at X_goal, per start posture L (host arrays).
 
-    names (L,) start posture names; reason (L,) :class:`~jaxmanip.planning.local_planner.Reason` codes (OK: held);
+    names (L,) start posture names; reason (L,) :class:`~jaxmanip.planning.instant.Reason`
+    codes (OK: held);
     q (L, J) joint angles; force (L, F, 3) finger-on-object forces in {U}; tau (L, J);
     margin (L, F) cone margins mu f_n - |f_t| [N]; cost (L,) tau^T W tau; point (L, F, 3)
     contact points in {U}; best: the held start posture of least torque cost
@@ -71,7 +67,8 @@ def starts(cfg, model, grasp, extra=()):
 
     Args:
       cfg, model: the config and its hand (J joints); grasp: the initial grasp
-      (:func:`jaxmanip.planning.grasp.initial_grasp`, its q (J,) the posture offset); extra: (name, q
+      (:func:`jaxmanip.planning.grasp.initial_grasp`, its q (J,) the posture offset); extra:
+      (name, q
       (J,)) pairs to add.
     Returns:
       (names: tuple of L str, q (L, J) float64 [rad], within the joint limits), L = 45 +
@@ -94,61 +91,47 @@ def starts(cfg, model, grasp, extra=()):
     return tuple(names), np.stack(qs)
 
 
+TOUCH_ITERATIONS = 60  # the touch IK's damped Gauss-Newton steps
+
+
 @jax.jit
 def touch_ik(model, radii, q0, x, R):
-    """Joint angles near ``q0`` with every plate touching the ellipsoid at its face centre.
-
-    The contact kinematics of DESIGN section 2 (the paper assumes the grasp given): damped
-    Gauss-Newton on ``(1e3 gap, uv, 1e-2 (q - q0))``, 60 steps, each projected onto the joint
-    limits.
-
-    Args:
-      model: the hand; radii (3,): the ellipsoid's semi-axes; q0 (J,) float: the start
-      posture; x (3,), R (3, 3): the object's pose in {U}.
-    Returns:
-      q (J,) of q0's dtype.
-
-    Jitted at its own boundary (``jax.jit``).
-    """
-
+    """Joint angles q (J,) near ``q0`` (J,) with every plate touching the ellipsoid (semi-axes
+    ``radii`` (3,), posed at x (3,), R (3, 3) in {U}) at its face centre:
+    :func:`jaxmanip.planning.ik.damped_gauss_newton` on :func:`touch_residual`, 60 steps,
+    each projected onto the joint limits (docs/local_planner.md, "The goal's static check").
+    q of q0's dtype. Jitted at its own boundary."""
     lower, upper = jnp.asarray(model.lower, q0.dtype), jnp.asarray(model.upper, q0.dtype)
+    residual = touch_residual(model, radii, q0, x, R)
+    return damped_gauss_newton(residual, q0, TOUCH_ITERATIONS, lower=lower, upper=upper)
 
-    def residual(q):
-        cs = contact_state(model, radii, q, x, R)
-        return jnp.concatenate([1e3 * cs.gap, cs.uv.reshape(-1), 1e-2 * (q - q0)])
 
-    def step(_, q):
-        r = residual(q)
-        Jr = jax.jacfwd(residual)(q)
-        H = Jr.T @ Jr
-        lam = 1e-9 + 1e-3 * jnp.trace(H) / H.shape[0] * jnp.minimum(1.0, r @ r)
-        dq = spd_solve(H + lam * jnp.eye(H.shape[0], dtype=H.dtype), Jr.T @ r)
-        return jnp.clip(q - dq, lower, upper)  # projected: the posture stays within the limits
+class StaticCheck(NamedTuple):
+    """:func:`_check_static`'s answer: reason () int32 (:class:`Reason`), cost () tau^T W tau,
+    tau (J,), force (F, 3) in {U}, margin (F,) mu f_n - |f_t| [N], point (F, 3) in {U}."""
 
-    return jax.lax.fori_loop(0, 60, step, q0)
+    reason: jnp.ndarray
+    cost: jnp.ndarray
+    tau: jnp.ndarray
+    force: jnp.ndarray
+    margin: jnp.ndarray
+    point: jnp.ndarray
 
 
 @jax.jit
-def _check_static(model, params, q, x, R):
-    """Reason (), cost (), tau (J,), force (F, 3) in {U}, margin (F,), contact points (F, 3)
-    of the hand at q holding the object still at (x, R), every contact sticking."""
-    dt = q.dtype
-    cs = contact_state(model, params.radii, q, x, R)
-    G = grasp_map(cs.point, cs.frame, x)
-    J = hand_jacobian(model, cs)
-    z = jnp.zeros(3, dt)
-    X = ObjectState(pos=x, rot=R, vel=z, omega=z, acc=z, alpha=z)
-    inst = Instant(cs=cs, G=G, J=J, X=X)
+def _check_static(model, params, q, x, R) -> StaticCheck:
+    """The checks of the hand at q (J,) holding the object still at (x, R), every contact
+    sticking (:func:`check_instant` at rest, the rank conditions left out)."""
+    inst = static_instant(model, params, q, x, R)
     mode = jnp.zeros(len(params.modes[0]), jnp.int32)  # all rolling: every contact sticking
     geo = geometric_checks(model, params, mode, q, inst)
     geo = geo._replace(rank_ok=jnp.bool_(True))  # holding needs no rank condition
     zq = jnp.zeros_like(q)
-    reason, L, tau, point, normal, f = check_instant(
-        model, params, mode, q, zq, zq, inst, True, geo
-    )
+    v = check_instant(model, params, mode, q, zq, zq, inst, True, geo)
+    f, normal = v.force, v.contact_normal
     f_n = jnp.sum(f * normal, axis=-1)
     f_t = jnp.linalg.norm(f - f_n[:, None] * normal, axis=-1)
-    return reason, L, tau, f, params.solver.mu * f_n - f_t, point
+    return StaticCheck(v.reason, v.L, v.tau, f, params.solver.mu * f_n - f_t, v.contact_point)
 
 
 def goal_grasp(cfg, model, params=None, extra=(), task=None) -> GoalGrasp:
@@ -171,16 +154,15 @@ def goal_grasp(cfg, model, params=None, extra=(), task=None) -> GoalGrasp:
     cfg, params, grasp, xg, Rg = task.cfg, task.params, task.grasp, task.xg, task.Rg
     names, q_starts = starts(cfg, model, grasp, extra)
     radii = jnp.asarray(cfg.object.radii, jnp.float64)
-    rows = []
+    qs, checks = [], []
     for q0 in q_starts:
         q = touch_ik(model, radii, jnp.asarray(q0), xg, Rg)
-        rows.append((q, *_check_static(model, params, q, xg, Rg)))
-    q, reason, cost, tau, force, margin, point = (
-        np.stack([np.asarray(r[i]) for r in rows]) for i in range(7)
-    )
-    ok = reason == Reason.OK
-    best = int(np.argmin(np.where(ok, cost, np.inf))) if ok.any() else -1
-    return GoalGrasp(names, reason, q, force, tau, margin, cost, point, best)
+        qs.append(np.asarray(q))
+        checks.append(jax.tree.map(np.asarray, _check_static(model, params, q, xg, Rg)))
+    c: Any = jax.tree.map(lambda *a: np.stack(a), *checks)  # a StaticCheck of (L, ...) arrays
+    ok = c.reason == Reason.OK
+    best = int(np.argmin(np.where(ok, c.cost, np.inf))) if ok.any() else -1
+    return GoalGrasp(names, c.reason, np.stack(qs), c.force, c.tau, c.margin, c.cost, c.point, best)
 
 
 def summary(g: GoalGrasp, model) -> dict:

@@ -1,17 +1,18 @@
 """The initial grasp: inverse kinematics of the plates onto the ellipsoid, and its statics.
 
-Each finger's plate is placed so that its face centre touches the configured surface point
-(``grasp.azimuth_deg``, ``grasp.elevation_deg``) with its face normal along the inward surface
-normal there (Gauss-Newton / Levenberg-Marquardt on all joints at once). The object is then held
-against gravity by forces the friction-cone solver finds (minimum torque, eq. 20's integrand).
-
-Where ``task.init_position`` is left out, :func:`resolve_task` finds it first: the same
-placement solved jointly over the joints and the object's centre.
+Each finger's plate touches the configured surface point (``grasp.azimuth_deg``,
+``grasp.elevation_deg``) at its face centre with its face normal along the inward surface
+normal there (:func:`solve_ik`, damped Gauss-Newton on all joints at once); the object is held
+against gravity by the least-torque forces in the cones (eq. 20's integrand). Where
+``task.init_position`` is left out, :func:`resolve_task` finds it first: the same placement
+solved jointly over the joints and the object's centre (docs/local_planner.md, "The initial
+grasp").
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -21,12 +22,14 @@ from ..config import Config
 from ..errors import ConfigError, JaxmanipError
 from ..kernels import dynamics, ellipsoid, friction, geometry
 from ..kernels.contact import ContactState, contact_state, grasp_map, hand_jacobian
-from ..kernels.hand import HandModel, forward_kinematics, plate_frames
+from ..kernels.hand import HandModel, forward_kinematics, plate_frames, plate_half_size
+from .ik import Linearization, damped_gauss_newton, damped_step
 from .poses import initial_pose
 
 
 def grasp_targets(radii, x_O, R_O, azimuth, elevation):
-    """Target contact points (F, 3) and inward normals (F, 3) in {U} from parametric angles [rad]."""
+    """Target contact points (F, 3) and inward normals (F, 3) in {U} from parametric angles
+    [rad]."""
     pts, nin = [], []
     for az, el in zip(azimuth, elevation, strict=True):
         p = ellipsoid.surface_point(radii, az, el)
@@ -36,34 +39,44 @@ def grasp_targets(radii, x_O, R_O, azimuth, elevation):
     return jnp.stack(pts), jnp.stack(nin)
 
 
-@jax.jit
-def _ik(model: HandModel, q0, targets, normals, radii, x_O, R_O):
+IK_ITERATIONS = 60  # the grasp IK's damped Gauss-Newton steps
+
+
+def _placement_residual(model: HandModel, targets, normals, radii, x_O, R_O):
+    """The grasp IK's residual of q (J,): ``(1e3 gap (F,), face centre - target (3F,), face
+    normal - target normal (3F,))``: the touch exact, the place matched in least squares."""
+
     def residual(q):
         R, p = forward_kinematics(model, q)
         frame, face = plate_frames(model, R, p)
         gap = ellipsoid.distance_to_plane(radii, x_O, R_O, face, frame[:, :, 2])
-        # the touch is exact (weight 1e3); the place on the object is matched in least squares
         return jnp.concatenate(
             [1e3 * gap, (face - targets).reshape(-1), (frame[:, :, 2] - normals).reshape(-1)]
         )
 
-    def step(_, q):
-        r = residual(q)
-        Jr = jax.jacfwd(residual)(q)
-        H = Jr.T @ Jr
-        lam = 1e-9 + 1e-3 * jnp.trace(H) / H.shape[0] * jnp.minimum(1.0, r @ r)
-        dq = jnp.linalg.solve(H + lam * jnp.eye(H.shape[0], dtype=H.dtype), Jr.T @ r)
-        return q - dq
+    return residual
 
-    q = jax.lax.fori_loop(0, 60, step, q0)
+
+class IKSolution(NamedTuple):
+    """:func:`solve_ik`'s answer: q (J,) and rms () the RMS of its residual."""
+
+    q: jnp.ndarray
+    rms: jnp.ndarray
+
+
+@jax.jit
+def _ik(model: HandModel, q0, targets, normals, radii, x_O, R_O) -> IKSolution:
+    residual = _placement_residual(model, targets, normals, radii, x_O, R_O)
+    q = damped_gauss_newton(residual, q0, IK_ITERATIONS, solve=jnp.linalg.solve)
     r = residual(q)
-    return q, jnp.sqrt(jnp.mean(r * r))
+    return IKSolution(q, jnp.sqrt(jnp.mean(r * r)))
 
 
-def solve_ik(model: HandModel, q0, targets, normals, radii, x_O, R_O):
-    """Joint angles (J,) that make every plate touch the ellipsoid (radii, posed at x_O, R_O)
-    with its face centre near ``targets`` (F,3) and its face normal near ``normals`` (F,3);
-    also the RMS residual."""
+def solve_ik(model: HandModel, q0, targets, normals, radii, x_O, R_O) -> IKSolution:
+    """Joint angles q (J,) that make every plate touch the ellipsoid (radii, posed at x_O, R_O)
+    with its face centre near ``targets`` (F,3) and its face normal near ``normals`` (F,3):
+    :func:`jaxmanip.planning.ik.damped_gauss_newton` from q0 (J,) on the
+    :func:`_placement_residual`, 60 steps. Returns an :class:`IKSolution` (q, rms)."""
     return _ik(model, q0, targets, normals, radii, x_O, R_O)
 
 
@@ -81,24 +94,27 @@ RESOLVE_ITERATIONS = 200  # per phase (_resolve)
 RESOLVE_IK_TOL = 1e-4  # [rad]: initial_grasp's IK from q_guess finds the same hand state
 
 
-@jax.jit
-def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg):
-    """Levenberg-Marquardt over z = (q, x_O) on the placement residual of :func:`_ik` (targets
-    and normals posed at x_O) plus ``reg (q - q_guess)``, from q_guess and the x_O that puts the
-    target points' centroid on the plates' centroid. quat: the object's orientation (w, x, y, z);
-    azimuth, elevation (F,): the grasp angles [rad]. Returns a mapping: q, x (the solution),
-    R_O, gap (F,), point and normal misfits (F,), step (the largest component of the
-    Gauss-Newton step left), the contacts there (ContactState), and the targets and normals in
-    {U} (for :func:`_ik`).
+class Resolution(NamedTuple):
+    """:func:`_resolve`'s answer: q (J,), x (3,) the solution; R_O (3, 3); gap (F,); the
+    plates' point and normal misfits (F,); step () the largest component of the Gauss-Newton
+    step left (~0 at a least-squares minimum, large at a stall); contacts (ContactState) there;
+    targets, normals (F, 3) in {U} (for :func:`_ik`)."""
 
-    Two phases: the touch first weighted as the rest (the start is centimetres off the object,
-    and the exact touch's weight makes a narrow curved valley that a damped step crawls along),
-    then weighted 1e3 as in :func:`_ik`, from near the solution."""
-    J = q_guess.shape[0]
-    R_O = geometry.matrix_from_quat_wxyz(quat / jnp.linalg.norm(quat))
-    eye3 = jnp.eye(3, dtype=radii.dtype)
-    p_obj, n_obj = grasp_targets(radii, jnp.zeros(3, radii.dtype), eye3, azimuth, elevation)
-    normals = n_obj @ R_O.T
+    q: jnp.ndarray
+    x: jnp.ndarray
+    R_O: jnp.ndarray
+    gap: jnp.ndarray
+    point_misfit: jnp.ndarray
+    normal_misfit: jnp.ndarray
+    step: jnp.ndarray
+    contacts: ContactState
+    targets: jnp.ndarray
+    normals: jnp.ndarray
+
+
+def _resolve_parts(model: HandModel, radii, R_O, p_obj, normals, J: int):
+    """The placement residual's parts at z = (q (J,), x_O (3,)): (gap (F,), face centre -
+    target (F, 3), face normal - target normal (F, 3)); p_obj the targets in the object frame."""
 
     def parts(z):
         q, x = z[:J], z[J:]
@@ -107,26 +123,46 @@ def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg):
         gap = ellipsoid.distance_to_plane(radii, x, R_O, face, frame[:, :, 2])
         return gap, face - (x + p_obj @ R_O.T), frame[:, :, 2] - normals
 
+    return parts
+
+
+def _lm_linearize(residual, z, w_gap) -> Linearization:
+    """residual(z, w_gap) and its Jacobian in one forward-mode pass."""
+    Jr, r = jax.jacfwd(lambda z, w: (residual(z, w),) * 2, has_aux=True)(z, w_gap)
+    return Linearization(r, Jr, Jr.T @ Jr)
+
+
+@jax.jit
+def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg) -> Resolution:
+    """Levenberg-Marquardt over z = (q, x_O) on the placement residual of :func:`_ik` (targets
+    and normals posed at x_O) plus ``reg (q - q_guess)``, from q_guess and the x_O that puts the
+    target points' centroid on the plates' centroid. quat: the object's orientation (w, x, y, z);
+    azimuth, elevation (F,): the grasp angles [rad]. Returns a :class:`Resolution`.
+
+    Two phases of RESOLVE_ITERATIONS: the touch weighted 1, then 1e3 as in :func:`_ik`
+    (docs/local_planner.md, "The initial grasp")."""
+    J = q_guess.shape[0]
+    R_O = geometry.matrix_from_quat_wxyz(quat / jnp.linalg.norm(quat))
+    eye3 = jnp.eye(3, dtype=radii.dtype)
+    p_obj, n_obj = grasp_targets(radii, jnp.zeros(3, radii.dtype), eye3, azimuth, elevation)
+    normals = n_obj @ R_O.T
+    parts = _resolve_parts(model, radii, R_O, p_obj, normals, J)
+
     def residual(z, w_gap):
         gap, dp, dn = parts(z)
         return jnp.concatenate(
             [w_gap * gap, dp.reshape(-1), dn.reshape(-1), reg * (z[:J] - q_guess)]
         )
 
-    def linearize(z, w_gap):
-        r = residual(z, w_gap)
-        return r, r
-
     def step(i, state):
         z, lam = state
         w_gap = jnp.where(i < RESOLVE_ITERATIONS, 1.0, 1e3)  # the phase
         lam = jnp.where(i == RESOLVE_ITERATIONS, 1e-3, lam)
-        Jr, r = jax.jacfwd(linearize, has_aux=True)(z, w_gap)
-        H = Jr.T @ Jr
-        damp = lam * jnp.trace(H) / H.shape[0] + 1e-12
-        z_new = z - jnp.linalg.solve(H + damp * jnp.eye(H.shape[0], dtype=H.dtype), Jr.T @ r)
+        lin = _lm_linearize(residual, z, w_gap)
+        damp = lam * jnp.trace(lin.H) / lin.H.shape[0] + 1e-12
+        z_new = z - damped_step(lin, damp, jnp.linalg.solve)
         r_new = residual(z_new, w_gap)
-        better = r_new @ r_new < r @ r
+        better = r_new @ r_new < lin.r @ lin.r
         # a step that lowers the residual is taken and the damping relaxed; else damp more
         lam = jnp.where(better, jnp.maximum(lam / 3, 1e-12), lam * 4)
         return jnp.where(better, z_new, z), lam
@@ -137,24 +173,15 @@ def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg):
     lam = jnp.asarray(1e-3, z.dtype)
     z, _ = jax.lax.fori_loop(0, 2 * RESOLVE_ITERATIONS, step, (z, lam))
     gap, dp, dn = parts(z)
-    # the Gauss-Newton step left: ~0 at a least-squares minimum (a stall leaves it large)
-    Jr, r = jax.jacfwd(linearize, has_aux=True)(z, 1e3)
-    H = Jr.T @ Jr
-    eye = jnp.eye(H.shape[0], dtype=H.dtype)
-    dz = jnp.linalg.solve(H + 1e-12 * jnp.trace(H) / H.shape[0] * eye, Jr.T @ r)
+    lin = _lm_linearize(residual, z, 1e3)  # the Gauss-Newton step left
+    dz = damped_step(lin, 1e-12 * jnp.trace(lin.H) / lin.H.shape[0], jnp.linalg.solve)
     q, x = z[:J], z[J:]
-    return dict(
-        q=q,
-        x=x,
-        R_O=R_O,
-        gap=gap,
-        point_misfit=jnp.linalg.norm(dp, axis=-1),
-        normal_misfit=jnp.linalg.norm(dn, axis=-1),
-        step=jnp.max(jnp.abs(dz)),
-        contacts=contact_state(model, radii, q, x, R_O),
-        targets=x + p_obj @ R_O.T,
+    return Resolution(
+        q=q, x=x, R_O=R_O, gap=gap, point_misfit=jnp.linalg.norm(dp, axis=-1),
+        normal_misfit=jnp.linalg.norm(dn, axis=-1), step=jnp.max(jnp.abs(dz)),
+        contacts=contact_state(model, radii, q, x, R_O), targets=x + p_obj @ R_O.T,
         normals=normals,
-    )
+    )  # fmt: skip
 
 
 def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> list[str]:
@@ -187,12 +214,8 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
     there. A config that gives init_position is returned unchanged.
 
     Solved jointly over (q, x_O) by Levenberg-Marquardt (:func:`_resolve`), from
-    q = ``grasp.q_guess_deg`` and the x_O that puts the target points' centroid on the plates'
-    centroid, regularised toward q_guess (weight RESOLVE_REG). The touch is exact (weighted as in
-    :func:`_ik`); the place and the normal are matched in least squares: a finger's plate normal
-    stays in the finger's plane through the palm's z axis, so on an object that is not a body of
-    revolution about that axis the plates cannot meet every target exactly (the paper's
-    symmetric grasp does, and its (0, 0, 0.3546) is found again).
+    q = ``grasp.q_guess_deg``, regularised toward it (weight RESOLVE_REG); the touch exact, the
+    place and the normal in least squares (docs/local_planner.md, "The initial grasp").
 
     ConfigError naming ``task.init_position`` (give it explicitly) when the solve has not
     converged (Gauss-Newton step left above RESOLVE_STEP_TOL), leaves a plate off the object
@@ -218,13 +241,12 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
         f64(RESOLVE_REG),
     )
     out = jax.tree.map(np.asarray, out)
-    q, x = out["q"], out["x"]
+    q, x = out.q, out.x
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(x))):
         problems = ["the solve diverged"]
     else:
         problems = _solve_problems(out) + _hand_problems(cfg, model, out)
-        problems += _clearance_problems(cfg, model, np.asarray(radii), out["contacts"], x,
-                                        out["R_O"])  # fmt: skip
+        problems += _clearance_problems(cfg, model, np.asarray(radii), out.contacts, x, out.R_O)
         if not problems:  # initial_grasp's IK (one compiled program for both) finds this hand
             problems = _ik_problems(model, f64(q_guess), radii, out)
     if problems:
@@ -241,11 +263,11 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
     )
 
 
-def _solve_problems(out: dict) -> list[str]:
+def _solve_problems(out: Resolution) -> list[str]:
     """What is wrong with :func:`_resolve`'s answer ``out`` (host arrays) as a solve: not
     converged, targets missed, a plate off the object."""
     problems = []
-    step, gap, dp, dn = out["step"], out["gap"], out["point_misfit"], out["normal_misfit"]
+    step, gap, dp, dn = out.step, out.gap, out.point_misfit, out.normal_misfit
     if step > RESOLVE_STEP_TOL:
         problems.append(
             f"the solve did not converge (Gauss-Newton step left {step:.1e} > {RESOLVE_STEP_TOL:g})"
@@ -269,12 +291,12 @@ def _solve_problems(out: dict) -> list[str]:
     return problems
 
 
-def _hand_problems(cfg: Config, model: HandModel, out: dict) -> list[str]:
+def _hand_problems(cfg: Config, model: HandModel, out: Resolution) -> list[str]:
     """Contacts off their plates (``contact.plate_margin`` inside) and joints outside their
     limits at :func:`_resolve`'s answer ``out``."""
     problems = []
-    q, cs = out["q"], out["contacts"]
-    half = np.asarray(model.plate_size)[:, :2] / 2 - cfg.contact.plate_margin
+    q, cs = out.q, out.contacts
+    half = plate_half_size(model, cfg.contact.plate_margin)
     off = np.flatnonzero(np.any(np.abs(cs.uv) > half, axis=-1))
     if off.size:
         problems.append(
@@ -297,13 +319,13 @@ def _hand_problems(cfg: Config, model: HandModel, out: dict) -> list[str]:
     return problems
 
 
-def _ik_problems(model: HandModel, q_guess, radii, out: dict) -> list[str]:
+def _ik_problems(model: HandModel, q_guess, radii, out: Resolution) -> list[str]:
     """Whether the grasp IK from ``q_guess`` (what :func:`initial_grasp` runs) reaches the
     hand state :func:`_resolve` found (within RESOLVE_IK_TOL)."""
     f64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731
-    ik_args = (out["targets"], out["normals"], radii, out["x"], out["R_O"])
-    q_ik, _ = solve_ik(model, q_guess, *map(f64, ik_args))
-    q = out["q"]
+    ik_args = (out.targets, out.normals, radii, out.x, out.R_O)
+    q_ik = solve_ik(model, q_guess, *map(f64, ik_args)).q
+    q = out.q
     dq_ik = float(np.max(np.abs(np.asarray(q_ik) - q)))
     if dq_ik <= RESOLVE_IK_TOL:
         return []
@@ -351,7 +373,8 @@ def initial_grasp(cfg: Config, model: HandModel) -> Grasp:
 
 def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
     """:func:`initial_grasp` of a resolved ``cfg`` (``task.init_position`` set: resolved once
-    by the caller, :func:`jaxmanip.planning.task.task_from_config`). Host-side; returns a :class:`Grasp`."""
+    by the caller, :func:`jaxmanip.planning.task.task_from_config`). Host-side; returns a
+    :class:`Grasp`."""
     dt = jnp.float64
     radii = jnp.asarray(cfg.object.radii, dt)
     x0, R0 = initial_pose(cfg, dt)
@@ -359,7 +382,8 @@ def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
     el = jnp.deg2rad(jnp.asarray(cfg.grasp.elevation_deg, dt))
     targets, normals = grasp_targets(radii, x0, R0, az, el)
     q0 = jnp.deg2rad(jnp.asarray(cfg.grasp.q_guess_deg, dt))
-    q, ik_res = solve_ik(model, q0, targets, normals, radii, x0, R0)
+    ik = solve_ik(model, q0, targets, normals, radii, x0, R0)
+    q, ik_res = ik.q, ik.rms
     cs = contact_state(model, radii, q, x0, R0)
     G = grasp_map(cs.point, cs.frame, x0)
     Jc = hand_jacobian(model, cs)
@@ -385,7 +409,7 @@ def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
         q=np.asarray(q),
         ik_residual=float(ik_res),
         contacts=jax.tree.map(np.asarray, cs),
-        plate_half=np.asarray(model.plate_size)[:, :2] / 2,
+        plate_half=plate_half_size(model),
         force=f,
         force_world=fw,
         margin=np.asarray(sol.margin),

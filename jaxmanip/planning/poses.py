@@ -20,8 +20,9 @@ def initial_pose(cfg: Config, dtype=jnp.float64):
     ``task.init_position`` out."""
     if cfg.task.init_position is None:
         raise JaxmanipError(
-            f"{cfg.path}: task.init_position is not set: call jaxmanip.planning.grasp.resolve_task(cfg, "
-            "model) first, which takes it from the grasp solve"
+            f"{cfg.path}: task.init_position is not set: call "
+            "jaxmanip.planning.grasp.resolve_task(cfg, model) first, which takes it from the "
+            "grasp solve"
         )
     qw = jnp.asarray(cfg.task.init_quaternion, dtype)
     return jnp.asarray(cfg.task.init_position, dtype), geometry.matrix_from_quat_wxyz(

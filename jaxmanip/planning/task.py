@@ -2,12 +2,14 @@
 
 :func:`task_from_config` turns a validated :class:`~jaxmanip.config.Config` into a
 :class:`Task`: the config with ``task.init_position`` resolved
-(:func:`jaxmanip.planning.grasp.resolve_task`, a grasp solve where the config leaves it out), the init
-and goal poses (:func:`initial_pose`, :func:`goal_pose`), the initial grasp
-(:func:`jaxmanip.planning.grasp.grasp_at_init`) and the local planner's parameters (with the solver's
-settings, :func:`jaxmanip.planning.params.params_from_config`). The planner
-(:class:`jaxmanip.planning.tree.Planner`) and the goal's static check (:func:`jaxmanip.planning.goal.goal_grasp`)
-take a Task and read these from it, instead of each resolving the config again.
+(:func:`jaxmanip.planning.grasp.resolve_task`, a grasp solve where the config leaves it out),
+the init and goal poses (:func:`jaxmanip.planning.poses.initial_pose`,
+:func:`jaxmanip.planning.poses.goal_pose`), the initial grasp
+(:func:`jaxmanip.planning.grasp.grasp_at_init`) and the local planner's parameters (with the
+solver's settings, :func:`jaxmanip.planning.params.params_from_config`). The planner
+(:class:`jaxmanip.planning.tree.Planner`) and the goal's static check
+(:func:`jaxmanip.planning.goal.goal_grasp`) take a Task and read these from it, instead of
+each resolving the config again.
 
 Host-side (numpy and Python; not traceable).
 """
@@ -30,9 +32,10 @@ class Task:
     """What the planner needs of a config, resolved once (:func:`task_from_config`).
 
     cfg: the config, ``task.init_position`` resolved; x0, xg (3,), R0, Rg (3, 3): the init and
-    goal poses (numpy float64); grasp: the initial grasp (:class:`jaxmanip.planning.grasp.Grasp`, its
-    ``q`` (J,) the hand at X_init); params: the local planner's
-    (:class:`~jaxmanip.planning.local_planner.LocalPlannerParams`, the solver's settings inside).
+    goal poses (numpy float64); grasp: the initial grasp
+    (:class:`jaxmanip.planning.grasp.Grasp`, its ``q`` (J,) the hand at X_init); params: the
+    local planner's (:class:`~jaxmanip.planning.instant.LocalPlannerParams`, the solver's
+    settings inside).
     """
 
     cfg: Config
@@ -51,7 +54,8 @@ class Task:
 
 def task_from_config(cfg: Config, model, params=None) -> Task:
     """The :class:`Task` of ``cfg`` for the hand ``model``: ``task.init_position`` resolved
-    (:func:`jaxmanip.planning.grasp.resolve_task`: a grasp solve where the config leaves it out), the
+    (:func:`jaxmanip.planning.grasp.resolve_task`: a grasp solve where the config leaves it
+    out), the
     poses, the initial grasp (its inverse kinematics and statics) and, unless given, the
     local planner's ``params``. ConfigError from the resolution; the grasp may be infeasible
     (``task.grasp.feasible``: the caller decides). Host-side."""
