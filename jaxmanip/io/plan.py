@@ -128,7 +128,7 @@ class ModelMeta:
                 object_radii=tuple(float(v) for v in m["object_radii"]),
                 object_mass=float(m["object_mass"]),
                 friction=float(m["friction"]),
-                gravity=gravity,  # type: ignore[arg-type]
+                gravity=gravity,
             )
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise PlanFileError(
