@@ -1,18 +1,12 @@
-"""XLA:CPU settings the command line applies before JAX starts its backend.
+"""XLA:CPU settings the command line applies before JAX starts its backend, and float64.
 
 ``--xla_cpu_experimental_ynn_fusion_type=`` (an empty list of fusion types) turns off XLA:CPU's
-YNNPACK fusions; ``LIBRARY_FUSION_TYPE_INVALID`` compiles REACHABLE to the same program but logs
-an error line for every fusion it turns down. The local planner's kernels are many small
-batched ops (3 x 3 rotations, 9 x 9 solves, reductions over axes of size 3), for which XLA's
-own loop fusions run faster: REACHABLE on the paper's task measured 1.05-1.3x faster per edge
-without them (two full runs of bench/bench_ablation.py, row 'YNNPACK fusions on', and a probe
-of 12 edges at E = 1), with the same verdicts.
-
-XLA reads ``XLA_FLAGS`` once, when the backend starts, and aborts on a flag it does not know,
-so the flag is added only for the jaxlib releases it was measured with, only while no backend
-has started, and never over a setting of the same flag already in ``XLA_FLAGS``. Opt out with
-``JAXMANIP_XLA_DEFAULTS=0``. In your own process, set ``XLA_FLAGS`` before the first JAX
-computation, or call :func:`apply_cpu_defaults` first.
+YNNPACK fusions, which the planner's many small batched ops run slower with (docs/kernels.md,
+"XLA:CPU flags"). The flag is added to ``XLA_FLAGS`` only for the jaxlib releases it was
+measured with (:data:`MEASURED_JAXLIB`), only while no backend has started, and never over a
+setting of the same flag already there. Opt out with ``JAXMANIP_XLA_DEFAULTS=0``. In your own
+process, set ``XLA_FLAGS`` before the first JAX computation, or call
+:func:`apply_cpu_defaults` first; then :func:`enable_float64` (docs/kernels.md, "Float64").
 """
 
 from __future__ import annotations

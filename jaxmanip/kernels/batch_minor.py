@@ -1,11 +1,8 @@
 """The batch-minor layout: small matrices and vectors of a batch with the batch as LAST axis.
 
-Why (issue 24): a batch of small matrices vmapped in the usual batch-major layout, ``(B, m, n)``,
-gives XLA:CPU loops whose innermost axis is 3 to 12 long, and batched products it executes
-instance by instance, so a batch of B costs about B single instances. With the batch last,
-``(m, n, B)``, every elementwise operation and every term of a small product is one loop over
-the B instances that the compiler vectorises, and the products below (reductions over their small inner
-dimension) and the elementwise work around them compile to a few kernels per step.
+With the batch last, ``(m, n, B)``, every elementwise operation and every term of a small
+product is one loop over the B lanes, which XLA:CPU vectorises, where the batch-major ``(B, m,
+n)`` ran instance by instance (docs/kernels.md, "Batch-minor layout").
 
 Conventions: an array ``(..., B)`` holds one ``(...)``-shaped value per lane ``b``; ``B`` may be
 any trailing shape as long as the operands agree on it. Plain ``jnp``, no custom calls, any float
@@ -46,9 +43,7 @@ def major(a: jax.Array) -> jax.Array:
 def matvec(A: jax.Array, x: jax.Array) -> jax.Array:
     """``A x`` per lane: A (m, n, B), x (n, B) -> (m, B).
 
-    Written as a reduction over n, not as n unrolled products: XLA:CPU fuses elementwise
-    producers into every consumer, so an unrolled sum was recomputed by each of the kernels
-    reading it (3x slower in the ADMM step, issue 24); a reduction is computed once."""
+    A reduction over n, not n unrolled products (docs/kernels.md, "Batch-minor layout")."""
     return jnp.sum(A * x[None], axis=1)
 
 
@@ -76,8 +71,8 @@ def norm(x: jax.Array) -> jax.Array:
 def spd_inverse(a: jax.Array) -> jax.Array:
     """Inverse of a small symmetric positive definite matrix per lane, (m, m, B) -> (m, m, B).
 
-    :func:`jaxmanip.kernels.friction._spd_inverse`'s Gauss-Jordan elimination without pivoting, lane by
-    lane the same operations (pivots floored at ``m * machine eps * max|diag|``), on the
+    Gauss-Jordan elimination without pivoting, pivots floored at ``m * machine eps *
+    max|diag|`` (no zero pivot; the force solver's x-step map and affine set), on the
     batch-minor layout: each pivot one rank-1 update and masked writes of the whole array.
     """
     m = a.shape[0]
@@ -102,9 +97,9 @@ def spd_inverse(a: jax.Array) -> jax.Array:
 
 def _spd_inverse_or_nan(a: jax.Array) -> jax.Array:
     """Inverse of a small symmetric matrix per lane, (m, m, B) -> (m, m, B), NaN in the lanes
-    where a pivot is not positive (:func:`jaxmanip.kernels.linalg.spd_solve`'s contract: not positive
-    definite, or not finite). In-place Gauss-Jordan without pivoting, one reciprocal per pivot
-    and lane (a division per entry would be recomputed by every consumer of it)."""
+    where a pivot is not positive (:func:`jaxmanip.kernels.linalg.spd_solve`'s contract: not
+    positive definite, or not finite). In-place Gauss-Jordan without pivoting, one reciprocal
+    per pivot and lane (a division per entry would be recomputed by every consumer of it)."""
     m = a.shape[0]
     idx = jnp.arange(m)
     extra = (1,) * (a.ndim - 2)
@@ -128,11 +123,9 @@ def _squarings(a: jax.Array, squarings: int) -> tuple[jax.Array, jax.Array]:
     as 1), j = 0 .. squarings (a static int; none below 1: ``log t0`` alone), and
     ``t0 = |a|_F``.
 
-    Every norm that reads ``a`` is taken inside the ``fori_loop``, whose operand XLA:CPU
-    materialises once (the last, of the loop's output, after it): read by kernels outside the
-    loop, ``a`` (an inverse's last pivots) was recomputed in each of them (the norm, a
-    finiteness check and the first normalisation; 3 kernels of ~0.2 us a lane at 576 lanes,
-    issue 24). Under ``jit`` the same operations in the same order as the norms taken apart."""
+    Every norm that reads ``a`` is taken inside the ``fori_loop`` (the last, of the loop's
+    output, after it), so that ``a`` is materialised once (docs/kernels.md, "Eigenvalue
+    bounds"); the same operations in the same order as the norms taken apart."""
 
     def norm_f(b):
         t = jnp.sqrt(jnp.sum(b * b, axis=(0, 1)))
@@ -157,8 +150,8 @@ def lambda_max_bound(a: jax.Array, squarings: int = 4) -> jax.Array:
     """An upper bound on the largest eigenvalue of a symmetric PSD matrix per lane,
     (m, m, *B) -> B (B may be empty: one matrix), by ``k = squarings`` normalised squarings,
     no eigensolver: ``lambda_max(a) <= |a^(2^k)|_F^(1/2^k) <= m^(1/2^(k+1)) lambda_max(a)``
-    (for ``k = 4`` and ``m = 9`` at most 7 % above the true value). The squarings and every
-    norm in one ``fori_loop`` (:func:`_squarings`); 0 for a zero matrix."""
+    (for ``k = 4`` and ``m = 9`` at most 7 % above the true value; docs/kernels.md,
+    "Eigenvalue bounds"). 0 for a zero matrix."""
     log_bound, t0 = _squarings(a, squarings)
     return jnp.where(t0 > 0, jnp.exp(log_bound), jnp.zeros_like(t0))
 
@@ -166,12 +159,9 @@ def lambda_max_bound(a: jax.Array, squarings: int = 4) -> jax.Array:
 def lambda_min_lower(a: jax.Array) -> jax.Array:
     """A lower bound (within ~7 % for m <= 9) on the smallest eigenvalue of a symmetric
     positive definite matrix per lane, (m, m, *B) -> B (B may be empty: one matrix), as
-    ``1 / lambda_max_bound(a^-1)``; 0 where ``a`` is singular, indefinite or not finite (a
-    pivot of its inverse not positive: NaN, never a finite answer).
-
-    Not finite: the inverse's Frobenius norm (a NaN pivot, or an entry not finite, makes it
-    NaN or inf; an inverse so large that its norm overflows has a bound of inf, and 0 here
-    either way), taken in the squarings' loop, so the inverse is computed once."""
+    ``1 / lambda_max_bound(a^-1)``; 0 (never NaN) where ``a`` is singular, indefinite or not
+    finite: a pivot of its inverse not positive, an entry not finite, or an inverse so large
+    that its Frobenius norm overflows."""
     inv = _spd_inverse_or_nan(a)
     inv = 0.5 * (inv + transpose(inv))
     log_bound, t0 = _squarings(inv, 4)

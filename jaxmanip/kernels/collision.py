@@ -1,12 +1,13 @@
-"""Collision geometry of the clearance check (Reason.COLLISION; DESIGN sections 1 and 4, not in
-the paper): exact distances between segments and between rectangles, the plates of every two
-fingers (their two large faces), a separating-axis lower bound that clears most samples
-cheaply, and the batched plate check REACHABLE runs.
+"""Collision geometry of the clearance check (Reason.COLLISION, not in the paper; docs/design.md,
+"The local planner"): exact distances between segments and between rectangles, the plates of
+every two fingers (their two large faces), a separating-axis lower bound that clears most
+samples cheaply, and the batched plate check REACHABLE runs (docs/kernels.md, "Clearance
+geometry").
 
 Pure functions of arrays and the static hand model, traceable, not jitted here (their jitted
-callers: :func:`jaxmanip.planning.local_planner.geometric_checks`, :func:`jaxmanip.planning.local_planner.reachable`,
-and ``jaxmanip check``, which measures the plates with :func:`plate_distances`);
-:func:`plate_pairs` is host-side (it fixes shapes).
+callers: :func:`jaxmanip.planning.local_planner.geometric_checks`,
+:func:`jaxmanip.planning.local_planner.reachable`, and ``jaxmanip check``, which measures the
+plates with :func:`plate_distances`); :func:`plate_pairs` is host-side (it fixes shapes).
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .hand import HandModel, plate_boxes
+from .hand import HandModel, plate_boxes, plate_half_size
 from .linalg import safe_normalize
 
 
@@ -96,11 +97,9 @@ def plate_pairs(model: HandModel) -> tuple:
 def plate_distances(model: HandModel, link_R, link_p):
     """Distances (len(plate_pairs),) between the plates of every two fingers at link frames
     ``link_R`` (J, 3, 3), ``link_p`` (J, 3): exact, between each plate's two large faces (the
-    contact face and the one behind it, each a rectangle), the least of the four face pairs.
-    The point samples of :func:`jaxmanip.planning.params.body_points` alone missed plates of
-    neighbouring fingers coming within a millimetre of each other between the samples. Part of
-    the clearance check (Reason.COLLISION; DESIGN section 1, not in the paper). Traceable, not
-    jitted here."""
+    contact face and the one behind it, each a rectangle), the least of the four face pairs
+    (why exact: docs/kernels.md, "Clearance geometry"). Part of the clearance check
+    (Reason.COLLISION; not in the paper). Traceable, not jitted here."""
     pairs = plate_pairs(model)
     if not pairs:
         return jnp.zeros((0,), link_p.dtype)
@@ -108,7 +107,7 @@ def plate_distances(model: HandModel, link_R, link_p):
     Rb, pb = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
     size = jnp.asarray(model.plate_size, dt)
     axes = jnp.swapaxes(Rb, -1, -2)  # rows: plate x, y, z (face normal) in {U}
-    half = size[:, :2] / 2
+    half = plate_half_size(model, dtype=dt)
     hz = size[:, 2] / 2
     centres = jnp.stack([pb + hz[:, None] * axes[:, 2], pb - hz[:, None] * axes[:, 2]], 1)
     ia = np.asarray([a for a, _ in pairs for _ in range(4)])
@@ -150,18 +149,17 @@ def plates_clear(model: HandModel, clearance, link_R, link_p, live=None):
     the answer of ``plate_distances(...) >= clearance`` (True, unchecked, where ``live`` (B,)
     bool is False: samples whose answer the caller does not read).
 
-    :func:`plate_separation_bound` first, for all samples; the exact :func:`plate_distances`
-    (per plate pair four face pairs of 16 segment distances, 8 vertex-face distances and 8
-    crossing tests: most of the geometric checks' flops; issue 15) only for the live samples it
-    does not clear: those are gathered, ``min(B, max(8, B // 64))`` at a time, and their answers
-    scattered back (on the paper task under 0.1 % of samples need it, so most chunks run no
-    round at all). Traceable, not jitted here (:func:`integrate_and_check` calls it)."""
+    :func:`plate_separation_bound` first, for all samples (it decides only with a margin of
+    ``1e3 eps`` above ``clearance``); the exact :func:`plate_distances` only for the live
+    samples it does not clear, gathered ``min(B, max(8, B // 64))`` at a time and scattered
+    back (docs/kernels.md, "Clearance geometry"). Traceable, not jitted here (REACHABLE's
+    chunk loop calls it)."""
     B = link_p.shape[0]
     if not plate_pairs(model):
         return jnp.ones((B,), bool)
     bound = jax.vmap(lambda R, p: plate_separation_bound(model, R, p))(link_R, link_p)
-    # a margin well above the exact distances' round-off (coordinates of order 1 m), so that
-    # the bound decides only where the exact check would agree, in float32 too
+    # a margin well above the exact distances' round-off (coordinates of order 1 m): the bound
+    # decides only where the exact check would agree, in float32 too
     margin = 1e3 * jnp.finfo(link_p.dtype).eps
     need = ~jnp.all(bound > clearance + margin, axis=-1)  # NaN: needs the exact answer too
     if live is not None:
@@ -182,16 +180,14 @@ def plate_object_gap(model: HandModel, radii, x_O, R_O, link_R, link_p):
     """Lower bounds (F,) on each plate's distance to the object (the ellipsoid of semi-axes
     ``radii`` (3,) posed at ``x_O`` (3,), ``R_O`` (3, 3)), at link frames ``link_R`` (J, 3, 3),
     ``link_p`` (J, 3): the separating-axis gap of the plate box and the ellipsoid, the most over
-    four axes (the plate's three axes, and the line from the object's centre to the box's), for
-    a unit axis d from the object toward the box ``min_box d.x - max_ellipsoid d.x``, the
-    ellipsoid's support ``d.x_O + |A R_O^T d|``. Along the face normal this is the plate's
-    signed gap (:func:`jaxmanip.kernels.ellipsoid.distance_to_plane`) whenever the face is the box's
-    nearest side, so a plate touching the object gives 0. Every axis's value is at most the
-    signed distance (the distance when apart, minus the penetration depth when overlapping): a
-    bound g >= -eps proves the plate at most eps into the object, g > 0 proves it clear by g;
-    a low bound proves nothing (the plate may still be clear). For a
-    lifted finger (finger gaiting, :mod:`jaxmanip.planning.regrasp`), whose plate the link-point checks
-    leave out. Traceable."""
+    four axes (the plate's three axes, and the line from the object's centre to the box's) of
+    ``min_box d.x - max_ellipsoid d.x``, d pointed from the object toward the box. A lower
+    bound of the signed distance: ``g >= -eps`` proves the plate at most eps into the object,
+    ``g > 0`` proves it clear by g, a low bound proves nothing; a plate touching with its
+    contact face (the box's nearest side) gives 0; the centre line is left out where the two
+    centres coincide (docs/kernels.md, "Clearance geometry"). For a lifted finger (finger
+    gaiting, :mod:`jaxmanip.planning.regrasp`), whose plate the link-point checks leave out.
+    Traceable."""
     dt = link_p.dtype
     Rb, centre = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
     half = jnp.asarray(model.plate_size, dt) / 2  # (F, 3)

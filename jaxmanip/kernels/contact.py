@@ -1,13 +1,15 @@
 """Contact kinematics: contact frames, G_A and J_A per mode (eqs. 1-5), modes by rule (19), ranks.
 
 A flat plate on a smooth convex object: the contact point is the ellipsoid point whose outward
-normal is opposite to the plate's face normal (DESIGN section 2). Contact frame i: z_i is the
-plate's face normal, pointing INTO the object (the direction the finger pushes); x_i, y_i are the
-plate's own x and y axes (tangent). All vectors are in the palm frame {U}.
+normal is opposite to the plate's face normal (docs/design.md, "Contact kinematics"). Contact
+frame i: z_i is the plate's face normal, pointing INTO the object (the direction the finger
+pushes); x_i, y_i are the plate's own x and y axes (tangent). All vectors are in the palm frame
+{U}.
 
 Velocities: V_O = (v, omega) (6,), the object's mass-centre velocity and angular velocity in {U}.
 Relative velocity at contact i, in the contact frame: v_i = G_i^T V_O - J_i q_dot (eq. 1), the
-object's material point minus the finger's. A mode is an (F,) int array, 0 rolling, 1 sliding.
+object's material point minus the finger's. A mode is an (F,) int array, 0 rolling, 1 sliding
+(2 lifted: a regrasp edge only).
 Kernels take the full (3F)-row G and J and a row mask; the active rows of a mode are the
 x, y, z rows of a rolling contact and the z row of a sliding one (eqs. 3-5).
 
@@ -29,8 +31,8 @@ from ._pytree import pytree_dataclass
 from .hand import HandModel, forward_kinematics, joint_axes_world, plate_frames
 
 ROLLING, SLIDING = 0, 1
-# a lifted (free) finger: off the object during a regrasp edge (finger gaiting, DESIGN section 6);
-# never in the admissible modes of eq. (19), whose fingers all touch
+# a lifted (free) finger: off the object during a regrasp edge (finger gaiting; docs/design.md,
+# "Lifted fingers"); never in the admissible modes of eq. (19), whose fingers all touch
 LIFTED = 2
 MODE_LETTERS = {ROLLING: "R", SLIDING: "S", LIFTED: "F"}
 
@@ -61,10 +63,10 @@ def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
     """Contacts of every plate with the ellipsoid posed at (x_O (3,), R_O (3,3)); q (J,).
 
     radii (3,): the ellipsoid's semi-axes. Each plate touches the object at the ellipsoid point
-    whose outward normal is opposite the plate's face normal (DESIGN section 2), which gives the
-    contact frames of eqs. 1-3: a :class:`ContactState` with the F contact points and frames
-    (z into the object), the plate-to-surface gaps, the points in plate coordinates and the
-    link frames of the forward kinematics.
+    whose outward normal is opposite the plate's face normal (docs/design.md, "Contact
+    kinematics"), which gives the contact frames of eqs. 1-3: a :class:`ContactState` with the
+    F contact points and frames (z into the object), the plate-to-surface gaps, the points in
+    plate coordinates and the link frames of the forward kinematics.
 
     Jitted at its own boundary (inlined when called from jitted code).
     """
@@ -119,19 +121,13 @@ def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, 
     """The rates of the contacts' plate coordinates ``uv`` (eqs. 1-3): ``d uv / dt = J_uv qd +
     duv_dt`` with the object moving at (vel (3,), omega (3,), {U}) through (x_O (3,), R_O (3, 3)).
 
-    Closed form from the kinematics ``cs`` already holds (no second forward kinematics, no
-    autodiff): with ``a_j`` the joint axes in {U}, finger i's plate frame (x, y, n) and face
-    centre f turn and move with its leaf link (``d x / dq_j = a_j x x``, ``d f / dq_j =
-    a_j x (f - p_j)`` for the joints that move it), and its contact point c = x_O + R_O s(m),
-    ``m = -R_O^T n``, ``s(m) = A^2 m / sigma``, ``sigma = sqrt(m^T A^2 m)`` (the ellipsoid
-    point whose outward normal is -n) moves with n through ``M = R_O Ds R_O^T``, ``Ds = (A^2 -
-    A^2 m m^T A^2 / sigma^2) / sigma``: ``dc/dq_j = -M (a_j x n)``, and with the object
-    ``dc/dt = vel + omega x (c - x_O) + M (omega x n)``. Then ``uv = ((c - f) . x, (c - f) .
-    y)`` gives ``J_uv`` (2F, J) (rows u_1, v_1, u_2, ...) and ``duv_dt`` (2F,) (at fixed q).
+    Returns ``J_uv`` (2F, J) (rows u_1, v_1, u_2, ...) and ``duv_dt`` (2F,) (at fixed q), in
+    closed form from the kinematics ``cs`` already holds (no second forward kinematics, no
+    autodiff; the derivation: docs/kernels.md, "Plate-coordinate rates"); equal to
+    ``jax.jacfwd`` / ``jax.jvp`` of ``contact_state(...).uv``.
 
     radii (3,); cs: :func:`contact_state` at (q, x_O, R_O). Pure; for jitted callers (the
-    velocity field's re-centring of sliding contacts). Equals ``jax.jacfwd`` / ``jax.jvp`` of
-    ``contact_state(...).uv`` (tests/test_contact.py).
+    velocity field's re-centring of sliding contacts).
     """
     dt = cs.point.dtype
     A2 = jnp.square(jnp.asarray(radii, dt))
@@ -205,11 +201,11 @@ def rank_margins(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
 
     Returns (sigma_G, sigma_J): the 6th singular value of G_A (6, m) (rank 6: kinematically
     determinate) and the m-th of J_A (m, n_theta) (full row rank: manipulable), m = active rows,
-    each as ``sqrt(lambda_min)`` of the Gram matrix bounded from below within ~4 % (see
-    :func:`jaxmanip.kernels.batch_minor.lambda_min_lower`); 0 when rank-deficient. The inactive rows of
-    J_A get a unit diagonal in its Gram matrix, scaled above the active block so they never
-    decide. :func:`rank_margins_batch` of a batch of one: a single step's margins are the
-    operations REACHABLE runs for it (compiled for one lane, equal to rounding).
+    each as ``sqrt(lambda_min)`` of the Gram matrix bounded from below within ~4 %
+    (:func:`jaxmanip.kernels.batch_minor.lambda_min_lower`; docs/kernels.md, "Eigenvalue
+    bounds"); 0 when rank-deficient. The inactive rows of J_A get a unit diagonal in its Gram
+    matrix, scaled above the active block so they never decide. :func:`rank_margins_batch` of
+    a batch of one: the operations REACHABLE runs for a step (equal to rounding).
     """
     sigma_G, sigma_J = rank_margins_batch(G[None], J[None], mask[None])
     return sigma_G[0], sigma_J[0]
@@ -219,10 +215,9 @@ def rank_margins_batch(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
     """:func:`rank_margins` of a batch: G (B, 6, m), J (B, m, n_theta), mask (B, m) bool ->
     (sigma_G (B,), sigma_J (B,)).
 
-    Computed in the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`: the Gram matrices, their
-    inverses and squarings one vector loop over the batch per entry), where a vmapped
-    single-instance program ran the 6x6 and 9x9 products instance by instance (issue 24:
-    about 2x per lane at B = 2304, and faster at B = 36 too)."""
+    Computed in the batch-minor layout (:mod:`jaxmanip.kernels.batch_minor`: the Gram
+    matrices, their inverses and squarings one vector loop over the batch per entry;
+    docs/kernels.md, "Batch-minor layout")."""
     maskf = batch_minor.minor(mask.astype(G.dtype))  # (m, B)
     Gm = batch_minor.minor(G) * maskf[None]  # (6, m, B)
     sigma_G = jnp.sqrt(
@@ -240,5 +235,6 @@ def rank_margins_batch(G: jnp.ndarray, J: jnp.ndarray, mask: jnp.ndarray):
 def relative_velocity(
     G: jnp.ndarray, J: jnp.ndarray, V_O: jnp.ndarray, qd: jnp.ndarray
 ) -> jnp.ndarray:
-    """(3F,) v = G^T V_O - J q_dot: object minus finger material-point velocity, contact frames (eq. 1)."""
+    """(3F,) v = G^T V_O - J q_dot: object minus finger material-point velocity, contact
+    frames (eq. 1)."""
     return G.T @ V_O - J @ qd

@@ -1,6 +1,7 @@
 """Hand and object dynamics: M_H, C, g_H of the hand (eq. 11) and the object wrench (eq. 10).
 
-Sign convention (DESIGN.md section 3), with ``f_i`` the force finger ``i`` exerts on the object:
+Sign convention (docs/design.md, "Dynamics and forces"), with ``f_i`` the force finger ``i``
+exerts on the object:
 
     M_H(q) qdd + C(q, qd) qd + g_H(q) = tau - sum_i J_i^T f_i            (eq. 11)
     sum_i f_i + m g = m a,   sum_i (c_i - x_O) x f_i = I_w alpha + omega x I_w omega   (eq. 10)
@@ -10,15 +11,14 @@ kept apart: :func:`gravity_torques` is the gravity part, :func:`coriolis_torques
 velocity-product part ``C(q, qd) qd``.
 
 Every public kernel is written for one configuration, pure, vmappable, and jitted at its own
-boundary (inlined when called from jitted code); the caller does the batching. All vectors are in the palm frame {U}. The hand model's numpy
-constants are cast to the dtype of ``q`` (or of ``R`` for the object), so float32 in gives
-float32 out. Nothing is specific to the three-finger hand: any tree that
+boundary (inlined when called from jitted code); the caller does the batching. All vectors are
+in the palm frame {U}. The hand model's numpy constants are cast to the dtype of ``q`` (or of
+``R`` for the object), so float32 in gives float32 out. Any tree that
 :func:`jaxmanip.kernels.hand.load_hand` accepts works.
 
-Implementation: one forward-kinematics pass gives every link frame; all link Jacobians,
-velocities and accelerations are then dense ``(links, joints)`` contractions with the static
-ancestor mask ``A[l, j]`` (joint ``j`` moves link ``l``): a Newton-Euler formulation written
-with Jacobians instead of a sequential recursion, which XLA fuses well under vmap.
+Newton-Euler written with Jacobians: one forward-kinematics pass, then dense ``(links,
+joints)`` contractions with the static ancestor mask ``A[l, j]`` (joint ``j`` moves link ``l``);
+docs/kernels.md, "Dynamics by Jacobians".
 """
 
 from __future__ import annotations
@@ -65,7 +65,8 @@ def _com_jacobians(fr: _Frames) -> tuple[jnp.ndarray, jnp.ndarray]:
 
 
 def _project(fr: _Frames, F: jnp.ndarray, N: jnp.ndarray) -> jnp.ndarray:
-    """Joint torques ``sum_l Jv_l^T F_l + Jw_l^T N_l`` for link forces F (at the coms) and moments N.
+    """Joint torques ``sum_l Jv_l^T F_l + Jw_l^T N_l`` for link forces F (at the coms) and
+    moments N.
 
     ``tau_j = a_j . sum_l A[l, j] ((c_l - p_j) x F_l + N_l)``, evaluated as two (J, L) @ (L, 3)
     products: ``a_j . [(A^T (c x F + N))_j - p_j x (A^T F)_j]``.
@@ -138,7 +139,8 @@ def gravity_torques(model: HandModel, q: jnp.ndarray, gravity) -> jnp.ndarray:
 
 @jax.jit
 def coriolis_torques(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.ndarray:
-    """Velocity-product torques C(q, qd) qd of eq. 11 (Coriolis and centrifugal): (J,), (J,) -> (J,).
+    """Velocity-product torques C(q, qd) qd of eq. 11 (Coriolis and centrifugal): (J,), (J,)
+    -> (J,).
 
     Computed directly by Newton-Euler with zero acceleration and gravity (no autodiff); equals
     ``coriolis_matrix(model, q, qd) @ qd`` and ``Mdot qd - 0.5 d/dq (qd^T M qd)``.
@@ -169,7 +171,8 @@ def coriolis_matrix(model: HandModel, q: jnp.ndarray, qd: jnp.ndarray) -> jnp.nd
 
 @jax.jit
 def inverse_dynamics(model: HandModel, q, qd, qdd, gravity) -> jnp.ndarray:
-    """Free-hand inverse dynamics ``M_H qdd + C qd + g_H`` (eq. 11 with no contact): (J,) each -> (J,).
+    """Free-hand inverse dynamics ``M_H qdd + C qd + g_H`` (eq. 11 with no contact): (J,) each
+    -> (J,).
 
     ``gravity`` (3,) in {U}. One forward-kinematics pass and one Newton-Euler pass.
 

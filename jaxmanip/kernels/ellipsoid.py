@@ -1,4 +1,5 @@
-"""The object: a solid ellipsoid, its surface, normals, inertia and plate contact (DESIGN §2).
+"""The object: a solid ellipsoid, its surface, normals, inertia and plate contact
+(docs/design.md, "Contact kinematics").
 
 Object frame {O}: origin at the mass centre, axes along the semi-axes ``radii = (a, b, c)``;
 ``A = diag(radii)``. The surface is ``{p : |A^-1 p| = 1}``. A pose ``(x_O, R_O)`` maps
@@ -34,7 +35,8 @@ def _matvec(R: jax.Array, v: jax.Array) -> jax.Array:
 
 
 def support_point(radii: jax.Array, n: jax.Array) -> jax.Array:
-    """The surface point whose outward normal is along ``n`` (object frame, DESIGN §2).
+    """The surface point whose outward normal is along ``n`` (object frame; docs/design.md,
+    "Contact kinematics").
 
     ``p = A^2 n / sqrt(n^T A^2 n)``: the maximiser of ``n . p`` over the ellipsoid. The formula
     is invariant to the scale of ``n``, so ``n`` need not be unit; ``n = 0`` gives ``0``.
@@ -65,7 +67,8 @@ def outward_normal(radii: jax.Array, p: jax.Array) -> jax.Array:
 def surface_point(radii: jax.Array, azimuth: jax.Array, elevation: jax.Array) -> jax.Array:
     """Parametric surface point ``(a cos(el) cos(az), b cos(el) sin(az), c sin(el))``.
 
-    ``elevation`` is the "ellipse angle" of DESIGN §1 (the design's contacts sit at -50 deg).
+    ``elevation`` is the "ellipse angle" of docs/design.md, "The system" (the initial contacts
+    sit at -50 deg).
     Angles in radians.
 
     Shapes: ``radii (*, 3), azimuth (*,), elevation (*,) -> (*, 3)``.
@@ -128,8 +131,8 @@ def contact_point_world(
     """Palm-frame ellipsoid point closest to (or deepest past) a plane of normal ``n``.
 
     ``n`` points from the plane toward the object; the point is the one whose outward normal
-    is ``-n``: ``x_O + R_O support_point(radii, -R_O^T n)`` (DESIGN §2, the contact point of a
-    flat plate). Scale of ``n`` irrelevant.
+    is ``-n``: ``x_O + R_O support_point(radii, -R_O^T n)``, the contact point of a flat plate
+    (docs/design.md, "Contact kinematics"). Scale of ``n`` irrelevant.
 
     Shapes: ``radii (*, 3), x_O (*, 3), R_O (*, 3, 3), plane_normal (*, 3) -> (*, 3)``.
     """

@@ -1,14 +1,14 @@
 """Rotations, the pose distance rho (eq. 12) and the edge trajectory (eqs. 13-18).
 
-Frames and conventions (DESIGN.md section 6): every vector is in palm-frame {U} components
-unless its name says otherwise; a rotation ``R`` maps object-frame vectors to the palm frame;
-quaternions are ``(w, x, y, z)``. SO(3) exp/log are jaxlie's (NaN-safe, batched).
+Frames and conventions (docs/design.md, "Frames and conventions"): every vector is in palm-frame
+{U} components unless its name says otherwise; a rotation ``R`` maps object-frame vectors to the
+palm frame; quaternions are ``(w, x, y, z)``. SO(3) exp/log are jaxlie's (NaN-safe, batched).
 
 Every kernel is pure, jittable and vmappable, computes in the dtype of its array inputs (no
 forced float64) and broadcasts over leading batch axes ``*``: rotations ``(*, 3, 3)``, vectors
 ``(*, 3)``, scalars ``(*,)``. Square roots, divisions and angles are guarded with the double
 ``jnp.where`` so that gradients stay finite at the singular points (zero rotation, equal
-positions).
+positions; docs/kernels.md, "NaN-safe arithmetic").
 """
 
 from __future__ import annotations
@@ -114,11 +114,10 @@ def matrix_from_quat_wxyz(q: ArrayLike) -> jax.Array:
 def rotation_angle(R_A: jax.Array, R_B: jax.Array) -> jax.Array:
     """Equivalent angle ``phi_E`` in ``[0, pi]`` of the relative rotation ``R_A^T R_B``.
 
-    Eq. (12) writes it ``arccos((tr(R_A^T R_B) - 1) / 2)``; that loses half the digits near 0
-    and near pi. Here ``phi_E = atan2(|vee(M - M^T)| / 2, (tr M - 1) / 2)`` with
-    ``M = R_A^T R_B``: the sine and cosine parts are each accurate to machine precision in
-    absolute terms, so the angle is too, at 0, at pi and in between. Gradient finite
-    everywhere (0 at ``phi_E = 0`` and ``phi_E = pi``, where the angle has a kink).
+    Eq. (12)'s ``arccos((tr M - 1) / 2)``, computed as
+    ``phi_E = atan2(|vee(M - M^T)| / 2, (tr M - 1) / 2)`` with ``M = R_A^T R_B``: accurate to
+    machine precision in absolute terms at 0, at pi and in between (docs/kernels.md, "Rotation
+    angle"). Gradient finite everywhere (0 at ``phi_E = 0`` and ``phi_E = pi``, the kinks).
 
     Shapes: ``R_A (*, 3, 3), R_B (*, 3, 3) -> (*,)``.
     """
@@ -277,7 +276,7 @@ def edge_times(steps: int, dT: jax.Array | float, dtype=None) -> jax.Array:
 
 
 # ----------------------------------------------------------------------------------------------
-# Sampling X_rand (paper section III.A, DESIGN.md section 5).
+# Sampling X_rand (paper section III.A; docs/design.md, "The global planner").
 
 
 def sample_ball(key: jax.Array, center: jax.Array, radius: jax.Array | float) -> jax.Array:
@@ -326,7 +325,8 @@ def sample_subgoal(
     R_init: jax.Array,
     angle_range: jax.Array | float,
 ) -> tuple[jax.Array, jax.Array]:
-    """A random subgoal candidate X_rand (paper section III.A, DESIGN.md section 5).
+    """A random subgoal candidate X_rand (paper section III.A; docs/design.md, "The global
+    planner").
 
     Position uniform in the ball of ``radius`` (the paper's ``w_r |x_init - x_goal|``) about
     ``p_mid`` (the midpoint of init and goal), see ``sample_ball``; orientation

@@ -46,7 +46,8 @@ class HandModel:
       plate_p      (F, 3)
       plate_size   (F, 3)     full box extents; contact face is +z at plate_size[2] / 2
     Static:
-      parent       (J,)  parent joint index of each joint (-1: palm), parents come first in ``order``
+      parent       (J,)  parent joint index of each joint (-1: palm); parents come first in
+                         ``order``
       order        (J,)  a topological order of the joints
       finger_joints (F, n) joint indices of each finger, root to leaf
       leaf         (F,)  leaf link (joint) index of each finger
@@ -453,9 +454,8 @@ def _levels(model: HandModel) -> tuple:
 def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray]:
     """Link frames in {U}. q (J,) -> R (J, 3, 3), p (J, 3): link ``j``'s frame (origin at joint j).
 
-    Level by level of the kinematic tree (all joints of one depth at once: a few kernels per
-    level, not per joint; issue 15). Jitted at its own boundary (inlined when called from
-    jitted code).
+    Level by level of the kinematic tree, all joints of one depth at once (docs/kernels.md,
+    "Forward kinematics"). Jitted at its own boundary (inlined when called from jitted code).
     """
     dt = q.dtype
     oR = jnp.asarray(model.origin_R, dt)
@@ -463,10 +463,8 @@ def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, j
     ax = jnp.asarray(model.axis, dt)
     levels, perm = _levels(model)
     # each joint's frame in its parent's, oR Rodrigues(ax, q) = oR + sin q (oR K) + (1 - cos q)
-    # (oR K K), K = [ax]x: the (sin, 1 - cos) pairs contracted with the two constant matrices as a
-    # product (J, 3, 3). Not as broadcast sums: XLA:CPU then fuses sin and cos into the sum and
-    # evaluates both (scalar libm calls in float64, ~10 ns each) for each of the 9 entries
-    # (issue 24: ~0.1 ms a velocity field at E = 64); a product's operands are computed once.
+    # (oR K K), K = [ax]x: the (sin, 1 - cos) pairs contracted with the two constant matrices as
+    # a product, not broadcast sums (docs/kernels.md, "Forward kinematics")
     K = _skew(ax)
     oRK = oR @ K
     terms = jnp.stack([oRK, oRK @ K], axis=1).reshape(-1, 2, 9)  # (J, 2, 9), constant in q
@@ -483,7 +481,7 @@ def forward_kinematics(model: HandModel, q: jnp.ndarray) -> tuple[jnp.ndarray, j
         ps.append(pj)
     J, L = len(perm), len(levels)
     if J % L == 0 and perm == tuple(np.arange(J).reshape(L, J // L).T.ravel()):
-        # equal levels, joints numbered chain by chain (the usual hand): a transpose
+        # equal levels, joints numbered chain by chain (the usual hand): a transpose, no gather
         R = jnp.swapaxes(jnp.stack(Rs), 0, 1).reshape(J, 3, 3)
         return R, jnp.swapaxes(jnp.stack(ps), 0, 1).reshape(J, 3)
     R, p = jnp.concatenate(Rs), jnp.concatenate(ps)

@@ -1,9 +1,8 @@
-"""Small dense linear algebra in plain jnp: no LAPACK custom calls inside traced kernels.
+"""Small dense linear algebra in plain jnp, and the NaN-safe helpers of every kernel.
 
-Why: on XLA's CPU runtime (jax 0.10.2) the batched local planner deadlocked (all threads in
-futex_wait) once LAPACK custom calls (``jnp.linalg.svd`` / ``solve``) sat in the same vmapped
-program as the solver's loops, for batches of 4+ edges. The matrices here are tiny (n <= ~12),
-so elimination unrolled in plain jnp is as fast and keeps the program free of custom calls.
+No LAPACK custom calls inside traced kernels (docs/kernels.md, "No LAPACK in traced code"): the
+matrices are tiny (n <= ~12) and eliminated unrolled. The NaN-safe helpers: docs/kernels.md,
+"NaN-safe arithmetic".
 """
 
 from __future__ import annotations
@@ -12,10 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 # ----------------------------------------------------------------------------- NaN-safe helpers
-# One source for the guarded square root, norm and division of every kernel. The double
-# ``jnp.where`` keeps 0 out of the branch not taken, so values AND gradients stay finite at the
-# degenerate point (x = 0); a NaN input stays NaN (it must never turn into a finite distance, a
-# zero slip or a feasible verdict; kernels test ``isfinite``).
+# The double ``jnp.where``: values and gradients finite at x = 0; a NaN input stays NaN.
 
 
 def safe_sqrt(x: jnp.ndarray) -> jnp.ndarray:
@@ -45,7 +41,7 @@ def safe_normalize(v: jnp.ndarray) -> jnp.ndarray:
 
 def take_rows(a: jnp.ndarray, idx: tuple) -> jnp.ndarray:
     """``a[idx]`` along axis 0 for a static tuple of indices: a (strided) slice where they step
-    evenly, which XLA fuses into its consumers, else a gather (a kernel of its own)."""
+    evenly, else a gather (docs/kernels.md, "Few kernels per call")."""
     step = idx[1] - idx[0] if len(idx) > 1 else 1
     if step > 0 and idx == tuple(range(idx[0], idx[0] + step * len(idx), step)):
         return a[idx[0] : idx[0] + step * (len(idx) - 1) + 1 : step]
@@ -55,13 +51,10 @@ def take_rows(a: jnp.ndarray, idx: tuple) -> jnp.ndarray:
 def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     """x = A^-1 b for symmetric positive-definite A (n, n); b (n,) or (n, m); static n, m.
 
-    Gauss-Jordan elimination without pivoting (its pivots are Cholesky's squared: stable for the
-    small SPD matrices here; it reads the whole of A, which must be symmetric) on the
-    augmented matrix [A | b], unrolled over the n pivots. Each pivot is one elementwise update
-    of the whole (n, n + m) array, which XLA compiles to one kernel: n kernels in all, where the
-    entry-by-entry Cholesky and its two triangular solves cost O(n^2) (each entry a kernel of
-    its own on XLA:CPU, whose per-kernel overhead dominates at these sizes; issue 15). A
-    non-positive pivot gives NaN entries (callers test ``isfinite``).
+    Gauss-Jordan elimination without pivoting on the augmented matrix [A | b], unrolled over
+    the n pivots, one elementwise update of the whole array each (docs/kernels.md, "Few
+    kernels per call"). It reads the whole of A, which must be symmetric. A non-positive pivot
+    gives NaN entries (callers test ``isfinite``).
     """
     n = A.shape[-1]
     vec = b.ndim == 1
@@ -75,5 +68,5 @@ def spd_solve(A: jnp.ndarray, b: jnp.ndarray) -> jnp.ndarray:
     return x[:, 0] if vec else x
 
 
-# The eigenvalue bounds (lambda_max_bound, lambda_min_lower) are jaxmanip.kernels.batch_minor's: one
-# definition for a single matrix (no batch axis) and a batch of them (batch last).
+# The eigenvalue bounds (lambda_max_bound, lambda_min_lower) are jaxmanip.kernels.batch_minor's:
+# one definition for a single matrix (no batch axis) and a batch of them (batch last).
