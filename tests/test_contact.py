@@ -10,22 +10,25 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip.config import load_config, load_model
-from jaxmanip.kernels import geometry
-from jaxmanip.kernels.contact import (
+from jaxmanip import (
     admissible_modes,
     contact_state,
+    forward_kinematics,
     grasp_map,
     hand_jacobian,
-    mode_from_name,
+    load_config,
+    load_model,
     mode_name,
+)
+from jaxmanip.kernels import geometry
+from jaxmanip.kernels.contact import (
+    mode_from_name,
     plate_coordinate_rates,
     rank_margins,
     rank_margins_batch,
     relative_velocity,
     row_mask,
 )
-from jaxmanip.kernels.hand import forward_kinematics
 
 CFG = load_config()
 MODEL = load_model(CFG)

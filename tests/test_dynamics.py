@@ -22,22 +22,17 @@ from _oracles import PinOracle, random_tree_urdf
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxmanip.kernels.dynamics import (
-    coriolis_matrix,
-    coriolis_torques,
+from jaxmanip import (
+    forward_kinematics,
     gravity_torques,
     inverse_dynamics,
-    joint_torques,
+    load_hand,
     mass_matrix,
     object_wrench,
-)
-from jaxmanip.kernels.hand import (
-    com_positions,
-    forward_kinematics,
-    load_hand,
     plate_frames,
-    point_jacobian_from_frames,
 )
+from jaxmanip.kernels.dynamics import coriolis_matrix, coriolis_torques, joint_torques
+from jaxmanip.kernels.hand import com_positions, point_jacobian_from_frames
 
 URDF = Path(__file__).resolve().parents[1] / "configs" / "hands" / "yashima3f.urdf"
 RTOL = 1e-10  # float64 vs Pinocchio, relative to the largest entry (measured worst 2.3e-15)

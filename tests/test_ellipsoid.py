@@ -115,8 +115,8 @@ def test_surface_point_parametrisation():
     np.testing.assert_allclose(surface_point(radii, 0.0, 0.0), [0.2, 0.0, 0.0], atol=1e-16)
     np.testing.assert_allclose(surface_point(radii, np.pi / 2, 0.0), [0.0, 0.2, 0.0], atol=1e-16)
     np.testing.assert_allclose(surface_point(radii, 0.3, np.pi / 2), [0.0, 0.0, 0.16], atol=1e-16)
-    # DESIGN §1: the contact at "ellipse angle -50 deg" has radius 0.1286 m and lies
-    # 0.1226 m below the centre (0.3546 - 0.2320).
+    # docs/design.md, "The system": the contact at "ellipse angle -50 deg" has radius 0.1286 m
+    # and lies 0.1226 m below the centre (0.3546 - 0.2320).
     p = surface_point(radii, 0.0, np.deg2rad(-50.0))
     np.testing.assert_allclose(p, [0.12856, 0.0, -0.12257], atol=1e-5)
     # ... and its inward normal is about -0.557 radial + 0.830 up.

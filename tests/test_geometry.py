@@ -405,7 +405,7 @@ def test_edge_trajectory_is_dtype_generic():
 
 
 # ----------------------------------------------------------------------------------------------
-# Subgoal sampling (section III.A, DESIGN §5).
+# Subgoal sampling (section III.A; docs/design.md, "The global planner").
 
 
 def test_sample_subgoal_inside_ball_angle_in_range_and_deterministic():

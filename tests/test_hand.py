@@ -21,14 +21,10 @@ from _oracles import PinOracle, random_tree_urdf
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxmanip.errors import ConfigError
+from jaxmanip import ConfigError, forward_kinematics, load_hand, plate_frames, point_jacobian
 from jaxmanip.kernels.hand import (
     angular_jacobian_from_frames,
     com_positions,
-    forward_kinematics,
-    load_hand,
-    plate_frames,
-    point_jacobian,
     point_jacobian_from_frames,
     rpy_matrix,
     visual_boxes,
@@ -288,9 +284,9 @@ def test_plate_frames_on_box_face_tree(tree, q):
 
 
 def test_plate_frames_at_design_grasp(hand):
-    """DESIGN.md section 1: q = (0, 118.19, -84.31) deg per finger puts the face centres at the
-    ellipse angle -50 deg of the object at (0, 0, 0.3546): radius 0.1286 m, height 0.2320 m,
-    azimuths 0/120/240 deg, inward normals about -0.557 radial + 0.830 up."""
+    """docs/design.md, "The system": q = (0, 118.19, -84.31) deg per finger puts the face
+    centres at the ellipse angle -50 deg of the object at (0, 0, 0.3546): radius 0.1286 m,
+    height 0.2320 m, azimuths 0/120/240 deg, inward normals about -0.557 radial + 0.830 up."""
     hm, _ = hand
     q = np.zeros(hm.n_joints)
     for chain in hm.finger_joints:
