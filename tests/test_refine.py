@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL, lowered_during, one_line_error, run_cli
 
-from jaxmanip import goal_pose, initial_pose
+from jaxmanip import Refiner, RefineSettings, goal_pose, initial_pose
 from jaxmanip.check import check_plan
 from jaxmanip.io.planfile import (
     SAMPLE_KEYS,
@@ -29,7 +29,7 @@ from jaxmanip.io.planfile import (
 from jaxmanip.kernels import geometry
 from jaxmanip.planning.grasp import initial_grasp
 from jaxmanip.planning.path import switches
-from jaxmanip.planning.refine import Refiner, RefineSettings, margins, path_of_plan, refined_arrays
+from jaxmanip.planning.refine import margins, path_of_plan, refined_arrays
 from jaxmanip.study.tasks import with_overrides
 
 E = 4
@@ -92,7 +92,7 @@ def split_plan(refiner):
 def test_shortcut_of_a_split_edge_is_the_direct_edge(refiner, split_plan):
     plan, path = split_plan
     assert path.n_edges == SPLIT
-    short = refiner.shortcut(path, plan["q"][0])
+    short = refiner.shortcut(path, plan.samples.q[0])
     assert short is not None and short.n_edges == 1
     np.testing.assert_array_equal(short.nodes_pos, path.nodes_pos[[0, -1]])
     np.testing.assert_array_equal(short.nodes_rot, path.nodes_rot[[0, -1]])
@@ -126,10 +126,10 @@ def test_refined_plan_is_cheaper_and_passes_check(refined, split_plan):
     arrays = refined_arrays(plan, path, info, "split.npz")
     checks = check_plan(as_plan(arrays))
     assert all(c.ok for c in checks), [c.line() for c in checks if not c.ok]
-    meta = as_plan(arrays)["meta"]
-    assert meta["edges"] == 1 and "tree" not in meta
-    assert meta["refine"]["source"] == "split.npz" and len(meta["refine"]["source_sha256"]) == 64
-    assert meta["refine"]["cost_before"] == info.cost_before
+    meta = as_plan(arrays).meta
+    assert meta.edges == 1 and meta.tree is None
+    assert meta.refine["source"] == "split.npz" and len(meta.refine["source_sha256"]) == 64
+    assert meta.refine["cost_before"] == info.cost_before
 
 
 def test_refinement_is_deterministic_and_compiles_nothing_again(refined):
@@ -149,15 +149,15 @@ def test_second_refinement_changes_little(refiner, refined, split_plan):
     (path, info), _, _ = refined
     plan, _ = split_plan
     again = as_plan(refined_arrays(plan, path, info))
-    assert again["meta"]["refine"]["cost_after"] == info.cost_after
+    assert again.meta.refine["cost_after"] == info.cost_after
     r2 = refiner.refine(again, SETTINGS, check=False)
     path2, info2 = r2.path, r2.info
     assert info2.cost_before == pytest.approx(info.cost_after, rel=1e-12)
     assert info2.edges_before == info2.edges_after == info.edges_after == 1
     assert "shortcut" not in info2.stages  # one edge: nothing to shortcut
     assert info2.cost_after >= 0.98 * info2.cost_before  # little left to gain
-    lineage = as_plan(refined_arrays(again, path2, info2))["meta"]["refine"]
-    assert lineage["source_refine"] == again["meta"]["refine"]
+    lineage = as_plan(refined_arrays(again, path2, info2)).meta.refine
+    assert lineage["source_refine"] == again.meta.refine
 
 
 def test_subgoal_refinement_without_shortcuts(refiner, split_plan):
@@ -174,15 +174,15 @@ def test_subgoal_refinement_without_shortcuts(refiner, split_plan):
     assert info.edges_after == SPLIT and path.n_edges == SPLIT
     assert info.cost_after < info.cost_before, info.stages
     assert info.cost_after == pytest.approx(path.cost)
-    for key in ("nodes_pos", "nodes_rot"):
-        np.testing.assert_array_equal(getattr(path, key)[[0, -1]], plan[key][[0, -1]])
+    np.testing.assert_array_equal(path.nodes_pos[[0, -1]], plan.nodes.pos[[0, -1]])
+    np.testing.assert_array_equal(path.nodes_rot[[0, -1]], plan.nodes.rot[[0, -1]])
     before = path_of_plan(plan, refiner.W)
     moved = np.abs(path.nodes_pos[1:-1] - before.nodes_pos[1:-1]).max()
     turned = np.abs(path.nodes_rot[1:-1] - before.nodes_rot[1:-1]).max()
     retimed = np.abs(path.dT - before.dT).max()
     assert max(moved, turned, retimed) > 1e-6, (moved, turned, retimed)
     cost, _ = refiner.evaluate(
-        path.nodes_pos[None], path.nodes_rot[None], path.dT[None], plan["q"][0]
+        path.nodes_pos[None], path.nodes_rot[None], path.dT[None], plan.samples.q[0]
     )
     assert cost[0] == pytest.approx(path.cost, rel=1e-9)
     arrays = as_plan(refined_arrays(plan, path, info))
@@ -219,7 +219,7 @@ def test_a_refined_plan_that_fails_check_is_dropped(refiner, split_plan, monkeyp
 
     def strict(plan):
         checks = real(plan)
-        if "refine" in plan["meta"]:
+        if plan.meta.refine is not None:
             checks[-1] = dataclasses.replace(checks[-1], ok=False)
         return checks
 
@@ -231,12 +231,11 @@ def test_a_refined_plan_that_fails_check_is_dropped(refiner, split_plan, monkeyp
     assert r.path.n_edges == r.info.edges_after == SPLIT
     assert r.info.cost_after == r.info.cost_before == pytest.approx(r.path.cost)
     assert r.info.margins_after == r.info.margins_before and r.info.check_ok
+    want = plan.to_arrays()
     for k in SAMPLE_KEYS + ("mode", "nodes_pos", "nodes_rot"):
-        np.testing.assert_array_equal(r.arrays[k], plan[k])
-    meta = as_plan(r.arrays)["meta"]["refine"]
+        np.testing.assert_array_equal(r.arrays[k], want[k])
+    meta = as_plan(r.arrays).meta.refine
     assert meta["rejected_by_check"] == [name] and meta["changed"] is False
-    with pytest.warns(DeprecationWarning, match="info.changed"):  # the dict access of before
-        assert r.info["changed"] is False
     # without the rejection the same settings shorten the path: the rejection did the keeping
     monkeypatch.setattr(check_module, "check_plan", real)
     kept = refiner.refine(plan, RefineSettings(iterations=0))
@@ -252,8 +251,8 @@ def test_margins_are_the_checks_numbers(split_plan):
     assert m["ok"] and all(m[k] is not None for k in ("cone_N", "plate", "joint_rad", "torque"))
     assert 0 < m["plate"] < 1 and m["cone_N"] > -1e-9
     eff, lo, hi = (np.asarray(a) for a in (MODEL.effort, MODEL.lower, MODEL.upper))
-    q = plan["q"]
-    np.testing.assert_allclose(m["torque"], 1 - np.max(np.abs(plan["tau"]) / eff), rtol=1e-12)
+    q = plan.samples.q
+    np.testing.assert_allclose(m["torque"], 1 - np.max(np.abs(plan.samples.tau) / eff), rtol=1e-12)
     np.testing.assert_allclose(m["joint_rad"], np.min(np.minimum(q - lo, hi - q)), rtol=1e-12)
 
 
@@ -325,18 +324,16 @@ def test_cli_refine_writes_a_checked_plan(tmp_path, split_plan):
     its own batch size once, through the shared persistent cache when warm)."""
     plan, _ = split_plan
     src = tmp_path / "split.npz"
-    arrays = {k: plan[k] for k in plan if k != "meta"}
-    arrays["meta"] = np.array(json.dumps(plan["meta"]))
-    write_plan(src, arrays)
+    write_plan(src, plan.to_arrays())
     out = tmp_path / "refined.npz"
     r = run_cli(["refine", str(src), "--out", str(out), "--iterations", "2", "--refine-batch", "4"])
     assert r.returncode == 0, r.stderr
     assert "edges 3 -> 1" in r.stdout and "refined: check passes" in r.stdout, r.stdout
     ref = read_plan(out)
-    assert ref["meta"]["refine"]["source"] == "split.npz"
-    assert ref["meta"]["refine"]["margins_after"]["ok"]  # check_plan, as `jaxmanip check` runs it
+    assert ref.meta.refine["source"] == "split.npz"
+    assert ref.meta.refine["margins_after"]["ok"]  # check_plan, as `jaxmanip check` runs it
     for k in SAMPLE_KEYS:
-        assert ref[k].shape[0] == ref["t"].shape[0]
+        assert getattr(ref.samples, k).shape[0] == ref.samples.t.shape[0]
 
 
 @pytest.mark.slow
@@ -354,7 +351,7 @@ def test_plan_and_sweep_refine_end_to_end(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "refined: check passes" in r.stdout, r.stdout
     ref = read_plan(out)
-    info = ref["meta"]["refine"]
+    info = ref.meta.refine
     assert info["cost_after"] <= info["cost_before"] and info["margins_after"]["ok"]
     assert info["settings"]["seed"] == 1 and info["source"] is None
     # what `jaxmanip check` exits 0 on (jaxmanip/cli/plan.py: every check of check_plan on the
