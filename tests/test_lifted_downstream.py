@@ -365,18 +365,18 @@ def test_replay_of_a_regrasp_leaves_the_lifted_plate_off_the_object(hold, hold_r
 def test_force_errors_skip_the_lifted_finger(hold, hold_replay):
     """The planned normal force of a lifted finger is 0 (not NaN), its relative error is left
     out, and the other fingers' errors are those of the formula."""
-    from jaxmanip.sim.metrics import _force_errors, lifted_samples
+    from jaxmanip.sim.metrics import force_errors, lifted_samples
 
     plan, finger, _ = hold
     _, trace = hold_replay
     err = rp.errors(plan, trace)
     lifted = lifted_samples(plan)
     assert lifted[:, finger].sum() == T_REGRASP and lifted.sum() == T_REGRASP
-    assert np.all(err["fn_plan"][lifted] == 0.0) and np.isfinite(err["fn_plan"]).all()
-    rel = _force_errors(err)
+    assert np.all(err.fn_plan[lifted] == 0.0) and np.isfinite(err.fn_plan).all()
+    rel = force_errors(err)
     assert np.isnan(rel[lifted]).all() and np.isfinite(rel[~lifted]).all()
-    floor = 0.1 * np.median(err["fn_plan"][~lifted])
-    want = np.abs(err["fn_sim"] - err["fn_plan"]) / np.maximum(err["fn_plan"], floor)
+    floor = 0.1 * np.median(err.fn_plan[~lifted])
+    want = np.abs(err.fn_sim - err.fn_plan) / np.maximum(err.fn_plan, floor)
     np.testing.assert_allclose(rel[~lifted], want[~lifted])
 
 

@@ -20,6 +20,7 @@ Every function takes the plan as a :class:`~jaxmanip.io.plan.Plan` (``replay`` a
 ``robustness`` also what :func:`~jaxmanip.io.planfile.as_plan` takes).
 """
 
+from .metrics import SampleErrors as SampleErrors
 from .metrics import errors as errors
 from .metrics import evaluate as evaluate
 from .metrics import format_edges as format_edges
@@ -55,6 +56,7 @@ __all__ = [
     "Trace",
     "simulate",
     "plan_slip",
+    "SampleErrors",
     "errors",
     "evaluate",
     "series",

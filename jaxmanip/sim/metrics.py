@@ -1,7 +1,7 @@
 """The figures of a replay against its plan: errors, the report of :func:`evaluate`, the
 series for figures, and their one-line and per-edge texts (host only).
 
-:func:`evaluate` runs in named steps: the relative normal-force errors (:func:`_force_errors`),
+:func:`evaluate` runs in named steps: the relative normal-force errors (:func:`force_errors`),
 the figures of each edge (:func:`_edge_figures`, its slips by :func:`_edge_slips`, a regrasp
 edge's lifted plates by :func:`_edge_lifted`), the figures at the goal and over the whole plan
 (:func:`_plan_figures`), and the tolerances exceeded (:func:`_failures`).
@@ -12,6 +12,7 @@ plan's contacts on that edge (docs/replay.md, "Lifted fingers").
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -75,11 +76,27 @@ def lifted_samples(plan: Plan) -> np.ndarray:
     return contact_modes(plan)[1][np.asarray(plan.samples.edge)]
 
 
-def errors(plan: Plan, trace: Trace) -> dict:
-    """Per plan sample (K,): object position error [m] and orientation error [deg] of the
-    simulated object against the plan (NaN after a drop), and per (K, F) the simulated and planned
-    normal forces [N] (planned: 0 for a lifted finger, whose normal is NaN between the edge's
-    ends) and ``lifted`` (:func:`lifted_samples`)."""
+@dataclasses.dataclass(frozen=True)
+class SampleErrors:
+    """The replay against its plan at the plan's K samples (F fingers): ``pos`` (K,) the object's
+    position error [m] and ``rot`` (K,) its orientation error [deg] (NaN after a drop);
+    ``fn_sim``, ``fn_plan`` (K, F) the simulated and planned normal forces [N] (planned: 0 for a
+    lifted finger); ``alive`` (K,) bool, the samples the replay reached; ``lifted`` (K, F) bool
+    (:func:`lifted_samples`)."""
+
+    pos: np.ndarray
+    rot: np.ndarray
+    fn_sim: np.ndarray
+    fn_plan: np.ndarray
+    alive: np.ndarray
+    lifted: np.ndarray
+
+
+def errors(plan: Plan, trace: Trace) -> SampleErrors:
+    """The :class:`SampleErrors` of ``trace`` against ``plan``: the simulated state at each plan
+    sample (the last state after a drop, those samples NaN), the simulated normal force of the
+    step that starts there; a lifted finger's planned normal (NaN between the edge's ends)
+    counts as 0."""
     k = trace.sample
     n_states = trace.object_pos.shape[0]
     s = plan.samples
@@ -93,14 +110,7 @@ def errors(plan: Plan, trace: Trace) -> dict:
     normal = np.where(lifted[..., None], 0.0, s.contact_normal)
     fn_plan = np.einsum("kfa,kfa->kf", s.contact_force, normal)
     fn_sim = trace.normal_force[kf] if trace.normal_force.shape[0] else np.zeros_like(fn_plan)
-    return {
-        "pos": pos,
-        "rot": rot,
-        "fn_sim": fn_sim,
-        "fn_plan": fn_plan,
-        "alive": alive,
-        "lifted": lifted,
-    }
+    return SampleErrors(pos, rot, fn_sim, fn_plan, alive, lifted)
 
 
 def _finite_max(x) -> float:
@@ -142,7 +152,7 @@ def evaluate(plan: Plan, trace: Trace, sim: SimModel, settings, plan_slip_speed=
     dt = float(sim.m.opt.timestep)
     sliding, lifted = contact_modes(plan)  # (E, F) each
     ps = plan_slip(sim, plan) if plan_slip_speed is None else plan_slip_speed
-    rel = _force_errors(err)
+    rel = force_errors(err)
     ratio = np.abs(trace.torque) / sim.effort[None, :]
     gap = _lifted_gaps(sim, trace, lifted)
     edges = [
@@ -161,15 +171,15 @@ def evaluate(plan: Plan, trace: Trace, sim: SimModel, settings, plan_slip_speed=
     return out
 
 
-def _force_errors(err: dict) -> np.ndarray:
+def force_errors(err: SampleErrors) -> np.ndarray:
     """(K, F) relative normal-force error ``|f_sim - f_plan| / max(f_plan, f_floor)`` of
     :func:`errors`' ``err``, ``f_floor`` a tenth of the plan's median over its contacts; NaN
     after a drop and where the finger is lifted (no planned contact)."""
-    contact = ~err["lifted"]
-    fn = err["fn_plan"][contact]
+    contact = ~err.lifted
+    fn = err.fn_plan[contact]
     floor = 0.1 * float(np.median(fn)) if fn.size else 0.0
-    rel = np.abs(err["fn_sim"] - err["fn_plan"]) / np.maximum(err["fn_plan"], floor)
-    rel[~err["alive"]] = np.nan
+    rel = np.abs(err.fn_sim - err.fn_plan) / np.maximum(err.fn_plan, floor)
+    rel[~err.alive] = np.nan
     rel[~contact] = np.nan
     return rel
 
@@ -237,7 +247,7 @@ def _edge_figures(
     """The figures of edge ``e`` (JSON-ready): its mode, position and orientation errors (worst
     and at its end), median force error, slips, fraction of steps each contact was lost (0 for
     a lifted finger: it has no contact to lose), worst torque / effort, and a regrasp edge's
-    lifted plates (:func:`_edge_lifted`). ``rel`` (K, F) from :func:`_force_errors`, ``ratio``
+    lifted plates (:func:`_edge_lifted`). ``rel`` (K, F) from :func:`force_errors`, ``ratio``
     (N, J) torque over effort, ``ps`` (K, F) the plan's slip speed, ``sliding`` and ``lifted``
     (E, F) the plan's modes, ``gap`` (N, F) from :func:`_lifted_gaps`."""
     from ..kernels.contact import mode_name
@@ -253,10 +263,10 @@ def _edge_figures(
     return {
         "edge": e,
         "mode": mode_name(plan.edges.mode[e]),
-        "pos_err_max": _finite_max(err["pos"][ks]),
-        "pos_err_final": float(err["pos"][ks[-1]]),
-        "rot_err_max_deg": _finite_max(err["rot"][ks]),
-        "rot_err_final_deg": float(err["rot"][ks[-1]]),
+        "pos_err_max": _finite_max(err.pos[ks]),
+        "pos_err_final": float(err.pos[ks[-1]]),
+        "rot_err_max_deg": _finite_max(err.rot[ks]),
+        "rot_err_final_deg": float(err.rot[ks[-1]]),
         "force_err_median": float(np.nanmedian(rel[ks]))
         if np.isfinite(rel[ks]).any()
         else float("nan"),
@@ -319,10 +329,10 @@ def _plan_figures(
     missed = [] if trace.dropped_at is not None else sorted(set(planned) - set(made))
     depth = [x for ed in regrasp for x in ed["lifted_penetration"] if x is not None]
     return {
-        "pos_err_final": float(err["pos"][-1]),
-        "rot_err_final_deg": float(err["rot"][-1]),
-        "pos_err_max": _finite_max(err["pos"]),
-        "rot_err_max_deg": _finite_max(err["rot"]),
+        "pos_err_final": float(err.pos[-1]),
+        "rot_err_final_deg": float(err.rot[-1]),
+        "pos_err_max": _finite_max(err.pos),
+        "rot_err_max_deg": _finite_max(err.rot),
         "force_err_median": _worst_median(rel),
         "force_err_p90": float(np.percentile(finite, 90)) if finite.size else float("nan"),
         "slip_rolling_max": max(
@@ -389,14 +399,14 @@ def series(plan: Plan, trace: Trace) -> dict:
         out[~np.isfinite(a)] = None
         return out.tolist()
 
-    alive = err["alive"][:, None]
+    alive = err.alive[:, None]
     return {
         "t": plan.samples.t.tolist(),
         "edge": plan.samples.edge.tolist(),
-        "pos_err": lst(err["pos"]),
-        "rot_err_deg": lst(err["rot"]),
-        "fn_sim": lst(np.where(alive, err["fn_sim"], np.nan)),
-        "fn_plan": lst(err["fn_plan"]),
+        "pos_err": lst(err.pos),
+        "rot_err_deg": lst(err.rot),
+        "fn_sim": lst(np.where(alive, err.fn_sim, np.nan)),
+        "fn_plan": lst(err.fn_plan),
         "slip": lst(np.where(alive, trace.slip[kf], np.nan)),
         "touching": np.where(alive, trace.touching[kf], False).tolist(),
     }
