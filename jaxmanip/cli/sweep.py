@@ -140,18 +140,11 @@ def grid_sets(args) -> list[str]:
 
 
 def default_batch(backend: str, workers: int, engine: str, n_seeds: int) -> int:
-    """``--batch``'s default: the trees each process grows in lockstep.
-
-    16 on a GPU. On a CPU, 8 for a pool of ``workers`` >= 2 local processes and 1 otherwise:
-    the paper task's 64 seeds on 2 cores (bench/RESULTS.md, "Planner", side by side in one run)
-    took 32.9 s at 2 x 8 against 38.2 s at 2 x 1 from the last compile on, while in one process
-    batch 8 bought 1.03x for 8 s more compile (52.7 s at 1, 51.2 s at 8), and a Ray task plans
-    its group of seeds to its slowest (no slot takes another group's seed). Never
-    more than a process's share of the ``n_seeds`` left to plan (``n_seeds / workers``, rounded
-    up): the first process to have compiled takes seeds for all its slots at once.
-
-    In a lockstep batch a seed's ``time_s`` is the time its tree held a slot, shared with the
-    batch's other trees: per-seed times alone are batch 1's."""
+    """``--batch``'s default: the trees each process grows in lockstep. 16 on a GPU; on a CPU 8
+    for a pool of ``workers`` >= 2 local processes, else 1 (measured: bench/RESULTS.md,
+    "Planner"); never more than a process's share of the ``n_seeds`` left to plan
+    (``n_seeds / workers``, rounded up). In a lockstep batch a seed's ``time_s`` is shared
+    with the batch's other trees: per-seed times alone are batch 1's."""
     if backend != "cpu":
         return max(1, min(16, n_seeds))
     if workers > 1 and engine == "local":
