@@ -8,8 +8,5 @@
 - :mod:`jaxmanip.study.tasks`: random goals for the studies' tasks;
 - :mod:`jaxmanip.study.report`: tables of records beside the paper's Table II.
 
-Host-side. The names of :mod:`jaxmanip.study.points` are importable from here, as they were from
-the module ``jaxmanip.study`` before the package.
+Host-side. docs/studies.md describes how a study runs.
 """
-
-from .points import *  # noqa: F403

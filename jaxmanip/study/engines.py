@@ -3,26 +3,17 @@
 ``jaxmanip sweep --engine ray [--address ADDR]``: the study's (grid point, seeds) groups run in
 Ray actors, one per CPU of the cluster (one per GPU where the cluster has GPUs), each holding a
 :class:`~jaxmanip.study.sweep.TaskRunner` that compiles its planner once and moves it between grid
-points by ``Planner.set_task``. Records stream back to the driver as each group finishes; the
-driver alone appends them to the results file, so an interrupted sweep loses nothing and
-``--resume`` works as with the local engine. A plan depends on its task only, so the records
-equal the local engine's (up to the wall times).
+points by ``Planner.set_task``. Records stream back to the driver as each group finishes and the
+driver alone appends them to the results file, so they equal the local engine's (up to the wall
+times) and ``--resume`` works as with it. Workers get the configuration as data (the resolved
+mapping and the hand's URDF text). With ``--cache DIR`` (or ``JAX_COMPILATION_CACHE_DIR``) the
+first worker compiles alone and the others load its executable.
 
-Workers get the configuration as data (the resolved mapping and the hand's URDF text), so they
-need no access to the driver's files. Compilation: with ``--cache DIR`` (or
-``JAX_COMPILATION_CACHE_DIR``) the workers use that persistent cache; the first worker compiles
-alone and the others start once it has, to load the executable rather than compile it again.
-On a cluster, DIR must be a path every node can reach (a shared file system), else each node
-compiles for itself.
-
-Lost workers (a node preempted, a process killed): Ray restarts a worker whose process died
-(:data:`RESTARTS` times; the new process builds its planner again, from the cache if one is
-set), and the group the worker was planning goes back to the front of the queue, to the next
-worker free, surviving or restarted. A group counts as done only when its task returns, with
-all its records, so each (point, seed) is recorded once and the records equal an undisturbed
-sweep's. A group whose worker is lost on each of :data:`TRIES` tries stops the sweep with an
-error naming it; so does the loss of every worker, once their restarts are spent (the records
-already written stay, and ``--resume`` continues).
+Lost workers: Ray restarts a worker whose process died (:data:`RESTARTS` times) and the group it
+was planning goes back to the front of the queue; a group counts as done only when its task
+returns, so each (point, seed) is recorded once. A group whose worker is lost on each of
+:data:`TRIES` tries, or the loss of every worker, stops the sweep with an error (the records
+already written stay). docs/studies.md, "Ray".
 """
 
 from __future__ import annotations
@@ -181,12 +172,7 @@ def _run_groups(ray, actors, points, groups, on_result, on_lost) -> dict:
     each task returns. A task whose worker was lost puts its group back at the front of the
     queue (:data:`TRIES` tries at most) and the worker out until it is back (:func:`_ready`);
     the sweep ends when every group is done, not waiting for a worker still restarting."""
-    # the process (or its node, with the task's results) gone; not the task's own error
-    lost_worker = (
-        ray.exceptions.RayActorError,
-        ray.exceptions.WorkerCrashedError,
-        ray.exceptions.ObjectLostError,
-    )
+    lost_worker = _lost_worker_errors(ray)
     queue = deque(range(len(groups)))
     tries = [0] * len(groups)
     compiles: list[dict] = [{} for _ in actors]  # per worker: process id -> its compilations
@@ -241,6 +227,16 @@ def _run_groups(ray, actors, points, groups, on_result, on_lost) -> dict:
         "compiles": [sum(c.values()) for c in compiles],
         "lost": lost,
     }
+
+
+def _lost_worker_errors(ray) -> tuple:
+    """Ray's exceptions for a task whose process (or its node, with the task's results) is
+    gone; not the task's own error."""
+    return (
+        ray.exceptions.RayActorError,
+        ray.exceptions.WorkerCrashedError,
+        ray.exceptions.ObjectLostError,
+    )
 
 
 def _task(points, point: int, seeds) -> str:

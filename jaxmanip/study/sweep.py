@@ -23,7 +23,7 @@ def append_result(path: str | Path, counts: dict, **extra) -> None:
 
 def read_results(path: str | Path) -> dict[tuple[str, int], dict]:
     """Tasks already finished in a results file, keyed by ``(point key, seed)``
-    (:func:`jaxmanip.study.point_key` of the record's ``overrides``; ``"{}"`` for a plain
+    (:func:`jaxmanip.study.points.point_key` of the record's ``overrides``; ``"{}"`` for a plain
     sweep). A final partial line (a sweep killed while writing) is dropped from the file so
     that appending continues cleanly; any other bad line is an error."""
     from .points import point_key
@@ -259,10 +259,8 @@ def _pool_compilation_cache():
     """The persistent compilation cache a pool's processes share: ``JAX_COMPILATION_CACHE_DIR``
     as it is when set (``jaxmanip sweep --cache``, or the user's), else a temporary folder for
     the pool's duration (removed after it, also when it fails or is stopped), so that the first
-    process compiles alone and the others load its executable instead of every process
-    compiling beside the others on the same cores: 64 seeds of the paper task on 2 cores in 73
-    s against 83 s (compile 24.1 s, then 6.1 s to load, against 37.8 s each in parallel;
-    bench/RESULTS.md). The variable is set for the processes the pool starts, in this one's
+    process compiles alone and the others load its executable (docs/studies.md, "Worker
+    processes"). The variable is set for the processes the pool starts, in this one's
     environment only while the pool runs."""
     import shutil
     import tempfile
@@ -290,22 +288,17 @@ def run_workers(
     points=None,
     refine=None,
 ):
-    """Plan the ``groups`` (``(point index, [seeds])``, :func:`jaxmanip.study.task_groups`; or
-    a plain list of seeds, for the config as it is) in ``workers`` processes (spawned, each with
-    its own compiled planner of ``batch`` trees; the groups' seeds go on a shared queue one by
-    one, and each process takes the next whenever one of its lockstep slots is free, so a long
-    task does not hold back the others' share; at most one process per seed:
-    :func:`pool_size`). ``on_result(record)`` runs here, in the parent, as each seed finishes;
+    """Plan the ``groups`` (``(point index, [seeds])``, :func:`jaxmanip.study.points.task_groups`;
+    or a plain list of seeds, for the config as it is) in ``workers`` processes (spawned, each
+    with its own compiled planner of ``batch`` trees), taking the seeds one by one from a shared
+    queue whenever one of their lockstep slots is free; at most one process per seed
+    (:func:`pool_size`). ``on_result(record)`` runs here, in the parent, as each seed finishes;
     a plan depends on its task only, not on the process or the batch that planned it. A
     worker's error stops the sweep (JaxmanipError); so does KeyboardInterrupt, after the
-    workers are stopped (the results already passed on stay).
-
-    The first process compiles alone and the others start once it has, to load its executable
-    from the persistent compilation cache (``JAX_COMPILATION_CACHE_DIR``, which the processes
-    inherit; a temporary one for the pool when none is set: :func:`_pool_compilation_cache`)
-    instead of compiling it again beside it on the same cores."""
+    workers are stopped (the results already passed on stay). The first process compiles
+    alone, the others load its executable from the pool's persistent compilation cache
+    (:func:`_pool_compilation_cache`; docs/studies.md, "Worker processes")."""
     import multiprocessing as mp
-    import queue as queue_mod
 
     if points is None:  # seeds of the config as it is
         points = [{}]
@@ -327,42 +320,55 @@ def run_workers(
         for _ in range(workers)
     ]
     with _pool_compilation_cache():
-        waiting = procs[1:]  # started once the first has compiled, to load its executable
-        started = [p for p in procs if p not in waiting]
-        for p in started:
-            p.start()
-        finished = 0
+        procs[0].start()
+        started = procs[:1]  # the others once the first has compiled, to load its executable
         try:
-            while finished < len(procs):
-                try:
-                    kind, value = q.get(timeout=1.0)
-                except queue_mod.Empty:
-                    dead = [p for p in procs if not p.is_alive() and p.exitcode not in (0, None)]
-                    if dead:
-                        raise JaxmanipError(
-                            f"a sweep worker died (exit code {dead[0].exitcode})"
-                        ) from None
-                    continue
-                if kind == "result":
-                    on_result(value)
-                elif kind == "compiled":
-                    for p in waiting:  # the executable is in the cache now
-                        p.start()
-                        started.append(p)
-                    waiting = []
-                    if on_compiled is not None:
-                        on_compiled(value)
-                elif kind == "finished":
-                    finished += 1
-                elif kind == "error":
-                    raise JaxmanipError(f"a sweep worker failed: {value}")
+            _collect(q, procs, started, on_result, on_compiled)
         finally:
-            for p in started:
-                if p.is_alive():
-                    p.terminate()
-            for p in started:
-                p.join(timeout=10)
-            # seeds nobody will read (a stopped sweep) must not hold this process's exit: the
-            # queue's feeder thread would wait on the full pipe forever
-            tasks.cancel_join_thread()
-            tasks.close()
+            _stop(started, tasks)
+
+
+def _collect(q, procs, started: list, on_result, on_compiled) -> None:
+    """The pool's messages until every process in ``procs`` has finished: each result to
+    ``on_result``; the first compilation starts the processes not yet ``started`` (appended
+    to it) and goes to ``on_compiled``; a worker's error, or a worker dead, raises
+    JaxmanipError."""
+    import queue as queue_mod
+
+    waiting = [p for p in procs if p not in started]
+    finished = 0
+    while finished < len(procs):
+        try:
+            kind, value = q.get(timeout=1.0)
+        except queue_mod.Empty:
+            dead = [p for p in procs if not p.is_alive() and p.exitcode not in (0, None)]
+            if dead:
+                raise JaxmanipError(f"a sweep worker died (exit code {dead[0].exitcode})") from None
+            continue
+        if kind == "result":
+            on_result(value)
+        elif kind == "compiled":
+            for p in waiting:  # the executable is in the cache now
+                p.start()
+                started.append(p)
+            waiting = []
+            if on_compiled is not None:
+                on_compiled(value)
+        elif kind == "finished":
+            finished += 1
+        elif kind == "error":
+            raise JaxmanipError(f"a sweep worker failed: {value}")
+
+
+def _stop(started: list, tasks) -> None:
+    """Stop the pool's ``started`` processes (those still running) and close the ``tasks``
+    queue without waiting for the seeds nobody will read."""
+    for p in started:
+        if p.is_alive():
+            p.terminate()
+    for p in started:
+        p.join(timeout=10)
+    # seeds nobody will read (a stopped sweep) must not hold this process's exit: the
+    # queue's feeder thread would wait on the full pipe forever
+    tasks.cancel_join_thread()
+    tasks.close()
