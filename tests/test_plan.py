@@ -181,6 +181,9 @@ def test_meta_fields_set_or_dropped_after_reading():
     )  # fmt: skip
     d = made.to_dict()
     assert d["seed"] is None and "tree" not in d and "ratio" not in d and d["format"] == 1
+    # in the fields' order, the same in every process (no set's order)
+    assert list(d) == ["config", "model", "seed", "switches", "edges", "mode_sequence", "solver",
+                       "format"]  # fmt: skip
     assert PlanMeta.from_dict(json.loads(json.dumps(d))) == made
 
 

@@ -225,9 +225,12 @@ class PlanMeta:
         return {k: values[k] for k in order if k in keep}
 
 
-def _meta_fields() -> set[str]:
-    """The meta keys :class:`PlanMeta` holds as fields (model included, its bookkeeping not)."""
-    return {f.name for f in dataclasses.fields(PlanMeta)} - {"extra", "order", "nulls"}
+def _meta_fields() -> tuple[str, ...]:
+    """The meta keys :class:`PlanMeta` holds as fields, in its order (model included, its
+    bookkeeping not): a meta made in code writes its keys in this order in every process."""
+    return tuple(
+        f.name for f in dataclasses.fields(PlanMeta) if f.name not in ("extra", "order", "nulls")
+    )
 
 
 @dataclasses.dataclass(frozen=True)
