@@ -448,13 +448,13 @@ def candidate_paths(model, params, node: Node, t, dT, lifts, td: Touchdowns, hol
         c = sample_checks(
             model, params, node, f, q, qd, qdd, hold.force[f], hold.holds[f], last, need
         )
-        return c, q, qd, qdd
+        return Paths(touchdown=k, finger=f, lift=h, q=q, qd=qd, qdd=qdd, checks=c)
 
-    checks, q, qd, qdd = jax.vmap(candidate)(ck, cf, ch)
-    reason = with_plates(model, params, checks)  # (C, T)
+    paths = jax.vmap(candidate)(ck, cf, ch)
+    reason = with_plates(model, params, paths.checks)  # (C, T)
     ok = (td.reason[ck] == 0)[:, None]
-    checks = checks._replace(reason=jnp.where(ok, reason, td.reason[ck][:, None]))
-    return Paths(touchdown=ck, finger=cf, lift=ch, q=q, qd=qd, qdd=qdd, checks=checks)
+    checks = paths.checks._replace(reason=jnp.where(ok, reason, td.reason[ck][:, None]))
+    return paths._replace(touchdown=ck, finger=cf, lift=ch, checks=checks)
 
 
 def path_verdicts(t, td: Touchdowns, paths: Paths) -> PathVerdicts:
