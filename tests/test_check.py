@@ -7,7 +7,6 @@ fails."""
 from __future__ import annotations
 
 import dataclasses
-import json
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +16,7 @@ from _planner_cases import CFG, MODEL
 from hypothesis import example, given
 from hypothesis import strategies as st
 
+from jaxmanip import Plan
 from jaxmanip.check import TOL, angular_velocity, check_plan, sample_derivative
 from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.kernels import dynamics
@@ -131,10 +131,11 @@ def test_plans_pass_check_at_every_duration(plans, dT):
     assert all(c.ok for c in checks), "\n".join(c.line() for c in checks)
 
 
-def _second_order_torques(plan: dict) -> np.ndarray:
+def _second_order_torques(plan: Plan) -> np.ndarray:
     """The plan's torques with qdd from second-order differences (np.gradient, one-sided at the
     edge ends), as the planner computed them before issue 20: tau + M (qdd_2 - qdd_5)."""
-    t, edge, q, qd = plan["t"], plan["edge"], plan["q"], plan["qd"]
+    smp = plan.samples
+    t, edge, q, qd = smp.t, smp.edge, smp.q, smp.qd
     qdd2 = np.zeros_like(qd)
     for e in np.unique(edge):
         i = edge == e
@@ -146,7 +147,7 @@ def _second_order_torques(plan: dict) -> np.ndarray:
         d = np.asarray(f(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd2))) - np.asarray(
             f(jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd5))
         )
-    return plan["tau"] + d
+    return smp.tau + d
 
 
 @pytest.mark.slow
@@ -154,11 +155,11 @@ def test_second_order_torques_fail_check(plans, tmp_path):
     """The 0.5 s plan with its torques from second-order differences (the pre-issue-20 planner)
     fails check on eq. (11) and on nothing else."""
     plan = read_plan(plans[0.5])
-    arrays = {k: v for k, v in plan.items() if k != "meta"}
+    arrays = plan.to_arrays()
     arrays["tau"] = _second_order_torques(plan)
-    rel = np.linalg.norm(arrays["tau"] - plan["tau"], axis=1) / np.linalg.norm(plan["tau"], axis=1)
+    tau = plan.samples.tau
+    rel = np.linalg.norm(arrays["tau"] - tau, axis=1) / np.linalg.norm(tau, axis=1)
     assert rel.max() > 10 * TOL["hand_dynamics_rtol"]  # the change is one the check must see
-    arrays["meta"] = np.array(json.dumps(plan["meta"]))
     bad = tmp_path / "second_order.npz"
     write_plan(bad, arrays)
     failed = [c.name for c in check_plan(read_plan(bad)) if not c.ok]

@@ -1,4 +1,5 @@
-"""``jaxmanip check`` on plans with a regrasp edge (finger gaiting, DESIGN section 6): a lifted
+"""``jaxmanip check`` on plans with a regrasp edge (finger gaiting, docs/design.md "Lifted
+fingers"; docs/checking.md "Regrasp edges"): a lifted
 finger (mode code 2, "F") carries no force, has no contact between its edge's ends (NaN there)
 and touches down where the next edge starts, the object at rest meanwhile.
 
@@ -20,6 +21,7 @@ import numpy as np
 import pytest
 from _planner_cases import CFG4
 
+from jaxmanip import Plan
 from jaxmanip.check import TOL, check_plan
 from jaxmanip.io.planfile import as_plan, plan_arrays, plan_model
 from jaxmanip.kernels import dynamics, ellipsoid
@@ -88,29 +90,30 @@ def _static_forces(cfg, model, q, x, R, finger):
     return (f if bool(sol.feasible) else None), cs, np.asarray(J)
 
 
-def regrasp_site(plan: dict) -> tuple[int, int]:
+def regrasp_site(plan: Plan) -> tuple[int, int]:
     """(edge position, finger) of the first regrasp the plan's nodes admit: node 1 first (after
     the first edge), then the others, the first finger without which the others hold the object
     there (:func:`_static_forces`)."""
     cfg, model = plan_model(plan)
-    E = len(plan["mode"])
+    E, smp = len(plan.edges), plan.samples
     for at in [*range(1, E), 0]:
-        k = int(np.nonzero(plan["edge"] == at)[0][0])
+        k = plan.edges.samples(at).start
         with jax.enable_x64(True):
-            q, x, R = (jnp.asarray(plan[key][k]) for key in ("q", "object_pos", "object_rot"))
+            q, x, R = (jnp.asarray(a[k]) for a in (smp.q, smp.object_pos, smp.object_rot))
             for finger in range(model.n_fingers):
                 if _static_forces(cfg, model, q, x, R, finger)[0] is not None:
                     return at, finger
     raise AssertionError("no node of the plan is held without one of its fingers")
 
 
-def regrasp_edge(plan: dict, k: int, finger: int) -> dict:
+def regrasp_edge(plan: Plan, k: int, finger: int) -> dict:
     """The samples (plan file keys, STEPS each, t from 0) of a regrasp edge at the state of
     sample k: the object at rest, ``finger`` lifted along ``q_A + b(s) (q_lift - q_A)``
     (:func:`bump`) and back, the others holding with :func:`_static_forces`."""
     cfg, model = plan_model(plan)
+    smp = plan.samples
     with jax.enable_x64(True):
-        q_A, x, R = (jnp.asarray(plan[key][k]) for key in ("q", "object_pos", "object_rot"))
+        q_A, x, R = (jnp.asarray(a[k]) for a in (smp.q, smp.object_pos, smp.object_rot))
         radii = jnp.asarray(cfg.object.radii)
         dq = np.zeros(model.n_joints)
         dq[model.finger_joints[finger][1]] = LIFT_RAD * _lift_direction(
@@ -128,14 +131,14 @@ def regrasp_edge(plan: dict, k: int, finger: int) -> dict:
         # eq. (11): the held fingers' J^T f is constant (their joints do not move)
         tau = np.asarray(inv(*(jnp.asarray(a) for a in (q, qd, qdd)))) + J.T @ f.reshape(-1)
         frame = np.asarray(cs.frame)
-    point = np.repeat(plan["contact_point"][k][None], STEPS, 0)
-    normal = np.repeat(plan["contact_normal"][k][None], STEPS, 0)
+    point = np.repeat(smp.contact_point[k][None], STEPS, 0)
+    normal = np.repeat(smp.contact_normal[k][None], STEPS, 0)
     point[1:-1, finger] = np.nan  # off the object between lift-off and touchdown
     normal[1:-1, finger] = np.nan
     return {
         "t": s * DURATION,
-        "object_pos": np.repeat(plan["object_pos"][k][None], STEPS, 0),
-        "object_rot": np.repeat(plan["object_rot"][k][None], STEPS, 0),
+        "object_pos": np.repeat(smp.object_pos[k][None], STEPS, 0),
+        "object_rot": np.repeat(smp.object_rot[k][None], STEPS, 0),
         "q": q,
         "qd": qd,
         "qdd": qdd,  # not a plan key: for the tests that edit q
@@ -146,33 +149,34 @@ def regrasp_edge(plan: dict, k: int, finger: int) -> dict:
     }
 
 
-def insert_regrasp(plan: dict, at: int, finger: int) -> tuple[dict, dict]:
+def insert_regrasp(plan: Plan, at: int, finger: int) -> tuple[Plan, dict]:
     """A copy of the read plan with a regrasp edge lifting ``finger`` inserted as edge ``at``,
     at node ``at`` (the later edges' numbers and times shifted, the node repeated, meta's counts
     updated), and the regrasp edge's own samples (:func:`regrasp_edge`)."""
-    edge = plan["edge"]
-    k = int(np.nonzero(edge == at)[0][0])  # node `at`: the first sample of edge `at`
+    smp, edge, mode = plan.samples, plan.samples.edge, plan.edges.mode
+    k = plan.edges.samples(at).start  # node `at`: the first sample of edge `at`
     new = regrasp_edge(plan, k, finger)
     out = {}
     for key in ("object_pos", "object_rot", "q", "qd", "tau"):
-        out[key] = np.concatenate([plan[key][:k], new[key], plan[key][k:]])
+        out[key] = np.concatenate([getattr(smp, key)[:k], new[key], getattr(smp, key)[k:]])
     for key in ("contact_point", "contact_normal", "contact_force"):
-        out[key] = np.concatenate([plan[key][:k], new[key], plan[key][k:]])
-    t0 = plan["t"][k]
-    out["t"] = np.concatenate([plan["t"][:k], t0 + new["t"], plan["t"][k:] + DURATION])
+        out[key] = np.concatenate([getattr(smp, key)[:k], new[key], getattr(smp, key)[k:]])
+    t0 = smp.t[k]
+    out["t"] = np.concatenate([smp.t[:k], t0 + new["t"], smp.t[k:] + DURATION])
     out["edge"] = np.concatenate(
         [edge[:k], np.full(STEPS, at, edge.dtype), np.where(edge[k:] >= at, edge[k:] + 1, edge[k:])]
     )
-    row = np.zeros((1, plan["mode"].shape[1]), plan["mode"].dtype)
+    row = np.zeros((1, mode.shape[1]), mode.dtype)
     row[0, finger] = LIFTED
-    out["mode"] = np.concatenate([plan["mode"][:at], row, plan["mode"][at:]])
-    for key in ("nodes_pos", "nodes_rot"):
-        out[key] = np.concatenate([plan[key][: at + 1], plan[key][at:]])
-    meta = dict(plan["meta"])
+    out["mode"] = np.concatenate([mode[:at], row, mode[at:]])
+    out["nodes_pos"] = np.concatenate([plan.nodes.pos[: at + 1], plan.nodes.pos[at:]])
+    out["nodes_rot"] = np.concatenate([plan.nodes.rot[: at + 1], plan.nodes.rot[at:]])
     names = [mode_name(m) for m in out["mode"]]
-    meta.update(mode_sequence=names, edges=len(names), switches=switches(names))
-    out["meta"] = meta
-    return out, new
+    meta = dataclasses.replace(
+        plan.meta, mode_sequence=names, edges=len(names), switches=switches(names)
+    )
+    out["meta"] = meta.to_dict()
+    return as_plan(out), new
 
 
 # ----------------------------------------------------------------------------- fixtures
@@ -191,7 +195,7 @@ def base_plan(four_finger_run):
 class Regrasp:
     """The regrasp fixture: a plan with a regrasp edge and where that edge is."""
 
-    plan: dict  # the plan with a regrasp edge
+    plan: Plan  # the plan with a regrasp edge
     at: int  # that edge's index
     finger: int  # the finger it lifts
     k0: int  # its first sample
@@ -202,18 +206,17 @@ class Regrasp:
 def regrasp(base_plan) -> Regrasp:
     at, finger = regrasp_site(base_plan)
     plan, new = insert_regrasp(base_plan, at, finger)
-    return Regrasp(plan, at, finger, int(np.nonzero(plan["edge"] == at)[0][0]), new)
+    return Regrasp(plan, at, finger, plan.edges.samples(at).start, new)
 
 
-def _copy(plan: dict) -> dict:
-    return {
-        k: (v.copy() if isinstance(v, np.ndarray) else json.loads(json.dumps(v)))
-        for k, v in plan.items()
-    }
+def _copy(plan: Plan) -> dict:
+    """The plan's arrays, copies to corrupt (meta a mapping)."""
+    arrays = plan.to_arrays()
+    return {k: (json.loads(str(v)) if k == "meta" else v.copy()) for k, v in arrays.items()}
 
 
-def _failed(plan: dict) -> dict:
-    return {c.name: c for c in check_plan(plan) if not c.ok}
+def _failed(arrays: dict) -> dict:
+    return {c.name: c for c in check_plan(as_plan(arrays)) if not c.ok}
 
 
 # ----------------------------------------------------------------------------- tests
@@ -224,16 +227,12 @@ def test_regrasp_plan_passes(regrasp):
     checks = check_plan(plan)
     assert all(c.ok for c in checks), "\n".join(c.line() for c in checks)
     by_name = {c.name: c for c in checks}
-    assert (
-        f"edge {at} {mode_name(plan['mode'][at])} lifts finger {i}"
-        in by_name["regrasp edges"].detail
-    )
+    name = mode_name(plan.edges.mode[at])
+    assert f"edge {at} {name} lifts finger {i}" in by_name["regrasp edges"].detail
     assert "lifted plates vs object" in by_name["clearance"].detail
     assert "lifted fingers: max |f|" in by_name["friction cones"].detail
-    assert (
-        "F" in mode_name(plan["mode"][at])
-        and mode_name(plan["mode"][at]) in by_name["counts"].detail
-    )
+    assert "F" in name and name in by_name["counts"].detail
+    assert plan.edges.regrasp.tolist() == [e == at for e in range(len(plan.edges))]
 
 
 def test_base_plan_has_no_regrasp_edges(base_plan):
@@ -309,10 +308,10 @@ def test_touchdown_off_the_plate_fails(regrasp):
     cfg, model = plan_model(plan)
     bad = _copy(plan)
     k = k0 + STEPS - 1
-    x, R = plan["object_pos"][k], plan["object_rot"][k]
+    x, R = plan.samples.object_pos[k], plan.samples.object_rot[k]
     radii = np.asarray(cfg.object.radii)
     with jax.enable_x64(True):
-        cs = contact_state(model, jnp.asarray(radii), jnp.asarray(plan["q"][k]), x, R)
+        cs = contact_state(model, jnp.asarray(radii), jnp.asarray(plan.samples.q[k]), x, R)
     u, v = np.asarray(cs.frame)[i, :, 0], np.asarray(cs.frame)[i, :, 1]  # the plate's axes
     face = np.asarray(cs.point)[i] - np.asarray(cs.uv)[i] @ np.stack([u, v])  # its centre
     half = float(model.plate_size[i][0]) / 2
@@ -339,7 +338,7 @@ def test_two_lifted_fingers_fail(regrasp):
     bad["meta"].update(mode_sequence=names, switches=switches(names))
     failed = _failed(bad)
     assert "counts" not in failed
-    assert "regrasp edges" in failed, [c.line() for c in check_plan(bad)]
+    assert "regrasp edges" in failed, [c.line() for c in check_plan(as_plan(bad))]
     detail = failed["regrasp edges"].detail
     assert f"edge {at} lifts fingers {sorted([i, other])}" in detail
     assert f"lifted finger {other}'s contact_point is not NaN" in detail
