@@ -5,9 +5,9 @@ samples cheaply, and the batched plate check REACHABLE runs (docs/kernels.md, "C
 geometry").
 
 Pure functions of arrays and the static hand model, traceable, not jitted here (their jitted
-callers: :func:`jaxmanip.planning.local_planner.geometric_checks`,
-:func:`jaxmanip.planning.local_planner.reachable`, and ``jaxmanip check``, which measures the
-plates with :func:`plate_distances`); :func:`plate_pairs` is host-side (it fixes shapes).
+callers: the local planner's geometric checks, :mod:`jaxmanip.planning.instant`; the regrasp
+edge, :mod:`jaxmanip.planning.regrasp`; and ``jaxmanip check``, :mod:`jaxmanip.checks.hand`);
+:func:`plate_pairs` is host-side (it fixes shapes).
 """
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ def plates_clear(model: HandModel, clearance, link_R, link_p, live=None):
     ``1e3 eps`` above ``clearance``); the exact :func:`plate_distances` only for the live
     samples it does not clear, gathered ``min(B, max(8, B // 64))`` at a time and scattered
     back (docs/kernels.md, "Clearance geometry"). Traceable, not jitted here (REACHABLE's
-    chunk loop calls it)."""
+    geometric checks and the regrasp edge's call it)."""
     B = link_p.shape[0]
     if not plate_pairs(model):
         return jnp.ones((B,), bool)
