@@ -120,10 +120,25 @@ def test_plan_file(plan, result, model):
     K = sum(e.t.shape[0] for e in result.path)
     E, F, J = len(result.path), model.n_fingers, model.n_joints
     assert (F, J) == (4, 12)
-    assert plan["q"].shape == (K, J) and plan["tau"].shape == (K, J)
-    assert plan["contact_force"].shape == (K, F, 3) and plan["mode"].shape == (E, F)
-    assert plan["meta"]["mode_sequence"] == result.mode_sequence
-    assert "yashima4f" in plan["meta"]["model"]["urdf_xml"]
+    assert plan.samples.q.shape == (K, J) and plan.samples.tau.shape == (K, J)
+    assert plan.samples.contact_force.shape == (K, F, 3) and plan.edges.mode.shape == (E, F)
+    assert (plan.n_fingers, plan.n_joints, len(plan.edges), len(plan.nodes)) == (F, J, E, E + 1)
+    assert plan.meta.mode_sequence == result.mode_sequence
+    assert "yashima4f" in plan.meta.model.urdf_xml
+    for e, edge in enumerate(result.path):
+        np.testing.assert_array_equal(plan.edge_samples(e).q, edge.q)
+
+
+def test_plan_file_round_trips(plan, result, model):
+    """The read plan gives the planner's arrays back exactly: every array (dtype included) and
+    the meta's JSON string, its tree included."""
+    want = plan_arrays(result, CFG, model)
+    back = plan.to_arrays()
+    assert set(back) == set(want)
+    for k, v in want.items():
+        if k != "meta":
+            assert back[k].dtype == v.dtype and np.array_equal(back[k], v, equal_nan=True), k
+    assert str(back["meta"]) == str(want["meta"])
 
 
 def test_check_passes(plan):

@@ -14,23 +14,47 @@ Shapes (the paper task with rotations sampled within +-45 deg, tests/_planner_ca
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL
 
-from jaxmanip.check import check_plan
-from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
-from jaxmanip.planning.grasp import initial_grasp, resolve_task
-from jaxmanip.planning.tree import Planner
+from jaxmanip import (
+    Config,
+    Planner,
+    PlanResult,
+    check_plan,
+    initial_grasp,
+    plan_arrays,
+    read_plan,
+    resolve_task,
+    write_plan,
+)
+from jaxmanip.planning.grasp import Grasp
 
 pytestmark = pytest.mark.slow
 
 SHAPES = {"revolution": ((0.18, 0.18, 0.15), 1), "triaxial": ((0.22, 0.18, 0.15), 0)}
 
 
+@dataclasses.dataclass(frozen=True)
+class Planned:
+    """One shape planned: the config without its initial position (``bare``) and resolved
+    (``cfg``), the seed, the planner's result, the plan file (None without a plan), the grasp of
+    initial_grasp on ``bare`` and the planner's own."""
+
+    bare: Config
+    cfg: Config
+    seed: int
+    result: PlanResult
+    path: Path | None
+    grasp: Grasp
+    planner_grasp: Grasp
+
+
 @pytest.fixture(scope="module", params=sorted(SHAPES))
-def planned(request, tmp_path_factory):
+def planned(request, tmp_path_factory) -> Planned:
     radii, seed = SHAPES[request.param]
     bare = dataclasses.replace(
         CFG,
@@ -45,11 +69,12 @@ def planned(request, tmp_path_factory):
         path = tmp_path_factory.mktemp("plan") / f"{request.param}.npz"
         write_plan(path, plan_arrays(result, cfg, MODEL))
     # (module fixtures run outside the tests' strict dtype promotion: compiled programs reused)
-    return bare, cfg, seed, result, path, initial_grasp(bare, MODEL), planner.grasp
+    return Planned(bare, cfg, seed, result, path, initial_grasp(bare, MODEL), planner.grasp)
 
 
 def test_plans(planned):
-    bare, cfg, seed, result, _, grasp, planner_grasp = planned
+    bare, cfg, seed, result = planned.bare, planned.cfg, planned.seed, planned.result
+    grasp, planner_grasp = planned.grasp, planned.planner_grasp
     assert cfg.task.init_position is not None and cfg.object.radii == bare.object.radii
     assert result.success, result.counts()
     assert result.seed == seed and result.edges == len(result.mode_sequence)
@@ -61,13 +86,11 @@ def test_plans(planned):
 
 
 def test_plan_file_checks(planned):
-    _, cfg, _, _, path, _, _ = planned
+    cfg, path = planned.cfg, planned.path
     assert path is not None
     plan = read_plan(path)
-    assert tuple(plan["meta"]["config"]["task"]["init_position"]) == pytest.approx(
-        cfg.task.init_position
-    )
-    assert tuple(plan["meta"]["model"]["object_radii"]) == pytest.approx(cfg.object.radii)
+    assert tuple(plan.meta.config["task"]["init_position"]) == pytest.approx(cfg.task.init_position)
+    assert plan.meta.model.object_radii == pytest.approx(cfg.object.radii)
     checks = check_plan(plan)
     assert all(c.ok for c in checks), "\n".join(c.line() for c in checks)
     assert len(checks) >= 12
