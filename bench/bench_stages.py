@@ -39,7 +39,7 @@ besides (padded samples, dead instances). Flops:
 XLA's ``cost_analysis()['flops']``, which counts the body of a loop once whatever its trip
 count: each stage program's loop body (one sample or one chunk of the batch) times its trip
 count (the geometric checks' round of exact plate distances counted once per chunk), and for
-the force solve ``solve_forces`` vmapped over 8 lanes and traced with its loops unrolled
+the force solve ``solve_forces_batch`` over 8 lanes, traced with its loops unrolled
 (``early_exit`` off, 1 and 2 blocks): per lane setup + blocks x (one block), with the blocks
 ``solve_forces_batch`` runs (its visits: groups of pending lanes, each at most
 ``VISIT_BLOCKS`` blocks from where it stopped, as many blocks as the group's slowest; every lane
@@ -49,11 +49,11 @@ share of those flops that active lanes need is shown too.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import sys
 import time
-import types
 
 import _harness as H
 
@@ -62,8 +62,14 @@ jax = H.setup_jax()
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
-from jaxmanip.kernels import friction, friction_batch  # noqa: E402
+from jaxmanip import (  # noqa: E402
+    load_config,
+    load_model,
+    params_from_config,
+    reachable,
+    solve_forces_batch,
+)
+from jaxmanip.kernels import friction_batch  # noqa: E402
 from jaxmanip.kernels.collision import plate_pairs  # noqa: E402
 from jaxmanip.planning.local_planner import (  # noqa: E402
     _choices,
@@ -152,14 +158,8 @@ def st_solve_inputs(model, params, steps_k, needed_k, geo_k):
 
 def st_solve(params, problem_k, active_k):
     """``friction_batch.solve_forces_batch`` of every chunk's B C force problems."""
-    f = lambda p, a: friction_batch.solve_forces_batch(*p, params.solver, a)  # noqa: E731
+    f = lambda p, a: solve_forces_batch(*p, params.solver, a)  # noqa: E731
     return lax.map(lambda x: f(*x), (problem_k, active_k))
-
-
-def _solve_one(params, G, w, Jc, tau0, sliding, slip, active, settings=None):
-    return friction.solve_forces(
-        G, w, Jc, tau0, params.W, sliding, slip, settings or params.solver, active=active
-    )
 
 
 def st_checks(model, params, steps_k, needed_k, geo_k):
@@ -183,37 +183,43 @@ def cost(compiled) -> tuple[float, int]:
     return float((ca or {}).get("flops", float("nan"))), compiled.as_text().count(" while(")
 
 
-class _UnrolledLax(types.SimpleNamespace):
-    """``jax.lax`` with ``fori_loop`` unrolled in Python (static bounds), for flop counting."""
+@contextlib.contextmanager
+def unrolled_loops(while_trips: int):
+    """``jax.lax.fori_loop`` and ``while_loop`` unrolled in Python while active (static bounds;
+    a while loop runs ``while_trips`` times: the solver's blocks without its early exit), so
+    that XLA's flop count sees every iteration. For counting only."""
+    saved = jax.lax.fori_loop, jax.lax.while_loop
 
-    def __getattr__(self, name):
-        return getattr(jax.lax, name)
-
-    @staticmethod
     def fori_loop(lo, hi, body, init, **_):
-        x = init
         for i in range(int(lo), int(hi)):
-            x = body(i, x)
-        return x
+            init = body(i, init)
+        return init
+
+    def while_loop(cond, body, init):
+        for _ in range(while_trips):
+            init = body(init)
+        return init
+
+    jax.lax.fori_loop, jax.lax.while_loop = fori_loop, while_loop
+    try:
+        yield
+    finally:
+        jax.lax.fori_loop, jax.lax.while_loop = saved
 
 
 def solver_flops(params, args, lanes: int = 8) -> dict:
-    """Flops per lane of ``solve_forces`` vmapped over ``lanes`` lanes of ``args`` (G, w, Jc,
+    """Flops per lane of ``solve_forces_batch`` over ``lanes`` lanes of ``args`` (G, w, Jc,
     tau0, sliding, slip with a leading lane axis): setup, and one block of ``inner`` ADMM
     steps, from the solver traced with its loops unrolled, 1 and 2 blocks (``early_exit``
     off: the blocks the batched while loop runs are counted from its iteration counts)."""
-    args = jax.tree.map(lambda a: a[:lanes], args)
-    on = jnp.ones((lanes,), bool)
+    G, w, Jc, tau0, sliding, slip = jax.tree.map(lambda a: a[:lanes], args)
+    W, on = jnp.broadcast_to(params.W, tau0.shape), jnp.ones((lanes,), bool)
     out = {}
-    saved = friction.lax
-    friction.lax = _UnrolledLax()
-    try:
-        for blocks in (1, 2):
-            s = dataclasses.replace(params.solver, outer_iterations=blocks, early_exit=False)
-            f = jax.vmap(lambda *a, s=s: _solve_one(params, *a, settings=s))
-            out[blocks] = cost(jax.jit(f).lower(*args, on).compile())
-    finally:
-        friction.lax = saved
+    for blocks in (1, 2):
+        s = dataclasses.replace(params.solver, outer_iterations=blocks, early_exit=False)
+        with unrolled_loops(blocks):
+            f = jax.jit(lambda *a, s=s: solve_forces_batch(*a, s, on))
+            out[blocks] = cost(f.lower(G, w, Jc, tau0, W, sliding, slip).compile())
     block = (out[2][0] - out[1][0]) / lanes
     return dict(
         setup=out[1][0] / lanes - block, block=block, loops=max(out[1][1], out[2][1]), lanes=lanes
