@@ -16,7 +16,8 @@ of numpy arrays, F contacts and nq joints:
 
 :func:`force_arguments` stacks a list of them into the solver's positional arguments
 (``FORCE_KEYS`` order: G, w, Jc, tau0, W, sliding, slip). :func:`make_infeasible` turns one
-into a problem without solution, in one of five ways.
+into a problem without solution, in one of five ways; :func:`mixed_instances` makes a seeded
+list of them all (feasible and infeasible, rolling and sliding).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ __all__ = [
     "force_instance",
     "grasp_map",
     "make_infeasible",
+    "mixed_instances",
     "skew",
 ]
 
@@ -136,6 +138,25 @@ def make_infeasible(rng: np.random.Generator, inst: dict, kind: int) -> dict:
     else:
         inst["w"] = inst["w"] * rng.uniform(6, 15)
     return inst
+
+
+def mixed_instances(
+    seed: int, count: int, radii=(0.2, 0.2, 0.16), mu: float = 0.5, F: int = 3, nq: int = 9
+) -> list[dict]:
+    """``count`` force instances from ``default_rng(seed)``: a third infeasible (every kind of
+    :func:`make_infeasible` in turn), a sliding finger in three of four (slipping in four of
+    five), half with block Jacobians."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(count):
+        slide = None if k % 4 == 0 else int(rng.integers(F))
+        inst = force_instance(
+            rng, radii, mu, slide, slipping=k % 5 != 1, block=k % 2 == 0, nq=nq, F=F
+        )
+        if k % 3 == 2:
+            inst = make_infeasible(rng, inst, (k // 3) % 5)
+        out.append(inst)
+    return out
 
 
 def force_arguments(insts, dtype=np.float64) -> list:

@@ -1,9 +1,11 @@
-"""Tests of jaxmanip.kernels.friction: cone projections and the force-distribution solver.
+"""Tests of the cone projections (jaxmanip.kernels.friction_cone) and the force-distribution
+solver (``solve_forces``, ``solve_forces_batch``).
 
 Oracles: cvxpy + Clarabel (test-only) for the projections and for the solver (eqs. 6, 7, 10,
-11, 20): same verdict on every instance, same optimum on the feasible ones. Instances are
-random grasps of three contacts on the paper's ellipsoid (inward normals, random tangent
-frames), seeded so that the test is deterministic.
+11, 20): same verdict on every instance, same optimum on the feasible ones, for the single
+solve (the batch program on a batch of one, vmapped) and for the batch program on a whole
+batch. Instances are random grasps of three contacts on the paper's ellipsoid (inward
+normals, random tangent frames), seeded so that the test is deterministic.
 """
 
 from __future__ import annotations
@@ -18,13 +20,8 @@ import pytest
 from hypothesis import example, given
 from hypothesis import strategies as st
 
-from jaxmanip.kernels.friction import (
-    ForceSolution,
-    SolverSettings,
-    contact_set_projection,
-    soc_projection,
-    solve_forces,
-)
+from jaxmanip import ForceSolution, SolverSettings, solve_forces, solve_forces_batch
+from jaxmanip.kernels.friction_cone import contact_set_projection, soc_projection
 from jaxmanip.testing import FORCE_KEYS, force_arguments, force_instance, make_infeasible, skew
 
 SET = SolverSettings.default()
@@ -359,6 +356,22 @@ def test_solver_matches_clarabel(oracle_set):
     the cost is flat along eps-weighted directions) with a factor of about 3.
     """
     insts, refs, sol = oracle_set
+    _assert_matches_clarabel(insts, refs, sol)
+
+
+def test_batch_program_matches_clarabel(oracle_set):
+    """The batch program on the 73 instances at once (more lanes than LOCKSTEP_LANES: solved in
+    visits of gathered pending lanes, as REACHABLE's chunks are): the same checks against
+    Clarabel as test_solver_matches_clarabel."""
+    insts, refs, _ = oracle_set
+    active = jnp.ones(len(insts), bool)
+    _assert_matches_clarabel(insts, refs, solve_forces_batch(*_args(insts), SET, active))
+
+
+def _assert_matches_clarabel(insts, refs, sol):
+    """Same verdict as Clarabel on every instance of the oracle set; on the feasible ones the
+    same optimum within _objective_tolerance, forces within 1e-2 N, torques within 2e-3 N m;
+    residuals within the verdict's tolerance, or at least the distance to the reachable set."""
     ok = np.array([r[0] == cp.OPTIMAL for r in refs])
     assert ok.sum() == 48 and set(r[0] for r in refs[48:]) == {cp.INFEASIBLE}
     np.testing.assert_array_equal(np.asarray(sol.feasible), ok)
@@ -457,7 +470,8 @@ def test_solution_invariants(seed, slide, block):
 
 
 def _paper_grasp():
-    """The DESIGN.md grasp: the 1 kg ellipsoid held from below at ellipse angle -50 deg."""
+    """The paper's grasp (docs/design.md, "The system"): the 1 kg ellipsoid held from below at
+    ellipse angle -50 deg."""
     th = np.deg2rad(-50.0)
     r, h = RADII[0] * np.cos(th), RADII[2] * np.sin(th)  # 0.1286 m out, 0.1226 m down
     n_out = np.array([np.cos(th) / RADII[0], np.sin(th) / RADII[2]])

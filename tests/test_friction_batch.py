@@ -1,11 +1,14 @@
-"""The batch-minor force solve (jaxmanip.kernels.friction_batch) and its layout helpers
-(jaxmanip.kernels.batch_minor), against the single-instance solver vmapped, numpy and the projection of
-jaxmanip.kernels.friction.
+"""The batch program of the force solve (jaxmanip.kernels.friction_batch: its lockstep and
+visit schedules), the loop's projection (jaxmanip.kernels.friction_cone.cone_scale) and the
+batch-minor layout's helpers (jaxmanip.kernels.batch_minor), against numpy, the public
+projection and the batch program's own lockstep run.
 
-The batch-minor solver runs the same algorithm lane by lane as ``vmap(solve_forces)``, only the
-order of the small sums differs: verdicts, certificates and step counts must be equal (a lane
-whose residual or step sits within rounding of its tolerance could flip, and is allowed to), and
-forces agree far inside the solver's own tolerances (res_tol, step_tol = 1e-4 relative).
+``solve_forces`` is the batch program on a batch of one; vmapped over lanes it runs each lane
+in lockstep, where ``solve_forces_batch`` of more than LOCKSTEP_LANES lanes gathers the pending
+lanes into visits: verdicts, certificates and step counts must be equal (a lane whose residual
+or step sits within rounding of its tolerance could flip, and is allowed to), and forces agree
+far inside the solver's own tolerances (res_tol, step_tol = 1e-4 relative). Against Clarabel:
+tests/test_friction.py.
 """
 
 from __future__ import annotations
@@ -17,15 +20,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from jaxmanip import SolverSettings, solve_forces, solve_forces_batch
 from jaxmanip.kernels import batch_minor as bm
-from jaxmanip.kernels.friction import SolverSettings, contact_set_projection, solve_forces
-from jaxmanip.kernels.friction_batch import (
-    VISIT_BLOCKS,
-    cone_scale,
-    group_sizes,
-    solve_forces_batch,
-)
-from jaxmanip.testing import force_arguments, force_instance, make_infeasible
+from jaxmanip.kernels.friction_batch import LOCKSTEP_LANES, VISIT_BLOCKS, group_sizes
+from jaxmanip.kernels.friction_cone import cone_scale, contact_set_projection
+from jaxmanip.testing import force_arguments, mixed_instances
 
 RADII = (0.2, 0.2, 0.16)
 MU = SolverSettings().mu
@@ -37,17 +36,7 @@ AGREE = 1e-8
 def _instances(seed: int, count: int, F: int = 3, nq: int = 9) -> list[dict]:
     """count instances, a third infeasible (every kind of jaxmanip.testing.make_infeasible),
     sliding fingers in most of them."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for k in range(count):
-        slide = None if k % 4 == 0 else int(rng.integers(F))
-        inst = force_instance(
-            rng, RADII, MU, slide, slipping=k % 5 != 1, block=k % 2 == 0, nq=nq, F=F
-        )
-        if k % 3 == 2:
-            inst = make_infeasible(rng, inst, (k // 3) % 5)
-        out.append(inst)
-    return out
+    return mixed_instances(seed, count, RADII, MU, F=F, nq=nq)
 
 
 _vmapped = jax.jit(jax.vmap(solve_forces, in_axes=(0,) * 7 + (None, 0)))
@@ -69,7 +58,8 @@ def _assert_lanes_agree(got, want):
 @pytest.mark.parametrize("F, nq", [(3, 9), (4, 12)])
 def test_lanes_equal_the_vmapped_solver(F, nq):
     """Every lane of a batch with feasible, infeasible, sliding and inactive lanes: the verdict,
-    certificate and step count of vmap(solve_forces), forces and costs to rounding; the batch
+    certificate and step count of vmap(solve_forces) (each lane a batch of one, in lockstep),
+    forces and costs to rounding; the batch
     has lanes decided within a first visit and lanes that go on in later visits (more of those than the
     smallest group holds), so gathering, every group size and scattering back are exercised."""
     insts = _instances(20261222 + F, 120, F=F, nq=nq)
@@ -82,11 +72,30 @@ def test_lanes_equal_the_vmapped_solver(F, nq):
     assert (its[np.asarray(active)] < VISIT_BLOCKS * s.inner_iterations).any()
     # more lanes than the smallest group go on after a first visit: every group size is used
     assert (its > VISIT_BLOCKS * s.inner_iterations).sum() > group_sizes(len(insts))[0]
-    assert group_sizes(len(insts)) == (8, 30, 120)
+    assert group_sizes(len(insts)) == (8, 30, 120) and len(insts) > LOCKSTEP_LANES
     assert np.asarray(want.feasible).sum() > 20 and (~np.asarray(want.feasible)).sum() > 20
     _assert_lanes_agree(got, want)
     assert not np.asarray(got.feasible)[~np.asarray(active)].any()
     assert (np.asarray(got.iterations)[~np.asarray(active)] == 0).all()
+
+
+def test_single_solve_is_a_batch_of_one():
+    """solve_forces is the batch program on a batch of one: the same verdict, certificate and
+    step count, the same floats up to XLA's compilation of the two calls (measured: a last-bit
+    difference in tau, 1.1e-16)."""
+    args = force_arguments(_instances(11, 3))
+    s = SolverSettings()
+    for i in range(3):
+        one = [a[i] for a in args]
+        got = solve_forces(*one, s)
+        want = jax.tree.map(
+            lambda a: a[0], solve_forces_batch(*[a[None] for a in one], s, jnp.ones(1, bool))
+        )
+        for name in ("feasible", "converged", "certified_infeasible", "iterations"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+        for name in ("f", "tau", "cost", "residual", "margin"):
+            a, b = np.asarray(getattr(got, name)), np.asarray(getattr(want, name))
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13 * (1 + np.abs(b).max()))
 
 
 def test_group_sizes():
@@ -148,9 +157,10 @@ _floats = st.floats(-50, 50, allow_nan=False, width=64)
     tangent_zero=st.booleans(),
 )
 def test_cone_scale_is_the_contact_set_projection(v, mu, f_min, span, tangent_zero):
-    """cone_scale (a sqrt and one division in place of a sqrt and three) gives the projection of
-    jaxmanip.kernels.friction.contact_set_projection onto the truncated cone, to rounding, including
-    v_t = 0 and mu = 0 (the ray's set), with finite values; projecting again moves nothing."""
+    """cone_scale as the loop takes it (the plain square root) gives the projection of
+    contact_set_projection (its NaN-safe square root) onto the truncated cone, to rounding,
+    including v_t = 0 and mu = 0 (the ray's set), with finite values; projecting again moves
+    nothing. (contact_set_projection itself is compared with Clarabel in test_friction.py.)"""
     v = np.array(v)
     if tangent_zero:
         v[:2] = 0
