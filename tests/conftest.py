@@ -58,8 +58,7 @@ def four_finger_run():
     same with or without ``explain``)."""
     from _planner_cases import CFG4, SEED4
 
-    from jaxmanip.config import load_model
-    from jaxmanip.planning.tree import Planner
+    from jaxmanip import Planner, load_model
 
     model = load_model(CFG4)
     (result,) = Planner(CFG4, model, batch=1).run([SEED4])

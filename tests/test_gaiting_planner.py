@@ -17,6 +17,7 @@ import pytest
 
 from jaxmanip.config import load_config, load_model, search_defaults
 from jaxmanip.kernels.contact import LIFTED
+from jaxmanip.planning.search_tree import EdgeKind
 from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,7 +26,7 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def runs():
-    from jaxmanip.planning.tree import Planner
+    from jaxmanip import Planner
 
     base = load_config(ROOT / "configs" / "yashima4f.toml")
     assert base.planner.gaiting and base.planner.regrasp_margin == 0.3
@@ -45,7 +46,7 @@ def test_without_regrasps_the_budget_runs_out(runs):
     _, _, out = runs
     r = out[0.0]
     assert not r.success and r.stop == "max_iterations"
-    assert r.regrasp_log == [] and r.relocations == 0
+    assert r.tried(EdgeKind.REGRASP) == [] and r.relocations == 0
 
 
 def test_with_regrasps_the_goal_is_reached(runs):
@@ -57,21 +58,21 @@ def test_with_regrasps_the_goal_is_reached(runs):
     for e in regrasp_edges:
         assert np.sum(e.mode == LIFTED) == 1 and np.all(e.mode[e.mode != LIFTED] == 0)
     assert any("F" in name for name in r.mode_sequence)
-    made = [t for t in r.regrasp_log if t.node >= 0]  # a feasible regrasp that raised the margin
+    made = [
+        t for t in r.tried(EdgeKind.REGRASP) if t.node >= 0
+    ]  # a feasible regrasp that raised the margin
     assert made and all(t.reachable and t.finger >= 0 for t in made)
     assert {int(k) for k in r.path_nodes} & {t.node for t in made}  # the path goes through them
 
 
 def test_the_plan_passes_check_and_replays(runs, tmp_path):
-    from jaxmanip import sim
-    from jaxmanip.check import check_plan
-    from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+    from jaxmanip import check_plan, plan_arrays, read_plan, sim, write_plan
 
     planner, model, out = runs
     path = tmp_path / "plan.npz"
     write_plan(path, plan_arrays(out[0.3], planner.cfg, model))
     plan = read_plan(path)
-    assert plan["meta"]["relocations"] == out[0.3].relocations
+    assert plan.meta.relocations == out[0.3].relocations
     failed = [f"{c.name}: {c.detail}" for c in check_plan(plan) if not c.ok]
     assert not failed, failed
     rep, _ = sim.replay(plan)

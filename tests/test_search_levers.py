@@ -9,10 +9,9 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL
 
-from jaxmanip.check import check_plan
-from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
+from jaxmanip import Planner, check_plan, plan_arrays, read_plan, write_plan
 from jaxmanip.kernels import geometry
-from jaxmanip.planning.tree import Planner
+from jaxmanip.planning.search_tree import EdgeKind
 from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
 
 pytestmark = pytest.mark.slow
@@ -36,11 +35,9 @@ def _sample_poses(pA, RA, pB, RB):
 def _failed_edges(r):
     """Every failed edge of a run as (node, target pos, target rot, latest first failing
     step): the candidates and the edges to X_goal."""
-    out = [(c.near, c.pos, c.rot, int(c.first_fail.max())) for c in r.candidate_log
-           if not c.reachable]  # fmt: skip
-    out += [(g.node, r.goal_pos, r.goal_rot, int(g.first_fail.max())) for g in r.goal_log
-            if not g.reachable]  # fmt: skip
-    return out
+    kinds = (EdgeKind.CANDIDATE, EdgeKind.GOAL)
+    return [(c.near, c.pos, c.rot, int(c.first_fail.max())) for c in r.log
+            if c.kind in kinds and not c.reachable]  # fmt: skip
 
 
 def test_prefixes_lie_on_their_failed_edges(planner):
@@ -55,9 +52,10 @@ def test_prefixes_lie_on_their_failed_edges(planner):
     planner.set_task(cfg)
     (r,) = planner.run([1], explain=False)
     T = CFG.trajectory.steps
-    assert r.partial_log, "no failed edge left a prefix: the test exercises nothing"
+    partial = r.tried(EdgeKind.PARTIAL)
+    assert partial, "no failed edge left a prefix: the test exercises nothing"
     failed = _failed_edges(r)
-    for c in r.partial_log:
+    for c in partial:
         assert 0 <= c.near < len(r.nodes_pos)
         pA, RA = r.nodes_pos[c.near], r.nodes_rot[c.near]
         matches = []
@@ -71,8 +69,9 @@ def test_prefixes_lie_on_their_failed_edges(planner):
                 matches.append(s)
         assert matches, f"partial edge from node {c.near} lies on no failed edge from it"
     # subgoals: the reachable candidates and the reachable partial edges, each at its pose
-    reached = [c for c in r.partial_log if c.reachable]
-    assert r.subgoals == sum(c.reachable and not c.to_goal for c in r.candidate_log) + len(reached)
+    reached = [c for c in partial if c.reachable]
+    subgoals = sum(c.reachable for c in r.tried(EdgeKind.CANDIDATE))
+    assert r.subgoals == subgoals + len(reached)
     for c in reached:
         k = int(np.flatnonzero(np.all(np.isclose(r.nodes_pos, c.pos, atol=0), axis=1))[0])
         assert r.parent[k] == c.near
@@ -80,11 +79,11 @@ def test_prefixes_lie_on_their_failed_edges(planner):
     # the candidates drawn are the paper search's draws (a prefix takes no draw)
     planner.set_task(goal_task(with_overrides(CFG, over), goal))
     (off,) = planner.run([1], explain=False)
-    assert off.partial_log == [] and off.candidates == 40
-    for a, b in zip(r.candidate_log, off.candidate_log, strict=False):
+    assert off.tried(EdgeKind.PARTIAL) == [] and off.candidates == 40
+    for a, b in zip(r.drawn, off.drawn, strict=False):
         np.testing.assert_array_equal(a.pos, b.pos)  # X_rand (no steering)
     d = r.diagnosis()["rejections"]["partial"]
-    assert all(sum(h.values()) == len(r.partial_log) for h in d.values())
+    assert all(sum(h.values()) == len(partial) for h in d.values())
     planner.set_task(CFG)
 
 
@@ -97,7 +96,7 @@ def test_plans_through_prefixes_pass_check(planner, tmp_path):
         (r,) = planner.run([seed], explain=False)
         if not r.success:
             continue
-        prefixes = {tuple(c.pos) for c in r.partial_log if c.reachable}
+        prefixes = {tuple(c.pos) for c in r.tried(EdgeKind.PARTIAL) if c.reachable}
         through += sum(tuple(r.nodes_pos[k]) in prefixes for k in r.path_nodes)
         path = tmp_path / f"plan{seed}.npz"
         write_plan(path, plan_arrays(r, planner.cfg, MODEL))
@@ -149,13 +148,13 @@ def test_margin_weight_selects_by_the_hand_state(planner):
         for k in range(len(r.nodes_q))
     ])  # fmt: skip
     n, moved = 1, 0
-    for c in r.candidate_log:
+    for c in r.drawn:
         rho = np.asarray(geometry.rho(r.nodes_pos[:n], r.nodes_rot[:n], c.pos, c.rot,
                                       CFG.planner.w_p, CFG.planner.w_phi))  # fmt: skip
         score = rho + pen[:n]
         assert score[c.near] <= score.min() + 1e-12
         moved += c.near != int(np.argmin(rho))
-        n += bool(c.reachable and not c.to_goal)
+        n += bool(c.reachable and c.kind is EdgeKind.CANDIDATE)
     assert moved > 0, "the margins changed no X_near: the test shows nothing"
     planner.set_task(CFG)
 
@@ -217,14 +216,15 @@ def test_recentring_in_place(planner, tmp_path):
     seen = through = 0
     for seed in range(3):
         (r,) = planner.run([seed], explain=False)
-        for c in r.recentre_log:
+        recentred = r.tried(EdgeKind.RECENTRE)
+        for c in recentred:
             seen += 1
             np.testing.assert_array_equal(c.pos, r.nodes_pos[c.near])
             np.testing.assert_array_equal(c.rot, r.nodes_rot[c.near])
         kids = [k for k in range(1, len(r.parent))
                 if np.array_equal(r.nodes_pos[k], r.nodes_pos[r.parent[k]])
                 and np.array_equal(r.nodes_rot[k], r.nodes_rot[r.parent[k]])]  # fmt: skip
-        assert len(kids) == sum(c.reachable for c in r.recentre_log)
+        assert len(kids) == sum(c.reachable for c in recentred)
         for k in kids:
             assert (r.modes[r.node_mode[k]] == SLIDING).any()
         if r.success:
@@ -251,7 +251,8 @@ def test_a_seeds_search_ignores_its_batch_with_every_lever_on(planner):
             r.candidates, r.subgoals, r.iterations)  # fmt: skip
         np.testing.assert_array_equal(alone.nodes_pos, r.nodes_pos)
         np.testing.assert_array_equal(alone.parent, r.parent)
-        assert [c.near for c in alone.partial_log] == [c.near for c in r.partial_log]
-        assert [c.near for c in alone.recentre_log] == [c.near for c in r.recentre_log]
-    assert any(r.partial_log or r.recentre_log for r in pair), "no lever acted"
+        for kind in (EdgeKind.PARTIAL, EdgeKind.RECENTRE):
+            assert [c.near for c in alone.tried(kind)] == [c.near for c in r.tried(kind)]
+    levers = (EdgeKind.PARTIAL, EdgeKind.RECENTRE)
+    assert any(r.tried(k) for r in pair for k in levers), "no lever acted"
     planner.set_task(CFG)

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, MODEL, lowered_during, write_config
 
-from jaxmanip.check import check_plan
+from jaxmanip import Planner, check_plan, plan_arrays, read_plan, write_plan
 from jaxmanip.cli import main
-from jaxmanip.io.planfile import plan_arrays, read_plan, write_plan
 from jaxmanip.kernels import geometry
-from jaxmanip.planning.tree import STAGES, TOLERANCES, Planner
+from jaxmanip.planning.plan_result import STAGES, TOLERANCES
+from jaxmanip.planning.search_tree import EdgeKind
 from jaxmanip.study.tasks import random_goals, with_overrides
 
 pytestmark = pytest.mark.slow
@@ -65,7 +65,7 @@ def _improvements(r) -> list[int]:
     candidate that was not X_goal itself)."""
     rho = np.asarray(geometry.rho(r.nodes_pos, r.nodes_rot, r.goal_pos, r.goal_rot,
                                   CFG.planner.w_p, CFG.planner.w_phi))  # fmt: skip
-    added = [i + 1 for i, c in enumerate(r.candidate_log) if c.reachable and not c.to_goal]
+    added = [i + 1 for i, c in enumerate(r.drawn) if c.reachable and c.kind is EdgeKind.CANDIDATE]
     return [added[k - 1] for k in range(1, len(rho)) if rho[k] < rho[:k].min()]
 
 
@@ -83,7 +83,7 @@ def test_a_stalled_search_stops_early(planner):
     planner.set_task(with_overrides(CFG, over))
     (full,) = planner.run([0], explain=False)
     assert full.candidates > r.candidates
-    for a, b in zip(r.candidate_log, full.candidate_log, strict=False):
+    for a, b in zip(r.drawn, full.drawn, strict=False):
         np.testing.assert_array_equal(a.pos, b.pos)
         assert a.reachable == b.reachable and a.near == b.near
     assert all(i <= last for i in _improvements(full) if i <= r.candidates)
@@ -138,7 +138,7 @@ def test_steered_plan_passes_check(planner, tmp_path):
     path = tmp_path / "steered.npz"
     write_plan(path, plan_arrays(r, planner.cfg, MODEL))
     plan = read_plan(path)
-    assert plan["meta"]["config"]["planner"]["steer_step"] == step
+    assert plan.meta.config["planner"]["steer_step"] == step
     failed = [c.line() for c in check_plan(plan) if not c.ok]
     assert failed == []
 
@@ -190,7 +190,7 @@ def test_goal_bias_alone_is_the_papers_search(planner):
     (biased,) = planner.run([1], explain=False)
     assert paper.counts() | {"time_s": 0} == biased.counts() | {"time_s": 0}
     np.testing.assert_array_equal(paper.nodes_pos, biased.nodes_pos)
-    assert sum(c.to_goal for c in biased.candidate_log) == 0
+    assert sum(c.kind is EdgeKind.GOAL for c in biased.drawn) == 0
 
 
 def test_plan_cli_explains_failure(tmp_path, capsys):

@@ -8,10 +8,9 @@ import numpy as np
 import pytest
 from _planner_cases import CFG, CHECK_NAMES, MODEL, lowered_during
 
-from jaxmanip.check import check_plan
-from jaxmanip.io.planfile import KEYS, model_meta, plan_arrays, read_plan, write_plan
+from jaxmanip import Planner, check_plan, plan_arrays, read_plan, write_plan
+from jaxmanip.io.planfile import KEYS, model_meta
 from jaxmanip.planning.path import SAMPLE_FIELDS
-from jaxmanip.planning.tree import Planner
 
 pytestmark = pytest.mark.slow
 SEED = 1
@@ -65,7 +64,8 @@ def test_seed_succeeds(result):
     np.testing.assert_allclose(result.path[-1].object_rot[-1], result.goal_rot, atol=1e-12)
     # tree invariants: parents precede children; every candidate's verdict is in the log
     assert all(result.parent[k] < k for k in range(1, len(result.parent)))
-    assert sum(c.reachable for c in result.candidate_log) == result.subgoals
+    assert len(result.drawn) == result.candidates
+    assert sum(c.reachable for c in result.drawn) == result.subgoals
 
 
 def test_same_seed_same_plan(planner, result):
@@ -108,22 +108,20 @@ def test_seed_independent_of_batch(result):
 
 
 def test_plan_file_format(plan_file, result):
+    with np.load(plan_file) as z:
+        assert set(KEYS) <= set(z.files)
     plan = read_plan(plan_file)
-    assert set(KEYS) <= set(plan)
     K = sum(e.t.shape[0] for e in result.path)
     E, F, J = len(result.path), MODEL.n_fingers, MODEL.n_joints
+    s = plan.samples
+    assert s.t.shape == (K,) and s.q.shape == (K, J) and s.contact_force.shape == (K, F, 3)
     assert (
-        plan["t"].shape == (K,)
-        and plan["q"].shape == (K, J)
-        and plan["contact_force"].shape == (K, F, 3)
+        plan.edges.mode.shape == (E, F)
+        and plan.nodes.pos.shape == (E + 1, 3)
+        and plan.nodes.rot.shape == (E + 1, 3, 3)
     )
-    assert (
-        plan["mode"].shape == (E, F)
-        and plan["nodes_pos"].shape == (E + 1, 3)
-        and plan["nodes_rot"].shape == (E + 1, 3, 3)
-    )
-    assert np.all(np.diff(plan["t"]) >= 0) and plan["t"][0] == 0.0
-    meta = plan["meta"]
+    assert np.all(np.diff(s.t) >= 0) and s.t[0] == 0.0
+    meta = plan.meta.to_dict()
     for k in (
         "config",
         "model",
@@ -138,12 +136,12 @@ def test_plan_file_format(plan_file, result):
         "version",
     ):
         assert k in meta, k
-    assert meta["model"]["urdf_xml"].lstrip().startswith("<?xml")
-    assert meta["model"]["gravity"] == list(CFG.world.gravity)
-    assert meta["config"]["world"]["gravity"] == list(CFG.world.gravity)
-    assert meta["mode_sequence"] == result.mode_sequence and meta["seed"] == SEED
+    assert plan.meta.model.urdf_xml.lstrip().startswith("<?xml")
+    assert list(plan.meta.model.gravity) == list(CFG.world.gravity)
+    assert plan.meta.config["world"]["gravity"] == list(CFG.world.gravity)
+    assert plan.meta.mode_sequence == result.mode_sequence and plan.meta.seed == SEED
     # rotations in the file are rotations
-    R = plan["object_rot"]
+    R = s.object_rot
     np.testing.assert_allclose(
         np.einsum("kab,kac->kbc", R, R), np.broadcast_to(np.eye(3), R.shape), atol=1e-12
     )
@@ -179,11 +177,7 @@ def test_check_passes(plan_file):
     ],
 )
 def test_check_fails_perturbed(plan_file, tmp_path, key, change, failing):
-    plan = read_plan(plan_file)
-    import json
-
-    arrays = {k: v for k, v in plan.items() if k != "meta"}
-    arrays["meta"] = np.array(json.dumps(plan["meta"]))
+    arrays = read_plan(plan_file).to_arrays()
     arr = arrays[key].copy()
     change(arr)
     arrays[key] = arr

@@ -117,12 +117,14 @@ def model_meta(cfg, model) -> dict:
 
 def tree_meta(result) -> dict:
     """The explored tree as JSON-ready lists (for the figures of Figs. 8 and 9): nodes (palm-frame
-    positions, w-x-y-z quaternions, parent, mode of the edge into each node), and every sampled
-    candidate (and partial extension) with the node it was tried from and the per-mode reason
-    names."""
+    positions, w-x-y-z quaternions, parent, mode of the edge into each node), and the edges
+    tried by kind (:class:`~jaxmanip.planning.search_tree.EdgeKind`: the candidates drawn, the
+    partial extensions, the re-centrings, each with the node it was tried from and the per-mode
+    reason names; the regrasps)."""
     from ..kernels.contact import mode_name
     from ..kernels.geometry import quat_wxyz_from_matrix
     from ..planning.local_planner import reason_name
+    from ..planning.search_tree import EdgeKind
 
     quat = lambda R: [float(v) for v in np.asarray(quat_wxyz_from_matrix(np.asarray(R)))]  # noqa: E731
 
@@ -135,13 +137,13 @@ def tree_meta(result) -> dict:
                 "reachable": bool(c.reachable),
                 "reasons": [reason_name(r) for r in c.reason],
                 "first_fail": [int(v) for v in c.first_fail],
-                "to_goal": bool(getattr(c, "to_goal", False)),
+                "to_goal": c.kind is EdgeKind.GOAL,
             }
             for c in log
         ]
 
     # the modes node_mode indexes: the admissible ones, then a regrasp mode per finger
-    all_modes = getattr(result, "all_modes", result.modes)
+    all_modes = result.all_modes
     return {
         "nodes_pos": np.asarray(result.nodes_pos).tolist(),
         "nodes_quat": [quat(R) for R in result.nodes_rot],
@@ -149,11 +151,12 @@ def tree_meta(result) -> dict:
         "node_mode": [mode_name(all_modes[m]) if m >= 0 else None for m in result.node_mode],
         "path_nodes": [int(k) for k in result.path_nodes],
         "modes": [mode_name(m) for m in result.modes],
-        "candidates": entries(result.candidate_log),
+        # the candidates drawn (X_rand; kind GOAL: a goal-biased one that went to X_goal)
+        "candidates": entries(result.drawn),
         # the feasible prefixes of failed edges tried as edges (planner.partial_extension)
-        "partial_edges": entries(getattr(result, "partial_log", [])),
+        "partial_edges": entries(result.tried(EdgeKind.PARTIAL)),
         # the edges that re-centred sliding contacts in place (planner.recentre_margin)
-        "recentre_edges": entries(getattr(result, "recentre_log", [])),
+        "recentre_edges": entries(result.tried(EdgeKind.RECENTRE)),
         # the regrasps tried (planner.gaiting): node, whether one was made, the finger moved
         # and the node it made, per lifted finger whether the others hold the object and the
         # reasons its candidates failed
@@ -166,7 +169,7 @@ def tree_meta(result) -> dict:
                 "holds": [bool(h) for h in r.holds],
                 "reasons": r.reasons,
             }
-            for r in getattr(result, "regrasp_log", [])
+            for r in result.tried(EdgeKind.REGRASP)
         ],
     }
 

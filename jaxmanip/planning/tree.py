@@ -1,39 +1,19 @@
 """EXTEND_RANDOM_TREE: the global planner (paper Fig. 4), many seeds in lockstep.
 
-A thin host loop. Each live tree contributes one edge per iteration to ONE batched
-:func:`~jaxmanip.planning.local_planner.reachable` call: its first edge is X_init -> X_goal (Fig. 4 line 1);
-after that, a candidate edge X_near -> X_rand (lines 2-4), and right after a candidate became
-a subgoal, the edge X_rand -> X_goal (line 6). Finished trees drop out and their slots take the
-next seeds; empty slots carry a masked dummy edge, so the batch shape (and the compiled
-program) never changes. Every random draw of a seed comes from ``fold_in(PRNGKey(seed),
-candidate_index)``, so a seed's plan does not depend on which seeds share its batch.
-
-Trees live in fixed-capacity arrays (``planner.capacity`` nodes); the nearest neighbour is a
-vectorised reduction of rho (eq. 12) over them. The hand state reached at a subgoal is stored
-with it, so the next edge starts from it and modes can switch at subgoals.
-
-Beyond the paper, each an option of ``[planner]`` (config.SEARCH_KEYS):
-``steer_step`` (RRT-style: the edge goes from X_near toward X_rand by at most that rho, and the
-pose reached becomes the subgoal), ``goal_bias`` (a candidate is X_goal itself with that
-probability), ``sampling = "geodesic"`` (orientations about a random point of the init -> goal
-geodesic rather than about R_init), ``connect_radius`` (X_new -> X_goal is tried only from
-subgoals within that rho of the goal), ``partial_extension`` (a failed edge's feasible prefix
-is tried as an edge of its own in the next call: :meth:`Planner._partial`), ``margin_weight``
-(X_near by rho and the node's joint and plate margins: :func:`node_margins`),
-``recentre_margin`` (a subgoal whose contacts near a plate edge is followed by an in-place edge
-that re-centres its sliding contacts), ``stall_candidates`` and ``goal_tolerance``; ``slip_targets`` is REACHABLE's. A config that
-leaves them out gets config.search_defaults() (partial extension and slip targets on, the
-best search bench_goals measured); the shipped configs name the paper's values. Every run also
-says why it stopped and, when it failed,
-why (:meth:`PlanResult.diagnosis`): the rejection reasons per stage and mode, and how close the
-tree came to the goal.
+A host loop over batched iterations: each live tree (:class:`~jaxmanip.planning.search_tree.SearchTree`)
+sends one edge per iteration to ONE batched :func:`~jaxmanip.planning.local_planner.reachable`
+call; its first edge is X_init -> X_goal (line 1), then the edges it owes (to X_goal from a new
+subgoal, line 6; a failed edge's prefix; a re-centring), else a candidate X_near -> X_rand
+(lines 2-4, :mod:`jaxmanip.planning.sampling`). Finished trees drop out and their slots take the
+next seeds; the batch shape never changes. A seed's draws come from ``fold_in(PRNGKey(seed),
+candidate_index)`` alone. The search options beyond the paper (``[planner]``,
+config.SEARCH_KEYS), their defaults and their rationale: docs/search.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import time
 from collections.abc import Callable, Iterable, Sized
 from typing import Any
@@ -45,16 +25,19 @@ import numpy as np
 from ..config import SHAPE_KEYS, Config, shape_key
 from ..errors import JaxmanipError
 from ..kernels import geometry
-from ..kernels._pytree import pytree_dataclass
-from ..kernels.contact import LIFTED, SLIDING, contact_state, mode_name
+from ..kernels.contact import SLIDING, contact_state
 from ..kernels.hand import HandModel
 from .local_planner import EDGE_KEYS as REACH_EDGE_KEYS
-from .local_planner import REASON_NAMES, Edge, ReachResult, reachable
+from .local_planner import Edge, ReachResult, reachable
 from .params import params_from_config
-from .path import PathEdge, switches
-from .poses import goal_pose, initial_pose
+from .path import PathEdge
+from .plan_result import PlanResult, inside, rho_parts, within
 from .regrasp import LIFTS_M, hand_margins, lifted_mode, regrasp, touchdown_starts
-from .task import Task, task_from_config
+from .sampling import Candidate, TreeNodes, nearest_and_steer, sample_candidate, search_task
+from .search_tree import EdgeKind, EdgeTry, RegraspTry, SearchEdge, SearchTree
+from .task import task_from_config
+
+__all__ = ["STOP_REASONS", "Planner", "node_margins", "plan"]
 
 STOP_REASONS = {
     "goal": "the goal was reached",
@@ -62,232 +45,6 @@ STOP_REASONS = {
     "capacity": "the tree is full (planner.capacity nodes)",
     "stalled": "the tree came no closer to X_goal over planner.stall_candidates candidates",
 }
-# the goal regions success is also reported at (PlanResult.diagnosis: "within"), beside exact
-TOLERANCES = {"2 mm / 2 deg": (0.002, 2.0), "5 mm / 5 deg": (0.005, 5.0)}
-# candidate edges; edges to X_goal (Fig. 4 lines 1, 6); partial extensions
-# (planner.partial_extension); re-centring in place (planner.recentre_margin)
-STAGES = ("near -> rand", "-> goal", "partial", "re-centre")
-
-
-@dataclasses.dataclass
-class Candidate:
-    """A sampled X_rand and what REACHABLE said about the edge X_near -> X_rand (with
-    ``planner.steer_step``, the pose tried is the steered one, ``pos``/``rot``)."""
-
-    pos: np.ndarray  # (3,)
-    rot: np.ndarray  # (3, 3)
-    near: int  # tree node it was tried from
-    reachable: bool
-    reason: np.ndarray  # (N,) per-mode Reason codes
-    first_fail: np.ndarray  # (N,) first failing step per mode (T when none)
-    to_goal: bool = False  # the candidate was X_goal itself (goal_bias), reached in this edge
-    partial: bool = False  # the feasible prefix of a failed edge (planner.partial_extension)
-    recentre: bool = False  # re-centring in place (planner.recentre_margin)
-
-
-@dataclasses.dataclass
-class RegraspTry:
-    """A regrasp tried at a tree node (``planner.gaiting``, :func:`jaxmanip.planning.regrasp.regrasp`):
-    whether some candidate was feasible, and per lifted finger whether the others hold the
-    object (``holds (F,)``) and the reasons its candidates failed (``reasons``: per finger a
-    {reason name: count} dict); ``finger`` the finger relocated (-1: none), ``node`` the new
-    node (-1: none, also when the feasible regrasp's hand state has no larger margin than the
-    node's, :meth:`Planner._gait`)."""
-
-    near: int
-    reachable: bool
-    holds: np.ndarray
-    reasons: list
-    finger: int = -1
-    node: int = -1
-
-
-@dataclasses.dataclass
-class GoalTry:
-    """An edge tried to X_goal (from X_init, a new subgoal, or a goal-biased candidate)."""
-
-    node: int
-    reachable: bool
-    reason: np.ndarray  # (N,)
-    first_fail: np.ndarray  # (N,)
-
-
-@dataclasses.dataclass
-class PlanResult:
-    """One seed's planning run (host-side; float64 arrays).
-
-    Tree (n nodes, node 0 = X_init): ``nodes_pos (n,3)``, ``nodes_rot (n,3,3)``, ``nodes_q (n,J)``,
-    ``parent (n,)`` (-1 for the root), ``node_mode (n,)`` (mode index of the edge into the node).
-    ``path``: the solution's edges in order (:class:`~jaxmanip.planning.path.PathEdge`: the chosen
-    mode's trajectories, T samples including both ends, its ``mode`` (F,) and ``dT``);
-    ``path_nodes``: node indices from the root to the last subgoal (then the goal);
-    ``goal_node``: with ``planner.goal_tolerance``, the subgoal inside the goal region that
-    ended the search (the path's last node: ``path_nodes[-1]``); None when the path ends at
-    X_goal itself.
-    """
-
-    seed: int
-    success: bool
-    iterations: int
-    candidates: int
-    subgoals: int
-    time_s: float
-    compile_s: float
-    nodes_pos: np.ndarray
-    nodes_rot: np.ndarray
-    nodes_q: np.ndarray
-    parent: np.ndarray
-    node_mode: np.ndarray
-    modes: np.ndarray  # (N, F) the admissible modes
-    candidate_log: list
-    path: list[PathEdge]
-    path_nodes: list
-    goal_pos: np.ndarray
-    goal_rot: np.ndarray
-    stop: str = "goal"  # a key of STOP_REASONS
-    goal_log: list = dataclasses.field(default_factory=list)  # GoalTry, in order
-    closest: dict = dataclasses.field(default_factory=dict)  # the node nearest to X_goal
-    goal_grasp: dict | None = None  # jaxmanip.planning.goal's static check, attached on failure
-    # per goal region of TOLERANCES (and "exact"): whether the tree reached it (a plan, or a
-    # node within that distance and angle of X_goal)
-    within: dict = dataclasses.field(default_factory=dict)
-    goal_node: int | None = None
-    partial_log: list = dataclasses.field(default_factory=list)  # Candidate (partial), in order
-    recentre_log: list = dataclasses.field(default_factory=list)  # Candidate (re-centring)
-    regrasp_log: list = dataclasses.field(default_factory=list)  # RegraspTry (planner.gaiting)
-
-    @property
-    def mode_sequence(self) -> list[str]:
-        """The chosen mode of each edge of the path (OPTIMAL_CM, Fig. 5), e.g. "RRR"."""
-        return [e.mode_name for e in self.path]
-
-    @property
-    def edges(self) -> int:
-        """Edges of the path (0 when it failed)."""
-        return len(self.path)
-
-    @property
-    def all_modes(self) -> np.ndarray:
-        """(N + F, F) the modes ``node_mode`` indexes: the admissible ones (``modes``), then one
-        regrasp mode per finger (that finger lifted, :func:`jaxmanip.planning.regrasp.lifted_mode`)."""
-        F = self.modes.shape[1]
-        return np.concatenate([self.modes, [lifted_mode(F, f) for f in range(F)]])
-
-    @property
-    def relocations(self) -> int:
-        """Regrasp edges of the path (finger gaiting: one finger lifted and put down)."""
-        return sum(bool(np.any(np.asarray(e.mode) == LIFTED)) for e in self.path)
-
-    @property
-    def switches(self) -> int:
-        """Mode changes between consecutive edges of the path (compare Table II's
-        "Switching", which appears to count every edge boundary)."""
-        return switches(self.mode_sequence)
-
-    @property
-    def ratio(self) -> float:
-        """Candidates (X_rand) per subgoal (X_i), Table II's ratio; inf without subgoals.
-        The subgoals include those partial extensions and re-centring edges made (options
-        off in the paper's config)."""
-        return self.candidates / self.subgoals if self.subgoals else math.inf
-
-    def counts(self) -> dict:
-        """The Table II row (DESIGN section 5) as plain values."""
-        return dict(
-            seed=self.seed,
-            success=self.success,
-            time_s=self.time_s,
-            compile_s=self.compile_s,
-            candidates=self.candidates,
-            subgoals=self.subgoals,
-            ratio=(self.ratio if self.subgoals else None),
-            switches=self.switches,
-            edges=self.edges,
-            relocations=self.relocations,
-            iterations=self.iterations,
-            mode_sequence=self.mode_sequence,
-            stop=self.stop,
-        )
-
-    def rejections(self) -> dict:
-        """Per stage (:data:`STAGES`) and mode name, how many edges ended with each reason
-        (``{"near -> rand": {"RRR": {"ok": 3, "joint limit": 12, ...}, ...}, "-> goal": ...}``);
-        every mode of every edge tried is counted once, at its first failing step."""
-        out: dict[str, dict[str, dict[str, int]]] = {
-            st: {mode_name(m): {} for m in self.modes} for st in STAGES
-        }
-        logs = zip(
-            STAGES,
-            (self.candidate_log, self.goal_log, self.partial_log, self.recentre_log),
-            strict=True,
-        )
-        for stage, log in logs:
-            for c in log:
-                stage_c = STAGES[1] if getattr(c, "to_goal", False) else stage
-                for m, r in zip(self.modes, c.reason, strict=True):
-                    h = out[stage_c][mode_name(m)]
-                    name = REASON_NAMES.get(int(r), str(int(r)))
-                    h[name] = h.get(name, 0) + 1
-        return out
-
-    def diagnosis(self) -> dict:
-        """Why the run stopped and what stood in its way, as plain values: ``stop`` (a key of
-        :data:`STOP_REASONS`), ``rejections`` (:meth:`rejections`), ``closest`` (the tree node
-        nearest to X_goal by rho, eq. 12: ``node``, ``rho``, ``distance_m``, ``angle_deg``),
-        ``goal_edges`` (edges tried to the goal), ``within`` (per goal region, "exact" and those
-        of :data:`TOLERANCES`: whether the tree reached it) and, on failure, ``goal_grasp``
-        (whether X_goal admits a static grasp, :func:`jaxmanip.planning.goal.goal_grasp`)."""
-        d = dict(
-            stop=self.stop,
-            rejections=self.rejections(),
-            closest=dict(self.closest),
-            goal_edges=len(self.goal_log) + sum(c.to_goal for c in self.candidate_log),
-            within=dict(self.within),
-        )
-        if self.regrasp_log:
-            d["regrasps"] = dict(
-                tried=len(self.regrasp_log),
-                feasible=sum(r.reachable for r in self.regrasp_log),
-                made=sum(r.node >= 0 for r in self.regrasp_log),
-            )
-        if self.goal_grasp is not None:
-            d["goal_grasp"] = self.goal_grasp
-        return d
-
-    def record(self) -> dict:
-        """A sweep's JSON record: the counts, and the diagnosis."""
-        return {**self.counts(), "diagnosis": self.diagnosis()}
-
-
-@dataclasses.dataclass(frozen=True)
-class GoalEdge:
-    """An edge to X_goal in flight: from tree node ``node`` (X_init first, Fig. 4 line 1,
-    then each new subgoal, line 6), lasting ``dT`` [s]."""
-
-    node: int
-    dT: float
-
-
-@dataclasses.dataclass(frozen=True)
-class CandidateEdge:
-    """A candidate edge in flight: X_near (tree node ``near``) -> the pose ``pos (3,)``,
-    ``rot (3, 3)`` (X_rand, or the steered pose), lasting ``dT`` [s]. ``goal_target``: the
-    candidate is X_goal (drawn so by the goal bias, from a node not extended toward it
-    before: :func:`nearest_and_steer`); ``to_goal``: and the pose is X_goal itself (not a
-    steered pose short of it); ``partial``: the edge is the feasible prefix of a failed one
-    (``planner.partial_extension``), not a candidate drawn; ``recentre``: the edge from node
-    ``near`` to its own pose that re-centres the sliding contacts (``planner.recentre_margin``);
-    ``goal_parts (3,)``: the pose's distance [m], angle [rad] and rho (eq. 12) to X_goal."""
-
-    near: int
-    pos: np.ndarray
-    rot: np.ndarray
-    dT: float
-    goal_target: bool
-    to_goal: bool
-    goal_parts: np.ndarray
-    partial: bool = False
-    recentre: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -323,255 +80,17 @@ class _BatchAnswer:
         )
 
 
-class _Tree:
-    """Per-seed state of the host loop."""
-
-    def __init__(
-        self,
-        seed: int,
-        capacity: int,
-        x0: np.ndarray,
-        R0: np.ndarray,
-        q0: np.ndarray,
-        J: int,
-        parts0: np.ndarray,
-    ) -> None:
-        self.seed = int(seed)
-        self.pos = np.zeros((capacity, 3))
-        self.rot = np.zeros((capacity, 3, 3))
-        self.q = np.zeros((capacity, J))
-        self.parent = -np.ones(capacity, dtype=np.int64)
-        self.mode = -np.ones(capacity, dtype=np.int64)
-        self.pos[0], self.rot[0], self.q[0] = x0, R0, q0
-        # each node's distance [m], angle [rad] and rho (eq. 12, geometry.rho) to X_goal
-        self.goal_parts = np.zeros((capacity, 3))
-        self.goal_parts[0] = parts0
-        self.goal_blocked = np.zeros(capacity, bool)  # nodes already extended toward X_goal
-        # node selection's penalty (planner.margin_weight (1 - the node's least margin))
-        self.penalty = np.zeros(capacity)
-        self.improved_at = 0  # candidates tried when the nearest node to X_goal last improved
-        self.n = 1
-        self.edge_traj: dict[int, PathEdge] = {}  # node -> the edge into it
-        self.candidates = 0
-        self.iterations = 0
-        self.pending_goal: int | None = 0  # Fig. 4 line 1: try X_init -> X_goal first
-        self.goal_edge: PathEdge | None = None
-        self.goal_from: int | None = None
-        self.goal_node: int | None = None  # a subgoal inside planner.goal_tolerance
-        self.log: list[Candidate] = []
-        self.goal_log: list[GoalTry] = []
-        self.partial_log: list[Candidate] = []
-        self.recentre_log: list[Candidate] = []
-        self.regrasp_log: list[RegraspTry] = []
-        self.pending_recentre: list[int] = []  # nodes to re-centre in place, in order
-        # the feasible prefix of the last failed edge, tried in the next batched call
-        self.pending_partial: CandidateEdge | None = None
-        self.started = time.perf_counter()
-        self.in_flight: GoalEdge | CandidateEdge | None = None  # the edge REACHABLE checks
-
-
-@pytree_dataclass
-class SearchTask:
-    """The numbers the search draws from and steers with (all traced: a new goal, ball or
-    option value recompiles nothing).
-
-    x0, xg (3,), R0, Rg (3, 3): init and goal poses; mid (3,), radius (): the sampling ball;
-    angle_range () [rad]; goal_bias () probability; geodesic () bool (``sampling``);
-    dT, dT_lo, dT_hi () [s], random_dT () bool; w_p, w_phi (): rho's weights (eq. 12);
-    steer_step () (0: off).
-
-    Leaves are numpy on the host (:func:`search_task`: float64 arrays, and float64 / bool
-    scalars for the () fields) and jax arrays inside the jitted programs, hence ``Any``: the
-    traced kernels they feed (:func:`jaxmanip.kernels.geometry.rho`, ...) are typed for the latter.
-    """
-
-    x0: Any
-    R0: Any
-    xg: Any
-    Rg: Any
-    mid: Any
-    radius: Any
-    angle_range: Any
-    goal_bias: Any
-    geodesic: Any
-    dT: Any
-    dT_lo: Any
-    dT_hi: Any
-    random_dT: Any
-    w_p: Any
-    w_phi: Any
-    steer_step: Any
-
-
-def search_task(task: Task | Config) -> SearchTask:
-    """The :class:`SearchTask` of a resolved task (:func:`jaxmanip.planning.task.task_from_config`; or
-    a config whose ``task.init_position`` is set): numpy float64 () / (3,) / (3, 3) arrays and
-    bools (the sampling ball and options of Fig. 4 lines 2-3, rho's weights of eq. 12).
-    Host-side."""
-    if isinstance(task, Task):
-        cfg, x0, R0, xg, Rg = task.cfg, task.x0, task.R0, task.xg, task.Rg
-    else:
-        cfg = task
-        x0, R0 = (np.asarray(a) for a in initial_pose(cfg))
-        xg, Rg = (np.asarray(a) for a in goal_pose(cfg))
-    p, tr = cfg.planner, cfg.trajectory
-    f = np.float64
-    return SearchTask(
-        x0=x0,
-        R0=R0,
-        xg=xg,
-        Rg=Rg,
-        mid=0.5 * (x0 + xg),
-        radius=f(p.w_r * float(np.linalg.norm(x0 - xg))),
-        angle_range=f(math.radians(p.angle_range_deg)),
-        goal_bias=f(p.goal_bias),
-        geodesic=np.bool_(p.sampling == "geodesic"),
-        dT=f(tr.dT),
-        dT_lo=f(tr.dT_range[0]),
-        dT_hi=f(tr.dT_range[1]),
-        random_dT=np.bool_(tr.random_dT),
-        w_p=f(p.w_p),
-        w_phi=f(p.w_phi),
-        steer_step=f(p.steer_step),
-    )
-
-
-def sample_candidate(seed, index, task: SearchTask):
-    """X_rand for candidate ``index`` of a seed, its dT, and whether it is to be X_goal
-    itself (goal bias; :func:`nearest_and_steer` puts the goal in its place).
-
-    Keys: ``key = fold_in(PRNGKey(seed), index)``; the pose from ``key`` (paper sampling,
-    :func:`geometry.sample_subgoal`), dT from ``fold_in(key, 7)``, the goal-bias draw from
-    ``fold_in(key, 13)``, the geodesic point from ``fold_in(key, 11)``: with the default
-    options the draws are the paper's alone. Shapes: ``seed, index () int -> (pos (3,),
-    rot (3, 3), dT (), goal_biased () bool)``, floats of ``task``'s dtype. Fig. 4 line 2
-    (RANDOM_STATE).
-
-    Traceable, not jitted here: :class:`Planner` jits and vmaps it over the trees of a batch.
-    """
-    key = jax.random.fold_in(jax.random.PRNGKey(seed), index)
-    dt = task.x0.dtype
-    s = jax.random.uniform(jax.random.fold_in(key, 11), (), dtype=dt)
-    R_geo = task.R0 @ geometry.so3_exp(s * geometry.so3_log(task.R0.T @ task.Rg))
-    R_c = jnp.where(task.geodesic, R_geo, task.R0)
-    pos, rot = geometry.sample_subgoal(key, task.mid, task.radius, R_c, task.angle_range)
-    dT = jax.random.uniform(
-        jax.random.fold_in(key, 7), (), minval=task.dT_lo, maxval=task.dT_hi, dtype=dt
-    )
-    goal_biased = jax.random.uniform(jax.random.fold_in(key, 13), (), dtype=dt) < task.goal_bias
-    return pos, rot, jnp.where(task.random_dT, dT, task.dT), goal_biased
-
-
-def nearest_and_steer(
-    nodes_pos,
-    nodes_rot,
-    n,
-    pos,
-    rot,
-    task: SearchTask,
-    goal_biased=False,
-    blocked=None,
-    penalty=None,
-):
-    """X_near and the pose the edge goes to, for the candidate X_rand = (pos, rot).
-
-    ``goal_biased`` (goal bias): X_rand is X_goal instead, and X_near the node nearest to it
-    among those not ``blocked`` (P,) bool (already extended toward the goal); when every node
-    is blocked the candidate stays the random one. X_near is the node of least rho to X_rand
-    (eq. 12) among the first ``n``, plus its ``penalty`` (P,) when given (node selection by
-    the hand state: :func:`node_margins`). The edge goes to X_rand or, with ``steer_step > 0`` and
-    X_rand farther than that, to the point of the X_near -> X_rand edge (straight line,
-    geodesic rotation: the trajectory of eqs. 13-14) at rho = steer_step from X_near.
-
-    Shapes: ``nodes_pos (P, 3), nodes_rot (P, 3, 3), n () int, pos (3,), rot (3, 3) ->
-    (near () int, pos (3,), rot (3, 3), goal () bool: the candidate is X_goal, reached ()
-    bool: the target is the candidate itself, goal_parts (3,): the target's distance [m],
-    angle [rad] and rho (eq. 12) to X_goal)``.
-
-    Traceable, not jitted here: :class:`Planner` jits and vmaps it over the trees of a batch
-    (one call per batched iteration, compiled once at the fixed capacity P).
-    """
-    n = jnp.asarray(n)
-    live = jnp.arange(nodes_pos.shape[0], dtype=n.dtype) < n
-    if blocked is not None:
-        goal = goal_biased & jnp.any(live & ~blocked)
-        live = live & ~(blocked & goal)
-    else:
-        goal = jnp.asarray(goal_biased, bool)
-    pos, rot = jnp.where(goal, task.xg, pos), jnp.where(goal, task.Rg, rot)
-    r = geometry.rho(nodes_pos, nodes_rot, pos, rot, task.w_p, task.w_phi)
-    if penalty is not None:
-        r = r + penalty
-    r = jnp.where(live, r, jnp.inf)
-    near = jnp.argmin(r)
-    d = r[near]
-    reached = (task.steer_step <= 0) | (d <= task.steer_step)
-    frac = jnp.where(reached, 1.0, task.steer_step / jnp.where(reached, 1.0, d))
-    pA, RA = nodes_pos[near], nodes_rot[near]
-    p_new = jnp.where(reached, pos, pA + frac * (pos - pA))
-    R_new = jnp.where(reached, rot, RA @ geometry.so3_exp(frac * geometry.so3_log(RA.T @ rot)))
-    goal_parts = jnp.stack(
-        [
-            jnp.linalg.norm(p_new - task.xg),
-            geometry.rotation_angle(R_new, task.Rg),
-            geometry.rho(p_new, R_new, task.xg, task.Rg, task.w_p, task.w_phi),
-        ]
-    )
-    return near.astype(jnp.int32), p_new, R_new, goal, reached, goal_parts
-
-
 @jax.jit
 def node_margins(model: HandModel, params, q, pos, rot):
-    """How far a node's hand state is from the checks that end edges: ``(joints (), plates
-    ())``, each in [0, 1]. ``joints``: the least of ``2 min(q - lower, upper - q) / (upper -
-    lower)`` over the joints with finite limits (1 at mid-range, 0 at a limit); ``plates``:
-    the least of ``1 - |u| / h_u`` and ``1 - |v| / h_v`` over the contacts (their plate
-    coordinates, :func:`jaxmanip.kernels.contact.contact_state`; h the plate's half size less
+    """How far a node's hand state is from the checks that end edges:
+    :class:`~jaxmanip.planning.regrasp.HandMargins` ``(joints (), plates ())``, each in [0, 1].
+    ``joints``: the least of ``2 min(q - lower, upper - q) / (upper - lower)`` over the joints
+    with finite limits (1 at mid-range, 0 at a limit); ``plates``: the least of ``1 - |u| /
+    h_u`` and ``1 - |v| / h_v`` over the contacts (their plate coordinates,
+    :func:`jaxmanip.kernels.contact.contact_state`; h the plate's half size less
     ``contact.plate_margin``: 1 at the centre, 0 at an edge). Shapes: ``q (J,), pos (3,), rot
-    (3, 3) -> 2 x ()``. Jitted at its own boundary."""
+    (3, 3)``. Jitted at its own boundary."""
     return hand_margins(model, params, q, contact_state(model, params.radii, q, pos, rot))
-
-
-def _within(goal_parts: np.ndarray, success: bool) -> dict:
-    """Per goal region: "exact" (a plan reached X_goal) and each of :data:`TOLERANCES`
-    (a plan, or a node whose distance and angle to X_goal are both within it); ``goal_parts``
-    (n, 3): the nodes' distance [m], angle [rad] and rho to X_goal."""
-    out = {"exact": bool(success)}
-    for name, (m, deg) in TOLERANCES.items():
-        out[name] = bool(success or _inside(goal_parts, m, deg).any())
-    return out
-
-
-def _inside(goal_parts: np.ndarray, metres: float, degrees: float) -> np.ndarray:
-    """Whether poses at ``goal_parts`` (..., 3: distance [m], angle [rad], rho to X_goal) lie
-    within ``metres`` and ``degrees`` of X_goal, both: (...,) bool."""
-    return (goal_parts[..., 0] <= metres) & (goal_parts[..., 1] <= np.radians(degrees))
-
-
-def _regrasp_reasons(res, F: int) -> list[dict]:
-    """Per lifted finger, how its regrasp candidates ended ({reason name: count}): the
-    touchdowns that failed at rest by their reason, and the paths checked by theirs."""
-    out: list[dict] = [{} for _ in range(F)]
-    td_ok = np.asarray(res.touchdown_reason) == 0
-    path_checked = td_ok[np.asarray(res.touchdown)]  # the candidates whose touchdown passed
-    pairs = [
-        (res.touchdown_finger, res.touchdown_reason, ~td_ok),  # failed at rest
-        (res.finger, res.reason, path_checked),  # paths checked
-    ]
-    for fingers, reasons, keep in pairs:
-        for f, r in zip(np.asarray(fingers)[keep], np.asarray(reasons)[keep], strict=True):
-            name = REASON_NAMES.get(int(r), str(int(r)))
-            out[int(f)][name] = out[int(f)].get(name, 0) + 1
-    return out
-
-
-# added to the penalty of a node re-centred in place: its child at the same pose wins rho's ties
-_SUPERSEDED = 1e-9
-
-
-def _rho_parts(dist, angle, rho) -> dict:
-    """A node's (distance [m], angle [rad], rho) to X_goal as plain values."""
-    return dict(rho=float(rho), distance_m=float(dist), angle_deg=math.degrees(float(angle)))
 
 
 class _SeedQueue:
@@ -605,8 +124,8 @@ class Planner:
 
     Host-side: a Python loop over batched iterations that calls three programs compiled here,
     each with fixed shapes (``batch`` trees of ``planner.capacity`` nodes): the candidate
-    sampler (:func:`sample_candidate`), the nearest-node search (:func:`nearest_and_steer`,
-    rho of eq. 12 by :func:`jaxmanip.kernels.geometry.rho`) and REACHABLE
+    sampler (:func:`~jaxmanip.planning.sampling.sample_candidate`), node selection
+    (:func:`~jaxmanip.planning.sampling.nearest_and_steer`, rho of eq. 12) and REACHABLE
     (:func:`jaxmanip.planning.local_planner.reachable`, Fig. 5) on ``batch`` edges.
     """
 
@@ -617,10 +136,10 @@ class Planner:
         cannot hold the object. Host-side."""
         self.model, self.batch = model, int(batch)
         self._goal_grasp: dict | None = None
-        self._slots: list[_Tree | None] = []  # the trees growing in run()
+        self._slots: list[SearchTree | None] = []  # the trees growing in run()
         self._set(cfg)
         self._sampler = jax.jit(jax.vmap(sample_candidate, in_axes=(0, 0, None)))
-        self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, 0, 0, 0, None, 0, 0, 0)))
+        self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, None)))
         t0 = time.perf_counter()
         dummy = self._dummy_edges()
         allowed = np.ones((self.batch, len(self.params.modes)), bool)
@@ -628,11 +147,11 @@ class Planner:
         B, cap = self.batch, self.cfg.planner.capacity
         i32 = jnp.zeros(B, jnp.int32)
         self._sampler_c = self._sampler.lower(i32, i32, self.search).compile()
-        self._select_c = self._select.lower(
-            jnp.zeros((B, cap, 3)), jnp.zeros((B, cap, 3, 3)), i32, jnp.zeros((B, 3)),
-            jnp.zeros((B, 3, 3)), self.search, jnp.zeros(B, bool), jnp.zeros((B, cap), bool),
-            jnp.zeros((B, cap)),
-        ).compile()  # fmt: skip
+        nodes = TreeNodes(pos=jnp.zeros((B, cap, 3)), rot=jnp.zeros((B, cap, 3, 3)), n=i32,
+                          blocked=jnp.zeros((B, cap), bool), penalty=jnp.zeros((B, cap)))  # fmt: skip
+        draws = Candidate(pos=jnp.zeros((B, 3)), rot=jnp.zeros((B, 3, 3)), dT=jnp.zeros(B),
+                          goal_biased=jnp.zeros(B, bool))  # fmt: skip
+        self._select_c = self._select.lower(nodes, draws, self.search).compile()
         # node selection's margins (planner.margin_weight, recentre_margin): compiled here too
         node_margins(model, self.params, self.grasp.q, self.x0, self.R0)
         self._regrasp = None
@@ -745,12 +264,13 @@ class Planner:
             live = [(i, tr) for i, tr in enumerate(self._slots) if tr is not None]
             if not live:
                 break
-            for (_, tr), edge in zip(live, self._next_edges(live, task_dev), strict=True):
-                tr.in_flight = edge
-            res = self._reach(self.model, self.params, self._edge_batch(live), self._allowed(live))
-            answer = _BatchAnswer.of(res)
-            for i, tr in live:
-                if self._absorb(tr, answer, i):
+            edges = self._next_edges(live, task_dev)
+            batch = self._edge_batch(live, edges)
+            answer = _BatchAnswer.of(
+                self._reach(self.model, self.params, batch, self._allowed(live, edges))
+            )
+            for (i, tr), e in zip(live, edges, strict=True):
+                if self._absorb(tr, e, answer, i):
                     r = self._result(tr)
                     if not r.success and explain:
                         r.goal_grasp = self.goal_grasp()
@@ -765,155 +285,150 @@ class Planner:
     # -- the steps of one batched iteration ---------------------------------------------------
 
     def _refill(self, queue: _SeedQueue) -> None:
-        """Free slots take the next seeds, one each, while ``queue`` has any."""
+        """Free slots take the next seeds, one each, while ``queue`` has any: a tree of the
+        root X_init alone, its edge to X_goal owed."""
         J, cap = self.model.n_joints, self.cfg.planner.capacity
         for i in range(self.batch):
             if self._slots[i] is None and (seed := queue.take()) is not None:
-                tr = _Tree(seed, cap, self.x0, self.R0, self.grasp.q, J, self._init_parts)
-                tr.penalty[0] = self._penalty(self._margins(self.grasp.q, self.x0, self.R0))
+                tr = SearchTree(seed, cap, J)
+                penalty = self._penalty(self._margins(self.grasp.q, self.x0, self.R0))
+                tr.add_node(self.x0, self.R0, self.grasp.q, parent=-1, mode=-1, edge=None,
+                            goal_parts=self._init_parts, penalty=penalty)  # fmt: skip
                 self._slots[i] = tr
 
-    def _next_edges(self, live, task_dev) -> list[GoalEdge | CandidateEdge]:
-        """The edge each live tree tries next: its pending edge to X_goal (Fig. 4 lines 1, 6),
-        else its pending partial extension (:meth:`_partial`), else its next node to re-centre
-        in place, else a candidate X_near -> X_rand (lines 2-4), counted in the tree's
-        ``candidates`` (planner.max_iterations and stall_candidates count these alone; the
-        edges of the first three kinds follow a failed edge or a new node, so capacity bounds
-        them).
-        Candidates are sampled and their X_near found for every slot in one vectorised call
-        each (slots that do not use theirs waste nothing: the shapes are fixed)."""
+    def _next_edges(self, live, task_dev) -> list[SearchEdge]:
+        """The edge each live tree tries next: the edge it owes (:meth:`_owed_edge`), else a
+        candidate X_near -> X_rand (lines 2-4; kind GOAL when it is X_goal itself), counted in
+        the tree's ``candidates`` once logged. Candidates are drawn and their X_near found for
+        every slot in one vectorised call each (the shapes are fixed)."""
         B, cap = self.batch, self.cfg.planner.capacity
-        seeds, index, n = np.zeros(B, np.int32), np.zeros(B, np.int32), np.ones(B, np.int32)
+        seeds, index = np.zeros(B, np.int32), np.zeros(B, np.int32)
+        n = np.ones(B, np.int32)
         tree_pos, tree_rot = np.zeros((B, cap, 3)), np.zeros((B, cap, 3, 3))
-        # a goal-biased candidate extends the nearest node toward X_goal not extended so
-        # before: from the same node, the same edge would give the same verdict again
-        blocked = np.zeros((B, cap), bool)
-        penalty = np.zeros((B, cap))
+        blocked, penalty = np.zeros((B, cap), bool), np.zeros((B, cap))
         for i, tr in live:
             seeds[i], index[i], n[i] = tr.seed, tr.candidates, tr.n
-            tree_pos[i], tree_rot[i], blocked[i] = tr.pos, tr.rot, tr.goal_blocked
-            penalty[i] = tr.penalty
-        spos, srot, sdT, sbias = self._sampler_c(seeds, index, task_dev)
-        sdT = np.asarray(sdT)
-        near, pos, rot, is_goal, reached, parts = (
-            np.asarray(a)
-            for a in self._select_c(
-                tree_pos, tree_rot, n, spos, srot, task_dev, sbias, blocked, penalty
-            )
-        )
-        tr_cfg = self.cfg.trajectory
-        edges: list[GoalEdge | CandidateEdge] = []
+            tree_pos[i], tree_rot[i] = tr.pos, tr.rot
+            blocked[i], penalty[i] = tr.blocked, tr.penalty
+        draws = self._sampler_c(seeds, index, task_dev)
+        nodes = TreeNodes(pos=tree_pos, rot=tree_rot, n=n, blocked=blocked, penalty=penalty)
+        ext = jax.tree.map(np.asarray, self._select_c(nodes, draws, task_dev))
+        sdT = np.asarray(draws.dT)
+        edges: list[SearchEdge] = []
         for i, tr in live:
-            k = tr.pending_goal
-            if k is not None:
-                fixed = k == 0 or not tr_cfg.random_dT  # X_init -> X_goal lasts trajectory.dT
-                edges.append(GoalEdge(node=k, dT=float(tr_cfg.dT if fixed else sdT[i])))
-                continue
-            if tr.pending_partial is not None:
-                edges.append(tr.pending_partial)
-                tr.pending_partial = None
-                continue
-            if tr.pending_recentre:
-                k = tr.pending_recentre.pop(0)
-                edges.append(
-                    CandidateEdge(near=k, pos=tr.pos[k].copy(), rot=tr.rot[k].copy(), dT=tr_cfg.dT,
-                                  goal_target=False, to_goal=False,
-                                  goal_parts=tr.goal_parts[k].copy(), recentre=True)
-                )  # fmt: skip
-                continue
-            tr.candidates += 1
-            edges.append(
-                CandidateEdge(
-                    near=int(near[i]),
-                    pos=pos[i],
-                    rot=rot[i],
-                    dT=float(sdT[i]),
-                    goal_target=bool(is_goal[i]),
-                    to_goal=bool(is_goal[i] and reached[i]),
-                    goal_parts=parts[i],
-                )
-            )
+            e = self._owed_edge(tr, sdT[i])
+            if e is None:
+                to_goal = bool(ext.goal[i] and ext.reached[i])
+                e = SearchEdge(kind=EdgeKind.GOAL if to_goal else EdgeKind.CANDIDATE,
+                               near=int(ext.near[i]), pos=ext.pos[i], rot=ext.rot[i],
+                               dT=float(sdT[i]), goal_parts=ext.goal_parts[i],
+                               goal_biased=bool(ext.goal[i]), draw=tr.candidates)  # fmt: skip
+            edges.append(e)
         return edges
 
-    def _allowed(self, live) -> np.ndarray:
+    def _owed_edge(self, tr: SearchTree, drawn_dT) -> SearchEdge | None:
+        """The edge tree ``tr`` owes before it draws a candidate, taken off its queue: to X_goal
+        (from X_init, lasting trajectory.dT; from a new subgoal, lasting ``drawn_dT``), else a
+        failed edge's prefix (:meth:`_partial`), else the next node to re-centre in place;
+        None when it owes none (the first three follow a failed edge or a new node, so the
+        tree's capacity bounds them)."""
+        tr_cfg, step = self.cfg.trajectory, self.cfg.planner.steer_step
+        if (k := tr.take_goal()) is not None:
+            fixed = k == 0 or not tr_cfg.random_dT
+            return SearchEdge(kind=EdgeKind.GOAL, near=k, pos=self.xg, rot=self.Rg,
+                              dT=float(tr_cfg.dT if fixed else drawn_dT), goal_parts=np.zeros(3),
+                              goal_biased=bool(step <= 0 or tr.goal_parts[k, 2] <= step))  # fmt: skip
+        if (e := tr.take_partial()) is not None:
+            return e
+        if (k := tr.take_recentre()) is not None:
+            return SearchEdge(kind=EdgeKind.RECENTRE, near=k, pos=tr.pos[k].copy(),
+                              rot=tr.rot[k].copy(), dT=tr_cfg.dT,
+                              goal_parts=tr.goal_parts[k].copy())  # fmt: skip
+        return None
+
+    def _allowed(self, live, edges) -> np.ndarray:
         """The modes each row of the batch may take, (B, N) bool: every mode, but for an edge
         re-centring in place the modes with a sliding finger only."""
         allowed = np.ones((self.batch, len(self.modes)), bool)
-        for i, tr in live:
-            e = tr.in_flight
-            if isinstance(e, CandidateEdge) and e.recentre:
+        for (i, _), e in zip(live, edges, strict=True):
+            if e.kind is EdgeKind.RECENTRE:
                 allowed[i] = self._sliding_modes
         return allowed
 
-    def _edge_batch(self, live) -> Edge:
+    def _edge_batch(self, live, edges) -> Edge:
         """The batch's :class:`~jaxmanip.planning.local_planner.Edge` (numpy, (B, ...)): each live
-        tree's edge in flight; free slots carry X_init -> X_init with a NaN duration, which
-        fails at its first sample (non-finite), so REACHABLE drops it after one chunk (held
-        still, the hand would pass every check of every chunk: the costliest edge there is)."""
+        tree's edge; free slots carry X_init -> X_init with a NaN duration, which fails at its
+        first sample, so REACHABLE drops it after one chunk (docs/search.md, "Lockstep")."""
         B, J = self.batch, self.model.n_joints
         pA = np.broadcast_to(self.x0, (B, 3)).copy()
         RA = np.broadcast_to(self.R0, (B, 3, 3)).copy()
         pB, RB = pA.copy(), RA.copy()
         qA = np.broadcast_to(self.grasp.q, (B, J)).copy()
         dT = np.full(B, np.nan)
-        for i, tr in live:
-            e = tr.in_flight
-            a = e.node if isinstance(e, GoalEdge) else e.near
-            pA[i], RA[i], qA[i] = tr.pos[a], tr.rot[a], tr.q[a]
-            if isinstance(e, GoalEdge):
-                pB[i], RB[i] = self.xg, self.Rg
-            else:
-                pB[i], RB[i] = e.pos, e.rot
-            dT[i] = e.dT
-        # numpy straight into the compiled programs: jnp.asarray would stage each array
-        # through an eagerly compiled identity (one compilation per shape in the first
-        # call), and jax.device_put costs ~0.1 ms a call here, ~10x the compiled call's
-        # own transfer (measured; issue 15)
+        for (i, tr), e in zip(live, edges, strict=True):
+            pA[i], RA[i], qA[i] = tr.pos[e.near], tr.rot[e.near], tr.q[e.near]
+            pB[i], RB[i], dT[i] = e.pos, e.rot, e.dT
+        # numpy straight into the compiled program (docs/search.md, "Lockstep")
         fields: dict[str, Any] = dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT)
         return Edge(**fields)
 
-    def _absorb(self, tr: _Tree, answer: _BatchAnswer, i: int) -> bool:
-        """Record REACHABLE's verdict on tree ``tr``'s edge in flight (row ``i`` of the
-        batch): log it, add the subgoal or keep the goal edge. Returns whether the tree is
-        done (the goal reached, or no candidates or room left)."""
-        tr.iterations += 1
-        e = tr.in_flight
-        if e is None:  # set for every live tree before the call
-            raise RuntimeError(f"seed {tr.seed}: no edge in flight (planner bug)")
-        tr.in_flight = None
+    def _absorb(self, tr: SearchTree, e: SearchEdge, answer: _BatchAnswer, i: int) -> bool:
+        """Record REACHABLE's verdict on tree ``tr``'s edge ``e`` (row ``i`` of the batch): log
+        it; a failed edge to a candidate or to X_goal leaves its prefix; a reachable one ends
+        the search (to X_goal) or adds a subgoal. Returns whether the tree is done (the goal
+        reached, or no candidates or room left)."""
         ok = bool(answer.ok[i])
-        if isinstance(e, GoalEdge):
-            tr.pending_goal = None
-            step = self.cfg.planner.steer_step
-            if step <= 0 or tr.goal_parts[e.node, 2] <= step:
-                tr.goal_blocked[e.node] = True  # a goal-biased extension is this edge
-            tr.goal_log.append(
-                GoalTry(e.node, ok, answer.reason[i].copy(), answer.first_fail[i].copy())
-            )
-            if ok:
-                tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.node
-            else:
-                tr.pending_partial = self._partial(e.node, e.dT, answer, i)
-        else:
-            self._absorb_candidate(tr, e, answer, i)
-        if tr.goal_edge is not None or tr.goal_node is not None:
+        if e.goal_biased:
+            tr.block(e.near)
+        tr.log_edge(EdgeTry.of(e, ok, answer.reason[i].copy(), answer.first_fail[i].copy()))
+        if not ok and e.kind in (EdgeKind.CANDIDATE, EdgeKind.GOAL):
+            tr.queue_partial(self._partial(e.near, e.dT, answer, i))
+        elif ok and e.kind is EdgeKind.GOAL:
+            tr.reach_goal(e.near, self._path_edge(answer, i, e.dT))
+        elif ok and not tr.full:
+            self._add_subgoal(tr, e, answer, i)
+        if tr.done:
             return True
-        if tr.n >= self.cfg.planner.capacity:  # a prefix or re-centring could add no node
-            tr.pending_partial, tr.pending_recentre = None, []
-        idle = tr.pending_goal is None and tr.pending_partial is None and not tr.pending_recentre
-        return idle and self._stop(tr) != ""
+        if tr.full:
+            tr.drop_node_edges()
+        return tr.idle and self._stop(tr) != ""
+
+    def _add_subgoal(self, tr: SearchTree, e: SearchEdge, answer: _BatchAnswer, i: int) -> None:
+        """A reachable edge's pose becomes a subgoal (the hand state REACHABLE reached with
+        it); then, unless it ends the search in the goal region: for a re-centring, the node
+        re-centred loses ties to it; else finger gaiting (:meth:`_gait`) and re-centring are
+        queued from it; its edge to X_goal is owed (Fig. 4 line 6; ``planner.connect_radius``)."""
+        q = np.asarray(answer.res.q_B)[i]
+        margins = self._margins(q, e.pos, e.rot)
+        k = tr.add_node(e.pos, e.rot, q, parent=e.near, mode=answer.best[i],
+                        edge=self._path_edge(answer, i, e.dT), goal_parts=e.goal_parts,
+                        penalty=self._penalty(margins))  # fmt: skip
+        if self._in_goal_region(e.goal_parts):
+            tr.reach_goal_region(k)
+            return
+        if e.kind is EdgeKind.RECENTRE:
+            tr.supersede(e.near)
+        else:  # finger gaiting first; re-centring then starts from the hand state it leaves
+            j = self._gait(tr, k, margins)
+            if j != k:
+                k, margins = j, self._margins(tr.q[j], tr.pos[j], tr.rot[j])
+            if self._needs_recentring(margins):
+                tr.queue_recentre(k)
+        radius = self.cfg.planner.connect_radius
+        if radius <= 0 or e.goal_parts[2] <= radius:
+            tr.queue_goal(k)
 
     def _in_goal_region(self, goal_parts) -> bool:
         """Whether a pose at ``goal_parts`` (distance [m], angle [rad], rho to X_goal) is inside
         ``planner.goal_tolerance`` (never with the default 0, 0: X_goal exactly)."""
         mm, deg = self.cfg.planner.goal_tolerance
-        return (mm > 0 or deg > 0) and bool(_inside(np.asarray(goal_parts), 1e-3 * mm, deg))
+        return (mm > 0 or deg > 0) and bool(inside(np.asarray(goal_parts), 1e-3 * mm, deg))
 
-    def _stop(self, tr: _Tree) -> str:
-        """Why a tree with no edge to X_goal pending stops now (a key of STOP_REASONS), or ""
-        while it goes on."""
+    def _stop(self, tr: SearchTree) -> str:
+        """Why a tree that owes no edge stops now (a key of STOP_REASONS), or "" while it
+        goes on."""
         p = self.cfg.planner
-        if tr.n >= p.capacity:
+        if tr.full:
             return "capacity"
         if tr.candidates >= p.max_iterations:
             return "max_iterations"
@@ -921,98 +436,48 @@ class Planner:
             return "stalled"
         return ""
 
-    def _absorb_candidate(self, tr: _Tree, e: CandidateEdge, answer: _BatchAnswer, i: int):
-        """A candidate edge's verdict (row ``i``): logged; if reachable, the goal edge (when
-        it went to X_goal) or a new subgoal, whose edge to X_goal is tried next."""
-        ok = bool(answer.ok[i])
-        if e.goal_target:
-            tr.goal_blocked[e.near] = True
-        log = tr.recentre_log if e.recentre else tr.partial_log if e.partial else tr.log
-        log.append(
-            Candidate(pos=e.pos.copy(), rot=e.rot.copy(), near=e.near, reachable=ok,
-                      reason=answer.reason[i].copy(), first_fail=answer.first_fail[i].copy(),
-                      to_goal=e.to_goal, partial=e.partial, recentre=e.recentre)
-        )  # fmt: skip
-        if not ok and not (e.partial or e.recentre):
-            tr.pending_partial = self._partial(e.near, e.dT, answer, i)
-        if ok and e.to_goal:  # the edge went to X_goal itself
-            tr.goal_edge, tr.goal_from = self._path_edge(answer, i, e.dT), e.near
-        elif ok and tr.n < self.cfg.planner.capacity:
-            k = tr.n
-            tr.pos[k], tr.rot[k] = e.pos, e.rot
-            tr.q[k] = np.asarray(answer.res.q_B)[i]
-            tr.parent[k], tr.mode[k] = e.near, answer.best[i]
-            tr.edge_traj[k] = self._path_edge(answer, i, e.dT)
-            if e.goal_parts[2] < tr.goal_parts[: tr.n, 2].min():
-                tr.improved_at = tr.candidates
-            tr.goal_parts[k] = e.goal_parts
-            margins = self._margins(tr.q[k], e.pos, e.rot)
-            tr.penalty[k] = self._penalty(margins)
-            tr.n += 1
-            if self._in_goal_region(e.goal_parts):
-                tr.goal_node = k  # the search is done at this subgoal
-                return
-            if e.recentre:  # the same pose: X_near's ties go to the re-centred hand state
-                tr.penalty[e.near] += _SUPERSEDED
-            else:
-                # finger gaiting first; re-centring then starts from the hand state it leaves
-                j = self._gait(tr, k, margins)
-                if j != k:
-                    k, margins = j, self._margins(tr.q[j], tr.pos[j], tr.rot[j])
-                if self._needs_recentring(margins):
-                    tr.pending_recentre.append(k)
-            radius = self.cfg.planner.connect_radius
-            if radius <= 0 or e.goal_parts[2] <= radius:
-                tr.pending_goal = k  # Fig. 4 line 6, in the next batched call
-
-    def _gait(self, tr: _Tree, k: int, margins) -> int:
+    def _gait(self, tr: SearchTree, k: int, margins) -> int:
         """Finger gaiting (``planner.gaiting``): while node ``k``'s least margin is below
-        ``planner.regrasp_margin``, try a regrasp edge there (:func:`jaxmanip.planning.regrasp.regrasp`,
-        every finger lifted in turn) and, when one is feasible, add the hand state it reaches
-        as a new node at the same pose (its parent ``k``, which then loses rho's ties to it);
-        each finger at most once per chain, each regrasp raising the margin. Returns the last
-        node
-        (``k`` when none was added), from which the edge to X_goal is tried."""
+        ``planner.regrasp_margin``, try a regrasp edge there (every finger lifted in turn,
+        :func:`jaxmanip.planning.regrasp.regrasp`) and keep a feasible one that raises the
+        margin as a new node at the same pose, child of ``k``, which then loses rho's ties to
+        it; each finger at most once per chain. Returns the last node (``k`` when none was
+        added), from which the edge to X_goal is tried."""
         p = self.cfg.planner
         if self._regrasp is None or margins is None:
             return k
-        F = self.model.n_fingers
-        N = len(self.modes)
+        F, N = self.model.n_fingers, len(self.modes)
         allowed = np.ones(F, bool)
+        dT = np.float64(self.cfg.trajectory.dT)
         while allowed.any():
             least = min(margins)
-            if least >= p.regrasp_margin or tr.n >= p.capacity:
+            if least >= p.regrasp_margin or tr.full:
                 break
             starts = touchdown_starts(self.model, tr.q[k], self.grasp.q)
-            dT = np.float64(self.cfg.trajectory.dT)
             res = self._regrasp(self.model, self.params, tr.q[k], tr.pos[k], tr.rot[k], dT,
                                 starts, np.asarray(LIFTS_M), allowed)  # fmt: skip
             ok, best = bool(res.reachable), int(res.best)
-            finger = np.asarray(res.finger)
-            reasons = _regrasp_reasons(res, F)
-            log = RegraspTry(near=k, reachable=ok, holds=np.asarray(res.holds), reasons=reasons)
-            tr.regrasp_log.append(log)
+            tried = RegraspTry.of(k, res)
             if not ok or float(np.asarray(res.margin)[best]) <= least:
+                tr.log_edge(tried)
                 break
-            f = int(finger[best])
+            f = int(np.asarray(res.finger)[best])
             allowed[f] = False
             arrays = {key: np.asarray(getattr(res, key))[None] for key in REACH_EDGE_KEYS}
-            j = tr.n
-            tr.pos[j], tr.rot[j], tr.q[j] = tr.pos[k], tr.rot[k], np.asarray(res.q_B)
-            tr.parent[j], tr.mode[j] = k, N + f
-            tr.edge_traj[j] = PathEdge.from_reach(arrays, 0, lifted_mode(F, f), float(dT))
-            tr.goal_parts[j] = tr.goal_parts[k]
-            margins = self._margins(tr.q[j], tr.pos[j], tr.rot[j])
-            tr.penalty[j] = self._penalty(margins)
-            tr.penalty[k] += _SUPERSEDED  # the same pose: ties go to the regrasped hand state
-            log.finger, log.node = f, j
-            tr.n += 1
+            q = np.asarray(res.q_B)
+            margins = self._margins(q, tr.pos[k], tr.rot[k])
+            j = tr.add_node(tr.pos[k], tr.rot[k], q, parent=k, mode=N + f,
+                            edge=PathEdge.from_reach(arrays, 0, lifted_mode(F, f), float(dT)),
+                            goal_parts=tr.goal_parts[k], penalty=self._penalty(margins))  # fmt: skip
+            tr.supersede(k)  # the same pose: ties go to the regrasped hand state
+            tr.log_edge(dataclasses.replace(tried, finger=f, node=j))
             k = j
         return k
 
     def _margins(self, q, pos, rot) -> tuple[float, float] | None:
         """A node's (joint, plate) margins (:func:`node_margins`), computed once per node and
-        only when an option reads them (``planner.margin_weight``, ``recentre_margin``)."""
+        only when an option reads them (``planner.margin_weight``, ``recentre_margin``,
+        ``gaiting``)."""
         p = self.cfg.planner
         if p.margin_weight <= 0 and p.recentre_margin <= 0 and not p.gaiting:
             return None
@@ -1033,17 +498,12 @@ class Planner:
             return 0.0
         return w * (1.0 - min(margins))
 
-    def _partial(self, near: int, dT: float, answer: _BatchAnswer, i: int):
+    def _partial(self, near: int, dT: float, answer: _BatchAnswer, i: int) -> SearchEdge | None:
         """Partial extension (``planner.partial_extension`` = f > 0): the failed edge of row
-        ``i`` from node ``near``, every mode of which failed, leaves its feasible prefix as a
-        candidate edge: node ``near`` to the object pose at the last sample any mode passed
-        (sample s - 1 for the latest first failing step s), if that is at least f of the
-        edge's T - 1 intervals from the start. The prefix is the same straight-line /
-        geodesic path, so it is re-timed to end at rest at that pose in the same dT, and
-        re-checked as an edge of its own (every mode, from the node's hand state): the
-        failed edge's samples are not reused, its hand state at s - 1 need not be reachable
-        at rest. None when off or when the prefix is shorter. A prefix's own failure leaves
-        no further prefix (the depth is one)."""
+        ``i`` from node ``near`` leaves the edge from ``near`` to the object pose at its last
+        sample any mode passed (s - 1 for the latest first failing step s), re-timed to end at
+        rest there in the same ``dT`` and checked anew (docs/search.md, "Partial extension");
+        None when off, or when that is less than f of the edge's T - 1 intervals."""
         f = self.cfg.planner.partial_extension
         T = self.cfg.trajectory.steps
         last = int(answer.first_fail[i].max()) - 1
@@ -1056,8 +516,8 @@ class Planner:
             float(geometry.rotation_angle(rot, t.Rg)),
             float(geometry.rho(pos, rot, t.xg, t.Rg, t.w_p, t.w_phi)),
         ])  # fmt: skip
-        return CandidateEdge(near=near, pos=pos, rot=rot, dT=dT, goal_target=False,
-                             to_goal=False, goal_parts=parts, partial=True)  # fmt: skip
+        return SearchEdge(kind=EdgeKind.PARTIAL, near=near, pos=pos, rot=rot, dT=dT,
+                          goal_parts=parts)  # fmt: skip
 
     def live(self) -> list[dict]:
         """The trees growing now (call from ``on_step``): a list of dicts, per tree its
@@ -1078,33 +538,12 @@ class Planner:
     def _path_edge(self, answer: _BatchAnswer, i: int, dT) -> PathEdge:
         return PathEdge.from_reach(answer.res, i, self.modes[int(answer.best[i])], dT)
 
-    def _closest(self, tr: _Tree) -> dict:
-        """The tree node nearest to X_goal by rho (eq. 12), with rho's parts."""
-        parts = tr.goal_parts[: tr.n]
-        k = int(np.argmin(parts[:, 2]))
-        return dict(node=k, **_rho_parts(*parts[k]))
-
-    def _result(self, tr: _Tree) -> PlanResult:
-        path: list[PathEdge] = []
-        nodes: list[int] = []
-        goal_edge = tr.goal_edge
-        success = goal_edge is not None or tr.goal_node is not None
-        if success:
-            k = tr.goal_from if goal_edge is not None else tr.goal_node
-            if k is None:  # set with goal_edge
-                raise RuntimeError(f"seed {tr.seed}: a goal edge from no node (planner bug)")
-            while k > 0:
-                nodes.append(k)
-                k = int(tr.parent[k])
-            nodes.append(0)
-            nodes.reverse()
-            path = [tr.edge_traj[k] for k in nodes[1:]]
-            if goal_edge is not None:
-                path.append(goal_edge)
-        n = tr.n
+    def _result(self, tr: SearchTree) -> PlanResult:
+        nodes, path = tr.solution()
+        n, k = tr.n, tr.closest()
         return PlanResult(
             seed=tr.seed,
-            success=success,
+            success=tr.done,
             iterations=tr.iterations,
             candidates=tr.candidates,
             subgoals=n - 1,
@@ -1116,19 +555,15 @@ class Planner:
             parent=tr.parent[:n].copy(),
             node_mode=tr.mode[:n].copy(),
             modes=self.modes,
-            candidate_log=tr.log,
+            log=tr.log,
             path=path,
             path_nodes=nodes,
             goal_pos=self.xg,
             goal_rot=self.Rg,
-            stop="goal" if success else (self._stop(tr) or "max_iterations"),
-            goal_log=tr.goal_log,
-            closest=self._closest(tr),
-            within=_within(tr.goal_parts[: tr.n], goal_edge is not None),
+            stop="goal" if tr.done else (self._stop(tr) or "max_iterations"),
+            closest=dict(node=k, **rho_parts(*tr.goal_parts[k])),
+            within=within(tr.goal_parts[:n], tr.goal_edge is not None),
             goal_node=tr.goal_node,
-            partial_log=tr.partial_log,
-            recentre_log=tr.recentre_log,
-            regrasp_log=tr.regrasp_log,
         )
 
 
