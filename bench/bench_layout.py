@@ -7,14 +7,16 @@ velocity field alone, per lane, as the batch grows; side by side in one run.
 B lanes are what REACHABLE hands one kernel per chunk: E edges x N = 4 modes x C = 9 samples
 (B = 36 is one edge, 576 sixteen, 2304 sixty-four, 9216 two hundred fifty-six).
 
-- ADMM step: 100 steps in a ``fori_loop`` at a fixed penalty, per lane and step. Batch-major:
-  ``friction._admm_step`` (the single-instance step) vmapped over lanes, (B, n) iterates and
-  (B, n, n) maps. Batch-minor: ``friction_batch._admm_step``, (n, B) iterates, (n, n, B) maps,
-  products as reductions over the small axis, the cone projection with one rsqrt.
-- Force solve: ``vmap(friction.solve_forces)`` (one while loop, every lane in lockstep until the
-  slowest is decided) against ``friction_batch.solve_forces_batch`` (setup vmapped, the ADMM loop
+- ADMM step: 100 steps in a ``fori_loop`` at a fixed penalty, per lane and step, of the one
+  step there is (``friction_admm.admm_step``, written for lanes last). Batch-minor: on all B
+  lanes, (n, B) iterates, (n, n, B) maps, products as reductions over the small axis.
+  Batch-major: on lanes of one, vmapped over a leading lane axis (JAX's batching: (B, n, 1)
+  iterates, (B, n, n, 1) maps). Records before the friction modules' split (2026-12-25) timed
+  a single-instance step of its own, vmapped, for the batch-major column.
+- Force solve: ``vmap(solve_forces)`` (a batch of one per lane, vmapped: every lane in lockstep
+  until the slowest is decided) against ``solve_forces_batch`` (setup vmapped, the ADMM loop
   batch-minor, lanes solved in visits of gathered pending lanes), per lane, with their verdicts
-  and step counts compared. Instances: bench_solver's (random grasps, a quarter infeasible).
+  and step counts compared. Instances: bench_solver's (``_harness.force_instances``).
 - Velocity field: ``local_planner.velocity_field`` vmapped over lanes with the batch first (as
   REACHABLE calls it) and with the batch last (``in_axes=-1``: JAX's own batching of the same
   kernel on batch-minor arrays; a hand-written batch-minor velocity field does not exist yet).
@@ -34,8 +36,17 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 from jax import lax  # noqa: E402
 
-from jaxmanip import load_config, load_model, params_from_config, velocity_field  # noqa: E402
-from jaxmanip.kernels import friction, friction_batch  # noqa: E402
+from jaxmanip import (  # noqa: E402
+    SolverSettings,
+    load_config,
+    load_model,
+    params_from_config,
+    solve_forces,
+    solve_forces_batch,
+    velocity_field,
+)
+from jaxmanip.kernels.friction_admm import admm_step, project, to_minor, x_step_map  # noqa: E402
+from jaxmanip.kernels.friction_problem import setup  # noqa: E402
 from jaxmanip.testing import force_arguments  # noqa: E402
 
 STEPS = 100
@@ -47,24 +58,24 @@ def side_by_side(fns: dict, reps: int) -> dict:
 
 
 def admm_step_rows(args, B: int, reps: int) -> dict:
-    s = friction.SolverSettings()
-    pm = jax.jit(jax.vmap(friction._setup, in_axes=(0,) * 7 + (None,)))(*args, s)
-    p = jax.jit(friction_batch._to_minor)(pm)
+    s = SolverSettings()
+    p = jax.jit(lambda *a: to_minor(jax.vmap(setup, in_axes=(0,) * 7 + (None,))(*a, s)))(*args)
     n = p.x_p.shape[0]
-    M, c = jax.jit(friction_batch._x_step_map)(p, p.rho0)
-    z0 = jax.jit(friction_batch._project)(p, jnp.zeros((n, B)))
+    M, c = jax.jit(x_step_map)(p, p.rho0)
+    z0 = jax.jit(project)(p, jnp.zeros((n, B)))
     u0 = jnp.zeros((n, B))
 
     def minor(p, M, c, z, u):
-        body = lambda _, zu: friction_batch._admm_step(p, M, c, *zu)[:2]  # noqa: E731
+        body = lambda _, zu: admm_step(p, M, c, *zu)[:2]  # noqa: E731
         return lax.fori_loop(0, STEPS, body, (z, u))
 
-    def major(pm, M, c, z, u):
-        one = lambda q, M, c, z, u: friction._admm_step(q, M, c, z, u)[:2]  # noqa: E731
-        body = lambda _, zu: jax.vmap(one)(pm, M, c, *zu)  # noqa: E731
+    def major(p, M, c, z, u):  # lanes of one (..., 1), vmapped over a leading lane axis
+        one = lambda q, M, c, z, u: admm_step(q, M, c, z, u)[:2]  # noqa: E731
+        body = lambda _, zu: jax.vmap(one)(p, M, c, *zu)  # noqa: E731
         return lax.fori_loop(0, STEPS, body, (z, u))
 
-    Mm, cm, zm, um = jnp.moveaxis(M, -1, 0), c.T, z0.T, u0.T
+    lanes = lambda t: jax.tree.map(lambda a: jnp.moveaxis(a, -1, 0)[..., None], t)  # noqa: E731
+    pm, Mm, cm, zm, um = lanes((p, M, c, z0, u0))
     fmin, fmaj = jax.jit(minor), jax.jit(major)
     t = side_by_side(
         {"min": lambda: fmin(p, M, c, z0, u0), "maj": lambda: fmaj(pm, Mm, cm, zm, um)}, reps
@@ -74,23 +85,23 @@ def admm_step_rows(args, B: int, reps: int) -> dict:
     return dict(
         major_ns=t_maj / (STEPS * B) * 1e9,
         minor_ns=t_min / (STEPS * B) * 1e9,
-        max_diff=float(jnp.max(jnp.abs(zmin.T - zmaj))),
+        max_diff=float(jnp.max(jnp.abs(zmin.T - zmaj[..., 0]))),
     )
 
 
 def solve_rows(args, B: int, reps: int) -> dict:
-    s = friction.SolverSettings()
+    s = SolverSettings()
     active = jnp.ones(B, bool)
-    vm = jax.jit(jax.vmap(friction.solve_forces, in_axes=(0,) * 7 + (None, 0)))
+    vm = jax.jit(jax.vmap(solve_forces, in_axes=(0,) * 7 + (None, 0)))
     t = side_by_side(
         {
             "maj": lambda: vm(*args, s, active),
-            "min": lambda: friction_batch.solve_forces_batch(*args, s, active),
+            "min": lambda: solve_forces_batch(*args, s, active),
         },
         reps,
     )
     t_min, t_maj = t["min"], t["maj"]
-    a, b = vm(*args, s, active), friction_batch.solve_forces_batch(*args, s, active)
+    a, b = vm(*args, s, active), solve_forces_batch(*args, s, active)
     return dict(
         major_us=t_maj / B * 1e6, minor_us=t_min / B * 1e6,
         feasible_differ=int(jnp.sum(a.feasible != b.feasible)),
