@@ -1,7 +1,8 @@
 """Rewrite RESULTS.md's targets section: one table of every target from the latest records.
 
     python bench/targets.py            # the section from bench/results/*.json
-    python bench/targets.py --print    # print it only
+    python bench/targets.py --print    # print it only (as with $BENCH_RESULTS_DIR set: the
+                                       # table of those records, RESULTS.md untouched)
 
 Each target's status is computed from the latest record of its bench (``<name>.full.json``,
 else ``<name>.quick.json``; the mode is named), never written by hand. A record names the
@@ -386,7 +387,7 @@ def main(argv=None) -> int:
     ap.add_argument("--print", action="store_true", help="print the section only")
     args = ap.parse_args(argv)
     body = table()
-    if not args.print:
+    if not args.print and not H.os.environ.get(H.RESULTS_ENV):  # smoke records: print only
         H.update_section("targets", body)
     print(body)
     return 0
