@@ -98,7 +98,7 @@ TOUCH_ITERATIONS = 60  # the touch IK's damped Gauss-Newton steps
 def touch_ik(model, radii, q0, x, R):
     """Joint angles q (J,) near ``q0`` (J,) with every plate touching the ellipsoid (semi-axes
     ``radii`` (3,), posed at x (3,), R (3, 3) in {U}) at its face centre:
-    :func:`jaxmanip.planning.ik.damped_gauss_newton` on :func:`touch_residual`, 60 steps,
+    :func:`jaxmanip.planning.ik.damped_gauss_newton` on the touch residual (60 steps),
     each projected onto the joint limits (docs/local_planner.md, "The goal's static check").
     q of q0's dtype. Jitted at its own boundary."""
     lower, upper = jnp.asarray(model.lower, q0.dtype), jnp.asarray(model.upper, q0.dtype)
