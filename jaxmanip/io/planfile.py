@@ -10,7 +10,8 @@ edges, F fingers, J joints; {U} components, SI units, float64:
   contact_point, contact_normal, contact_force (K, F, 3)  contacts (normal into the object),
                         the force each finger exerts on the object (eqs. 6, 7)
   mode (E, F) int       each edge's contact mode (0 rolling, 1 sliding; OPTIMAL_CM's choice;
-                        2 lifted: a regrasp edge, one finger off the object, DESIGN section 6)
+                        2 lifted: a regrasp edge, one finger off the object: docs/design.md,
+                        "Lifted fingers")
   nodes_pos (E + 1, 3), nodes_rot (E + 1, 3, 3)  the subgoals X_0 ... X_E of the path
   meta                  a JSON string: config, model (URDF text), seed, counts, solver, tree
 """
@@ -22,12 +23,17 @@ import os
 import tempfile
 import zipfile
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ..errors import PlanFileError
 from ..planning.path import SAMPLE_FIELDS
 from .plan import FORMAT_VERSION, KEYS, SAMPLE_KEYS, Plan
+
+if TYPE_CHECKING:
+    from ..config import Config
+    from ..kernels.hand import HandModel
 
 __all__ = [
     "KEYS",
@@ -183,10 +189,11 @@ def write_plan(path: str | Path, arrays: dict) -> None:
         np.savez(f, **arrays)
 
 
-def as_plan(plan) -> Plan:
-    """A :class:`~jaxmanip.io.plan.Plan` from a plan, a plan file's path, or a dict of a file's
-    arrays (``meta`` a mapping or the JSON string :func:`plan_arrays` makes), validated as
-    :func:`read_plan` validates a file."""
+def as_plan(plan: Plan | str | os.PathLike | dict) -> Plan:
+    """A :class:`~jaxmanip.io.plan.Plan` from a plan (returned as it is), a plan file's path
+    (:func:`read_plan`), or a dict of a file's arrays (``meta`` a mapping or the JSON string
+    :func:`plan_arrays` makes), validated as :func:`read_plan` validates a file
+    (:meth:`Plan.from_arrays <jaxmanip.io.plan.Plan.from_arrays>`); PlanFileError otherwise."""
     if isinstance(plan, Plan):
         return plan
     if isinstance(plan, (str, os.PathLike)):
@@ -198,8 +205,8 @@ def as_plan(plan) -> Plan:
     return Plan.from_arrays(plan)
 
 
-def plan_model(plan: Plan):
-    """(config, hand model) a read plan was made with, from its meta alone.
+def plan_model(plan: Plan) -> tuple[Config, HandModel]:
+    """(config, hand model) a read plan was made with, from its meta alone (``plan.meta``).
 
     The hand is the file ``meta.model.urdf`` when it still holds the text the plan recorded,
     else ``meta.model.urdf_xml`` parsed through a temporary file that is removed again (the
@@ -218,7 +225,7 @@ def plan_model(plan: Plan):
     data["planner"] = planner
     cfg = parse_config(data, "<plan meta>", base=Path("."))
     urdf, xml = plan.meta.model.urdf, plan.meta.model.urdf_xml
-    if urdf and Path(urdf).is_file() and (xml is None or Path(urdf).read_text() == xml):
+    if urdf and Path(urdf).is_file() and Path(urdf).read_text() == xml:
         return cfg, load_hand(urdf)
     with tempfile.TemporaryDirectory(prefix="jaxmanip-plan-") as d:
         p = Path(d) / "hand.urdf"
