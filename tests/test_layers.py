@@ -69,7 +69,7 @@ def test_the_import_reader_sees_every_form():
     lp = imported_modules("jaxmanip.planning.local_planner")
     assert {"jaxmanip.kernels.friction_batch", "jaxmanip.planning.instant"} <= lp
     assert {"jaxmanip.kernels.dynamics", "jaxmanip.kernels.ellipsoid"} <= imported_modules(
-        "jaxmanip.check"
+        "jaxmanip.checks.dynamics"
     )
     assert "jaxmanip.planning.tree" in imported_modules("jaxmanip.cli.plan")
 
