@@ -9,9 +9,9 @@ line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU w
   :func:`grasp_map`, :func:`hand_jacobian` (G and J of eq. 5);
 - dynamics: :func:`mass_matrix`, :func:`inverse_dynamics`, :func:`gravity_torques` (eq. 11),
   :func:`object_wrench` (eq. 10);
-- the force solver: :func:`solve_forces` with :class:`SolverSettings` (eqs. 6, 7), one
-  instance (vmap it); :func:`solve_forces_batch`, a whole batch with the ADMM loop batch-minor,
-  lane by lane the same answer (what REACHABLE calls);
+- the force solver: :func:`solve_forces_batch` with :class:`SolverSettings` (eqs. 6, 7), a
+  whole batch with the ADMM loop batch-minor (what REACHABLE calls); :func:`solve_forces`, one
+  instance: the same program on a batch of one;
 - the local planner: :func:`reachable` on a batch of :class:`Edge` (REACHABLE + OPTIMAL_CM,
   Fig. 5), answering a :class:`ReachResult` with :class:`Reason` codes; its parameters from a
   config, :func:`params_from_config` and :func:`solver_settings` (``jaxmanip.planning.params``);
@@ -20,11 +20,15 @@ line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU w
   force solve at one step); :func:`admissible_modes` (eq. 19), :func:`mode_name`.
 
 Host-side (numpy, Python): :func:`load_config`, :func:`load_model`; :class:`Planner` (one seed
-or a lockstep batch, EXTEND_RANDOM_TREE of Fig. 4) and :func:`plan`; :func:`initial_grasp`;
-the plan, a typed :class:`Plan` (samples, edges, nodes, :class:`PlanMeta`); plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`, :func:`plan_model`,
-:func:`check_plan`; path refinement :func:`refine_plan` (:class:`Refiner`,
-:class:`RefineSettings`: shortcuts and subgoals optimised with optax); the MuJoCo replay :func:`replay_plan` (``jaxmanip.sim.replay``; the ``sim`` extra).
-Random instances for tests and benchmarks of your own: ``jaxmanip.testing``.
+or a lockstep batch, EXTEND_RANDOM_TREE of Fig. 4) and :func:`plan`, answering a
+:class:`PlanResult` whose log holds every edge tried by its :class:`EdgeKind`;
+:func:`initial_grasp`; the plan, a typed :class:`Plan` (samples, edges, nodes,
+:class:`PlanMeta`): plan files :func:`read_plan`, :func:`write_plan`, :func:`plan_arrays`,
+:func:`plan_model`, :func:`check_plan`; path refinement :func:`refine_plan` (:class:`Refiner`,
+:class:`RefineSettings`: shortcuts and subgoals optimised with optax); the MuJoCo replay
+:func:`replay_plan` (``jaxmanip.sim.replay``; the ``sim`` extra). Random instances for tests and
+benchmarks of your own: ``jaxmanip.testing``. The layers and their folders: docs/design.md,
+"Layout".
 """
 
 from __future__ import annotations
@@ -57,8 +61,8 @@ _API = {
     "object_wrench": "kernels.dynamics",
     "solve_forces": "kernels.friction",
     "solve_forces_batch": "kernels.friction_batch",
-    "SolverSettings": "kernels.friction",
-    "ForceSolution": "kernels.friction",
+    "SolverSettings": "kernels.friction_problem",
+    "ForceSolution": "kernels.friction_problem",
     "reachable": "planning.local_planner",
     "velocity_field": "planning.local_planner",
     "check_instant": "planning.local_planner",
@@ -77,7 +81,8 @@ _API = {
     "task_from_config": "planning.task",
     "resolve_task": "planning.grasp",
     "Planner": "planning.tree",
-    "PlanResult": "planning.tree",
+    "EdgeKind": "planning.search_tree",
+    "PlanResult": "planning.plan_result",
     "plan": "planning.tree",
     "Plan": "io.plan",
     "PlanMeta": "io.plan",

@@ -79,10 +79,13 @@ def cmd_plan(args) -> int:
         return 1
     print("mode sequence: " + " -> ".join(res.mode_sequence))
     if cfg.planner.gaiting:
-        made = sum(r.node >= 0 for r in res.regrasp_log)
+        from ..planning.search_tree import EdgeKind
+
+        regrasps = res.tried(EdgeKind.REGRASP)
+        made = sum(r.node >= 0 for r in regrasps)
         print(
             f"finger gaiting: {res.relocations} relocations on the path (F: the finger lifted); "
-            f"{made} of {len(res.regrasp_log)} regrasps tried were made in the tree"
+            f"{made} of {len(regrasps)} regrasps tried were made in the tree"
         )
     if args.out or args.rerun or args.refine:
         from ..io.planfile import plan_arrays, write_plan

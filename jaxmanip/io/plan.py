@@ -255,17 +255,6 @@ class Plan:
         """The samples of edge ``e`` (times still from the plan's start)."""
         return self.samples.take(self.edges.samples(e))
 
-    def __getitem__(self, key: str):
-        """TRANSITIONAL (removed before issue 35 closes): ``plan["q"]`` while consumers move to
-        attributes."""
-        if key == "meta":
-            return self.meta.to_dict()
-        if key == "mode":
-            return self.edges.mode
-        if key in ("nodes_pos", "nodes_rot"):
-            return getattr(self.nodes, key[6:])
-        return getattr(self.samples, key)
-
     def to_arrays(self) -> dict:
         """The file's arrays (``meta`` the JSON string), as :func:`~jaxmanip.io.planfile.write_plan`
         writes them."""

@@ -74,11 +74,6 @@ class PlanResult:
         return [e for e in self.log if isinstance(e, EdgeTry) and e.draw >= 0]
 
     @property
-    def regrasp_log(self) -> list[RegraspTry]:
-        """The regrasps tried, in order: ``tried(EdgeKind.REGRASP)``."""
-        return self.tried(EdgeKind.REGRASP)
-
-    @property
     def mode_sequence(self) -> list[str]:
         """The chosen mode of each edge of the path (OPTIMAL_CM, Fig. 5), e.g. "RRR"."""
         return [e.mode_name for e in self.path]
