@@ -1,7 +1,8 @@
 """Configuration: a TOML file per task, validated on load (host only).
 
 Every section and key of ``configs/yashima2004.toml`` is required, except the few beyond the paper
-whose field says ``default=`` (the search options, whose defaults are the paper's algorithm, and
+whose field says ``default=`` (the search options, whose defaults are the search measured best on
+random goals, not the paper's algorithm: docs/design.md, "Beyond the paper"; and
 ``task.init_position``, which the grasp solve finds when it is left out); unknown keys are errors,
 so a typo never silently falls back to a default. Errors are :class:`~jaxmanip.errors.ConfigError`
 naming the file and the dotted key. Paths (``hand.urdf``) are relative to the config file.

@@ -1,5 +1,5 @@
 """Shared set-up of the planner tests: the paper task with rotations sampled within +-45 deg
-(DESIGN section 1: solved in a few candidates), so end-to-end runs take seconds after compiling."""
+(docs/design.md, "The system": solved in a few candidates), so end-to-end runs take seconds after compiling."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 <?xml version="1.0"?>
-<!-- Reconstructed three-finger hand of Yashima (2004), section IV; jaxmanip DESIGN.md section 1.
+<!-- Reconstructed three-finger hand of Yashima (2004), section IV; jaxmanip docs/design.md, "The system".
      Palm frame {U}: z up, the common base point of the three first joints at the origin.
      Each finger: joint 1 about z (finger azimuth 0/120/240 deg), link 1 horizontal and radial
      (0.14 m), joints 2 and 3 about -y of the finger plane (positive angles lift the finger),

@@ -1,6 +1,6 @@
 <?xml version="1.0"?>
 <!-- Four-finger variant of the reconstructed Yashima (2004) hand (configs/hands/yashima3f.urdf;
-     jaxmanip DESIGN.md section 1): not the paper's hand, a second hand for planning with other
+     jaxmanip docs/design.md, "The system"): not the paper's hand, a second hand for planning with other
      hands (issue 10). Same link geometry, masses, limits and plates as yashima3f; only the
      number of fingers and their spacing differ.
      Palm frame {U}: z up, the common base point of the four first joints at the origin.

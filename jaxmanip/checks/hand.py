@@ -1,5 +1,5 @@
 """The hand's checks: clearance (finger against finger, links against the object, a lifted
-plate against the object; docs/design.md, "The local planner (REACHABLE)"), joint limits and
+plate against the object; docs/design.md, "The local planner"), joint limits and
 torque limits. Host-side."""
 
 from __future__ import annotations
