@@ -111,8 +111,8 @@ def solve_forces_batch(
 
     Shapes, F contacts, n = 3F, nq joints: G (B, 6, n), w (B, 6), Jc (B, n, nq), tau0 (B, nq),
     W (B, nq), sliding (B, F) bool, slip (B, F, 2), active (B,) bool (an inactive lane runs no
-    step, verdict ``False``); returns a :class:`ForceSolution` with a leading axis B. Jitted at
-    its own boundary (``settings``' iteration counts and ``early_exit`` static)."""
+    step, verdict ``False``); returns a :class:`ForceSolution` with a leading axis B.
+    Jitted at its own boundary (``settings``' iteration counts and ``early_exit`` static)."""
     s = settings
     inner = s.inner_iterations
     active = jnp.asarray(active, bool)
