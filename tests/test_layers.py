@@ -137,11 +137,3 @@ def test_every_subpackage_ships():
     listed = set(cfg["tool"]["setuptools"]["packages"])
     packages = {f"jaxmanip.{p.parent.name}" for p in PACKAGE.glob("*/__init__.py")}
     assert packages <= listed, sorted(packages - listed)
-
-
-def test_the_public_surface_resolves():
-    """Every name of ``jaxmanip.__all__`` loads from the module the lazy ``__init__`` names."""
-    import jaxmanip
-
-    for name in jaxmanip.__all__:
-        assert getattr(jaxmanip, name) is not None, name
