@@ -4,14 +4,16 @@ Bad input (a config, model or plan file, an option) prints one line ``jaxmanip: 
 stderr and exits with status 2; no traceback. Heavy imports happen inside the commands.
 
 A command runs in three steps, in this order for every command (:func:`main`): its options are
-checked (``validate``, before JAX is set up, so that bad input fails fast), JAX's float64 is
-turned on when the command computes with JAX (``needs_jax``: the one place the command line
-sets it), and the command runs.
+checked (``validate``, before JAX is set up, so that bad input fails fast), JAX's float64 and
+the persistent compilation cache (:func:`.cache.setup_default_cache`) are turned on when the
+command computes with JAX (``needs_jax``: the one place the command line sets them), and the
+command runs.
 
 =============  ================================================================================
 ``parser.py``  :func:`build_parser`: one function per command adds its options
 ``plan.py``    grasp, goal, plan, refine, check
-``sweep.py``   sweep, report; :func:`parse_seeds`, the progress line, the compilation cache
+``sweep.py``   sweep, report; :func:`parse_seeds`, the progress line, ``--cache``
+``cache.py``   the persistent compilation cache: its folder, on by default, off, or moved
 ``view.py``    replay, show, figures; :func:`_write_json`
 =============  ================================================================================
 """
@@ -48,6 +50,9 @@ def main(argv: list[str] | None = None) -> int:
             args.validate(args)  # bad options fail before JAX starts and anything compiles
         if args.needs_jax:
             enable_float64()
+            from .cache import setup_default_cache
+
+            setup_default_cache()  # off, or unusable: a warning, and no cache
         return args.func(args)
     except JaxmanipError as e:
         print(f"jaxmanip: error: {e}", file=sys.stderr)
