@@ -71,17 +71,12 @@ def parse_seeds(text: str) -> list[int]:
 
 
 def _use_compilation_cache(folder: str) -> None:
-    """Persistent XLA compilation cache in ``folder`` (created), for this process and the
-    worker processes it starts (they inherit the variable); before anything compiles."""
-    import os
+    """``--cache DIR``: the persistent compilation cache moved to ``folder`` (created), for
+    this process and the worker processes it starts (:func:`.cache.use_compilation_cache`),
+    before anything compiles."""
+    from .cache import use_compilation_cache
 
-    import jax
-
-    from ..errors import writable_folder
-
-    path = writable_folder(folder, "--cache")
-    os.environ["JAX_COMPILATION_CACHE_DIR"] = str(path.resolve())
-    jax.config.update("jax_compilation_cache_dir", str(path.resolve()))
+    use_compilation_cache(folder, "--cache")
 
 
 def _sweep_refine(args):
