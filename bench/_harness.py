@@ -586,12 +586,12 @@ def run_pool(worker, worker_args: tuple, todo: list, workers: int, out: Path, on
 def planner_for(planners: dict, cfg, model, say):
     """The compiled planner of ``cfg``'s shape key from ``planners`` (one compiled and said on
     first use, batch 1), moved to ``cfg``'s task."""
-    from jaxmanip import Planner
+    from jaxmanip import make_planner
     from jaxmanip.config import shape_key
 
     key = shape_key(cfg)
     if key not in planners:
-        planners[key] = Planner(cfg, model, batch=1)
+        planners[key] = make_planner(cfg, model, batch=1)
         say("compiled", planners[key].compile_s)
     planners[key].set_task(cfg)
     return planners[key]

@@ -132,6 +132,17 @@ class PlannerSection:
     max_iterations: int = _field("int", lo=0)
     capacity: int = _field("int", lo=2)
     recentre_gain: float = _nonneg()
+    # which search (docs/search.md): "path" plans the object's path first (waypoints along the
+    # init -> goal geodesic), then the contacts and regrasps along it; "tree" is the paper's
+    # EXTEND_RANDOM_TREE with the options below at their defaults or as named; "paper" is the
+    # tree as the paper states it (every option below it leaves out at the paper's value)
+    search: str = _field("choice", choices=("path", "tree", "paper"), default="tree")
+    # the object-path search: waypoints this many degrees apart along the geodesic (at least
+    # one: X_goal), the frontier's edges per batched REACHABLE call, and its width (states
+    # extended per call)
+    path_step_deg: float = _field("float", lo=1.0, hi=180.0, default=15.0)
+    path_batch: int = _field("int", lo=1, default=16)
+    path_beam: int = _field("int", lo=1, default=4)
     # the search beyond the paper (SEARCH_KEYS): a config that leaves one out gets the best
     # search measured on random goals (bench/bench_goals.py: partial_extension 0.3 and 5 slip
     # targets, the rest the paper's); configs/yashima2004.toml names the paper's value of each
@@ -278,6 +289,8 @@ SHAPE_KEYS = (
     "planner.slip_targets",
     "hand.urdf",
     "planner.gaiting",
+    "planner.search",
+    "planner.path_batch",
 )
 
 # The search beyond the paper: [planner] keys a config may leave out (then their defaults,
@@ -292,6 +305,7 @@ SEARCH_KEYS = tuple(
 # The paper's algorithm in those keys (what configs/yashima2004.toml names; a plan file written
 # before a key existed was made with its value here).
 PAPER_SEARCH: dict[str, Any] = {
+    "planner.search": "paper",
     "planner.steer_step": 0.0,
     "planner.goal_bias": 0.0,
     "planner.sampling": "paper",
@@ -311,6 +325,29 @@ def search_defaults() -> dict[str, Any]:
     a config that names them)."""
     fields = {f.name: f.default for f in dataclasses.fields(PlannerSection)}
     return {k: fields[k.split(".")[1]] for k in SEARCH_KEYS}
+
+
+def search_overrides(search: str) -> dict[str, Any]:
+    """The overrides of ``--search`` (``jaxmanip plan``, ``sweep``): "config" none; "paper"
+    :data:`PAPER_SEARCH` (the paper's tree, every option at the paper's value); "tree" or
+    "path" that search with the config's options; "defaults" :func:`search_defaults`."""
+    if search == "config":
+        return {}
+    if search == "paper":
+        return dict(PAPER_SEARCH)
+    if search == "defaults":
+        return search_defaults()
+    return {"planner.search": search}
+
+
+def with_search(cfg: Config, search: str) -> Config:
+    """``cfg`` with the search of ``--search`` (:func:`search_overrides`), validated."""
+    overrides = search_overrides(search)
+    if not overrides:
+        return cfg
+    from .study.tasks import with_overrides
+
+    return with_overrides(cfg, overrides)
 
 
 def config_value(cfg: Config, key: str) -> Any:
@@ -420,10 +457,12 @@ def parse_config(data: dict, file: str = "<config>", base: Path | None = None) -
                     file, f"{name}.{k}", f"unknown key (expected one of {', '.join(fields)})"
                 )
         vals = {}
+        if name == "planner" and table.get("search") == "paper":  # the paper's option values
+            vals = {k.split(".")[1]: v for k, v in PAPER_SEARCH.items()}
         for k, f in fields.items():
             if k not in table:
                 if f.metadata["optional"]:
-                    continue  # the field's default
+                    continue  # the field's default (the paper's value under search = "paper")
                 raise ConfigError(file, f"{name}.{k}", "missing key")
             vals[k] = _convert(file, f"{name}.{k}", table[k], f.metadata, base)
         sections[name] = cls(**vals)

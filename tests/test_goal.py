@@ -113,3 +113,40 @@ def test_goal_cli(tmp_path, capsys):
     p.write_text(text)
     assert main(["goal", "--config", str(p)]) == 1
     assert "admits NO static grasp" in capsys.readouterr().out
+
+
+def test_static_grasps_batch_matches_one_pose_at_a_time():
+    """The batched check (many poses x start postures in one call) gives, pose by pose and
+    start by start, the verdicts and postures of the unbatched touch IK and check (a second
+    formulation: one jitted call per pair)."""
+    import jax.numpy as jnp
+
+    from jaxmanip.kernels.geometry import so3_exp
+    from jaxmanip.planning.goal import _check_static, held, starts, static_grasps, touch_ik
+    from jaxmanip.planning.params import params_from_config
+    from jaxmanip.planning.task import task_from_config
+
+    task = task_from_config(CFG, MODEL)
+    params = params_from_config(CFG, MODEL)
+    _, q_starts = starts(CFG, MODEL, task.grasp)
+    q_starts = q_starts[[0, 13, 22, 31, 44]]  # 5 of the 45, the initial posture (22) among them
+    rng = np.random.default_rng(3)
+    poses = [(task.x0, task.R0), (task.xg, task.Rg)]
+    for _ in range(2):
+        axis = rng.normal(size=3)
+        R = np.asarray(task.R0) @ np.asarray(so3_exp(0.9 * axis / np.linalg.norm(axis)))
+        poses.append((np.asarray(task.x0) + rng.uniform(-0.03, 0.03, 3), R))
+    pos = np.stack([np.asarray(p) for p, _ in poses])
+    rot = np.stack([np.asarray(R) for _, R in poses])
+    radii = jnp.asarray(CFG.object.radii, jnp.float64)
+    q, c = static_grasps(MODEL, params, radii, q_starts, pos, rot)
+    assert np.asarray(c.reason).shape == (len(poses), len(q_starts))
+    for w in range(len(poses)):
+        for k in range(len(q_starts)):
+            q1 = touch_ik(MODEL, radii, jnp.asarray(q_starts[k]), pos[w], rot[w])
+            c1 = _check_static(MODEL, params, q1, pos[w], rot[w])
+            # the IK converges to ~1e-12 rad; batched and single programs round differently
+            np.testing.assert_allclose(np.asarray(q)[w, k], np.asarray(q1), atol=1e-8)
+            assert int(np.asarray(c.reason)[w, k]) == int(c1.reason)
+    ok = held(c.reason)
+    assert ok[0] and ok.dtype == bool  # the initial pose is held (the initial grasp holds it)

@@ -71,7 +71,7 @@ def test_the_import_reader_sees_every_form():
     assert {"jaxmanip.kernels.dynamics", "jaxmanip.kernels.ellipsoid"} <= imported_modules(
         "jaxmanip.checks.dynamics"
     )
-    assert "jaxmanip.planning.tree" in imported_modules("jaxmanip.cli.plan")
+    assert "jaxmanip.planning.planners" in imported_modules("jaxmanip.cli.plan")
 
 
 @pytest.mark.parametrize("name", sorted(n for n in MODULES if layer(n) == "kernels"))

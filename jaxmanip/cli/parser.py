@@ -48,14 +48,15 @@ def _config_option(p, help: str = TASK_CONFIG) -> None:
 
 
 def _search_option(p) -> None:
-    """``--search``: the config's search, or the measured defaults over it."""
+    """``--search``: the config's search, another, or the measured defaults over it."""
     p.add_argument(
         "--search",
-        choices=("config", "defaults"),
+        choices=("config", "paper", "tree", "path", "defaults"),
         default="config",
-        help="'config': the search keys as the config names them (the shipped configs: the "
-        "paper's algorithm); 'defaults': every search key at its default, the search measured "
-        "best on random goals (README, 'Goals other than the paper's')",
+        help="'config': the search the config names (planner.search; left out: the search "
+        "measured best, README 'Which search'); 'paper': the paper's EXTEND_RANDOM_TREE, every "
+        "search option at the paper's value (Table II); 'tree': the tree with the config's "
+        "options; 'path': the object-path search; 'defaults': every search key at its default",
     )
 
 

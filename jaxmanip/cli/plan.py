@@ -12,15 +12,11 @@ from ..errors import JaxmanipError, writable_file
 
 
 def load_task(args):
-    """(config, hand model) of ``--config`` (the paper's task without it), with every search
-    key at its default under ``--search defaults``."""
-    from ..config import load_config, load_model, search_defaults
+    """(config, hand model) of ``--config`` (the paper's task without it), with the search
+    of ``--search`` (:func:`jaxmanip.config.with_search`)."""
+    from ..config import load_config, load_model, with_search
 
-    cfg = load_config(args.config)
-    if getattr(args, "search", "config") == "defaults":
-        from ..study.tasks import with_overrides
-
-        cfg = with_overrides(cfg, search_defaults())
+    cfg = with_search(load_config(args.config), getattr(args, "search", "config"))
     return cfg, load_model(cfg)
 
 
@@ -58,11 +54,15 @@ def validate_plan(args) -> None:
 
 def cmd_plan(args) -> int:
     cfg, model = load_task(args)
-    from ..planning.tree import Planner
+    from ..planning.planners import make_planner
     from ..study.report import table
 
-    print(f"compiling the local planner for {cfg.path} ...", file=sys.stderr, flush=True)
-    planner = Planner(cfg, model, batch=1)
+    print(
+        f"compiling the local planner for {cfg.path} ({cfg.planner.search} search) ...",
+        file=sys.stderr,
+        flush=True,
+    )
+    planner = make_planner(cfg, model, batch=1)
     print(
         f"compiled in {planner.compile_s:.1f} s; planning seed {args.seed}",
         file=sys.stderr,
@@ -77,16 +77,7 @@ def cmd_plan(args) -> int:
 
         print(format_diagnosis(res.diagnosis(), cfg), file=sys.stderr)
         return 1
-    print("mode sequence: " + " -> ".join(res.mode_sequence))
-    if cfg.planner.gaiting:
-        from ..planning.search_tree import EdgeKind
-
-        regrasps = res.tried(EdgeKind.REGRASP)
-        made = sum(r.node >= 0 for r in regrasps)
-        print(
-            f"finger gaiting: {res.relocations} relocations on the path (F: the finger lifted); "
-            f"{made} of {len(regrasps)} regrasps tried were made in the tree"
-        )
+    _print_plan(res, cfg)
     if args.out or args.rerun or args.refine:
         from ..io.planfile import plan_arrays, write_plan
 
@@ -109,6 +100,25 @@ def cmd_plan(args) -> int:
         record_plan(arrays, args.rerun, cfg=cfg, model=model)
         print(f"rerun recording written to {args.rerun}")
     return 1 if args.refine and not after["ok"] else 0  # refined: checked (exit 1 as check)
+
+
+def _print_plan(res, cfg) -> None:
+    """A found plan's lines after Table II's row: the mode sequence, the object-path search's
+    waypoints, finger gaiting's relocations."""
+    print("mode sequence: " + " -> ".join(res.mode_sequence))
+    if res.path_search is not None:
+        from ..study.report import format_path_search
+
+        print(format_path_search(res.path_search))
+    if cfg.planner.gaiting:
+        from ..planning.search_tree import EdgeKind
+
+        regrasps = res.tried(EdgeKind.REGRASP)
+        made = sum(r.node >= 0 for r in regrasps)
+        print(
+            f"finger gaiting: {res.relocations} relocations on the path (F: the finger lifted); "
+            f"{made} of {len(regrasps)} regrasps tried were made in the tree"
+        )
 
 
 class _PlanProgress:

@@ -123,14 +123,13 @@ def validate_sweep(args) -> None:
 
 
 def grid_sets(args) -> list[str]:
-    """The grid's ``--set`` axes; with ``--search defaults``, one more single-valued axis per
-    search key not given (each worker applies a point's overrides to the config it loads)."""
+    """The grid's ``--set`` axes; with ``--search`` other than "config", one more single-valued
+    axis per search key it sets and ``--set`` does not give (each worker applies a point's overrides to the config it loads)."""
     sets = list(args.set or [])
-    if args.search == "defaults":
-        from ..config import search_defaults
+    from ..config import search_overrides
 
-        given = {t.partition("=")[0].strip() for t in sets}
-        sets += [f"{k}={v}" for k, v in search_defaults().items() if k not in given]
+    given = {t.partition("=")[0].strip() for t in sets}
+    sets += [f"{k}={v}" for k, v in search_overrides(args.search).items() if k not in given]
     return sets
 
 

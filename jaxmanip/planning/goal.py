@@ -134,11 +134,39 @@ def _check_static(model, params, q, x, R) -> StaticCheck:
     return StaticCheck(v.reason, v.L, v.tau, f, params.solver.mu * f_n - f_t, v.contact_point)
 
 
+@jax.jit
+def static_grasps(model, params, radii, q_starts, pos, rot) -> tuple[jnp.ndarray, StaticCheck]:
+    """The static check at each of W object poses from each of L start postures, in one call:
+    :func:`touch_ik` from every start posture at every pose, then :func:`_check_static` there.
+
+    Args:
+      model, params: the hand and the local planner's parameters; radii (3,): the object's
+      semi-axes; q_starts (L, J): start postures (:func:`starts`); pos (W, 3), rot (W, 3, 3):
+      the object's poses in {U}.
+    Returns:
+      (q (W, L, J), :class:`StaticCheck` with leading axes (W, L)). Jitted at its own boundary
+      (compiles once per (W, L)).
+    """
+
+    def one(q0, x, R):
+        q = touch_ik(model, radii, q0, x, R)
+        return q, _check_static(model, params, q, x, R)
+
+    per_start = jax.vmap(one, in_axes=(0, None, None))
+    return jax.vmap(per_start, in_axes=(None, 0, 0))(q_starts, pos, rot)
+
+
+def held(reason) -> np.ndarray:
+    """Whether some start posture holds the object, per pose: ``reason`` (W, L) of
+    :func:`static_grasps` -> (W,) bool. Host-side."""
+    return np.any(np.asarray(reason) == Reason.OK, axis=-1)
+
+
 def goal_grasp(cfg, model, params=None, extra=(), task=None) -> GoalGrasp:
     """The static check at X_goal from every :func:`starts` posture (module docstring): the
     step checks of REACHABLE (Fig. 5) at rest, holding forces in the cones (eqs. 6, 10) and
-    torques within the efforts (eq. 11). Host-side: one jitted :func:`touch_ik` and one jitted
-    check per start posture (L calls of each, compiled once).
+    torques within the efforts (eq. 11). Host-side: one :func:`static_grasps` call (the goal
+    pose, every start posture).
 
     Args:
       cfg: a validated config (its task resolved here); model: its hand; params: the local
@@ -154,15 +182,13 @@ def goal_grasp(cfg, model, params=None, extra=(), task=None) -> GoalGrasp:
     cfg, params, grasp, xg, Rg = task.cfg, task.params, task.grasp, task.xg, task.Rg
     names, q_starts = starts(cfg, model, grasp, extra)
     radii = jnp.asarray(cfg.object.radii, jnp.float64)
-    qs, checks = [], []
-    for q0 in q_starts:
-        q = touch_ik(model, radii, jnp.asarray(q0), xg, Rg)
-        qs.append(np.asarray(q))
-        checks.append(jax.tree.map(np.asarray, _check_static(model, params, q, xg, Rg)))
-    c: Any = jax.tree.map(lambda *a: np.stack(a), *checks)  # a StaticCheck of (L, ...) arrays
+    pos, rot = np.asarray(xg, np.float64)[None], np.asarray(Rg, np.float64)[None]
+    q, checks = static_grasps(model, params, radii, q_starts, pos, rot)
+    c: Any = jax.tree.map(lambda a: np.asarray(a)[0], checks)  # a StaticCheck of (L, ...) arrays
     ok = c.reason == Reason.OK
     best = int(np.argmin(np.where(ok, c.cost, np.inf))) if ok.any() else -1
-    return GoalGrasp(names, c.reason, np.stack(qs), c.force, c.tau, c.margin, c.cost, c.point, best)
+    return GoalGrasp(names, c.reason, np.asarray(q)[0], c.force, c.tau, c.margin, c.cost,
+                     c.point, best)  # fmt: skip
 
 
 def summary(g: GoalGrasp, model) -> dict:

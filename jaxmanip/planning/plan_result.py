@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 
@@ -13,7 +14,7 @@ from ..kernels.contact import LIFTED, mode_name
 from .local_planner import REASON_NAMES
 from .path import PathEdge, switches
 from .regrasp import lifted_mode
-from .search_tree import EdgeKind, EdgeTry, RegraspTry
+from .search_tree import EdgeKind, EdgeTry, RegraspTry, SearchTree
 
 # the goal regions success is also reported at (PlanResult.diagnosis: "within"), beside exact
 TOLERANCES = {"2 mm / 2 deg": (0.002, 2.0), "5 mm / 5 deg": (0.005, 5.0)}
@@ -61,6 +62,28 @@ class PlanResult:
     # node within that distance and angle of X_goal)
     within: dict = dataclasses.field(default_factory=dict)
     goal_node: int | None = None
+    # the object-path search's account (jaxmanip.planning.path_search): the waypoints, how far
+    # the frontier got and, on failure, where it died and why; None for the tree
+    path_search: dict | None = None
+
+    @classmethod
+    def of_search(cls, tr: SearchTree, *, modes, goal_pos, goal_rot, compile_s: float,
+                  stop: str) -> PlanResult:  # fmt: skip
+        """The result of one seed's search held in ``tr`` (either search): its nodes, log and
+        solution; ``modes`` (N, F) the admissible modes, X_goal (``goal_pos (3,)``, ``goal_rot
+        (3, 3)``), the planner's ``compile_s`` and why it stopped (``stop``)."""
+        nodes, path = tr.solution()
+        n, k = tr.n, tr.closest()
+        return cls(
+            seed=tr.seed, success=tr.done, iterations=tr.iterations, candidates=tr.candidates,
+            subgoals=n - 1, time_s=time.perf_counter() - tr.started, compile_s=compile_s,
+            nodes_pos=tr.pos[:n].copy(), nodes_rot=tr.rot[:n].copy(), nodes_q=tr.q[:n].copy(),
+            parent=tr.parent[:n].copy(), node_mode=tr.mode[:n].copy(), modes=modes, log=tr.log,
+            path=path, path_nodes=nodes, goal_pos=goal_pos, goal_rot=goal_rot,
+            stop="goal" if tr.done else stop,
+            closest=dict(node=k, **rho_parts(*tr.goal_parts[k])),
+            within=within(tr.goal_parts[:n], tr.goal_edge is not None), goal_node=tr.goal_node,
+        )  # fmt: skip
 
     def tried(self, kind: EdgeKind) -> list:
         """The log's edges of one kind, in order (``RegraspTry`` for ``EdgeKind.REGRASP``,
@@ -171,6 +194,8 @@ class PlanResult:
             )
         if self.goal_grasp is not None:
             d["goal_grasp"] = self.goal_grasp
+        if self.path_search is not None:
+            d["path_search"] = self.path_search
         return d
 
     def record(self) -> dict:

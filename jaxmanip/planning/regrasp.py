@@ -481,7 +481,16 @@ def path_verdicts(t, td: Touchdowns, paths: Paths) -> PathVerdicts:
 
 @jax.jit
 def regrasp(
-    model: HandModel, params: LocalPlannerParams, q_A, pos, rot, dT, starts, lifts, allowed
+    model: HandModel,
+    params: LocalPlannerParams,
+    q_A,
+    pos,
+    rot,
+    dT,
+    starts,
+    lifts,
+    allowed,
+    choose=-1,
 ) -> RegraspResult:
     """The regrasp edges of one tree node (module docstring): every finger lifted in turn,
     touching down from each start posture; the touchdowns that pass every check at rest, the
@@ -492,7 +501,9 @@ def regrasp(
       q_A (J,): the hand at the node; pos (3,), rot (3, 3): the object's pose there (at rest);
       dT (): the edge's duration [s]; starts (S, J): the touchdown IK's start postures
       (:func:`touchdown_starts`); lifts (H,): lift heights [m] (:data:`LIFTS_M`); allowed (F,)
-      bool: the fingers that may be lifted (the others' touchdowns are NOT_ALLOWED).
+      bool: the fingers that may be lifted (the others' touchdowns are NOT_ALLOWED); choose
+      () int: the candidate whose trajectories to return when it is feasible (a search that
+      picks a relocation by what follows it), -1: the kernel's own (largest margin, then cost).
     Returns:
       :class:`RegraspResult`: touchdowns over F S (finger-major), candidates (paths) over
       C = min(PATHS, F S) H.
@@ -510,7 +521,21 @@ def regrasp(
         paths = candidate_paths(model, params, node, t, dT, lifts, td, hold)
     with jax.named_scope("verdicts"):
         v = path_verdicts(t, td, paths)
+        chosen = jnp.asarray(choose).astype(v.best.dtype)
+        pick = (chosen >= 0) & v.feasible[jnp.clip(chosen, 0, v.feasible.shape[0] - 1)]
+        v = v._replace(best=jnp.where(pick, chosen, v.best))
     return regrasp_result(node, t, hold, td, paths, v)
+
+
+def compile_regrasp(model: HandModel, params: LocalPlannerParams, q, pos, rot):
+    """:func:`regrasp` compiled for ``model`` and ``params`` at the shapes a search calls it
+    with (one node: q (J,), pos (3,), rot (3, 3); :func:`touchdown_starts`; :data:`LIFTS_M`;
+    a choice): the compiled program. Host-side."""
+    starts = touchdown_starts(model, q, q)
+    return regrasp.lower(
+        model, params, q, pos, rot, np.float64(1.0), starts, np.asarray(LIFTS_M),
+        np.ones(model.n_fingers, bool), np.int32(-1),
+    ).compile()  # fmt: skip
 
 
 def regrasp_result(node: Node, t, hold: Holding, td: Touchdowns, paths: Paths, v: PathVerdicts):

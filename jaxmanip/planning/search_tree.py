@@ -30,6 +30,7 @@ class EdgeKind(enum.Enum):
     PARTIAL = "partial"  # a failed edge's feasible prefix (planner.partial_extension)
     RECENTRE = "re-centre"  # in place, re-centring sliding contacts (planner.recentre_margin)
     REGRASP = "regrasp"  # in place, one finger lifted and put down (planner.gaiting)
+    WAYPOINT = "-> waypoint"  # the object-path search: toward a waypoint of the object's path
 
 
 @dataclasses.dataclass(frozen=True)

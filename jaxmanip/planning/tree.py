@@ -13,10 +13,8 @@ config.SEARCH_KEYS), their defaults and their rationale: docs/search.md.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import time
 from collections.abc import Callable, Iterable, Sized
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -28,56 +26,25 @@ from ..kernels import geometry
 from ..kernels.contact import SLIDING, contact_state
 from ..kernels.hand import HandModel
 from .local_planner import EDGE_KEYS as REACH_EDGE_KEYS
-from .local_planner import Edge, ReachResult, reachable
+from .local_planner import Edge, reachable
 from .params import params_from_config
 from .path import PathEdge
-from .plan_result import PlanResult, inside, rho_parts, within
-from .regrasp import LIFTS_M, hand_margins, lifted_mode, regrasp, touchdown_starts
+from .plan_result import PlanResult, inside
+from .reach_batch import BatchAnswer, EdgeRow, edge_batch
+from .regrasp import LIFTS_M, compile_regrasp, hand_margins, lifted_mode, touchdown_starts
 from .sampling import Candidate, TreeNodes, nearest_and_steer, sample_candidate, search_task
 from .search_tree import EdgeKind, EdgeTry, RegraspTry, SearchEdge, SearchTree
 from .task import task_from_config
 
-__all__ = ["STOP_REASONS", "Planner", "node_margins", "plan"]
+__all__ = ["STOP_REASONS", "Planner", "node_margins"]
 
 STOP_REASONS = {
     "goal": "the goal was reached",
     "max_iterations": "planner.max_iterations candidates were tried",
     "capacity": "the tree is full (planner.capacity nodes)",
     "stalled": "the tree came no closer to X_goal over planner.stall_candidates candidates",
+    "frontier": "every state of the object-path search was tried: none got further along the path",
 }
-
-
-@dataclasses.dataclass(frozen=True)
-class _BatchAnswer:
-    """REACHABLE's answer for a batch: its verdicts on the host, ok (B,), best (B,), reason
-    and first_fail (B, N), and the :class:`~jaxmanip.planning.local_planner.ReachResult` itself
-    (``res``), whose trajectories are read only for the edges kept."""
-
-    ok: np.ndarray
-    best: np.ndarray
-    reason: np.ndarray
-    first_fail: np.ndarray
-    res: ReachResult
-
-    @functools.cached_property
-    def object_pos(self) -> np.ndarray:
-        """(B, T, 3) the object's positions at the samples, on the host (copied once)."""
-        return np.asarray(self.res.object_pos, dtype=np.float64)
-
-    @functools.cached_property
-    def object_rot(self) -> np.ndarray:
-        """(B, T, 3, 3) its orientations, on the host (copied once)."""
-        return np.asarray(self.res.object_rot, dtype=np.float64)
-
-    @classmethod
-    def of(cls, res: ReachResult) -> _BatchAnswer:
-        return cls(
-            ok=np.asarray(res.reachable),
-            best=np.asarray(res.best),
-            reason=np.asarray(res.reason),
-            first_fail=np.asarray(res.first_fail),
-            res=res,
-        )
 
 
 @jax.jit
@@ -156,11 +123,7 @@ class Planner:
         node_margins(model, self.params, self.grasp.q, self.x0, self.R0)
         self._regrasp = None
         if self.cfg.planner.gaiting:  # finger gaiting: the regrasp edges' kernel
-            starts = touchdown_starts(model, self.grasp.q, self.grasp.q)
-            self._regrasp = regrasp.lower(
-                model, self.params, self.grasp.q, self.x0, self.R0, np.float64(1.0), starts,
-                np.asarray(LIFTS_M), np.ones(model.n_fingers, bool),
-            ).compile()  # fmt: skip
+            self._regrasp = compile_regrasp(model, self.params, self.grasp.q, self.x0, self.R0)
         self.compile_s = time.perf_counter() - t0
 
     def _set(self, cfg: Config, params=None) -> None:
@@ -266,7 +229,7 @@ class Planner:
                 break
             edges = self._next_edges(live, task_dev)
             batch = self._edge_batch(live, edges)
-            answer = _BatchAnswer.of(
+            answer = BatchAnswer.of(
                 self._reach(self.model, self.params, batch, self._allowed(live, edges))
             )
             for (i, tr), e in zip(live, edges, strict=True):
@@ -356,23 +319,15 @@ class Planner:
         return allowed
 
     def _edge_batch(self, live, edges) -> Edge:
-        """The batch's :class:`~jaxmanip.planning.local_planner.Edge` (numpy, (B, ...)): each live
-        tree's edge; free slots carry X_init -> X_init with a NaN duration, which fails at its
-        first sample, so REACHABLE drops it after one chunk (docs/search.md, "Lockstep")."""
-        B, J = self.batch, self.model.n_joints
-        pA = np.broadcast_to(self.x0, (B, 3)).copy()
-        RA = np.broadcast_to(self.R0, (B, 3, 3)).copy()
-        pB, RB = pA.copy(), RA.copy()
-        qA = np.broadcast_to(self.grasp.q, (B, J)).copy()
-        dT = np.full(B, np.nan)
-        for (i, tr), e in zip(live, edges, strict=True):
-            pA[i], RA[i], qA[i] = tr.pos[e.near], tr.rot[e.near], tr.q[e.near]
-            pB[i], RB[i], dT[i] = e.pos, e.rot, e.dT
-        # numpy straight into the compiled program (docs/search.md, "Lockstep")
-        fields: dict[str, Any] = dict(p_A=pA, R_A=RA, p_B=pB, R_B=RB, q_A=qA, dT=dT)
-        return Edge(**fields)
+        """The batch's edges: each live tree's (:func:`~jaxmanip.planning.reach_batch.edge_batch`;
+        free slots fail at once)."""
+        rows = [
+            (i, EdgeRow(tr.pos[e.near], tr.rot[e.near], tr.q[e.near], e.pos, e.rot, e.dT))
+            for (i, tr), e in zip(live, edges, strict=True)
+        ]
+        return edge_batch(self.batch, rows, self.x0, self.R0, self.grasp.q)
 
-    def _absorb(self, tr: SearchTree, e: SearchEdge, answer: _BatchAnswer, i: int) -> bool:
+    def _absorb(self, tr: SearchTree, e: SearchEdge, answer: BatchAnswer, i: int) -> bool:
         """Record REACHABLE's verdict on tree ``tr``'s edge ``e`` (row ``i`` of the batch): log
         it; a failed edge to a candidate or to X_goal leaves its prefix; a reachable one ends
         the search (to X_goal) or adds a subgoal. Returns whether the tree is done (the goal
@@ -393,7 +348,7 @@ class Planner:
             tr.drop_node_edges()
         return tr.idle and self._stop(tr) != ""
 
-    def _add_subgoal(self, tr: SearchTree, e: SearchEdge, answer: _BatchAnswer, i: int) -> None:
+    def _add_subgoal(self, tr: SearchTree, e: SearchEdge, answer: BatchAnswer, i: int) -> None:
         """A reachable edge's pose becomes a subgoal (the hand state REACHABLE reached with
         it); then, unless it ends the search in the goal region: for a re-centring, the node
         re-centred loses ties to it; else finger gaiting (:meth:`_gait`) and re-centring are
@@ -455,7 +410,7 @@ class Planner:
                 break
             starts = touchdown_starts(self.model, tr.q[k], self.grasp.q)
             res = self._regrasp(self.model, self.params, tr.q[k], tr.pos[k], tr.rot[k], dT,
-                                starts, np.asarray(LIFTS_M), allowed)  # fmt: skip
+                                starts, np.asarray(LIFTS_M), allowed, np.int32(-1))  # fmt: skip
             ok, best = bool(res.reachable), int(res.best)
             tried = RegraspTry.of(k, res)
             if not ok or float(np.asarray(res.margin)[best]) <= least:
@@ -498,7 +453,7 @@ class Planner:
             return 0.0
         return w * (1.0 - min(margins))
 
-    def _partial(self, near: int, dT: float, answer: _BatchAnswer, i: int) -> SearchEdge | None:
+    def _partial(self, near: int, dT: float, answer: BatchAnswer, i: int) -> SearchEdge | None:
         """Partial extension (``planner.partial_extension`` = f > 0): the failed edge of row
         ``i`` from node ``near`` leaves the edge from ``near`` to the object pose at its last
         sample any mode passed (s - 1 for the latest first failing step s), re-timed to end at
@@ -535,45 +490,10 @@ class Planner:
             if tr is not None
         ]
 
-    def _path_edge(self, answer: _BatchAnswer, i: int, dT) -> PathEdge:
-        return PathEdge.from_reach(answer.res, i, self.modes[int(answer.best[i])], dT)
+    def _path_edge(self, answer: BatchAnswer, i: int, dT) -> PathEdge:
+        return answer.path_edge(i, self.modes, dT)
 
     def _result(self, tr: SearchTree) -> PlanResult:
-        nodes, path = tr.solution()
-        n, k = tr.n, tr.closest()
-        return PlanResult(
-            seed=tr.seed,
-            success=tr.done,
-            iterations=tr.iterations,
-            candidates=tr.candidates,
-            subgoals=n - 1,
-            time_s=time.perf_counter() - tr.started,
-            compile_s=self.compile_s,
-            nodes_pos=tr.pos[:n].copy(),
-            nodes_rot=tr.rot[:n].copy(),
-            nodes_q=tr.q[:n].copy(),
-            parent=tr.parent[:n].copy(),
-            node_mode=tr.mode[:n].copy(),
-            modes=self.modes,
-            log=tr.log,
-            path=path,
-            path_nodes=nodes,
-            goal_pos=self.xg,
-            goal_rot=self.Rg,
-            stop="goal" if tr.done else (self._stop(tr) or "max_iterations"),
-            closest=dict(node=k, **rho_parts(*tr.goal_parts[k])),
-            within=within(tr.goal_parts[:n], tr.goal_edge is not None),
-            goal_node=tr.goal_node,
-        )
-
-
-def plan(
-    cfg: Config, model: HandModel, seeds: Iterable[int] = (0,), batch: int | None = None, **kw
-) -> list[PlanResult]:
-    """Plan each seed (Python API): ``Planner(cfg, model, batch).run(seeds, **kw)``,
-    EXTEND_RANDOM_TREE of Fig. 4. ``batch`` trees grow in lockstep (default: all seeds); ``kw``: those of
-    :meth:`Planner.run`. Returns a :class:`PlanResult` per seed, in seed order. Host-side
-    (compiles the planner on each call; keep a :class:`Planner` to plan again)."""
-    seeds = list(seeds)
-    planner = Planner(cfg, model, batch=batch or len(seeds))
-    return planner.run(seeds, **kw)
+        return PlanResult.of_search(tr, modes=self.modes, goal_pos=self.xg, goal_rot=self.Rg,
+                                    compile_s=self.compile_s,
+                                    stop=self._stop(tr) or "max_iterations")  # fmt: skip

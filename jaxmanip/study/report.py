@@ -93,6 +93,33 @@ def table(counts: list[dict], paper: bool = True) -> str:
     return "\n".join(lines)
 
 
+def format_path_search(a: dict) -> str:
+    """The object-path search's account (``PlanResult.path_search``) as text: the waypoints
+    reached (of n, with the angle of each), how many no static grasp holds, the relocations
+    tried and, on failure, the waypoint where the frontier died and the checks that stopped
+    its edges."""
+    n = a["waypoints"]
+    unheld = [k for k, h in enumerate(a["held"]) if not h]
+    lines = [
+        f"object path: {n} waypoints ("
+        + ", ".join(f"{x:.0f}" for x in a["angle_deg"][1:])
+        + f" deg); the frontier reached {a['reached']:.2f} of {n}; "
+        f"{a['relocations_tried']} relocations tried"
+    ]
+    if unheld:
+        lines.append(
+            f"  no static grasp found at waypoints {unheld} (kept: the hand may pass them)"
+        )
+    if "died_before" in a:
+        b = a["died_before"]
+        why = ", ".join(f"{k} {v}" for k, v in sorted(b["reasons"].items(), key=lambda kv: -kv[1]))
+        lines.append(
+            f"  the frontier died before waypoint {b['waypoint']} ({b['angle_deg']:.1f} deg): "
+            f"its edges from the furthest states ended at {why or 'no edge'}"
+        )
+    return "\n".join(lines)
+
+
 def format_diagnosis(d: dict, cfg) -> str:
     """Why a run found no plan (:meth:`jaxmanip.planning.tree.PlanResult.diagnosis`), as text."""
     from ..planning.goal import format_goal
@@ -114,6 +141,8 @@ def format_diagnosis(d: dict, cfg) -> str:
     regions = [k for k, v in d.get("within", {}).items() if v]
     if regions:
         lines.append("goal regions the tree reached: " + ", ".join(regions))
+    if "path_search" in d:  # the object-path search: where its frontier died
+        lines.append(format_path_search(d["path_search"]))
     if "regrasps" in d:  # planner.gaiting
         g = d["regrasps"]
         lines.append(
@@ -122,7 +151,7 @@ def format_diagnosis(d: dict, cfg) -> str:
         )
     for stage, modes in d["rejections"].items():
         total = max((sum(h.values()) for h in modes.values()), default=0)
-        if stage in ("partial", "re-centre") and not total:  # those options off
+        if not total:  # a stage this search has not (options off, or the other search's)
             continue
         lines.append(f"edges {stage} ({total}), per mode, by first failing check:")
         for m, h in modes.items():

@@ -160,7 +160,7 @@ class TaskRunner:
 
     def planner_for(self, cfg):
         from ..config import shape_key
-        from ..planning.tree import Planner
+        from ..planning.planners import make_planner
 
         key = shape_key(cfg)
         if key not in self.planners:
@@ -169,7 +169,7 @@ class TaskRunner:
                 from ..config import load_model
 
                 model = load_model(cfg)
-            self.planners[key] = Planner(cfg, model, batch=self.batch)
+            self.planners[key] = make_planner(cfg, model, batch=self.batch)
             self.compiles += 1
             if self.on_compiled is not None:
                 self.on_compiled(self.planners[key].compile_s)
