@@ -399,14 +399,22 @@ def with_subgoal_angle(cfg, deg: float):
     return dataclasses.replace(cfg, planner=dataclasses.replace(cfg.planner, angle_range_deg=deg))
 
 
+def paper_config():
+    """The paper's config with the paper's search (``--search paper``): what the benches
+    measured before the shipped configs left the search out (every record of RESULTS.md made
+    before issue 36 was made with it)."""
+    from jaxmanip import load_config
+    from jaxmanip.config import with_search
+
+    return with_search(load_config(), "paper")
+
+
 def paper_task(quick: bool):
     """(config, label) of the planner benches: the paper's config, or with ``quick`` the tests'
     quick task (tests/_planner_cases.py: rotations within +-45 deg, 150 candidates at most)."""
     import dataclasses
 
-    from jaxmanip import load_config
-
-    base = load_config()
+    base = paper_config()
     if quick:
         cfg = dataclasses.replace(
             base,

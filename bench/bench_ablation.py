@@ -43,7 +43,7 @@ jax = H.setup_jax()
 
 import numpy as np  # noqa: E402
 
-from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
+from jaxmanip import load_model, params_from_config, reachable  # noqa: E402
 from jaxmanip.xla_flags import YNN_OFF  # noqa: E402
 
 
@@ -105,7 +105,7 @@ def main(argv=None):
     mode = "quick" if args.quick else "full"
     sizes = (1,) if args.quick else (1, 16)
     n_edges = 12 if args.quick else 48
-    base = load_config()
+    base = H.paper_config()
     cfg = H.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)

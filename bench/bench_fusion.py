@@ -29,7 +29,7 @@ jax = H.setup_jax()
 
 import numpy as np  # noqa: E402
 
-from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
+from jaxmanip import load_model, params_from_config, reachable  # noqa: E402
 
 COSTLY = ("sine", "cosine", "tan", "atan2", "rsqrt", "exponential", "log", "power", "erf", "cbrt")
 CHEAPER = ("divide", "sqrt")  # vectorised on XLA:CPU: reported from a factor above 4 only
@@ -84,7 +84,7 @@ def main(argv=None):
     )
     info = H.machine("float64")
     print(H.machine_line(info, mode), flush=True)
-    cfg = load_config()
+    cfg = H.paper_config()
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     edges_all = H.bench_edges(cfg, model, max(sizes))

@@ -28,7 +28,12 @@ from pathlib import Path
 import _harness as H
 
 CONFIG = H.ROOT / "configs" / "yashima4f.toml"
-VARIANTS = {"gaiting off": {"planner.gaiting": False}, "gaiting on": {"planner.gaiting": True}}
+VARIANTS = {
+    "gaiting off": {"planner.gaiting": False},
+    "gaiting on": {"planner.gaiting": True},
+    # the object-path search with gaiting; its budget counts edges (planner.path_batch a call)
+    "path": {"planner.gaiting": True, "planner.search": "path", "planner.max_iterations": 1000},
+}
 OUT = "gaiting.jsonl"  # in the records' folder (``_harness.results_dir``)
 ANGLES = (10.0, 180.0)
 

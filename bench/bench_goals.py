@@ -71,29 +71,31 @@ VARIANTS = {
 }
 # "defaults": what a config that leaves the search keys out gets (PlannerSection's defaults)
 VARIANTS["defaults"] = {}
+# the object-path search (planner.search = "path") with the other keys at their defaults
+VARIANTS["path"] = {"planner.search": "path"}
 
 
 def overrides(variant: str) -> dict:
     """The config overrides of a variant; "defaults" sets every search key (SEARCH_KEYS) to
     its default, as a config that leaves them out has it; "ceiling" is the defaults with its
-    budget raised."""
-    if variant not in ("defaults", "ceiling"):
+    budget raised; "path" the defaults with the object-path search."""
+    if variant not in ("defaults", "ceiling", "path"):
         return VARIANTS[variant]
     from jaxmanip.config import search_defaults
 
     return {**search_defaults(), **VARIANTS[variant]}
 
 
-QUICK_VARIANTS = FULL_VARIANTS = ("paper", "defaults")
+QUICK_VARIANTS = FULL_VARIANTS = ("paper", "defaults", "path")
 OUT = "goals.jsonl"  # in the records' folder (``_harness.results_dir``)
 
 
 def _worker(tasks, results, max_iterations):
     H.setup_jax()
-    from jaxmanip import check_plan, load_config, load_model, plan_arrays, read_plan, write_plan
+    from jaxmanip import check_plan, load_model, plan_arrays, read_plan, write_plan
     from jaxmanip.study.tasks import goal_task, with_overrides
 
-    base = load_config()
+    base = H.paper_config()
     if max_iterations:
         base = with_overrides(base, {"planner.max_iterations": max_iterations})
     model = load_model(base)

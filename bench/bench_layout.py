@@ -38,7 +38,6 @@ from jax import lax  # noqa: E402
 
 from jaxmanip import (  # noqa: E402
     SolverSettings,
-    load_config,
     load_model,
     params_from_config,
     solve_forces,
@@ -138,7 +137,7 @@ def main(argv=None):
     reps = 5 if args.quick else 10
     info = H.machine("float64")
     print(H.machine_line(info, mode), flush=True)
-    cfg = load_config()
+    cfg = H.paper_config()
     model = load_model(cfg)
     params = params_from_config(cfg, model)
     rows = []

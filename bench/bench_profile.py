@@ -36,7 +36,7 @@ import _harness as H
 
 jax = H.setup_jax()
 
-from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
+from jaxmanip import load_model, params_from_config, reachable  # noqa: E402
 
 PARTS = (
     ("solve_forces_batch)/vmap", "force solve: setup and answer (vmapped)"),
@@ -150,7 +150,7 @@ def main(argv=None):
     )
     info = H.machine("float64")
     print(H.machine_line(info, mode), flush=True)
-    cfg = load_config()
+    cfg = H.paper_config()
     cfg = H.with_subgoal_angle(cfg, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)

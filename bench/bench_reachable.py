@@ -46,7 +46,6 @@ import numpy as np  # noqa: E402
 
 from jaxmanip import (  # noqa: E402
     check_instant,
-    load_config,
     load_model,
     params_from_config,
     reachable,
@@ -234,7 +233,7 @@ def main(argv=None):
         sizes = (1, 16) if args.quick else (1, 16, 64, 256, 1024)
     loop_edges = 8 if args.quick else 32
     reps = 3 if args.quick else 5
-    base = load_config()
+    base = H.paper_config()
     cfg = H.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)

@@ -56,7 +56,7 @@ def _key(r) -> tuple:
 
 def run(seeds, variants, draws, resume: bool) -> list[dict]:
     H.setup_jax()
-    from jaxmanip import Plan, Planner, check_plan, load_config, load_model, plan_arrays
+    from jaxmanip import Plan, Planner, check_plan, load_model, plan_arrays
     from jaxmanip import sim as rp
     from jaxmanip.study.tasks import with_overrides
 
@@ -65,7 +65,7 @@ def run(seeds, variants, draws, resume: bool) -> list[dict]:
     if out.exists() and not resume:
         out.unlink()
     done = {_key(r): r for r in H.read_jsonl(out)}
-    base = load_config()
+    base = H.paper_config()
     model = load_model(base)
     planner = None
     fixed = rp.parse_perturbation(FIXED)
@@ -231,9 +231,8 @@ def main() -> int:
     mach = H.machine("float64")
     t0 = time.perf_counter()
     records = run(list(range(n)), variants, draws, a.resume)
-    from jaxmanip.config import load_config
 
-    s = load_config().replay
+    s = H.paper_config().replay
     tol = {
         "pos": s.pos_tol,
         "rot": s.rot_tol_deg,

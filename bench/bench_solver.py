@@ -39,7 +39,6 @@ import numpy as np  # noqa: E402
 import scipy.sparse as sp  # noqa: E402
 
 from jaxmanip import (  # noqa: E402
-    load_config,
     load_model,
     params_from_config,
     solve_forces,
@@ -47,7 +46,7 @@ from jaxmanip import (  # noqa: E402
 )
 from jaxmanip.testing import force_arguments  # noqa: E402
 
-CFG = load_config()
+CFG = H.paper_config()
 MODEL = load_model(CFG)
 MODES = np.array(params_from_config(CFG, MODEL).modes, dtype=bool)  # (N, F), True = sliding
 STEPS = CFG.trajectory.steps

@@ -63,7 +63,6 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from jaxmanip import (  # noqa: E402
-    load_config,
     load_model,
     params_from_config,
     reachable,
@@ -462,7 +461,7 @@ def main(argv=None):
         sizes = (1, 16) if args.quick else (1, 16, 64, 256)
     reps = 9
     budget = 45.0 if args.quick else 150.0  # seconds of timed rounds per E
-    base = load_config()
+    base = H.paper_config()
     cfg = H.with_subgoal_angle(base, args.angle)
     model = load_model(cfg)
     params = params_from_config(cfg, model)

@@ -54,10 +54,11 @@ def compare(new: dict[int, dict], old: dict[int, dict]) -> dict:
 def run_sweep(seeds: int, workers: int, batch: int | None, out: Path, log: Path) -> float:
     """Wall time [s] of ``jaxmanip sweep`` in a child process (its output to ``log``)."""
     cmd = [sys.executable, "-m", "jaxmanip", "sweep", "--seeds", f"0:{seeds}"]
-    cmd += ["--workers", str(workers), "--out", str(out)]
+    cmd += ["--workers", str(workers), "--search", "paper", "--out", str(out)]
     if batch is not None:
         cmd += ["--batch", str(batch)]
-    env = dict(os.environ, PYTHONPATH=str(H.ROOT))
+    # compiled afresh: the user's persistent compilation cache off
+    env = dict(os.environ, PYTHONPATH=str(H.ROOT), JAXMANIP_CACHE_DIR="off")
     t0 = time.perf_counter()
     with log.open("w") as fh:
         rc = subprocess.run(

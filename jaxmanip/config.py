@@ -145,7 +145,7 @@ class PlannerSection:
     path_beam: int = _field("int", lo=1, default=4)
     # the search beyond the paper (SEARCH_KEYS): a config that leaves one out gets the best
     # search measured on random goals (bench/bench_goals.py: partial_extension 0.3 and 5 slip
-    # targets, the rest the paper's); configs/yashima2004.toml names the paper's value of each
+    # targets, the rest the paper's); search = "paper" (or --search paper) the paper's values
     steer_step: float = _nonneg(default=0.0)  # extend toward X_rand by at most this rho; 0: off
     goal_bias: float = _field("float", lo=0.0, hi=1.0, default=0.0)  # P(X_rand = X_goal)
     sampling: str = _field("choice", choices=("paper", "geodesic"), default="paper")
@@ -294,7 +294,7 @@ SHAPE_KEYS = (
 )
 
 # The search beyond the paper: [planner] keys a config may leave out (then their defaults,
-# PlannerSection's, are used); configs/yashima2004.toml names the paper's value of each.
+# PlannerSection's, are used); the shipped configs leave them all out.
 SEARCH_KEYS = tuple(
     f"planner.{f.name}"
     for f in dataclasses.fields(PlannerSection)
@@ -302,7 +302,7 @@ SEARCH_KEYS = tuple(
     and f.name not in ("goal_tolerance", "gaiting", "regrasp_margin")
 )
 
-# The paper's algorithm in those keys (what configs/yashima2004.toml names; a plan file written
+# The paper's algorithm in those keys (planner.search = "paper", --search paper; a plan file written
 # before a key existed was made with its value here).
 PAPER_SEARCH: dict[str, Any] = {
     "planner.search": "paper",
@@ -316,6 +316,10 @@ PAPER_SEARCH: dict[str, Any] = {
     "planner.partial_extension": 0.0,
     "planner.margin_weight": 0.0,
     "planner.recentre_margin": 0.0,
+    # the object-path search's keys, which the paper's tree does not read: their defaults
+    "planner.path_step_deg": 15.0,
+    "planner.path_batch": 16,
+    "planner.path_beam": 4,
 }
 
 
@@ -340,14 +344,24 @@ def search_overrides(search: str) -> dict[str, Any]:
     return {"planner.search": search}
 
 
+def with_overrides(cfg: Config, overrides: dict) -> Config:
+    """``cfg`` with ``{"section.key": value}`` replaced, validated as the config loader
+    validates a file (ConfigError names the bad key)."""
+    data = cfg.to_dict()
+    for key, value in overrides.items():
+        sec, _, name = key.partition(".")
+        if sec not in data or not name:
+            raise ConfigError(cfg.path, key, "unknown key (expected SECTION.KEY)")
+        data[sec][name] = list(value) if isinstance(value, tuple) else value
+    return dataclasses.replace(
+        parse_config(data, cfg.path, base=Path(cfg.path).parent), path=cfg.path
+    )
+
+
 def with_search(cfg: Config, search: str) -> Config:
     """``cfg`` with the search of ``--search`` (:func:`search_overrides`), validated."""
     overrides = search_overrides(search)
-    if not overrides:
-        return cfg
-    from .study.tasks import with_overrides
-
-    return with_overrides(cfg, overrides)
+    return with_overrides(cfg, overrides) if overrides else cfg
 
 
 def config_value(cfg: Config, key: str) -> Any:

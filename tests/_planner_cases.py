@@ -11,9 +11,9 @@ from pathlib import Path
 
 import jax
 
-from jaxmanip.config import load_config, load_model
+from jaxmanip.config import load_config, load_model, with_search
 
-BASE = load_config()
+BASE = with_search(load_config(), "paper")  # the paper's EXTEND_RANDOM_TREE
 CFG = dataclasses.replace(
     BASE, planner=dataclasses.replace(BASE.planner, angle_range_deg=45.0, max_iterations=150)
 )
@@ -23,7 +23,7 @@ MODEL = load_model(CFG)
 # plan is made with (tests/conftest.py's four_finger_run: tests/test_hands.py and
 # tests/test_check_lifted.py).
 CONFIG4 = Path(__file__).resolve().parents[1] / "configs" / "yashima4f.toml"
-BASE4 = load_config(CONFIG4)
+BASE4 = with_search(load_config(CONFIG4), "paper")
 CFG4 = dataclasses.replace(
     BASE4, planner=dataclasses.replace(BASE4.planner, angle_range_deg=45.0, max_iterations=150)
 )

@@ -28,7 +28,7 @@ import pytest
 from _planner_cases import CFG, MODEL, run_cli
 
 from jaxmanip import goal_pose, initial_pose
-from jaxmanip.config import load_config, load_model
+from jaxmanip.config import load_config, load_model, with_search
 from jaxmanip.io.planfile import (
     SAMPLE_KEYS,
     as_plan,
@@ -47,7 +47,7 @@ from jaxmanip.planning.path import switches
 from jaxmanip.study.tasks import with_overrides
 
 CONFIG4 = Path(__file__).resolve().parents[1] / "configs" / "yashima4f.toml"
-CFG4 = load_config(CONFIG4)
+CFG4 = with_search(load_config(CONFIG4), "paper")
 MODEL4 = load_model(CFG4)
 # the four-finger hand with fingers 1 and 3 turned 30 deg toward finger 2's side: without
 # finger 2 the paper's three-finger grasp, which holds the object (the config's own, 90 deg
@@ -672,7 +672,9 @@ def test_a_planned_four_finger_plan_with_a_regrasp_replays_within_tolerance(tmp_
     """The four-finger task planned (CLI), a regrasp edge inserted after its first edge for a
     finger the others can do without there: the replay holds the object as the plan has it."""
     out = tmp_path / "plan.npz"
-    r = run_cli(["plan", "--config", str(CONFIG4), "--seed", "0", "--out", str(out)])
+    r = run_cli(
+        ["plan", "--config", str(CONFIG4), "--search", "paper", "--seed", "0", "--out", str(out)]
+    )
     assert r.returncode == 0, r.stderr
     base = read_plan(out)
     arrays, finger = insert_regrasp(base, 0)

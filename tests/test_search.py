@@ -14,7 +14,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from jaxmanip.config import load_config
+from jaxmanip.config import load_config, with_search
 from jaxmanip.errors import ConfigError
 from jaxmanip.kernels import geometry
 from jaxmanip.planning.sampling import (
@@ -26,7 +26,7 @@ from jaxmanip.planning.sampling import (
 )
 from jaxmanip.study.tasks import goal_task, random_goals, with_overrides
 
-CFG = load_config()
+CFG = with_search(load_config(), "paper")  # the paper's algorithm in every search key
 sample = jax.jit(sample_candidate)
 steer = jax.jit(nearest_and_steer)
 
@@ -208,33 +208,31 @@ def test_overrides_validated(overrides, key):
 
 
 def test_search_options_left_out_get_the_measured_defaults(tmp_path):
-    """A config without the search keys (SEARCH_KEYS) loads with PlannerSection's defaults:
-    partial extension at 0.3 and 5 slip targets (the best search bench_goals measured), the
-    rest the paper's algorithm; the shipped paper config names the paper's value of each."""
-    from jaxmanip.config import SEARCH_KEYS, search_defaults
+    """The shipped configs state the task and the hand, no search key (SEARCH_KEYS): they load
+    with PlannerSection's defaults, the search measured best. ``search = "paper"`` (or
+    ``--search paper``) gives the paper's algorithm in every key the config leaves out, and a
+    key the config names still wins."""
+    from jaxmanip.config import PAPER_SEARCH, SEARCH_KEYS, config_value, search_defaults
 
     names = tuple(k.split(".")[1] for k in SEARCH_KEYS)
-    assert {"steer_step", "goal_bias", "partial_extension", "slip_targets"} <= set(names)
-    text = (CFG.path and open(CFG.path).read()).splitlines()
-    kept = [ln for ln in text if not ln.startswith(tuple(n + " " for n in names))]
-    assert len(text) - len(kept) == len(names)  # the paper config names every one
-    kept = [
-        ln.replace('urdf = "hands/', f'urdf = "{CFG.hand.urdf.rsplit("/hands/", 1)[0]}/hands/')
-        for ln in kept
-    ]
-    p = tmp_path / "old.toml"
-    p.write_text("\n".join(kept) + "\n")
-    cfg = load_config(p)
-    assert (cfg.planner.partial_extension, cfg.planner.slip_targets) == (0.3, 5)
-    assert (cfg.planner.steer_step, cfg.planner.goal_bias) == (0.0, 0.0)
-    assert (cfg.planner.sampling, cfg.planner.connect_radius) == ("paper", 0.0)
-    assert cfg.planner.stall_candidates == 0 and cfg.planner.margin_weight == 0.0
-    # the paper's config: the paper's algorithm, explicitly, in every search key
-    from jaxmanip.config import PAPER_SEARCH, config_value
-
+    assert {"search", "steer_step", "partial_extension", "slip_targets"} <= set(names)
+    for cfg in (load_config(), load_config(CFG.path.replace("yashima2004", "yashima4f"))):
+        text = open(cfg.path).read().splitlines()
+        assert not [ln for ln in text if ln.startswith(tuple(n + " " for n in names))]
+        assert {k: config_value(cfg, k) for k in SEARCH_KEYS} == search_defaults()
     assert set(PAPER_SEARCH) == set(SEARCH_KEYS)
     assert {k: config_value(CFG, k) for k in SEARCH_KEYS} == PAPER_SEARCH
     assert any(search_defaults()[k] != v for k, v in PAPER_SEARCH.items())
+    text = open(load_config().path).read()
+    root = CFG.hand.urdf.rsplit("/hands/", 1)[0]
+    text = text.replace('urdf = "hands/', f'urdf = "{root}/hands/')
+    paper = text.replace("[planner]\n", '[planner]\nsearch = "paper"\n')
+    p = tmp_path / "paper.toml"
+    p.write_text(paper)
+    assert {k: config_value(load_config(p), k) for k in SEARCH_KEYS} == PAPER_SEARCH
+    p.write_text(paper.replace('search = "paper"\n', 'search = "paper"\nslip_targets = 3\n'))
+    cfg = load_config(p)
+    assert cfg.planner.slip_targets == 3 and cfg.planner.partial_extension == 0.0
 
 
 def test_old_plan_files_keep_the_papers_search():
@@ -270,7 +268,12 @@ def test_search_defaults_from_the_command_line():
     assert (cfg.planner.partial_extension, cfg.planner.slip_targets) == (0.3, 5)
     assert dataclasses.replace(cfg, planner=CFG.planner) == CFG
     plain, _ = load_task(build_parser().parse_args(["plan"]))
-    assert plain == CFG
+    assert plain == load_config()
+    paper, _ = load_task(build_parser().parse_args(["plan", "--search", "paper"]))
+    assert paper == CFG
+    path, _ = load_task(build_parser().parse_args(["plan", "--search", "path"]))
+    assert path.planner.search == "path"
+    assert dataclasses.replace(path, planner=plain.planner) == plain
     sw = build_parser().parse_args(
         ["sweep", "--seeds", "2", "--out", "x.jsonl", "--search", "defaults",
          "--set", "planner.slip_targets=1,3"]

@@ -27,7 +27,6 @@ import time
 from collections.abc import Callable, Iterable
 from typing import NamedTuple
 
-import jax.numpy as jnp
 import numpy as np
 
 from ..config import SHAPE_KEYS, Config, shape_key
@@ -52,7 +51,10 @@ __all__ = ["PathPlanner"]
 
 JITTER_DEG = 10.0  # a retry's waypoints turned about a random axis by up to tries x this [deg]
 JITTER_M = 0.01
-PER_LEVEL = 4  # states kept per half waypoint, in beams
+PER_LEVEL = 8  # states kept per half waypoint, in beams
+DETOUR_DEG = 15.0  # a detour turns the object by up to tries x this [deg] (90 at most) ...
+DETOUR_M = 0.015  # ... and shifts it by up to this per component [m]
+PREFIX = 0.3  # a failed edge's prefix covering at least this fraction of it is tried next
 RELOCATIONS_PER_CALL = 2  # relocations decided per call (each's lookahead: E / 4 rows at most)  # ... and shifted by up to tries x this per component [m]
 
 
@@ -70,6 +72,7 @@ class Row(NamedTuple):
     look: int = -1
     q: np.ndarray | None = None
     sliding: bool = False  # only the modes with a sliding finger (contacts re-centred)
+    partial: bool = False  # a failed edge's feasible prefix, re-timed to end at rest
 
 
 @dataclasses.dataclass
@@ -93,6 +96,7 @@ class PathPlanner:
         self.E = int(cfg.planner.path_batch)
         self.batch = 1
         self._current: tuple[SearchTree, Frontier] | None = None
+        self._prefixes: list[Row] = []
         t0 = time.perf_counter()
         self._set(cfg)  # the object's path: its static check compiles here
         dummy = edge_batch(self.E, [], self.x0, self.R0, self.grasp.q)
@@ -170,6 +174,7 @@ class PathPlanner:
         p = self.cfg.planner
         tr = SearchTree(seed, p.capacity, self.model.n_joints)
         tr.pending_goal = None  # the frontier decides every edge
+        self._prefixes = []  # failed edges' prefixes, tried in the next call
         fr = Frontier(p.path_beam, PER_LEVEL * p.path_beam,
                       self.model.n_fingers if p.gaiting else 0, p.regrasp_margin)  # fmt: skip
         self._current = (tr, fr)
@@ -205,7 +210,8 @@ class PathPlanner:
         """One batched call: at most one relocation (its lookahead rows, at most half the
         batch), the other chosen states' extensions sharing the rest."""
         moving = [s for s in chosen if fr.wants_regrasp(s)][:RELOCATIONS_PER_CALL]
-        rows: list[Row] = []
+        rows: list[Row] = [r for r in self._prefixes if fr.room(r.progress)][: self.E // 4]
+        self._prefixes = []
         relocs = []
         for s in moving:
             s.regrasped = True
@@ -240,51 +246,82 @@ class PathPlanner:
     # -- the rows of a call --------------------------------------------------------------------
 
     def _variants(self, tr: SearchTree, fr: Frontier, s: PathState, n: int, rng) -> list[Row]:
-        """``n`` edges from state ``s`` toward its next waypoint t: on its first try the
-        waypoint, the one after it, halfway, the waypoint in twice the duration, then jittered
-        waypoints; on a retry (tries m) waypoints jittered by up to m x :data:`JITTER_DEG` and
-        :data:`JITTER_M` and durations in [dT, 2 dT]. Toward X_goal (never jittered): halfway
-        at random fractions instead. A waypoint whose level of the frontier is full is passed
-        over for the next (its states are explored), and no row ends at a full level."""
+        """``n`` edges from state ``s`` toward its next waypoint t. On its first try: the
+        waypoint, X_goal itself (the tree's line 6: a failed one leaves its prefix), the
+        waypoint after t, a detour, the waypoint with the sliding modes only, in place with the
+        sliding modes only (contacts re-centred), halfway, the waypoint in twice the duration.
+        Then, and on a retry, random draws (:meth:`_draw`). A waypoint whose level of the
+        frontier is full is passed over for the next, and no row ends at a full level."""
         W, dT = self.path, float(self.cfg.trajectory.dT)
         t = min(s.target, W.n)
         while t < W.n and not fr.room(float(t)):
             t += 1
         k = s.node
         rows: list[Row] = []
-
-        def toward(j: int, frac: float, dur: float, sliding: bool = False) -> Row:
-            if frac >= 1.0:
-                return Row(s, W.pos[j], W.rot[j], dur, float(j), j == W.n, sliding=sliding)
-            pos, rot = interpolate(tr.pos[k], tr.rot[k], W.pos[j], W.rot[j], frac)
-            return Row(s, pos, rot, dur, s.progress + frac * (j - s.progress), False,
-                       sliding=sliding)  # fmt: skip
-
         if s.expansions == 0:
-            rows.append(toward(t, 1.0, dT))
+            rows.append(self._toward(tr, s, t, 1.0, dT))
             if t < W.n:
-                rows.append(toward(t + 1, 1.0, dT))
-            rows += [toward(t, 0.5, dT), toward(t, 1.0, dT, sliding=True)]
-            if self._sliding_modes.any():  # in place: the sliding contacts re-centred
+                rows.append(self._toward(tr, s, W.n, 1.0, dT))
+            if t + 1 < W.n:
+                rows.append(self._toward(tr, s, t + 1, 1.0, dT))
+            rows += [self._detour(tr, s, 1, dT, rng), self._toward(tr, s, t, 1.0, dT, True)]
+            if self._sliding_modes.any():
                 rows.append(Row(s, tr.pos[k], tr.rot[k], dT, s.progress, False, sliding=True))
-            rows.append(toward(t, 1.0, 2 * dT))
+            rows += [self._toward(tr, s, t, 0.5, dT), self._toward(tr, s, t, 1.0, 2 * dT)]
         rows = [r for r in rows if r.goal or fr.room(r.progress)]
-        m, draws = max(1, s.expansions), 0
+        draws = 0
         while len(rows) < n and draws < 4 * n:
             draws += 1
-            dur = dT * float(rng.uniform(1.0, 2.0))
-            sliding = bool(rng.uniform() < 0.3) and bool(self._sliding_modes.any())
-            if t == W.n:
-                half = toward(t, float(rng.uniform(0.25, 0.75)), dur, sliding)
-                rows += [half] if fr.room(half.progress) else [toward(t, 1.0, dur, sliding)]
-                continue
-            axis = rng.normal(size=3)
-            turn = geometry.so3_exp(np.radians(m * JITTER_DEG * rng.uniform()) * axis
-                                    / np.linalg.norm(axis))  # fmt: skip
-            shift = rng.uniform(-1.0, 1.0, 3) * m * JITTER_M
-            rows.append(Row(s, W.pos[t] + shift, np.asarray(turn) @ W.rot[t], dur, float(t),
-                            False, sliding=sliding))  # fmt: skip
+            r = self._draw(tr, s, t, rng)
+            if r.goal or fr.room(r.progress):
+                rows.append(r)
         return rows[:n]
+
+    def _draw(self, tr: SearchTree, s: PathState, t: int, rng) -> Row:
+        """A random edge from ``s`` (tries m): a detour (0.4), the waypoint t jittered by up to
+        m x :data:`JITTER_DEG` and :data:`JITTER_M` (0.3; halfway toward X_goal, never
+        jittered, when t is X_goal), in place with the sliding modes (0.1), or the waypoint
+        (0.2); durations in [dT, 2 dT], the sliding modes only with probability 0.3."""
+        W, dT, m = self.path, float(self.cfg.trajectory.dT), max(1, s.expansions)
+        dur = dT * float(rng.uniform(1.0, 2.0))
+        sliding = bool(rng.uniform() < 0.3) and bool(self._sliding_modes.any())
+        u = float(rng.uniform())
+        if u < 0.4:
+            return self._detour(tr, s, m, dur, rng)
+        if u < 0.7 and t == W.n:
+            return self._toward(tr, s, t, float(rng.uniform(0.25, 0.75)), dur, sliding)
+        if u < 0.7:
+            pos, rot = self._jitter(W.pos[t], W.rot[t], m * JITTER_DEG, m * JITTER_M, rng)
+            return Row(s, pos, rot, dur, self._progress(pos, rot), False, sliding=sliding)
+        if u < 0.8 and self._sliding_modes.any():
+            k = s.node
+            return Row(s, tr.pos[k], tr.rot[k], dur, s.progress, False, sliding=True)
+        return self._toward(tr, s, t, 1.0, dur, sliding)
+
+    def _toward(self, tr, s: PathState, j: int, frac: float, dur: float, sliding=False) -> Row:
+        """From ``s`` to waypoint j (``frac`` 1), or to the pose ``frac`` of the way there."""
+        W = self.path
+        if frac >= 1.0:
+            return Row(s, W.pos[j], W.rot[j], dur, float(j), j == W.n, sliding=sliding)
+        pos, rot = interpolate(tr.pos[s.node], tr.rot[s.node], W.pos[j], W.rot[j], frac)
+        return Row(s, pos, rot, dur, self._progress(pos, rot), False, sliding=sliding)
+
+    def _detour(self, tr, s: PathState, m: int, dur: float, rng) -> Row:
+        """From ``s`` to a random pose around its own (turned by up to m x :data:`DETOUR_DEG`,
+        shifted by up to :data:`DETOUR_M` per component): a new hand state to go on from, as
+        the tree's random candidates give (its progress may fall)."""
+        k = s.node
+        pos, rot = self._jitter(tr.pos[k], tr.rot[k], min(m * DETOUR_DEG, 90.0), DETOUR_M, rng)
+        return Row(s, pos, rot, dur, self._progress(pos, rot), False)
+
+    @staticmethod
+    def _jitter(pos, rot, deg: float, metres: float, rng):
+        """(pos, rot) turned about a random axis by up to ``deg`` and shifted by up to
+        ``metres`` per component, uniformly."""
+        axis = rng.normal(size=3)
+        turn = np.asarray(geometry.so3_exp(np.radians(deg * rng.uniform()) * axis
+                                           / np.linalg.norm(axis)))  # fmt: skip
+        return np.asarray(pos) + rng.uniform(-1.0, 1.0, 3) * metres, turn @ np.asarray(rot)
 
     def _relocation(self, tr: SearchTree, s: PathState, n: int) -> tuple[Relocation, list[Row]]:
         """The regrasp kernel at state ``s`` (every finger tried as the lifted one) and the
@@ -318,6 +355,7 @@ class PathPlanner:
                 continue
             ok = self._log(tr, r, answer, i)
             if not ok:
+                self._prefix(tr, r, answer, i)
                 continue
             if r.goal:
                 if goal is None or answer.cost[i] < goal[0]:
@@ -328,8 +366,21 @@ class PathPlanner:
             i = goal[1]
             tr.reach_goal(rows[i].state.node, answer.path_edge(i, self.modes, rows[i].dT))
 
+    def _prefix(self, tr: SearchTree, r: Row, answer: BatchAnswer, i: int) -> None:
+        """A failed row's feasible prefix (as the tree's partial extension, docs/search.md): the
+        edge from the same state to the object pose at the last sample any mode passed, when
+        that covers at least :data:`PREFIX` of the edge, queued for the next call (prefixes of
+        prefixes are not)."""
+        T = self.cfg.trajectory.steps
+        last = int(answer.first_fail[i].max()) - 1
+        if r.partial or last < max(1, PREFIX * (T - 1)) or last >= T - 1:
+            return
+        pos, rot = answer.object_pos[i, last], answer.object_rot[i, last]
+        progress = self._progress(pos, rot)
+        self._prefixes.append(Row(r.state, pos, rot, r.dT, progress, False, partial=True))
+
     def _log(self, tr: SearchTree, r: Row, answer: BatchAnswer, i: int, near=None) -> bool:
-        kind = EdgeKind.GOAL if r.goal else EdgeKind.WAYPOINT
+        kind = EdgeKind.PARTIAL if r.partial else EdgeKind.GOAL if r.goal else EdgeKind.WAYPOINT
         e = SearchEdge(kind=kind, near=r.state.node if near is None else near, pos=r.pos,
                        rot=r.rot, dT=r.dT, goal_parts=self._goal_parts(r.pos, r.rot),
                        draw=tr.candidates)  # fmt: skip
@@ -411,11 +462,24 @@ class PathPlanner:
 
     # -- numbers -------------------------------------------------------------------------------
 
-    def _goal_parts(self, pos, rot) -> np.ndarray:
+    def _rho(self, pos_a, rot_a, pos_b, rot_b) -> np.ndarray:
+        """(distance [m], angle [rad], rho of eq. 12) between two poses, in numpy."""
         t = self.cfg.planner
-        dist = float(np.linalg.norm(np.asarray(pos) - self.xg))
-        ang = float(geometry.rotation_angle(jnp.asarray(rot), jnp.asarray(self.Rg)))
+        dist = float(np.linalg.norm(np.asarray(pos_b) - np.asarray(pos_a)))
+        c = (np.trace(np.asarray(rot_a).T @ np.asarray(rot_b)) - 1.0) / 2.0
+        ang = float(np.arccos(np.clip(c, -1.0, 1.0)))
         return np.array([dist, ang, t.w_p * dist + t.w_phi * ang])
+
+    def _goal_parts(self, pos, rot) -> np.ndarray:
+        return self._rho(pos, rot, self.xg, self.Rg)
+
+    def _progress(self, pos, rot) -> float:
+        """A pose's progress along the object's path in waypoints: n (1 - rho to X_goal / rho
+        from X_init to X_goal), at least 0; on the geodesic exactly the waypoint's index (rho
+        falls linearly along it), off it a measure of how near X_goal the pose is."""
+        whole = self._rho(self.x0, self.R0, self.xg, self.Rg)[2]
+        left = self._goal_parts(pos, rot)[2] / max(whole, 1e-12)
+        return max(0.0, self.path.n * (1.0 - left))
 
     def _margin(self, q, pos, rot) -> float:
         mq, mp = node_margins(self.model, self.params, q, pos, rot)

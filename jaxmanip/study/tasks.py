@@ -8,12 +8,10 @@ the suite's seed and ``i`` only.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from ..config import Config
-from ..errors import ConfigError
+from ..config import with_overrides as with_overrides  # goal_task's, and the studies'
 
 
 def random_goals(
@@ -36,24 +34,6 @@ def random_goals(
             )
         )
     return out
-
-
-def with_overrides(cfg: Config, overrides: dict) -> Config:
-    """``cfg`` with ``{"section.key": value}`` replaced, validated as the config loader
-    validates a file (ConfigError names the bad key)."""
-    from ..config import parse_config
-
-    data = cfg.to_dict()
-    for key, value in overrides.items():
-        sec, _, name = key.partition(".")
-        if sec not in data or not name:
-            raise ConfigError(cfg.path, key, "unknown key (expected SECTION.KEY)")
-        data[sec][name] = list(value) if isinstance(value, tuple) else value
-    from pathlib import Path
-
-    return dataclasses.replace(
-        parse_config(data, cfg.path, base=Path(cfg.path).parent), path=cfg.path
-    )
 
 
 def goal_task(cfg: Config, goal: dict) -> Config:
