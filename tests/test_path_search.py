@@ -8,6 +8,7 @@ goal it cannot reach fails with the waypoint where its frontier died named."""
 from __future__ import annotations
 
 import math
+import re
 
 import jax.numpy as jnp
 import numpy as np
@@ -121,8 +122,9 @@ def test_path_search_plans_pass_every_check(paper_path_plan):
     checks = check_plan(as_plan(arrays))
     assert [c.name for c in checks] == CHECK_NAMES
     assert all(c.ok for c in checks), [c for c in checks if not c.ok]
-    # every edge tried is one the object-path search sends: toward a waypoint or X_goal
-    assert {e.kind for e in res.log} <= {EdgeKind.WAYPOINT, EdgeKind.GOAL}
+    # every edge tried is one the object-path search sends: toward a waypoint (or a detour), to
+    # X_goal, or a failed edge's prefix; with three fingers no regrasp
+    assert {e.kind for e in res.log} <= {EdgeKind.WAYPOINT, EdgeKind.GOAL, EdgeKind.PARTIAL}
     assert res.path_search["waypoints"] == waypoint_count(
         res.nodes_pos[0], res.nodes_rot[0], res.goal_pos, res.goal_rot, cfg.planner.path_step_deg
     )
@@ -169,3 +171,15 @@ def test_four_finger_relocation_plan_passes_every_check():
         pytest.fail(f"no plan: {res.diagnosis()['path_search']}")
     checks = check_plan(as_plan(plan_arrays(res, cfg, model)))
     assert all(c.ok for c in checks), [c for c in checks if not c.ok]
+
+
+def test_plan_command_with_the_path_search(tmp_path, capsys):
+    """`jaxmanip plan --search path` plans, prints the object path's waypoints reached and
+    writes a plan that `jaxmanip check` passes."""
+    from jaxmanip.cli import main
+
+    out = tmp_path / "p.npz"
+    assert main(["plan", "--search", "path", "--seed", "0", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert re.search(r"object path: \d+ waypoints \(.*deg\); the frontier reached", text), text
+    assert main(["check", str(out)]) == 0

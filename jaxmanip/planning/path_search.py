@@ -5,8 +5,8 @@ The object level (:mod:`jaxmanip.planning.object_path`): waypoints from X_init t
 geodesic, each held by some static grasp or replaced by a held alternative. The contact level
 (:mod:`jaxmanip.planning.frontier`): a frontier of hand states advancing along the waypoints.
 Every call extends the frontier's best states toward their next waypoints, each several ways
-(the waypoint; the one after it; halfway; twice the duration; jittered waypoints), the whole
-frontier's edges in ONE batched REACHABLE call (every contact mode and slip target of every
+(the waypoint, X_goal itself, detours, re-centring in place, jittered waypoints, failed edges'
+prefixes), the whole frontier's edges in ONE batched REACHABLE call (every contact mode and slip target of every
 edge at once, OPTIMAL_CM keeping the cheapest feasible). A state whose extensions fail is
 where its contacts stop advancing: with finger gaiting its next turn is a relocation (the
 regrasp kernel of :mod:`jaxmanip.planning.regrasp`), the touchdown chosen by lookahead, for
