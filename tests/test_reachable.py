@@ -18,7 +18,7 @@ import pytest
 from _oracles import PinOracle
 
 from jaxmanip import goal_pose, initial_grasp, initial_pose, params_from_config
-from jaxmanip.config import load_config, load_model
+from jaxmanip.config import load_config, load_model, with_search
 from jaxmanip.kernels import geometry
 from jaxmanip.kernels._pytree import replace
 from jaxmanip.kernels.contact import mode_name
@@ -155,7 +155,7 @@ def setup():
 
 
 def _setup():
-    cfg = load_config()
+    cfg = with_search(load_config(), "paper")  # one slip target: the paper's re-centring
     model = load_model(cfg)
     g = initial_grasp(cfg, model)
     params = params_from_config(cfg, model)
