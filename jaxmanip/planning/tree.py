@@ -108,7 +108,7 @@ class Planner:
         self._sampler = jax.jit(jax.vmap(sample_candidate, in_axes=(0, 0, None)))
         self._select = jax.jit(jax.vmap(nearest_and_steer, in_axes=(0, 0, None)))
         t0 = time.perf_counter()
-        dummy = self._dummy_edges()
+        dummy = edge_batch(self.batch, [], self.x0, self.R0, self.grasp.q)  # shapes only
         allowed = np.ones((self.batch, len(self.params.modes)), bool)
         self._reach = reachable.lower(model, self.params, dummy, allowed).compile()
         B, cap = self.batch, self.cfg.planner.capacity
@@ -181,18 +181,6 @@ class Planner:
             g = goal_grasp(self.cfg, self.model, task=self.task)
             self._goal_grasp = summary(g, self.model)
         return self._goal_grasp
-
-    def _dummy_edges(self):
-        B = self.batch
-        rep = lambda a: jnp.broadcast_to(jnp.asarray(a), (B, *np.shape(a)))  # noqa: E731
-        return Edge(
-            p_A=rep(self.x0),
-            R_A=rep(self.R0),
-            p_B=rep(self.x0),
-            R_B=rep(self.R0),
-            q_A=rep(self.grasp.q),
-            dT=rep(np.float64(self.cfg.trajectory.dT)),
-        )
 
     def run(
         self,
