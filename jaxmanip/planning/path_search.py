@@ -125,6 +125,7 @@ class PathPlanner:
         self.modes = np.array(self.params.modes)
         self._sliding_modes = np.any(self.modes == SLIDING, axis=1)  # (N,) a finger slides
         self.x0, self.R0, self.xg, self.Rg = task.x0, task.R0, task.xg, task.Rg
+        self._rho_whole = float(self._rho(self.x0, self.R0, self.xg, self.Rg)[2])  # init -> goal
         n_max = math.ceil(180.0 / cfg.planner.path_step_deg) + 3
         self.path: ObjectPath = object_path(task, self.model, n_max)
         self._goal_grasp: dict | None = None
@@ -172,8 +173,9 @@ class PathPlanner:
 
     def _search(self, seed: int, on_step) -> PlanResult:
         p = self.cfg.planner
-        tr = SearchTree(seed, p.capacity, self.model.n_joints)
-        tr.pending_goal = None  # the frontier decides every edge
+        tr = SearchTree(
+            seed, p.capacity, self.model.n_joints, owes_goal=False
+        )  # the frontier decides
         self._prefixes = []  # failed edges' prefixes, tried in the next call
         fr = Frontier(p.path_beam, PER_LEVEL * p.path_beam,
                       self.model.n_fingers if p.gaiting else 0, p.regrasp_margin)  # fmt: skip
@@ -207,8 +209,9 @@ class PathPlanner:
         return ""
 
     def _step(self, tr: SearchTree, fr: Frontier, chosen: list[PathState], rng) -> None:
-        """One batched call: at most one relocation (its lookahead rows, at most half the
-        batch), the other chosen states' extensions sharing the rest."""
+        """One batched call: the prefixes owed (a quarter of the batch at most), up to
+        :data:`RELOCATIONS_PER_CALL` relocations (their lookahead rows, a quarter of the batch
+        each at most), the other chosen states' extensions sharing the rest."""
         moving = [s for s in chosen if fr.wants_regrasp(s)][:RELOCATIONS_PER_CALL]
         rows: list[Row] = [r for r in self._prefixes if fr.room(r.progress)][: self.E // 4]
         self._prefixes = []
@@ -477,8 +480,7 @@ class PathPlanner:
         """A pose's progress along the object's path in waypoints: n (1 - rho to X_goal / rho
         from X_init to X_goal), at least 0; on the geodesic exactly the waypoint's index (rho
         falls linearly along it), off it a measure of how near X_goal the pose is."""
-        whole = self._rho(self.x0, self.R0, self.xg, self.Rg)[2]
-        left = self._goal_parts(pos, rot)[2] / max(whole, 1e-12)
+        left = self._goal_parts(pos, rot)[2] / max(self._rho_whole, 1e-12)
         return max(0.0, self.path.n * (1.0 - left))
 
     def _margin(self, q, pos, rot) -> float:

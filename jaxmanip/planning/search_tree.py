@@ -117,7 +117,7 @@ class SearchTree:
     nearest node to X_goal last improved. Read the fields; change them through the methods.
     """
 
-    def __init__(self, seed: int, capacity: int, n_joints: int) -> None:
+    def __init__(self, seed: int, capacity: int, n_joints: int, owes_goal: bool = True) -> None:
         self.seed, self.capacity = int(seed), int(capacity)
         self.pos = np.zeros((capacity, 3))
         self.rot = np.zeros((capacity, 3, 3))
@@ -132,7 +132,8 @@ class SearchTree:
         self.log: list[EdgeTry | RegraspTry] = []
         self.candidates = self.iterations = self.improved_at = 0
         self.started = time.perf_counter()
-        self.pending_goal: int | None = 0  # Fig. 4 line 1: X_init -> X_goal first
+        # Fig. 4 line 1: X_init -> X_goal first (owes_goal; the object-path search owes none)
+        self.pending_goal: int | None = 0 if owes_goal else None
         self.pending_partial: SearchEdge | None = None
         self.pending_recentre: list[int] = []  # nodes to re-centre in place, in order
         self.goal_edge: PathEdge | None = None  # the edge that reached X_goal ...
