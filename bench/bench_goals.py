@@ -71,15 +71,20 @@ VARIANTS = {
 }
 # "defaults": what a config that leaves the search keys out gets (PlannerSection's defaults)
 VARIANTS["defaults"] = {}
-# the object-path search (planner.search = "path") with the other keys at their defaults
+# the object-path search (planner.search = "path") with the other keys at their defaults: the
+# tree goes on from its nodes where it fails (planner.path_fallback); "path alone" stops there
 VARIANTS["path"] = {"planner.search": "path"}
+VARIANTS["path alone"] = {"planner.search": "path", "planner.path_fallback": False}
+# the tree with the budget the path search and the tree after it spend at most together
+VARIANTS["tree 2x"] = {"planner.max_iterations": 2000}
 
 
 def overrides(variant: str) -> dict:
     """The config overrides of a variant; "defaults" sets every search key (SEARCH_KEYS) to
     its default, as a config that leaves them out has it; "ceiling" is the defaults with its
-    budget raised; "path" the defaults with the object-path search."""
-    if variant not in ("defaults", "ceiling", "path"):
+    budget raised (so is "tree 2x"); "path" and "path alone" the defaults with the object-path
+    search."""
+    if variant not in ("defaults", "ceiling", "path", "path alone", "tree 2x"):
         return VARIANTS[variant]
     from jaxmanip.config import search_defaults
 

@@ -143,6 +143,10 @@ class PlannerSection:
     path_step_deg: float = _field("float", lo=1.0, hi=180.0, default=15.0)
     path_batch: int = _field("int", lo=1, default=16)
     path_beam: int = _field("int", lo=1, default=4)
+    # when the object-path search stops without a plan (its frontier died, or it tried
+    # max_iterations edges), the tree goes on growing from its nodes with max_iterations
+    # candidates of its own (docs/search.md, "The tree after the path"); false: it stops there
+    path_fallback: bool = _field("bool", default=True)
     # the search beyond the paper (SEARCH_KEYS): a config that leaves one out gets the best
     # search measured on random goals (bench/bench_goals.py: partial_extension 0.3 and 5 slip
     # targets, the rest the paper's); search = "paper" (or --search paper) the paper's values
@@ -320,6 +324,7 @@ PAPER_SEARCH: dict[str, Any] = {
     "planner.path_step_deg": 15.0,
     "planner.path_batch": 16,
     "planner.path_beam": 4,
+    "planner.path_fallback": True,
 }
 
 

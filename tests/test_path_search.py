@@ -138,20 +138,51 @@ def test_path_search_is_deterministic_per_seed(paper_path_plan):
         np.testing.assert_array_equal(ea.contact_force, eb.contact_force)
 
 
-def test_unreachable_goal_fails_fast_naming_the_waypoint():
-    """A goal far beyond the three-finger hand (170 deg): the search stops within its edge
-    budget and names the waypoint its frontier died before, with the checks that stopped it."""
+@pytest.fixture(scope="module")
+def unreachable():
+    """A goal far beyond the three-finger hand (170 deg), 200 candidates: the object-path search
+    alone, and followed by the tree from its nodes (``planner.path_fallback``, the default)."""
     cfg = with_overrides(
         with_search(load_config(), "path"),
         {"task.goal_angle_deg": 170.0, "planner.max_iterations": 200},
     )
+    alone = with_overrides(cfg, {"planner.path_fallback": False})
+    (res_alone,) = make_planner(alone, MODEL).run([1])
     (res,) = make_planner(cfg, MODEL).run([1])
+    return cfg, res_alone, res
+
+
+def test_unreachable_goal_fails_fast_naming_the_waypoint(unreachable):
+    """The search alone stops within its edge budget and names the waypoint its frontier died
+    before, with the checks that stopped it."""
+    cfg, res, _ = unreachable
     assert not res.success and res.stop in ("frontier", "max_iterations")
     assert res.candidates <= 200 + cfg.planner.path_batch
+    assert "tree_after" not in res.path_search
     died = res.diagnosis()["path_search"]["died_before"]
     assert 1 <= died["waypoint"] <= res.path_search["waypoints"]
     assert sum(died["reasons"].values()) > 0
     assert res.goal_grasp is not None  # the goal's static check, as the tree's failures
+
+
+def test_the_tree_goes_on_from_the_path_search_nodes(unreachable):
+    """With the tree after it, the same seed's search is the same up to the handover (the tree
+    keeps every node the path search grew, in order) and the tree then draws its own budget,
+    max_iterations candidates (or fewer when the tree fills), of the paper's kinds."""
+    cfg, alone, res = unreachable
+    assert not res.success
+    n = len(alone.nodes_pos)
+    assert len(res.nodes_pos) > n
+    np.testing.assert_array_equal(res.nodes_pos[:n], alone.nodes_pos)
+    np.testing.assert_array_equal(res.nodes_rot[:n], alone.nodes_rot)
+    after = res.path_search["tree_after"]
+    assert after["success"] is False and after["stop"] == res.stop
+    assert res.candidates == alone.candidates + after["candidates"]
+    if res.stop == "max_iterations":
+        assert after["candidates"] == cfg.planner.max_iterations
+    assert res.path_search["died_before"] == alone.path_search["died_before"]
+    tree_kinds = {e.kind for e in res.log[len(alone.log) :] if hasattr(e, "kind")}
+    assert EdgeKind.CANDIDATE in tree_kinds and EdgeKind.WAYPOINT not in tree_kinds
 
 
 @pytest.mark.slow

@@ -45,7 +45,7 @@ from .reach_batch import BatchAnswer, EdgeRow, edge_batch
 from .regrasp import LIFTS_M, RegraspResult, compile_regrasp, lifted_mode, touchdown_starts
 from .search_tree import EdgeKind, EdgeTry, RegraspTry, SearchEdge, SearchTree
 from .task import task_from_config
-from .tree import node_margins
+from .tree import Planner, node_margins
 
 __all__ = ["PathPlanner"]
 
@@ -96,6 +96,10 @@ class PathPlanner:
         self.E = int(cfg.planner.path_batch)
         self.batch = 1
         self._current: tuple[SearchTree, Frontier] | None = None
+        self._grown: SearchTree  # the last seed's tree, for the tree after it
+        self._tree: Planner | None = (
+            None  # planner.path_fallback's tree, built at the first failure
+        )
         self._prefixes: list[Row] = []
         t0 = time.perf_counter()
         self._set(cfg)  # the object's path: its static check compiles here
@@ -164,6 +168,8 @@ class PathPlanner:
         out = []
         for seed in seeds:
             r = self._search(int(seed), on_step)
+            if not r.success and r.stop != "capacity" and self.cfg.planner.path_fallback:
+                r = self._tree_after(r, on_step)
             if not r.success and explain:
                 r.goal_grasp = self.goal_grasp()
             out.append(r)
@@ -199,7 +205,28 @@ class PathPlanner:
         r = PlanResult.of_search(tr, modes=self.modes, goal_pos=self.xg, goal_rot=self.Rg,
                                  compile_s=self.compile_s, stop=stop)  # fmt: skip
         r.path_search = self._account(tr, fr, r.success)
+        self._grown = tr
         return r
+
+    def _tree_after(self, r: PlanResult, on_step) -> PlanResult:
+        """``planner.path_fallback``: the tree (:class:`~jaxmanip.planning.tree.Planner`, one
+        tree, built at the first failure and kept) goes on growing the failed search's tree
+        ``r`` came from, with ``planner.max_iterations`` candidates of its own. Returns its
+        result, the path search's account in it (``tree_after``: the candidates the tree drew
+        and whether it planned)."""
+        if self._tree is None:
+            self._tree = Planner(self.cfg, self.model, batch=1)
+            self.compile_s += self._tree.compile_s
+        else:
+            self._tree.set_task(self.cfg)
+        tr = self._grown
+        (out,) = self._tree.run([tr.seed], on_step=on_step, explain=False,
+                                grown={tr.seed: tr})  # fmt: skip
+        out.compile_s = self.compile_s
+        drew = tr.candidates - tr.budget_from
+        out.path_search = dict(r.path_search or {}, tree_after=dict(
+            candidates=drew, success=out.success, stop=out.stop))  # fmt: skip
+        return out
 
     def _stop(self, tr: SearchTree) -> str:
         if tr.full:

@@ -114,7 +114,9 @@ class SearchTree:
     rho to X_goal), ``penalty (P,)`` (node selection's), ``blocked (P,)`` (extended toward
     X_goal); the first ``n`` exist. ``log``: every edge tried, in order; ``candidates``: the
     X_rand drawn; ``iterations``: REACHABLE's verdicts; ``improved_at``: ``candidates`` when the
-    nearest node to X_goal last improved. Read the fields; change them through the methods.
+    nearest node to X_goal last improved; ``budget_from``: ``candidates`` when the search now
+    growing it took it over (0, but for the tree after the object-path search: its budget
+    counts from there). Read the fields; change them through the methods.
     """
 
     def __init__(self, seed: int, capacity: int, n_joints: int, owes_goal: bool = True) -> None:
@@ -130,7 +132,7 @@ class SearchTree:
         self.n = 0
         self.edge_into: dict[int, PathEdge] = {}
         self.log: list[EdgeTry | RegraspTry] = []
-        self.candidates = self.iterations = self.improved_at = 0
+        self.candidates = self.iterations = self.improved_at = self.budget_from = 0
         self.started = time.perf_counter()
         # Fig. 4 line 1: X_init -> X_goal first (owes_goal; the object-path search owes none)
         self.pending_goal: int | None = 0 if owes_goal else None
@@ -231,6 +233,10 @@ class SearchTree:
         return (
             self.pending_goal is None and self.pending_partial is None and not self.pending_recentre
         )
+
+    def hand_over(self) -> None:
+        """Another search grows the tree from here: its budget and its stall count start now."""
+        self.budget_from = self.improved_at = self.candidates
 
     # -- the end -------------------------------------------------------------------------------
 

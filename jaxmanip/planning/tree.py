@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable, Iterable, Sized
+from collections.abc import Callable, Iterable, Mapping, Sized
 
 import jax
 import jax.numpy as jnp
@@ -188,6 +188,7 @@ class Planner:
         on_done: Callable[[PlanResult], None] | None = None,
         on_step: Callable[[int, int], None] | None = None,
         explain: bool = True,
+        grown: Mapping[int, SearchTree] | None = None,
     ) -> list[PlanResult]:
         """EXTEND_RANDOM_TREE (Fig. 4) for every seed, ``batch`` trees at a time in lockstep.
 
@@ -198,7 +199,9 @@ class Planner:
           iterator yields); on_done(result): called as each seed finishes (in finishing order);
           on_step(live, queued): after every batched call (ints: trees growing, seeds waiting,
           0 when ``seeds`` has no length); explain: attach the goal's static-grasp check
-          (:meth:`goal_grasp`) to failed runs.
+          (:meth:`goal_grasp`) to failed runs; grown: a seed's tree already grown by another
+          search of this task (the object-path search's, ``planner.path_fallback``), to go on
+          growing (:meth:`_take_over`) instead of X_init alone.
         Returns:
           a :class:`PlanResult` per seed, in the order the seeds were given (numpy float64
           arrays).
@@ -211,7 +214,7 @@ class Planner:
         results: dict[int, PlanResult] = {}
         task_dev = jax.device_put(self.search)
         while True:
-            self._refill(queue)
+            self._refill(queue, grown or {})
             live = [(i, tr) for i, tr in enumerate(self._slots) if tr is not None]
             if not live:
                 break
@@ -235,17 +238,37 @@ class Planner:
 
     # -- the steps of one batched iteration ---------------------------------------------------
 
-    def _refill(self, queue: _SeedQueue) -> None:
-        """Free slots take the next seeds, one each, while ``queue`` has any: a tree of the
-        root X_init alone, its edge to X_goal owed."""
+    def _refill(self, queue: _SeedQueue, grown: Mapping[int, SearchTree]) -> None:
+        """Free slots take the next seeds, one each, while ``queue`` has any: the seed's tree
+        of ``grown`` taken over, else a tree of the root X_init alone, its edge to X_goal owed."""
         J, cap = self.model.n_joints, self.cfg.planner.capacity
         for i in range(self.batch):
             if self._slots[i] is None and (seed := queue.take()) is not None:
+                if seed in grown:
+                    self._slots[i] = self._take_over(grown[seed])
+                    continue
                 tr = SearchTree(seed, cap, J)
                 penalty = self._penalty(self._margins(self.grasp.q, self.x0, self.R0))
                 tr.add_node(self.x0, self.R0, self.grasp.q, parent=-1, mode=-1, edge=None,
                             goal_parts=self._init_parts, penalty=penalty)  # fmt: skip
                 self._slots[i] = tr
+
+    def _take_over(self, tr: SearchTree) -> SearchTree:
+        """Tree ``tr``, grown by another search of this task, made this search's: its nodes'
+        penalties as this search's (the margins it reads; a node regrasped in place loses
+        ties to its child, as :meth:`_gait` leaves them), its budget counted from now
+        (:meth:`SearchTree.hand_over`), no edge owed (that search tried X_goal from its
+        states)."""
+        N = len(self.modes)
+        for k in range(tr.n):
+            tr.penalty[k] = self._penalty(self._margins(tr.q[k], tr.pos[k], tr.rot[k]))
+        for k in range(1, tr.n):
+            if tr.mode[k] >= N:
+                tr.supersede(int(tr.parent[k]))
+        tr.pending_goal = tr.pending_partial = None
+        tr.pending_recentre = []
+        tr.hand_over()
+        return tr
 
     def _next_edges(self, live, task_dev) -> list[SearchEdge]:
         """The edge each live tree tries next: the edge it owes (:meth:`_owed_edge`), else a
@@ -373,7 +396,7 @@ class Planner:
         p = self.cfg.planner
         if tr.full:
             return "capacity"
-        if tr.candidates >= p.max_iterations:
+        if tr.candidates - tr.budget_from >= p.max_iterations:
             return "max_iterations"
         if p.stall_candidates > 0 and tr.candidates - tr.improved_at >= p.stall_candidates:
             return "stalled"

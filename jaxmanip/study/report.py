@@ -97,7 +97,7 @@ def format_path_search(a: dict) -> str:
     """The object-path search's account (``PlanResult.path_search``) as text: the waypoints
     reached (of n, with the angle of each), how many no static grasp holds, the relocations
     tried and, on failure, the waypoint where the frontier died and the checks that stopped
-    its edges."""
+    its edges, and what the tree after it did (``planner.path_fallback``)."""
     n = a["waypoints"]
     unheld = [k for k, h in enumerate(a["held"]) if not h]
     lines = [
@@ -116,6 +116,12 @@ def format_path_search(a: dict) -> str:
         lines.append(
             f"  the frontier died before waypoint {b['waypoint']} ({b['angle_deg']:.1f} deg): "
             f"its edges from the furthest states ended at {why or 'no edge'}"
+        )
+    if "tree_after" in a:
+        t = a["tree_after"]
+        lines.append(
+            f"  then the tree from its nodes: {t['candidates']} candidates, "
+            + ("planned" if t["success"] else f"no plan ({t['stop']})")
         )
     return "\n".join(lines)
 
