@@ -222,6 +222,11 @@ class ReplaySection:
     solimp_dmax: float = _field("float", lo=0.0, hi=1.0, default=0.999)
     solimp_width: float = _pos(default=0.001)  # [m]
     slip_regularisation: float = _pos(default=0.002)  # v_eps of sliding friction [m/s]
+    # "object": the motors also carry a grasp impedance on the object's pose (jaxmanip/sim/
+    # feedback.py; docs/replay.md, "Object feedback"), critically damped at this bandwidth;
+    # "none": open loop (the joint servos alone), what the tolerances judge a plan by
+    feedback: str = _field("choice", choices=("none", "object"), default="none")
+    object_bandwidth: float = _pos(default=20.0)  # [rad/s]
     drop_distance: float = _pos(default=0.02)  # object this far from the plan: dropped [m]
     # within tolerance (nominal replay, and each --perturb replay)
     pos_tol: float = _pos(default=0.001)  # final object position error [m]

@@ -281,6 +281,13 @@ def _add_replay(sub) -> None:
     rp.add_argument(
         "--seed", type=int, default=0, help="seed of the noise and of --robustness (default 0)"
     )
+    rp.add_argument(
+        "--feedback",
+        choices=("none", "object"),
+        default=None,
+        help="object: the motors also carry a grasp impedance on the object's pose "
+        "(replay.feedback; default: the [replay] section's, open loop unless it says)",
+    )
 
 
 def _add_figures(sub) -> None:

@@ -4,6 +4,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 
 from ..errors import JaxmanipError, writable_file
@@ -41,6 +42,8 @@ def _replay_options(args, plan):
         settings = load_config(args.config).replay
     else:
         settings = plan_model(plan)[0].replay
+    if args.feedback is not None:
+        settings = dataclasses.replace(settings, feedback=args.feedback)
     pert = parse_perturbation(args.perturb) if args.perturb else Perturbation()
     if args.robustness is not None:
         if args.robustness < 1:

@@ -441,8 +441,9 @@ def format_report(rep: dict) -> str:
         else "OUTSIDE tolerance (" + "; ".join(rep["failures"]) + ")"
     )
     lost = 100 * max(rep["contact_lost"]) if rep["contact_lost"] else 0.0
+    mode = " with object feedback" if rep.get("feedback") == "object" else ""
     return (
-        f"replay: {verdict} | goal {rep['pos_err_final'] * 1e3:.3f} mm / {rep['rot_err_final_deg']:.3f} deg "
+        f"replay{mode}: {verdict} | goal {rep['pos_err_final'] * 1e3:.3f} mm / {rep['rot_err_final_deg']:.3f} deg "
         f"(max {rep['pos_err_max'] * 1e3:.3f} mm / {rep['rot_err_max_deg']:.3f} deg), normal forces "
         f"{100 * rep['force_err_median']:.2f} % median ({100 * rep['force_err_p90']:.2f} % p90), "
         f"slip while rolling <= {rep['slip_rolling_max'] * 1e3:.3f} mm, contact lost <= {lost:.1f} % "

@@ -35,6 +35,7 @@ def replay(plan: Plan, settings=None, perturbation: Perturbation = NOMINAL, seed
     trace = simulate(sim, plan, settings, perturbation, seed)
     report = evaluate(plan, trace, sim, settings)
     report["series"] = series(plan, trace)
+    report["feedback"] = settings.feedback
     report["perturbation"] = dataclasses.asdict(perturbation)
     report["seed"] = seed
     return report, trace

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from ..io.plan import Plan
+from .feedback import ObjectGains, feedback_torques, object_reference
 from .model import SimModel, _geometry64, require_mujoco
 from .perturbation import NOMINAL, Perturbation
 
@@ -222,10 +223,14 @@ def simulate(
 
     rec = _Record.empty(N, len(sim.plate_geom), len(sim.hand_dof))
     rec.state(0, sim, d)
+    fb = None
+    if settings.feedback == "object":
+        fb = (object_reference(plan, times), ObjectGains.of(plan, settings.object_bandwidth))
     built = (m.geom_condim[sim.plate_geom].copy(), m.geom_contype[sim.plate_geom].copy())
     t0 = time.perf_counter()
     try:
-        n_done, dropped_at = _step_loop(mujoco, sim, d, plan, ctrl, edge, x_plan, rec, settings)
+        n_done, dropped_at = _step_loop(mujoco, sim, d, plan, ctrl, edge, x_plan, rec, settings,
+                                        fb)  # fmt: skip
     finally:  # leave the model as built
         m.geom_condim[sim.plate_geom], m.geom_contype[sim.plate_geom] = built
     wall = time.perf_counter() - t0
@@ -262,11 +267,13 @@ def set_plate_contacts(sim: SimModel, slides, lifted, contype) -> None:
         m.geom_contype[g] = 0 if lifted[i] else contype[i]
 
 
-def _step_loop(mujoco, sim: SimModel, d, plan, ctrl, edge, x_plan, rec: _Record, s):
+def _step_loop(mujoco, sim: SimModel, d, plan, ctrl, edge, x_plan, rec: _Record, s, fb=None):
     """Step ``d`` through the N steps of ``ctrl`` (N+1, 2J), recording into ``rec``; at each
     change of edge the plates get that edge's contact settings (:func:`set_plate_contacts`:
     sliding plates frictionless, lifted plates without contact, the others as built; so a
-    lifted plate's contact is on again from the next edge). Stops when the object is not
+    lifted plate's contact is on again from the next edge). With ``fb`` (the object reference
+    and gains, ``replay.feedback = "object"``) the motors also carry the corrective wrench of
+    :func:`jaxmanip.sim.feedback.feedback_torques` of each step's contacts. Stops when the object is not
     finite or farther than ``s.drop_distance`` from the plan's position ``x_plan`` (N+1, 3).
     Returns ``(n_done, dropped_at)``: the steps done and the drop time (None: no drop). Leaves
     the plates as the last edge set them."""
@@ -289,6 +296,9 @@ def _step_loop(mujoco, sim: SimModel, d, plan, ctrl, edge, x_plan, rec: _Record,
         _contacts(mujoco, sim, d, rec, n, slides, lifted, last_fn, s.slip_regularisation, scratch)
         last_fn = rec.normal_force[n].copy()
         d.ctrl[:] = ctrl[n]
+        if fb is not None:
+            d.ctrl[:J] += feedback_torques(sim, d, fb[0], n, fb[1], rec.contact_point[n],
+                                           rec.touching[n], scratch.jac_f)  # fmt: skip
         mujoco.mj_step(m, d)
         rec.torque[n] = d.actuator_force[:J] + d.actuator_force[J:]
         rec.state(n + 1, sim, d)
