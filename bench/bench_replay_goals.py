@@ -40,6 +40,33 @@ CONTROLLERS = {
     "object feedback": {"feedback": "object", "object_bandwidth": 100.0},
 }
 
+# the ablation, on the plans outside tolerance open loop: one [replay] setting changed at a time
+ABLATION = {
+    "as configured": {},
+    "kp 50": {"kp": 50.0},
+    "kp 800": {"kp": 800.0},
+    "contacts 2x stiffer (timeconst 1 ms)": {"solref_timeconst": 0.001},
+    "contacts 2x softer (timeconst 4 ms)": {"solref_timeconst": 0.004},
+    "timestep 0.25 ms, timeconst 1 ms": {"timestep": 0.00025, "solref_timeconst": 0.001},
+    "impedance 0.9-0.95": {"solimp_dmin": 0.9, "solimp_dmax": 0.95},
+    "impratio 1": {"impratio": 1.0},
+    "impratio 100": {"impratio": 100.0},
+    "slip v_eps 0.5 mm/s": {"slip_regularisation": 0.0005},
+    "slip v_eps 10 mm/s": {"slip_regularisation": 0.01},
+}
+
+
+def _ablation(plan, settings) -> dict:
+    """Nominal replays of ``plan`` per :data:`ABLATION` entry: within, force error, goal error."""
+    from jaxmanip import sim as rp
+
+    out = {}
+    for name, over in ABLATION.items():
+        n, _ = rp.replay(plan, dataclasses.replace(settings, **over))
+        out[name] = {k: n[k] for k in ("within", "force_err_median", "wrench_err_median", "pos_err_final",
+                                       "rot_err_final_deg")}  # fmt: skip
+    return out
+
 
 def _replays(plan, settings, fixed) -> dict:
     from jaxmanip import sim as rp
@@ -55,6 +82,7 @@ def _replays(plan, settings, fixed) -> dict:
             "pos_err_final": n["pos_err_final"],
             "rot_err_final_deg": n["rot_err_final_deg"],
             "force_err_median": n["force_err_median"],
+            "wrench_err_median": n["wrench_err_median"],
             "fixed_within": x["within_robust"],
             "fixed_pos": x["pos_err_final"],
             "fixed_rot_deg": x["rot_err_final_deg"],
@@ -72,8 +100,11 @@ def _plan(hand: str, index: int, goal: dict, planners: dict, plans: Path):
     from jaxmanip.study.tasks import goal_task
 
     path = plans / f"{hand.split()[0]}f_{index:02d}.npz"
+    none = path.with_suffix(".none")  # planned before, no plan found: its time inside
     if path.exists():
         return read_plan(path), 0.0
+    if none.exists():
+        return None, float(none.read_text())
     config, _, budget = HANDS[hand]
     base = with_overrides(
         load_config(H.ROOT / config),
@@ -86,6 +117,7 @@ def _plan(hand: str, index: int, goal: dict, planners: dict, plans: Path):
     planner.set_task(cfg)
     (res,) = planner.run([index], explain=False)
     if not res.success:
+        none.write_text(f"{res.time_s}")
         return None, res.time_s
     arrays = plan_arrays(res, cfg, model)
     write_plan(path, arrays)
@@ -121,7 +153,10 @@ def run(n: int, plans: Path, resume: bool) -> list[dict]:
                 rec["sliding"] = bool((mode == 1).any())
                 rec["regrasps"] = int((mode == 2).any(axis=1).sum())
                 rec["check"] = all(c.ok for c in check_plan(plan))
-                rec["replay"] = _replays(plan, plan_model(plan)[0].replay, fixed)
+                settings = plan_model(plan)[0].replay
+                rec["replay"] = _replays(plan, settings, fixed)
+                if rec["replay"]["open loop"]["force_err_median"] > settings.force_tol:
+                    rec["ablation"] = _ablation(plan, settings)
             done[(hand, i)] = rec
             H.append_jsonl(out, rec)
             r = rec.get("replay", {}).get("open loop")
@@ -152,11 +187,30 @@ def summarise(records: list[dict]) -> list[dict]:
                 "within_rolling_only": sum(x["within"] for x in rep) - slid,
                 "within_sliding": slid,
                 "force_median": med([x["force_err_median"] for x in rep]),
+                "wrench_median": med([x["wrench_err_median"] for x in rep]),
                 "force_max": max((x["force_err_median"] for x in rep), default=float("nan")),
                 "pos_max": max((x["pos_err_final"] for x in rep), default=float("nan")),
                 "fixed_within": sum(x["fixed_within"] for x in rep),
                 "fixed_pos_max": max((x["fixed_pos"] for x in rep), default=float("nan")),
                 "fixed_rot_max": max((x["fixed_rot_deg"] for x in rep), default=float("nan")),
+            })  # fmt: skip
+    return rows
+
+
+def summarise_ablation(records: list[dict]) -> list[dict]:
+    rows = []
+    for hand in HANDS:
+        failed = [r for r in records if r["hand"] == hand and "ablation" in r]
+        for name in ABLATION:
+            a = [r["ablation"][name] for r in failed]
+            med = lambda v: statistics.median(v) if v else float("nan")  # noqa: E731
+            rows.append({
+                "hand": hand, "setting": name, "failed": len(failed),
+                "within": sum(x["within"] for x in a),
+                "force_median": med([x["force_err_median"] for x in a]),
+                "wrench_median": med([x["wrench_err_median"] for x in a]),
+                "pos_median": med([x["pos_err_final"] for x in a]),
+                "rot_median": med([x["rot_err_final_deg"] for x in a]),
             })  # fmt: skip
     return rows
 
@@ -171,7 +225,8 @@ def render(out: dict) -> str:
         f"{out['goals']} random goals per hand (suite seed 1; three fingers 10-40 deg, four "
         "fingers with gaiting 10-60 deg, +-3 cm), planned by the tree (search defaults, capped "
         "budget), every plan checked; replayed on the nominal model (judged at the [replay] "
-        "tolerances: 1 mm, 0.5 deg, 2 % median normal-force error) and under the fixed model "
+        "tolerances: 1 mm, 0.5 deg, 2 % median normal-force error of the net wrench, rolling "
+        "slip within 1 mm, no contact lost in more than 10 % of its steps) and under the fixed model "
         "error (friction -20 %, mass +10 %, torque noise 5 %; judged at 3 mm / 1.5 deg). "
         "Open loop is the joint servos with the plan's torques; object feedback adds a grasp "
         "impedance on the object's pose (100 rad/s) and is reported apart.",
@@ -186,6 +241,7 @@ def render(out: dict) -> str:
             f"{r['within']}/{r['plans']}",
             f"{r['within_rolling_only']}/{r['plans'] - r['sliding']}",
             f"{r['within_sliding']}/{r['sliding']}",
+            f"{f(r['wrench_median'], 100, 2)} %",
             f"{f(r['force_median'])} % / {f(r['force_max'])} %",
             f"{f(r['pos_max'], 1e3, 3)} mm",
             f"{r['fixed_within']}/{r['plans']}",
@@ -193,8 +249,26 @@ def render(out: dict) -> str:
         ])  # fmt: skip
     lines.append(H.md_table(
         ["hand", "controller", "planned", "with sliding / regrasps", "nominal within",
-         "rolling only within", "with sliding within", "force error (median / max)",
+         "rolling only within", "with sliding within", "net-wrench force error (median)",
+         "with the internal force (median / max)",
          "nominal goal error (max)", "fixed error within", "fixed error goal (max)"], rows))  # fmt: skip
+    lines += [
+        "",
+        "The ablation: the plans whose per-finger normal forces (internal force included) are "
+        "off by more than 2 % open loop, replayed on the nominal model with "
+        "one [replay] setting changed at a time (medians over those plans).",
+        "",
+    ]
+    rows = [
+        [r["hand"], r["setting"], f"{r['within']}/{r['failed']}",
+         f"{100 * r['wrench_median']:.2f} %", f"{100 * r['force_median']:.2f} %",
+         f"{1e3 * r['pos_median']:.3f} mm",
+         f"{r['rot_median']:.3f} deg"]
+        for r in out.get("ablation", [])
+    ]  # fmt: skip
+    lines.append(H.md_table(["hand", "setting", "now within", "net-wrench force error",
+                             "with the internal force", "goal error",
+                             "goal rotation"], rows))  # fmt: skip
     lines.append(f"\nTotal {out['total_s'] / 60:.1f} min.")
     return "\n".join(lines)
 
@@ -217,6 +291,7 @@ def main() -> int:
         records = run(n, plans, a.resume)
     out = {"mode": "quick" if a.quick else "full", "machine": mach, "goals": n,
            "controllers": CONTROLLERS, "rows": summarise(records),
+           "ablation": summarise_ablation(records),
            "total_s": time.perf_counter() - t0}  # fmt: skip
     H.finish(mach)
     H.publish("bench_replay_goals", out, render, write_md=not a.no_md)

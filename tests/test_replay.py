@@ -185,10 +185,17 @@ def test_initial_grasp_holds_the_object_for_two_seconds():
     )
 
 
-def test_without_feedforward_torques_the_grasp_is_lost():
+def test_without_feedforward_torques_the_servos_hold_by_sagging_and_squeezing():
+    """The held grasp without its torques: the joint servos alone hold the object, but only by
+    letting it sag (tenfold the nominal drift) and by a different squeeze: the per-finger normal
+    forces are off by more than force_tol, all of it internal force (the net wrench, which
+    carries the weight, stays the plan's; docs/replay.md, "Internal forces")."""
+    nominal, _ = rp.replay(_grasp_plan(2.0), SETTINGS)
     plan = _grasp_plan(2.0, tau=np.zeros_like(_grasp_arrays(2.0)["tau"]))
     rep, _ = rp.replay(plan, SETTINGS)
-    assert not rep["within"]
+    assert rep["pos_err_final"] > 10 * nominal["pos_err_final"]
+    assert rep["force_err_median"] > SETTINGS.force_tol > nominal["force_err_median"]
+    assert rep["wrench_err_median"] < 0.1 * rep["force_err_median"]
 
 
 def test_reference_interpolates_the_plan():
@@ -325,7 +332,8 @@ def test_a_plan_replays_within_tolerance(nominal):
     assert (
         rep["pos_err_final"] < SETTINGS.pos_tol and rep["rot_err_final_deg"] < SETTINGS.rot_tol_deg
     )
-    assert rep["force_err_median"] < SETTINGS.force_tol
+    assert rep["force_err_median"] < SETTINGS.force_tol  # internal force included
+    assert rep["wrench_err_median"] <= SETTINGS.force_tol
     assert not rep["dropped"]
     # rolling contacts do not slip (far less than the distance the contact travels)...
     assert rep["slip_rolling_max"] < 1e-3
@@ -376,6 +384,8 @@ FAILURE_KINDS = (
     "final position error",
     "final orientation error",
     "normal-force error",
+    "a rolling contact slipped",
+    "a planned contact was lost",
     "torque",
 )
 
@@ -392,18 +402,25 @@ def _failure_kinds(rep) -> set:
 # What each tampering must break, and nothing else (the margins when written in brackets).
 TAMPERED = {
     # the feed-forward of eq. 11 gone: the PD terms alone carry the object, which sags off the
-    # plan (4.5 mm, 1.5 deg), and the fingers' normal forces are not the plan's (16 %);
-    # the torques stay within effort (0.67)
-    "torques_zeroed": {"final position error", "final orientation error", "normal-force error"},
+    # plan (4.5 mm, 1.5 deg) with its rolling contacts slipping; the fingers' normal forces are
+    # not the plan's (16 %), but the difference is an internal force (the sagged object is held
+    # by the same net wrench), reported, not judged; the torques stay within effort (0.67)
+    "torques_zeroed": {
+        "final position error",
+        "final orientation error",
+        "a rolling contact slipped",
+    },
     # finger 2's recorded force reversed: the commands (q, qd, tau) are the plan's, so the
     # motion is the nominal replay's; only the normal forces disagree with the plan's
     "finger_forces_reversed": {"normal-force error"},
     # twice the mass the plan was made for: the object sags (5 mm, 2.2 deg), the fingers press
-    # about twice as hard (114 %), and the PD terms need twice the effort (1.95)
+    # about twice as hard (114 %), a rolling contact slips, and the PD terms need twice the
+    # effort (1.95)
     "mass_doubled": {
         "final position error",
         "final orientation error",
         "normal-force error",
+        "a rolling contact slipped",
         "torque",
     },
 }
@@ -416,6 +433,9 @@ def test_a_tampered_plan_fails_replay(nominal, tamper):
     samples, meta = plan.samples, plan.meta
     if tamper == "torques_zeroed":
         samples = dataclasses.replace(samples, tau=np.zeros_like(samples.tau))
+        rep_z, _ = rp.replay(dataclasses.replace(plan, samples=samples), SETTINGS)
+        assert rep_z["force_err_median"] > SETTINGS.force_tol  # reported
+        assert rep_z["wrench_err_median"] < rep_z["force_err_median"]
     elif tamper == "finger_forces_reversed":
         force = samples.contact_force.copy()
         force[:, 1] *= -1.0

@@ -20,6 +20,7 @@ import numpy as np
 from ..io.plan import Plan
 from .model import SimModel, _geometry64, require_mujoco
 from .tracking import Trace, contact_modes
+from .wrench import net_normal_errors
 
 _GAP_CAP = 0.05  # [m] a lifted plate's distance to the object is measured up to this
 
@@ -160,6 +161,7 @@ def evaluate(plan: Plan, trace: Trace, sim: SimModel, settings, plan_slip_speed=
         for e in range(sliding.shape[0])
     ]
     out = _plan_figures(plan, trace, err, rel, ratio, edges, lifted)
+    out["wrench_err_median"] = _worst_median(wrench_errors(plan, trace, err))
     failures = _failures(out, trace, s)
     out["within"] = not failures
     out["failures"] = failures
@@ -169,6 +171,20 @@ def evaluate(plan: Plan, trace: Trace, sim: SimModel, settings, plan_slip_speed=
         and out["rot_err_final_deg"] <= s.robust_rot_tol_deg
     )
     return out
+
+
+def wrench_errors(plan: Plan, trace: Trace, err: SampleErrors) -> np.ndarray:
+    """(K, F) relative normal-force error of the net part of the force difference only
+    (:func:`jaxmanip.sim.wrench.net_normal_errors`: the internal force taken out), over the
+    same ``max(f_plan, f_floor)`` as :func:`force_errors`; NaN where that is."""
+    k = np.clip(trace.sample, 0, max(trace.force.shape[0] - 1, 0))
+    contact = ~err.lifted & err.alive[:, None]
+    if not trace.force.shape[0]:
+        return np.full(err.fn_plan.shape, np.nan)
+    net = net_normal_errors(plan, trace.force[k], contact)
+    fn = err.fn_plan[~err.lifted]
+    floor = 0.1 * float(np.median(fn)) if fn.size else 0.0
+    return np.abs(net) / np.maximum(err.fn_plan, floor)
 
 
 def force_errors(err: SampleErrors) -> np.ndarray:
@@ -355,8 +371,11 @@ def _plan_figures(
 
 def _failures(out: dict, trace: Trace, s) -> list[str]:
     """The ``[replay]`` tolerances ``s`` that the figures ``out`` exceed, one line each: a drop
-    (else the final position), the final orientation, the normal forces, the torques, a missed
-    touchdown, a lifted plate deeper in the object than the position tolerance."""
+    (else the final position), the final orientation, the normal forces of the net wrench (the
+    internal force is reported, not judged: docs/replay.md, "Internal forces"), a rolling
+    contact's slip beyond the position tolerance, a planned contact lost in more than
+    ``contact_lost_tol`` of its steps, the torques, a missed touchdown, a lifted plate deeper
+    in the object than the position tolerance."""
     failures = []
     if out["dropped"]:
         failures.append(f"dropped at t = {trace.dropped_at:.3f} s")
@@ -368,9 +387,21 @@ def _failures(out: dict, trace: Trace, s) -> list[str]:
         failures.append(
             f"final orientation error {out['rot_err_final_deg']:.2f} deg > {s.rot_tol_deg:g} deg"
         )
-    if not out["force_err_median"] <= s.force_tol:
+    if not out["wrench_err_median"] <= s.force_tol:
         failures.append(
-            f"normal-force error {100 * out['force_err_median']:.1f} % median > {100 * s.force_tol:g} %"
+            f"normal-force error of the net wrench {100 * out['wrench_err_median']:.1f} % "
+            f"median > {100 * s.force_tol:g} %"
+        )
+    if not out["slip_rolling_max"] <= s.pos_tol:
+        failures.append(
+            f"a rolling contact slipped {out['slip_rolling_max'] * 1e3:.2f} mm > "
+            f"{s.pos_tol * 1e3:g} mm"
+        )
+    lost = max(out["contact_lost"], default=0.0)
+    if not out["dropped"] and not lost <= s.contact_lost_tol:
+        failures.append(
+            f"a planned contact was lost in {100 * lost:.0f} % of its steps > "
+            f"{100 * s.contact_lost_tol:g} %"
         )
     if not out["torque_ratio_max"] <= s.effort_tol:
         failures.append(f"torque {out['torque_ratio_max']:.2f} x effort > {s.effort_tol:g}")
@@ -420,6 +451,7 @@ _SUMMARY_KEYS = (
     "pos_err_max",
     "rot_err_max_deg",
     "force_err_median",
+    "wrench_err_median",
     "dropped",
     "torque_ratio_max",
     "wall_s",
@@ -445,7 +477,9 @@ def format_report(rep: dict) -> str:
     return (
         f"replay{mode}: {verdict} | goal {rep['pos_err_final'] * 1e3:.3f} mm / {rep['rot_err_final_deg']:.3f} deg "
         f"(max {rep['pos_err_max'] * 1e3:.3f} mm / {rep['rot_err_max_deg']:.3f} deg), normal forces "
-        f"{100 * rep['force_err_median']:.2f} % median ({100 * rep['force_err_p90']:.2f} % p90), "
+        f"{100 * rep['wrench_err_median']:.2f} % median of the net wrench's, "
+        f"{100 * rep['force_err_median']:.2f} % with the internal force "
+        f"({100 * rep['force_err_p90']:.2f} % p90), "
         f"slip while rolling <= {rep['slip_rolling_max'] * 1e3:.3f} mm, contact lost <= {lost:.1f} % "
         f"of steps, torque <= {rep['torque_ratio_max']:.2f} x effort, "
         f"{rep['wall_s']:.2f} s wall for {rep['plan_duration_s']:.2f} s" + _regrasp_text(rep)
