@@ -129,7 +129,11 @@ def grid_sets(args) -> list[str]:
     from ..config import search_overrides
 
     given = {t.partition("=")[0].strip() for t in sets}
-    sets += [f"{k}={v}" for k, v in search_overrides(args.search).items() if k not in given]
+    sets += [
+        f"{k}={str(v).lower() if isinstance(v, bool) else v}"  # TOML's true / false
+        for k, v in search_overrides(args.search).items()
+        if k not in given
+    ]
     return sets
 
 
