@@ -11,7 +11,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from jaxmanip.sim.wrench import _grasp_map, net_normal_errors
+from jaxmanip.sim.wrench import grasp_map, net_normal_errors
 
 layout = st.integers(3, 5).flatmap(
     lambda n: st.tuples(
@@ -42,7 +42,7 @@ def _case(dirs, forces):
 def test_internal_forces_leave_no_net_error_and_net_errors_come_back(case):
     dirs, forces, wrench = case
     plan, points, normals, f, centre = _case(dirs, forces)
-    G = _grasp_map(points, centre)
+    G = grasp_map(points, centre)
     if np.linalg.matrix_rank(G, tol=1e-6) < 6:
         return  # a degenerate layout (collinear contacts): no unique split to test
     n = len(points)

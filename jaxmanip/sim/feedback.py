@@ -23,6 +23,7 @@ import numpy as np
 
 from ..io.plan import Plan
 from .model import SimModel, _inertia64
+from .wrench import grasp_map
 
 FEEDBACK = ("none", "object")  # replay.feedback
 
@@ -117,11 +118,7 @@ def feedback_torques(sim: SimModel, d, ref: ObjectReference, n: int, gains: Obje
     e_rot = _so3_log(ref.rot[n] @ R.T)
     force = g.mass * (om * om * (ref.pos[n] - x) + 2.0 * om * (ref.vel[n] - v))
     torque = R @ g.inertia @ R.T @ (om * om * e_rot + 2.0 * om * (ref.omega[n] - w))
-    G = np.zeros((6, 3 * fingers.size))
-    for c, i in enumerate(fingers):
-        r = points[i] - x
-        G[:3, 3 * c : 3 * c + 3] = np.eye(3)
-        G[3:, 3 * c : 3 * c + 3] = [[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]]
+    G = grasp_map(points[fingers], x)
     f = np.linalg.lstsq(G, np.concatenate([force, torque]), rcond=None)[0]
     tau = np.zeros(J)
     for c, i in enumerate(fingers):

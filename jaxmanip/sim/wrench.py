@@ -17,7 +17,7 @@ import numpy as np
 from ..io.plan import Plan
 
 
-def _grasp_map(points: np.ndarray, centre: np.ndarray) -> np.ndarray:
+def grasp_map(points: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """(6, 3 n) the grasp map of point contacts at ``points`` (n, 3) about ``centre`` (3,)."""
     n = points.shape[0]
     G = np.zeros((6, 3 * n))
@@ -39,7 +39,7 @@ def net_normal_errors(plan: Plan, force_sim: np.ndarray, contact: np.ndarray) ->
         on = contact[k] & np.all(np.isfinite(s.contact_point[k]), axis=1)
         if on.sum() < 2:
             continue
-        G = _grasp_map(s.contact_point[k][on], s.object_pos[k])
+        G = grasp_map(s.contact_point[k][on], s.object_pos[k])
         df = (force_sim[k][on] - s.contact_force[k][on]).reshape(-1)
         net = (np.linalg.pinv(G) @ (G @ df)).reshape(-1, 3)
         out[k, on] = np.einsum("ca,ca->c", net, s.contact_normal[k][on])
