@@ -136,7 +136,7 @@ class PlannerSection:
     # init -> goal geodesic), then the contacts and regrasps along it; "tree" is the paper's
     # EXTEND_RANDOM_TREE with the options below at their defaults or as named; "paper" is the
     # tree as the paper states it (every option below it leaves out at the paper's value)
-    search: str = _field("choice", choices=("path", "tree", "paper"), default="tree")
+    search: str = _field("choice", choices=("path", "tree", "paper"), default="path")
     # the object-path search: waypoints this many degrees apart along the geodesic (at least
     # one: X_goal), the frontier's edges per batched REACHABLE call, and its width (states
     # extended per call)

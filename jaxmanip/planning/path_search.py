@@ -518,7 +518,8 @@ class PathPlanner:
         """The search's account (``PlanResult.path_search``): the object's path, the progress
         reached and, on failure, where the frontier died and why (the latest first failing
         check of each edge tried from the furthest states)."""
-        out = dict(self.path.summary(), reached=round(fr.best_progress, 3),
+        reached = float(self.path.n) if success else fr.best_progress
+        out = dict(self.path.summary(), reached=round(reached, 3),
                    relocations_tried=sum(isinstance(e, RegraspTry) for e in tr.log))  # fmt: skip
         if success:
             return out
