@@ -26,6 +26,7 @@ from pathlib import Path
 import _harness as H
 
 OUT = "replay_goals.jsonl"
+OUT_NAME = OUT  # --out
 FIXED = "friction=0.8,mass=1.1,torque_noise=0.05"
 # hand: (config, angle range [deg], planner.max_iterations)
 HANDS = {
@@ -90,6 +91,10 @@ def _replays(plan, settings, fixed) -> dict:
     return out
 
 
+HAND_ONLY = ""  # --hand: "3" or "4", one hand only
+PLAN_SET: dict = {}  # --plan-set: planning overrides on top of the hand's config (a study's)
+
+
 def _plan(hand: str, index: int, goal: dict, planners: dict, plans: Path):
     """The plan of goal ``index`` of ``hand``: read from ``plans`` when there, else planned
     (one planner per hand, moved between goals) and written. Returns (plan or None, seconds)."""
@@ -108,7 +113,12 @@ def _plan(hand: str, index: int, goal: dict, planners: dict, plans: Path):
     config, _, budget = HANDS[hand]
     base = with_overrides(
         load_config(H.ROOT / config),
-        {**search_defaults(), "planner.search": "tree", "planner.max_iterations": budget},
+        {
+            **search_defaults(),
+            "planner.search": "tree",
+            "planner.max_iterations": budget,
+            **PLAN_SET,
+        },  # fmt: skip
     )
     if hand not in planners:
         planners[hand] = (make_planner(base, load_model(base)), load_model(base))
@@ -131,7 +141,7 @@ def run(n: int, plans: Path, resume: bool) -> list[dict]:
     from jaxmanip import sim as rp
     from jaxmanip.study.tasks import random_goals
 
-    out = H.results_dir() / OUT
+    out = H.results_dir() / OUT_NAME
     out.parent.mkdir(parents=True, exist_ok=True)
     if out.exists() and not resume:
         out.unlink()
@@ -139,6 +149,8 @@ def run(n: int, plans: Path, resume: bool) -> list[dict]:
     fixed = rp.parse_perturbation(FIXED)
     planners: dict = {}
     for hand, (_, angles, _) in HANDS.items():
+        if HAND_ONLY and not hand.startswith(HAND_ONLY):
+            continue
         for i, goal in enumerate(random_goals(n, seed=1, angle_deg=angles, translation=0.03)):
             if (hand, i) in done:
                 continue
@@ -232,6 +244,8 @@ def render(out: dict) -> str:
         "impedance on the object's pose (100 rad/s) and is reported apart.",
         "",
     ]
+    if out.get("plan_set"):
+        lines += [f"Planned with {out['plan_set']} on top of the hand's config.", ""]
     rows = []
     for r in out["rows"]:
         f = lambda x, s=100, p=1: "-" if x != x else f"{x * s:.{p}f}"  # noqa: E731
@@ -280,7 +294,23 @@ def main() -> int:
         "--plans", default=None, help="folder of the plan files (default: a temporary one)"
     )
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--hand", choices=("3", "4"), default=None, help="one hand only (fingers)")
+    ap.add_argument(
+        "--plan-set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="plan with this config override too (e.g. contact.friction_margin=0.2)",
+    )
+    ap.add_argument("--out", default=OUT, help=f"records in the results folder (default {OUT})")
     a = H.parse(ap, render=render)
+    global HAND_ONLY, OUT_NAME
+    HAND_ONLY, OUT_NAME = a.hand or "", a.out
+    from jaxmanip.study.points import _value
+
+    for item in a.plan_set:
+        key, _, text = item.partition("=")
+        PLAN_SET[key.strip()] = _value(key.strip(), text.strip())
     n = a.goals or (8 if a.quick else 32)
     H.setup_jax()
     mach = H.machine("float64")
@@ -290,11 +320,13 @@ def main() -> int:
         plans.mkdir(parents=True, exist_ok=True)
         records = run(n, plans, a.resume)
     out = {"mode": "quick" if a.quick else "full", "machine": mach, "goals": n,
+           "plan_set": PLAN_SET,
            "controllers": CONTROLLERS, "rows": summarise(records),
            "ablation": summarise_ablation(records),
            "total_s": time.perf_counter() - t0}  # fmt: skip
     H.finish(mach)
-    H.publish("bench_replay_goals", out, render, write_md=not a.no_md)
+    name = "bench_replay_goals" + ("_study" if PLAN_SET or HAND_ONLY else "")
+    H.publish(name, out, render, write_md=not a.no_md)
     return 0
 
 

@@ -12,7 +12,9 @@ where its contacts stop advancing: with finger gaiting its next turn is a reloca
 regrasp kernel of :mod:`jaxmanip.planning.regrasp`), the touchdown chosen by lookahead, for
 how far the hand then gets toward the next waypoint (every feasible touchdown's edge in the
 same batched call), not only for its margin. The search fails fast: when no state is left to
-try, it stops and names the waypoint where the frontier died and why.
+try, it stops and names the waypoint where the frontier died and why; then, with
+``planner.path_fallback`` (the default), the tree goes on growing its tree with a budget of its
+own (:meth:`PathPlanner._tree_after`; docs/search.md, "The tree after the path").
 
 The nodes, the log and the result are the tree's (:class:`~jaxmanip.planning.search_tree.SearchTree`,
 :class:`~jaxmanip.planning.plan_result.PlanResult`), so plan files, ``jaxmanip check``,
