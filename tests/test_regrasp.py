@@ -226,7 +226,8 @@ def test_holding_forces_match_clarabel(four, nodes):
     cfg, model, task = four
     p = task.params
     s = p.solver
-    eps, mu = float(s.eps), float(s.mu)
+    # the holding contacts do not slip: their cone is mu (1 - contact.friction_margin)
+    eps, mu = float(s.eps), float(s.mu) * (1.0 - float(s.friction_margin))
     hold = jax.jit(
         jax.vmap(
             lambda q, x, R, f: regrasp.holding_forces(model, p, q, x, R, f), (None,) * 3 + (0,)
