@@ -232,7 +232,8 @@ class ReplaySection:
     pos_tol: float = _pos(default=0.001)  # final object position error [m]
     rot_tol_deg: float = _pos(default=0.5)  # final object orientation error [deg]
     force_tol: float = _pos(default=0.02)  # median relative normal-force error (net wrench)
-    contact_lost_tol: float = _field("float", lo=0.0, hi=1.0, default=0.1)  # steps a contact is lost
+    # ... no planned contact lost in more than this fraction of its steps
+    contact_lost_tol: float = _field("float", lo=0.0, hi=1.0, default=0.1)
     effort_tol: float = _pos(default=1.0)  # max requested torque / URDF effort
     # --robustness: factors (friction, mass, radii) and magnitudes drawn uniformly in [lo, hi]
     robust_pos_tol: float = _pos(default=0.003)  # [m]
