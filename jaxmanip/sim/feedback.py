@@ -25,8 +25,6 @@ from ..io.plan import Plan
 from .model import SimModel, _inertia64
 from .wrench import grasp_map
 
-FEEDBACK = ("none", "object")  # replay.feedback
-
 
 @dataclasses.dataclass(frozen=True)
 class ObjectReference:
