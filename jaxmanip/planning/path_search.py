@@ -98,10 +98,8 @@ class PathPlanner:
         self.E = int(cfg.planner.path_batch)
         self.batch = 1
         self._current: tuple[SearchTree, Frontier] | None = None
-        self._grown: SearchTree  # the last seed's tree, for the tree after it
-        self._tree: Planner | None = (
-            None  # planner.path_fallback's tree, built at the first failure
-        )
+        # planner.path_fallback's tree, built at the first failure
+        self._tree: Planner | None = None
         self._prefixes: list[Row] = []
         t0 = time.perf_counter()
         self._set(cfg)  # the object's path: its static check compiles here
@@ -169,9 +167,9 @@ class PathPlanner:
         jitter) come from ``numpy.random.default_rng(seed)`` alone. Host-side."""
         out = []
         for seed in seeds:
-            r = self._search(int(seed), on_step)
+            r, tr = self._search(int(seed), on_step)
             if not r.success and r.stop != "capacity" and self.cfg.planner.path_fallback:
-                r = self._tree_after(r, on_step)
+                r = self._tree_after(r, tr, on_step)
             if not r.success and explain:
                 r.goal_grasp = self.goal_grasp()
             out.append(r)
@@ -179,7 +177,7 @@ class PathPlanner:
                 on_done(r)
         return out
 
-    def _search(self, seed: int, on_step) -> PlanResult:
+    def _search(self, seed: int, on_step) -> tuple[PlanResult, SearchTree]:
         p = self.cfg.planner
         tr = SearchTree(
             seed, p.capacity, self.model.n_joints, owes_goal=False
@@ -207,13 +205,12 @@ class PathPlanner:
         r = PlanResult.of_search(tr, modes=self.modes, goal_pos=self.xg, goal_rot=self.Rg,
                                  compile_s=self.compile_s, stop=stop)  # fmt: skip
         r.path_search = self._account(tr, fr, r.success)
-        self._grown = tr
-        return r
+        return r, tr
 
-    def _tree_after(self, r: PlanResult, on_step) -> PlanResult:
+    def _tree_after(self, r: PlanResult, tr: SearchTree, on_step) -> PlanResult:
         """``planner.path_fallback``: the tree (:class:`~jaxmanip.planning.tree.Planner`, one
-        tree, built at the first failure and kept) goes on growing the failed search's tree
-        ``r`` came from, with ``planner.max_iterations`` candidates of its own. Returns its
+        tree, built at the first failure and kept) goes on growing ``tr``, the failed search's
+        tree (``r`` its result), with ``planner.max_iterations`` candidates of its own. Returns its
         result, the path search's account in it (``tree_after``: the candidates the tree drew
         and whether it planned)."""
         if self._tree is None:
@@ -221,7 +218,6 @@ class PathPlanner:
             self.compile_s += self._tree.compile_s
         else:
             self._tree.set_task(self.cfg)
-        tr = self._grown
         (out,) = self._tree.run([tr.seed], on_step=on_step, explain=False,
                                 grown={tr.seed: tr})  # fmt: skip
         out.compile_s = self.compile_s

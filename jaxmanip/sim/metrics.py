@@ -177,14 +177,18 @@ def wrench_errors(plan: Plan, trace: Trace, err: SampleErrors) -> np.ndarray:
     """(K, F) relative normal-force error of the net part of the force difference only
     (:func:`jaxmanip.sim.wrench.net_normal_errors`: the internal force taken out), over the
     same ``max(f_plan, f_floor)`` as :func:`force_errors`; NaN where that is."""
-    k = np.clip(trace.sample, 0, max(trace.force.shape[0] - 1, 0))
-    contact = ~err.lifted & err.alive[:, None]
     if not trace.force.shape[0]:
         return np.full(err.fn_plan.shape, np.nan)
-    net = net_normal_errors(plan, trace.force[k], contact)
+    k = np.clip(trace.sample, 0, trace.force.shape[0] - 1)
+    net = net_normal_errors(plan, trace.force[k], ~err.lifted & err.alive[:, None])
+    return np.abs(net) / np.maximum(err.fn_plan, _force_floor(err))
+
+
+def _force_floor(err: SampleErrors) -> float:
+    """``f_floor`` of the relative force errors: a tenth of the plan's median normal force over
+    its contacts (0 without any)."""
     fn = err.fn_plan[~err.lifted]
-    floor = 0.1 * float(np.median(fn)) if fn.size else 0.0
-    return np.abs(net) / np.maximum(err.fn_plan, floor)
+    return 0.1 * float(np.median(fn)) if fn.size else 0.0
 
 
 def force_errors(err: SampleErrors) -> np.ndarray:
@@ -192,9 +196,7 @@ def force_errors(err: SampleErrors) -> np.ndarray:
     :func:`errors`' ``err``, ``f_floor`` a tenth of the plan's median over its contacts; NaN
     after a drop and where the finger is lifted (no planned contact)."""
     contact = ~err.lifted
-    fn = err.fn_plan[contact]
-    floor = 0.1 * float(np.median(fn)) if fn.size else 0.0
-    rel = np.abs(err.fn_sim - err.fn_plan) / np.maximum(err.fn_plan, floor)
+    rel = np.abs(err.fn_sim - err.fn_plan) / np.maximum(err.fn_plan, _force_floor(err))
     rel[~err.alive] = np.nan
     rel[~contact] = np.nan
     return rel
