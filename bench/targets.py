@@ -35,6 +35,8 @@ MEASURES = {
     "bench_goals": ALL,
     "bench_gaiting": ALL,
     "bench_replay": ALL,
+    "bench_replay_goals": ALL,
+    "bench_replay_goals_study": ALL,
     "bench_study": ALL,
 }
 
@@ -242,6 +244,63 @@ def goals_rows(go):
     ]
 
 
+def default_search_rows(go):
+    """Issue 36's three-finger target, the default search (bench_goals' `path` variant)."""
+    r = next((r for r in go["rows"] if r["variant"] == "path"), None)
+    if r is None:
+        return []
+    return [
+        (
+            "bench_goals",
+            f">= 90 % of {r['goals']} random goals planned with the default search (`path`, "
+            "the tree after it; issue 36)",
+            f"{r['success']}/{r['goals']} ({100 * r['success'] / r['goals']:.0f} %), "
+            f"{r['checked']} checked",
+            status(r["success"] >= 0.9 * r["goals"]),
+        )
+    ]
+
+
+def replay_goals_rows(rg, study):
+    """Issue 37's targets (bench_replay_goals): three fingers as configured; four fingers as
+    configs/yashima4f.toml now plans and replays them (the study planned with its friction
+    margin, the row of its kp)."""
+
+    def row(rec, hand, controller):
+        return next(r for r in rec["rows"] if r["hand"] == hand and r["controller"] == controller)
+
+    three = row(rg, "3 fingers", "open loop")
+    out = [
+        (
+            "bench_replay_goals",
+            ">= 95 % of three-finger plans of >= 32 random goals within tolerance, open loop "
+            "(issue 37)",
+            f"{three['within']}/{three['plans']} plans of {three['goals']} goals",
+            status(three["within"] >= 0.95 * three["plans"] and three["goals"] >= 32),
+        )
+    ]
+    if study is None or study.get("plan_set") != {"contact.friction_margin": 0.2}:
+        return out
+    four = row(study, "4 fingers, gaiting", "open loop, kp 100")
+    return out + [
+        (
+            "bench_replay_goals_study",
+            ">= 95 % of four-finger plans of >= 32 random goals within tolerance, open loop "
+            "(configs/yashima4f.toml: friction margin 0.2, kp 100)",
+            f"{four['within']}/{four['plans']} plans of {four['goals']} goals",
+            status(four["within"] >= 0.95 * four["plans"] and four["goals"] >= 32),
+        ),
+        (
+            "bench_replay_goals_study",
+            "under friction -20 %, mass +10 %, torque noise 5 %: >= 90 % of four-finger plans "
+            "within 3 mm / 1.5 deg",
+            f"{four['fixed_within']}/{four['plans']} open loop (worst "
+            f"{1e3 * four['fixed_pos_max']:.2f} mm, {four['fixed_rot_max']:.2f} deg)",
+            status(four["fixed_within"] >= 0.9 * four["plans"]),
+        ),
+    ]
+
+
 def gaiting_rows(ga):
     """Issue 23's targets (bench_gaiting, gaiting on)."""
     r = next((r for r in ga["rows"] if r["variant"] == "gaiting on"), ga["rows"][-1])
@@ -352,8 +411,10 @@ ROWS = (
     (("bench_refine",), refine_rows),
     (("bench_eq11",), eq11_rows),
     (("bench_goals",), goals_rows),
+    (("bench_goals",), default_search_rows),
     (("bench_gaiting",), gaiting_rows),
     (("bench_replay",), replay_rows),
+    (("bench_replay_goals", "bench_replay_goals_study"), replay_goals_rows),
     (("bench_study",), study_rows),
 )
 
