@@ -121,7 +121,8 @@ def _plan(hand: str, index: int, goal: dict, planners: dict, plans: Path):
         },  # fmt: skip
     )
     if hand not in planners:
-        planners[hand] = (make_planner(base, load_model(base)), load_model(base))
+        model = load_model(base)
+        planners[hand] = (make_planner(base, model), model)
     planner, model = planners[hand]
     cfg = goal_task(base, goal)
     planner.set_task(cfg)

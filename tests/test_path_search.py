@@ -185,6 +185,24 @@ def test_the_tree_goes_on_from_the_path_search_nodes(unreachable):
     assert EdgeKind.CANDIDATE in tree_kinds and EdgeKind.WAYPOINT not in tree_kinds
 
 
+def test_the_tree_after_it_follows_the_planner_to_a_new_task():
+    """Moved to another task (``set_task``) after a failure built the tree after it, the tree
+    plans the new task: its result names the new goal."""
+    cfg = with_overrides(
+        with_search(load_config(), "path"),
+        {"task.goal_angle_deg": 170.0, "planner.max_iterations": 40},
+    )
+    planner = make_planner(cfg, MODEL)
+    (first,) = planner.run([1], explain=False)
+    assert not first.success and "tree_after" in first.path_search
+    other = with_overrides(cfg, {"task.goal_angle_deg": 160.0})
+    planner.set_task(other)
+    (second,) = planner.run([1], explain=False)
+    assert "tree_after" in second.path_search
+    np.testing.assert_allclose(second.goal_rot, planner.task.Rg, atol=1e-12)
+    assert not np.allclose(second.goal_rot, first.goal_rot)
+
+
 @pytest.mark.slow
 def test_four_finger_relocation_plan_passes_every_check():
     """Four fingers with gaiting on a 76 deg goal the tree rarely plans: the search relocates

@@ -144,6 +144,8 @@ class PathPlanner:
                     "build a new planner"
                 )
         self._set(cfg, params_from_config(cfg, self.model))
+        if self._tree is not None:  # the tree after it plans the same task
+            self._tree.set_task(cfg)
 
     def goal_grasp(self) -> dict:
         """Whether X_goal admits a static grasp (as :meth:`jaxmanip.planning.tree.Planner.goal_grasp`)."""
@@ -213,11 +215,9 @@ class PathPlanner:
         tree (``r`` its result), with ``planner.max_iterations`` candidates of its own. Returns its
         result, the path search's account in it (``tree_after``: the candidates the tree drew
         and whether it planned)."""
-        if self._tree is None:
+        if self._tree is None:  # kept on the task by set_task from now on
             self._tree = Planner(self.cfg, self.model, batch=1)
             self.compile_s += self._tree.compile_s
-        else:
-            self._tree.set_task(self.cfg)
         (out,) = self._tree.run([tr.seed], on_step=on_step, explain=False,
                                 grown={tr.seed: tr})  # fmt: skip
         out.compile_s = self.compile_s
