@@ -70,6 +70,13 @@ class HandSection:
     # plan every torque within (1 - effort_margin) of its URDF effort: headroom for the feedback
     # that corrects model error when the plan runs (jaxmanip replay)
     effort_margin: float = _field("float", lo=0.0, hi=0.9, default=0.0)
+    # the torque limit every joint plans with [N m], in place of the URDF's efforts (a real
+    # hand's, where its URDF states far more); left out: the URDF's
+    effort: float | None = _pos(default=None)
+    # round fingertips (a collision <sphere>): the usable cap's centre direction in the leaf
+    # link's frame and its half-angle; left out: the sphere's collision frame +z and 90 deg
+    tip_axis: tuple | None = _field("floats", n=3, default=None)
+    tip_cap_deg: float | None = _field("float", lo=0.0, lo_open=True, hi=90.0, default=None)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -583,5 +590,19 @@ def load_model(cfg: Config):
         model = load_hand(cfg.hand.urdf)
     except ConfigError as e:
         raise ConfigError(cfg.path, "hand.urdf", str(e)) from None
+    model = hand_settings(cfg, model)
     check_against_model(cfg, model)
     return model
+
+
+def hand_settings(cfg: Config, model):
+    """The URDF's model with the config's ``[hand]`` settings (efforts, the round tips' caps;
+    :func:`jaxmanip.kernels.hand.with_hand_settings`). Host-side."""
+    from .kernels.hand import with_hand_settings
+
+    h = cfg.hand
+    if h.tip_axis is not None and not any(model.round_tips):
+        raise ConfigError(cfg.path, "hand.tip_axis", "this hand has no round fingertips")
+    if h.tip_axis is not None and math.hypot(*h.tip_axis) < 1e-9:
+        raise ConfigError(cfg.path, "hand.tip_axis", "must be non-zero")
+    return with_hand_settings(model, h.effort, h.tip_axis, h.tip_cap_deg)

@@ -27,10 +27,39 @@ def check_contact_on_object(s: PlanSamples) -> Check:
     )
 
 
+def tip_geometry(s: PlanSamples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where each sample's contact point lies on its fingertip, from the hand's forward
+    kinematics alone: ``(distance (K, F) from the tip's surface, the tip's normal there (K, F, 3)
+    into the object, uv (K, F, 2) coordinates on the tip)``. A plate: the distance from its
+    face plane, the face normal, the point in the face's axes. A round tip of radius r centred
+    at c: ``| |p - c| - r |``, ``(p - c) / |p - c|`` and the arc lengths ``r atan2(d_x, d_z), r
+    atan2(d_y, d_z)`` of that direction d in the tip's frame (docs/design.md, "Round
+    fingertips")."""
+    d = s.c - s.face
+    gap = np.abs(np.einsum("kfa,kfa->kf", d, s.frame[:, :, :, 2]))
+    normal = s.frame[:, :, :, 2]
+    uv = np.stack([np.einsum("kfa,kfa->kf", d, s.frame[:, :, :, i]) for i in (0, 1)], -1)
+    sph = np.asarray(s.model.round_tips, bool)
+    if sph.any():
+        r = np.asarray(s.model.tip_radius, float)
+        centre = s.face - r[None, :, None] * s.frame[:, :, :, 2]
+        v = s.c - centre
+        dist = np.linalg.norm(v, axis=-1)
+        n_s = v / np.where(dist > 0, dist, 1.0)[..., None]
+        dl = np.einsum("kfab,kfa->kfb", s.frame, n_s)  # the direction in the tip's frame
+        uv_s = r[None, :, None] * np.stack(
+            [np.arctan2(dl[..., 0], dl[..., 2]), np.arctan2(dl[..., 1], dl[..., 2])], -1
+        )
+        gap = np.where(sph[None], np.abs(dist - r[None]), gap)
+        normal = np.where(sph[None, :, None], n_s, normal)
+        uv = np.where(sph[None, :, None], uv_s, uv)
+    return gap, normal, uv
+
+
 def check_contact_on_plate(s: PlanSamples) -> Check:
-    """Each contact point on its plate's face: distance at most ``contact.gap_tol``."""
-    gap = np.einsum("kfa,kfa->kf", s.c - s.face, s.frame[:, :, :, 2])
-    gap = np.where(s.touching, np.abs(gap), 0.0)
+    """Each contact point on its fingertip (a plate's face, a round tip's sphere): distance at
+    most ``contact.gap_tol``."""
+    gap = np.where(s.touching, tip_geometry(s)[0], 0.0)
     gap_tol = s.cfg.contact.gap_tol
     ok = np.max(gap) <= gap_tol
     return result(
@@ -41,10 +70,9 @@ def check_contact_on_plate(s: PlanSamples) -> Check:
 
 
 def check_contact_inside_plate(s: PlanSamples) -> Check:
-    """Each contact's plate coordinates (u, v) within the plate's half size; the margin is
-    1 - the largest ``|uv| / half``."""
-    uv = np.stack([np.einsum("kfa,kfa->kf", s.c - s.face, s.frame[:, :, :, i]) for i in (0, 1)], -1)
-    uv = np.where(s.touching[..., None], uv, 0.0)
+    """Each contact's plate (or cap) coordinates (u, v) within the plate's half size (the
+    usable cap's); the margin is 1 - the largest ``|uv| / half``."""
+    uv = np.where(s.touching[..., None], tip_geometry(s)[2], 0.0)
     half = plate_half_size(s.model)
     inside = np.all(np.abs(uv) <= half[None] + 1e-9)
     return result(
@@ -58,11 +86,11 @@ def check_contact_inside_plate(s: PlanSamples) -> Check:
 
 
 def check_contact_normals(s: PlanSamples) -> Check:
-    """The plate's normal, minus the object's outward normal and the plan's contact_normal
-    agree (within ``TOL["normal"]``)."""
+    """The fingertip's normal at the contact, minus the object's outward normal and the plan's
+    contact_normal agree (within ``TOL["normal"]``)."""
     n_out = s.c_local / s.radii**2
     n_out = np.einsum("kab,kfb->kfa", s.R, n_out / np.linalg.norm(n_out, axis=-1, keepdims=True))
-    err = np.maximum(np.abs(s.frame[:, :, :, 2] - s.n), np.abs(n_out + s.n)).max(-1)
+    err = np.maximum(np.abs(tip_geometry(s)[1] - s.n), np.abs(n_out + s.n)).max(-1)
     err = np.where(s.touching, err, 0.0)
     ok = np.max(err) <= TOL["normal"]
     return result(

@@ -30,7 +30,7 @@ def check_clearance(s: PlanSamples) -> Check:
     d_plates = np.asarray(_plate_distances(model, jnp.asarray(Rl), jnp.asarray(pl))).reshape(
         len(s.t), -1
     )
-    links, pts_local, finger, on_obj, between = body_points(model)
+    links, pts_local, finger, on_obj, between, radius = body_points(model)
     pts = np.einsum("kpab,pb->kpa", Rl[:, links], pts_local) + pl[:, links]
     ia, ib = np.nonzero(
         between[:, None]
@@ -38,7 +38,7 @@ def check_clearance(s: PlanSamples) -> Check:
         & (finger[:, None] != finger[None])
         & np.triu(np.ones((len(links),) * 2, dtype=bool), 1)
     )
-    d_pts = np.linalg.norm(pts[:, ia] - pts[:, ib], axis=-1)
+    d_pts = np.linalg.norm(pts[:, ia] - pts[:, ib], axis=-1) - radius[ia] - radius[ib]
     d_plates_min = np.min(d_plates, initial=np.inf)
     d_fingers = min(d_plates_min, np.min(d_pts, initial=np.inf))
     obj_local = np.einsum("kba,kpb->kpa", s.R, pts[:, on_obj] - s.x[:, None, :])

@@ -214,7 +214,7 @@ def plan_model(plan: Plan) -> tuple[Config, HandModel]:
 
     Host-side (numpy and Python; not traceable).
     """
-    from ..config import PAPER_SEARCH, parse_config
+    from ..config import PAPER_SEARCH, hand_settings, parse_config
     from ..kernels.hand import load_hand
 
     data = {**plan.meta.config}
@@ -226,11 +226,11 @@ def plan_model(plan: Plan) -> tuple[Config, HandModel]:
     cfg = parse_config(data, "<plan meta>", base=Path("."))
     urdf, xml = plan.meta.model.urdf, plan.meta.model.urdf_xml
     if urdf and Path(urdf).is_file() and Path(urdf).read_text() == xml:
-        return cfg, load_hand(urdf)
+        return cfg, hand_settings(cfg, load_hand(urdf))
     with tempfile.TemporaryDirectory(prefix="jaxmanip-plan-") as d:
         p = Path(d) / "hand.urdf"
         p.write_text(xml)
-        return cfg, load_hand(p)
+        return cfg, hand_settings(cfg, load_hand(p))
 
 
 def read_plan(path: str | os.PathLike) -> Plan:

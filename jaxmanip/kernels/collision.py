@@ -89,9 +89,11 @@ def rect_distance(ca, axes_a, half_a, cb, axes_b, half_b):
 
 def plate_pairs(model: HandModel) -> tuple:
     """Index pairs (a, b), a < b, of the plates of different fingers: a tuple of (int, int),
-    F (F - 1) / 2 of them. Host-side (static: it fixes :func:`plate_distances`' shape)."""
-    F = model.n_fingers
-    return tuple((a, b) for a in range(F) for b in range(a + 1, F))
+    F (F - 1) / 2 of them on a hand of plates; round tips are in no pair (their spheres are
+    balls among the clearance points, :func:`jaxmanip.planning.params.body_points`). Host-side
+    (static: it fixes :func:`plate_distances`' shape)."""
+    flat = [f for f in range(model.n_fingers) if not model.round_tips[f]]
+    return tuple((a, b) for i, a in enumerate(flat) for b in flat[i + 1 :])
 
 
 def plate_distances(model: HandModel, link_R, link_p):

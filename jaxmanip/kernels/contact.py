@@ -26,9 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import batch_minor, ellipsoid
+from . import batch_minor, ellipsoid, fingertip
 from ._pytree import pytree_dataclass
-from .hand import HandModel, forward_kinematics, joint_axes_world, plate_frames
+from .hand import HandModel, forward_kinematics, joint_axes_world, plate_boxes, plate_frames
 
 ROLLING, SLIDING = 0, 1
 # a lifted (free) finger: off the object during a regrasp edge (finger gaiting; docs/design.md,
@@ -60,25 +60,48 @@ class ContactState:
 
 @jax.jit
 def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
-    """Contacts of every plate with the ellipsoid posed at (x_O (3,), R_O (3,3)); q (J,).
+    """Contacts of every fingertip with the ellipsoid posed at (x_O (3,), R_O (3,3)); q (J,).
 
-    radii (3,): the ellipsoid's semi-axes. Each plate touches the object at the ellipsoid point
+    radii (3,): the ellipsoid's semi-axes. A plate touches the object at the ellipsoid point
     whose outward normal is opposite the plate's face normal (docs/design.md, "Contact
-    kinematics"), which gives the contact frames of eqs. 1-3: a :class:`ContactState` with the
-    F contact points and frames (z into the object), the plate-to-surface gaps, the points in
-    plate coordinates and the link frames of the forward kinematics.
+    kinematics"); a round tip at the surface point nearest its centre
+    (:func:`jaxmanip.kernels.fingertip.sphere_contacts`; docs/design.md, "Round fingertips").
+    Either gives the contact frames of eqs. 1-3: a :class:`ContactState` with the F contact
+    points and frames (z into the object), the tip-to-surface gaps, the points in plate (or cap)
+    coordinates and the link frames of the forward kinematics.
 
     Jitted at its own boundary (inlined when called from jitted code).
     """
     R, p = forward_kinematics(model, q)
-    frame, face = plate_frames(model, R, p)
     radii = jnp.asarray(radii, q.dtype)
+    parts = []
+    if not all(model.round_tips):
+        parts.append(_plate_contacts(model, radii, x_O, R_O, R, p))
+    if any(model.round_tips):
+        R_tip, centre = plate_boxes(model, R, p)
+        r = jnp.asarray(model.tip_radius, q.dtype)
+        parts.append(fingertip.sphere_contacts(radii, x_O, R_O, centre, R_tip, r))
+    if len(parts) == 2:  # a hand with both kinds: each finger its own
+        sph = np.asarray(model.round_tips)
+        parts = [
+            tuple(
+                jnp.where(sph.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+                for a, b in zip(*parts, strict=True)
+            )
+        ]
+    point, frame, gap, uv = parts[0]
+    return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
+
+
+def _plate_contacts(model: HandModel, radii, x_O, R_O, R, p):
+    """(point, frame, gap, uv) of every finger taken as a plate, at link frames (R, p)."""
+    frame, face = plate_frames(model, R, p)
     n = frame[:, :, 2]
     point = _contact_points(radii, x_O, R_O, n)
     gap = ellipsoid.distance_to_plane(radii, x_O, R_O, face, n)  # all fingers at once
     d = point - face
     uv = jnp.stack([jnp.sum(d * frame[:, :, 0], -1), jnp.sum(d * frame[:, :, 1], -1)], -1)
-    return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
+    return point, frame, gap, uv
 
 
 def _contact_points(radii, x_O, R_O, normals):
@@ -118,17 +141,66 @@ def hand_jacobian(model: HandModel, cs: ContactState) -> jnp.ndarray:
 
 
 def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
-    """The rates of the contacts' plate coordinates ``uv`` (eqs. 1-3): ``d uv / dt = J_uv qd +
-    duv_dt`` with the object moving at (vel (3,), omega (3,), {U}) through (x_O (3,), R_O (3, 3)).
+    """The rates of the contacts' plate (or cap) coordinates ``uv`` (eqs. 1-3): ``d uv / dt =
+    J_uv qd + duv_dt`` with the object moving at (vel (3,), omega (3,), {U}) through (x_O (3,),
+    R_O (3, 3)).
 
     Returns ``J_uv`` (2F, J) (rows u_1, v_1, u_2, ...) and ``duv_dt`` (2F,) (at fixed q), in
     closed form from the kinematics ``cs`` already holds (no second forward kinematics, no
-    autodiff; the derivation: docs/kernels.md, "Plate-coordinate rates"); equal to
-    ``jax.jacfwd`` / ``jax.jvp`` of ``contact_state(...).uv``.
+    autodiff; the derivations: docs/kernels.md, "Plate-coordinate rates" and "The round tip's
+    contact"); equal to ``jax.jacfwd`` / ``jax.jvp`` of ``contact_state(...).uv``.
 
     radii (3,); cs: :func:`contact_state` at (q, x_O, R_O). Pure; for jitted callers (the
     velocity field's re-centring of sliding contacts).
     """
+    parts = []
+    if not all(model.round_tips):
+        parts.append(_plate_rates(model, radii, cs, x_O, R_O, vel, omega))
+    if any(model.round_tips):
+        parts.append(_cap_rates(model, radii, cs, x_O, R_O, vel, omega))
+    if len(parts) == 1:
+        return parts[0]
+    rows = np.repeat(np.asarray(model.round_tips), 2)
+    return tuple(
+        jnp.where(rows.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+        for a, b in zip(*parts, strict=True)
+    )
+
+
+def _cap_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
+    """:func:`plate_coordinate_rates` of every finger taken as a round tip: one motion per joint
+    (the tips its column moves) and one of the object, through
+    :func:`jaxmanip.kernels.fingertip.cap_coordinate_rates`."""
+    dt = cs.point.dtype
+    R_tip, centre = plate_boxes(model, cs.link_R, cs.link_p)
+    a = joint_axes_world(model, cs.link_R)  # (J, 3)
+    moves = jnp.asarray(model.ancestors()[np.asarray(model.leaf)])[:, :, None]  # (F, J, 1)
+    zero = jnp.zeros((model.n_fingers, 1, 3), dt)
+    dc = jnp.where(moves, jnp.cross(a[None], centre[:, None, :] - cs.link_p[None]), 0.0)
+    w = jnp.where(moves, a[None], 0.0)
+    Jn = model.n_joints
+    vel_k = jnp.concatenate([jnp.zeros((Jn, 3), dt), vel[None]])
+    omega_k = jnp.concatenate([jnp.zeros((Jn, 3), dt), omega[None]])
+    rates = fingertip.cap_coordinate_rates(
+        jnp.asarray(radii, dt),
+        x_O,
+        R_O,
+        centre,
+        R_tip,
+        jnp.asarray(model.tip_radius, dt),
+        cs.point,
+        cs.frame[:, :, 2],
+        jnp.concatenate([dc, zero], 1),
+        jnp.concatenate([w, zero], 1),
+        vel_k,
+        omega_k,
+    )  # (F, J + 1, 2)
+    J_uv = jnp.swapaxes(rates[:, :Jn], 1, 2).reshape(2 * model.n_fingers, Jn)
+    return J_uv, rates[:, Jn].reshape(-1)
+
+
+def _plate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
+    """:func:`plate_coordinate_rates` of every finger taken as a plate."""
     dt = cs.point.dtype
     A2 = jnp.square(jnp.asarray(radii, dt))
     axes = joint_axes_world(model, cs.link_R)  # (J, 3)

@@ -19,11 +19,13 @@ from .linalg import safe_normalize as _safe_normalize
 from .linalg import safe_sqrt as _safe_sqrt
 
 __all__ = [
+    "closest_point",
     "contact_point_world",
     "distance_to_plane",
     "inertia",
     "level",
     "outward_normal",
+    "shape_operator",
     "support_point",
     "surface_point",
 ]
@@ -138,3 +140,51 @@ def contact_point_world(
     """
     n_obj = _matvec(jnp.swapaxes(R_O, -1, -2), plane_normal)
     return x_O + _matvec(R_O, support_point(radii, -n_obj))
+
+
+CLOSEST_POINT_ITERATIONS = 16  # Newton steps of :func:`closest_point` (docs/kernels.md)
+
+
+def closest_point(
+    radii: jax.Array, y: jax.Array, iterations: int = CLOSEST_POINT_ITERATIONS
+) -> jax.Array:
+    """The surface point nearest ``y`` (object frame), for ``y`` outside or on the surface.
+
+    The nearest point is ``p = A^2 y / (A^2 + t)`` (componentwise) at the root ``t >= 0`` of
+    ``g(t) = sum (a_i y_i / (a_i^2 + t))^2 - 1``, which is convex and decreasing for ``t > -a_min^2``;
+    Newton's method from ``t = 0`` climbs to the root monotonically for a point outside
+    (``g(0) > 0``); ``iterations`` steps, unrolled (docs/kernels.md, "The round tip's contact").
+    For a point inside (a penetrating tip) the same steps give the point of the level-set
+    normal through ``y``, ``t`` kept above ``-a_min^2``: approximate, used only to report the
+    penetration. The outward normal at ``p`` is along ``y - p``.
+
+    Shapes: ``radii (*, 3), y (*, 3) -> (*, 3)``.
+    """
+    a2 = jnp.square(radii)
+    floor = -0.9 * jnp.min(a2, axis=-1)
+    ay2 = jnp.square(radii * y)
+    t = jnp.zeros_like(y[..., 0])
+    for _ in range(iterations):
+        d = a2 + t[..., None]
+        g = jnp.sum(ay2 / jnp.square(d), axis=-1) - 1.0
+        dg = -2.0 * jnp.sum(ay2 / (d * jnp.square(d)), axis=-1)  # < 0 unless y = 0
+        step = jnp.where(dg < 0, g / jnp.where(dg < 0, dg, -1.0), 0.0)
+        t = jnp.maximum(t - step, floor)
+    return a2 * y / (a2 + t[..., None])
+
+
+def shape_operator(radii: jax.Array, p: jax.Array) -> jax.Array:
+    """The surface's shape operator (Weingarten map) at the surface point ``p`` (object frame):
+    ``S = P A^-2 P / |A^-2 p|`` with ``P = I - n n^T``, ``n`` the outward normal, a symmetric
+    (3, 3) map of tangent vectors whose eigenvalues on the tangent plane are the principal
+    curvatures (positive: convex) and whose ``n`` direction is 0; ``d n = S d p`` along the
+    surface (Montana's curvature form K of the object).
+
+    Shapes: ``radii (*, 3), p (*, 3) -> (*, 3, 3)``.
+    """
+    grad = p / jnp.square(radii)
+    norm = _safe_sqrt(jnp.sum(jnp.square(grad), axis=-1))[..., None, None]
+    n = _safe_normalize(grad)
+    P = jnp.eye(3, dtype=p.dtype) - n[..., :, None] * n[..., None, :]
+    H = (1.0 / jnp.square(radii))[..., None, :] * jnp.eye(3, dtype=p.dtype)
+    return P @ H @ P / jnp.where(norm > 0, norm, 1.0)

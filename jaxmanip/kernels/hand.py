@@ -14,6 +14,7 @@ velocities to the velocity of a material point of a link (the ``J_ij`` of eq. 1)
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -45,12 +46,19 @@ class HandModel:
       plate_R      (F, 3, 3)  plate (collision box) frame in its leaf link frame
       plate_p      (F, 3)
       plate_size   (F, 3)     full box extents; contact face is +z at plate_size[2] / 2
+      tip_radius   (F,)       0: the tip is a plate (the box above); r > 0: a sphere of radius
+                              r centred at plate_p (the box its bounding cube, 2 r a side),
+                              touching on its usable cap around the frame's +z ...
+      tip_cap      (F,)       ... of this half-angle [rad] (0 for a plate; docs/design.md,
+                              "Round fingertips")
     Static:
       parent       (J,)  parent joint index of each joint (-1: palm); parents come first in
                          ``order``
       order        (J,)  a topological order of the joints
       finger_joints (F, n) joint indices of each finger, root to leaf
       leaf         (F,)  leaf link (joint) index of each finger
+      round_tips   (F,)  bool: finger f ends in a sphere (``tip_radius[f] > 0``), for Python
+                         branches in traced code
       joint_names, link_names, root_name, urdf_path
     """
 
@@ -67,10 +75,13 @@ class HandModel:
     plate_R: np.ndarray
     plate_p: np.ndarray
     plate_size: np.ndarray
+    tip_radius: np.ndarray
+    tip_cap: np.ndarray
     parent: tuple = static()
     order: tuple = static()
     finger_joints: tuple = static()
     leaf: tuple = static()
+    round_tips: tuple = static()
     joint_names: tuple = static()
     link_names: tuple = static()
     root_name: str = static()
@@ -139,10 +150,10 @@ def _origin(file, key, elem):
 
 
 class _UrdfJoint(NamedTuple):
-    """A movable ``<joint>`` of the URDF, as read (host-side)."""
+    """A ``<joint>`` of the URDF, as read (host-side)."""
 
     name: str
-    type: str  # "revolute" or "continuous"
+    type: str  # "revolute", "continuous" or "fixed"
     parent: str  # parent link name
     child: str  # child link name (the moving link)
     element: ET.Element
@@ -176,15 +187,15 @@ def _read_links(file: str, root: ET.Element) -> tuple[dict[str, ET.Element], lis
 
 
 def _read_joints(file: str, root: ET.Element, links: dict[str, ET.Element]) -> list[_UrdfJoint]:
-    """The movable joints in file order (revolute or continuous, between links of ``links``)."""
+    """Every joint in file order: revolute, continuous or fixed, between links of ``links``."""
     joints = []
     for el in root.findall("joint"):
         name = el.get("name") or "?"
         jtype = el.get("type")
         key = f"joint[{name}]"
-        if jtype not in ("revolute", "continuous"):
+        if jtype not in ("revolute", "continuous", "fixed"):
             raise ConfigError(
-                file, key, f"unsupported joint type {jtype!r} (revolute or continuous only)"
+                file, key, f"unsupported joint type {jtype!r} (revolute, continuous or fixed)"
             )
         par, chi = el.find("parent"), el.find("child")
         # "" for a missing element or attribute: never a link name (a nameless <link> raised above)
@@ -193,9 +204,44 @@ def _read_joints(file: str, root: ET.Element, links: dict[str, ET.Element]) -> l
         if par_link not in links or chi_link not in links:
             raise ConfigError(file, key, "parent and child must name links of this file")
         joints.append(_UrdfJoint(name, jtype, par_link, chi_link, el))
-    if not joints:
+    if not any(jt.type != "fixed" for jt in joints):
         raise ConfigError(file, "joint", "no movable joints")
     return joints
+
+
+class _Rigid(NamedTuple):
+    """Where a link sits on the rigid body it belongs to: the body's link (the child of a
+    movable joint, or the root), and the link frame's pose ``R (3, 3), p (3,)`` in the body's."""
+
+    body: str
+    R: np.ndarray
+    p: np.ndarray
+
+
+def _rigid_bodies(file: str, joints: list[_UrdfJoint], link_order: list[str]) -> dict[str, _Rigid]:
+    """Each link's rigid body: fixed joints weld their child to their parent (chains of them
+    composed), so a link hung on a fixed joint (a fingertip link) is part of its parent's body;
+    docs/design.md, "Hand and configs"."""
+    fixed = {jt.child: jt for jt in joints if jt.type == "fixed"}
+    out: dict[str, _Rigid] = {}
+
+    def resolve(name: str, seen: tuple) -> _Rigid:
+        if name in out:
+            return out[name]
+        jt = fixed.get(name)
+        if jt is None:
+            out[name] = _Rigid(name, np.eye(3), np.zeros(3))
+            return out[name]
+        if name in seen:
+            raise ConfigError(file, f"joint[{jt.name}]", "the fixed joints form a cycle")
+        up = resolve(jt.parent, seen + (name,))
+        R, p = _origin(file, f"joint[{jt.name}]", jt.element)
+        out[name] = _Rigid(up.body, up.R @ R, up.R @ p + up.p)
+        return out[name]
+
+    for name in link_order:
+        resolve(name, ())
+    return out
 
 
 def _build_tree(
@@ -291,26 +337,74 @@ def _link_inertial(file: str, name: str, link: ET.Element) -> tuple[float, np.nd
     return mass, pc, Rc @ Ic @ Rc.T
 
 
-def _plate(file: str, name: str, link: ET.Element) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(R (3, 3), p (3,), size (3,))`` of a finger's leaf link's one collision ``<box>``: the
-    plate's frame in the link frame and its full extents."""
-    boxes = [
-        (c, box) for c in link.findall("collision") if (box := c.find("geometry/box")) is not None
-    ]
-    if len(boxes) != 1:
+def _body_inertial(
+    file: str, body: str, links: dict[str, ET.Element], rigid: dict[str, _Rigid]
+) -> tuple[float, np.ndarray, np.ndarray]:
+    """``(mass, com (3,), inertia (3, 3))`` of a moving body: its link's ``<inertial>`` and
+    those of the links welded to it by fixed joints (each optional), combined about the common
+    centre of mass (parallel axes), in the body link's frame."""
+    parts = [_link_inertial(file, body, links[body])]
+    for name, rg in rigid.items():
+        if rg.body == body and name != body and links[name].find("inertial") is not None:
+            m, c, I = _link_inertial(file, name, links[name])
+            parts.append((m, rg.R @ c + rg.p, rg.R @ I @ rg.R.T))
+    if len(parts) == 1:  # the link alone: as read, bit for bit
+        return parts[0]
+    mass = float(sum(m for m, _, _ in parts))
+    com = np.sum([m * c for m, c, _ in parts], axis=0) / mass
+    inertia = np.sum(
+        [I + m * (np.dot(c - com, c - com) * np.eye(3) - np.outer(c - com, c - com))
+         for m, c, I in parts],
+        axis=0,
+    )  # fmt: skip
+    return mass, com, inertia
+
+
+class _Tip(NamedTuple):
+    """A finger's contact geometry as read: its frame ``R (3, 3), p (3,)`` in the leaf link's
+    frame, the box's full extents ``size (3,)`` (a plate) and the sphere's ``radius`` (0 for
+    a plate)."""
+
+    R: np.ndarray
+    p: np.ndarray
+    size: np.ndarray
+    radius: float
+
+
+def _tip(file: str, body: str, links: dict[str, ET.Element], rigid: dict[str, _Rigid]) -> _Tip:
+    """The contact geometry of a finger's last body (its link and the links welded to it): the
+    one collision ``<sphere>`` (a round fingertip) if it has one, else its one collision
+    ``<box>`` (a plate, contact face +z); docs/design.md, "Hand and configs"."""
+    spheres, boxes = [], []
+    for name, rg in rigid.items():
+        if rg.body != body:
+            continue
+        for c in links[name].findall("collision"):
+            key = f"link[{name}].collision"
+            if (sph := c.find("geometry/sphere")) is not None:
+                spheres.append((key, rg, c, sph))
+            elif (box := c.find("geometry/box")) is not None:
+                boxes.append((key, rg, c, box))
+    if len(spheres) > 1 or (not spheres and len(boxes) != 1):
         raise ConfigError(
             file,
-            f"link[{name}].collision",
-            f"a finger's last link must carry exactly one collision <box> (the plate), found {len(boxes)}",
+            f"link[{body}].collision",
+            "a finger's last link (with the links fixed to it) must carry one collision "
+            f"<sphere> (a round tip) or else one collision <box> (a plate), found {len(spheres)} spheres "
+            f"and {len(boxes)} boxes",
         )
-    collision, box = boxes[0]
-    Rb, pb = _origin(file, f"link[{name}].collision", collision)
-    size = np.array(_floats(file, f"link[{name}].collision.box.size", box.get("size"), 3))
+    key, rg, collision, geom = spheres[0] if spheres else boxes[0]
+    Rb, pb = _origin(file, key, collision)
+    R, p = rg.R @ Rb, rg.R @ pb + rg.p
+    if spheres:
+        r = _floats(file, key + ".sphere.radius", geom.get("radius"), 1)[0]
+        if not r > 0:
+            raise ConfigError(file, key + ".sphere.radius", f"must be > 0, got {r}")
+        return _Tip(R, p, np.array([2 * r, 2 * r, 2 * r]), r)
+    size = np.array(_floats(file, key + ".box.size", geom.get("size"), 3))
     if not np.all(size > 0):
-        raise ConfigError(
-            file, f"link[{name}].collision.box.size", f"must be > 0, got {size.tolist()}"
-        )
-    return Rb, pb, size
+        raise ConfigError(file, key + ".box.size", f"must be > 0, got {size.tolist()}")
+    return _Tip(R, p, size, 0.0)
 
 
 def _fingers(parent: list[int], leaves: list[int]) -> tuple[tuple[int, ...], ...]:
@@ -330,15 +424,22 @@ def load_hand(path: str | Path) -> HandModel:
     """Parse a URDF into a :class:`HandModel`; raises :class:`ConfigError` naming file and element.
 
     Host-side (numpy and Python; not traceable). Steps: parse the file, read links and joints,
-    build the tree (parents, order, palm), each joint's origin, axis and limits and its child
-    link's inertial, then the fingers (leaf links, in file order) and their plates.
+    weld the links of fixed joints to their parents (:func:`_rigid_bodies`), build the tree of
+    the movable joints (parents, order, palm), each joint's origin, axis and limits and its
+    body's inertial, then the fingers (leaf bodies, in file order) and their contact geometry:
+    a plate or a round tip (:func:`_tip`; docs/design.md, "Hand and configs").
     """
     path = Path(path)
     file = str(path)
     root = _parse_urdf(path)
     links, link_order = _read_links(file, root)
-    joints = _read_joints(file, root, links)
-    parent, order, root_name = _build_tree(file, joints, link_order)
+    every = _read_joints(file, root, links)
+    rigid = _rigid_bodies(file, every, link_order)
+    # the movable joints, each hung on its parent link's body (the origin composed with where
+    # that link sits on the body)
+    joints = [jt._replace(parent=rigid[jt.parent].body) for jt in every if jt.type != "fixed"]
+    bodies = [name for name in link_order if rigid[name].body == name]
+    parent, order, root_name = _build_tree(file, joints, bodies)
 
     n = len(joints)
     origin_R = np.zeros((n, 3, 3))
@@ -348,17 +449,20 @@ def load_hand(path: str | Path) -> HandModel:
     mass = np.zeros(n)
     com = np.zeros((n, 3))
     inertia = np.zeros((n, 3, 3))
+    movable = [jt for jt in every if jt.type != "fixed"]
     for j, jt in enumerate(joints):
         key = f"joint[{jt.name}]"
-        origin_R[j], origin_p[j] = _origin(file, key, jt.element)
+        R, p = _origin(file, key, jt.element)
+        on = rigid[movable[j].parent]
+        origin_R[j], origin_p[j] = on.R @ R, on.R @ p + on.p
         axis[j] = _joint_axis(file, key, jt.element)
         lower[j], upper[j], effort[j], velocity[j] = _joint_limits(file, key, jt)
-        mass[j], com[j], inertia[j] = _link_inertial(file, jt.child, links[jt.child])
+        mass[j], com[j], inertia[j] = _body_inertial(file, jt.child, links, rigid)
 
     has_child = {parent[j] for j in range(n) if parent[j] >= 0}
     leaves = [j for j in range(n) if j not in has_child]
     leaves.sort(key=lambda j: link_order.index(joints[j].child))
-    plates = [_plate(file, joints[j].child, links[joints[j].child]) for j in leaves]
+    tips = [_tip(file, joints[j].child, links, rigid) for j in leaves]
 
     return HandModel(
         origin_R=origin_R,
@@ -371,18 +475,50 @@ def load_hand(path: str | Path) -> HandModel:
         mass=mass,
         com=com,
         inertia=inertia,
-        plate_R=np.stack([R for R, _, _ in plates]),
-        plate_p=np.stack([p for _, p, _ in plates]),
-        plate_size=np.stack([size for _, _, size in plates]),
+        plate_R=np.stack([t.R for t in tips]),
+        plate_p=np.stack([t.p for t in tips]),
+        plate_size=np.stack([t.size for t in tips]),
+        tip_radius=np.array([t.radius for t in tips]),
+        tip_cap=np.array([math.pi / 2 if t.radius > 0 else 0.0 for t in tips]),
         parent=tuple(parent),
         order=tuple(order),
         finger_joints=_fingers(parent, leaves),
         leaf=tuple(leaves),
+        round_tips=tuple(t.radius > 0 for t in tips),
         joint_names=tuple(jt.name for jt in joints),
         link_names=tuple(jt.child for jt in joints),
         root_name=root_name,
         urdf_path=str(path.resolve()),
     )
+
+
+def with_hand_settings(model: HandModel, effort=None, tip_axis=None, tip_cap_deg=None) -> HandModel:
+    """The model with a config's ``[hand]`` settings (host-side): ``effort`` (a number or (J,))
+    replaces the URDF's torque limits; ``tip_axis`` (3,) (leaf link frame) and ``tip_cap_deg``
+    set every round tip's usable cap, its centre direction and half-angle (docs/design.md,
+    "Round fingertips"); None keeps what the URDF gives (its sphere's collision frame +z, 90
+    deg). Plates are unchanged by the tip settings."""
+    changes: dict[str, Any] = {}
+    if effort is not None:
+        changes["effort"] = np.broadcast_to(np.asarray(effort, float), model.effort.shape).copy()
+    sphere = np.asarray(model.round_tips, bool)
+    if tip_axis is not None and sphere.any():
+        R = np.array(model.plate_R, float)
+        z = np.asarray(tip_axis, float) / np.linalg.norm(tip_axis)
+        R[sphere] = _frame_with_z(z)
+        changes["plate_R"] = R
+    if tip_cap_deg is not None and sphere.any():
+        changes["tip_cap"] = np.where(sphere, math.radians(tip_cap_deg), 0.0)
+    return dataclasses.replace(model, **changes) if changes else model
+
+
+def _frame_with_z(z: np.ndarray) -> np.ndarray:
+    """A rotation (3, 3) whose third column is the unit ``z``: x the leaf frame's x (or y, if x
+    is nearly along z) made orthogonal to it."""
+    e = np.eye(3)[0] if abs(z[0]) < 0.9 else np.eye(3)[1]
+    x = e - np.dot(e, z) * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], axis=1)
 
 
 def visual_boxes(
@@ -553,10 +689,14 @@ def com_positions(model: HandModel, R: jnp.ndarray, p: jnp.ndarray) -> jnp.ndarr
 
 
 def plate_half_size(model: HandModel, margin=0.0, dtype=None):
-    """(F, 2) the usable half extents (u, v) of each plate's contact face: half the box's
-    extents less ``margin`` (``contact.plate_margin``, a float or a traced scalar). A contact
-    at plate coordinates uv is inside its plate when ``|uv| <= plate_half_size`` on both axes.
+    """(F, 2) the usable half extents (u, v) of each fingertip's contact region: a plate's half
+    box extents, a round tip's cap as arc length (radius times the cap's half-angle; docs/design.md,
+    "Round fingertips"), less ``margin`` (``contact.plate_margin``, a float or a traced scalar).
+    A contact at plate coordinates uv is inside when ``|uv| <= plate_half_size`` on both axes.
     numpy float64 when ``dtype`` is None (host code), else a jnp array computed in ``dtype``."""
-    if dtype is None:
-        return np.asarray(model.plate_size, np.float64)[:, :2] / 2 - margin
-    return jnp.asarray(model.plate_size, dtype)[:, :2] / 2 - margin
+    xp, dt = (np, np.float64) if dtype is None else (jnp, dtype)
+    half = xp.asarray(model.plate_size, dt)[:, :2] / 2
+    if any(model.round_tips):
+        cap = xp.asarray(model.tip_radius, dt) * xp.asarray(model.tip_cap, dt)
+        half = xp.where(np.asarray(model.round_tips)[:, None], cap[:, None], half)
+    return half - margin

@@ -20,9 +20,9 @@ import numpy as np
 
 from ..config import Config
 from ..errors import ConfigError, JaxmanipError
-from ..kernels import dynamics, ellipsoid, friction, geometry
+from ..kernels import dynamics, ellipsoid, fingertip, friction, geometry
 from ..kernels.contact import ContactState, contact_state, grasp_map, hand_jacobian
-from ..kernels.hand import HandModel, forward_kinematics, plate_frames, plate_half_size
+from ..kernels.hand import HandModel, forward_kinematics, plate_boxes, plate_frames, plate_half_size
 from .ik import Linearization, damped_gauss_newton, damped_step
 from .poses import initial_pose
 
@@ -42,17 +42,40 @@ def grasp_targets(radii, x_O, R_O, azimuth, elevation):
 IK_ITERATIONS = 60  # the grasp IK's damped Gauss-Newton steps
 
 
+# a round tip touches wherever its sphere meets the object: the direction of its cap is left
+# to the guess (weight 0 against the plates' 1; the contact must then lie on the usable cap,
+# checked after the solve; docs/design.md, "Round fingertips")
+ROUND_TIP_NORMAL_WEIGHT = 0.0
+
+
+def _touch(model: HandModel, radii, x_O, R_O, q, targets, normals):
+    """Each fingertip's placement at q against target points and inward normals (F, 3):
+    ``(gap (F,), miss (F, 3), normal miss (F, 3))``. A plate: its face plane's gap, face
+    centre - target, face normal - target normal. A round tip: its sphere's gap, centre - (target
+    - r normal) (the sphere touching at the target), and ROUND_TIP_NORMAL_WEIGHT (cap centre -
+    target normal), 0: no term."""
+    R, p = forward_kinematics(model, q)
+    frame, face = plate_frames(model, R, p)
+    gap = ellipsoid.distance_to_plane(radii, x_O, R_O, face, frame[:, :, 2])
+    miss, dn = face - targets, frame[:, :, 2] - normals
+    if any(model.round_tips):
+        sph = np.asarray(model.round_tips)[:, None]
+        R_tip, centre = plate_boxes(model, R, p)
+        r = jnp.asarray(model.tip_radius, q.dtype)
+        _, _, g_s, _ = fingertip.sphere_contacts(radii, x_O, R_O, centre, R_tip, r)
+        gap = jnp.where(sph[:, 0], g_s, gap)
+        miss = jnp.where(sph, centre + r[:, None] * normals - targets, miss)
+        dn = jnp.where(sph, ROUND_TIP_NORMAL_WEIGHT * dn, dn)
+    return gap, miss, dn
+
+
 def _placement_residual(model: HandModel, targets, normals, radii, x_O, R_O):
-    """The grasp IK's residual of q (J,): ``(1e3 gap (F,), face centre - target (3F,), face
-    normal - target normal (3F,))``: the touch exact, the place matched in least squares."""
+    """The grasp IK's residual of q (J,): ``(1e3 gap (F,), miss (3F,), normal miss (3F,))`` of
+    :func:`_touch`: the touch exact, the place matched in least squares."""
 
     def residual(q):
-        R, p = forward_kinematics(model, q)
-        frame, face = plate_frames(model, R, p)
-        gap = ellipsoid.distance_to_plane(radii, x_O, R_O, face, frame[:, :, 2])
-        return jnp.concatenate(
-            [1e3 * gap, (face - targets).reshape(-1), (frame[:, :, 2] - normals).reshape(-1)]
-        )
+        gap, miss, dn = _touch(model, radii, x_O, R_O, q, targets, normals)
+        return jnp.concatenate([1e3 * gap, miss.reshape(-1), dn.reshape(-1)])
 
     return residual
 
@@ -113,15 +136,12 @@ class Resolution(NamedTuple):
 
 
 def _resolve_parts(model: HandModel, radii, R_O, p_obj, normals, J: int):
-    """The placement residual's parts at z = (q (J,), x_O (3,)): (gap (F,), face centre -
-    target (F, 3), face normal - target normal (F, 3)); p_obj the targets in the object frame."""
+    """The placement residual's parts (:func:`_touch`) at z = (q (J,), x_O (3,)); p_obj the
+    targets in the object frame."""
 
     def parts(z):
         q, x = z[:J], z[J:]
-        R, p = forward_kinematics(model, q)
-        frame, face = plate_frames(model, R, p)
-        gap = ellipsoid.distance_to_plane(radii, x, R_O, face, frame[:, :, 2])
-        return gap, face - (x + p_obj @ R_O.T), frame[:, :, 2] - normals
+        return _touch(model, radii, x, R_O, q, x + p_obj @ R_O.T, normals)
 
     return parts
 
@@ -189,7 +209,7 @@ def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> l
     one hand state (host arrays)."""
     from .params import body_points
 
-    links, local, finger, on_obj, between = body_points(model)
+    links, local, finger, on_obj, between, radius = body_points(model)
     pts = cs.link_p[links] + np.einsum("pab,pb->pa", cs.link_R[links], local)
     c = cfg.contact.clearance
     out = []
@@ -200,7 +220,8 @@ def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> l
     a, b = np.triu_indices(idx.size, 1)
     a, b = idx[a], idx[b]
     keep = finger[a] != finger[b]
-    d = np.linalg.norm(pts[a[keep]] - pts[b[keep]], axis=-1)
+    a, b = a[keep], b[keep]
+    d = np.linalg.norm(pts[a] - pts[b], axis=-1) - radius[a] - radius[b]
     if d.size and d.min() < c:
         out.append(f"two fingers come {d.min():.4f} m apart (contact.clearance {c:g} m)")
     return out

@@ -75,6 +75,7 @@ class LocalPlannerParams:
       plate coordinates (row 0 the plate centre; ``planner.slip_targets`` K)
       solver: friction.SolverSettings
       body_points (P, 3): sample points on the links, in their link frames
+      pair_reach (K,): the radii of each finger pair's two points summed (round tips: balls)
     Static:
       steps: samples per edge T; chunk: samples checked per chunk C (>= 3; REACHABLE stops
       after the first chunk in which every (edge, mode) of the batch has failed); modes:
@@ -99,6 +100,7 @@ class LocalPlannerParams:
     slip_targets: jnp.ndarray
     solver: friction.SolverSettings
     body_points: jnp.ndarray
+    pair_reach: jnp.ndarray
     steps: int = static()
     chunk: int = static()
     modes: tuple = static()
@@ -395,7 +397,7 @@ def _clearance_batch(params: LocalPlannerParams, link_R, link_p, pos, rot):
     clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii), axis=0)
     pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
     diff = pts[pairs[:, 0]] - pts[pairs[:, 1]]  # (K, 3, B)
-    dist = jnp.sqrt(jnp.sum(diff * diff, axis=1))
+    dist = jnp.sqrt(jnp.sum(diff * diff, axis=1)) - params.pair_reach[:, None]
     return clear_obj & jnp.all(dist >= params.clearance, axis=0)
 
 

@@ -27,23 +27,34 @@ def body_points(model: HandModel, per_segment: int = 5):
 
     Non-leaf links: ``per_segment`` points on the segment from the link origin to each child
     joint (checked against the object, and between fingers unless the link hangs off the
-    palm); plates: the face's corners, edge midpoints and centre (between fingers only).
-    docs/local_planner.md, "Clearance sample points".
+    palm); plates: the face's corners, edge midpoints and centre (between fingers only); a
+    round tip: its sphere's centre, of radius r (between fingers only). docs/local_planner.md,
+    "Clearance sample points".
 
     Args:
       model: the static hand model; per_segment: points per link segment.
     Returns:
       numpy arrays (link (P,) int, local (P, 3) float64 [m] in the link's frame, finger (P,)
-      int (-1: on no finger), on_object (P,) bool, between (P,) bool).
+      int (-1: on no finger), on_object (P,) bool, between (P,) bool, radius (P,) float64 [m]:
+      a point stands for a ball of this radius, 0 but for round tips).
     """
     finger_of: dict[int, int] = {}
     for f, joints in enumerate(model.finger_joints):
         for j in joints:
             finger_of.setdefault(j, f)
-    links, local, finger, on_obj, between = [], [], [], [], []
+    links, local, finger, on_obj, between, radius = [], [], [], [], [], []
     leaf_index = {leaf: i for i, leaf in enumerate(model.leaf)}
     for l in range(model.n_joints):
         children = [c for c in range(model.n_joints) if model.parent[c] == l]
+        if l in leaf_index and model.round_tips[leaf_index[l]]:
+            i = leaf_index[l]
+            links.append(l)
+            local.append(np.asarray(model.plate_p[i], float))
+            finger.append(finger_of.get(l, -1))
+            on_obj.append(False)
+            between.append(True)
+            radius.append(float(model.tip_radius[i]))
+            continue
         if l in leaf_index:
             i = leaf_index[l]
             hx, hy, hz = np.asarray(model.plate_size[i]) / 2
@@ -55,6 +66,7 @@ def body_points(model: HandModel, per_segment: int = 5):
                     finger.append(finger_of.get(l, -1))
                     on_obj.append(False)
                     between.append(True)
+                    radius.append(0.0)
             continue
         for c in children:
             end = np.asarray(model.origin_p[c])
@@ -64,7 +76,15 @@ def body_points(model: HandModel, per_segment: int = 5):
                 finger.append(finger_of.get(l, -1))
                 on_obj.append(True)
                 between.append(model.parent[l] >= 0)
-    return (np.array(links), np.array(local), np.array(finger), np.array(on_obj), np.array(between))
+                radius.append(0.0)
+    return (
+        np.array(links),
+        np.array(local),
+        np.array(finger),
+        np.array(on_obj),
+        np.array(between),
+        np.array(radius),
+    )
 
 
 def params_from_config(
@@ -87,7 +107,7 @@ def params_from_config(
     # C >= 5: the qdd stencil of an edge's first sample reads qd up to sample 4 within chunk 0
     chunk = max(5, -(-(T + LAG) // max(1, int(chunks))))
     c = cfg.contact
-    links, local, finger, on_obj, between = body_points(model)
+    links, local, finger, on_obj, between, radius = body_points(model)
     pairs = [
         (a, b)
         for a in range(len(links))
@@ -114,6 +134,7 @@ def params_from_config(
         slip_targets=f(slip_targets(cfg, model)),
         solver=solver_settings(cfg, dtype),
         body_points=f(local),
+        pair_reach=f(np.array([radius[a] + radius[b] for a, b in pairs])),
         steps=T,
         chunk=chunk,
         modes=tuple(tuple(int(x) for x in m) for m in modes),

@@ -87,12 +87,13 @@ def build_model(plan: Plan, settings, perturbation: Perturbation = NOMINAL) -> S
     mu = float(mm.friction) * perturbation.friction
     s = settings
     spec = _load_spec(mujoco, mm, s)
+    _weld_inertials(spec, hand)
     contact = {
         "solref": [s.solref_timeconst, 1.0],
         "solimp": [s.solimp_dmin, s.solimp_dmax, s.solimp_width, 0.5, 2.0],
     }
     leaf_names = [hand.link_names[k] for k in hand.leaf]
-    _configure_plates(spec, leaf_names, mu, contact)
+    _configure_plates(spec, leaf_names, hand.round_tips, mu, contact)
     _add_object(mujoco, spec, radii, mass, mu, contact)
     _add_actuators(mujoco, spec, hand.joint_names)
     m = spec.compile()
@@ -131,7 +132,9 @@ def build_model(plan: Plan, settings, perturbation: Perturbation = NOMINAL) -> S
 
 def _load_spec(mujoco, mm: ModelMeta, s):
     """The MjSpec of the plan's URDF (``mm``: the plan's ``meta.model``) with the ``[replay]``
-    solver options ``s``: timestep, implicitfast, elliptic cones, tolerances, gravity."""
+    solver options ``s``: timestep, implicitfast, elliptic cones, tolerances, gravity; the
+    joints without the damping and friction a URDF's ``<dynamics>`` may state (the planned
+    dynamics, eq. 11, have none)."""
     try:
         spec = mujoco.MjSpec.from_string(mm.urdf_xml)
     except Exception as e:  # noqa: BLE001 - MuJoCo raises plain ValueError/Exception
@@ -144,12 +147,47 @@ def _load_spec(mujoco, mm: ModelMeta, s):
     spec.option.iterations = s.solver_iterations
     spec.option.ccd_tolerance = s.ccd_tolerance
     spec.option.gravity = np.asarray(mm.gravity, float)
+    for j in spec.joints:  # eq. 11 has no joint friction: a URDF's <dynamics> is not simulated
+        j.damping = np.zeros_like(np.asarray(j.damping, float))
+        j.frictionloss, j.armature = 0.0, 0.0
     return spec
 
 
-def _configure_plates(spec, leaf_names: list[str], mu: float, contact: dict) -> None:
-    """Every URDF collision geom becomes a plate that touches the object only (friction ``mu``,
-    ``contact``'s solref and solimp); the one on leaf link k is named ``plate{k}``."""
+def _weld_inertials(spec, hand) -> None:
+    """A hand with fixed joints (links welded to their parents, as a fingertip link is): every
+    moving body gets the planner's inertial (its links combined, ``hand.mass``, ``com``,
+    ``inertia``) and the welded links a negligible one (1e-9 kg), which MuJoCo's ``fusestatic``
+    folds into their parents; the dynamics simulated are then the planned ones (MuJoCo would
+    refuse some URDF link inertias alone: the Allegro's distal links break A + B >= C; docs/replay.md,
+    "Round fingertips"). A hand without fixed joints is left as MuJoCo reads it."""
+    moving = {name: j for j, name in enumerate(hand.link_names)}
+    welded = [
+        b for b in spec.bodies if b.name not in moving and b.name not in ("world", hand.root_name)
+    ]
+    if not welded:
+        return
+    spec.compiler.fusestatic = True
+    for b in spec.bodies:
+        if b.name in moving:
+            j = moving[b.name]
+            I = np.asarray(hand.inertia[j], float)
+            b.explicitinertial = True
+            b.mass = float(hand.mass[j])
+            b.ipos = np.asarray(hand.com[j], float)
+            b.fullinertia = [I[0, 0], I[1, 1], I[2, 2], I[0, 1], I[0, 2], I[1, 2]]
+    for b in welded:
+        b.explicitinertial = True
+        b.mass = 1e-9
+        b.ipos = [0.0, 0.0, 0.0]
+        b.fullinertia = [1e-12, 1e-12, 1e-12, 0.0, 0.0, 0.0]
+
+
+def _configure_plates(spec, leaf_names: list[str], round_tips, mu: float, contact: dict) -> None:
+    """Every URDF collision geom touches the object only (friction ``mu``, ``contact``'s solref
+    and solimp); the fingertip of leaf link k (its one geom, a plate's box; or its sphere, for a
+    round tip, whose link's other geoms stay as links that may touch the object) is named
+    ``plate{k}``."""
+    mujoco = require_mujoco()
     plates: dict[str, list[Any]] = {}  # leaf link name -> its mujoco geom specs
     for g in spec.geoms:
         g.contype, g.conaffinity = 2, 0  # plates touch the object only, never each other
@@ -157,11 +195,26 @@ def _configure_plates(spec, leaf_names: list[str], mu: float, contact: dict) -> 
         g.priority = 1  # a plate's condim decides its contacts (MuJoCo mixes by max otherwise)
         g.friction = [mu, 0.0, 0.0]
         g.solref, g.solimp = contact["solref"], contact["solimp"]
-        plates.setdefault(g.parent.name, []).append(g)
+        body = g.parent
+        while (
+            body.name not in leaf_names
+            and body.parent is not None
+            and body.parent.name != body.name
+        ):
+            if body.name == "world":
+                break
+            body = body.parent  # a link welded to a leaf (fixed joint): the leaf's geom
+        plates.setdefault(body.name, []).append(g)
     for k, name in enumerate(leaf_names):
-        if len(plates.get(name, [])) != 1:
-            raise JaxmanipError(f"replay: leaf link {name!r} must carry exactly one collision box")
-        plates[name][0].name = f"plate{k}"
+        geoms = plates.get(name, [])
+        if round_tips[k]:
+            geoms = [g for g in geoms if g.type == mujoco.mjtGeom.mjGEOM_SPHERE]
+        if len(geoms) != 1:
+            what = "sphere" if round_tips[k] else "box"
+            raise JaxmanipError(
+                f"replay: leaf link {name!r} must carry exactly one collision {what}"
+            )
+        geoms[0].name = f"plate{k}"
 
 
 def _add_object(mujoco, spec, radii: np.ndarray, mass: float, mu: float, contact: dict) -> None:
