@@ -115,6 +115,10 @@ CASES = [
     (lambda d: _set(d, "object.colour", "red"), "object.colour", "unknown key"),
     (lambda d: {**d, "extra": {"a": 1}}, "extra", "unknown section"),
     (lambda d: _set(d, "hand.urdf", "/nonexistent/hand.urdf"), "hand.urdf", "not found"),
+    (lambda d: _set(d, "hand.effort", 0.0), "hand.effort", "must be > 0"),
+    (lambda d: _set(d, "hand.tip_cap_deg", 120.0), "hand.tip_cap_deg", "must be <= 90"),
+    # the paper's hand has plates: a round tip's setting names itself
+    (lambda d: _set(d, "hand.tip_axis", [1.0, 0.0, 0.0]), "hand.tip_axis", "no round fingertips"),
 ]
 
 

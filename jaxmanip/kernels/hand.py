@@ -2,11 +2,13 @@
 :func:`forward_kinematics`, :func:`point_jacobian`, :func:`plate_frames` are jitted at their
 boundary, inlined when called from jitted code; the URDF parsing is host-side).
 
-A hand is a tree of revolute joints rooted at the palm frame {U} (the URDF's root link). Each
-movable joint ``j`` moves exactly one child link, also indexed ``j``; joint order is the URDF's
-file order, and so is the order of ``q``. A finger is the chain ending at a leaf link that carries
-exactly one collision ``<box>``: the plate, whose +z face (in the collision frame) is the contact
-face. Fingers are ordered as their leaf links appear in the file.
+A hand is a tree of revolute joints rooted at the palm frame {U} (the URDF's root link); fixed
+joints weld their child link to its parent. Each movable joint ``j`` moves exactly one child
+body (its link and the links fixed to it), also indexed ``j``; joint order is the URDF's file
+order, and so is the order of ``q``. A finger is the chain ending at a leaf body that carries
+one collision ``<sphere>`` (a round tip) or else exactly one collision ``<box>`` (the plate,
+whose +z face in the collision frame is the contact face; docs/design.md, "Hand model and
+configs", "Round fingertips"). Fingers are ordered as their leaf links appear in the file.
 
 Kinematics follow the paper's section II: link poses in {U}, and point Jacobians mapping joint
 velocities to the velocity of a material point of a link (the ``J_ij`` of eq. 1).

@@ -493,7 +493,8 @@ def format_grasp(g: Grasp, model: HandModel, cfg: Config, x0=None) -> str:
         f"weight: {cfg.object.mass * float(np.linalg.norm(cfg.world.gravity)):.3f} N"
     )
     lines.append("")
-    lines.append("joint torques [N m] (g_H + J^T f), limits from the URDF:")
+    source = "the config's hand.effort" if cfg.hand.effort is not None else "the URDF"
+    lines.append(f"joint torques [N m] (g_H + J^T f), limits from {source}:")
     for i, idx in enumerate(model.finger_joints):
         lines.append(
             f"  finger {i + 1}: " + "  ".join(f"{g.tau[j]:+.4f}/{model.effort[j]:g}" for j in idx)

@@ -20,6 +20,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..kernels.contact import contact_state
 from ..kernels.linalg import spd_solve
@@ -91,15 +92,25 @@ def damped_gauss_newton(
     return jax.lax.fori_loop(0, iterations, step, x0)
 
 
+# a round tip touches anywhere on its cap: the touch IK draws its contact toward the cap's centre
+# with this weight against a plate's 1, so the posture stays near its start (docs/design.md,
+# "Round fingertips")
+ROUND_TIP_UV_WEIGHT = 0.1
+
+
 def touch_residual(model, radii, q0, x, R, finger=None, mask=None):
-    """The touch IK's residual of q (J,): ``(1e3 gap, uv, 1e-2 (q - q0))``, the plates on the
-    object (at (x, R)) at their face centres, near q0 (J,); of one ``finger`` () int when
-    given, its regularisation over the joints of ``mask`` (J,) float alone."""
+    """The touch IK's residual of q (J,): ``(1e3 gap, w uv, 1e-2 (q - q0))``, the plates on the
+    object (at (x, R)) at their face centres (a round tip drawn toward its cap's centre, w =
+    ROUND_TIP_UV_WEIGHT; a plate w = 1), near q0 (J,); of one ``finger`` () int when given, its
+    regularisation over the joints of ``mask`` (J,) float alone."""
+    w = np.where(np.asarray(model.round_tips, bool), ROUND_TIP_UV_WEIGHT, 1.0)[:, None]
+    plates = not any(model.round_tips)
 
     def residual(q):
         cs = contact_state(model, radii, q, x, R)
+        uv = cs.uv if plates else cs.uv * jnp.asarray(w, cs.uv.dtype)
         if finger is None:
-            return jnp.concatenate([1e3 * cs.gap, cs.uv.reshape(-1), 1e-2 * (q - q0)])
-        return jnp.concatenate([1e3 * cs.gap[finger][None], cs.uv[finger], 1e-2 * mask * (q - q0)])
+            return jnp.concatenate([1e3 * cs.gap, uv.reshape(-1), 1e-2 * (q - q0)])
+        return jnp.concatenate([1e3 * cs.gap[finger][None], uv[finger], 1e-2 * mask * (q - q0)])
 
     return residual

@@ -21,6 +21,7 @@ from .views import (
     PATH_COLOR,
     HandTrack,
     TreeView,
+    arrow_length,
     finger_color,
     force_scale,
     mode_names,
@@ -94,7 +95,7 @@ def _snapshots(plan: Plan, tv: TreeView, ht: HandTrack, radii) -> _Snapshots:
         names=["start"] + subgoals + ["goal"],
         letters=mode_names(sample_modes(plan)),
         radii=radii,
-        scale=force_scale(plan.samples.contact_force),
+        scale=force_scale(plan.samples.contact_force, arrow_length(plan)),
         lifted=sample_lifted(plan),
     )
 
@@ -168,8 +169,13 @@ def _draw_snapshot(ax, s: _Snapshots, k: int, pts: np.ndarray) -> None:
         polys += _box_faces(ht.box_center[k, b], ht.box_rot[k, b], ht.box_half[b])
         cols += [to_rgba(LINK_COLOR, 0.9)] * 6
     for i in range(F):
+        if ht.plate_round.size and ht.plate_round[i]:  # a round tip: its sphere, below
+            continue
         polys += _box_faces(ht.plate_center[k, i], ht.plate_rot[k, i], ht.plate_half[i])
         cols += [to_rgba(finger_color(i), 0.25 if s.lifted[k, i] else 0.9)] * 6
+    for i in np.flatnonzero(ht.plate_round):
+        r = ht.plate_half[i, 0]
+        _ellipsoid_wire(ax, ht.plate_center[k, i], ht.plate_rot[k, i], (r, r, r), finger_color(i))
     ax.add_collection3d(
         Poly3DCollection(polys, facecolors=cols, edgecolors="#333333", linewidths=0.3)
     )

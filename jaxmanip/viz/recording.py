@@ -64,6 +64,7 @@ from .views import (
     PATH_COLOR,
     HandTrack,
     TreeView,
+    arrow_length,
     finger_color,
     finger_names,
     force_scale,
@@ -234,7 +235,7 @@ def _plan_scene(plan: Plan, cfg, tv: TreeView, ht: HandTrack) -> _PlanScene:
         letters=mode_names(mode_k),
         fingers=finger_names(plan.samples.contact_point.shape[1]),
         radii=np.asarray(cfg.object.radii, dtype=np.float64),
-        scale=force_scale(plan.samples.contact_force),
+        scale=force_scale(plan.samples.contact_force, arrow_length(plan)),
     )
 
 
@@ -556,7 +557,8 @@ def log_hand(rr, rec, root: str, ht, k: int, fingers, ghost=None, lifted=None) -
         colors = [rgb(finger_color(i)) + [alpha[i]] for i in range(len(fingers))]
     else:
         colors = [rgb(finger_color(i)) for i in range(len(fingers))]
-    _log_boxes(rr, rec, f"{root}/plates", *plates, colors, fill, labels)
+    round_tips = bool(ht.plate_round.size) and bool(np.all(ht.plate_round))
+    _log_boxes(rr, rec, f"{root}/plates", *plates, colors, fill, labels, spheres=round_tips)
     rec.log(
         f"{root}/skeleton",
         rr.LineStrips3D(
@@ -567,12 +569,13 @@ def log_hand(rr, rec, root: str, ht, k: int, fingers, ghost=None, lifted=None) -
     )
 
 
-def _log_boxes(rr, rec, path: str, half, center, quat, colors, fill, labels=None) -> None:
+def _log_boxes(rr, rec, path: str, half, center, quat, colors, fill, labels=None, spheres=False):
     """``path``: boxes of half sizes ``half (B, 3)`` at ``center (B, 3)``, turned by ``quat
-    (B, 4)`` (x, y, z, w)."""
+    (B, 4)`` (x, y, z, w); with ``spheres``, the ellipsoids inscribed in them (round tips)."""
+    kind = rr.Ellipsoids3D if spheres else rr.Boxes3D
     rec.log(
         path,
-        rr.Boxes3D(
+        kind(
             half_sizes=half,
             centers=center,
             quaternions=[rr.Quaternion(xyzw=v) for v in quat],

@@ -246,7 +246,8 @@ class HandTrack:
     w), ``box_half (B, 3)`` (the URDF visual boxes of the links that are not plates); plates:
     ``plate_center (K, F, 3)``, ``plate_rot``, ``plate_quat``, ``plate_half (F, 3)``;
     ``skeleton (K, F, n + 1, 3)``: each finger's joint origins, root to leaf, then the far end of
-    its plate; ``joint_pos (K, J, 3)``.
+    its plate; ``joint_pos (K, J, 3)``; ``plate_round (F,)`` bool: the finger ends in a sphere
+    (centred at ``plate_center``, radius ``plate_half[f, 0]``), drawn as one.
     """
 
     box_center: np.ndarray
@@ -259,6 +260,7 @@ class HandTrack:
     plate_half: np.ndarray
     skeleton: np.ndarray
     joint_pos: np.ndarray
+    plate_round: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, bool))
 
 
 _FK: list[Any] = []  # the jitted batched kinematics, built on first use
@@ -337,6 +339,7 @@ def hand_track(model, q, urdf_xml: str | None = None) -> HandTrack:
         plate_half,
         skel,
         p,
+        np.asarray(model.round_tips, bool),
     )
 
 
@@ -401,6 +404,12 @@ def normal_tangential(force: np.ndarray, normal: np.ndarray) -> tuple[np.ndarray
     normal = np.where(np.isfinite(normal), normal, 0.0)
     fn = np.einsum("...fx,...fx->...f", force, normal)
     return fn, np.linalg.norm(force - fn[..., None] * normal, axis=-1)
+
+
+def arrow_length(plan: Plan) -> float:
+    """The longest force arrow's length [m]: 0.75 of the object's largest semi-axis (0.15 m for
+    the paper's object), so that a small hand's arrows stay at its scale."""
+    return 0.75 * float(np.max(plan.meta.model.object_radii))
 
 
 def force_scale(forces: np.ndarray, length: float = 0.15) -> float:
