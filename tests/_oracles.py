@@ -1,6 +1,7 @@
 """Test oracles shared by the kinematics, dynamics, statics and local-planner tests: Pinocchio
 loaded from the same URDF (joints mapped to our file order by name; the one Pinocchio oracle of
-the tests) and a random branching URDF tree."""
+the tests), a random branching URDF tree, and the nearest point of an ellipsoid by direct
+distance minimisation (scipy)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import math
 
 import numpy as np
 import pinocchio as pin
+from scipy.optimize import least_squares, root
 
 from jaxmanip.kernels.hand import rpy_matrix
 
@@ -125,6 +127,25 @@ class PinOracle:
         """g(q) + sum_i J_i(c_i)^T f_i (J,): the torques of a posture held at rest."""
         return self.gravity_torques(q) + self.contact_torque(q, points, forces)
 
+    # -- bodies and frames by name (the fixed joints Pinocchio merges) -----------------------
+
+    def body_inertial(self, j):
+        """(mass, com (3,), inertia about the com (3, 3)) of our moving body ``j`` (the child
+        of joint j, with every link a fixed joint welds to it), in its joint frame: Pinocchio's
+        merged ``Inertia`` of that joint."""
+        I = self.pm.inertias[self.jid[j]]
+        return float(I.mass), np.array(I.lever), np.array(I.inertia)
+
+    def frame_poses(self, names, q):
+        """(K, 3, 3), (K, 3): the placements in {U} of the named frames (links, also those
+        Pinocchio keeps as frames of fixed joints) at our q."""
+        pin.framesForwardKinematics(self.pm, self.data, self.q(q))
+        ids = [self.pm.getFrameId(name) for name in names]
+        assert all(i < self.pm.nframes for i in ids), names
+        Rs = np.stack([self.data.oMf[i].rotation for i in ids])
+        ps = np.stack([self.data.oMf[i].translation for i in ids])
+        return Rs, ps
+
 
 def random_tree_urdf(seed: int) -> str:
     """A random branching revolute tree (4 leaves with plates), links and joints shuffled in the file."""
@@ -164,3 +185,64 @@ def random_tree_urdf(seed: int) -> str:
     elems = links + joints
     rng.shuffle(elems)
     return '<?xml version="1.0"?>\n<robot name="tree">\n' + "\n".join(elems) + "\n</robot>\n"
+
+
+# ----------------------------------------------------------------------------- ellipsoid
+
+# unit directions on a (azimuth, elevation) grid: the global search's candidates
+_AZ, _EL = np.meshgrid(
+    np.linspace(-np.pi, np.pi, 181), np.linspace(-np.pi / 2, np.pi / 2, 91), indexing="ij"
+)
+_UNIT = np.stack(
+    [np.cos(_EL) * np.cos(_AZ), np.cos(_EL) * np.sin(_AZ), np.sin(_EL)], axis=-1
+).reshape(-1, 3)
+
+
+def nearest_on_ellipsoid(radii, y, R=None, x=None, starts=3):
+    """``(point (3,), distance)``: the point of the ellipsoid's surface nearest ``y`` (3,) and
+    its distance, by direct minimisation of the distance over the surface posed at
+    ``(x, R)`` (default the object frame): the parametric surface ``(a cos el cos az,
+    b cos el sin az, c sin el)`` on a 181 x 91 grid, then from each of the ``starts`` nearest
+    grid points a local refinement in a chart of the unit sphere (``s`` normalised, the surface
+    ``x + R diag(radii) s``, no pole singularity): scipy's Levenberg-Marquardt on the residual,
+    polished by a root of its gradient (the stationarity of the squared distance, to rounding).
+    Independent of the Lagrange-multiplier Newton of ``ellipsoid.closest_point``; for ``y``
+    outside (or on) the surface, where the minimum is unique and well conditioned."""
+    radii, y = np.asarray(radii, float), np.asarray(y, float)
+    R = np.eye(3) if R is None else np.asarray(R, float)
+    x = np.zeros(3) if x is None else np.asarray(x, float)
+    d2 = np.sum((x + (_UNIT * radii) @ R.T - y) ** 2, axis=-1)
+    best = None
+    for i in np.argsort(d2)[:starts]:
+        s = _UNIT[i]
+        for _ in range(2):  # re-centre the chart once at the first solution
+            s = _refine(radii, y, R, x, s)
+        p = x + R @ (radii * s)
+        dist = float(np.linalg.norm(p - y))
+        if best is None or dist < best[1]:
+            best = (p, dist)
+    return best
+
+
+def _refine(radii, y, R, x, s0):
+    """The unit ``s`` near ``s0`` minimising ``|x + R diag(radii) s - y|`` (a chart
+    ``s0 + T a`` normalised, ``T`` a tangent basis at ``s0``)."""
+    t1 = np.cross(s0, [1.0, 0.0, 0.0] if abs(s0[0]) < 0.9 else [0.0, 1.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    T = np.stack([t1, np.cross(s0, t1)], axis=1)
+
+    def unit(a):
+        s = s0 + T @ a
+        return s / np.linalg.norm(s)
+
+    def res(a):
+        return x + R @ (radii * unit(a)) - y
+
+    def jac(a):
+        s = s0 + T @ a
+        ns = np.linalg.norm(s)
+        return R @ (radii[:, None] * (((np.eye(3) - np.outer(s, s) / ns**2) / ns) @ T))
+
+    sol = least_squares(res, np.zeros(2), jac=jac, method="lm", xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    sol = root(lambda a: jac(a).T @ res(a), sol.x, method="hybr", options={"xtol": 1e-15})
+    return unit(sol.x)

@@ -1,8 +1,10 @@
 """Hand dynamics (eq. 11) against Pinocchio, and the object wrench (eq. 10).
 
 Oracles: Pinocchio's crba, computeGeneralizedGravity, nonLinearEffects and rnea (with external
-forces, for the contact sign) on the paper hand and on a random branching tree whose joints are
-shuffled in the file (joints mapped by name); Christoffel symbols from finite differences of
+forces, for the contact sign) on the paper hand, on a random branching tree whose joints are
+shuffled in the file (joints mapped by name) and on the Allegro hand (16 joints, its fingertip
+links welded on by fixed joints, which Pinocchio merges into the leaf bodies; joint order
+differs from Pinocchio's); Christoffel symbols from finite differences of
 Pinocchio's crba; a body-frame Newton-Euler and finite differences of the angular momentum for
 the object.
 """
@@ -35,6 +37,7 @@ from jaxmanip.kernels.dynamics import coriolis_matrix, coriolis_torques, joint_t
 from jaxmanip.kernels.hand import com_positions, point_jacobian_from_frames
 
 URDF = Path(__file__).resolve().parents[1] / "configs" / "hands" / "yashima3f.urdf"
+ALLEGRO_URDF = URDF.with_name("allegro_right_hand.urdf")
 RTOL = 1e-10  # float64 vs Pinocchio, relative to the largest entry (measured worst 2.3e-15)
 
 _M = jax.jit(mass_matrix)
@@ -75,7 +78,15 @@ def tree(tmp_path_factory):
     return hm, orc
 
 
-@pytest.fixture(scope="module", params=["hand", "tree"])
+@pytest.fixture(scope="module")
+def allegro():
+    hm = load_hand(ALLEGRO_URDF)
+    orc = PinOracle(hm, ALLEGRO_URDF)
+    assert list(orc.iv) != list(range(hm.n_joints))  # Pinocchio orders the thumb second
+    return hm, orc
+
+
+@pytest.fixture(scope="module", params=["hand", "tree", "allegro"])
 def model(request):
     return request.getfixturevalue(request.param)
 
@@ -84,8 +95,8 @@ def vec(n, lim):
     return hnp.arrays(np.float64, n, elements=st.floats(-lim, lim))
 
 
-# q, qd, qdd, gravity from one hypothesis draw; sized for the larger model (9 joints)
-state = st.tuples(vec(9, math.pi), vec(9, 5.0), vec(9, 20.0), vec(3, 10.0))
+# q, qd, qdd, gravity from one hypothesis draw; sized for the largest model (16 joints)
+state = st.tuples(vec(16, math.pi), vec(16, 5.0), vec(16, 20.0), vec(3, 10.0))
 
 
 def _cut(hm, s):
@@ -168,7 +179,9 @@ def test_inverse_dynamics_vs_rnea(model, s):
 @given(s=state, f=vec(12, 10.0), uv=vec(8, 0.5))
 def test_joint_torques_vs_rnea_with_contact_forces(model, s, f, uv):
     """Eq. 11 sign: f_i is the force the finger exerts on the object, so the object pushes each
-    plate with -f_i; Pinocchio's rnea with that external force gives the same tau."""
+    plate with -f_i; Pinocchio's rnea with that external force gives the same tau. The points:
+    on each plate's face (uv scaled by its size), on a round tip's sphere (the direction
+    (u, v, 1) in the tip frame)."""
     hm, orc = model
     q, qd, qdd, g = _cut(hm, s)
     F = hm.n_fingers
@@ -179,9 +192,14 @@ def test_joint_torques_vs_rnea_with_contact_forces(model, s, f, uv):
     orc.set_gravity(g)
     pin.forwardKinematics(orc.pm, orc.data, orc.q(q))
     for i, leaf in enumerate(hm.leaf):
-        x = face[i] + Rb[i] @ np.array(
-            [uv[2 * i] * hm.plate_size[i, 0], uv[2 * i + 1] * hm.plate_size[i, 1], 0]
-        )
+        if hm.round_tips[i]:  # face = the sphere's point on the tip axis, r from its centre
+            r = hm.tip_radius[i]
+            d = Rb[i] @ np.array([uv[2 * i], uv[2 * i + 1], 1.0])
+            x = face[i] - r * Rb[i][:, 2] + r * d / np.linalg.norm(d)
+        else:
+            x = face[i] + Rb[i] @ np.array(
+                [uv[2 * i] * hm.plate_size[i, 0], uv[2 * i + 1] * hm.plate_size[i, 1], 0]
+            )
         rows.append(np.asarray(_pjac(hm, R, p, leaf, x)))
         oMi = orc.data.oMi[orc.jid[leaf]]
         lin = oMi.rotation.T @ -f[i]  # local joint frame, applied at x

@@ -42,7 +42,8 @@ class ContactState:
     """Contacts at one instant, F fingers, {U} components.
 
     Attributes (shape):
-      point  (F, 3)     contact point on the object's surface
+      point  (F, 3)     contact point on the object's surface (a round tip whose centre is
+                        inside the object: an approximate point, its gap below -r)
       frame  (F, 3, 3)  columns x_i, y_i, z_i; z_i into the object
       gap    (F,)       signed plate-to-object distance (0 touching, < 0 penetrating)
       uv     (F, 2)     contact point in the plate face, from the face centre along x_i, y_i
