@@ -47,11 +47,16 @@ def test_the_urdf_as_read(model):
     np.testing.assert_allclose(model.mass[[3, 7, 11]], 0.0096 + 0.0168)
 
 
-def test_initial_grasp_holds(model):
-    g = initial_grasp(CFG, model)
+@pytest.mark.parametrize("name", ["allegro.toml", "allegro_long.toml"])
+def test_initial_grasp_holds(name):
+    """Both Allegro configs (the second a long object): the grasp solve finds the object's
+    centre, the IK touches every sphere, the forces hold the object within the torque limits."""
+    cfg = load_config(CONFIGS_DIR / name)
+    model = load_model(cfg)
+    g = initial_grasp(cfg, model)
     assert g.feasible and g.ik_residual < 1e-6
     assert np.all(np.abs(g.contacts.gap) < 1e-9)
-    assert np.all(g.force[:, 2] >= CFG.contact.f_min * (1 - 1e-9))
+    assert np.all(g.force[:, 2] >= cfg.contact.f_min * (1 - 1e-9))
     assert np.all(np.abs(g.tau) <= np.asarray(model.effort))
     # every contact on its usable cap
     assert np.all(np.abs(g.contacts.uv) <= g.plate_half)
