@@ -12,7 +12,7 @@ import numpy as np
 
 from ..kernels import ellipsoid
 from ..kernels.collision import plate_distances, plate_object_gap
-from ..planning.params import body_points
+from ..planning.params import body_points, finger_radius, object_reach
 from .common import Check, result
 from .samples import PlanSamples
 
@@ -38,11 +38,15 @@ def check_clearance(s: PlanSamples) -> Check:
         & (finger[:, None] != finger[None])
         & np.triu(np.ones((len(links),) * 2, dtype=bool), 1)
     )
-    d_pts = np.linalg.norm(pts[:, ia] - pts[:, ib], axis=-1) - radius[ia] - radius[ib]
+    tip = finger_radius(on_obj, radius)
+    d_pts = np.linalg.norm(pts[:, ia] - pts[:, ib], axis=-1) - tip[ia] - tip[ib]
     d_plates_min = np.min(d_plates, initial=np.inf)
     d_fingers = min(d_plates_min, np.min(d_pts, initial=np.inf))
     obj_local = np.einsum("kba,kpb->kpa", s.R, pts[:, on_obj] - s.x[:, None, :])
     lvl_links = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(obj_local)))
+    lvl_links = lvl_links - object_reach(radius[on_obj], clr) / np.max(
+        s.radii
+    )  # a ball's near side
     lvl_min = np.min(lvl_links, initial=np.inf)
     lifted_ok, lifted_detail = _lifted_plates_clear(s)
     return result(

@@ -53,6 +53,12 @@ class HandModel:
                               touching on its usable cap around the frame's +z ...
       tip_cap      (F,)       ... of this half-angle [rad] (0 for a plate; docs/design.md,
                               "Round fingertips")
+      tip_hull     (F, 8, 3)  a round tip's link body: the corners of its largest collision box
+                              in the leaf link frame (8 copies of the sphere's centre without
+                              one; a plate's: of its plate), checked against the object
+      link_radius  (J,)       the thickness of each link about its axis [m]: the largest
+                              cross-section radius of its body's collision boxes (the tip's
+                              excepted); 0 without any (the clearance points' balls)
     Static:
       parent       (J,)  parent joint index of each joint (-1: palm); parents come first in
                          ``order``
@@ -79,6 +85,8 @@ class HandModel:
     plate_size: np.ndarray
     tip_radius: np.ndarray
     tip_cap: np.ndarray
+    tip_hull: np.ndarray
+    link_radius: np.ndarray
     parent: tuple = static()
     order: tuple = static()
     finger_joints: tuple = static()
@@ -362,6 +370,55 @@ def _body_inertial(
     return mass, com, inertia
 
 
+def _link_radius(
+    file: str, body: str, links: dict[str, ET.Element], rigid: dict[str, _Rigid], leaf: bool
+) -> float:
+    """A body's thickness about its axis: over its links' collision ``<box>`` elements, the
+    radius of the cross-section of the two smaller half extents (the box seen along its longest
+    side), the largest; 0 without boxes. A leaf's plate (its one box, when it has no sphere) is
+    its tip, not a link. docs/local_planner.md, "Clearance sample points"."""
+    boxes, spheres = [], 0
+    for name, rg in rigid.items():
+        if rg.body != body:
+            continue
+        for c in links[name].findall("collision"):
+            spheres += c.find("geometry/sphere") is not None
+            if (box := c.find("geometry/box")) is not None:
+                boxes.append(box)
+    if leaf and not spheres:
+        return 0.0
+    out = 0.0
+    for box in boxes:
+        h = np.sort(np.array(_floats(file, f"link[{body}].collision.box.size", box.get("size"), 3)))
+        out = max(out, 0.5 * math.hypot(h[0], h[1]))
+    return out
+
+
+def _tip_hull(
+    file: str, body: str, links: dict[str, ET.Element], rigid: dict[str, _Rigid], tip
+) -> np.ndarray:
+    """(8, 3) the corners of a round tip's body's largest collision ``<box>`` in the leaf link
+    frame (the distal link's box, whose corners may stick out of the sphere); a plate or a body
+    without one: its tip's centre, 8 times."""
+    if tip.radius <= 0:
+        return np.tile(tip.p, (8, 1))
+    best, vol = np.tile(tip.p, (8, 1)), 0.0
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    for name, rg in rigid.items():
+        if rg.body != body:
+            continue
+        for c in links[name].findall("collision"):
+            if (box := c.find("geometry/box")) is None:
+                continue
+            key = f"link[{name}].collision"
+            size = np.array(_floats(file, key + ".box.size", box.get("size"), 3))
+            if np.prod(size) > vol:
+                Rb, pb = _origin(file, key, c)
+                corners = pb + (signs * size / 2) @ Rb.T
+                best, vol = corners @ rg.R.T + rg.p, float(np.prod(size))
+    return best
+
+
 class _Tip(NamedTuple):
     """A finger's contact geometry as read: its frame ``R (3, 3), p (3,)`` in the leaf link's
     frame, the box's full extents ``size (3,)`` (a plate) and the sphere's ``radius`` (0 for
@@ -465,6 +522,7 @@ def load_hand(path: str | Path) -> HandModel:
     leaves = [j for j in range(n) if j not in has_child]
     leaves.sort(key=lambda j: link_order.index(joints[j].child))
     tips = [_tip(file, joints[j].child, links, rigid) for j in leaves]
+    leaf_bodies = {joints[j].child for j in leaves}
 
     return HandModel(
         origin_R=origin_R,
@@ -482,6 +540,15 @@ def load_hand(path: str | Path) -> HandModel:
         plate_size=np.stack([t.size for t in tips]),
         tip_radius=np.array([t.radius for t in tips]),
         tip_cap=np.array([math.pi / 2 if t.radius > 0 else 0.0 for t in tips]),
+        tip_hull=np.stack(
+            [
+                _tip_hull(file, joints[j].child, links, rigid, t)
+                for j, t in zip(leaves, tips, strict=True)
+            ]
+        ),
+        link_radius=np.array(
+            [_link_radius(file, jt.child, links, rigid, jt.child in leaf_bodies) for jt in joints]
+        ),
         parent=tuple(parent),
         order=tuple(order),
         finger_joints=_fingers(parent, leaves),

@@ -207,13 +207,14 @@ def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg) ->
 def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> list[str]:
     """The clearance checks of REACHABLE (links vs the object, points of different fingers) at
     one hand state (host arrays)."""
-    from .params import body_points
+    from .params import body_points, finger_radius, object_reach
 
     links, local, finger, on_obj, between, radius = body_points(model)
     pts = cs.link_p[links] + np.einsum("pab,pb->pa", cs.link_R[links], local)
     c = cfg.contact.clearance
     out = []
     lvl = np.linalg.norm((pts[on_obj] - x_O) @ R_O / radii, axis=-1)
+    lvl = lvl - object_reach(radius[on_obj], c) / float(np.max(radii))  # a thick link's near side
     if np.any(lvl < 1.0 + c / float(np.max(radii))):
         out.append("a link is inside the object or closer to it than contact.clearance")
     idx = np.flatnonzero(between)
@@ -221,7 +222,8 @@ def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> l
     a, b = idx[a], idx[b]
     keep = finger[a] != finger[b]
     a, b = a[keep], b[keep]
-    d = np.linalg.norm(pts[a] - pts[b], axis=-1) - radius[a] - radius[b]
+    tip = finger_radius(on_obj, radius)
+    d = np.linalg.norm(pts[a] - pts[b], axis=-1) - tip[a] - tip[b]
     if d.size and d.min() < c:
         out.append(f"two fingers come {d.min():.4f} m apart (contact.clearance {c:g} m)")
     return out

@@ -75,7 +75,8 @@ class LocalPlannerParams:
       plate coordinates (row 0 the plate centre; ``planner.slip_targets`` K)
       solver: friction.SolverSettings
       body_points (P, 3): sample points on the links, in their link frames
-      pair_reach (K,): the radii of each finger pair's two points summed (round tips: balls)
+      pair_reach (K,): the radii of each finger pair's two points summed (round tips, thick
+      links: balls); object_reach (O,): the radius of each point checked against the object
     Static:
       steps: samples per edge T; chunk: samples checked per chunk C (>= 3; REACHABLE stops
       after the first chunk in which every (edge, mode) of the batch has failed); modes:
@@ -101,6 +102,7 @@ class LocalPlannerParams:
     solver: friction.SolverSettings
     body_points: jnp.ndarray
     pair_reach: jnp.ndarray
+    object_reach: jnp.ndarray
     steps: int = static()
     chunk: int = static()
     modes: tuple = static()
@@ -394,6 +396,7 @@ def _clearance_batch(params: LocalPlannerParams, link_R, link_p, pos, rot):
     d = pts[obj] - bm.minor(pos)[None]  # (O, 3, B) in {U}
     local = jnp.sum(bm.minor(rot)[None] * d[:, :, None], axis=1)  # R^T d, (O, 3, B)
     lvl = jnp.sqrt(jnp.sum(jnp.square(local / params.radii[None, :, None]), axis=1))
+    lvl = lvl - params.object_reach[:, None] / jnp.max(params.radii)  # a ball's near side
     clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii), axis=0)
     pairs = np.asarray(params.finger_pairs).reshape(-1, 2)
     diff = pts[pairs[:, 0]] - pts[pairs[:, 1]]  # (K, 3, B)

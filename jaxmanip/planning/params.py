@@ -25,9 +25,11 @@ DEFAULT_CHUNKS = 6  # chunks per edge: the early exit's granularity (bench/RESUL
 def body_points(model: HandModel, per_segment: int = 5):
     """Sample points on each finger for the clearance checks (Reason.COLLISION). Host-side.
 
-    Non-leaf links: ``per_segment`` points on the segment from the link origin to each child
-    joint (checked against the object, and between fingers unless the link hangs off the
-    palm); plates: the face's corners, edge midpoints and centre (between fingers only); a
+    Round tips also add their distal link's box corners (``model.tip_hull``, radius
+    :data:`HULL`: checked against the object for non-penetration only). Non-leaf links:
+    ``per_segment`` points on the segment from the link origin to each child joint, balls of the
+    link's thickness (``model.link_radius``; checked against the object,
+    and between fingers unless the link hangs off the palm); plates: the face's corners, edge midpoints and centre (between fingers only); a
     round tip: its sphere's centre, of radius r (between fingers only). docs/local_planner.md,
     "Clearance sample points".
 
@@ -36,7 +38,8 @@ def body_points(model: HandModel, per_segment: int = 5):
     Returns:
       numpy arrays (link (P,) int, local (P, 3) float64 [m] in the link's frame, finger (P,)
       int (-1: on no finger), on_object (P,) bool, between (P,) bool, radius (P,) float64 [m]:
-      a point stands for a ball of this radius, 0 but for round tips).
+      a point stands for a ball of this radius: a round tip's, a thick link's, else 0; the
+      finger-finger check counts the tips' alone, :func:`finger_radius`).
     """
     finger_of: dict[int, int] = {}
     for f, joints in enumerate(model.finger_joints):
@@ -54,6 +57,15 @@ def body_points(model: HandModel, per_segment: int = 5):
             on_obj.append(False)
             between.append(True)
             radius.append(float(model.tip_radius[i]))
+            for corner in np.unique(np.asarray(model.tip_hull[i], float), axis=0):
+                if np.allclose(corner, model.plate_p[i]):
+                    continue
+                links.append(l)  # the distal link's box corners: against the object only
+                local.append(corner)
+                finger.append(finger_of.get(l, -1))
+                on_obj.append(True)
+                between.append(False)
+                radius.append(HULL)
             continue
         if l in leaf_index:
             i = leaf_index[l]
@@ -76,7 +88,7 @@ def body_points(model: HandModel, per_segment: int = 5):
                 finger.append(finger_of.get(l, -1))
                 on_obj.append(True)
                 between.append(model.parent[l] >= 0)
-                radius.append(0.0)
+                radius.append(float(model.link_radius[l]))
     return (
         np.array(links),
         np.array(local),
@@ -85,6 +97,25 @@ def body_points(model: HandModel, per_segment: int = 5):
         np.array(between),
         np.array(radius),
     )
+
+
+# the radius marking a round tip's link-box corner: checked against the object for
+# non-penetration only (the corners sit a few mm behind the contact's tangent plane by design, so
+# the clearance would forbid what the hand is built to do); object_reach -clearance cancels it
+HULL = -1.0
+
+
+def object_reach(radius: np.ndarray, clearance: float) -> np.ndarray:
+    """(O,) the object check's reach per point of the object points' radii: a ball's radius, or
+    -clearance for a :data:`HULL` corner (then the check asks it be outside, nothing more)."""
+    return np.where(radius == HULL, -clearance, radius)
+
+
+def finger_radius(on_obj: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """(P,) the radius of each clearance point in the finger-finger check: a round tip's, 0 for
+    link points (their thickness counts against the object only: the simulator's fingers never
+    collide with each other, and neighbouring Allegro links' boxes would overlap as balls)."""
+    return np.where(on_obj, 0.0, radius)
 
 
 def params_from_config(
@@ -108,6 +139,7 @@ def params_from_config(
     chunk = max(5, -(-(T + LAG) // max(1, int(chunks))))
     c = cfg.contact
     links, local, finger, on_obj, between, radius = body_points(model)
+    tip = finger_radius(on_obj, radius)
     pairs = [
         (a, b)
         for a in range(len(links))
@@ -134,7 +166,8 @@ def params_from_config(
         slip_targets=f(slip_targets(cfg, model)),
         solver=solver_settings(cfg, dtype),
         body_points=f(local),
-        pair_reach=f(np.array([radius[a] + radius[b] for a, b in pairs])),
+        pair_reach=f(np.array([tip[a] + tip[b] for a, b in pairs])),
+        object_reach=f(object_reach(radius[on_obj], c.clearance)),
         steps=T,
         chunk=chunk,
         modes=tuple(tuple(int(x) for x in m) for m in modes),
