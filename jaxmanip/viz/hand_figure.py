@@ -173,9 +173,9 @@ def _draw_snapshot(ax, s: _Snapshots, k: int, pts: np.ndarray) -> None:
             continue
         polys += _box_faces(ht.plate_center[k, i], ht.plate_rot[k, i], ht.plate_half[i])
         cols += [to_rgba(finger_color(i), 0.25 if s.lifted[k, i] else 0.9)] * 6
-    for f in (int(x) for x in np.flatnonzero(ht.plate_round)):
-        r = ht.plate_half[f, 0]
-        _ellipsoid_wire(ax, ht.plate_center[k, f], ht.plate_rot[k, f], (r, r, r), finger_color(f))
+    for tip in (int(x) for x in np.flatnonzero(ht.plate_round)):
+        r, c_tip, R_tip = ht.plate_half[tip, 0], ht.plate_center[k, tip], ht.plate_rot[k, tip]
+        _ellipsoid_wire(ax, c_tip, R_tip, (r, r, r), finger_color(tip))
     ax.add_collection3d(
         Poly3DCollection(polys, facecolors=cols, edgecolors="#333333", linewidths=0.3)
     )
