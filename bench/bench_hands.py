@@ -26,6 +26,7 @@ import numpy as np  # noqa: E402
 
 from jaxmanip import load_config, load_model, params_from_config, reachable  # noqa: E402
 from jaxmanip.config import CONFIGS_DIR  # noqa: E402
+from jaxmanip.planning.grasp import resolve_task  # noqa: E402
 
 HANDS = {"plate4f": "yashima4f.toml", "allegro": "allegro.toml"}
 
@@ -33,6 +34,9 @@ HANDS = {"plate4f": "yashima4f.toml", "allegro": "allegro.toml"}
 def _setup(name: str, angle: float, E_max: int):
     cfg = H.with_subgoal_angle(load_config(CONFIGS_DIR / HANDS[name]), angle)
     model = load_model(cfg)
+    cfg = resolve_task(
+        cfg, model
+    )  # the Allegro's config leaves the object's centre to the grasp solve
     params = params_from_config(cfg, model)
     return dict(cfg=cfg, model=model, params=params, edges=H.bench_edges(cfg, model, E_max))
 
@@ -86,7 +90,7 @@ def main(argv=None):
             flush=True,
         )
     out = dict(mode=mode, machine=H.finish(info), angle_deg=args.angle, rows=rows)
-    H.publish("hands", out, render, write_md=not args.no_md)
+    H.publish("bench_hands", out, render, write_md=not args.no_md)
     return 0
 
 

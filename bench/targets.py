@@ -38,6 +38,7 @@ MEASURES = {
     "bench_replay_goals": ALL,
     "bench_replay_goals_study": ALL,
     "bench_study": ALL,
+    "bench_hands": CORE,
 }
 
 
@@ -301,6 +302,22 @@ def replay_goals_rows(rg, study):
     ]
 
 
+def hands_rows(hd):
+    """Issue 38's speed target: REACHABLE per edge on the Allegro within 2x the four-finger
+    plate hand's at the same E (bench_hands, the two calls timed interleaved), at the largest E
+    measured."""
+    r = hd["rows"][-1]
+    return [
+        (
+            "bench_hands",
+            "REACHABLE per edge on the Allegro (round tips) within 2x the four-finger plate "
+            "hand's at the same E (issue 38)",
+            f"{r['ratio_edge']:.2f}x at E = {r['E']} ({r['ratio_step_run']:.2f}x per step run)",
+            status(r["ratio_edge"] <= 2.0),
+        )
+    ]
+
+
 def gaiting_rows(ga):
     """Issue 23's targets (bench_gaiting, gaiting on)."""
     r = next((r for r in ga["rows"] if r["variant"] == "gaiting on"), ga["rows"][-1])
@@ -416,6 +433,7 @@ ROWS = (
     (("bench_replay",), replay_rows),
     (("bench_replay_goals", "bench_replay_goals_study"), replay_goals_rows),
     (("bench_study",), study_rows),
+    (("bench_hands",), hands_rows),
 )
 
 
