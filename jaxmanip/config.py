@@ -584,7 +584,7 @@ def load_model(cfg: Config):
 
     Host-side (numpy and Python; not traceable).
     """
-    from .kernels.hand import load_hand
+    from .kernels.hand import hand_settings, load_hand
 
     try:
         model = load_hand(cfg.hand.urdf)
@@ -593,16 +593,3 @@ def load_model(cfg: Config):
     model = hand_settings(cfg, model)
     check_against_model(cfg, model)
     return model
-
-
-def hand_settings(cfg: Config, model):
-    """The URDF's model with the config's ``[hand]`` settings (efforts, the round tips' caps;
-    :func:`jaxmanip.kernels.hand.with_hand_settings`). Host-side."""
-    from .kernels.hand import with_hand_settings
-
-    h = cfg.hand
-    if h.tip_axis is not None and not any(model.round_tips):
-        raise ConfigError(cfg.path, "hand.tip_axis", "this hand has no round fingertips")
-    if h.tip_axis is not None and math.hypot(*h.tip_axis) < 1e-9:
-        raise ConfigError(cfg.path, "hand.tip_axis", "must be non-zero")
-    return with_hand_settings(model, h.effort, h.tip_axis, h.tip_cap_deg)

@@ -214,8 +214,8 @@ def plan_model(plan: Plan) -> tuple[Config, HandModel]:
 
     Host-side (numpy and Python; not traceable).
     """
-    from ..config import PAPER_SEARCH, hand_settings, parse_config
-    from ..kernels.hand import load_hand
+    from ..config import PAPER_SEARCH, parse_config
+    from ..kernels.hand import hand_settings, load_hand
 
     data = {**plan.meta.config}
     # a search key the plan's version did not have: the paper's value, which that version used
