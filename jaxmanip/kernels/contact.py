@@ -82,16 +82,20 @@ def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
         R_tip, centre = plate_boxes(model, R, p)
         r = jnp.asarray(model.tip_radius, q.dtype)
         parts.append(fingertip.sphere_contacts(radii, x_O, R_O, centre, R_tip, r))
-    if len(parts) == 2:  # a hand with both kinds: each finger its own
-        sph = np.asarray(model.round_tips)
-        parts = [
-            tuple(
-                jnp.where(sph.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
-                for a, b in zip(*parts, strict=True)
-            )
-        ]
-    point, frame, gap, uv = parts[0]
+    point, frame, gap, uv = _by_tip(model, parts, 1)
     return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
+
+
+def _by_tip(model: HandModel, parts: list, rows: int) -> tuple:
+    """The one tuple of arrays in ``parts``, or for a hand with both kinds of tips (``parts`` =
+    [plates', round tips']) each finger's from its kind, its ``rows`` leading rows per finger."""
+    if len(parts) == 1:
+        return parts[0]
+    sph = np.repeat(np.asarray(model.round_tips), rows)
+    return tuple(
+        jnp.where(sph.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
+        for a, b in zip(*parts, strict=True)
+    )
 
 
 def _plate_contacts(model: HandModel, radii, x_O, R_O, R, p):
@@ -159,13 +163,7 @@ def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, 
         parts.append(_plate_rates(model, radii, cs, x_O, R_O, vel, omega))
     if any(model.round_tips):
         parts.append(_cap_rates(model, radii, cs, x_O, R_O, vel, omega))
-    if len(parts) == 1:
-        return parts[0]
-    rows = np.repeat(np.asarray(model.round_tips), 2)
-    return tuple(
-        jnp.where(rows.reshape((-1,) + (1,) * (a.ndim - 1)), b, a)
-        for a, b in zip(*parts, strict=True)
-    )
+    return _by_tip(model, parts, 2)
 
 
 def _cap_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):

@@ -17,10 +17,11 @@ jitted callers.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from . import ellipsoid
-from .linalg import safe_normalize
+from .linalg import safe_normalize, spd_solve
 
 
 def sphere_contacts(radii, x_O, R_O, centre, R_tip, r):
@@ -80,8 +81,9 @@ def cap_coordinate_rates(radii, x_O, R_O, centre, R_tip, r, point, z, dc, omega_
     s = jnp.sqrt(jnp.sum(jnp.square(y - p_obj), -1))[:, None, None]
     nn = n[:, :, None] * n[:, None, :]
     eye = jnp.eye(3, dtype=point.dtype)
-    # dn / dy = S (I + s S)^-1 P, the normal direction kept invertible by + n n^T
-    dn_dy = S @ jnp.linalg.solve(eye + s * S + nn, eye - nn)  # (F, 3, 3)
+    # dn / dy = S (I + s S)^-1 P, the normal direction kept invertible by + n n^T (symmetric
+    # positive definite on a convex object: no LAPACK in traced code, docs/kernels.md)
+    dn_dy = S @ jax.vmap(spd_solve)(eye + s * S + nn, eye - nn)  # (F, 3, 3)
     rel = dc - vel[None] - jnp.cross(omega[None], (centre - x_O)[:, None, :])  # (F, K, 3)
     dn_obj = jnp.einsum("fab,fkb->fka", dn_dy, jnp.einsum("ba,fkb->fka", R_O, rel))
     zk = z[:, None, :]
