@@ -5,7 +5,8 @@ line stay light. Jitted kernels (pure functions of pytrees; float64 on the CPU w
 ``jax_enable_x64`` is on, any float dtype otherwise):
 
 - kinematics: :func:`forward_kinematics` (link frames), :func:`plate_frames` (plates),
-  :func:`point_jacobian`; :func:`contact_state` (contacts at an instant, eqs. 1-3),
+  :func:`point_jacobian`; :func:`contact_state` (contacts at an instant, eqs. 1-3, with an
+  :class:`ObjectShape`: an ellipsoid, or a superellipsoid for round fingertips),
   :func:`grasp_map`, :func:`hand_jacobian` (G and J of eq. 5);
 - dynamics: :func:`mass_matrix`, :func:`inverse_dynamics`, :func:`gravity_torques` (eq. 11),
   :func:`object_wrench` (eq. 10);
@@ -50,6 +51,7 @@ _API = {
     "forward_kinematics": "kernels.hand",
     "plate_frames": "kernels.hand",
     "point_jacobian": "kernels.hand",
+    "ObjectShape": "kernels.shape",
     "contact_state": "kernels.contact",
     "grasp_map": "kernels.contact",
     "hand_jacobian": "kernels.contact",

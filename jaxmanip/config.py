@@ -83,6 +83,7 @@ class HandSection:
 class ObjectSection:
     radii: tuple = _pos("floats", n=3)
     mass: float = _pos()
+    exponent: float = _field("float", lo=2.0, hi=10.0, default=2.0)  # 2: the ellipsoid
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -306,6 +307,7 @@ SHAPE_KEYS = (
     "planner.capacity",
     "planner.slip_targets",
     "hand.urdf",
+    "object.exponent",
     "planner.gaiting",
     "planner.search",
     "planner.path_batch",
@@ -577,6 +579,11 @@ def check_against_model(cfg: Config, model) -> None:
                 key,
                 f"needs {n} values for this hand ({F} fingers, {J} joints), got {len(vals)}",
             )
+    if cfg.object.exponent != 2.0 and not all(model.round_tips):
+        why = (
+            "an exponent above 2 needs round fingertips (a plate's contact on a face is not unique)"
+        )
+        raise ConfigError(file, "object.exponent", why)
 
 
 def load_model(cfg: Config):

@@ -119,6 +119,10 @@ CASES = [
     (lambda d: _set(d, "hand.tip_cap_deg", 120.0), "hand.tip_cap_deg", "must be <= 90"),
     # the paper's hand has plates: a round tip's setting names itself
     (lambda d: _set(d, "hand.tip_axis", [1.0, 0.0, 0.0]), "hand.tip_axis", "no round fingertips"),
+    (lambda d: _set(d, "object.exponent", 1.5), "object.exponent", "must be >= 2"),
+    (lambda d: _set(d, "object.exponent", 12.0), "object.exponent", "must be <= 10"),
+    # flat faces need round tips: the paper's plates are refused
+    (lambda d: _set(d, "object.exponent", 4.0), "object.exponent", "needs round fingertips"),
 ]
 
 

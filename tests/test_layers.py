@@ -68,7 +68,7 @@ def test_the_import_reader_sees_every_form():
     tests below)."""
     lp = imported_modules("jaxmanip.planning.local_planner")
     assert {"jaxmanip.kernels.friction_batch", "jaxmanip.planning.instant"} <= lp
-    assert {"jaxmanip.kernels.dynamics", "jaxmanip.kernels.ellipsoid"} <= imported_modules(
+    assert {"jaxmanip.kernels.dynamics", "jaxmanip.kernels.shape"} <= imported_modules(
         "jaxmanip.checks.dynamics"
     )
     assert "jaxmanip.planning.planners" in imported_modules("jaxmanip.cli.plan")

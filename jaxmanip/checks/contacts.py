@@ -8,7 +8,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..kernels import ellipsoid
+from ..kernels import shape as shapes
 from ..kernels.contact import ROLLING, SLIDING
 from ..kernels.hand import plate_half_size
 from .common import TOL, Check, result, worst_at
@@ -17,7 +17,7 @@ from .samples import PlanSamples
 
 def check_contact_on_object(s: PlanSamples) -> Check:
     """Each contact point on the object's surface: ``|level - 1| <= TOL["surface"]``."""
-    lvl = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(s.c_local)))
+    lvl = np.asarray(shapes.level(s.shape, jnp.asarray(s.c_local)))
     err = np.where(s.touching, np.abs(lvl - 1), 0.0)  # lifted between its edge's ends: no contact
     ok = np.max(err) <= TOL["surface"]
     return result(
@@ -88,7 +88,8 @@ def check_contact_inside_plate(s: PlanSamples) -> Check:
 def check_contact_normals(s: PlanSamples) -> Check:
     """The fingertip's normal at the contact, minus the object's outward normal and the plan's
     contact_normal agree (within ``TOL["normal"]``)."""
-    n_out = s.c_local / s.radii**2
+    u, e = s.c_local / s.radii, s.exponent  # the gradient of sum |u_i|^e, e = 2: c / a^2
+    n_out = s.c_local / s.radii**2 if e == 2 else np.sign(u) * np.abs(u) ** (e - 1) / s.radii
     n_out = np.einsum("kab,kfb->kfa", s.R, n_out / np.linalg.norm(n_out, axis=-1, keepdims=True))
     err = np.maximum(np.abs(tip_geometry(s)[1] - s.n), np.abs(n_out + s.n)).max(-1)
     err = np.where(s.touching, err, 0.0)

@@ -10,7 +10,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..kernels import dynamics, ellipsoid
+from ..kernels import dynamics
+from ..kernels import shape as shapes
 from .common import TOL, Check, result
 from .differences import POINTS, sample_derivative
 from .samples import PlanSamples, finger_jacobians
@@ -23,7 +24,7 @@ def check_object_newton_euler(s: PlanSamples) -> Check:
     """Newton-Euler of the object (eq. 10): the contact forces, gravity and the object's
     accelerations balance within ``TOL["force_balance"]`` and ``TOL["moment_balance"]``."""
     m, w = s.cfg.object.mass, s.w_obj
-    I_body = np.asarray(ellipsoid.inertia(jnp.asarray(s.radii), m))
+    I_body = np.asarray(shapes.inertia(s.shape, m))
     Iw = np.einsum("kab,bc,kdc->kad", s.R, I_body, s.R)
     f = s.f_load  # a lifted finger pushes with nothing
     res_f = f.sum(1) + m * s.g - m * s.a_obj

@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..kernels import ellipsoid
+from ..kernels import shape as shapes
 from ..kernels.collision import plate_distances, plate_object_gap
 from ..planning.params import body_points, finger_radius, object_reach
 from .common import Check, result
@@ -43,7 +43,7 @@ def check_clearance(s: PlanSamples) -> Check:
     d_plates_min = np.min(d_plates, initial=np.inf)
     d_fingers = min(d_plates_min, np.min(d_pts, initial=np.inf))
     obj_local = np.einsum("kba,kpb->kpa", s.R, pts[:, on_obj] - s.x[:, None, :])
-    lvl_links = np.asarray(ellipsoid.level(jnp.asarray(s.radii), jnp.asarray(obj_local)))
+    lvl_links = np.asarray(shapes.level(s.shape, jnp.asarray(obj_local)))
     lvl_links = lvl_links - object_reach(radius[on_obj], clr) / np.max(
         s.radii
     )  # a ball's near side
@@ -68,7 +68,7 @@ def _lifted_plates_clear(s: PlanSamples) -> tuple[bool, str]:
         return True, ""
     gap_tol = s.cfg.contact.gap_tol
     gap = np.asarray(
-        _plate_object_gaps(s.model, *(jnp.asarray(a) for a in (s.radii, s.x, s.R, s.Rl, s.pl)))
+        _plate_object_gaps(s.model, s.shape, *(jnp.asarray(a) for a in (s.x, s.R, s.Rl, s.pl)))
     )
     gap = np.where(free, gap, np.inf)
     k, i = np.unravel_index(np.argmin(np.where(np.isnan(gap), -np.inf, gap)), gap.shape)

@@ -110,6 +110,18 @@ class PlanSamples:
         return np.asarray(self.cfg.object.radii)
 
     @property
+    def exponent(self) -> float:
+        """The object's exponent (2: an ellipsoid)."""
+        return float(self.cfg.object.exponent)
+
+    @property
+    def shape(self):
+        """The object as the kernels take it (:class:`jaxmanip.kernels.shape.ObjectShape`)."""
+        from ..kernels.shape import ObjectShape
+
+        return ObjectShape(jnp.asarray(self.radii), self.exponent)
+
+    @property
     def g(self) -> np.ndarray:
         """(3,) gravity."""
         return np.asarray(self.cfg.world.gravity)

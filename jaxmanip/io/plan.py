@@ -104,8 +104,8 @@ class Edges:
 @dataclasses.dataclass(frozen=True)
 class ModelMeta:
     """What the plan was made against, enough to check and replay it anywhere: the hand's URDF
-    (its path when written and its text), the object's semi-axes and mass, the friction
-    coefficient and gravity (3,)."""
+    (its path when written and its text), the object's semi-axes, mass and exponent, the
+    friction coefficient and gravity (3,)."""
 
     urdf: str
     urdf_xml: str
@@ -113,6 +113,7 @@ class ModelMeta:
     object_mass: float
     friction: float
     gravity: tuple[float, float, float]
+    object_exponent: float = 2.0  # written only when not 2 (an ellipsoid's files as before)
 
     @classmethod
     def from_dict(cls, m: dict, where: str = "plan") -> ModelMeta:
@@ -129,6 +130,7 @@ class ModelMeta:
                 object_mass=float(m["object_mass"]),
                 friction=float(m["friction"]),
                 gravity=gravity,
+                object_exponent=float(m.get("object_exponent", 2.0)),
             )
         except (KeyError, TypeError, ValueError, AttributeError) as e:
             raise PlanFileError(
@@ -137,6 +139,8 @@ class ModelMeta:
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
+        if d["object_exponent"] == 2.0:
+            del d["object_exponent"]
         return {**d, "object_radii": list(d["object_radii"]), "gravity": list(d["gravity"])}
 
 

@@ -118,7 +118,7 @@ def model_meta(cfg, model) -> dict:
         "object_mass": cfg.object.mass,
         "friction": cfg.contact.friction,
         "gravity": list(cfg.world.gravity),
-    }
+    } | ({"object_exponent": cfg.object.exponent} if cfg.object.exponent != 2.0 else {})
 
 
 def tree_meta(result) -> dict:

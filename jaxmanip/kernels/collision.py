@@ -18,6 +18,7 @@ import numpy as np
 
 from .hand import HandModel, plate_boxes, plate_half_size
 from .linalg import safe_normalize
+from .shape import ObjectShape, as_shape, support_reach
 
 
 def segment_distance(p1, q1, p2, q2):
@@ -178,12 +179,13 @@ def plates_clear(model: HandModel, clearance, link_R, link_p, live=None):
     return jax.lax.fori_loop(0, rounds, round_, jnp.ones((B,), bool))
 
 
-def plate_object_gap(model: HandModel, radii, x_O, R_O, link_R, link_p):
-    """Lower bounds (F,) on each plate's distance to the object (the ellipsoid of semi-axes
-    ``radii`` (3,) posed at ``x_O`` (3,), ``R_O`` (3, 3)), at link frames ``link_R`` (J, 3, 3),
-    ``link_p`` (J, 3): the separating-axis gap of the plate box and the ellipsoid, the most over
-    four axes (the plate's three axes, and the line from the object's centre to the box's) of
-    ``min_box d.x - max_ellipsoid d.x``, d pointed from the object toward the box. A lower
+def plate_object_gap(model: HandModel, obj, x_O, R_O, link_R, link_p):
+    """Lower bounds (F,) on each plate's distance to the object (``obj``: a
+    :class:`jaxmanip.kernels.shape.ObjectShape` or an ellipsoid's semi-axes (3,), posed at
+    ``x_O`` (3,), ``R_O`` (3, 3)), at link frames ``link_R`` (J, 3, 3), ``link_p`` (J, 3): the
+    separating-axis gap of the plate box and the object, the most over four axes (the plate's
+    three axes, and the line from the object's centre to the box's) of
+    ``min_box d.x - max_object d.x`` (the object's support function), d pointed from the object toward the box. A lower
     bound of the signed distance: ``g >= -eps`` proves the plate at most eps into the object,
     ``g > 0`` proves it clear by g, a low bound proves nothing; a plate touching with its
     contact face (the box's nearest side) gives 0; the centre line is left out where the two
@@ -201,7 +203,8 @@ def plate_object_gap(model: HandModel, radii, x_O, R_O, link_R, link_p):
         jnp.abs(jnp.einsum("fkx,fxi->fki", d, Rb)) * half[:, None, :], -1
     )
     local = jnp.einsum("xa,fkx->fka", R_O, d)  # the axes in the object frame
-    reach = jnp.sqrt(jnp.sum(jnp.square(jnp.asarray(radii, dt) * local), -1))
+    o = as_shape(obj)
+    reach = support_reach(ObjectShape(jnp.asarray(o.radii, dt), o.exponent), local)
     ell_hi = jnp.einsum("fkx,x->fk", d, x_O) + reach
     gap = box_lo - ell_hi
     # the centre line is no axis when the box's centre is the object's (it proves nothing there)

@@ -29,6 +29,7 @@ import numpy as np
 from . import batch_minor, ellipsoid, fingertip
 from ._pytree import pytree_dataclass
 from .hand import HandModel, forward_kinematics, joint_axes_world, plate_boxes, plate_frames
+from .shape import ObjectShape, as_shape
 
 ROLLING, SLIDING = 0, 1
 # a lifted (free) finger: off the object during a regrasp edge (finger gaiting; docs/design.md,
@@ -60,10 +61,12 @@ class ContactState:
 
 
 @jax.jit
-def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
-    """Contacts of every fingertip with the ellipsoid posed at (x_O (3,), R_O (3,3)); q (J,).
+def contact_state(model: HandModel, obj, q, x_O, R_O) -> ContactState:
+    """Contacts of every fingertip with the object posed at (x_O (3,), R_O (3,3)); q (J,).
 
-    radii (3,): the ellipsoid's semi-axes. A plate touches the object at the ellipsoid point
+    obj: the object's :class:`jaxmanip.kernels.shape.ObjectShape`, or an ellipsoid's semi-axes
+    (3,) (plates touch ellipsoids only: docs/design.md, "Objects beyond ellipsoids"). A plate
+    touches the object at the ellipsoid point
     whose outward normal is opposite the plate's face normal (docs/design.md, "Contact
     kinematics"); a round tip at the surface point nearest its centre
     (:func:`jaxmanip.kernels.fingertip.sphere_contacts`; docs/design.md, "Round fingertips").
@@ -74,16 +77,29 @@ def contact_state(model: HandModel, radii, q, x_O, R_O) -> ContactState:
     Jitted at its own boundary (inlined when called from jitted code).
     """
     R, p = forward_kinematics(model, q)
-    radii = jnp.asarray(radii, q.dtype)
+    obj = _typed(obj, q.dtype)
     parts = []
     if not all(model.round_tips):
-        parts.append(_plate_contacts(model, radii, x_O, R_O, R, p))
+        parts.append(_plate_contacts(model, _radii_of_ellipsoid(obj), x_O, R_O, R, p))
     if any(model.round_tips):
         R_tip, centre = plate_boxes(model, R, p)
         r = jnp.asarray(model.tip_radius, q.dtype)
-        parts.append(fingertip.sphere_contacts(radii, x_O, R_O, centre, R_tip, r))
+        parts.append(fingertip.sphere_contacts(obj, x_O, R_O, centre, R_tip, r))
     point, frame, gap, uv = _by_tip(model, parts, 1)
     return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
+
+
+def _typed(obj, dtype) -> ObjectShape:
+    s = as_shape(obj)
+    return ObjectShape(jnp.asarray(s.radii, dtype), s.exponent)
+
+
+def _radii_of_ellipsoid(obj: ObjectShape):
+    """The semi-axes of an ellipsoid; ValueError (at trace time) for another shape: a plate
+    on a superellipsoid's flat face has no unique contact point (config.check_against_model)."""
+    if not obj.is_ellipsoid:
+        raise ValueError(f"plates touch ellipsoids only, not exponent {obj.exponent:g}")
+    return obj.radii
 
 
 def _by_tip(model: HandModel, parts: list, rows: int) -> tuple:
@@ -145,7 +161,7 @@ def hand_jacobian(model: HandModel, cs: ContactState) -> jnp.ndarray:
     return jnp.einsum("fak,fja->fkj", cs.frame, cols).reshape(3 * leaf.size, -1)
 
 
-def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
+def plate_coordinate_rates(model: HandModel, obj, cs: ContactState, x_O, R_O, vel, omega):
     """The rates of the contacts' plate (or cap) coordinates ``uv`` (eqs. 1-3): ``d uv / dt =
     J_uv qd + duv_dt`` with the object moving at (vel (3,), omega (3,), {U}) through (x_O (3,),
     R_O (3, 3)).
@@ -155,18 +171,19 @@ def plate_coordinate_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, 
     autodiff; the derivations: docs/kernels.md, "Plate-coordinate rates" and "The round tip's
     contact"); equal to ``jax.jacfwd`` / ``jax.jvp`` of ``contact_state(...).uv``.
 
-    radii (3,); cs: :func:`contact_state` at (q, x_O, R_O). Pure; for jitted callers (the
-    velocity field's re-centring of sliding contacts).
+    obj: as :func:`contact_state`'s; cs: :func:`contact_state` at (q, x_O, R_O). Pure; for
+    jitted callers (the velocity field's re-centring of sliding contacts).
     """
+    obj = _typed(obj, cs.point.dtype)
     parts = []
     if not all(model.round_tips):
-        parts.append(_plate_rates(model, radii, cs, x_O, R_O, vel, omega))
+        parts.append(_plate_rates(model, _radii_of_ellipsoid(obj), cs, x_O, R_O, vel, omega))
     if any(model.round_tips):
-        parts.append(_cap_rates(model, radii, cs, x_O, R_O, vel, omega))
+        parts.append(_cap_rates(model, obj, cs, x_O, R_O, vel, omega))
     return _by_tip(model, parts, 2)
 
 
-def _cap_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
+def _cap_rates(model: HandModel, obj: ObjectShape, cs: ContactState, x_O, R_O, vel, omega):
     """:func:`plate_coordinate_rates` of every finger taken as a round tip: one motion per joint
     (the tips its column moves) and one of the object, through
     :func:`jaxmanip.kernels.fingertip.cap_coordinate_rates`."""
@@ -181,7 +198,7 @@ def _cap_rates(model: HandModel, radii, cs: ContactState, x_O, R_O, vel, omega):
     vel_k = jnp.concatenate([jnp.zeros((Jn, 3), dt), vel[None]])
     omega_k = jnp.concatenate([jnp.zeros((Jn, 3), dt), omega[None]])
     rates = fingertip.cap_coordinate_rates(
-        jnp.asarray(radii, dt),
+        obj,
         x_O,
         R_O,
         centre,

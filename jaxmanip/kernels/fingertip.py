@@ -1,4 +1,4 @@
-"""Round fingertips: a sphere on the leaf link touching the ellipsoid (docs/design.md, "Round
+"""Round fingertips: a sphere on the leaf link touching the object (docs/design.md, "Round
 fingertips"; the derivation: docs/kernels.md, "The round tip's contact").
 
 A tip of radius ``r`` centred at ``c`` touches the object at the surface point nearest ``c``;
@@ -20,21 +20,23 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from . import ellipsoid
+from . import shape as shapes
 from .linalg import safe_normalize, spd_solve
 
 
-def sphere_contacts(radii, x_O, R_O, centre, R_tip, r):
-    """Contacts of F round tips with the ellipsoid posed at (x_O (3,), R_O (3, 3)).
+def sphere_contacts(obj, x_O, R_O, centre, R_tip, r):
+    """Contacts of F round tips with the object ``obj`` (an
+    :class:`jaxmanip.kernels.shape.ObjectShape` or an ellipsoid's radii (3,)) posed at
+    (x_O (3,), R_O (3, 3)).
 
     centre (F, 3), R_tip (F, 3, 3) ({U}), r (F,). Returns ``(point (F, 3), frame (F, 3, 3),
     gap (F,), uv (F, 2))`` as :class:`jaxmanip.kernels.contact.ContactState` holds them. A
     centre inside the object gives a negative gap (the penetration's size approximate).
     """
     y = jnp.einsum("ba,fb->fa", R_O, centre - x_O)  # R_O^T (c - x_O), (F, 3)
-    p = ellipsoid.closest_point(radii, y)
-    inside = ellipsoid.level(radii, y) < 1.0
-    n_obj = ellipsoid.outward_normal(radii, p)  # along y - p outside; robust at y = p
+    p = shapes.closest_point(obj, y)
+    inside = shapes.level(obj, y) < 1.0
+    n_obj = shapes.outward_normal(obj, p)  # along y - p outside; robust at y = p
     dist = jnp.sqrt(jnp.sum(jnp.square(y - p), axis=-1))
     gap = jnp.where(inside, -dist, dist) - r
     point = x_O + jnp.einsum("ab,fb->fa", R_O, p)
@@ -61,12 +63,12 @@ def cap_coordinates(R_tip, z, r):
     )
 
 
-def cap_coordinate_rates(radii, x_O, R_O, centre, R_tip, r, point, z, dc, omega_tip, vel, omega):
+def cap_coordinate_rates(obj, x_O, R_O, centre, R_tip, r, point, z, dc, omega_tip, vel, omega):
     """The rates of :func:`cap_coordinates` in closed form, for K motions at once
     (docs/kernels.md, "The round tip's contact").
 
     The contacts at (point (F, 3), z (F, 3)) of tips (centre (F, 3), R_tip (F, 3, 3), r (F,)) on
-    the ellipsoid at (x_O, R_O); motion k moves each tip's centre at ``dc[:, k]`` (F, K, 3) and
+    the object ``obj`` (as :func:`sphere_contacts`') at (x_O, R_O); motion k moves each tip's centre at ``dc[:, k]`` (F, K, 3) and
     turns it at ``omega_tip[:, k]`` (F, K, 3), the object at ``vel[k]``, ``omega[k]`` (K, 3).
     In the object frame the nearest point moves by ``(I + s S) dp = P dy`` and the normal by
     ``dn = S dp`` (``S`` the shape operator, ``s = |y - p|``, ``P`` the tangent projector, ``dy``
@@ -75,8 +77,8 @@ def cap_coordinate_rates(radii, x_O, R_O, centre, R_tip, r, point, z, dc, omega_
     (F, K, 2). Linear in the motion; equal to ``jax.jvp`` of :func:`sphere_contacts`' uv.
     """
     p_obj = jnp.einsum("ba,fb->fa", R_O, point - x_O)
-    S = ellipsoid.shape_operator(radii, p_obj)  # (F, 3, 3) object frame
-    n = ellipsoid.outward_normal(radii, p_obj)
+    S = shapes.shape_operator(obj, p_obj)  # (F, 3, 3) object frame
+    n = shapes.outward_normal(obj, p_obj)
     y = jnp.einsum("ba,fb->fa", R_O, centre - x_O)
     s = jnp.sqrt(jnp.sum(jnp.square(y - p_obj), -1))[:, None, None]
     nn = n[:, :, None] * n[:, None, :]

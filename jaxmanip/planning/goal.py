@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..kernels import shape as shapes
 from .ik import damped_gauss_newton, touch_residual
 from .instant import (
     REASON_NAMES,
@@ -181,7 +182,7 @@ def goal_grasp(cfg, model, params=None, extra=(), task=None) -> GoalGrasp:
     task = task_from_config(cfg, model, params) if task is None else task
     cfg, params, grasp, xg, Rg = task.cfg, task.params, task.grasp, task.xg, task.Rg
     names, q_starts = starts(cfg, model, grasp, extra)
-    radii = jnp.asarray(cfg.object.radii, jnp.float64)
+    radii = shapes.of_config(cfg.object)
     pos, rot = np.asarray(xg, np.float64)[None], np.asarray(Rg, np.float64)[None]
     q, checks = static_grasps(model, params, radii, q_starts, pos, rot)
     c: Any = jax.tree.map(lambda a: np.asarray(a)[0], checks)  # a StaticCheck of (L, ...) arrays

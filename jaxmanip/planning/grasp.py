@@ -21,19 +21,20 @@ import numpy as np
 from ..config import Config
 from ..errors import ConfigError, JaxmanipError
 from ..kernels import dynamics, ellipsoid, fingertip, friction, geometry
+from ..kernels import shape as shapes
 from ..kernels.contact import ContactState, contact_state, grasp_map, hand_jacobian
 from ..kernels.hand import HandModel, forward_kinematics, plate_boxes, plate_frames, plate_half_size
 from .ik import Linearization, damped_gauss_newton, damped_step
 from .poses import initial_pose
 
 
-def grasp_targets(radii, x_O, R_O, azimuth, elevation):
+def grasp_targets(obj, x_O, R_O, azimuth, elevation):
     """Target contact points (F, 3) and inward normals (F, 3) in {U} from parametric angles
-    [rad]."""
+    [rad] on the object ``obj`` (an ObjectShape or an ellipsoid's radii)."""
     pts, nin = [], []
     for az, el in zip(azimuth, elevation, strict=True):
-        p = ellipsoid.surface_point(radii, az, el)
-        n = ellipsoid.outward_normal(radii, p)
+        p = shapes.surface_point(obj, az, el)
+        n = shapes.outward_normal(obj, p)
         pts.append(x_O + R_O @ p)
         nin.append(-(R_O @ n))
     return jnp.stack(pts), jnp.stack(nin)
@@ -48,7 +49,7 @@ IK_ITERATIONS = 60  # the grasp IK's damped Gauss-Newton steps
 ROUND_TIP_NORMAL_WEIGHT = 0.0
 
 
-def _touch(model: HandModel, radii, x_O, R_O, q, targets, normals):
+def _touch(model: HandModel, obj, x_O, R_O, q, targets, normals):
     """Each fingertip's placement at q against target points and inward normals (F, 3):
     ``(gap (F,), miss (F, 3), normal miss (F, 3))``. A plate: its face plane's gap, face
     centre - target, face normal - target normal. A round tip: its sphere's gap, centre - (target
@@ -56,13 +57,17 @@ def _touch(model: HandModel, radii, x_O, R_O, q, targets, normals):
     target normal), 0: no term."""
     R, p = forward_kinematics(model, q)
     frame, face = plate_frames(model, R, p)
-    gap = ellipsoid.distance_to_plane(radii, x_O, R_O, face, frame[:, :, 2])
     miss, dn = face - targets, frame[:, :, 2] - normals
+    if not all(model.round_tips):  # plates touch ellipsoids only (config.check_against_model)
+        radii = shapes.as_shape(obj).radii
+        gap = ellipsoid.distance_to_plane(radii, x_O, R_O, face, frame[:, :, 2])
+    else:
+        gap = jnp.zeros_like(miss[:, 0])
     if any(model.round_tips):
         sph = np.asarray(model.round_tips)[:, None]
         R_tip, centre = plate_boxes(model, R, p)
         r = jnp.asarray(model.tip_radius, q.dtype)
-        _, _, g_s, _ = fingertip.sphere_contacts(radii, x_O, R_O, centre, R_tip, r)
+        _, _, g_s, _ = fingertip.sphere_contacts(obj, x_O, R_O, centre, R_tip, r)
         gap = jnp.where(sph[:, 0], g_s, gap)
         miss = jnp.where(sph, centre + r[:, None] * normals - targets, miss)
         dn = jnp.where(sph, ROUND_TIP_NORMAL_WEIGHT * dn, dn)
@@ -163,8 +168,8 @@ def _resolve(model: HandModel, q_guess, radii, quat, azimuth, elevation, reg) ->
     (docs/local_planner.md, "The initial grasp")."""
     J = q_guess.shape[0]
     R_O = geometry.matrix_from_quat_wxyz(quat / jnp.linalg.norm(quat))
-    eye3 = jnp.eye(3, dtype=radii.dtype)
-    p_obj, n_obj = grasp_targets(radii, jnp.zeros(3, radii.dtype), eye3, azimuth, elevation)
+    dt = shapes.as_shape(radii).radii.dtype
+    p_obj, n_obj = grasp_targets(radii, jnp.zeros(3, dt), jnp.eye(3, dtype=dt), azimuth, elevation)
     normals = n_obj @ R_O.T
     parts = _resolve_parts(model, radii, R_O, p_obj, normals, J)
 
@@ -213,9 +218,10 @@ def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> l
     pts = cs.link_p[links] + np.einsum("pab,pb->pa", cs.link_R[links], local)
     c = cfg.contact.clearance
     out = []
-    lvl = np.linalg.norm((pts[on_obj] - x_O) @ R_O / radii, axis=-1)
-    lvl = lvl - object_reach(radius[on_obj], c) / float(np.max(radii))  # a thick link's near side
-    if np.any(lvl < 1.0 + c / float(np.max(radii))):
+    a_max = float(np.max(shapes.as_shape(radii).radii))
+    lvl = np.asarray(shapes.level(radii, jnp.asarray((pts[on_obj] - x_O) @ R_O)))
+    lvl = lvl - object_reach(radius[on_obj], c) / a_max  # a thick link's near side
+    if np.any(lvl < 1.0 + c / a_max):
         out.append("a link is inside the object or closer to it than contact.clearance")
     idx = np.flatnonzero(between)
     a, b = np.triu_indices(idx.size, 1)
@@ -253,7 +259,7 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
     if cfg.task.init_position is not None:
         return cfg
     f64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731
-    radii, q_guess = f64(cfg.object.radii), np.deg2rad(cfg.grasp.q_guess_deg)
+    radii, q_guess = shapes.of_config(cfg.object), np.deg2rad(cfg.grasp.q_guess_deg)
     out = _resolve(
         model,
         f64(q_guess),
@@ -269,7 +275,7 @@ def resolve_task(cfg: Config, model: HandModel) -> Config:
         problems = ["the solve diverged"]
     else:
         problems = _solve_problems(out) + _hand_problems(cfg, model, out)
-        problems += _clearance_problems(cfg, model, np.asarray(radii), out.contacts, x, out.R_O)
+        problems += _clearance_problems(cfg, model, radii, out.contacts, x, out.R_O)
         if not problems:  # initial_grasp's IK (one compiled program for both) finds this hand
             problems = _ik_problems(model, f64(q_guess), radii, out)
     if problems:
@@ -346,8 +352,9 @@ def _ik_problems(model: HandModel, q_guess, radii, out: Resolution) -> list[str]
     """Whether the grasp IK from ``q_guess`` (what :func:`initial_grasp` runs) reaches the
     hand state :func:`_resolve` found (within RESOLVE_IK_TOL)."""
     f64 = lambda v: jnp.asarray(v, jnp.float64)  # noqa: E731
-    ik_args = (out.targets, out.normals, radii, out.x, out.R_O)
-    q_ik = solve_ik(model, q_guess, *map(f64, ik_args)).q
+    q_ik = solve_ik(
+        model, q_guess, f64(out.targets), f64(out.normals), radii, f64(out.x), f64(out.R_O)
+    ).q
     q = out.q
     dq_ik = float(np.max(np.abs(np.asarray(q_ik) - q)))
     if dq_ik <= RESOLVE_IK_TOL:
@@ -399,7 +406,7 @@ def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
     by the caller, :func:`jaxmanip.planning.task.task_from_config`). Host-side; returns a
     :class:`Grasp`."""
     dt = jnp.float64
-    radii = jnp.asarray(cfg.object.radii, dt)
+    radii = shapes.of_config(cfg.object, dt)
     x0, R0 = initial_pose(cfg, dt)
     az = jnp.deg2rad(jnp.asarray(cfg.grasp.azimuth_deg, dt))
     el = jnp.deg2rad(jnp.asarray(cfg.grasp.elevation_deg, dt))
@@ -411,7 +418,7 @@ def grasp_at_init(cfg: Config, model: HandModel) -> Grasp:
     G = grasp_map(cs.point, cs.frame, x0)
     Jc = hand_jacobian(model, cs)
     g = jnp.asarray(cfg.world.gravity, dt)
-    I_body = ellipsoid.inertia(radii, cfg.object.mass)
+    I_body = shapes.inertia(radii, cfg.object.mass)
     zero = jnp.zeros(3, dt)
     w = dynamics.object_wrench(cfg.object.mass, I_body, R0, zero, zero, zero, g)
     gH = dynamics.gravity_torques(model, q, g)

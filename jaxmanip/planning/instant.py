@@ -26,6 +26,7 @@ import numpy as np
 
 from ..kernels import batch_minor as bm
 from ..kernels import dynamics, friction
+from ..kernels import shape as shapes
 from ..kernels._pytree import pytree_dataclass, static
 from ..kernels.collision import plates_clear
 from ..kernels.contact import (
@@ -40,6 +41,7 @@ from ..kernels.contact import (
 )
 from ..kernels.geometry import ObjectState, edge_trajectory, smoothstep
 from ..kernels.hand import HandModel, plate_half_size
+from ..kernels.shape import ObjectShape
 
 
 class Reason(enum.IntEnum):
@@ -66,7 +68,7 @@ class LocalPlannerParams:
     the host by :func:`jaxmanip.planning.params.params_from_config`.
 
     Attributes (shape):
-      radii (3,), mass (), inertia (3, 3): the ellipsoid; gravity (3,) in {U}
+      radii (3,), mass (), inertia (3, 3): the object (its exponent static); gravity (3,) in {U}
       W (J,) torque weights of the cost (eq. 20)
       gap_tol, plate_margin, clearance, rank_tol: check tolerances [m, m, m, -]
       effort_scale: the torque check's limit, ``(1 - hand.effort_margin)`` times the efforts
@@ -83,6 +85,7 @@ class LocalPlannerParams:
       (N, F) admissible modes (eq. 19)
       body_link (P,): link of each body point; object_pairs: indices of points checked against
       the object; finger_pairs (K, 2): point pairs on different fingers checked for clearance
+      exponent: the object's (:class:`jaxmanip.kernels.shape.ObjectShape`; 2 an ellipsoid)
     """
 
     radii: jnp.ndarray
@@ -109,6 +112,12 @@ class LocalPlannerParams:
     body_link: tuple = static()
     object_points: tuple = static()
     finger_pairs: tuple = static()
+    exponent: float = static(default=2.0)
+
+    @property
+    def shape(self) -> ObjectShape:
+        """The object's shape (semi-axes and exponent)."""
+        return ObjectShape(self.radii, self.exponent)
 
 
 @pytree_dataclass
@@ -146,7 +155,7 @@ class Instant:
 def static_instant(model: HandModel, params: LocalPlannerParams, q, pos, rot) -> Instant:
     """The :class:`Instant` of the hand at q (J,) with the object at rest at pos (3,), rot
     (3, 3): its contacts, G_A, J_A and a still object state. Pure; for jitted callers."""
-    cs = contact_state(model, params.radii, q, pos, rot)
+    cs = contact_state(model, params.shape, q, pos, rot)
     z = jnp.zeros(3, q.dtype)
     X = ObjectState(pos=pos, rot=rot, vel=z, omega=z, acc=z, alpha=z)
     return Instant(cs=cs, G=grasp_map(cs.point, cs.frame, pos), J=hand_jacobian(model, cs), X=X)
@@ -244,7 +253,7 @@ def _field_task(model, params, edge: Edge, mode, q, t, xi, target) -> tuple[_Fie
     """:func:`velocity_field`'s kinematics at one instant: (:class:`_FieldTask`,
     :class:`Instant`)."""
     X = edge_trajectory(edge.p_A, edge.R_A, edge.p_B, edge.R_B, t, edge.dT, xi)
-    cs = contact_state(model, params.radii, q, X.pos, X.rot)
+    cs = contact_state(model, params.shape, q, X.pos, X.rot)
     G = grasp_map(cs.point, cs.frame, X.pos)
     J = hand_jacobian(model, cs)
     dt = q.dtype
@@ -263,7 +272,7 @@ def _field_task(model, params, edge: Edge, mode, q, t, xi, target) -> tuple[_Fie
     # feed that forward); (2F, J) and (2F,), in closed form from the kinematics at hand
     sliding = (jnp.asarray(mode) == SLIDING).astype(dt)
     s2 = jnp.repeat(sliding, 2)
-    J_uv, duv_dt = plate_coordinate_rates(model, params.radii, cs, X.pos, X.rot, X.vel, X.omega)
+    J_uv, duv_dt = plate_coordinate_rates(model, params.shape, cs, X.pos, X.rot, X.vel, X.omega)
     gain = params.recentre_gain * profile
     uv = cs.uv if target is None else cs.uv - target
     task = _FieldTask(
@@ -395,7 +404,10 @@ def _clearance_batch(params: LocalPlannerParams, link_R, link_p, pos, rot):
     obj = np.asarray(params.object_points)
     d = pts[obj] - bm.minor(pos)[None]  # (O, 3, B) in {U}
     local = jnp.sum(bm.minor(rot)[None] * d[:, :, None], axis=1)  # R^T d, (O, 3, B)
-    lvl = jnp.sqrt(jnp.sum(jnp.square(local / params.radii[None, :, None]), axis=1))
+    if params.shape.is_ellipsoid:
+        lvl = jnp.sqrt(jnp.sum(jnp.square(local / params.radii[None, :, None]), axis=1))
+    else:
+        lvl = shapes.level(params.shape, jnp.moveaxis(local, 1, -1))  # (O, B)
     lvl = lvl - params.object_reach[:, None] / jnp.max(params.radii)  # a ball's near side
     clear_obj = jnp.all(lvl >= 1.0 + params.clearance / jnp.max(params.radii), axis=0)
     pairs = np.asarray(params.finger_pairs).reshape(-1, 2)

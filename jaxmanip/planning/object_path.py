@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..kernels import geometry
+from ..kernels import shape as shapes
 from .goal import held, starts, static_grasps
 
 STEP_M = 0.02  # the waypoints' largest step in position [m]
@@ -128,7 +129,7 @@ def object_path(task, model, n_max: int) -> ObjectPath:
     A1 = cand_p[0].shape[0]
     P, R = np.concatenate(cand_p), np.concatenate(cand_r)
     _, q_starts = starts(cfg, model, task.grasp)
-    radii = jnp.asarray(cfg.object.radii, jnp.float64)
+    radii = shapes.of_config(cfg.object)
     _, checks = static_grasps(model, task.params, radii, q_starts, P, R)
     ok = held(checks.reason).reshape(n_max + 1, A1)[: n + 1]
     moved = np.zeros(n + 1, bool)

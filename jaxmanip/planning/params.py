@@ -14,7 +14,8 @@ from __future__ import annotations
 import jax.numpy as jnp
 import numpy as np
 
-from ..kernels import ellipsoid, friction
+from ..kernels import friction
+from ..kernels import shape as shapes
 from ..kernels.contact import admissible_modes
 from ..kernels.hand import HandModel, plate_half_size
 from .local_planner import LAG, LocalPlannerParams
@@ -130,7 +131,7 @@ def params_from_config(
       samples (the last one padded; the checks run 2 samples behind the integration).
     Returns:
       :class:`jaxmanip.planning.instant.LocalPlannerParams`: object radii (3,), mass (), inertia
-      (3, 3) of the solid ellipsoid; gravity (3,); torque weights W (J,) of the cost (eq. 20);
+      (3, 3) of the solid (its exponent static); gravity (3,); torque weights W (J,) of the cost (eq. 20);
       check tolerances (); the friction solver's settings (eqs. 6, 7); body points (P, 3).
       Static: steps T, chunk C, the admissible modes (N, F) of eq. (19), the clearance pairs.
     """
@@ -147,12 +148,13 @@ def params_from_config(
         if between[a] and between[b] and finger[a] != finger[b]
     ]
     modes = admissible_modes(model.n_fingers, model.n_joints)
-    radii = jnp.asarray(cfg.object.radii, dtype)
+    obj = shapes.of_config(cfg.object, dtype)
     f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     return LocalPlannerParams(
-        radii=radii,
+        radii=obj.radii,
+        exponent=obj.exponent,
         mass=f(cfg.object.mass),
-        inertia=ellipsoid.inertia(radii, f(cfg.object.mass)),
+        inertia=shapes.inertia(obj, f(cfg.object.mass)),
         gravity=f(cfg.world.gravity),
         W=f(cfg.cost.torque_weights),
         gap_tol=f(c.gap_tol),

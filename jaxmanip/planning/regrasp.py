@@ -251,7 +251,7 @@ def touchdown(model: HandModel, params: LocalPlannerParams, q_A, q_start, pos, r
     lower, upper = jnp.asarray(model.lower, dt), jnp.asarray(model.upper, dt)
     m = own.astype(dt)
     q0 = jnp.where(own, q_start, q_A)
-    residual = touch_residual(model, params.radii, q0, pos, rot, finger, m)
+    residual = touch_residual(model, params.shape, q0, pos, rot, finger, m)
     return damped_gauss_newton(residual, q0, IK_ITERATIONS, mask=m, lower=lower, upper=upper)
 
 
@@ -259,7 +259,7 @@ def _lift_step(model, params, q, pos, rot, finger, own, h):
     """The least-norm step of the finger's own joints moving its contact's material point by
     ``-h n`` (off the object along the plate normal), damped; (J,)."""
     dt = q.dtype
-    cs = contact_state(model, params.radii, q, pos, rot)
+    cs = contact_state(model, params.shape, q, pos, rot)
     leaf = jnp.asarray(np.asarray(model.leaf))[finger]
     Jp = point_jacobian_from_frames(model, cs.link_R, cs.link_p, leaf, cs.point[finger])
     Jp = Jp * own.astype(dt)[None, :]
@@ -326,7 +326,7 @@ def sample_checks(model, params, node: Node, finger, q, qd, qdd, f_hold, holds, 
         cs = inst.cs
         judged = ~lifted | is_last  # the lifted finger's contact counts at touchdown only
         geo = geometric_checks(model, params, mode, qk, inst, plates=False, judged=judged)
-        gap = plate_object_gap(model, params.radii, pos, rot, cs.link_R, cs.link_p)
+        gap = plate_object_gap(model, params.shape, pos, rot, cs.link_R, cs.link_p)
         clear = geo.clear & (gap[finger] >= need_k)
         tau = dynamics.inverse_dynamics(model, qk, qdk, qddk, params.gravity) + inst.J.T @ f_hold
         torque_ok = jnp.all(jnp.abs(tau) <= params.effort_scale * jnp.asarray(model.effort, dt))
@@ -384,7 +384,7 @@ def touchdowns(model, params, node: Node, starts, allowed, hold: Holding) -> Tou
     reason = with_plates(model, params, at_rest._replace(reason=at_rest.reason[:, 0]))
     margin = at_rest.margin[:, 0]
     new_point = at_rest.contact_point[:, 0][jnp.arange(F * S), tf]
-    new_uv = jax.vmap(lambda q: contact_state(model, params.radii, q, node.pos, node.rot).uv)(q_B)
+    new_uv = jax.vmap(lambda q: contact_state(model, params.shape, q, node.pos, node.rot).uv)(q_B)
     new_uv = new_uv[jnp.arange(F * S), tf]
     td = Touchdowns(finger=tf, q=q_B, reason=reason, margin=margin, score=margin)
     return relocations(node, td, new_point, new_uv, allowed)
@@ -510,7 +510,7 @@ def regrasp(
 
     Jitted at its own boundary (compiles once per (S, H), T and model structure).
     """
-    node = Node(q_A, pos, rot, contact_state(model, params.radii, q_A, pos, rot),
+    node = Node(q_A, pos, rot, contact_state(model, params.shape, q_A, pos, rot),
                 jnp.asarray(own_joints(model)))  # fmt: skip
     t = edge_times(params.steps, dT, dtype=q_A.dtype)
     with jax.named_scope("holding"):

@@ -57,7 +57,7 @@ def node_margins(model: HandModel, params, q, pos, rot):
     :func:`jaxmanip.kernels.contact.contact_state`; h the plate's half size less
     ``contact.plate_margin``: 1 at the centre, 0 at an edge). Shapes: ``q (J,), pos (3,), rot
     (3, 3)``. Jitted at its own boundary."""
-    return hand_margins(model, params, q, contact_state(model, params.radii, q, pos, rot))
+    return hand_margins(model, params, q, contact_state(model, params.shape, q, pos, rot))
 
 
 class _SeedQueue:

@@ -93,7 +93,8 @@ class ObjectGains:
     def of(cls, plan: Plan, omega: float) -> ObjectGains:
         mm = plan.meta.model
         radii, mass = np.asarray(mm.object_radii, float), float(mm.object_mass)
-        return cls(mass=mass, inertia=_inertia64(radii, mass), omega=float(omega))
+        inertia = _inertia64(radii, mass, mm.object_exponent)
+        return cls(mass=mass, inertia=inertia, omega=float(omega))
 
 
 def feedback_torques(sim: SimModel, d, ref: ObjectReference, n: int, gains: ObjectGains,

@@ -52,16 +52,17 @@ class SimModel:
     mu: float
 
 
-def _inertia64(radii: np.ndarray, mass: float) -> np.ndarray:
-    """(3, 3) :func:`jaxmanip.kernels.ellipsoid.inertia` of the object in float64 whatever the process's
-    x64 setting, back as numpy."""
+def _inertia64(radii: np.ndarray, mass: float, exponent: float = 2.0) -> np.ndarray:
+    """(3, 3) :func:`jaxmanip.kernels.shape.inertia` of the object in float64 whatever the
+    process's x64 setting, back as numpy."""
     import jax
     import jax.numpy as jnp
 
-    from ..kernels import ellipsoid
+    from ..kernels import shape
 
     with jax.enable_x64(True):
-        return np.asarray(ellipsoid.inertia(jnp.asarray(radii, jnp.float64), mass))
+        obj = shape.ObjectShape(jnp.asarray(radii, jnp.float64), float(exponent))
+        return np.asarray(shape.inertia(obj, mass))
 
 
 def _geometry64(name: str, *args) -> np.ndarray:
@@ -94,7 +95,7 @@ def build_model(plan: Plan, settings, perturbation: Perturbation = NOMINAL) -> S
     }
     leaf_names = [hand.link_names[k] for k in hand.leaf]
     _configure_plates(spec, leaf_names, hand.round_tips, mu, contact)
-    _add_object(mujoco, spec, radii, mass, mu, contact)
+    _add_object(mujoco, spec, (radii, float(mm.object_exponent)), mass, mu, contact)
     _add_actuators(mujoco, spec, hand.joint_names)
     m = spec.compile()
 
@@ -217,16 +218,30 @@ def _configure_plates(spec, leaf_names: list[str], round_tips, mu: float, contac
         geoms[0].name = f"plate{k}"
 
 
-def _add_object(mujoco, spec, radii: np.ndarray, mass: float, mu: float, contact: dict) -> None:
-    """The object: a free body with a solid-ellipsoid geom of semi-axes ``radii`` (3,) and its
-    inertia (:func:`_inertia64`), colliding with the plates only."""
+MESH_RINGS = 48  # latitude rings of the superellipsoid's mesh (twice as many sectors)
+
+
+def _add_object(mujoco, spec, shape: tuple, mass: float, mu: float, contact: dict) -> None:
+    """The object: a free body with the inertia of :func:`_inertia64` and one geom, colliding
+    with the plates only: ``shape = (radii (3,), exponent)``, a solid ellipsoid at exponent 2, else
+    the superellipsoid's mesh (:func:`jaxmanip.kernels.superellipsoid.mesh`; MuJoCo collides
+    with its convex hull: docs/replay.md)."""
+    radii, e = shape
     body = spec.worldbody.add_body(name="object")
     body.add_freejoint(name="object_free")
     body.explicitinertial = True
     body.mass = mass
-    body.inertia = np.diag(_inertia64(radii, mass))
+    body.inertia = np.diag(_inertia64(radii, mass, e))
     body.ipos = [0.0, 0.0, 0.0]
-    og = body.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=radii)
+    if e == 2.0:
+        og = body.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, size=radii)
+    else:
+        from ..kernels.superellipsoid import mesh
+
+        verts, faces = mesh(radii, e, rings=MESH_RINGS, sectors=2 * MESH_RINGS)
+        spec.add_mesh(name="object_mesh", uservert=verts.ravel(), userface=faces.ravel())
+        og = body.add_geom(name="object_geom", type=mujoco.mjtGeom.mjGEOM_MESH)
+        og.meshname = "object_mesh"
     og.contype, og.conaffinity = 0, 2
     og.condim = 3
     og.friction = [mu, 0.0, 0.0]
