@@ -441,6 +441,7 @@ def write_figures(
     with matplotlib.rc_context(rc):
         _tree_figure(plan, tv, (w, h), dpi, paths["tree"])
         _gauss_figure(plan, tv, (w, h), dpi, paths["gauss"])
-        write_hand_figure(plan, tv, ht, radii, (w, h), dpi, paths["hand"])
+        e = float(cfg.object.exponent)
+        write_hand_figure(plan, tv, ht, radii, (w, h), dpi, paths["hand"], exponent=e)
         _timeseries_figure(plan, tv, model, (w, h), dpi, paths["timeseries"])
     return paths

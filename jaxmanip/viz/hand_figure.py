@@ -26,6 +26,7 @@ from .views import (
     force_scale,
     mode_names,
     node_samples,
+    object_grid,
     sample_lifted,
     sample_modes,
     shown_contacts,
@@ -43,18 +44,8 @@ def _box_faces(center, rot, half):
     return [V[list(f)] for f in idx]
 
 
-def _ellipsoid_wire(ax, center, rot, radii, color="#c8a060"):
-    u = np.linspace(0, 2 * np.pi, 25)
-    v = np.linspace(0, np.pi, 13)
-    X = np.stack(
-        [
-            np.outer(np.cos(u), np.sin(v)) * radii[0],
-            np.outer(np.sin(u), np.sin(v)) * radii[1],
-            np.outer(np.ones_like(u), np.cos(v)) * radii[2],
-        ],
-        -1,
-    )
-    W = X @ rot.T + center
+def _ellipsoid_wire(ax, center, rot, radii, color="#c8a060", exponent: float = 2.0):
+    W = object_grid(radii, exponent) @ rot.T + center
     ax.plot_wireframe(W[..., 0], W[..., 1], W[..., 2], color=color, lw=0.45, alpha=0.7)
 
 
@@ -63,8 +54,8 @@ class _Snapshots:
     """The hand figure's snapshots of a plan (K samples, E edges, F fingers): ``seq`` (E,) the
     edges' mode names, ``ks`` (E + 1,) the sample of each node on the path (start, subgoals,
     goal), ``sel`` the nodes shown (:func:`~.views.snapshot_nodes`), ``names`` (E + 1,) their
-    titles; ``letters`` (K,) the mode names per sample, ``radii (3,)`` the object's semi-axes,
-    ``scale`` the force arrows' length per newton [m/N]; ``lifted (K, F)`` bool, the fingers
+    titles; ``letters`` (K,) the mode names per sample, ``radii (3,)`` the object's semi-axes
+    and ``exponent`` its exponent, ``scale`` the force arrows' length per newton [m/N]; ``lifted (K, F)`` bool, the fingers
     lifted per sample."""
 
     plan: Plan
@@ -75,11 +66,12 @@ class _Snapshots:
     names: list[str]
     letters: list[str]
     radii: np.ndarray
+    exponent: float
     scale: float
     lifted: np.ndarray
 
 
-def _snapshots(plan: Plan, tv: TreeView, ht: HandTrack, radii) -> _Snapshots:
+def _snapshots(plan: Plan, tv: TreeView, ht: HandTrack, radii, exponent) -> _Snapshots:
     seq = mode_names(plan.edges.mode)
     E = len(seq)
     subgoals = [
@@ -95,15 +87,18 @@ def _snapshots(plan: Plan, tv: TreeView, ht: HandTrack, radii) -> _Snapshots:
         names=["start"] + subgoals + ["goal"],
         letters=mode_names(sample_modes(plan)),
         radii=radii,
+        exponent=float(exponent),
         scale=force_scale(plan.samples.contact_force, arrow_length(plan)),
         lifted=sample_lifted(plan),
     )
 
 
-def write_hand_figure(plan: Plan, tv, ht: HandTrack, radii, size, dpi, path: Path) -> None:
+def write_hand_figure(
+    plan: Plan, tv, ht: HandTrack, radii, size, dpi, path: Path, exponent: float = 2.0
+) -> None:
     """``hand.png`` of ``plan`` at ``size`` pixels (module docstring): ``tv`` its tree view,
-    ``ht`` its hand at every sample, ``radii (3,)`` the object's semi-axes."""
-    s = _snapshots(plan, tv, ht, radii)
+    ``ht`` its hand at every sample, ``radii (3,)`` the object's semi-axes, ``exponent`` its exponent."""
+    s = _snapshots(plan, tv, ht, radii, exponent)
     E, n = len(s.seq), len(s.sel)
     w, h = size
     ncols = max(1, min(n + 1, round(math.sqrt((n + 1) * w / h))))
@@ -181,7 +176,8 @@ def _draw_snapshot(ax, s: _Snapshots, k: int, pts: np.ndarray) -> None:
     )
     for i in range(F):
         ax.plot(*ht.skeleton[k, i].T, color="#333333", lw=0.8)
-    _ellipsoid_wire(ax, plan.samples.object_pos[k], plan.samples.object_rot[k], s.radii)
+    pos, rot = plan.samples.object_pos[k], plan.samples.object_rot[k]
+    _ellipsoid_wire(ax, pos, rot, s.radii, exponent=s.exponent)
     dot, arrow = shown_contacts(c[k], s.lifted[k])
     mc = np.array([MODE_COLORS[ch] for ch in s.letters[k]])
     if dot.any():
@@ -250,7 +246,7 @@ def _hand_handles(F: int, scale: float, lifted: bool = False) -> list:
             )
             for i in range(F)
         ],
-        Line2D([], [], color="#c8a060", lw=1, label="object (ellipsoid)"),
+        Line2D([], [], color="#c8a060", lw=1, label="object"),
         Line2D([], [], marker="o", ls="", color=MODE_COLORS["R"], mec="k", label="rolling contact"),
         Line2D([], [], marker="o", ls="", color=MODE_COLORS["S"], mec="k", label="sliding contact"),
         *extra,

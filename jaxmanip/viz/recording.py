@@ -71,9 +71,11 @@ from .views import (
     mode_names,
     model_and_cfg,
     normal_tangential,
+    object_grid,
     plan_hand_track,
     quat_xyzw,
     reason_color,
+    rot_from_wxyz,
     sample_lifted,
     sample_modes,
     shown_contacts,
@@ -205,7 +207,7 @@ class _PlanScene:
     ``t (K,)`` [s]; ``R_k (K, 3, 3)`` the object's rotation at every sample; ``mode_k (K, F)``
     (0 rolling, 1 sliding, 2 lifted), ``lifted (K, F)`` bool, and ``letters`` (K,) its names
     (e.g. ``"RSR"``, ``"RRFR"``); ``fingers`` ``f1, f2, ...``; ``radii (3,)`` the object's
-    semi-axes [m]; ``scale`` the force arrows' length per newton [m/N]
+    semi-axes [m] and ``exponent`` its exponent; ``scale`` the force arrows' length per newton [m/N]
     (:func:`~.views.force_scale`).
     """
 
@@ -219,6 +221,7 @@ class _PlanScene:
     letters: list[str]
     fingers: list[str]
     radii: np.ndarray
+    exponent: float
     scale: float
 
 
@@ -235,6 +238,7 @@ def _plan_scene(plan: Plan, cfg, tv: TreeView, ht: HandTrack) -> _PlanScene:
         letters=mode_names(mode_k),
         fingers=finger_names(plan.samples.contact_point.shape[1]),
         radii=np.asarray(cfg.object.radii, dtype=np.float64),
+        exponent=float(cfg.object.exponent),
         scale=force_scale(plan.samples.contact_force, arrow_length(plan)),
     )
 
@@ -392,7 +396,8 @@ def _log_plan_frames(rr, rec, s: _PlanScene) -> None:
     for k in range(len(s.t)):
         rec.set_time("sample", sequence=k)
         rec.set_time("time", duration=float(s.t[k]))
-        log_object(rr, rec, "world/object", s.radii, plan.samples.object_pos[k], q_obj[k])
+        obj = (s.radii, s.exponent)
+        log_object(rr, rec, "world/object", obj, plan.samples.object_pos[k], q_obj[k])
         rec.log(
             "world/gauss/current",
             rr.Arrows3D(
@@ -461,10 +466,18 @@ def log_series(rr, rec, path: str, indexes, values, name: str, color=None) -> No
 
 
 def log_object(
-    rr, rec, path: str, radii, center, q_xyzw, color=OBJECT_RGB, line_radius: float = 0.0008
+    rr, rec, path: str, obj, center, q_xyzw, color=OBJECT_RGB, line_radius: float = 0.0008
 ) -> None:
-    """``path``: the object, an ellipsoid of semi-axes ``radii (3,)`` at ``center (3,)`` turned
-    by the quaternion ``q_xyzw (4,)`` (x, y, z, w), as a wireframe of ``color``."""
+    """``path``: the object ``obj = (radii (3,), exponent)`` at ``center (3,)`` turned by the
+    quaternion ``q_xyzw (4,)`` (x, y, z, w), as a wireframe of ``color``: an ellipsoid's, or at
+    another exponent the superellipsoid's grid lines (:func:`~.views.object_grid`)."""
+    radii, exponent = obj
+    if float(exponent) != 2.0:
+        q = np.asarray(q_xyzw, np.float64)
+        W = object_grid(radii, exponent) @ rot_from_wxyz(np.r_[q[3], q[:3]]).T + center
+        strips = list(W) + list(np.swapaxes(W, 0, 1))
+        rec.log(path, rr.LineStrips3D(strips, radii=line_radius, colors=[color]))
+        return
     rec.log(
         path,
         rr.Ellipsoids3D(

@@ -153,7 +153,8 @@ class _ReplayScene:
     sample; ``lifted`` (K, F) and ``edge_lifted`` (E, F) bool, the fingers lifted per sample and
     per edge;
     ``radii_plan``, ``radii_sim`` (3,) the object's semi-axes, planned and simulated (the
-    perturbation's); ``scale`` the force arrows' length per newton [m/N], the plan's for both;
+    perturbation's), ``exponent`` the object's; ``scale`` the force arrows' length per newton
+    [m/N], the plan's for both;
     ``states`` and ``alive`` from :func:`replay_frames`; ``ht_plan`` the hand at the plan's
     samples, ``ht_sim`` at the drawn ``states``; ``ghost`` the plan's RGBA colour.
     """
@@ -168,6 +169,7 @@ class _ReplayScene:
     edge_lifted: np.ndarray
     radii_plan: np.ndarray
     radii_sim: np.ndarray
+    exponent: float
     scale: float
     states: np.ndarray
     alive: np.ndarray
@@ -191,6 +193,7 @@ def _replay_scene(plan: Plan, trace, report, cfg, ht_plan, ht_sim, states, alive
         edge_lifted=edge_lifted(plan),
         radii_plan=radii_plan,
         radii_sim=radii_plan * float(pert.get("radii", 1.0)),
+        exponent=float(cfg.object.exponent),
         scale=force_scale(plan.samples.contact_force, arrow_length(plan)),
         states=states,
         alive=alive,
@@ -261,7 +264,8 @@ def _log_plan_ghost(rr, rec, s: _ReplayScene) -> None:
     for k in range(len(t)):
         rec.set_time("time", duration=float(t[k]))
         center = plan.samples.object_pos[k]
-        log_object(rr, rec, "world/plan/object", s.radii_plan, center, q_obj[k], s.ghost, 0.0006)
+        obj = (s.radii_plan, s.exponent)
+        log_object(rr, rec, "world/plan/object", obj, center, q_obj[k], s.ghost, 0.0006)
         up = s.lifted[k]
         log_hand(rr, rec, "world/plan/hand", s.ht_plan, k, s.fingers, ghost=s.ghost, lifted=up)
         on = np.nonzero(dot[k])[0]
@@ -293,7 +297,8 @@ def _log_sim_states(rr, rec, s: _ReplayScene) -> None:
     q_sim = quat_xyzw(np.asarray(tr.object_rot, dtype=np.float64)[s.states])
     for row, st in enumerate(s.states):
         rec.set_time("time", duration=float(time_s[st]))
-        log_object(rr, rec, "world/sim/object", s.radii_sim, pos_s[st], q_sim[row])
+        obj = (s.radii_sim, s.exponent)
+        log_object(rr, rec, "world/sim/object", obj, pos_s[st], q_sim[row])
         j = min(int(st), n_steps - 1)
         up = s.edge_lifted[int(edge_s[j])] if n_steps else None
         log_hand(rr, rec, "world/sim/hand", s.ht_sim, row, s.fingers, lifted=up)

@@ -88,6 +88,16 @@ def rot_from_wxyz(q) -> np.ndarray:
     return np.asarray(matrix_from_quat_wxyz(np.asarray(q, dtype=np.float64)), dtype=np.float64)
 
 
+def object_grid(radii, exponent: float = 2.0, sectors: int = 25, rings: int = 13) -> np.ndarray:
+    """(sectors, rings, 3) points of the object's surface in its frame for a wireframe: the
+    ellipsoid's azimuth-polar grid, at exponent ``e`` each component's signed power ``2 / e``
+    (the superellipsoid's parametrisation, :func:`jaxmanip.kernels.superellipsoid.mesh`)."""
+    u = np.linspace(0, 2 * np.pi, sectors)[:, None]
+    v = np.linspace(0, np.pi, rings)[None, :]
+    w = np.stack(np.broadcast_arrays(np.cos(u) * np.sin(v), np.sin(u) * np.sin(v), np.cos(v)), -1)
+    return np.asarray(radii, np.float64) * np.sign(w) * np.abs(w) ** (2.0 / float(exponent))
+
+
 def quat_xyzw(R) -> np.ndarray:
     """(..., 3, 3) rotation matrices -> (..., 4) unit quaternions x, y, z, w (rerun's order; w >= 0,
     :func:`jaxmanip.kernels.geometry.quat_wxyz_from_matrix`, on host arrays)."""
