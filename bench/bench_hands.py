@@ -1,5 +1,7 @@
 """REACHABLE per edge on a hand of round fingertips (the Allegro) against the four-finger plate
-hand, side by side in one run at the same batch sizes E (issue 38's target: within 2x).
+hand, side by side in one run at the same batch sizes E (issue 38's target: within 2x), and the
+Allegro on the rounded cube (a superellipsoid: the nearest point by 32 Newton steps against the
+ellipsoid's 16 closed-form ones) against the Allegro on its ellipsoid.
 
     python bench/bench_hands.py --quick   # E = 1, 16
     python bench/bench_hands.py           # E = 1, 16, 64
@@ -28,7 +30,7 @@ from jaxmanip import load_config, load_model, params_from_config, reachable  # n
 from jaxmanip.config import CONFIGS_DIR  # noqa: E402
 from jaxmanip.planning.grasp import resolve_task  # noqa: E402
 
-HANDS = {"plate4f": "yashima4f.toml", "allegro": "allegro.toml"}
+HANDS = {"plate4f": "yashima4f.toml", "allegro": "allegro.toml", "cube": "allegro_cube.toml"}
 
 
 def _setup(name: str, angle: float, E_max: int):
@@ -81,12 +83,18 @@ def main(argv=None):
             r["per_step_run_s"] = tm[n]["median"] / (E * r["modes"] * max(r["steps_run"], 1.0))
         row["ratio_edge"] = row["allegro"]["per_edge_s"] / row["plate4f"]["per_edge_s"]
         row["ratio_step_run"] = row["allegro"]["per_step_run_s"] / row["plate4f"]["per_step_run_s"]
+        row["ratio_cube"] = row["cube"]["per_edge_s"] / row["allegro"]["per_edge_s"]
+        row["ratio_cube_step_run"] = (
+            row["cube"]["per_step_run_s"] / row["allegro"]["per_step_run_s"]
+        )
         row["timed_s"] = time.perf_counter() - t0
         rows.append(row)
         print(
             f"E={E}: plate4f {H.fmt_time(row['plate4f']['per_edge_s'])}/edge, allegro "
             f"{H.fmt_time(row['allegro']['per_edge_s'])}/edge: {row['ratio_edge']:.2f}x "
-            f"({row['ratio_step_run']:.2f}x per step run)",
+            f"({row['ratio_step_run']:.2f}x per step run); cube "
+            f"{H.fmt_time(row['cube']['per_edge_s'])}/edge: {row['ratio_cube']:.2f}x the "
+            f"Allegro's ({row['ratio_cube_step_run']:.2f}x per step run)",
             flush=True,
         )
     out = dict(mode=mode, machine=H.finish(info), angle_deg=args.angle, rows=rows)
@@ -94,10 +102,23 @@ def main(argv=None):
     return 0
 
 
+def _cube_cells(r: dict) -> list[str]:
+    """The cube's columns (records written before the cube was added have none)."""
+    if "cube" not in r:
+        return ["-", "-", "-"]
+    c = r["cube"]
+    return [
+        H.fmt_time(c["per_edge_s"]),
+        f"{r['ratio_cube']:.2f}x",
+        f"{r['ratio_cube_step_run']:.2f}x",
+    ]
+
+
 def render(out: dict) -> str:
     head = [
         "E", "plate 4f / edge", "Allegro / edge", "Allegro / plate 4f", "per step run",
         "steps run (plate, Allegro)", "feasible (edge, mode) (plate, Allegro)",
+        "cube / edge", "cube / Allegro", "per step run",
     ]  # fmt: skip
     body = []
     for r in out["rows"]:
@@ -107,15 +128,17 @@ def render(out: dict) -> str:
             f"{r['ratio_edge']:.2f}x", f"{r['ratio_step_run']:.2f}x",
             f"{p['steps_run']:.1f}, {a['steps_run']:.1f} of {p['steps']}",
             f"{p['feasible']}, {a['feasible']} of {r['E'] * p['modes']}",
+            *_cube_cells(r),
         ])  # fmt: skip
     return (
         "### REACHABLE on round fingertips (issue 38)\n\n"
         + H.machine_line(out["machine"], out["mode"])
         + "\n\n"
         + f"`python bench/bench_hands.py`: edges from each hand's X_init to subgoals within "
-        f"+-{out['angle_deg']:g} deg, the two compiled calls timed interleaved. The plate hand is "
+        f"+-{out['angle_deg']:g} deg, the three compiled calls timed interleaved. The plate hand is "
         "configs/yashima4f.toml (12 joints), the Allegro configs/allegro.toml (16 joints, round "
-        "tips); both 15 modes. 'per step run': the time over the (edge, mode) steps each call "
+        "tips); both 15 modes; the cube configs/allegro_cube.toml (the Allegro on a "
+        "superellipsoid of exponent 4). 'per step run': the time over the (edge, mode) steps each call "
         "checked before it stopped, so a hand whose edges fail sooner is not counted faster.\n\n"
         + H.md_table(head, body)
     )
