@@ -111,3 +111,30 @@ def test_replays_within_tolerance_on_the_mesh(plan):
     assert sim.m.geom_type[sim.object_geom] == mujoco.mjtGeom.mjGEOM_MESH
     report, _ = replay(plan)
     assert report["within"], report.get("failures", report)
+
+
+@pytest.mark.parametrize(
+    "radii,pose,tol", [(1.0, 0.0, 5e-5), (1.03, 0.0, 2e-3), (1.0, 0.002, 2e-3)]
+)
+def test_seated_cube_touches_every_sphere(plan, radii, pose, tol):
+    """Re-seating under a radii or pose perturbation puts the cube against the four spheres
+    (MuJoCo's distance between each sphere and the mesh): within the mesh's accuracy at the
+    planned size, within 2 mm where four tips over-determine the three unknowns of the seat (a
+    sphere's seat plane once passed through its centre, 12 mm off)."""
+    import mujoco
+
+    from jaxmanip.io.planfile import plan_model
+    from jaxmanip.sim.model import build_model
+    from jaxmanip.sim.perturbation import Perturbation
+    from jaxmanip.sim.tracking import initial_state
+
+    pert = Perturbation(radii=radii, pose=pose)
+    sim = build_model(plan, plan_model(plan)[0].replay, pert)
+    qpos, _ = initial_state(sim, plan, pert, np.random.default_rng(3))
+    d = mujoco.MjData(sim.m)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(sim.m, d)
+    fromto = np.zeros(6)
+    for g in sim.plate_geom:
+        dist = mujoco.mj_geomDistance(sim.m, d, int(g), sim.object_geom, 0.05, fromto)
+        assert abs(dist) < tol, (int(g), dist)

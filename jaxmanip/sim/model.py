@@ -50,6 +50,7 @@ class SimModel:
     radii: np.ndarray  # (3,) simulated semi-axes
     mass: float
     mu: float
+    exponent: float = 2.0  # the object's (2: an ellipsoid)
 
 
 def _inertia64(radii: np.ndarray, mass: float, exponent: float = 2.0) -> np.ndarray:
@@ -128,6 +129,7 @@ def build_model(plan: Plan, settings, perturbation: Perturbation = NOMINAL) -> S
         radii=radii,
         mass=mass,
         mu=mu,
+        exponent=float(mm.object_exponent),
     )
 
 

@@ -63,23 +63,39 @@ def reference(plan: Plan, times: np.ndarray):
     return q_ref, qd_ref, tau_ref, s.edge[k]
 
 
-def _seat(sim: SimModel, d, pos: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """The object position nearest ``pos`` (least squares) at which every plate's face plane
-    touches the ellipsoid of orientation ``R``: each face gives one linear equation
-    ``z_i . x = z_i . c_i + h_i``, ``h_i = |A R^T z_i|`` the support distance."""
+def _seat(sim: SimModel, d, pos: np.ndarray, R: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """The object position nearest ``pos`` (least squares) at which every fingertip touches the
+    object of orientation ``R``: each gives one linear equation ``z_i . x = z_i . c_i + h_i``,
+    ``h_i`` the object's support distance along ``-z_i`` (:func:`~jaxmanip.kernels.shape.
+    support_reach`), ``z_i`` into the object: a plate's face normal and ``c_i`` its face centre,
+    or for a round tip the plan's first contact normal (``normals`` (F, 3)) and ``c_i`` the
+    sphere's point along it (its centre + r z_i)."""
     mujoco = require_mujoco()
     mujoco.mj_kinematics(sim.m, d)
     rows, rhs = [], []
-    A = np.diag(sim.radii)
-    for g in sim.plate_geom:
-        Rg = d.geom_xmat[g].reshape(3, 3)
-        z = Rg[:, 2]
-        c = d.geom_xpos[g] + z * sim.m.geom_size[g][2]
+    for i, g in enumerate(sim.plate_geom):
+        if sim.m.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE:
+            z = np.asarray(normals[i], float)
+            c = d.geom_xpos[g] + z * sim.m.geom_size[g][0]
+        else:
+            z = d.geom_xmat[g].reshape(3, 3)[:, 2]
+            c = d.geom_xpos[g] + z * sim.m.geom_size[g][2]
         rows.append(z)
-        rhs.append(z @ c + np.linalg.norm(A @ R.T @ z))
+        rhs.append(z @ c + _support(sim, R.T @ -z))
     N, b = np.asarray(rows), np.asarray(rhs)
     # minimise |x - pos| subject to N x = b (minimum-norm correction)
     return pos + np.linalg.lstsq(N, b - N @ pos, rcond=None)[0]
+
+
+def _support(sim: SimModel, n: np.ndarray) -> float:
+    """The simulated object's support distance ``max n . p`` along ``n`` (object frame)."""
+    import jax
+
+    from ..kernels.shape import ObjectShape, support_reach
+
+    with jax.enable_x64(True):
+        obj = ObjectShape(np.asarray(sim.radii, np.float64), sim.exponent)
+        return float(support_reach(obj, np.asarray(n, np.float64)))
 
 
 def initial_state(sim: SimModel, plan: Plan, perturbation: Perturbation, rng) -> tuple:
@@ -99,7 +115,7 @@ def initial_state(sim: SimModel, plan: Plan, perturbation: Perturbation, rng) ->
         off = rng.normal(size=3)
         pos = pos + perturbation.pose * off / np.linalg.norm(off)
     if perturbation.pose > 0 or perturbation.radii != 1.0:
-        pos = _seat(sim, d, pos, R)
+        pos = _seat(sim, d, pos, R, plan.samples.contact_normal[0])
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, R.reshape(-1))
     d.qpos[sim.object_qpos : sim.object_qpos + 3] = pos
