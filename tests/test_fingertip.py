@@ -724,3 +724,31 @@ def test_with_hand_settings_leaves_plates_alone():
     hm = with_hand_settings(raw, effort=2.0, tip_axis=[0.0, 0.0, 1.0], tip_cap_deg=30.0)
     np.testing.assert_array_equal(hm.effort, 2.0)
     np.testing.assert_array_equal(hm.plate_R, raw.plate_R)
+
+
+@pytest.mark.parametrize("exponent", [2.0, 4.0])
+@settings(max_examples=10)
+@given(seed=seeds, lift=st.floats(0.0, 0.02))
+def test_lifted_round_tip_gap_is_the_spheres_distance(exponent, seed, lift):
+    """collision.plate_object_gap (a lifted finger's clearance in finger gaiting and in
+    ``jaxmanip check``) of a round tip is its sphere's distance to the object, here the tip
+    moved ``lift`` off a touching state along its normal: ``lift`` itself (the sphere's bounding
+    box would reach into the object while the sphere touches it: negative)."""
+    from jaxmanip.kernels.collision import plate_object_gap
+    from jaxmanip.kernels.shape import ObjectShape
+
+    obj = ObjectShape(jnp.asarray(RADII), exponent)
+    rng = np.random.default_rng(seed)
+    q, x, R = _near_grasp(rng)
+    f = int(rng.integers(4))
+    cs = contact_state(MODEL, obj, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
+    n = np.asarray(cs.frame[f][:, 2])  # into the object
+    x = x - float(cs.gap[f]) * n + lift * n  # touching, then the object moved off by lift
+    cs = contact_state(MODEL, obj, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
+    gap = np.asarray(
+        plate_object_gap(MODEL, obj, jnp.asarray(x), jnp.asarray(R), cs.link_R, cs.link_p)
+    )
+    np.testing.assert_allclose(gap, np.asarray(cs.gap), atol=1e-12)
+    # moving the object straight away along the normal opens the gap by lift (to first order
+    # in the object's curvature over the small offset; exact for the touching point's plane)
+    assert abs(gap[f] - lift) <= 1e-3 * lift + 1e-9

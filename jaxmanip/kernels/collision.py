@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import fingertip
 from .hand import HandModel, plate_boxes, plate_half_size
 from .linalg import safe_normalize
 from .shape import ObjectShape, as_shape, support_reach
@@ -191,9 +192,27 @@ def plate_object_gap(model: HandModel, obj, x_O, R_O, link_R, link_p):
     contact face (the box's nearest side) gives 0; the centre line is left out where the two
     centres coincide (docs/kernels.md, "Clearance geometry"). For a lifted finger (finger
     gaiting, :mod:`jaxmanip.planning.regrasp`), whose plate the link-point checks leave out.
-    Traceable."""
+    A round tip's entry is its sphere's exact gap to the object
+    (:func:`jaxmanip.kernels.fingertip.sphere_contacts`), not its bounding box's: the box's
+    corners reach into the object while the sphere touches it. Traceable."""
     dt = link_p.dtype
     Rb, centre = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
+    if any(model.round_tips):
+        o = as_shape(obj)
+        r = jnp.asarray(model.tip_radius, dt)
+        o = ObjectShape(jnp.asarray(o.radii, dt), o.exponent)
+        sphere_gap = fingertip.sphere_contacts(o, x_O, R_O, centre, Rb, r)[2]
+        if all(model.round_tips):
+            return sphere_gap
+        return jnp.where(
+            jnp.asarray(model.round_tips), sphere_gap, _box_gap(model, obj, x_O, R_O, Rb, centre)
+        )
+    return _box_gap(model, obj, x_O, R_O, Rb, centre)
+
+
+def _box_gap(model: HandModel, obj, x_O, R_O, Rb, centre):
+    """:func:`plate_object_gap` of every finger taken as a plate box (F,)."""
+    dt = centre.dtype
     half = jnp.asarray(model.plate_size, dt) / 2  # (F, 3)
     line = safe_normalize(centre - x_O)[:, None, :]  # (F, 1, 3)
     axes = jnp.concatenate([line, jnp.swapaxes(Rb, 1, 2)], 1)  # (F, 4, 3) rows

@@ -44,7 +44,7 @@ from .params import params_from_config
 from .path import PathEdge
 from .plan_result import PlanResult, inside
 from .reach_batch import BatchAnswer, EdgeRow, edge_batch
-from .regrasp import LIFTS_M, RegraspResult, compile_regrasp, lifted_mode, touchdown_starts
+from .regrasp import RegraspResult, compile_regrasp, lift_heights, lifted_mode, touchdown_starts
 from .search_tree import EdgeKind, EdgeTry, RegraspTry, SearchEdge, SearchTree
 from .task import task_from_config
 from .tree import Planner, node_margins
@@ -359,7 +359,7 @@ class PathPlanner:
         starts = touchdown_starts(self.model, tr.q[k], self.grasp.q)
         assert self._regrasp is not None
         res = self._regrasp(self.model, self.params, tr.q[k], tr.pos[k], tr.rot[k], dT, starts,
-                            np.asarray(LIFTS_M), self._allowed_fingers(s), np.int32(-1))  # fmt: skip
+                            lift_heights(self.params.radii), self._allowed_fingers(s), np.int32(-1))  # fmt: skip
         reloc = Relocation(s, res, RegraspTry.of(k, res))
         feasible = np.nonzero(np.asarray(res.feasible))[0]
         cost, td = np.asarray(res.cost), np.asarray(res.touchdown)
@@ -457,7 +457,7 @@ class PathPlanner:
             res = self._regrasp(self.model, self.params, tr.q[s.node], tr.pos[s.node],
                                 tr.rot[s.node], np.float64(self.cfg.trajectory.dT),
                                 touchdown_starts(self.model, tr.q[s.node], self.grasp.q),
-                                np.asarray(LIFTS_M), self._allowed_fingers(s),
+                                lift_heights(self.params.radii), self._allowed_fingers(s),
                                 np.int32(r.look))  # fmt: skip
         node = self._relocate(tr, fr, s, res)
         tr.log_edge(dataclasses.replace(reloc.tried, finger=int(np.asarray(res.finger)[r.look]),

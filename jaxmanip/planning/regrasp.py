@@ -51,6 +51,15 @@ START_OFFSETS_DEG = ((0.0, 0.0), (-20.0, 0.0), (20.0, 0.0), (0.0, -12.0), (0.0, 
 IK_ITERATIONS = 40
 MIN_MOVE_M = 0.01  # a touchdown moving its contact less (on object and plate) relocates nothing [m]
 PATHS = 8  # touchdowns whose paths are checked (the valid ones of largest margin), per call
+# LIFTS_M and MIN_MOVE_M are the paper's object's (largest semi-axis 0.2 m); an object scales
+# them by its own largest semi-axis (the Allegro's 3.5 cm: lifts of 3.5 and 8.8 mm)
+REFERENCE_RADIUS_M = 0.2
+
+
+def lift_heights(radii) -> np.ndarray:
+    """(H,) the lift heights [m] for an object of semi-axes ``radii`` (3,): LIFTS_M scaled by
+    its largest semi-axis against REFERENCE_RADIUS_M (exactly LIFTS_M for the paper's)."""
+    return np.asarray(LIFTS_M) * (float(np.max(np.asarray(radii))) / REFERENCE_RADIUS_M)
 
 
 @pytree_dataclass
@@ -387,14 +396,15 @@ def touchdowns(model, params, node: Node, starts, allowed, hold: Holding) -> Tou
     new_uv = jax.vmap(lambda q: contact_state(model, params.shape, q, node.pos, node.rot).uv)(q_B)
     new_uv = new_uv[jnp.arange(F * S), tf]
     td = Touchdowns(finger=tf, q=q_B, reason=reason, margin=margin, score=margin)
-    return relocations(node, td, new_point, new_uv, allowed)
+    min_move = MIN_MOVE_M * (jnp.max(params.radii) / REFERENCE_RADIUS_M)  # 0.01 for the paper's
+    return relocations(node, td, new_point, new_uv, allowed, min_move)
 
 
-def relocations(node: Node, td: Touchdowns, point, uv, allowed) -> Touchdowns:
+def relocations(node: Node, td: Touchdowns, point, uv, allowed, min_move=MIN_MOVE_M) -> Touchdowns:
     """``td`` with its verdicts and scores (F S,) set: NOT_ALLOWED for a finger not
     ``allowed`` (F,) bool or a touchdown whose contact (point (F S, 3) on the object, uv
-    (F S, 2) on the plate) moves less than MIN_MOVE_M on both from the node's, and for a
-    valid one within MIN_MOVE_M on both of a better one of the same finger (a better score,
+    (F S, 2) on the plate) moves less than ``min_move`` (MIN_MOVE_M scaled to the object) on
+    both from the node's, and for a valid one within ``min_move`` on both of a better one of the same finger (a better score,
     or as good and first); score: the margin of the valid ones, ``-1 - reason`` else."""
     tf, reason, margin = td.finger, td.reason, td.margin
     dt = margin.dtype
@@ -403,13 +413,13 @@ def relocations(node: Node, td: Touchdowns, point, uv, allowed) -> Touchdowns:
         jnp.linalg.norm(point - old.point[tf], axis=-1),
         jnp.linalg.norm(uv - old.uv[tf], axis=-1),
     )
-    relocates = jnp.asarray(allowed, bool)[tf] & (moved >= MIN_MOVE_M)
+    relocates = jnp.asarray(allowed, bool)[tf] & (moved >= min_move)
     reason = jnp.where(relocates, reason, Reason.NOT_ALLOWED)
     score = jnp.where(reason == 0, margin, -1.0 - reason.astype(dt))  # the valid first
     near = (
         (tf[:, None] == tf[None, :])
-        & (jnp.linalg.norm(point[:, None] - point[None], axis=-1) < MIN_MOVE_M)
-        & (jnp.linalg.norm(uv[:, None] - uv[None], axis=-1) < MIN_MOVE_M)
+        & (jnp.linalg.norm(point[:, None] - point[None], axis=-1) < min_move)
+        & (jnp.linalg.norm(uv[:, None] - uv[None], axis=-1) < min_move)
     )
     idx = jnp.arange(tf.shape[0])
     better = (score[None, :] > score[:, None]) | (
@@ -500,7 +510,7 @@ def regrasp(
       model, params: the hand and the local planner's parameters (T = params.steps samples);
       q_A (J,): the hand at the node; pos (3,), rot (3, 3): the object's pose there (at rest);
       dT (): the edge's duration [s]; starts (S, J): the touchdown IK's start postures
-      (:func:`touchdown_starts`); lifts (H,): lift heights [m] (:data:`LIFTS_M`); allowed (F,)
+      (:func:`touchdown_starts`); lifts (H,): lift heights [m] (:func:`lift_heights`); allowed (F,)
       bool: the fingers that may be lifted (the others' touchdowns are NOT_ALLOWED); choose
       () int: the candidate whose trajectories to return when it is feasible (a search that
       picks a relocation by what follows it), -1: the kernel's own (largest margin, then cost).
@@ -533,7 +543,7 @@ def compile_regrasp(model: HandModel, params: LocalPlannerParams, q, pos, rot):
     a choice): the compiled program. Host-side."""
     starts = touchdown_starts(model, q, q)
     return regrasp.lower(
-        model, params, q, pos, rot, np.float64(1.0), starts, np.asarray(LIFTS_M),
+        model, params, q, pos, rot, np.float64(1.0), starts, lift_heights(params.radii),
         np.ones(model.n_fingers, bool), np.int32(-1),
     ).compile()  # fmt: skip
 

@@ -31,7 +31,7 @@ from .params import params_from_config
 from .path import PathEdge
 from .plan_result import PlanResult, inside
 from .reach_batch import BatchAnswer, EdgeRow, edge_batch
-from .regrasp import LIFTS_M, compile_regrasp, hand_margins, lifted_mode, touchdown_starts
+from .regrasp import compile_regrasp, hand_margins, lift_heights, lifted_mode, touchdown_starts
 from .sampling import Candidate, TreeNodes, nearest_and_steer, sample_candidate, search_task
 from .search_tree import EdgeKind, EdgeTry, RegraspTry, SearchEdge, SearchTree
 from .task import task_from_config
@@ -421,7 +421,7 @@ class Planner:
                 break
             starts = touchdown_starts(self.model, tr.q[k], self.grasp.q)
             res = self._regrasp(self.model, self.params, tr.q[k], tr.pos[k], tr.rot[k], dT,
-                                starts, np.asarray(LIFTS_M), allowed, np.int32(-1))  # fmt: skip
+                                starts, lift_heights(self.params.radii), allowed, np.int32(-1))  # fmt: skip
             ok, best = bool(res.reachable), int(res.best)
             tried = RegraspTry.of(k, res)
             if not ok or float(np.asarray(res.margin)[best]) <= least:

@@ -90,12 +90,13 @@ def _seat(sim: SimModel, d, pos: np.ndarray, R: np.ndarray, normals: np.ndarray)
 def _support(sim: SimModel, n: np.ndarray) -> float:
     """The simulated object's support distance ``max n . p`` along ``n`` (object frame)."""
     import jax
+    import jax.numpy as jnp
 
     from ..kernels.shape import ObjectShape, support_reach
 
     with jax.enable_x64(True):
-        obj = ObjectShape(np.asarray(sim.radii, np.float64), sim.exponent)
-        return float(support_reach(obj, np.asarray(n, np.float64)))
+        obj = ObjectShape(jnp.asarray(sim.radii, jnp.float64), sim.exponent)
+        return float(support_reach(obj, jnp.asarray(n, jnp.float64)))
 
 
 def initial_state(sim: SimModel, plan: Plan, perturbation: Perturbation, rng) -> tuple:
