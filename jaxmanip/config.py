@@ -580,9 +580,7 @@ def check_against_model(cfg: Config, model) -> None:
                 f"needs {n} values for this hand ({F} fingers, {J} joints), got {len(vals)}",
             )
     if cfg.object.exponent != 2.0 and not all(model.round_tips):
-        why = (
-            "an exponent above 2 needs round fingertips (a plate's contact on a face is not unique)"
-        )
+        why = "an exponent above 2 needs round fingertips (a plate's contact is not unique)"
         raise ConfigError(file, "object.exponent", why)
 
 
