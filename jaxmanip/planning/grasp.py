@@ -218,8 +218,11 @@ def _clearance_problems(cfg: Config, model: HandModel, radii, cs, x_O, R_O) -> l
     pts = cs.link_p[links] + np.einsum("pab,pb->pa", cs.link_R[links], local)
     c = cfg.contact.clearance
     out = []
-    a_max = float(np.max(shapes.as_shape(radii).radii))
-    lvl = np.asarray(shapes.level(radii, jnp.asarray((pts[on_obj] - x_O) @ R_O)))
+    o = shapes.as_shape(radii)
+    semi, e = np.asarray(o.radii, np.float64), float(o.exponent)
+    u = (pts[on_obj] - x_O) @ R_O / semi  # the level: |u| for an ellipsoid, its e-norm beyond
+    lvl = np.linalg.norm(u, axis=-1) if e == 2.0 else np.sum(np.abs(u) ** e, -1) ** (1.0 / e)
+    a_max = float(np.max(semi))
     lvl = lvl - object_reach(radius[on_obj], c) / a_max  # a thick link's near side
     if np.any(lvl < 1.0 + c / a_max):
         out.append("a link is inside the object or closer to it than contact.clearance")
