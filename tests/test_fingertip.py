@@ -32,6 +32,7 @@ from scipy.spatial.transform import Rotation
 from jaxmanip.config import load_config, load_model
 from jaxmanip.errors import ConfigError
 from jaxmanip.kernels import ellipsoid, fingertip
+from jaxmanip.kernels import shape as shapes
 from jaxmanip.kernels.contact import (
     contact_state,
     grasp_map,
@@ -335,43 +336,32 @@ def test_rolling_constraint_is_the_material_point_velocities(allegro, seed):
 # ----------------------------------------------------------------------------- 5. Montana
 
 
-def _touching(f, q, x, R):
-    """The object moved along finger f's contact normal so that its gap is 0; the state."""
-    radii = jnp.asarray(RADII)
-    cs = contact_state(MODEL, radii, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
+def assert_rolls_by_montana(obj, f, q, x, R, rng, gap_tol=1e-14):
+    """Finger f of the Allegro, touching ``obj`` (an ObjectShape or radii) after the object is
+    moved along its contact normal, rolls on the fixed object (qd in the null space of its
+    three rows of J, its own joints only): the contact point moves over the object at
+    (K_o + I / r)^-1 (omega x n) (Montana's contact kinematics for a sphere of radius r: its
+    centre c = p + r n turns about the contact at omega x (c - p), whose tangent part is
+    (I + r K_o) dp), with K_o the object's shape operator at the contact, n its outward normal,
+    omega the leaf's angular velocity; the gap stays 0 to first order, and the contact moves
+    over the tip (relative to the leaf link) at the same velocity (no slip), staying on the
+    sphere. Central differences of contact_state along q + t qd. Returns the touching state
+    (cs, x)."""
+    cs = contact_state(MODEL, obj, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
     x = x - float(cs.gap[f]) * np.asarray(cs.frame[f][:, 2])  # toward the tip by the gap
-    cs = contact_state(MODEL, radii, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
-    return x, cs
-
-
-@pytest.mark.parametrize("f", range(4))
-@settings(max_examples=8)
-@given(seed=seeds)
-def test_rolling_tip_moves_by_montanas_kinematics(f, seed):
-    """Finger f rolls on the fixed object (qd in the null space of its three rows of J,
-    its own joints only): the contact point moves over the object at (K_o + I / r)^-1
-    (omega x n) (Montana's contact kinematics for a sphere of radius r: its centre c = p + r n
-    turns about the contact at omega x (c - p), whose tangent part is (I + r K_o) dp), with K_o
-    the object's shape operator at the contact, n its outward normal, omega the leaf's angular
-    velocity; the gap stays 0 to first order, and the contact moves over the tip (relative to
-    the leaf link) at the same velocity (no slip), staying on the sphere."""
-    rng = np.random.default_rng(seed)
-    q, x, R = _near_grasp(rng)
-    x, cs = _touching(f, q, x, R)
-    assert abs(float(cs.gap[f])) < 1e-14
+    cs = contact_state(MODEL, obj, jnp.asarray(q), jnp.asarray(x), jnp.asarray(R))
+    assert abs(float(cs.gap[f])) < gap_tol
     joints = list(MODEL.finger_joints[f])
     leaf = MODEL.leaf[f]
     J = np.asarray(hand_jacobian(MODEL, cs))
     _, s, Vt = np.linalg.svd(J[3 * f : 3 * f + 3][:, joints])
     assert s[-1] > 1e-3 * s[0]  # three independent rows: a one-dimensional null space
-    qd = np.zeros(Q0.size)
+    qd = np.zeros(q.size)
     qd[joints] = Vt[-1] * (1.0 if rng.uniform() < 0.5 else -1.0)
     np.testing.assert_allclose(J[3 * f : 3 * f + 3] @ qd, 0.0, atol=1e-14)
 
-    radii = jnp.asarray(RADII)
-
     def state(t):
-        c = contact_state(MODEL, radii, jnp.asarray(q + t * qd), jnp.asarray(x), jnp.asarray(R))
+        c = contact_state(MODEL, obj, jnp.asarray(q + t * qd), jnp.asarray(x), jnp.asarray(R))
         Rk, pk = np.asarray(c.link_R), np.asarray(c.link_p)
         _, centre = _tips(MODEL, c.link_R, c.link_p)
         p = np.asarray(c.point[f])
@@ -383,7 +373,7 @@ def test_rolling_tip_moves_by_montanas_kinematics(f, seed):
     # Montana's prediction
     p = np.asarray(cs.point[f])
     n = -np.asarray(cs.frame[f][:, 2])  # the object's outward normal
-    K = R @ np.asarray(_shape(radii, jnp.asarray(R.T @ (p - x)))) @ R.T
+    K = R @ np.asarray(shapes.shape_operator(obj, jnp.asarray(R.T @ (p - x)))) @ R.T
     omega = np.asarray(_omega_jac(MODEL, cs.link_R, leaf)) @ qd
     r = float(MODEL.tip_radius[f])
     T = tangent_basis(n)
@@ -398,6 +388,17 @@ def test_rolling_tip_moves_by_montanas_kinematics(f, seed):
     tip_centre = np.asarray(MODEL.plate_p[f])
     for loc in (lp, lm):
         assert abs(np.linalg.norm(loc - tip_centre) - r) < 1e-12
+    return cs, x
+
+
+@pytest.mark.parametrize("f", range(4))
+@settings(max_examples=8)
+@given(seed=seeds)
+def test_rolling_tip_moves_by_montanas_kinematics(f, seed):
+    """Montana's contact kinematics on the Allegro's ellipsoid (:func:`assert_rolls_by_montana`)."""
+    rng = np.random.default_rng(seed)
+    q, x, R = _near_grasp(rng)
+    assert_rolls_by_montana(jnp.asarray(RADII), f, q, x, R, rng)
 
 
 # ----------------------------------------------------------------------------- 6. cap-coordinate rates

@@ -32,17 +32,17 @@ from test_fingertip import (
     MODEL,
     RADII,
     _near_grasp,
-    _omega_jac,
     _rates,
     _skew,
     _tips,
     _uv_jacobians,
+    assert_rolls_by_montana,
     tangent_basis,
 )
 
 from jaxmanip.kernels import ellipsoid, fingertip, shape
 from jaxmanip.kernels import superellipsoid as se
-from jaxmanip.kernels.contact import contact_state, hand_jacobian
+from jaxmanip.kernels.contact import contact_state
 from jaxmanip.kernels.shape import ObjectShape
 
 seeds = st.integers(0, 2**32 - 1)
@@ -858,43 +858,8 @@ def test_rolling_tip_on_a_superellipsoid_moves_by_montanas_kinematics(e, seed, f
     rng = np.random.default_rng(seed)
     q, x, R = _near_grasp(rng)
     obj = _allegro_object(e, q, x, R, shrink)
-    cs = contact_state(MODEL, obj, *(jnp.asarray(a) for a in (q, x, R)))
-    x = x - float(cs.gap[f]) * np.asarray(cs.frame[f][:, 2])  # toward the tip by the gap
-    cs = contact_state(MODEL, obj, *(jnp.asarray(a) for a in (q, x, R)))
-    assert abs(float(cs.gap[f])) < 1e-13
-    joints = list(MODEL.finger_joints[f])
-    leaf = MODEL.leaf[f]
-    J = np.asarray(hand_jacobian(MODEL, cs))
-    _, s, Vt = np.linalg.svd(J[3 * f : 3 * f + 3][:, joints])
-    assert s[-1] > 1e-3 * s[0]
-    qd = np.zeros(q.size)
-    qd[joints] = Vt[-1] * (1.0 if rng.uniform() < 0.5 else -1.0)
-
-    def state(t):
-        c = contact_state(MODEL, obj, jnp.asarray(q + t * qd), jnp.asarray(x), jnp.asarray(R))
-        Rk, pk = np.asarray(c.link_R), np.asarray(c.link_p)
-        _, centre = _tips(MODEL, c.link_R, c.link_p)
-        p = np.asarray(c.point[f])
-        return p, float(c.gap[f]), np.asarray(centre[f]), Rk[leaf].T @ (p - pk[leaf])
-
-    h = 1e-6
-    (pp, gp, cp, lp), (pm, gm, cm, lm) = state(h), state(-h)
-    dp, dgap, dc = (pp - pm) / (2 * h), (gp - gm) / (2 * h), (cp - cm) / (2 * h)
-    p = np.asarray(cs.point[f])
+    cs, x = assert_rolls_by_montana(obj, f, q, x, R, rng, gap_tol=1e-13)
+    # the kernels' normal at the contact is the independent numpy gradient's
     n = -np.asarray(cs.frame[f][:, 2])
-    p_obj = R.T @ (p - x)
+    p_obj = R.T @ (np.asarray(cs.point[f]) - x)
     np.testing.assert_allclose(R @ np_normal(np.asarray(obj.radii), e, p_obj), n, atol=1e-10)
-    K = R @ np.asarray(se.shape_operator(obj.radii, e, jnp.asarray(p_obj))) @ R.T
-    omega = np.asarray(_omega_jac(MODEL, cs.link_R, leaf)) @ qd
-    r = float(MODEL.tip_radius[f])
-    T = tangent_basis(n)
-    ref = T @ np.linalg.solve(T.T @ (K + np.eye(3) / r) @ T, T.T @ np.cross(omega, n))
-    assert np.linalg.norm(ref) > 1e-3
-    np.testing.assert_allclose(dp, ref, rtol=0, atol=1e-6 * np.linalg.norm(ref))
-    np.testing.assert_allclose(dc, np.cross(omega, r * n), rtol=0, atol=1e-6 * np.linalg.norm(dc))
-    assert abs(dgap) <= 1e-7 * np.linalg.norm(dc)
-    Rl = np.asarray(cs.link_R[leaf])
-    np.testing.assert_allclose(Rl @ ((lp - lm) / (2 * h)), ref, atol=1e-6 * np.linalg.norm(ref))
-    tip_centre = np.asarray(MODEL.plate_p[f])
-    for loc in (lp, lm):
-        assert abs(np.linalg.norm(loc - tip_centre) - r) < 1e-12

@@ -19,7 +19,7 @@ import numpy as np
 from . import fingertip
 from .hand import HandModel, plate_boxes, plate_half_size
 from .linalg import safe_normalize
-from .shape import ObjectShape, as_shape, support_reach
+from .shape import as_shape, support_reach
 
 
 def segment_distance(p1, q1, p2, q2):
@@ -198,10 +198,8 @@ def plate_object_gap(model: HandModel, obj, x_O, R_O, link_R, link_p):
     dt = link_p.dtype
     Rb, centre = plate_boxes(model, link_R, link_p)  # (F, 3, 3), (F, 3)
     if any(model.round_tips):
-        o = as_shape(obj)
         r = jnp.asarray(model.tip_radius, dt)
-        o = ObjectShape(jnp.asarray(o.radii, dt), o.exponent)
-        sphere_gap = fingertip.sphere_contacts(o, x_O, R_O, centre, Rb, r)[2]
+        sphere_gap = fingertip.sphere_contacts(as_shape(obj, dt), x_O, R_O, centre, Rb, r)[2]
         if all(model.round_tips):
             return sphere_gap
         return jnp.where(
@@ -222,8 +220,7 @@ def _box_gap(model: HandModel, obj, x_O, R_O, Rb, centre):
         jnp.abs(jnp.einsum("fkx,fxi->fki", d, Rb)) * half[:, None, :], -1
     )
     local = jnp.einsum("xa,fkx->fka", R_O, d)  # the axes in the object frame
-    o = as_shape(obj)
-    reach = support_reach(ObjectShape(jnp.asarray(o.radii, dt), o.exponent), local)
+    reach = support_reach(as_shape(obj, dt), local)
     ell_hi = jnp.einsum("fkx,x->fk", d, x_O) + reach
     gap = box_lo - ell_hi
     # the centre line is no axis when the box's centre is the object's (it proves nothing there)

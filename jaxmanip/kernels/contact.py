@@ -77,7 +77,7 @@ def contact_state(model: HandModel, obj, q, x_O, R_O) -> ContactState:
     Jitted at its own boundary (inlined when called from jitted code).
     """
     R, p = forward_kinematics(model, q)
-    obj = _typed(obj, q.dtype)
+    obj = as_shape(obj, q.dtype)
     parts = []
     if not all(model.round_tips):
         parts.append(_plate_contacts(model, _radii_of_ellipsoid(obj), x_O, R_O, R, p))
@@ -87,11 +87,6 @@ def contact_state(model: HandModel, obj, q, x_O, R_O) -> ContactState:
         parts.append(fingertip.sphere_contacts(obj, x_O, R_O, centre, R_tip, r))
     point, frame, gap, uv = _by_tip(model, parts, 1)
     return ContactState(point=point, frame=frame, gap=gap, uv=uv, link_R=R, link_p=p)
-
-
-def _typed(obj, dtype) -> ObjectShape:
-    s = as_shape(obj)
-    return ObjectShape(jnp.asarray(s.radii, dtype), s.exponent)
 
 
 def _radii_of_ellipsoid(obj: ObjectShape):
@@ -174,7 +169,7 @@ def plate_coordinate_rates(model: HandModel, obj, cs: ContactState, x_O, R_O, ve
     obj: as :func:`contact_state`'s; cs: :func:`contact_state` at (q, x_O, R_O). Pure; for
     jitted callers (the velocity field's re-centring of sliding contacts).
     """
-    obj = _typed(obj, cs.point.dtype)
+    obj = as_shape(obj, cs.point.dtype)
     parts = []
     if not all(model.round_tips):
         parts.append(_plate_rates(model, _radii_of_ellipsoid(obj), cs, x_O, R_O, vel, omega))

@@ -43,14 +43,16 @@ class ObjectShape:
         return float(self.exponent) == 2.0
 
 
-def as_shape(shape) -> ObjectShape:
-    """An :class:`ObjectShape` as is; an array of semi-axes as the ellipsoid of those radii."""
-    return shape if isinstance(shape, ObjectShape) else ObjectShape(jnp.asarray(shape))
+def as_shape(shape, dtype=None) -> ObjectShape:
+    """An :class:`ObjectShape` as is; an array of semi-axes as the ellipsoid of those radii;
+    with ``dtype``, the semi-axes in that dtype (the kernels' inputs' own)."""
+    s = shape if isinstance(shape, ObjectShape) else ObjectShape(jnp.asarray(shape))
+    return s if dtype is None else ObjectShape(jnp.asarray(s.radii, dtype), s.exponent)
 
 
 def of_config(obj, dtype=jnp.float64) -> ObjectShape:
     """The shape of a config's ``[object]`` section (``radii``, ``exponent``)."""
-    return ObjectShape(jnp.asarray(obj.radii, dtype), float(getattr(obj, "exponent", 2.0)))
+    return ObjectShape(jnp.asarray(obj.radii, dtype), float(obj.exponent))
 
 
 def _call(name: str, shape, *args):
